@@ -1,0 +1,274 @@
+"""The TD3 family's agent: acting, and one update that sums the enabled loss terms.
+
+One code path for every variant: FORK and BC each add their term (``algos.losses``) when
+their flag is on and nothing when it is off.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from algos import losses
+from algos.config import TD3Config
+from algos.networks import MLP, Actor, init_weights
+from algos.replay import Layout
+
+
+@dataclass
+class UpdateStats:
+    """The last update's losses, kept as tensors so the hot path never syncs for logging."""
+
+    critic_loss: torch.Tensor | None = None
+    actor_loss: torch.Tensor | None = None
+    system_loss: torch.Tensor | None = None
+    reward_loss: torch.Tensor | None = None
+    bc_lambda: torch.Tensor | None = None
+
+    def as_floats(self) -> dict[str, float]:
+        return {k: (float("nan") if v is None else float(v)) for k, v in vars(self).items()}
+
+
+def _adam(params, lr: float, device: torch.device) -> torch.optim.Adam:
+    # Fused Adam is about 2.7x faster than foreach on these shapes (measured by make bench).
+    return torch.optim.Adam(params, lr=lr, fused=True if device.type in ("cpu", "cuda") else None)
+
+
+class _NoWeightGrad:
+    """Context in which ``modules`` pass gradients to their inputs but compute none for their
+    own weights (the actor step needs dQ/da, not dQ/dtheta)."""
+
+    def __init__(self, *modules: nn.Module) -> None:
+        self.params = [p for m in modules for p in m.parameters()]
+
+    def __enter__(self) -> None:
+        for p in self.params:
+            p.requires_grad_(False)
+
+    def __exit__(self, *exc) -> None:
+        for p in self.params:
+            p.requires_grad_(True)
+
+
+class TD3Agent:
+    """Actor, twin critics, their targets and (with FORK) the system and reward networks."""
+
+    def __init__(self, cfg: TD3Config, obs_dim: int, act_dim: int, action_low: np.ndarray,
+                 action_high: np.ndarray, device: str | torch.device = "cpu") -> None:
+        self.cfg = cfg
+        self.device = torch.device(device)
+        self.layout = Layout(obs_dim, act_dim)
+        dev = self.device
+        low = torch.as_tensor(action_low, dtype=torch.float32, device=dev)
+        high = torch.as_tensor(action_high, dtype=torch.float32, device=dev)
+        self.action_low, self.action_high = low, high
+        half_range = (high - low) / 2
+        # Noise scales are relative to the action half-range (1 for BipedalWalker), as in the
+        # TD3 and FORK reference code (policy_noise * max_action).
+        self.policy_noise = cfg.policy_noise * half_range
+        self.noise_clip = cfg.noise_clip * half_range
+        self.exploration_std = cfg.exploration_noise * (high - low).cpu().numpy() / 2
+
+        self.actor = Actor(obs_dim, act_dim, cfg.hidden, low, high).to(dev)
+        self.q1 = MLP(obs_dim + act_dim, cfg.hidden, 1).to(dev)
+        self.q2 = MLP(obs_dim + act_dim, cfg.hidden, 1).to(dev)
+        nets = [self.actor, self.q1, self.q2]
+        if cfg.fork:
+            self.system_model = MLP(obs_dim + act_dim, cfg.system_hidden, obs_dim).to(dev)
+            self.reward_model = MLP(2 * obs_dim + act_dim, cfg.reward_hidden, 1).to(dev)
+            nets += [self.system_model, self.reward_model]
+        for net in nets:
+            init_weights(net, cfg.init)
+        self.actor_target = copy.deepcopy(self.actor)
+        self.q1_target = copy.deepcopy(self.q1)
+        self.q2_target = copy.deepcopy(self.q2)
+        for net in (self.actor_target, self.q1_target, self.q2_target):
+            net.requires_grad_(False)
+
+        self.actor_opt = _adam(self.actor.parameters(), cfg.lr, dev)
+        self.critic_opt = _adam([*self.q1.parameters(), *self.q2.parameters()], cfg.lr, dev)
+        if cfg.fork:
+            self.system_opt = _adam(self.system_model.parameters(), cfg.lr, dev)
+            self.reward_opt = _adam(self.reward_model.parameters(), cfg.lr, dev)
+
+        self._critic_params = [*self.q1.parameters(), *self.q2.parameters()]
+        self._critic_target_params = [*self.q1_target.parameters(), *self.q2_target.parameters()]
+        self._actor_params = list(self.actor.parameters())
+        self._actor_target_params = list(self.actor_target.parameters())
+        frozen = [self.q1] + ([self.system_model, self.reward_model] if cfg.fork else [])
+        self._frozen_in_actor_step = _NoWeightGrad(*frozen)
+
+        # FORK clips predicted states to the observation bounds seen so far (per dimension).
+        self.obs_low = torch.full((obs_dim,), float("inf"), device=dev)
+        self.obs_high = torch.full((obs_dim,), float("-inf"), device=dev)
+        self._obs_low_np = np.full(obs_dim, np.inf, dtype=np.float32)
+        self._obs_high_np = np.full(obs_dim, -np.inf, dtype=np.float32)
+
+        self.fork_weight = cfg.fork_weight
+        self.updates = 0
+        self.actor_updates = 0
+        self.fork_actor_updates = 0
+        self.stats = UpdateStats()
+
+    # ---- acting -------------------------------------------------------------------------
+    @torch.inference_mode()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The deterministic policy pi(s)."""
+        x = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
+        return self.actor(x)[0].cpu().numpy()
+
+    def explore(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """pi(s) + N(0, 0.1 x half-range), clipped to the action box."""
+        action = self.act(obs) + rng.normal(0.0, self.exploration_std)
+        return np.clip(action, self.action_low.cpu().numpy(), self.action_high.cpu().numpy())
+
+    def observe_bounds(self, obs: np.ndarray) -> None:
+        np.minimum(self._obs_low_np, obs, out=self._obs_low_np)
+        np.maximum(self._obs_high_np, obs, out=self._obs_high_np)
+
+    def _sync_bounds(self) -> None:
+        self.obs_low.copy_(torch.from_numpy(self._obs_low_np))
+        self.obs_high.copy_(torch.from_numpy(self._obs_high_np))
+
+    def predict_next_obs(self, obs_action: torch.Tensor) -> torch.Tensor:
+        """s~' = F(s, a), clipped to the observation bounds seen so far."""
+        return self.system_model(obs_action).clamp(self.obs_low, self.obs_high)
+
+    # ---- learning -----------------------------------------------------------------------
+    def update(self, batch: torch.Tensor) -> None:
+        """One TD3 update on a replay batch of rows ``[s | a | s' | r | not_done]``:
+        the critics every call, FORK's models every call, the actor and the targets every
+        ``policy_delay`` calls (delayed policy updates)."""
+        cfg, lay = self.cfg, self.layout
+        if batch.device != self.device:
+            batch = batch.to(self.device, non_blocking=True)
+        self.updates += 1
+        obs, action = batch[:, lay.obs], batch[:, lay.action]
+        next_obs, reward, not_done = batch[:, lay.next_obs], batch[:, lay.reward], batch[:, lay.not_done]
+        obs_action = batch[:, lay.obs_action]
+
+        with torch.no_grad():
+            noise = torch.randn_like(action) * self.policy_noise
+            next_action = losses.smoothed_target_action(
+                self.actor_target(next_obs), noise, self.noise_clip, self.action_low,
+                self.action_high)
+            next_sa = torch.cat([next_obs, next_action], 1)
+            target = losses.clipped_double_q_target(
+                reward, not_done, self.q1_target(next_sa), self.q2_target(next_sa), cfg.gamma)
+        critic_loss = losses.critic_loss(self.q1(obs_action), self.q2(obs_action), target)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+        self.stats.critic_loss = critic_loss.detach()
+
+        fork_ready = False
+        if cfg.fork:
+            self._sync_bounds()
+            sys_loss = losses.system_loss(self.predict_next_obs(obs_action), next_obs)
+            self.system_opt.zero_grad(set_to_none=True)
+            sys_loss.backward()
+            self.system_opt.step()
+            rew_loss = losses.reward_loss(
+                self.reward_model(batch[:, lay.obs_action_next_obs]), reward)
+            self.reward_opt.zero_grad(set_to_none=True)
+            rew_loss.backward()
+            self.reward_opt.step()
+            self.stats.system_loss, self.stats.reward_loss = sys_loss.detach(), rew_loss.detach()
+            # FORK's actor terms apply only while the system model is accurate enough
+            # (the authors' sys_threshold); one host read per update, cheap on CPU.
+            fork_ready = sys_loss.item() < cfg.fork_threshold
+
+        if self.updates % cfg.policy_delay == 0:
+            self._actor_step(obs, action, fork_ready)
+            losses.polyak_update(self._critic_target_params, self._critic_params, cfg.tau)
+            losses.polyak_update(self._actor_target_params, self._actor_params, cfg.tau)
+
+    def actor_objective(self, obs: torch.Tensor, action: torch.Tensor,
+                        fork_ready: bool) -> torch.Tensor:
+        """The actor loss with every enabled term (eqs. 8 and 9)."""
+        cfg = self.cfg
+        pi = self.actor(obs)
+        q_pi = self.q1(torch.cat([obs, pi], 1))
+        fork_term = None
+        if cfg.fork and fork_ready:
+            fork_term = self._fork_term(obs, pi)
+        lam = bc_penalty = None
+        if cfg.bc:
+            lam = losses.bc_lambda(q_pi, cfg.bc_alpha)
+            bc_penalty = losses.bc_term(pi, action)
+            self.stats.bc_lambda = lam
+        return losses.actor_loss(losses.td3_actor_term(q_pi), fork_term, self.fork_weight,
+                                 lam, bc_penalty)
+
+    def _fork_term(self, obs: torch.Tensor, pi: torch.Tensor) -> torch.Tensor:
+        """Eq. 8's two-step look-ahead. The predicted states s~', s~'' are constants for the
+        actor's gradient (the FORK authors' code detaches them before every use); the
+        gradient reaches the actor through its actions pi(s), pi(s~'), pi(s~'')."""
+        with torch.no_grad():
+            s1 = self.predict_next_obs(torch.cat([obs, pi], 1))
+        pi1 = self.actor(s1)
+        with torch.no_grad():
+            s2 = self.predict_next_obs(torch.cat([s1, pi1], 1))
+        pi2 = self.actor(s2)
+        r0 = self.reward_model(torch.cat([obs, pi, s1], 1))
+        r1 = self.reward_model(torch.cat([s1, pi1, s2], 1))
+        q2 = self.q1(torch.cat([s2, pi2], 1))
+        return losses.fork_actor_term(r0, r1, q2, self.cfg.gamma)
+
+    def _actor_step(self, obs: torch.Tensor, action: torch.Tensor, fork_ready: bool) -> None:
+        with self._frozen_in_actor_step:
+            loss = self.actor_objective(obs, action, fork_ready)
+            self.actor_opt.zero_grad(set_to_none=True)
+            loss.backward()
+        self.actor_opt.step()
+        self.stats.actor_loss = loss.detach()
+        self.actor_updates += 1
+        self.fork_actor_updates += int(fork_ready)
+
+    def set_fork_weight_from_returns(self, recent_raw_returns) -> None:
+        """Eq. 7 when ``adaptive_weight`` is on; the fixed w0 otherwise."""
+        cfg = self.cfg
+        if cfg.adaptive_weight:
+            self.fork_weight = losses.adaptive_fork_weight(
+                recent_raw_returns, cfg.fork_weight, cfg.adaptive_target)
+        else:
+            self.fork_weight = cfg.fork_weight
+
+    # ---- persistence --------------------------------------------------------------------
+    def _modules(self) -> dict[str, nn.Module]:
+        mods = {"actor": self.actor, "actor_target": self.actor_target, "q1": self.q1,
+                "q2": self.q2, "q1_target": self.q1_target, "q2_target": self.q2_target}
+        if self.cfg.fork:
+            mods.update(system_model=self.system_model, reward_model=self.reward_model)
+        return mods
+
+    def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
+        opts = {"actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
+        if self.cfg.fork:
+            opts.update(system_opt=self.system_opt, reward_opt=self.reward_opt)
+        return opts
+
+    def state_dict(self) -> dict:
+        state = {k: m.state_dict() for k, m in self._modules().items()}
+        state.update({k: o.state_dict() for k, o in self._optimizers().items()})
+        state["obs_low"] = torch.from_numpy(self._obs_low_np.copy())
+        state["obs_high"] = torch.from_numpy(self._obs_high_np.copy())
+        state["counters"] = {"updates": self.updates, "actor_updates": self.actor_updates,
+                             "fork_actor_updates": self.fork_actor_updates,
+                             "fork_weight": self.fork_weight}
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        for k, m in self._modules().items():
+            m.load_state_dict(state[k])
+        for k, o in self._optimizers().items():
+            o.load_state_dict(state[k])
+        self._obs_low_np[:] = state["obs_low"].numpy()
+        self._obs_high_np[:] = state["obs_high"].numpy()
+        c = state["counters"]
+        self.updates, self.actor_updates = int(c["updates"]), int(c["actor_updates"])
+        self.fork_actor_updates, self.fork_weight = int(c["fork_actor_updates"]), float(c["fork_weight"])

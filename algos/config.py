@@ -1,0 +1,208 @@
+"""The single source of every switch: a frozen, validated config and the variant presets.
+
+Nothing here imports torch, so bad input is rejected in well under a second.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, fields
+from typing import Any
+
+INIT_SCHEMES = ("xavier", "orthogonal", "default")
+UPDATE_SCHEDULES = ("step", "episode")
+DEVICES = ("cpu", "cuda")
+
+# The presets differ only in FORK and BC; every other default is the study's final agent
+# (xavier, warm-up 10000, 400-300, shaping, failure replay, adaptive weight), so an ablation
+# flips exactly one switch away from it.
+VARIANTS: dict[str, dict[str, Any]] = {
+    "td3": {"fork": False, "bc": False},
+    "td3-fork": {"fork": True, "bc": False},
+    "td3-bc": {"fork": False, "bc": True},
+    "td3-fork-bc": {"fork": True, "bc": True},
+}
+
+
+class ConfigError(ValueError):
+    """An invalid setting; the message is one line naming the value and the valid ones."""
+
+
+@dataclass(frozen=True)
+class TD3Config:
+    """Every setting of one training run. Field names are the CLI flags (``_`` -> ``-``)."""
+
+    # What to run
+    env: str = "BipedalWalker-v3"
+    variant: str = "td3-fork-bc"
+    seed: int = 0
+    steps: int | None = 1_000_000
+    episodes: int | None = None
+    max_episode_steps: int | None = None
+    eval_every: int = 5000
+    eval_episodes: int = 10
+    checkpoint_every: int = 5000
+
+    # TD3 (Fujimoto et al. 2018)
+    gamma: float = 0.99
+    tau: float = 0.005
+    lr: float = 3e-4
+    batch_size: int = 100
+    buffer_size: int = 1_000_000
+    exploration_noise: float = 0.1
+    policy_noise: float = 0.2
+    noise_clip: float = 0.5
+    policy_delay: int = 2
+    hidden: tuple[int, ...] = (400, 300)
+    init: str = "xavier"
+    warmup: int = 10_000
+    update_schedule: str = "step"
+
+    # FORK (Wei & Ying 2021)
+    fork: bool = True
+    system_hidden: tuple[int, ...] = (400, 300)
+    reward_hidden: tuple[int, ...] = (256, 256)
+    fork_threshold: float = 0.010
+    fork_weight: float = 0.6
+    adaptive_weight: bool = True
+    adaptive_target: float = 300.0
+
+    # Behaviour cloning (TD3+BC, Fujimoto & Gu 2021)
+    bc: bool = True
+    bc_alpha: float = 2.5
+
+    # What enters the replay buffer
+    reward_shaping: bool = True
+    failure_replay: bool = True
+    failure_ratio: int = 5
+    success_return: float = 250.0
+    fall_reward: float = -100.0
+
+    # Where it runs
+    device: str = "cpu"
+    torch_threads: int = 1
+
+    def __post_init__(self) -> None:
+        # Lists arrive from JSON and Ray Tune; keep the dataclass hashable and comparable.
+        for name in ("hidden", "system_hidden", "reward_hidden"):
+            object.__setattr__(self, name, tuple(int(h) for h in getattr(self, name)))
+        validate(self)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        for name in ("hidden", "system_hidden", "reward_hidden"):
+            d[name] = list(d[name])
+        return d
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TD3Config:
+        unknown = sorted(set(d) - {f.name for f in fields(cls)})
+        if unknown:
+            raise ConfigError(f"unknown setting {unknown[0]!r}; valid: {', '.join(field_names())}")
+        return cls(**d)
+
+
+def field_names() -> list[str]:
+    return [f.name for f in fields(TD3Config)]
+
+
+def make_config(variant: str = "td3-fork-bc", **overrides: Any) -> TD3Config:
+    """The preset ``variant`` with ``overrides`` applied on top (``None`` values are ignored
+    except for ``steps``/``episodes``/``max_episode_steps``, where ``None`` means no limit)."""
+    if variant not in VARIANTS:
+        raise ConfigError(f"unknown variant {variant!r}; valid: {', '.join(VARIANTS)}")
+    settings: dict[str, Any] = {"variant": variant, **VARIANTS[variant]}
+    settings.update(overrides)
+    return TD3Config.from_dict(settings)
+
+
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise ConfigError(message)
+
+
+def _positive_int(name: str, value: Any, allow_none: bool = False) -> None:
+    if value is None and allow_none:
+        return
+    _check(
+        isinstance(value, int) and not isinstance(value, bool) and value > 0,
+        f"{name} must be a positive integer, got {value!r}",
+    )
+
+
+def validate(cfg: TD3Config) -> None:
+    """Raise ConfigError with one line naming the first bad value and the valid ones."""
+    _check(cfg.variant in VARIANTS, f"unknown variant {cfg.variant!r}; valid: {', '.join(VARIANTS)}")
+    _check(cfg.init in INIT_SCHEMES, f"unknown init {cfg.init!r}; valid: {', '.join(INIT_SCHEMES)}")
+    _check(
+        cfg.update_schedule in UPDATE_SCHEDULES,
+        f"unknown update schedule {cfg.update_schedule!r}; valid: {', '.join(UPDATE_SCHEDULES)}",
+    )
+    _check(cfg.device in DEVICES, f"unknown device {cfg.device!r}; valid: {', '.join(DEVICES)}")
+    _check(isinstance(cfg.env, str) and cfg.env != "", f"env must be a Gymnasium id, got {cfg.env!r}")
+    _check(
+        isinstance(cfg.warmup, int) and not isinstance(cfg.warmup, bool) and cfg.warmup >= 0,
+        f"warmup must be an integer >= 0, got {cfg.warmup!r}",
+    )
+    _check(isinstance(cfg.seed, int) and cfg.seed >= 0, f"seed must be an integer >= 0, got {cfg.seed!r}")
+    for name in ("hidden", "system_hidden", "reward_hidden"):
+        sizes = getattr(cfg, name)
+        _check(
+            len(sizes) > 0 and all(h > 0 for h in sizes),
+            f"{name} sizes must be positive integers, got {' '.join(map(str, sizes)) or 'nothing'}",
+        )
+    _check(
+        cfg.steps is not None or cfg.episodes is not None,
+        "give --steps or --episodes (or both; training stops at whichever comes first)",
+    )
+    _positive_int("steps", cfg.steps, allow_none=True)
+    _positive_int("episodes", cfg.episodes, allow_none=True)
+    _positive_int("max_episode_steps", cfg.max_episode_steps, allow_none=True)
+    for name in ("eval_every", "eval_episodes", "checkpoint_every", "batch_size", "buffer_size",
+                 "policy_delay", "failure_ratio", "torch_threads"):
+        _positive_int(name, getattr(cfg, name))
+    _check(0.0 <= cfg.gamma <= 1.0, f"gamma must be in [0, 1], got {cfg.gamma!r}")
+    _check(0.0 < cfg.tau <= 1.0, f"tau must be in (0, 1], got {cfg.tau!r}")
+    _check(cfg.lr > 0, f"lr must be > 0, got {cfg.lr!r}")
+    for name in ("exploration_noise", "policy_noise", "noise_clip", "fork_weight",
+                 "fork_threshold", "bc_alpha"):
+        _check(getattr(cfg, name) >= 0, f"{name} must be >= 0, got {getattr(cfg, name)!r}")
+    _check(cfg.adaptive_target > 0, f"adaptive_target must be > 0, got {cfg.adaptive_target!r}")
+    _check(
+        cfg.checkpoint_every % cfg.eval_every == 0,
+        f"checkpoint_every must be a multiple of eval_every ({cfg.eval_every}), "
+        f"got {cfg.checkpoint_every}",
+    )
+
+
+def check_env(env_id: str) -> None:
+    """Fail fast on an env id Gymnasium does not know or an env without a Box action space."""
+    import gymnasium as gym
+
+    if env_id not in gym.envs.registry:
+        close = [k for k in gym.envs.registry if k.split("-")[0].lower() in env_id.lower()]
+        hint = f" (did you mean {', '.join(sorted(close)[:4])}?)" if close else ""
+        raise ConfigError(
+            f"unknown env {env_id!r}{hint}; any Gymnasium id with a Box action space works, "
+            "e.g. BipedalWalker-v3, BipedalWalkerHardcore-v3, Pendulum-v1"
+        )
+    env = gym.make(env_id)
+    try:
+        space = env.action_space
+        if not isinstance(space, gym.spaces.Box):
+            raise ConfigError(
+                f"env {env_id!r} has a {type(space).__name__} action space; TD3 needs a "
+                "continuous Box action space (e.g. BipedalWalker-v3, Pendulum-v1)"
+            )
+        if not isinstance(env.observation_space, gym.spaces.Box):
+            raise ConfigError(
+                f"env {env_id!r} has a {type(env.observation_space).__name__} observation space; "
+                "a flat Box observation space is needed"
+            )
+    finally:
+        env.close()
+

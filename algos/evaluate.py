@@ -1,0 +1,123 @@
+"""Evaluate a saved actor: ``python -m algos.evaluate RUN_DIR --episodes N [--gif out.gif]``.
+
+Also home of ``evaluate_policy``, the deterministic evaluation the training loop runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+EVAL_STREAM = 1  # seed-sequence stream of evaluation episodes (training episodes use 0)
+
+
+def episode_seed(run_seed: int, stream: int, index: int) -> int:
+    """A reset seed for episode ``index`` of ``stream``; training (stream 0) and evaluation
+    (stream 1) never share a seed, and each depends only on (run seed, stream, index)."""
+    return int(np.random.SeedSequence([run_seed, stream, index]).generate_state(1)[0])
+
+
+def evaluate_policy(policy: Callable[[np.ndarray], np.ndarray], env, episodes: int,
+                    run_seed: int, frames: list | None = None) -> tuple[float, float]:
+    """Mean and std of the raw return of ``episodes`` deterministic episodes. Every evaluation
+    of a run uses the same reset seeds, so successive evaluations are comparable."""
+    returns = []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=episode_seed(run_seed, EVAL_STREAM, k))
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
+            total += float(reward)
+            done = terminated or truncated
+            if frames is not None:
+                frames.append(env.render())
+        returns.append(total)
+    return float(np.mean(returns)), float(np.std(returns))
+
+
+def load_actor(run_dir: Path, which: str = "best"):
+    """The actor saved in ``run_dir`` (``best_actor.pt`` or ``actor.pt``) and its config."""
+    import torch
+
+    from algos.config import TD3Config
+    from algos.loop import make_env
+    from algos.networks import Actor
+
+    cfg = TD3Config.from_dict(json.loads((run_dir / "config.json").read_text()))
+    path = run_dir / ("best_actor.pt" if which == "best" else "actor.pt")
+    if not path.exists():
+        raise FileNotFoundError(f"no {path.name} in {run_dir}; valid runs hold config.json "
+                                "and best_actor.pt / actor.pt")
+    env = make_env(cfg)
+    space = env.action_space
+    actor = Actor(env.observation_space.shape[0], space.shape[0], cfg.hidden,
+                  torch.as_tensor(space.low), torch.as_tensor(space.high))
+    actor.load_state_dict(torch.load(path, weights_only=True, map_location="cpu"))
+    actor.eval()
+    env.close()
+    return actor, cfg
+
+
+def write_gif(frames: list, path: Path, fps: int = 50, every: int = 2) -> None:
+    """Frames (H, W, 3 uint8) to an animated GIF with Pillow (matplotlib's own dependency)."""
+    from PIL import Image
+
+    images = [Image.fromarray(f) for f in frames[::every]]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images[0].save(path, save_all=True, append_images=images[1:],
+                   duration=int(1000 * every / fps), loop=0, optimize=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from algos.train import OneLineParser
+
+    parser = OneLineParser(prog="python -m algos.evaluate", description=__doc__)
+    parser.add_argument("run_dir", type=Path)
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--actor", choices=("best", "final"), default="best")
+    parser.add_argument("--gif", type=Path, default=None,
+                        help="write the first episode as an animated GIF")
+    parser.add_argument("--seed", type=int, default=None,
+                        help="evaluation seed (default: the run's seed)")
+    args = parser.parse_args(argv)
+    if not (args.run_dir / "config.json").exists():
+        parser.error(f"{args.run_dir} is not a run folder (no config.json)")
+    if args.episodes <= 0:
+        parser.error(f"--episodes must be positive, got {args.episodes}")
+
+    import torch
+
+    from algos.loop import make_env
+
+    actor, cfg = load_actor(args.run_dir, args.actor)
+    seed = cfg.seed if args.seed is None else args.seed
+
+    @torch.inference_mode()
+    def policy(obs: np.ndarray) -> np.ndarray:
+        return actor(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0].numpy()
+
+    if args.gif is not None:
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+        frames: list = []
+        render_env = make_env(cfg, render_mode="rgb_array")
+        ret, _ = evaluate_policy(policy, render_env, 1, seed, frames=frames)
+        render_env.close()
+        write_gif(frames, args.gif)
+        print(f"wrote {args.gif} ({len(frames)} frames, return {ret:.1f})")
+    env = make_env(cfg)
+    mean, std = evaluate_policy(policy, env, args.episodes, seed)
+    env.close()
+    print(json.dumps({"env": cfg.env, "variant": cfg.variant, "actor": args.actor,
+                      "episodes": args.episodes, "return_mean": round(mean, 3),
+                      "return_std": round(std, 3)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,358 @@
+"""The training loop: env -> replay -> update -> metrics, with checkpoints and resume.
+
+``train(cfg, out_dir)`` writes into ``out_dir``:
+
+- ``config.json``: every setting of the run;
+- ``progress.csv``: one row per evaluation, the first at step 0 (the untrained policy);
+- ``episodes.csv``: one row per training episode (raw return, length, fell, stored);
+- ``checkpoint/``: the complete state (networks, optimizers, replay buffer, counters, RNGs,
+  and copies of the CSVs as of that moment) that ``resume=True`` continues from;
+- ``best_actor.pt`` (the actor of the best evaluation so far) and ``actor.pt`` (the last).
+
+A resumed run restarts the episode that was in progress when the checkpoint was written;
+every row written before the checkpoint is kept exactly once.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from algos.agent import TD3Agent
+from algos.config import TD3Config
+from algos.evaluate import episode_seed, evaluate_policy
+from algos.replay import EpisodeStager, FailureReplay, ReplayBuffer, episode_failed, shape_reward
+
+TRAIN_STREAM = 0
+PROGRESS_COLUMNS = [
+    "step", "episode", "eval_return_mean", "eval_return_std", "train_return_mean_100",
+    "critic_loss", "actor_loss", "system_loss", "reward_loss", "bc_lambda", "fork_weight",
+    "fork_active_frac", "replay_size", "steps_per_sec", "wall_time_s",
+]
+TIMING_COLUMNS = ("steps_per_sec", "wall_time_s")
+EPISODE_COLUMNS = ["episode", "step", "return", "length", "fell", "stored"]
+EPISODE_UPDATES_IF_DISCARDED = 100  # FORK authors' Hardcore notebook
+
+
+class DivergenceError(RuntimeError):
+    """A loss became NaN or infinite; the run cannot continue meaningfully."""
+
+
+def make_env(cfg: TD3Config, render_mode: str | None = None) -> gym.Env:
+    kwargs = {"render_mode": render_mode} if render_mode else {}
+    if cfg.max_episode_steps is not None:
+        kwargs["max_episode_steps"] = cfg.max_episode_steps
+    return gym.make(cfg.env, **kwargs)
+
+
+def restore_checkpoint(src_dir: str | Path, out_dir: str | Path) -> None:
+    """Copy a checkpoint folder (e.g. one handed back by Ray Tune) to where ``train(...,
+    resume=True)`` looks for it."""
+    dest = Path(out_dir) / "checkpoint"
+    if Path(src_dir).resolve() == dest.resolve():
+        return
+    if dest.exists():
+        shutil.rmtree(dest)
+    shutil.copytree(src_dir, dest)
+
+
+class _CsvLog:
+    """An append-only CSV that is flushed after every row (an interrupted run keeps them)."""
+
+    def __init__(self, path: Path, columns: list[str]) -> None:
+        self.path, self.columns = path, columns
+        new = not path.exists()
+        self._file = path.open("a", newline="")
+        self._writer = csv.DictWriter(self._file, fieldnames=columns, extrasaction="ignore")
+        if new:
+            self._writer.writeheader()
+            self._file.flush()
+
+    def write(self, row: dict) -> None:
+        self._writer.writerow({k: _fmt(row.get(k)) for k in self.columns})
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def _fmt(value):
+    if isinstance(value, float):
+        return "" if math.isnan(value) else repr(value)
+    if isinstance(value, (bool, np.bool_)):
+        return int(value)
+    return value
+
+
+class Trainer:
+    """One run's state and its loop; ``train()`` is the entry point."""
+
+    def __init__(self, cfg: TD3Config, out_dir: Path,
+                 on_evaluation: Callable[[dict, Path | None], None] | None = None,
+                 show_progress: bool = True) -> None:
+        self.cfg, self.out = cfg, out_dir
+        self.on_evaluation = on_evaluation
+        self.show_progress = show_progress
+        torch.set_num_threads(cfg.torch_threads)
+        torch.manual_seed(cfg.seed)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.env = make_env(cfg)
+        self.eval_env = make_env(cfg)
+        self.env.action_space.seed(cfg.seed)
+        obs_dim = self.env.observation_space.shape[0]
+        space = self.env.action_space
+        self.agent = TD3Agent(cfg, obs_dim, space.shape[0], space.low, space.high, cfg.device)
+        self.buffer = ReplayBuffer(self.agent.layout, cfg.buffer_size)
+        self.stager = EpisodeStager(self.agent.layout)
+        self.failure_replay = FailureReplay(cfg.failure_ratio)
+        self.step = 0
+        self.episode = 0
+        self.returns: list[float] = []
+        self.best_eval = -math.inf
+        self.wall_time = 0.0  # training + evaluation seconds, summed over resumed segments
+        self._interval_seconds = 0.0
+        self._last_fork_count = (0, 0)
+        self._last_logged_step = -1
+        self._last_checkpoint_step = -1
+        self._last_row: dict = {}
+
+    # ---- the loop -----------------------------------------------------------------------
+    def run(self, resume: bool) -> dict:
+        self.out.mkdir(parents=True, exist_ok=True)
+        resumed = resume and self._load_checkpoint()
+        if not resumed:
+            for name in ("progress.csv", "episodes.csv"):
+                (self.out / name).unlink(missing_ok=True)
+            (self.out / "config.json").write_text(self.cfg.to_json() + "\n")
+        self.progress = _CsvLog(self.out / "progress.csv", PROGRESS_COLUMNS)
+        self.episodes_log = _CsvLog(self.out / "episodes.csv", EPISODE_COLUMNS)
+        bar = self._progress_bar()
+        try:
+            if not resumed:
+                self._evaluate_and_log()
+            while not self._finished():
+                self._run_episode(bar)
+            if self._last_logged_step != self.step:
+                self._evaluate_and_log(force_checkpoint=True)
+            else:  # the last evaluation fell on the last step: save what came after it
+                self._save_checkpoint()
+                if self.on_evaluation is not None:
+                    self.on_evaluation(self._last_row, self.out / "checkpoint")
+            torch.save(self.agent.actor.state_dict(), self.out / "actor.pt")
+        finally:
+            self.progress.close()
+            self.episodes_log.close()
+            if bar is not None:
+                bar.close()
+        return {"step": self.step, "episode": self.episode, "best_eval": self.best_eval,
+                "final_eval": self._last_row["eval_return_mean"], "wall_time_s": self.wall_time}
+
+    def _finished(self) -> bool:
+        cfg = self.cfg
+        return ((cfg.steps is not None and self.step >= cfg.steps)
+                or (cfg.episodes is not None and self.episode >= cfg.episodes))
+
+    def _run_episode(self, bar) -> None:
+        cfg, agent = self.cfg, self.agent
+        obs, _ = self.env.reset(seed=episode_seed(cfg.seed, TRAIN_STREAM, self.episode))
+        agent.observe_bounds(obs)
+        staged = cfg.failure_replay
+        raw_return, length, fell = 0.0, 0, False
+        t0 = time.perf_counter()
+        while True:
+            if self.step < cfg.warmup:
+                action = self.env.action_space.sample()
+            else:
+                action = agent.explore(obs, self.rng)
+            next_obs, reward, terminated, truncated, _ = self.env.step(action)
+            reward = float(reward)
+            agent.observe_bounds(next_obs)
+            raw_return += reward
+            length += 1
+            fell = terminated and reward == cfg.fall_reward
+            stored_reward = shape_reward(reward, cfg.fall_reward) if cfg.reward_shaping else reward
+            (self.stager if staged else self.buffer).add(
+                obs, action, stored_reward, next_obs, terminated)
+            obs = next_obs
+            self.step += 1
+            if (cfg.update_schedule == "step" and self.step > cfg.warmup
+                    and len(self.buffer) >= cfg.batch_size):
+                agent.update(self.buffer.sample(cfg.batch_size))
+            if bar is not None and self.step % 200 == 0:
+                bar.update(200 if cfg.steps else 0)
+            if self.step % cfg.eval_every == 0:
+                self._add_interval(time.perf_counter() - t0)
+                self._evaluate_and_log()
+                t0 = time.perf_counter()
+            if terminated or truncated:
+                break
+            if self._finished():  # cut off by the budget: not an episode, not logged
+                self._add_interval(time.perf_counter() - t0)
+                self.stager.take()
+                return
+
+        # The episode's end: what enters replay, the episode schedule's updates, the weight.
+        stored = True
+        if staged:
+            rows = self.stager.take()
+            stored = self.failure_replay.admit(
+                episode_failed(fell, raw_return, cfg.success_return))
+            if stored:
+                self.buffer.add_rows(rows)
+        if (cfg.update_schedule == "episode" and self.step >= cfg.warmup
+                and len(self.buffer) >= cfg.batch_size):
+            for _ in range(length if stored else EPISODE_UPDATES_IF_DISCARDED):
+                agent.update(self.buffer.sample(cfg.batch_size))
+        self.returns.append(raw_return)
+        self.episode += 1
+        agent.set_fork_weight_from_returns(self.returns)
+        self.episodes_log.write({"episode": self.episode, "step": self.step,
+                                 "return": raw_return, "length": length, "fell": fell,
+                                 "stored": stored})
+        self._add_interval(time.perf_counter() - t0)
+        if bar is not None and cfg.steps is None:
+            bar.update(1)
+
+    def _add_interval(self, seconds: float) -> None:
+        self._interval_seconds += seconds
+        self.wall_time += seconds
+
+    # ---- evaluation and logging -----------------------------------------------------------
+    def _evaluate_and_log(self, force_checkpoint: bool = False) -> None:
+        cfg, agent = self.cfg, self.agent
+        t0 = time.perf_counter()
+        mean, std = evaluate_policy(agent.act, self.eval_env, cfg.eval_episodes, cfg.seed)
+        self.wall_time += time.perf_counter() - t0
+        stats = agent.stats.as_floats()
+        for name, value in stats.items():
+            if not math.isfinite(value) and getattr(agent.stats, name) is not None:
+                raise DivergenceError(
+                    f"{name} became {value} at step {self.step} ({cfg.variant} on {cfg.env}, "
+                    f"seed {cfg.seed}); lower lr or check the reward scale")
+        actor_updates = agent.actor_updates - self._last_fork_count[0]
+        fork_updates = agent.fork_actor_updates - self._last_fork_count[1]
+        self._last_fork_count = (agent.actor_updates, agent.fork_actor_updates)
+        steps_done = self.step - max(self._last_logged_step, 0)
+        row = {
+            "step": self.step, "episode": self.episode, "eval_return_mean": mean,
+            "eval_return_std": std,
+            "train_return_mean_100": float(np.mean(self.returns[-100:])) if self.returns else math.nan,
+            **stats,
+            "fork_weight": agent.fork_weight if cfg.fork else math.nan,
+            "fork_active_frac": (fork_updates / actor_updates) if (cfg.fork and actor_updates) else math.nan,
+            "replay_size": len(self.buffer),
+            "steps_per_sec": steps_done / self._interval_seconds if self._interval_seconds > 0 else math.nan,
+            "wall_time_s": self.wall_time,
+        }
+        self._interval_seconds = 0.0
+        self.progress.write(row)
+        self._last_row, self._last_logged_step = row, self.step
+        if mean > self.best_eval:
+            self.best_eval = mean
+            torch.save(agent.actor.state_dict(), self.out / "best_actor.pt")
+        checkpoint_dir = None
+        if force_checkpoint or self.step % cfg.checkpoint_every == 0:
+            self._save_checkpoint()
+            checkpoint_dir = self.out / "checkpoint"
+        if self.on_evaluation is not None:
+            self.on_evaluation(row, checkpoint_dir)
+
+    def _progress_bar(self):
+        if not self.show_progress:
+            return None
+        from tqdm import tqdm
+
+        total = self.cfg.steps if self.cfg.steps else self.cfg.episodes
+        return tqdm(total=total, initial=self.step if self.cfg.steps else self.episode,
+                    unit="step" if self.cfg.steps else "ep", dynamic_ncols=True,
+                    desc=f"{self.cfg.variant} {self.cfg.env} s{self.cfg.seed}")
+
+    # ---- checkpoints ----------------------------------------------------------------------
+    def _save_checkpoint(self) -> None:
+        """Write the full state to ``checkpoint.tmp/`` and swap it in, so a crash while
+        saving never leaves a half-written checkpoint behind."""
+        final, tmp, old = (self.out / n for n in ("checkpoint", "checkpoint.tmp", "checkpoint.old"))
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        torch.save({"agent": self.agent.state_dict(), "torch_rng": torch.get_rng_state()},
+                   tmp / "agent.pt")
+        torch.save(self.buffer.state_dict(), tmp / "replay.pt")
+        state = {
+            "step": self.step, "episode": self.episode, "returns": self.returns,
+            "best_eval": self.best_eval, "wall_time": self.wall_time,
+            "last_logged_step": self._last_logged_step, "last_fork_count": self._last_fork_count,
+            "failure_replay": self.failure_replay.state_dict(),
+            "numpy_rng": self.rng.bit_generator.state,
+            "action_space_rng": self.env.action_space.np_random.bit_generator.state,
+        }
+        (tmp / "state.json").write_text(json.dumps(state))
+        for name in ("progress.csv", "episodes.csv", "config.json"):
+            shutil.copy2(self.out / name, tmp / name)
+        if (self.out / "best_actor.pt").exists():
+            shutil.copy2(self.out / "best_actor.pt", tmp / "best_actor.pt")
+        shutil.rmtree(old, ignore_errors=True)
+        if final.exists():
+            final.rename(old)
+        tmp.rename(final)
+        shutil.rmtree(old, ignore_errors=True)
+        self._last_checkpoint_step = self.step
+
+    def _load_checkpoint(self) -> bool:
+        ckpt = self.out / "checkpoint"
+        if not ckpt.exists() and (self.out / "checkpoint.old").exists():
+            ckpt = self.out / "checkpoint.old"  # a crash between the two renames
+        if not (ckpt / "state.json").exists():
+            return False
+        saved_cfg = TD3Config.from_dict(json.loads((ckpt / "config.json").read_text()))
+        if saved_cfg != self.cfg:
+            diff = [k for k, v in self.cfg.to_dict().items() if saved_cfg.to_dict()[k] != v]
+            raise ValueError(f"cannot resume {self.out}: its checkpoint was made with other "
+                             f"settings ({', '.join(diff)})")
+        blob = torch.load(ckpt / "agent.pt", weights_only=True)
+        self.agent.load_state_dict(blob["agent"])
+        torch.set_rng_state(blob["torch_rng"])
+        self.buffer.load_state_dict(torch.load(ckpt / "replay.pt", weights_only=True))
+        state = json.loads((ckpt / "state.json").read_text())
+        self.step, self.episode = state["step"], state["episode"]
+        self.returns, self.best_eval = state["returns"], state["best_eval"]
+        self.wall_time = state["wall_time"]
+        self._last_logged_step = state["last_logged_step"]
+        self._last_fork_count = tuple(state["last_fork_count"])
+        self.failure_replay.load_state_dict(state["failure_replay"])
+        self.rng.bit_generator.state = state["numpy_rng"]
+        self.env.action_space.np_random.bit_generator.state = state["action_space_rng"]
+        # The CSVs as of the checkpoint: rows written after it would be duplicated.
+        for name in ("progress.csv", "episodes.csv", "config.json"):
+            shutil.copy2(ckpt / name, self.out / name)
+        if (ckpt / "best_actor.pt").exists():
+            shutil.copy2(ckpt / "best_actor.pt", self.out / "best_actor.pt")
+        with (self.out / "progress.csv").open() as f:
+            rows = list(csv.DictReader(f))
+        self._last_row = {k: float(v) if v not in ("",) else math.nan for k, v in rows[-1].items()}
+        self._last_checkpoint_step = self.step
+        return True
+
+
+def train(cfg: TD3Config, out_dir: str | Path, *, resume: bool = False,
+          on_evaluation: Callable[[dict, Path | None], None] | None = None,
+          show_progress: bool = True) -> dict:
+    """Run one training run of ``cfg`` into ``out_dir`` (see the module docstring).
+
+    ``on_evaluation(row, checkpoint_dir)`` is called after each evaluation row is written;
+    ``checkpoint_dir`` is ``out_dir/checkpoint`` when a checkpoint was written with it.
+    """
+    trainer = Trainer(cfg, Path(out_dir), on_evaluation, show_progress)
+    try:
+        return trainer.run(resume)
+    finally:
+        trainer.env.close()
+        trainer.eval_env.close()

@@ -1,0 +1,121 @@
+"""Every formula of the TD3 family as a small function, named after what it computes.
+
+Equation numbers refer to the study ("Learning to walk with TD3-FORK+BC"); the same
+formulas appear in Fujimoto et al. 2018 (TD3), Wei & Ying 2021 (FORK) and Fujimoto & Gu
+2021 (TD3+BC). ``algos.agent`` only wires these together.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+
+
+def smoothed_target_action(target_action: torch.Tensor, noise: torch.Tensor,
+                           noise_clip: torch.Tensor | float, low: torch.Tensor | float,
+                           high: torch.Tensor | float) -> torch.Tensor:
+    """Target policy smoothing: a' = clip(pi'(s') + clip(eps, -c, c), low, high).
+
+    ``noise`` is eps ~ N(0, sigma) already drawn (sigma = 0.2 x the action half-range);
+    ``noise_clip`` is c (0.5 x the action half-range).
+    """
+    return (target_action + noise.clamp(-noise_clip, noise_clip)).clamp(low, high)
+
+
+def clipped_double_q_target(reward: torch.Tensor, not_done: torch.Tensor,
+                            next_q1: torch.Tensor, next_q2: torch.Tensor,
+                            gamma: float) -> torch.Tensor:
+    """Eq. 2: y = r + gamma * (1 - terminated) * min(Q1'(s', a'), Q2'(s', a')).
+
+    ``not_done`` is 0 only for a true termination; a time-limit truncation keeps
+    bootstrapping (Gymnasium's ``terminated`` vs ``truncated``).
+    """
+    return reward + not_done * gamma * torch.minimum(next_q1, next_q2)
+
+
+def critic_loss(q1: torch.Tensor, q2: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Both critics regress onto the one clipped double-Q target."""
+    return F.mse_loss(q1, target) + F.mse_loss(q2, target)
+
+
+def system_loss(predicted_next_obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+    """Eq. 4: smooth-L1 between F(s, a) (clipped to the observation bounds) and s'."""
+    return F.smooth_l1_loss(predicted_next_obs, next_obs)
+
+
+def reward_loss(predicted_reward: torch.Tensor, reward: torch.Tensor) -> torch.Tensor:
+    """Eqs. 5-6: mean squared error between R(s, a, s') and the stored reward."""
+    return F.mse_loss(predicted_reward, reward)
+
+
+def td3_actor_term(q1_of_policy: torch.Tensor) -> torch.Tensor:
+    """TD3's deterministic policy gradient objective: -mean Q1(s, pi(s))."""
+    return -q1_of_policy.mean()
+
+
+def fork_actor_term(reward_now: torch.Tensor, reward_next: torch.Tensor,
+                    q1_two_ahead: torch.Tensor, gamma: float) -> torch.Tensor:
+    """The forward-looking part of eq. 8, before the weight w:
+
+    -mean[ R(s, pi(s), s~') + gamma R(s~', pi(s~'), s~'') + gamma^2 Q1(s~'', pi(s~'')) ]
+
+    with s~' = F(s, pi(s)) and s~'' = F(s~', pi(s~')).
+    """
+    return -(reward_now + gamma * reward_next + gamma**2 * q1_two_ahead).mean()
+
+
+def bc_lambda(q1_of_policy: torch.Tensor, alpha: float) -> torch.Tensor:
+    """Eq. 9's normaliser (TD3+BC): lambda = alpha / mean|Q1(s, pi(s))|, not differentiated."""
+    return alpha / q1_of_policy.abs().mean().detach()
+
+
+def bc_term(policy_action: torch.Tensor, replay_action: torch.Tensor) -> torch.Tensor:
+    """Eq. 9's behaviour-cloning penalty ||pi(s) - a||^2, as the TD3+BC reference code
+    computes it: ``F.mse_loss(pi, a)``, the mean over batch *and* action dimensions.
+
+    The study prints eq. 9 with "- ||pi(s) - a||^2" inside an objective that is maximised;
+    as a loss to minimise the distance enters with a plus sign, so that behaviour cloning
+    penalises (never rewards) moving away from the replayed actions.
+    """
+    return F.mse_loss(policy_action, replay_action)
+
+
+def actor_loss(td3_term: torch.Tensor, fork_term: torch.Tensor | None = None,
+               fork_weight: float = 0.0, lam: torch.Tensor | None = None,
+               bc_penalty: torch.Tensor | None = None) -> torch.Tensor:
+    """The actor's loss as a sum of the enabled terms.
+
+    TD3:           L = td3
+    FORK (eq. 8):  L = td3 + w * fork
+    BC (eq. 9):    L = lambda * (td3 [+ w * fork]) + bc
+
+    With BC on, lambda scales the whole reinforcement-learning part (both the TD3 and the
+    FORK terms are in the units of Q), so that alpha alone sets the balance with cloning.
+    A disabled component passes ``None`` and contributes nothing.
+    """
+    rl = td3_term if fork_term is None else td3_term + fork_weight * fork_term
+    if bc_penalty is None:
+        return rl
+    assert lam is not None, "BC needs lambda"
+    return lam * rl + bc_penalty
+
+
+def adaptive_fork_weight(recent_returns: Sequence[float], base_weight: float,
+                         target_return: float) -> float:
+    """Eq. 7: w = w0 * (1 - clip(mean of the last 100 raw episode returns / r0, 0, 1)).
+
+    Before any episode has finished the mean is taken as 0, so w = w0. The FORK authors'
+    code rounds (1 - clip(.)) to 4 decimals; we do not, it changes nothing of substance.
+    """
+    window = list(recent_returns)[-100:]
+    mean_return = sum(window) / len(window) if window else 0.0
+    progress = min(max(mean_return / target_return, 0.0), 1.0)
+    return base_weight * (1.0 - progress)
+
+
+def polyak_update(target_params: Sequence[torch.Tensor], params: Sequence[torch.Tensor],
+                  tau: float) -> None:
+    """theta' <- tau * theta + (1 - tau) * theta', in one fused op over all tensors."""
+    torch._foreach_lerp_(list(target_params), list(params), tau)

@@ -1,0 +1,73 @@
+"""Networks of the TD3 family and their initialisation schemes.
+
+All networks are plain ReLU MLPs. Inputs that the paper writes as several arguments
+(Q(s, a), F(s, a), R(s, a, s')) arrive here already concatenated: the replay buffer stores
+each transition as one row ``[s | a | s' | r | not_done]``, so ``row[:, :obs+act]`` is (s, a)
+and ``row[:, :2*obs+act]`` is (s, a, s') without a copy (see ``algos.replay``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+XAVIER_BIAS = 0.001  # eq. 10 of the study: Xavier-uniform weights, every bias 0.001
+ORTHOGONAL_HIDDEN_GAIN = math.sqrt(2.0)  # torch.nn.init.calculate_gain("relu")
+ORTHOGONAL_OUTPUT_GAIN = 1.0
+
+
+class MLP(nn.Module):
+    """``in_dim -> hidden[0] -> ... -> out_dim`` with ReLU between layers, none at the end."""
+
+    def __init__(self, in_dim: int, hidden: Sequence[int], out_dim: int) -> None:
+        super().__init__()
+        sizes = [in_dim, *hidden, out_dim]
+        self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:]))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        *hidden, last = self.layers
+        for layer in hidden:
+            x = F.relu(layer(x))
+        return last(x)
+
+
+class Actor(nn.Module):
+    """pi(s): a tanh-squashed MLP scaled to the env's action box."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int],
+                 action_low: torch.Tensor, action_high: torch.Tensor) -> None:
+        super().__init__()
+        self.net = MLP(obs_dim, hidden, act_dim)
+        self.register_buffer("action_scale", (action_high - action_low) / 2)
+        self.register_buffer("action_center", (action_high + action_low) / 2)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return torch.addcmul(self.action_center, self.action_scale, torch.tanh(self.net(obs)))
+
+
+def init_weights(module: nn.Module, scheme: str) -> None:
+    """Initialise every Linear layer of ``module`` in place.
+
+    - ``xavier``: Xavier-uniform weights, U(-b, b) with b = sqrt(6 / (fan_in + fan_out)),
+      biases 0.001 (eq. 10 of the study; the FORK authors' system network uses the same).
+    - ``orthogonal``: orthogonal weights with gain sqrt(2) (ReLU) on hidden layers and 1 on
+      the output layer, zero biases.
+    - ``default``: PyTorch's own Linear initialisation (Kaiming-uniform, a = sqrt(5)).
+    """
+    linears = [m for m in module.modules() if isinstance(m, nn.Linear)]
+    if scheme == "default":
+        return
+    for i, layer in enumerate(linears):
+        if scheme == "xavier":
+            nn.init.xavier_uniform_(layer.weight)
+            nn.init.constant_(layer.bias, XAVIER_BIAS)
+        elif scheme == "orthogonal":
+            gain = ORTHOGONAL_OUTPUT_GAIN if i == len(linears) - 1 else ORTHOGONAL_HIDDEN_GAIN
+            nn.init.orthogonal_(layer.weight, gain=gain)
+            nn.init.zeros_(layer.bias)
+        else:
+            raise ValueError(f"unknown init {scheme!r}; valid: xavier, orthogonal, default")

@@ -1,0 +1,203 @@
+"""What enters the replay buffer: storage, reward shaping, and failure replay.
+
+Storage is one preallocated float32 matrix, one row per transition laid out as
+``[s | a | s' | r | not_done]``. A batch is a single ``index_select`` with one random
+index draw, and the leading columns already are the concatenated network inputs:
+``row[:, :obs+act]`` is (s, a) for Q and F, ``row[:, :2*obs+act]`` is (s, a, s') for R.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+SHAPED_FALL_REWARD = -5.0
+SHAPING_SCALE = 5.0
+
+
+def shape_reward(reward: float, fall_reward: float = -100.0) -> float:
+    """The study's reward shaping (from the FORK authors' Hardcore notebook): the fall
+    penalty -100 is stored as -5, every other reward as 5r. Logged returns stay raw."""
+    return SHAPED_FALL_REWARD if reward == fall_reward else SHAPING_SCALE * reward
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Column slices of a transition row."""
+
+    obs_dim: int
+    act_dim: int
+
+    @property
+    def width(self) -> int:
+        return 2 * self.obs_dim + self.act_dim + 2
+
+    @property
+    def obs(self) -> slice:
+        return slice(0, self.obs_dim)
+
+    @property
+    def action(self) -> slice:
+        return slice(self.obs_dim, self.obs_dim + self.act_dim)
+
+    @property
+    def obs_action(self) -> slice:
+        return slice(0, self.obs_dim + self.act_dim)
+
+    @property
+    def next_obs(self) -> slice:
+        start = self.obs_dim + self.act_dim
+        return slice(start, start + self.obs_dim)
+
+    @property
+    def obs_action_next_obs(self) -> slice:
+        return slice(0, 2 * self.obs_dim + self.act_dim)
+
+    @property
+    def reward(self) -> slice:
+        w = self.width
+        return slice(w - 2, w - 1)
+
+    @property
+    def not_done(self) -> slice:
+        w = self.width
+        return slice(w - 1, w)
+
+
+def transition_row(layout: Layout, obs: np.ndarray, action: np.ndarray, reward: float,
+                   next_obs: np.ndarray, terminated: bool) -> np.ndarray:
+    row = np.empty(layout.width, dtype=np.float32)
+    row[layout.obs] = obs
+    row[layout.action] = action
+    row[layout.next_obs] = next_obs
+    row[layout.reward] = reward
+    row[layout.not_done] = 0.0 if terminated else 1.0
+    return row
+
+
+class ReplayBuffer:
+    """A ring buffer of transition rows (oldest overwritten first once full)."""
+
+    def __init__(self, layout: Layout, capacity: int) -> None:
+        self.layout = layout
+        self.capacity = capacity
+        self.rows = torch.zeros((capacity, layout.width), dtype=torch.float32)
+        self._rows_np = self.rows.numpy()  # shares memory: numpy writes are cheap per step
+        self.position = 0
+        self.size = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray,
+            terminated: bool) -> None:
+        r = self._rows_np[self.position]
+        lay = self.layout
+        r[lay.obs] = obs
+        r[lay.action] = action
+        r[lay.next_obs] = next_obs
+        r[lay.reward] = reward
+        r[lay.not_done] = 0.0 if terminated else 1.0
+        self._advance(1)
+
+    def add_rows(self, rows: np.ndarray) -> None:
+        """Append a block of rows (a staged episode) in at most two copies."""
+        n = len(rows)
+        if n >= self.capacity:
+            rows, n = rows[-self.capacity:], self.capacity
+        first = min(n, self.capacity - self.position)
+        self._rows_np[self.position:self.position + first] = rows[:first]
+        self._rows_np[:n - first] = rows[first:]
+        self._advance(n)
+
+    def _advance(self, n: int) -> None:
+        self.position = (self.position + n) % self.capacity
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, batch_size: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """A (batch_size, width) batch drawn uniformly with replacement, as in TD3."""
+        index = torch.randint(0, self.size, (batch_size,), generator=generator)
+        return self.rows.index_select(0, index)
+
+    def state_dict(self) -> dict:
+        return {"rows": self.rows[: self.size].clone(), "position": self.position,
+                "size": self.size}
+
+    def load_state_dict(self, state: dict) -> None:
+        size = int(state["size"])
+        self.rows[:size] = state["rows"]
+        self.position, self.size = int(state["position"]), size
+
+
+class EpisodeStager:
+    """Holds the current episode's transitions until the episode ends (failure replay
+    decides whether they enter the buffer only once the episode's outcome is known)."""
+
+    def __init__(self, layout: Layout) -> None:
+        self.layout = layout
+        self._rows: list[np.ndarray] = []
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def add(self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray,
+            terminated: bool) -> None:
+        self._rows.append(transition_row(self.layout, obs, action, reward, next_obs, terminated))
+
+    def take(self) -> np.ndarray:
+        """The staged rows as one array; the stager is empty afterwards."""
+        rows = np.stack(self._rows) if self._rows else np.empty((0, self.layout.width),
+                                                                   dtype=np.float32)
+        self._rows = []
+        return rows
+
+
+class FailureReplay:
+    """Which finished episodes enter the replay buffer (the study's 5:1 failure replay).
+
+    An episode *fails* if the walker fell (a terminal reward equal to the fall penalty,
+    -100 in BipedalWalker) or if its raw return is below ``success_return`` (250); every
+    other episode *succeeds*.
+
+    - A failed episode always enters and earns one credit.
+    - A successful episode enters only if at least ``ratio`` credits are available, and then
+      spends ``ratio`` of them; otherwise it is discarded.
+
+    Credits never go negative, so at every point of training
+    ``successes_kept <= failures_kept // ratio``: at most one successful episode is kept per
+    ``ratio`` failed ones. This is a deterministic version of the FORK authors' Hardcore
+    notebook, where a success entered on a coin flip while a fall counter was positive and
+    then took 10 off it.
+    """
+
+    def __init__(self, ratio: int = 5) -> None:
+        self.ratio = ratio
+        self.credits = 0
+        self.failures_kept = 0
+        self.successes_kept = 0
+        self.successes_dropped = 0
+
+    def admit(self, failed: bool) -> bool:
+        if failed:
+            self.credits += 1
+            self.failures_kept += 1
+            return True
+        if self.credits >= self.ratio:
+            self.credits -= self.ratio
+            self.successes_kept += 1
+            return True
+        self.successes_dropped += 1
+        return False
+
+    def state_dict(self) -> dict:
+        return dict(vars(self))
+
+    def load_state_dict(self, state: dict) -> None:
+        for key, value in state.items():
+            setattr(self, key, int(value))
+
+
+def episode_failed(fell: bool, raw_return: float, success_return: float = 250.0) -> bool:
+    return fell or raw_return < success_return

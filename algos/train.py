@@ -1,0 +1,117 @@
+"""Train one run: ``python -m algos.train --env BipedalWalker-v3 --variant td3-fork-bc
+--seed 0 --steps 300000 --out runs/demo``.
+
+Every field of ``algos.config.TD3Config`` is a flag (``--warmup 5000``, ``--no-fork``,
+``--hidden 256 256``, ...) overriding the variant's preset. Settings are validated before
+torch is imported, so a bad value fails at once with one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+from typing import Any
+
+from algos.config import VARIANTS, ConfigError, TD3Config, check_env, make_config
+
+HELP = {
+    "env": "any Gymnasium id with a Box action space (default BipedalWalker-v3)",
+    "variant": f"preset over --fork/--bc: {', '.join(VARIANTS)} (default td3-fork-bc)",
+    "seed": "seeds torch, numpy, env resets and the action space (default 0)",
+    "steps": "stop after this many env steps (default 1000000)",
+    "episodes": "stop after this many episodes (whichever of steps/episodes comes first)",
+    "max_episode_steps": "time limit per episode (default: the env's)",
+    "eval_every": "env steps between evaluations (default 5000)",
+    "eval_episodes": "deterministic episodes per evaluation (default 10)",
+    "checkpoint_every": "env steps between checkpoints, a multiple of --eval-every (default 5000)",
+    "gamma": "discount (default 0.99)",
+    "tau": "Polyak rate of the target networks (default 0.005)",
+    "lr": "Adam learning rate of every network (default 3e-4)",
+    "batch_size": "replay batch size (default 100)",
+    "buffer_size": "replay capacity (default 1000000)",
+    "exploration_noise": "std of the Gaussian exploration noise / action half-range (0.1)",
+    "policy_noise": "std of the target smoothing noise / action half-range (0.2)",
+    "noise_clip": "clip of the target smoothing noise / action half-range (0.5)",
+    "policy_delay": "critic updates per actor and target update (2)",
+    "hidden": "actor and critic hidden sizes (default 400 300; FORK used 256 256)",
+    "init": "weight init: xavier (bias 0.001), orthogonal (gain sqrt 2), default (PyTorch)",
+    "warmup": "uniform-random steps before the policy acts and updates start (10000)",
+    "update_schedule": "step: one update per env step; episode: after each episode (step)",
+    "fork": "FORK's system and reward networks and forward-looking actor loss (eq. 8)",
+    "system_hidden": "system network hidden sizes (400 300)",
+    "reward_hidden": "reward network hidden sizes (256 256)",
+    "fork_threshold": "FORK terms apply while the system loss is below this (0.010)",
+    "fork_weight": "w0, the FORK weight (0.6)",
+    "adaptive_weight": "eq. 7: w = w0 (1 - clip(mean return of last 100 episodes / r0, 0, 1))",
+    "adaptive_target": "r0 of eq. 7 (300)",
+    "bc": "behaviour-cloning term of TD3+BC (eq. 9)",
+    "bc_alpha": "alpha of TD3+BC's lambda = alpha / mean|Q| (2.5)",
+    "reward_shaping": "store 5r, and -100 as -5 (logged returns stay raw)",
+    "failure_replay": "keep at most 1 successful episode per --failure-ratio failed ones",
+    "failure_ratio": "failed episodes per kept successful one (5)",
+    "success_return": "an episode with a raw return below this failed (250)",
+    "fall_reward": "the env's fall penalty; a terminal step with it means the walker fell",
+    "device": "cpu or cuda (default cpu)",
+    "torch_threads": "torch intra-op threads (default 1)",
+}
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose errors are one line on stderr (no usage block), exit code 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        sys.stderr.write(f"error: {message}\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog="python -m algos.train", description=__doc__,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, required=True, help="run folder")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue from the run folder's checkpoint")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    for f in dataclasses.fields(TD3Config):
+        flag = "--" + f.name.replace("_", "-")
+        kind = f.type if isinstance(f.type, str) else str(f.type)
+        if kind == "bool":
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
+                                help=HELP[f.name])
+        elif kind.startswith("tuple"):
+            parser.add_argument(flag, type=int, nargs="+", default=None, help=HELP[f.name])
+        else:
+            conv = {"int": int, "float": float, "str": str, "int | None": int}[kind]
+            parser.add_argument(flag, type=conv, default=None, help=HELP[f.name])
+    return parser
+
+
+def config_from_args(args: argparse.Namespace) -> TD3Config:
+    overrides: dict[str, Any] = {}
+    for f in dataclasses.fields(TD3Config):
+        value = getattr(args, f.name)
+        if value is not None and f.name != "variant":
+            overrides[f.name] = value
+    return make_config(args.variant or "td3-fork-bc", **overrides)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        cfg = config_from_args(args)
+        check_env(cfg.env)
+    except ConfigError as e:
+        parser.error(str(e))
+    from algos.loop import train  # torch is imported only once the settings are valid
+
+    summary = train(cfg, args.out, resume=args.resume, show_progress=not args.no_progress)
+    print(f"done: {cfg.variant} on {cfg.env}, seed {cfg.seed}: {summary['step']} steps, "
+          f"{summary['episode']} episodes, final eval {summary['final_eval']:.1f}, "
+          f"best {summary['best_eval']:.1f}; results in {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
