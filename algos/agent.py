@@ -71,7 +71,9 @@ class TD3Agent:
         # TD3 and FORK reference code (policy_noise * max_action).
         self.policy_noise = cfg.policy_noise * half_range
         self.noise_clip = cfg.noise_clip * half_range
-        self.exploration_std = cfg.exploration_noise * (high - low).cpu().numpy() / 2
+        self._action_low_np = np.asarray(action_low, dtype=np.float32)
+        self._action_high_np = np.asarray(action_high, dtype=np.float32)
+        self.exploration_std = cfg.exploration_noise * (self._action_high_np - self._action_low_np) / 2
 
         self.actor = Actor(obs_dim, act_dim, cfg.hidden, low, high).to(dev)
         self.q1 = MLP(obs_dim + act_dim, cfg.hidden, 1).to(dev)
@@ -118,13 +120,13 @@ class TD3Agent:
     @torch.inference_mode()
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The deterministic policy pi(s)."""
-        x = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
+        x = torch.from_numpy(np.asarray(obs, dtype=np.float32)).to(self.device).unsqueeze(0)
         return self.actor(x)[0].cpu().numpy()
 
     def explore(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """pi(s) + N(0, 0.1 x half-range), clipped to the action box."""
         action = self.act(obs) + rng.normal(0.0, self.exploration_std)
-        return np.clip(action, self.action_low.cpu().numpy(), self.action_high.cpu().numpy())
+        return np.clip(action, self._action_low_np, self._action_high_np)
 
     def observe_bounds(self, obs: np.ndarray) -> None:
         np.minimum(self._obs_low_np, obs, out=self._obs_low_np)

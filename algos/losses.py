@@ -89,17 +89,18 @@ def actor_loss(td3_term: torch.Tensor, fork_term: torch.Tensor | None = None,
 
     TD3:           L = td3
     FORK (eq. 8):  L = td3 + w * fork
-    BC (eq. 9):    L = lambda * (td3 [+ w * fork]) + bc
+    BC (eq. 9):    L = lambda * td3 [+ w * fork] + bc
 
-    With BC on, lambda scales the whole reinforcement-learning part (both the TD3 and the
-    FORK terms are in the units of Q), so that alpha alone sets the balance with cloning.
-    A disabled component passes ``None`` and contributes nothing.
+    lambda normalises the Q term exactly as in TD3+BC (it replaces -Q1(s, pi(s)) by
+    -lambda Q1(s, pi(s))); the FORK terms keep their own weight w. A disabled component
+    passes ``None`` and contributes nothing.
     """
-    rl = td3_term if fork_term is None else td3_term + fork_weight * fork_term
+    rl = td3_term if lam is None else lam * td3_term
+    if fork_term is not None:
+        rl = rl + fork_weight * fork_term
     if bc_penalty is None:
         return rl
-    assert lam is not None, "BC needs lambda"
-    return lam * rl + bc_penalty
+    return rl + bc_penalty
 
 
 def adaptive_fork_weight(recent_returns: Sequence[float], base_weight: float,

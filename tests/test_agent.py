@@ -96,11 +96,11 @@ def test_bc_actor_loss_eq9_and_gradient():
     assert grad == pytest.approx(lam * -2 * d0 + 2 * (h["pi0"] - A_REPLAY) * d0, rel=1e-5)
 
 
-def test_fork_bc_actor_loss_scales_rl_part_by_lambda():
+def test_fork_bc_actor_loss_scales_only_the_q_term_by_lambda():
     h = by_hand()
     lam = 2.5 / abs(h["q0"])
     loss, _ = actor_loss_and_bias_grad(tiny_agent("td3-fork-bc"))
-    expected = lam * (-h["q0"] + W * h["fork"]) + (h["pi0"] - A_REPLAY) ** 2
+    expected = lam * -h["q0"] + W * h["fork"] + (h["pi0"] - A_REPLAY) ** 2
     assert loss == pytest.approx(expected, rel=1e-6)
 
 

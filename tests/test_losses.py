@@ -73,7 +73,7 @@ def test_actor_loss_sums_only_enabled_terms():
     assert losses.actor_loss(td3).item() == -3.0
     assert losses.actor_loss(td3, fork, 0.3).item() == pytest.approx(-3.0 - 3.0)
     assert losses.actor_loss(td3, None, 0.3, lam, bc).item() == pytest.approx(-1.5 + 2.0)
-    assert losses.actor_loss(td3, fork, 0.3, lam, bc).item() == pytest.approx(0.5 * -6.0 + 2.0)
+    assert losses.actor_loss(td3, fork, 0.3, lam, bc).item() == pytest.approx(0.5 * -3.0 - 3.0 + 2.0)
 
 
 @pytest.mark.parametrize("returns, expected", [

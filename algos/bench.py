@@ -1,0 +1,267 @@
+"""Throughput benchmark: ``python -m algos.bench`` (``make bench``).
+
+For each variant on BipedalWalker-v3 at the paper's settings (batch 100, 400-300, one update
+per env step, 1 torch thread), after a warm-up that fills the replay buffer:
+
+- env steps/s of the full training loop (env step + acting + one update per step);
+- ms per update alone, on the same buffer;
+- the compute floor: the FLOPs of one update counted from the layer shapes, and the time
+  of exactly those matrix products run alone on this machine in the same process, plus the
+  measured env step. ``% of floor`` = floor ms / measured ms per training step.
+
+FORK's actor terms are forced on (``fork_threshold`` = inf) so the FORK variants are timed
+in their steady state, where the system model is accurate enough for them to apply.
+Writes ``reports/bench/bench.json`` and ``reports/bench/README.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from algos.config import VARIANTS, TD3Config, make_config
+
+Gemm = tuple[int, int, int]  # (M, K, N): an (M, K) @ (K, N) product, 2 M K N FLOPs
+
+
+def _linear_shapes(in_dim: int, hidden: tuple[int, ...], out_dim: int) -> list[tuple[int, int]]:
+    sizes = [in_dim, *hidden, out_dim]
+    return list(zip(sizes[:-1], sizes[1:]))
+
+
+def _mlp_gemms(batch: int, layers: list[tuple[int, int]], forward: bool = True,
+               weight_grad: bool = False, input_grad: bool = False,
+               first_input_grad: bool = False) -> list[Gemm]:
+    """The matrix products of one MLP pass on ``batch`` rows: the forward product of every
+    layer, and in the backward pass dL/dW (weight_grad) and dL/dx (input_grad; for the first
+    layer only if its input needs a gradient)."""
+    gemms: list[Gemm] = []
+    for i, (fan_in, fan_out) in enumerate(layers):
+        if forward:
+            gemms.append((batch, fan_in, fan_out))
+        if weight_grad:
+            gemms.append((fan_out, batch, fan_in))
+        if input_grad and (i > 0 or first_input_grad):
+            gemms.append((batch, fan_out, fan_in))
+    return gemms
+
+
+def update_gemms(cfg: TD3Config, obs_dim: int, act_dim: int) -> tuple[list[Gemm], list[Gemm]]:
+    """The GEMMs of one critic update (every step) and of one actor update (every
+    ``policy_delay`` steps), derived from the layer shapes alone."""
+    b = cfg.batch_size
+    actor = _linear_shapes(obs_dim, cfg.hidden, act_dim)
+    critic = _linear_shapes(obs_dim + act_dim, cfg.hidden, 1)
+    every: list[Gemm] = []
+    every += _mlp_gemms(b, actor)                      # pi'(s') for the target
+    every += 2 * _mlp_gemms(b, critic)                 # Q1'(s', a'), Q2'(s', a')
+    every += 2 * _mlp_gemms(b, critic, weight_grad=True, input_grad=True)  # Q1, Q2 fit
+    actor_step: list[Gemm] = []
+    actor_step += _mlp_gemms(b, actor, weight_grad=True, input_grad=True)   # pi(s)
+    actor_step += _mlp_gemms(b, critic, input_grad=True, first_input_grad=True)  # Q1(s, pi)
+    if cfg.fork:
+        system = _linear_shapes(obs_dim + act_dim, cfg.system_hidden, obs_dim)
+        reward = _linear_shapes(2 * obs_dim + act_dim, cfg.reward_hidden, 1)
+        every += _mlp_gemms(b, system, weight_grad=True, input_grad=True)
+        every += _mlp_gemms(b, reward, weight_grad=True, input_grad=True)
+        actor_step += 2 * _mlp_gemms(b, system)        # s~', s~'' (constants)
+        actor_step += 2 * _mlp_gemms(b, actor, weight_grad=True, input_grad=True)  # pi(s~'), pi(s~'')
+        actor_step += 2 * _mlp_gemms(b, reward, input_grad=True, first_input_grad=True)
+        actor_step += _mlp_gemms(b, critic, input_grad=True, first_input_grad=True)  # Q1(s~'', .)
+    return every, actor_step
+
+
+def time_gemms(gemms: list[Gemm], repeats: int = 200) -> float:
+    """Seconds to run each distinct product alone (best of 5 rounds), times its count."""
+    total = 0.0
+    for (m, k, n), count in Counter(gemms).items():
+        a, w = torch.randn(m, k), torch.randn(k, n)
+        for _ in range(20):
+            torch.mm(a, w)
+        best = float("inf")
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(repeats):
+                torch.mm(a, w)
+            best = min(best, (time.perf_counter() - t0) / repeats)
+        total += best * count
+    return total
+
+
+def flops(gemms: list[Gemm]) -> int:
+    return sum(2 * m * k * n for m, k, n in gemms)
+
+
+def bench_variant(variant: str, warmup: int, steps: int, updates: int, device: str) -> dict:
+    from algos.loop import Trainer, make_env
+
+    cfg = make_config(variant, env="BipedalWalker-v3", steps=warmup + steps, warmup=warmup,
+                      eval_every=10**9, checkpoint_every=10**9, fork_threshold=float("inf"),
+                      torch_threads=1, device=device)
+    trainer = Trainer(cfg, Path("/nonexistent"), show_progress=False)
+    # Only the loop is timed: no evaluations, checkpoints or CSV rows.
+    trainer._evaluate_and_log = lambda force_checkpoint=False: None
+    trainer.episodes_log = _NullLog()
+    env_time = _time_env_steps(make_env(cfg), steps)
+    while trainer.step < warmup:  # random actions fill the buffer, no updates
+        trainer._run_episode(None)
+    for _ in range(50):  # allocator and optimizer state warm
+        trainer.agent.update(trainer.buffer.sample(cfg.batch_size))
+    step0, t0 = trainer.step, time.perf_counter()
+    while not trainer._finished():
+        trainer._run_episode(None)
+    loop_seconds, loop_steps = time.perf_counter() - t0, trainer.step - step0
+    t0 = time.perf_counter()
+    for _ in range(updates):
+        trainer.agent.update(trainer.buffer.sample(cfg.batch_size))
+    if device == "cuda":
+        torch.cuda.synchronize()
+    update_seconds = (time.perf_counter() - t0) / updates
+    trainer.env.close()
+    trainer.eval_env.close()
+
+    obs_dim = trainer.env.observation_space.shape[0]
+    act_dim = trainer.env.action_space.shape[0]
+    every, actor_step = update_gemms(cfg, obs_dim, act_dim)
+    gemm_seconds = time_gemms(every) + time_gemms(actor_step) / cfg.policy_delay
+    update_flops = flops(every) + flops(actor_step) / cfg.policy_delay
+    floor = gemm_seconds + env_time
+    per_step = loop_seconds / loop_steps
+    return {
+        "variant": variant, "steps_per_sec": loop_steps / loop_seconds,
+        "ms_per_step": 1e3 * per_step, "ms_per_update": 1e3 * update_seconds,
+        "env_ms_per_step": 1e3 * env_time, "update_mflop": update_flops / 1e6,
+        "gemm_floor_ms": 1e3 * gemm_seconds, "floor_ms": 1e3 * floor,
+        "gemm_gflops": update_flops / gemm_seconds / 1e9,
+        "pct_of_floor": 100.0 * floor / per_step, "measured_steps": loop_steps,
+    }
+
+
+class _NullLog:
+    def write(self, row) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _time_env_steps(env, steps: int) -> float:
+    """Mean seconds of one env step along random-action episodes."""
+    env.reset(seed=12345)
+    env.action_space.seed(12345)
+    total = 0.0
+    for _ in range(steps):
+        action = env.action_space.sample()
+        t0 = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(action)
+        total += time.perf_counter() - t0
+        if terminated or truncated:
+            env.reset()
+    env.close()
+    return total / steps
+
+
+def machine() -> dict:
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                text=True, check=False).stdout.strip()
+    except OSError:
+        commit = ""
+    return {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform(),
+            "python": platform.python_version(), "torch": torch.__version__, "commit": commit}
+
+
+def write_report(results: dict, out_dir: Path) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "bench.json").write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+    m = results["machine"]
+    lines = [
+        "# Throughput benchmark", "",
+        f"Command: `{results['command']}`  ",
+        f"Machine: {m['cpu']}, {m['cores']} cores, {m['platform']}, Python {m['python']}, "
+        f"torch {m['torch']}, commit {m['commit']}  ",
+        f"Settings: BipedalWalker-v3, batch 100, 400-300 actor and critics, one update per env "
+        f"step, 1 torch thread, {results['settings']['warmup']} warm-up steps, then "
+        f"{results['settings']['steps']} measured steps; device {results['settings']['device']}.",
+        "",
+        "Floor = the GEMMs of one update (counted from the layer shapes, timed alone here) + one "
+        "env step. FORK's terms are forced on.", "",
+        "| variant | steps/s | ms/step | ms/update | update MFLOP | GEMM floor ms | env ms "
+        "| floor ms | % of floor |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in results["variants"]:
+        lines.append(
+            f"| {r['variant']} | {r['steps_per_sec']:.1f} | {r['ms_per_step']:.2f} "
+            f"| {r['ms_per_update']:.2f} | {r['update_mflop']:.0f} | {r['gemm_floor_ms']:.2f} "
+            f"| {r['env_ms_per_step']:.2f} | {r['floor_ms']:.2f} | {r['pct_of_floor']:.0f}% |")
+    conc = results.get("concurrency")
+    if conc:
+        lines += ["", "## Concurrent trials under Ray Tune", "",
+                  f"{conc['description']}", "",
+                  "| trials | total env steps/s | speed-up |", "|---|---|---|"]
+        for row in conc["rows"]:
+            lines.append(f"| {row['trials']} | {row['steps_per_sec']:.1f} | {row['speedup']:.2f}x |")
+    (out_dir / "README.md").write_text("\n".join(lines) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m algos.bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS))
+    parser.add_argument("--warmup", type=int, default=2000)
+    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--updates", type=int, default=500)
+    parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    parser.add_argument("--concurrency", action=argparse.BooleanOptionalAction, default=True,
+                        help="also time 1 vs 2 concurrent trials under Ray Tune")
+    parser.add_argument("--out", type=Path, default=Path("reports/bench"))
+    args = parser.parse_args(argv)
+    for v in args.variants:
+        if v not in VARIANTS:
+            parser.error(f"unknown variant {v!r}; valid: {', '.join(VARIANTS)}")
+    torch.set_num_threads(1)
+    results = {"command": "python -m algos.bench " + " ".join(argv or sys.argv[1:]),
+               "machine": machine(),
+               "settings": {"warmup": args.warmup, "steps": args.steps, "device": args.device},
+               "variants": []}
+    header = f"{'variant':<12} {'steps/s':>8} {'ms/update':>9} {'floor ms':>8} {'% floor':>7}"
+    print(header)
+    for v in args.variants:
+        r = bench_variant(v, args.warmup, args.steps, args.updates, args.device)
+        results["variants"].append(r)
+        print(f"{v:<12} {r['steps_per_sec']:8.1f} {r['ms_per_update']:9.2f} "
+              f"{r['floor_ms']:8.2f} {r['pct_of_floor']:6.0f}%", flush=True)
+    if args.concurrency:
+        from ablations.bench_concurrency import measure
+
+        results["concurrency"] = measure()
+        for row in results["concurrency"]["rows"]:
+            print(f"{row['trials']} concurrent trial(s): {row['steps_per_sec']:.1f} env steps/s "
+                  f"({row['speedup']:.2f}x)")
+    write_report(results, args.out)
+    print(f"wrote {args.out}/bench.json and {args.out}/README.md")
+    return 0
+
+
+if __name__ == "__main__":
+    np.set_printoptions(precision=3)
+    sys.exit(main())

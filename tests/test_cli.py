@@ -1,0 +1,65 @@
+"""Bad input fails fast with one line naming the value and the valid choices."""
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from algos.config import ConfigError, TD3Config, make_config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("flags, names", [
+    (["--variant", "td4"], ["td4", "td3-fork-bc"]),
+    (["--env", "BipedalWalker-v9"], ["BipedalWalker-v9", "BipedalWalker-v3"]),
+    (["--init", "he"], ["he", "xavier, orthogonal, default"]),
+    (["--warmup", "-5"], ["-5", ">= 0"]),
+    (["--hidden", "400", "0"], ["400 0", "positive"]),
+    (["--env", "CartPole-v1"], ["CartPole-v1", "Discrete", "Box"]),
+    (["--update-schedule", "batch"], ["batch", "step, episode"]),
+])
+def test_bad_input_one_line_under_a_second(tmp_path, flags, names):
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "algos.train", "--out", str(tmp_path), *flags],
+                          cwd=ROOT, capture_output=True, text=True, timeout=30)
+    elapsed = time.perf_counter() - t0
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
+    for name in names:
+        assert name in lines[0]
+    assert elapsed < 1.5  # "under a second" of our own work, plus interpreter start-up
+    assert not (tmp_path / "config.json").exists()
+
+
+def test_presets_differ_only_in_fork_and_bc():
+    base = make_config("td3").to_dict()
+    for variant in ("td3-fork", "td3-bc", "td3-fork-bc"):
+        diff = {k for k, v in make_config(variant).to_dict().items() if base[k] != v}
+        assert diff <= {"variant", "fork", "bc"}
+    study_agent = make_config("td3-fork-bc")
+    assert (study_agent.init, study_agent.warmup, study_agent.hidden) == ("xavier", 10000, (400, 300))
+    assert study_agent.reward_shaping and study_agent.failure_replay and study_agent.adaptive_weight
+
+
+def test_config_round_trips_through_json():
+    cfg = make_config("td3-bc", hidden=[256, 256], seed=3)
+    assert TD3Config.from_dict(json.loads(cfg.to_json())) == cfg
+
+
+def test_unknown_setting_is_named():
+    with pytest.raises(ConfigError, match="'hiden'"):
+        TD3Config.from_dict({"hiden": [1]})
+
+
+def test_flags_override_the_preset(tmp_path):
+    from algos.train import build_parser, config_from_args
+
+    args = build_parser().parse_args(["--out", str(tmp_path), "--variant", "td3", "--fork",
+                                      "--no-reward-shaping", "--hidden", "256", "256"])
+    cfg = config_from_args(args)
+    assert cfg.fork and not cfg.bc and not cfg.reward_shaping and cfg.hidden == (256, 256)

@@ -1,0 +1,53 @@
+"""A short real run must show each variant learning Pendulum-v1.
+
+15k steps with a 1k warm-up, every other switch at its default (the study's agent:
+400-300, xavier, shaping, failure replay, adaptive weight). The four runs share the
+machine's cores through a process pool.
+"""
+
+import multiprocessing as mp
+import os
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from algos.config import make_config
+from algos.loop import train
+
+VARIANTS = ("td3", "td3-fork", "td3-bc", "td3-fork-bc")
+
+
+def _run(args):
+    variant, out = args
+    cfg = make_config(variant, env="Pendulum-v1", steps=15_000, warmup=1_000, seed=0)
+    train(cfg, out, show_progress=False)
+    return variant, pd.read_csv(Path(out) / "progress.csv")
+
+
+@pytest.fixture(scope="module")
+def curves(tmp_path_factory):
+    root = tmp_path_factory.mktemp("learning")
+    jobs = [(v, str(root / v)) for v in VARIANTS]
+    workers = min(len(jobs), max(1, os.cpu_count() or 1))
+    with mp.get_context("spawn").Pool(workers) as pool:
+        results = dict(pool.map(_run, jobs))
+    for variant, df in results.items():
+        print(f"{variant}: step-0 eval {df['eval_return_mean'].iloc[0]:.0f}, "
+              f"final eval {df['eval_return_mean'].iloc[-1]:.0f}")
+    return results
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", ["td3", "td3-fork", "td3-fork-bc"])
+def test_variant_learns_pendulum(curves, variant):
+    df = curves[variant]
+    assert df["step"].iloc[-1] == 15_000
+    assert df["eval_return_mean"].iloc[0] < -900  # the untrained policy
+    assert df["eval_return_mean"].iloc[-1] > -400
+
+
+@pytest.mark.slow
+def test_td3_bc_improves(curves):
+    df = curves["td3-bc"]
+    assert df["eval_return_mean"].iloc[-1] >= df["eval_return_mean"].iloc[0] + 200

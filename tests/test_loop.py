@@ -1,0 +1,166 @@
+"""The training loop on a tiny env whose episodes end in known ways."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+
+from algos.config import make_config
+from algos.loop import TIMING_COLUMNS, Trainer, train
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class FallOrWalkEnv(gym.Env):
+    """Reward 1 per step. Odd-numbered episodes (1st, 3rd, ...) fall at their 3rd step
+    (terminated, reward -100); the others run into the 5-step time limit (truncated)."""
+
+    observation_space = gym.spaces.Box(-10.0, 10.0, (2,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def __init__(self):
+        self.resets = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.resets += 1
+        self.t = 0
+        return np.array([0.0, self.resets % 2], np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        obs = np.array([self.t, self.resets % 2], np.float32)
+        falls = self.resets % 2 == 1 and self.t == 3
+        return obs, (-100.0 if falls else 1.0), falls, False, {}
+
+
+gym.register("FallOrWalk-v0", entry_point=FallOrWalkEnv, max_episode_steps=5)
+
+TINY = dict(env="FallOrWalk-v0", hidden=(8,), system_hidden=(8,), reward_hidden=(8,),
+            eval_every=8, checkpoint_every=8, eval_episodes=1, batch_size=4)
+
+
+def run(tmp_path, variant="td3", **overrides):
+    cfg = make_config(variant, **{**TINY, **overrides})
+    trainer = Trainer(cfg, tmp_path, show_progress=False)
+    trainer.run(resume=False)
+    episodes = pd.read_csv(tmp_path / "episodes.csv")
+    return trainer, episodes
+
+
+def test_terminated_stops_bootstrapping_truncated_does_not(tmp_path):
+    trainer, episodes = run(tmp_path, steps=16, warmup=16, failure_replay=False,
+                            reward_shaping=False)
+    rows = trainer.buffer.rows[: len(trainer.buffer)].numpy()
+    lay = trainer.agent.layout
+    # episodes: fall (3 steps), walk (5), fall (3), walk (5) = 16 steps
+    assert episodes["length"].tolist() == [3, 5, 3, 5]
+    assert episodes["fell"].tolist() == [1, 0, 1, 0]
+    not_done = rows[:, lay.not_done].ravel().tolist()
+    assert not_done == [1, 1, 0] + [1] * 5 + [1, 1, 0] + [1] * 5
+    assert rows[:, lay.reward].ravel().tolist() == [1, 1, -100] + [1] * 5 + [1, 1, -100] + [1] * 5
+
+
+def test_shaping_changes_stored_rewards_not_logged_returns(tmp_path):
+    trainer, episodes = run(tmp_path, steps=16, warmup=16, failure_replay=False,
+                            reward_shaping=True)
+    rows = trainer.buffer.rows[: len(trainer.buffer)].numpy()
+    rewards = rows[:, trainer.agent.layout.reward].ravel().tolist()
+    assert rewards == [5, 5, -5] + [5] * 5 + [5, 5, -5] + [5] * 5
+    assert episodes["return"].tolist() == [-98.0, 5.0, -98.0, 5.0]  # raw
+
+
+def test_failure_replay_stages_episodes_and_keeps_the_ratio(tmp_path):
+    # falls fail; a walk (return 5 >= 4) succeeds; ratio 2: one walk per two falls
+    trainer, episodes = run(tmp_path, steps=32, warmup=32, failure_replay=True,
+                            failure_ratio=2, success_return=4.0)
+    assert episodes["fell"].tolist() == [1, 0] * 4
+    assert episodes["stored"].tolist() == [1, 0, 1, 1, 1, 0, 1, 1]
+    assert len(trainer.buffer) == (episodes["length"] * episodes["stored"]).sum()
+
+
+def test_step_schedule_updates_once_per_step_after_warmup(tmp_path):
+    trainer, _ = run(tmp_path, steps=24, warmup=8, failure_replay=False)
+    assert trainer.agent.updates == 24 - 8
+
+
+def test_episode_schedule_updates_after_each_episode(tmp_path):
+    trainer, episodes = run(tmp_path, steps=32, warmup=8, update_schedule="episode", batch_size=2,
+                            failure_replay=True, failure_ratio=2, success_return=4.0)
+    after = episodes[episodes["step"] >= 8]
+    expected = sum(n if stored else 100 for n, stored in zip(after["length"], after["stored"]))
+    assert trainer.agent.updates == expected
+
+
+def test_progress_rows_and_files(tmp_path):
+    run(tmp_path, "td3-fork-bc", steps=20, warmup=8)
+    progress = pd.read_csv(tmp_path / "progress.csv")
+    assert progress["step"].tolist() == [0, 8, 16, 20]  # step 0, every 8, and the end
+    for name in ("config.json", "best_actor.pt", "actor.pt", "checkpoint/replay.pt"):
+        assert (tmp_path / name).exists()
+    assert progress["fork_weight"].notna().all()
+
+
+def _pendulum(**overrides):
+    return make_config("td3-fork-bc", **{**dict(
+        env="Pendulum-v1", steps=900, warmup=300, eval_every=300, checkpoint_every=300,
+        eval_episodes=1, hidden=(32, 32), system_hidden=(32,), reward_hidden=(32,)),
+        **overrides})
+
+
+def _without_timing(path):
+    df = pd.read_csv(path)
+    return df.drop(columns=list(TIMING_COLUMNS))
+
+
+def test_same_seed_same_progress(tmp_path):
+    train(_pendulum(), tmp_path / "a", show_progress=False)
+    train(_pendulum(), tmp_path / "b", show_progress=False)
+    a, b = _without_timing(tmp_path / "a/progress.csv"), _without_timing(tmp_path / "b/progress.csv")
+    pd.testing.assert_frame_equal(a, b)
+    other = _without_timing(train(_pendulum(seed=1), tmp_path / "c", show_progress=False)
+                            and tmp_path / "c/progress.csv")
+    assert not a["eval_return_mean"].equals(other["eval_return_mean"])
+
+
+def test_resume_after_kill_loses_and_duplicates_nothing(tmp_path):
+    out = tmp_path / "run"
+    args = [sys.executable, "-m", "algos.train", "--env", "Pendulum-v1", "--variant", "td3",
+            "--steps", "3000", "--warmup", "200", "--eval-every", "200", "--eval-episodes", "1",
+            "--checkpoint-every", "200", "--hidden", "32", "32", "--out", str(out),
+            "--no-progress"]
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if (out / "progress.csv").exists() and len((out / "progress.csv").read_text().splitlines()) >= 5:
+            break
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    killed_at = pd.read_csv(out / "progress.csv")["step"].max()
+    assert 0 < killed_at < 3000
+    done = subprocess.run(args + ["--resume"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    steps = pd.read_csv(out / "progress.csv")["step"].tolist()
+    assert steps == list(range(0, 3001, 200))
+    episodes = pd.read_csv(out / "episodes.csv")
+    assert episodes["episode"].tolist() == list(range(1, len(episodes) + 1))
+    assert episodes["step"].is_monotonic_increasing
+    with (out / "progress.csv").open() as f:
+        assert len(list(csv.reader(f))) == len(steps) + 1
+
+
+def test_resume_with_other_settings_is_refused(tmp_path):
+    train(_pendulum(steps=300), tmp_path, show_progress=False)
+    with pytest.raises(ValueError, match="other settings"):
+        train(_pendulum(steps=300, bc_alpha=1.0), tmp_path, resume=True, show_progress=False)
