@@ -1,0 +1,111 @@
+"""Command line: ``python -m analysis {import,report,check} ...`` (see analysis/README.md).
+
+Bad input prints one line, ``error: <message>``, to stderr and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+from .errors import AnalysisError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, like every other input error
+        print(f"error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _reference(value: str) -> str | None:
+    return None if value.lower() == "none" else value
+
+
+def _add_report_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "results", help="results folder (tidy.parquet/tidy.csv) or tidy .csv/.parquet"
+    )
+    parser.add_argument("--out", required=True, help="report folder, e.g. reports/<study>")
+    parser.add_argument(
+        "--baseline", help="variant to compare against (default: the study's first)"
+    )
+    parser.add_argument(
+        "--k-final",
+        type=int,
+        default=3,
+        help="final return = mean of the last K evaluations (default 3)",
+    )
+    parser.add_argument(
+        "--at-step",
+        type=int,
+        default=None,
+        help="final return = the evaluation at exactly this step instead",
+    )
+    parser.add_argument(
+        "--threshold", type=float, default=300.0, help="return that counts as solved (default 300)"
+    )
+    parser.add_argument(
+        "--reference",
+        type=_reference,
+        default="auto",
+        help="FORK-authors folder drawn dashed in the learning curves, or 'none' "
+        "(default: ../shared/reference-data/fork-authors if it exists)",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="python -m analysis", description="Analyse walkbench results.")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    importer = commands.add_parser("import", help="turn external results into the tidy schema")
+    importer.add_argument(
+        "src", help="folder of FORK-authors progress CSVs (one per seed) or a file"
+    )
+    importer.add_argument("--out", required=True, help="results folder to write tidy.csv etc. into")
+    _add_report_options(commands.add_parser("report", help="write README.md, CSVs and figures"))
+    _add_report_options(
+        commands.add_parser(
+            "check", help="exit 1 when a report folder differs from a fresh regeneration"
+        )
+    )
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "import":
+            from .load import import_results
+
+            out = import_results(
+                args.src, args.out, command="python -m analysis " + shlex.join(argv)
+            )
+            print(f"wrote {out}/tidy.csv, tidy.parquet and meta.json")
+            return 0
+        from .report import ReportOptions, check_report, write_report
+
+        options = ReportOptions(
+            baseline=args.baseline,
+            k_final=args.k_final,
+            at_step=args.at_step,
+            threshold=args.threshold,
+            reference=args.reference,
+        )
+        if args.command == "report":
+            out = write_report(args.results, args.out, options)
+            print(f"wrote {out}/README.md")
+            return 0
+        problems = check_report(args.results, args.out, options)
+        if problems:
+            print(f"{args.out} is out of date: {'; '.join(problems)}", file=sys.stderr)
+            return 1
+        print(f"{args.out} is up to date")
+        return 0
+    except AnalysisError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

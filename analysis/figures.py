@@ -1,0 +1,347 @@
+"""Figures (PNG, headless): learning curves, training-episode returns, interval estimates,
+performance profiles and probability of improvement. Each function takes a table from
+:mod:`analysis.tables` (or the episode table) and writes one PNG, returning its path."""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # headless: CI and the harness machines have no display
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import seaborn as sns  # noqa: E402
+from matplotlib.ticker import FuncFormatter  # noqa: E402
+
+from . import stats  # noqa: E402
+
+DPI = 110
+PANEL = (5.2, 3.6)  # inches per panel
+REFERENCE_LABEL = "FORK authors"
+
+
+@contextmanager
+def _style():
+    # A context, not sns.set_theme(): the caller's global matplotlib settings stay as they are.
+    with sns.axes_style("whitegrid"), sns.plotting_context("notebook", font_scale=0.85):
+        yield
+
+
+def variant_colors(variants: list[str]) -> dict[str, tuple]:
+    """One colour per variant, the same in every figure (colour-blind safe palette)."""
+    palette = sns.color_palette("colorblind", n_colors=max(len(variants), 1))
+    return {v: palette[i % len(palette)] for i, v in enumerate(variants)}
+
+
+def _steps_label(value: float, _pos=None) -> str:
+    if abs(value) >= 1e6:
+        return f"{value / 1e6:g}M"
+    if abs(value) >= 1e3:
+        return f"{value / 1e3:g}k"
+    return f"{value:g}"
+
+
+def _save(fig, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # No "Software" entry (it carries the matplotlib version) so bytes depend on the data.
+    fig.savefig(path, dpi=DPI, bbox_inches="tight", metadata={"Software": None})
+    plt.close(fig)
+    return path
+
+
+def _threshold_line(ax, threshold: float | None, low: float, high: float) -> None:
+    # Only where the threshold is inside the plotted range (300 means nothing on Pendulum).
+    if threshold is not None and low <= threshold <= high + 0.1 * (high - low):
+        ax.axhline(threshold, color="0.35", lw=0.9, ls=":", zorder=1)
+        ax.annotate(
+            f"{threshold:g}",
+            (1.0, threshold),
+            xycoords=("axes fraction", "data"),
+            xytext=(2, 0),
+            textcoords="offset points",
+            va="center",
+            fontsize=8,
+            color="0.35",
+            annotation_clip=False,
+        )
+
+
+def _legend_below(fig, axes) -> None:
+    handles, labels = {}, []
+    for ax in np.ravel(axes):
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lab not in handles:
+                handles[lab] = h
+                labels.append(lab)
+    if labels:
+        fig.legend(
+            [handles[lab] for lab in labels],
+            labels,
+            loc="lower center",
+            ncol=min(len(labels), 4),
+            frameon=False,
+            bbox_to_anchor=(0.5, -0.01),
+        )
+
+
+def plot_learning_curves(
+    curves: pd.DataFrame,
+    path: str | Path,
+    *,
+    x: str = "step",
+    reference: pd.DataFrame | None = None,
+    threshold: float | None = None,
+    mark_step: int | None = None,
+) -> Path:
+    """IQM evaluation return with its 95% CI band against ``x`` (``"step"`` or
+    ``"episode"``), one panel per env. ``reference`` (tidy rows, e.g. from
+    :func:`analysis.load_reference_curves`) is drawn dashed (IQM over its seeds) in the
+    panel of its env, over this study's steps. ``mark_step`` draws a vertical line (the
+    step the final return is taken at)."""
+    envs = list(pd.unique(curves["env"]))
+    colors = variant_colors(list(pd.unique(curves["variant"])))
+    with _style():
+        fig, axes = plt.subplots(
+            1, len(envs), figsize=(PANEL[0] * len(envs), PANEL[1] + 0.6), squeeze=False
+        )
+        for ax, env in zip(axes[0], envs, strict=True):
+            in_env = curves[curves["env"] == env]
+            for variant, cell in in_env.groupby("variant", sort=False):
+                n = int(cell["n"].max())
+                ax.plot(
+                    cell[x],
+                    cell["iqm"],
+                    color=colors[variant],
+                    lw=1.6,
+                    label=f"{variant} (IQM, 95% CI)",
+                )
+                ax.fill_between(
+                    cell[x], cell["ci_low"], cell["ci_high"], color=colors[variant], alpha=0.2, lw=0
+                )
+                ax.set_title(f"{env}  (n = {n} seeds per variant)" if n else env)
+            low, high = in_env["ci_low"].min(), in_env["ci_high"].max()
+            if reference is not None and x == "step":
+                # Only over this study's steps: a 1M-step reference would squash a short run.
+                ref = reference[(reference["env"] == env) & (reference["step"] <= in_env[x].max())]
+                for variant, cell in ref.groupby("variant", sort=False):
+                    matrix = cell.pivot(index="step", columns="seed", values="eval_return_mean")
+                    ax.plot(
+                        matrix.index,
+                        stats.iqm(matrix.to_numpy(float), axis=1),
+                        color=colors.get(variant, "0.3"),
+                        lw=1.2,
+                        ls="--",
+                        label=f"{REFERENCE_LABEL}: {variant} (IQM of {matrix.shape[1]} seeds)",
+                    )
+            _threshold_line(ax, threshold, low, high)
+            if (
+                mark_step is not None
+                and x == "step"
+                and in_env[x].min() <= mark_step <= in_env[x].max()
+            ):
+                ax.axvline(mark_step, color="0.35", lw=0.9, ls="--", zorder=1)
+                ax.annotate(
+                    f"scored at {_steps_label(mark_step)}",
+                    (mark_step, 0.02),
+                    xycoords=("data", "axes fraction"),
+                    xytext=(3, 0),
+                    textcoords="offset points",
+                    fontsize=8,
+                    color="0.35",
+                )
+            ax.set_xlabel("environment steps" if x == "step" else "training episodes")
+            ax.set_ylabel("evaluation return")
+            if x == "step":
+                ax.xaxis.set_major_formatter(FuncFormatter(_steps_label))
+        _legend_below(fig, axes)
+        fig.tight_layout(rect=(0, 0.1, 1, 1))
+        return _save(fig, path)
+
+
+def plot_training_episodes(
+    episodes: pd.DataFrame,
+    path: str | Path,
+    *,
+    window: int = 100,
+    threshold: float | None = None,
+) -> Path:
+    """Training-episode returns (faint) and their ``window``-episode moving average against
+    episode number, one panel per env x variant and one colour per seed."""
+    envs = list(pd.unique(episodes["env"]))
+    variants = list(pd.unique(episodes["variant"]))
+    seeds = sorted(episodes["seed"].unique())
+    palette = dict(zip(seeds, sns.color_palette("husl", n_colors=len(seeds)), strict=True))
+    with _style():
+        fig, axes = plt.subplots(
+            len(envs),
+            len(variants),
+            sharey="row",
+            squeeze=False,
+            figsize=(4.2 * len(variants), 3.0 * len(envs) + 0.7),
+        )
+        for r, env in enumerate(envs):
+            in_env = episodes[episodes["env"] == env]
+            low, high = in_env["return"].min(), in_env["return"].max()
+            for c, variant in enumerate(variants):
+                ax = axes[r][c]
+                cell = in_env[in_env["variant"] == variant]
+                for seed, run in cell.groupby("seed", sort=True):
+                    run = run.sort_values("episode")
+                    moving = run["return"].rolling(window, min_periods=1).mean()
+                    ax.plot(run["episode"], run["return"], color=palette[seed], lw=0.5, alpha=0.25)
+                    ax.plot(
+                        run["episode"], moving, color=palette[seed], lw=1.4, label=f"seed {seed}"
+                    )
+                _threshold_line(ax, threshold if c == len(variants) - 1 else None, low, high)
+                if threshold is not None and c < len(variants) - 1 and low <= threshold <= high:
+                    ax.axhline(threshold, color="0.35", lw=0.9, ls=":", zorder=1)
+                ax.set_title(f"{variant} | {env}", fontsize=9)
+                ax.set_xlabel("training episode" if r == len(envs) - 1 else "")
+                ax.set_ylabel("episode return" if c == 0 else "")
+        handles, labels = axes[0][0].get_legend_handles_labels()
+        fig.legend(
+            handles,
+            labels,
+            loc="lower center",
+            ncol=min(len(labels), 8),
+            frameon=False,
+            title=f"faint: each episode; solid: {window}-episode moving average",
+            bbox_to_anchor=(0.5, -0.01),
+        )
+        fig.tight_layout(rect=(0, 0.12 / max(len(envs), 1) + 0.04, 1, 1))
+        return _save(fig, path)
+
+
+def plot_interval_estimates(aggregates: pd.DataFrame, path: str | Path, *, label: str) -> Path:
+    """Median, IQM and mean of a per-run score per variant with 95% CIs, one row of panels
+    per env (Agarwal et al.'s interval estimates). ``label`` names the score."""
+    envs = list(pd.unique(aggregates["env"]))
+    variants = list(pd.unique(aggregates["variant"]))
+    colors = variant_colors(variants)
+    names = [("median", "Median"), ("iqm", "IQM"), ("mean", "Mean")]
+    with _style():
+        fig, axes = plt.subplots(
+            len(envs),
+            3,
+            squeeze=False,
+            figsize=(11, 0.45 * len(variants) * len(envs) + 1.3 * len(envs)),
+        )
+        for r, env in enumerate(envs):
+            in_env = aggregates[aggregates["env"] == env].set_index("variant")
+            for c, (column, title) in enumerate(names):
+                ax = axes[r][c]
+                for y, variant in enumerate(variants):
+                    if variant not in in_env.index:
+                        continue
+                    row = in_env.loc[variant]
+                    low, high = row[f"{column}_ci_low"], row[f"{column}_ci_high"]
+                    if np.isfinite(low) and np.isfinite(high):
+                        ax.plot(
+                            [low, high],
+                            [y, y],
+                            color=colors[variant],
+                            lw=7,
+                            alpha=0.45,
+                            solid_capstyle="butt",
+                        )
+                    ax.plot([row[column]], [y], "|", color="black", ms=14, mew=2)
+                ax.set_yticks(range(len(variants)))
+                ax.set_yticklabels(variants if c == 0 else [])
+                ax.set_ylim(len(variants) - 0.5, -0.5)
+                ax.set_title(f"{title}  ({env})" if len(envs) > 1 else title, fontsize=10)
+                if r == len(envs) - 1:
+                    ax.set_xlabel(label)
+        fig.suptitle("Point estimate (black) and 95% bootstrap CI per variant", fontsize=10)
+        fig.tight_layout()
+        return _save(fig, path)
+
+
+def plot_performance_profiles(
+    profiles: pd.DataFrame, path: str | Path, *, label: str, threshold: float | None = None
+) -> Path:
+    """Fraction of runs with score > tau against tau, with 95% CI bands, one panel per env
+    (Agarwal et al.'s performance profiles)."""
+    envs = list(pd.unique(profiles["env"]))
+    colors = variant_colors(list(pd.unique(profiles["variant"])))
+    with _style():
+        fig, axes = plt.subplots(
+            1, len(envs), figsize=(PANEL[0] * len(envs), PANEL[1] + 0.6), squeeze=False
+        )
+        for ax, env in zip(axes[0], envs, strict=True):
+            for variant, cell in profiles[profiles["env"] == env].groupby("variant", sort=False):
+                ax.step(
+                    cell["tau"],
+                    cell["fraction"],
+                    where="post",
+                    color=colors[variant],
+                    lw=1.6,
+                    label=f"{variant} (95% CI band)",
+                )
+                ax.fill_between(
+                    cell["tau"],
+                    cell["ci_low"],
+                    cell["ci_high"],
+                    step="post",
+                    color=colors[variant],
+                    alpha=0.12,
+                    lw=0,
+                )
+            tau = profiles.loc[profiles["env"] == env, "tau"]
+            if threshold is not None and tau.min() <= threshold <= tau.max():
+                ax.axvline(threshold, color="0.35", lw=0.9, ls=":")
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_title(env)
+            ax.set_xlabel(f"τ ({label})")
+            ax.set_ylabel("fraction of runs with score > τ")
+        _legend_below(fig, axes)
+        fig.tight_layout(rect=(0, 0.08, 1, 1))
+        return _save(fig, path)
+
+
+def plot_probability_of_improvement(
+    comparisons: pd.DataFrame, path: str | Path, *, label: str
+) -> Path:
+    """P(variant run > baseline run) with its 95% CI for each variant and env, against 0.5
+    (no improvement) (Agarwal et al.)."""
+    rows = comparisons.reset_index(drop=True)
+    envs = list(pd.unique(rows["env"]))
+    variants = list(pd.unique(rows["variant"]))
+    colors = variant_colors([rows["baseline"].iloc[0]] + variants)
+    with _style():
+        fig, axes = plt.subplots(
+            1,
+            len(envs),
+            squeeze=False,
+            sharey=True,
+            figsize=(4.6 * len(envs), 0.5 * len(variants) + 1.6),
+        )
+        for ax, env in zip(axes[0], envs, strict=True):
+            for y, variant in enumerate(variants):
+                cell = rows[(rows["env"] == env) & (rows["variant"] == variant)]
+                if cell.empty:
+                    continue
+                row = cell.iloc[0]
+                if np.isfinite(row["poi_ci_low"]):
+                    ax.plot(
+                        [row["poi_ci_low"], row["poi_ci_high"]],
+                        [y, y],
+                        color=colors[variant],
+                        lw=7,
+                        alpha=0.5,
+                        solid_capstyle="butt",
+                    )
+                ax.plot([row["prob_improvement"]], [y], "|", color="black", ms=14, mew=2)
+            ax.axvline(0.5, color="0.35", lw=0.9, ls="--")
+            ax.set_xlim(-0.02, 1.02)
+            ax.set_yticks(range(len(variants)))
+            ax.set_yticklabels([f"{v} > {rows['baseline'].iloc[0]}" for v in variants])
+            ax.set_ylim(len(variants) - 0.5, -0.5)
+            ax.set_title(env, fontsize=10)
+            ax.set_xlabel(f"P(improvement) on {label}")
+        fig.tight_layout()
+        return _save(fig, path)

@@ -1,0 +1,486 @@
+"""Load the harness's results (and external results) into one validated tidy table.
+
+The tidy table has one row per evaluation per run; see ``analysis/README.md`` for its
+columns. Problems that make the analysis wrong raise :class:`AnalysisError`; problems the
+analysis can carry on with (a variant with a single seed, a run that stopped early, NaN
+returns) become plain-sentence warnings that the report prints. Nothing is dropped
+without a warning.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .errors import AnalysisError
+
+TIDY_REQUIRED = ("study", "variant", "env", "seed", "step", "eval_return_mean")
+TIDY_OPTIONAL = ("trial_id", "episode", "eval_return_std")
+EPISODES_REQUIRED = ("variant", "env", "seed", "episode", "return")
+RUN_KEYS = ["variant", "env", "seed"]
+FORK_AUTHORS_COLUMNS = ("Average Return", "Timesteps", "algorithm_name")
+FORK_AUTHORS_STUDY = "fork-authors"
+# Where the importer and the report look for the FORK authors' curves by default
+# (relative to the repository root, which is where the commands are run).
+DEFAULT_REFERENCE = "../shared/reference-data/fork-authors"
+MAX_LISTED = 8  # how many offending items a warning or error names before "and N more"
+
+
+@dataclass
+class Study:
+    """One study as loaded: its tidy evaluations, training episodes and metadata."""
+
+    tidy: pd.DataFrame
+    episodes: pd.DataFrame | None
+    meta: dict | None
+    source: Path
+    warnings: list[str] = field(default_factory=list)
+
+
+def _listed(items: list) -> str:
+    items = [str(i) for i in items]
+    head = ", ".join(items[:MAX_LISTED])
+    return head if len(items) <= MAX_LISTED else f"{head} and {len(items) - MAX_LISTED} more"
+
+
+def _run_name(variant: str, env: str, seed: int) -> str:
+    return f"{variant}/{env}/seed{seed}"
+
+
+def find_tidy_file(path: str | Path) -> Path:
+    """The tidy file behind ``path``: the path itself if it is a .csv/.parquet file, else
+    the folder's ``tidy.parquet`` (preferred: exact dtypes) or ``tidy.csv``."""
+    path = Path(path)
+    if path.is_file():
+        if path.suffix not in (".csv", ".parquet"):
+            raise AnalysisError(f"{path} is not a .csv or .parquet file")
+        return path
+    if path.is_dir():
+        for name in ("tidy.parquet", "tidy.csv"):
+            if (path / name).is_file():
+                return path / name
+        raise AnalysisError(f"no results in {path}: expected tidy.parquet or tidy.csv there")
+    raise AnalysisError(f"results path {path} does not exist")
+
+
+def _read_table(path: Path) -> pd.DataFrame:
+    try:
+        if path.suffix == ".parquet":
+            return pd.read_parquet(path)
+        # pandas' default float parser round-trips to_csv output exactly, so a CSV copy gives
+        # the same floats (and the same report bytes) as the parquet file.
+        return pd.read_csv(path)
+    except (OSError, ValueError) as exc:  # pandas parser errors are ValueErrors
+        first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise AnalysisError(f"cannot read {path}: {first_line}") from None
+
+
+def read_meta(folder: str | Path) -> dict | None:
+    """``meta.json`` in ``folder`` as a dict, or None when there is none."""
+    path = Path(folder) / "meta.json"
+    if not path.is_file():
+        return None
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise AnalysisError(f"{path} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
+    if not isinstance(meta, dict):
+        raise AnalysisError(f"{path} must hold a JSON object, not {type(meta).__name__}")
+    return meta
+
+
+def _integer_column(df: pd.DataFrame, column: str, source: str) -> pd.Series:
+    values = pd.to_numeric(df[column], errors="coerce")
+    bad = values.isna() | ~np.isfinite(values.fillna(0)) | (values != values.round())
+    if bad.any():
+        rows = list(df.index[bad.to_numpy()] + 2)  # +2: header line and 1-based lines
+        examples = _listed(sorted({repr(v) for v in df.loc[bad, column].tolist()}))
+        raise AnalysisError(
+            f"column {column!r} in {source} must hold integers; bad values {examples} "
+            f"(lines {_listed(rows)})"
+        )
+    return values.astype("int64")
+
+
+def _ordered(values: pd.Series, preferred: list | None) -> list:
+    """Distinct values: those named in ``preferred`` first (in that order), then the rest
+    in order of first appearance."""
+    seen = list(pd.unique(values))
+    first = [v for v in (preferred or []) if v in seen]
+    return first + [v for v in seen if v not in first]
+
+
+def validate_tidy(
+    df: pd.DataFrame, source: str = "tidy table", meta: dict | None = None
+) -> tuple[pd.DataFrame, list[str]]:
+    """Check and normalise a tidy evaluation table; return it with a list of warnings.
+
+    Rows come back sorted by variant (meta.json order, else order of appearance), env,
+    seed and step, so that every later table and figure has a stable order.
+    """
+    if not isinstance(df, pd.DataFrame):
+        raise AnalysisError(f"expected a pandas DataFrame, got {type(df).__name__}")
+    missing = [c for c in TIDY_REQUIRED if c not in df.columns]
+    if missing:
+        raise AnalysisError(
+            f"{source} is missing column(s) {', '.join(missing)}; "
+            f"required: {', '.join(TIDY_REQUIRED)}"
+        )
+    if df.empty:
+        raise AnalysisError(f"{source} has no rows")
+    warnings: list[str] = []
+    df = df.reset_index(drop=True).copy()
+
+    for column in ("study", "variant", "env"):
+        blank = df[column].isna() | (df[column].astype(str).str.strip() == "")
+        if blank.any():
+            raise AnalysisError(
+                f"column {column!r} in {source} is empty on lines "
+                f"{_listed(list(df.index[blank.to_numpy()] + 2))}"
+            )
+        df[column] = df[column].astype(str)
+    df["seed"] = _integer_column(df, "seed", source)
+    df["step"] = _integer_column(df, "step", source)
+    if (df["step"] < 0).any():
+        raise AnalysisError(f"column 'step' in {source} has negative values")
+
+    studies = list(pd.unique(df["study"]))
+    if len(studies) > 1:
+        raise AnalysisError(
+            f"{source} holds several studies ({_listed(studies)}); analyse one study at a time"
+        )
+    if meta and meta.get("study") not in (None, studies[0]):
+        warnings.append(
+            f"meta.json names study {meta.get('study')!r} but the tidy table holds {studies[0]!r}"
+        )
+
+    returns = pd.to_numeric(df["eval_return_mean"], errors="coerce")
+    not_numeric = returns.isna() & df["eval_return_mean"].notna()
+    if not_numeric.any():
+        raise AnalysisError(
+            f"column 'eval_return_mean' in {source} has non-numeric values "
+            f"{_listed(sorted({repr(v) for v in df.loc[not_numeric, 'eval_return_mean']}))}"
+        )
+    df["eval_return_mean"] = returns.astype(float)
+    infinite = np.isinf(df["eval_return_mean"])
+    if infinite.any():
+        runs = sorted({_run_name(*r) for r in df.loc[infinite, RUN_KEYS].itertuples(index=False)})
+        raise AnalysisError(f"eval_return_mean is infinite in run(s) {_listed(runs)}")
+    nan_rows = df["eval_return_mean"].isna()
+    if nan_rows.any():
+        # A NaN return usually means a diverged agent; the evaluation is dropped but said so.
+        bad = df.loc[nan_rows, RUN_KEYS + ["step"]]
+        per_run = [
+            f"{_run_name(v, e, s)} (steps {_listed(sorted(g['step'].tolist()))})"
+            for (v, e, s), g in bad.groupby(RUN_KEYS, sort=True)
+        ]
+        warnings.append(
+            f"dropped {int(nan_rows.sum())} evaluation(s) with NaN eval_return_mean: "
+            f"{_listed(per_run)}"
+        )
+        df = df.loc[~nan_rows].reset_index(drop=True)
+        if df.empty:
+            raise AnalysisError(f"every eval_return_mean in {source} is NaN")
+
+    for column in ("episode", "eval_return_std"):
+        if column not in df.columns:
+            df[column] = np.nan
+        df[column] = pd.to_numeric(df[column], errors="coerce").astype(float)
+    if "trial_id" not in df.columns:
+        df["trial_id"] = [
+            f"{s}/{v}/{e}/seed{d}"
+            for s, v, e, d in zip(df["study"], df["variant"], df["env"], df["seed"], strict=True)
+        ]
+    df["trial_id"] = df["trial_id"].astype(str)
+
+    trials_per_run = df.groupby(RUN_KEYS, sort=True)["trial_id"].nunique()
+    shared = trials_per_run[trials_per_run > 1]
+    if len(shared):
+        runs = [_run_name(*key) for key in shared.index]
+        raise AnalysisError(
+            f"run(s) {_listed(runs)} appear under several trial_ids; "
+            "each (variant, env, seed) must be one trial"
+        )
+    duplicated = df.duplicated(RUN_KEYS + ["step"], keep=False)
+    if duplicated.any():
+        bad = df.loc[duplicated, RUN_KEYS + ["step"]].drop_duplicates()
+        items = [f"{_run_name(v, e, s)} step {t}" for v, e, s, t in bad.itertuples(index=False)]
+        raise AnalysisError(f"duplicate evaluations (same run and step): {_listed(items)}")
+
+    variants = _ordered(df["variant"], (meta or {}).get("variants"))
+    envs = _ordered(df["env"], (meta or {}).get("envs"))
+    df["_v"] = df["variant"].map({v: i for i, v in enumerate(variants)})
+    df["_e"] = df["env"].map({e: i for i, e in enumerate(envs)})
+    df = df.sort_values(["_v", "_e", "seed", "step"], kind="mergesort")
+    df = df.drop(columns=["_v", "_e"]).reset_index(drop=True)
+
+    warnings += _design_warnings(df, meta, variants, envs)
+    return df, warnings
+
+
+def _design_warnings(df: pd.DataFrame, meta: dict | None, variants: list, envs: list) -> list:
+    """Warnings about the shape of the experiment: what is missing, thin or cut short."""
+    warnings = []
+    meta = meta or {}
+    for key, present in (("variants", variants), ("envs", envs)):
+        absent = [x for x in meta.get(key) or [] if x not in present]
+        if absent:
+            warnings.append(
+                f"meta.json lists {key} with no rows in the tidy table: {_listed(absent)}"
+            )
+    for factor in meta.get("factors") or []:
+        if factor not in df.columns:
+            warnings.append(
+                f"meta.json lists factor {factor!r} but the tidy table has no such column"
+            )
+
+    runs = df[RUN_KEYS].drop_duplicates()
+    seeds_by_cell = runs.groupby(["variant", "env"], sort=False)["seed"].apply(set)
+    for env in envs:
+        expected = set(meta.get("seeds") or runs.loc[runs["env"] == env, "seed"])
+        for variant in variants:
+            have = seeds_by_cell.get((variant, env))
+            if have is None:
+                warnings.append(f"{variant} has no runs on {env} (an empty group): no scores there")
+                continue
+            lacking = sorted(expected - have)
+            if lacking:
+                warnings.append(
+                    f"{variant} on {env} has no run for seed(s) {_listed(lacking)} "
+                    f"({len(have)} of {len(expected | have)} seeds)"
+                )
+            if len(have) == 1:
+                warnings.append(
+                    f"{variant} on {env} has a single seed: its confidence intervals and "
+                    "tests are undefined (shown as n/a)"
+                )
+
+    last_step = df.groupby(RUN_KEYS, sort=False)["step"].max()
+    for env in envs:
+        in_env = last_step[last_step.index.get_level_values("env") == env]
+        longest = in_env.max()
+        short = in_env[in_env < longest]
+        if len(short):
+            items = [f"{_run_name(v, e, s)} at step {t:,}" for (v, e, s), t in short.items()]
+            warnings.append(
+                f"on {env}, {len(short)} run(s) stop before step {longest:,} reached by others: "
+                f"{_listed(items)}; their final scores come from fewer steps"
+            )
+    return warnings
+
+
+def validate_episodes(
+    df: pd.DataFrame, tidy: pd.DataFrame, source: str = "episodes table"
+) -> tuple[pd.DataFrame | None, list[str]]:
+    """Check a training-episode table against the tidy table. Problems here only cost the
+    episode-based scores and figure, so they are warnings, and the table may come back
+    None."""
+    missing = [c for c in EPISODES_REQUIRED if c not in df.columns]
+    if missing:
+        return None, [
+            f"{source} is missing column(s) {', '.join(missing)}: training-episode scores "
+            "and figure skipped"
+        ]
+    warnings = []
+    df = df.reset_index(drop=True).copy()
+    df["variant"] = df["variant"].astype(str)
+    df["env"] = df["env"].astype(str)
+    df["seed"] = _integer_column(df, "seed", source)
+    df["episode"] = _integer_column(df, "episode", source)
+    df["return"] = pd.to_numeric(df["return"], errors="coerce").astype(float)
+    nan_rows = ~np.isfinite(df["return"])
+    if nan_rows.any():
+        runs = sorted({_run_name(*r) for r in df.loc[nan_rows, RUN_KEYS].itertuples(index=False)})
+        warnings.append(
+            f"dropped {int(nan_rows.sum())} training episode(s) with a missing or infinite "
+            f"return in {source}: {_listed(runs)}"
+        )
+        df = df.loc[~nan_rows]
+    ours = set(tidy[RUN_KEYS].drop_duplicates().itertuples(index=False, name=None))
+    theirs = set(df[RUN_KEYS].drop_duplicates().itertuples(index=False, name=None))
+    if theirs - ours:
+        warnings.append(
+            f"{source} has runs that are not in the tidy table (ignored): "
+            f"{_listed(sorted(_run_name(*r) for r in theirs - ours))}"
+        )
+        df = df[[r in ours for r in df[RUN_KEYS].itertuples(index=False, name=None)]]
+    if ours - theirs:
+        warnings.append(
+            f"{source} has no training episodes for run(s) "
+            f"{_listed(sorted(_run_name(*r) for r in ours - theirs))}"
+        )
+    order_v = {v: i for i, v in enumerate(pd.unique(tidy["variant"]))}
+    order_e = {e: i for i, e in enumerate(pd.unique(tidy["env"]))}
+    df = df.assign(_v=df["variant"].map(order_v), _e=df["env"].map(order_e))
+    df = df.sort_values(["_v", "_e", "seed", "episode"], kind="mergesort")
+    return df.drop(columns=["_v", "_e"]).reset_index(drop=True), warnings
+
+
+def load_study(path: str | Path) -> Study:
+    """Load a results folder (``tidy.parquet``/``tidy.csv``, optional ``episodes.csv`` and
+    ``meta.json`` beside it) or a tidy .csv/.parquet file, validated.
+
+    Raises :class:`AnalysisError` for input the analysis cannot use."""
+    tidy_path = find_tidy_file(path)
+    folder = tidy_path.parent
+    meta = read_meta(folder)
+    tidy, warnings = validate_tidy(_read_table(tidy_path), source=str(tidy_path), meta=meta)
+    episodes = None
+    for name in ("episodes.parquet", "episodes.csv"):
+        if (folder / name).is_file():
+            episodes, more = validate_episodes(
+                _read_table(folder / name), tidy, source=str(folder / name)
+            )
+            warnings += more
+            break
+    return Study(tidy=tidy, episodes=episodes, meta=meta, source=tidy_path, warnings=warnings)
+
+
+def load_results(path: str | Path) -> pd.DataFrame:
+    """The validated tidy table of a results folder or tidy file (see :func:`load_study`).
+
+    Load warnings are in ``df.attrs["warnings"]`` and meta.json (or None) in
+    ``df.attrs["meta"]``."""
+    study = load_study(path)
+    tidy = study.tidy
+    tidy.attrs["warnings"] = list(study.warnings)
+    tidy.attrs["meta"] = study.meta
+    return tidy
+
+
+def load_episodes(path: str | Path) -> pd.DataFrame | None:
+    """The validated training-episode table next to a results folder's tidy table, or None."""
+    return load_study(path).episodes
+
+
+# --- external results -------------------------------------------------------------------
+
+
+def _variant_from_algorithm(name: str) -> str:
+    # TD3 -> td3, TD3_FORK -> td3-fork: the harness's variant names.
+    return name.strip().lower().replace("_", "-")
+
+
+def _seed_from_filename(path: Path) -> int:
+    match = re.search(r"seed[_-]?(\d+)", path.stem, flags=re.IGNORECASE)
+    if match is None:
+        raise AnalysisError(f"cannot tell the seed of {path}: expected a file name like seed0.csv")
+    return int(match.group(1))
+
+
+def read_fork_authors(src: str | Path) -> pd.DataFrame:
+    """Read the FORK authors' progress CSVs (one per seed, columns ``Average Return``,
+    ``Timesteps``, ``algorithm_name`` and optionally ``env``) under ``src`` (a folder,
+    searched recursively, or one file) into the tidy schema, study ``fork-authors``."""
+    src = Path(src)
+    if src.is_file():
+        files = [src]
+    elif src.is_dir():
+        files = sorted(p for p in src.rglob("*.csv") if p.is_file())
+    else:
+        raise AnalysisError(f"import source {src} does not exist")
+    if not files:
+        raise AnalysisError(f"no .csv files under {src}")
+    frames = []
+    for path in files:
+        raw = _read_table(path)
+        missing = [c for c in FORK_AUTHORS_COLUMNS if c not in raw.columns]
+        if missing:
+            raise AnalysisError(
+                f"{path} is not a FORK-authors progress file: missing column(s) "
+                f"{', '.join(missing)}; supported format: columns {', '.join(FORK_AUTHORS_COLUMNS)}"
+            )
+        if raw.empty:
+            raise AnalysisError(f"{path} has no rows")
+        algorithms = raw["algorithm_name"].astype(str).unique()
+        if len(algorithms) != 1:
+            raise AnalysisError(f"{path} mixes algorithms {_listed(list(algorithms))}")
+        # Their layout is <env>/<algorithm>/seedN.csv; the env column wins when present.
+        env = raw["env"].astype(str) if "env" in raw.columns else path.parent.parent.name
+        variant = _variant_from_algorithm(algorithms[0])
+        seed = _seed_from_filename(path)
+        frames.append(
+            pd.DataFrame(
+                {
+                    "study": FORK_AUTHORS_STUDY,
+                    "variant": variant,
+                    "env": env,
+                    "seed": seed,
+                    "step": raw["Timesteps"],
+                    "episode": np.nan,  # they did not log episode counts
+                    "eval_return_mean": raw["Average Return"],
+                    "eval_return_std": np.nan,
+                    "trial_id": f"{FORK_AUTHORS_STUDY}/{variant}/seed{seed}",
+                    "fork": "fork" in variant.split("-"),
+                    "source_file": str(path.relative_to(src) if src.is_dir() else path.name),
+                }
+            )
+        )
+    tidy = pd.concat(frames, ignore_index=True)
+    runs = tidy.drop_duplicates("source_file").groupby(RUN_KEYS)["source_file"].apply(list)
+    clashes = runs[runs.str.len() > 1]
+    if len(clashes):
+        raise AnalysisError(
+            "several files give the same run: "
+            + _listed([f"{_run_name(*k)} ({', '.join(v)})" for k, v in clashes.items()])
+        )
+    order = {"td3": 0, "td3-fork": 1}  # baseline first, as in the harness
+    tidy["_v"] = tidy["variant"].map(lambda v: order.get(v, len(order)))
+    tidy = tidy.sort_values(["_v", "variant", "env", "seed", "step"], kind="mergesort")
+    return tidy.drop(columns=["_v"]).reset_index(drop=True)
+
+
+def import_results(src: str | Path, out: str | Path, command: str | None = None) -> Path:
+    """Import external results from ``src`` into the tidy schema and write
+    ``out/tidy.csv``, ``out/tidy.parquet`` and ``out/meta.json``. Returns ``out``.
+
+    Supported format: the FORK authors' per-seed progress CSVs (:func:`read_fork_authors`).
+    """
+    tidy = read_fork_authors(src)
+    tidy, _ = validate_tidy(tidy, source=str(src))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tidy.to_csv(out / "tidy.csv", index=False, lineterminator="\n")
+    tidy.to_parquet(out / "tidy.parquet", index=False)
+    meta = {
+        "study": FORK_AUTHORS_STUDY,
+        "budget": "external: the FORK authors' published runs",
+        "seeds": sorted(int(s) for s in tidy["seed"].unique()),
+        "steps": int(tidy["step"].max()),
+        "episodes": None,
+        "envs": list(pd.unique(tidy["env"])),
+        "variants": list(pd.unique(tidy["variant"])),
+        "factors": ["fork"],
+        "command": command or f"python -m analysis import {src} --out {out}",
+        "machine": {
+            "source": "Wei & Ying, FORK (CDC 2021), github.com/honghaow/FORK data/, "
+            "commit 12e002d24ba7; their machine is not recorded"
+        },
+        "started": None,
+        "finished": None,
+        "wall_time_s": None,
+    }
+    (out / "meta.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+    return out
+
+
+def load_reference_curves(path: str | Path | None, env: str) -> pd.DataFrame:
+    """The FORK authors' published evaluation curves for ``env`` as a tidy table (columns
+    variant, env, seed, step, eval_return_mean); empty when ``path`` is None or holds
+    nothing for that env. Used by the figures to draw them dashed for reference."""
+    columns = ["variant", "env", "seed", "step", "eval_return_mean"]
+    if path is None:
+        return pd.DataFrame(columns=columns)
+    path = Path(path)
+    if not path.is_dir():
+        raise AnalysisError(f"reference folder {path} does not exist")
+    folder = path / env
+    if not folder.is_dir():
+        return pd.DataFrame(columns=columns)
+    curves = read_fork_authors(folder)
+    return curves.loc[curves["env"] == env, columns].reset_index(drop=True)

@@ -1,0 +1,825 @@
+"""The Markdown report of one study: README.md, figures and machine-readable CSVs.
+
+The report is deterministic: the same tidy table and options give byte-identical
+README.md and CSVs (fixed bootstrap seeds, data-driven orders, floats rounded to 6
+significant digits, nothing about when or where the report itself was made), which
+:func:`check_report` verifies.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from . import stats, tables
+from .errors import AnalysisError
+from .load import DEFAULT_REFERENCE, FORK_AUTHORS_STUDY, Study, load_reference_curves, load_study
+from .scores import score_runs
+
+CSV_FLOAT_FORMAT = "%.6g"
+REPORT_FILES = (
+    "README.md",
+    "scores.csv",
+    "aggregates.csv",
+    "comparisons.csv",
+    "effects.csv",
+    "learning_curves.csv",
+)
+PRIMARY_METRIC = "final_return"
+
+
+@dataclass(frozen=True)
+class ReportOptions:
+    """How the runs are scored and compared; the CLI flags of ``report`` and ``check``."""
+
+    baseline: str | None = None
+    k_final: int = 3
+    at_step: int | None = None
+    threshold: float = 300.0
+    reference: str | None = "auto"  # a fork-authors folder, None for none, "auto": default
+
+    def flags(self) -> str:
+        """The command-line flags that reproduce these options (defaults left out)."""
+        parts = []
+        if self.baseline is not None:
+            parts.append(f"--baseline {self.baseline}")
+        if self.k_final != 3:
+            parts.append(f"--k-final {self.k_final}")
+        if self.at_step is not None:
+            parts.append(f"--at-step {self.at_step}")
+        if self.threshold != 300.0:
+            parts.append(f"--threshold {self.threshold:g}")
+        if self.reference != "auto":
+            parts.append(
+                f"--reference {display_path(self.reference) if self.reference else 'none'}"
+            )
+        return " ".join(parts)
+
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def display_path(path: str | Path) -> str:
+    """``path`` as the report prints it: relative to the repository root (where the commands
+    are run) when it is in or beside the repository, so the text does not depend on the
+    machine or the working directory; otherwise absolute."""
+    absolute = Path(path).resolve()
+    relative = Path(os.path.relpath(absolute, REPO_ROOT)).as_posix()
+    return absolute.as_posix() if relative.startswith("../..") else relative
+
+
+def resolve_reference(reference: str | None) -> str | None:
+    """The reference folder to draw: ``"auto"`` means the default fork-authors folder when
+    it exists (relative to the working directory, else to the repository root)."""
+    if reference is None or str(reference).lower() == "none":
+        return None
+    if reference != "auto":
+        if not Path(reference).is_dir():
+            raise AnalysisError(f"reference folder {reference} does not exist")
+        return str(reference)
+    if Path(DEFAULT_REFERENCE).is_dir():
+        return DEFAULT_REFERENCE
+    if (REPO_ROOT / DEFAULT_REFERENCE).is_dir():
+        return str(REPO_ROOT / DEFAULT_REFERENCE)
+    return None
+
+
+# --- number formatting --------------------------------------------------------------------
+
+
+def _missing(x) -> bool:
+    return x is None or x is pd.NA or (isinstance(x, float) and math.isnan(x))
+
+
+def _num(x, digits: int = 1, sign: bool = False) -> str:
+    if _missing(x):
+        return "n/a"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return f"{x:+.{digits}f}" if sign else f"{x:.{digits}f}"
+
+
+def _ci(low, high, digits: int = 1, sign: bool = False) -> str:
+    if _missing(low) or _missing(high):
+        return "[n/a]"
+    return f"[{_num(low, digits, sign)}, {_num(high, digits, sign)}]"
+
+
+def _signed_ci(estimate, low, high) -> str:
+    return f"{_num(estimate, sign=True)} {_ci(low, high, sign=True)}"
+
+
+def _p(p) -> str:
+    if _missing(p):
+        return "n/a"
+    return "<0.001" if p < 0.001 else f"{p:.3f}"
+
+
+def _steps(x) -> str:
+    return "n/a" if _missing(x) else f"{int(x):,}"
+
+
+def _seeds(x) -> str:
+    if _missing(x):
+        return "n/a"
+    return f"> {stats.MAX_SEEDS}" if math.isinf(x) else str(int(x))
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _write_csv(df: pd.DataFrame, path: Path) -> None:
+    df.to_csv(path, index=False, float_format=CSV_FLOAT_FORMAT, lineterminator="\n")
+
+
+# --- the parts of the report ----------------------------------------------------------------
+
+
+@dataclass
+class Analysis:
+    """Everything the report shows, computed once."""
+
+    study: Study
+    options: ReportOptions
+    reference: str | None
+    scores: pd.DataFrame
+    baseline: str
+    aggregates: pd.DataFrame
+    comparisons: pd.DataFrame
+    effects: pd.DataFrame
+    curves: pd.DataFrame
+    curves_by_episode: pd.DataFrame
+    profiles: pd.DataFrame
+    warnings: list[str]
+
+
+def analyse(results: str | Path, options: ReportOptions) -> Analysis:
+    """Load, score and compare a study as the report does."""
+    study = load_study(results)
+    reference = resolve_reference(options.reference)
+    scores = score_runs(
+        study.tidy,
+        k_final=options.k_final,
+        at_step=options.at_step,
+        threshold=options.threshold,
+        episodes_df=study.episodes,
+    )
+    baseline = tables.resolve_baseline(scores, options.baseline)
+    metrics = list(tables.COMPARED_METRICS)
+    comparisons = tables.compare(scores, baseline, metrics)
+    return Analysis(
+        study=study,
+        options=options,
+        reference=reference,
+        scores=scores,
+        baseline=baseline,
+        aggregates=pd.concat([tables.aggregate(scores, m) for m in metrics], ignore_index=True),
+        comparisons=comparisons,
+        effects=pd.concat(
+            [tables.factorial_effects(scores, m) for m in metrics], ignore_index=True
+        ),
+        curves=tables.learning_curve(study.tidy, "step"),
+        curves_by_episode=tables.learning_curve(study.tidy, "episode"),
+        profiles=tables.performance_profile(scores, PRIMARY_METRIC),
+        warnings=list(study.warnings)
+        + list(scores.attrs.get("warnings", []))
+        + list(comparisons.attrs.get("warnings", [])),
+    )
+
+
+def metric_label(metric: str, scores: pd.DataFrame) -> str:
+    if metric == "final_return":
+        return f"final return ({scores.attrs.get('final_definition', 'final evaluations')})"
+    if metric == "auc":
+        return "AUC (mean evaluation return over the run)"
+    return metric
+
+
+def _short_label(metric: str, scores: pd.DataFrame) -> str:
+    if metric == "final_return":
+        definition = scores.attrs.get("final_definition", "")
+        if definition.startswith("evaluation at step"):
+            return "return at step " + definition.removeprefix("evaluation at step ")
+        return "final return"
+    return "AUC" if metric == "auc" else metric
+
+
+def verdict(row: pd.Series, n_tests: int, scores: pd.DataFrame, alpha: float = stats.ALPHA) -> str:
+    """One comparison in plain words, saying when the evidence is insufficient."""
+    label = _short_label(row["metric"], scores)
+    name = f"**{row['variant']} vs {row['baseline']} on {row['env']}** ({label})"
+    effect = f"IQM {_signed_ci(row['diff'], row['diff_ci_low'], row['diff_ci_high'])}"
+    n, nb = int(row["n"]), int(row["n_baseline"])
+    seeds = f"{n} seeds per group" if n == nb else f"{n} vs {nb} seeds"
+    if min(n, nb) < 2:
+        return (
+            f"{name}: {effect}; cannot be tested with {min(n, nb)} seed in a group "
+            f"({n} vs {nb}): insufficient evidence either way; run more seeds."
+        )
+    tests = (
+        f"Welch p={_p(row['p_welch'])}, Holm-corrected p={_p(row['p_holm'])} over "
+        f"{n_tests} comparison{'s' if n_tests > 1 else ''} (Mann-Whitney p={_p(row['p_mwu'])})"
+    )
+    g, needed = row["hedges_g"], row["seeds_needed"]
+    if not _missing(row["p_holm"]) and row["p_holm"] < alpha:
+        direction = "higher" if row["mean_diff"] > 0 else "lower"
+        text = (
+            f"{name}: {effect}; {tests}: significant at {alpha:g} with {seeds}; "
+            f"{row['variant']} scores {direction} than {row['baseline']} "
+            f"(Hedges' g = {_num(g, 2)})."
+        )
+        if row["diff_ci_low"] <= 0 <= row["diff_ci_high"]:
+            text += " The IQM CI still includes 0, so the size of the gap is uncertain."
+        return text
+    if _missing(g):
+        need = "the effect size is undefined (no spread between seeds)"
+    elif math.isinf(needed):
+        need = (
+            f"the observed effect is about zero (Hedges' g = {_num(g, 2)}): more than "
+            f"{stats.MAX_SEEDS} seeds per group would be needed to detect it"
+        )
+    elif needed <= min(n, nb):
+        need = (
+            f"an effect of this size (Hedges' g = {_num(g, 2)}) would be detected with 80% "
+            f"power by about {int(needed)} seeds per group, which this study has, so the "
+            "true effect is probably smaller than observed"
+        )
+    else:
+        need = (
+            f"about {int(needed)} seeds per group would be needed to detect an effect of "
+            f"this size (Hedges' g = {_num(g, 2)}) with 80% power"
+        )
+    text = f"{name}: {effect}; {tests}: not significant at {alpha:g} with {seeds}; {need}."
+    if not _missing(row["p_welch"]) and row["p_welch"] < alpha:
+        text += f" (Welch's p is under {alpha:g} before the correction for multiple comparisons.)"
+    if not _missing(row["diff_ci_low"]) and (row["diff_ci_low"] > 0 or row["diff_ci_high"] < 0):
+        text += (
+            " The bootstrap CI of the IQM difference excludes 0, but percentile bootstrap "
+            "CIs are too narrow with few seeds (Agarwal et al. 2021): suggestive only."
+        )
+    return text
+
+
+def _setup_section(a: Analysis) -> str:
+    meta = a.study.meta or {}
+    tidy = a.study.tidy
+
+    def field(key: str, render: Callable = str) -> str:
+        value = meta.get(key)
+        return "unknown" if value is None or value == "" else render(value)
+
+    def machine(value) -> str:
+        if isinstance(value, dict):
+            return "; ".join(f"{k}: {v}" for k, v in value.items()) or "unknown"
+        return str(value)
+
+    variants = [f"{v} (baseline)" if v == a.baseline else v for v in pd.unique(tidy["variant"])]
+    seeds_in_data = sorted(int(s) for s in tidy["seed"].unique())
+    rows = [
+        ["Study", f"`{tidy['study'].iloc[0]}`"],
+        ["Budget", field("budget")],
+        ["Seeds (meta.json)", field("seeds", lambda s: ", ".join(map(str, s)) + f" ({len(s)})")],
+        ["Seeds (in the data)", ", ".join(map(str, seeds_in_data)) + f" ({len(seeds_in_data)})"],
+        ["Steps", field("steps", _steps)],
+        ["Episodes", field("episodes", _steps)],
+        ["Envs", ", ".join(pd.unique(tidy["env"]))],
+        ["Variants", ", ".join(variants)],
+        ["Factors", field("factors", lambda f: ", ".join(f) if f else "none")],
+        ["Machine", field("machine", machine)],
+        ["Command (that made the data)", field("command", lambda c: f"`{c}`")],
+        ["Started", field("started")],
+        ["Finished", field("finished")],
+        ["Wall time", field("wall_time_s", lambda s: f"{float(s):,.0f} s")],
+        [
+            "Data",
+            f"{tidy.groupby(['variant', 'env', 'seed']).ngroups} runs, {len(tidy):,} "
+            f"evaluations, steps {tidy['step'].min():,} to {tidy['step'].max():,}; "
+            + (
+                "training episodes: yes"
+                if a.study.episodes is not None
+                else "training episodes: none (no episodes.csv)"
+            ),
+        ],
+    ]
+    if a.study.meta is None:
+        rows.insert(0, ["meta.json", "absent: setup fields are unknown"])
+    return "## Setup\n\n" + _table(["field", "value"], rows)
+
+
+def _scoring_section(a: Analysis) -> str:
+    o = a.options
+    thr = f"{o.threshold:g}"
+    return "\n".join(
+        [
+            "## How the runs are scored and compared",
+            "",
+            f"- **final return**: {a.scores.attrs['final_definition']} of each run"
+            + (
+                " (`--at-step`); the other scores use the whole run"
+                if o.at_step is not None
+                else ""
+            )
+            + ". **AUC**: the mean evaluation return over all of a run's evaluations.",
+            f"- **Threshold {thr}**: the first evaluation at or above it (steps and episodes); "
+            "a run "
+            "that never gets there is censored at its last step and shown as not reached. After "
+            f"that first evaluation: the fraction of later evaluations still >= {thr}, and the "
+            "largest drop below the running best. **Episodes to a 100-episode training mean of "
+            f"{thr}**: from the training episodes, censored likewise.",
+            "- **IQM**: the interquartile mean (25% trimmed mean, "
+            "`scipy.stats.trim_mean(x, 0.25)`), robust to outlier seeds (Agarwal et al. 2021). "
+            "95% CIs: percentile bootstrap over seeds (`scipy.stats.bootstrap`, "
+            f"{stats.N_RESAMPLES} resamples, seed {stats.BOOTSTRAP_SEED}; "
+            f"learning curves and profiles {stats.CURVE_RESAMPLES}), stratified over envs for the "
+            "all-envs rows.",
+            f"- **Comparisons** against the baseline `{a.baseline}`: IQM difference with a CI from "
+            "resampling each group independently; two-sided Welch's t-test and Mann-Whitney U, "
+            "Holm-Bonferroni corrected over all comparisons in this report (Colas et al. 2019); "
+            "Hedges' g; probability of improvement P(variant run > baseline run), ties 1/2; seeds "
+            "needed: the smallest number of seeds per group for a two-sample t-test at 0.05 to "
+            "have 80% power against an effect of size |g| (noncentral t).",
+        ]
+    )
+
+
+def _aggregates_section(a: Analysis) -> str:
+    rows = []
+    for _, r in a.aggregates.iterrows():
+        rows.append(
+            [
+                r["env"],
+                r["variant"],
+                _short_label(r["metric"], a.scores),
+                r["n"],
+                f"{_num(r['mean'])} {_ci(r['mean_ci_low'], r['mean_ci_high'])}",
+                f"{_num(r['median'])} {_ci(r['median_ci_low'], r['median_ci_high'])}",
+                f"**{_num(r['iqm'])}** {_ci(r['iqm_ci_low'], r['iqm_ci_high'])}",
+            ]
+        )
+    pooled = ""
+    if (a.aggregates["env"] == tables.ALL_ENVS).any():
+        pooled = (
+            f" `{tables.ALL_ENVS}`: every env's runs pooled, the CI from a bootstrap "
+            "stratified over envs (Agarwal et al. 2021); these are raw returns, so read "
+            "that row only when the envs' returns share a scale."
+        )
+    return (
+        "## Scores per variant\n\nPoint estimate [95% bootstrap CI] over seeds."
+        + pooled
+        + "\n\n"
+        + _table(["env", "variant", "score", "n", "mean", "median", "IQM"], rows)
+    )
+
+
+def _comparisons_section(a: Analysis) -> str:
+    c = a.comparisons
+    if c.empty:
+        return (
+            f"## Comparisons against `{a.baseline}`\n\n"
+            "No other variant shares an env with the baseline."
+        )
+    rows = []
+    for _, r in c.iterrows():
+        rows.append(
+            [
+                r["env"],
+                _short_label(r["metric"], a.scores),
+                r["variant"],
+                f"{r['n']} / {r['n_baseline']}",
+                _signed_ci(r["diff"], r["diff_ci_low"], r["diff_ci_high"]),
+                _p(r["p_welch"]),
+                _p(r["p_mwu"]),
+                _p(r["p_holm"]),
+                _num(r["hedges_g"], 2),
+                f"{_num(r['prob_improvement'], 2)} {_ci(r['poi_ci_low'], r['poi_ci_high'], 2)}",
+                _seeds(r["seeds_needed"]),
+            ]
+        )
+    header = [
+        "env",
+        "score",
+        "variant",
+        "n / n baseline",
+        "IQM diff [95% CI]",
+        "Welch p",
+        "MWU p",
+        "Holm p (Welch)",
+        "Hedges' g",
+        "P(improvement) [95% CI]",
+        "seeds needed",
+    ]
+    verdicts = "\n".join(f"- {verdict(r, len(c), a.scores)}" for _, r in c.iterrows())
+    return (
+        f"## Verdicts against `{a.baseline}`\n\n{verdicts}\n\n"
+        f"## Comparisons against `{a.baseline}`\n\n" + _table(header, rows)
+    )
+
+
+def _effects_section(a: Analysis) -> str:
+    if a.effects.empty:
+        return ""
+    rows = [
+        [
+            r["env"],
+            _short_label(r["metric"], a.scores),
+            r["effect"],
+            f"{_num(r['estimate'], sign=True)} {_ci(r['ci_low'], r['ci_high'], sign=True)}",
+            "yes" if r["ci_low"] > 0 or r["ci_high"] < 0 else "no",
+            r["cells"],
+        ]
+        for _, r in a.effects.iterrows()
+    ]
+    return (
+        "## FORK x BC (2x2) effects\n\nOn the IQM of each cell. Main effect: the factor's "
+        "gain averaged over the other factor off and on; interaction: (fork-bc - bc) - "
+        "(fork - td3), i.e. how much more FORK adds when BC is on. 95% bootstrap CIs, "
+        "each cell resampled on its own.\n\n"
+        + _table(["env", "score", "effect", "estimate [95% CI]", "CI excludes 0", "cells"], rows)
+    )
+
+
+def _efficiency_section(a: Analysis) -> str:
+    s = a.scores
+    thr = f"{a.options.threshold:g}"
+    rows = []
+    for (env, variant), cell in s.groupby(["env", "variant"], sort=False):
+        reached = cell["reached_threshold"]
+        per_run = ", ".join(
+            _steps(r["steps_to_threshold"])
+            if r["reached_threshold"]
+            else f"not reached (> {r['last_step']:,})"
+            for _, r in cell.iterrows()
+        )
+        train = cell["train_mean_reached"]
+        if train.isna().all():
+            train_text = "n/a (no training episodes)"
+        else:
+            train_text = ", ".join(
+                _steps(r["episodes_to_train_mean"])
+                if r["train_mean_reached"] is True
+                else (
+                    "n/a"
+                    if _missing(r["train_episodes"])
+                    else f"not reached (> {int(r['train_episodes']):,})"
+                )
+                for _, r in cell.iterrows()
+            )
+        rows.append(
+            [
+                env,
+                variant,
+                f"{int(reached.sum())}/{len(cell)}",
+                per_run,
+                _num(cell["frac_above_after"].median(), 2),
+                _num(cell["max_drop_after"].median()),
+                train_text,
+            ]
+        )
+    header = [
+        "env",
+        "variant",
+        f"runs reaching {thr}",
+        f"steps to {thr} per seed",
+        f"median fraction of later evals >= {thr}",
+        "median largest drop after",
+        f"episodes to a 100-episode training mean of {thr}",
+    ]
+    return (
+        '## Sample efficiency and stability\n\nPer seed, in seed order; "not reached (> N)" '
+        "is censored at the run's last evaluation.\n\n" + _table(header, rows)
+    )
+
+
+def _runs_section(a: Analysis) -> str:
+    rows = []
+    for _, r in a.scores.iterrows():
+        rows.append(
+            [
+                r["env"],
+                r["variant"],
+                r["seed"],
+                _num(r["final_return"]),
+                _num(r["auc"]),
+                _num(r["best_return"]),
+                _steps(r["steps_to_threshold"])
+                if r["reached_threshold"]
+                else f"not reached (> {r['last_step']:,})",
+                _num(r["frac_above_after"], 2),
+                _num(r["max_drop_after"]),
+            ]
+        )
+    header = [
+        "env",
+        "variant",
+        "seed",
+        _short_label("final_return", a.scores),
+        "AUC",
+        "best",
+        f"steps to {a.options.threshold:g}",
+        "later evals above",
+        "largest drop after",
+    ]
+    return "## Per-run scores\n\nAlso in `scores.csv`.\n\n" + _table(header, rows)
+
+
+@dataclass
+class Figure:
+    file: str
+    title: str
+    caption: str
+    draw: Callable[[Path], Path] | None  # None: not drawn, caption says why
+
+
+def figure_plan(a: Analysis) -> list[Figure]:
+    """The report's figures, decided from the data alone (so README.md does not depend on
+    whether they are rendered)."""
+    from . import figures  # matplotlib only when a report is made
+
+    label = _short_label(PRIMARY_METRIC, a.scores)
+    study_name = a.study.tidy["study"].iloc[0]
+    reference_rows = None
+    if a.reference is not None and study_name != FORK_AUTHORS_STUDY:
+        frames = [load_reference_curves(a.reference, env) for env in pd.unique(a.study.tidy["env"])]
+        frames = [f for f in frames if not f.empty]
+        reference_rows = pd.concat(frames, ignore_index=True) if frames else None
+    if study_name == FORK_AUTHORS_STUDY:
+        ref_note = " The FORK authors' reference curves are not drawn: this study is that data."
+    elif reference_rows is not None:
+        ref_note = (
+            " Dashed: the FORK authors' published curves "
+            f"({', '.join(pd.unique(reference_rows['env']))},"
+            f" IQM over their seeds), from `{display_path(a.reference)}`."
+        )
+    elif a.reference is not None:
+        ref_note = " No FORK-authors reference curve matches these envs."
+    else:
+        ref_note = " No reference curves (none given, default folder absent)."
+    thr = a.options.threshold
+    c = a.comparisons
+    primary = c[c["metric"] == PRIMARY_METRIC]
+    plan = [
+        Figure(
+            "learning_curves_steps.png",
+            "Learning curves against environment steps",
+            "IQM evaluation return across seeds with its 95% bootstrap CI band (runs "
+            "resampled), one panel per env." + ref_note,
+            lambda p: figures.plot_learning_curves(
+                a.curves,
+                p,
+                x="step",
+                reference=reference_rows,
+                threshold=thr,
+                mark_step=a.options.at_step,
+            ),
+        ),
+    ]
+    if a.curves_by_episode.empty:
+        plan.append(
+            Figure(
+                "learning_curves_episodes.png",
+                "Learning curves against training episodes",
+                "Not drawn: the tidy table has no episode counts.",
+                None,
+            )
+        )
+    else:
+        plan.append(
+            Figure(
+                "learning_curves_episodes.png",
+                "Learning curves against training episodes",
+                "As above against the number of training episodes finished; each run is "
+                "interpolated "
+                "between its evaluations, up to the last episode every run of the env reached.",
+                lambda p: figures.plot_learning_curves(
+                    a.curves_by_episode, p, x="episode", threshold=thr
+                ),
+            )
+        )
+    if a.study.episodes is None or a.study.episodes.empty:
+        plan.append(
+            Figure(
+                "training_episodes.png",
+                "Training-episode returns",
+                "Not drawn: no training episodes (episodes.csv) for this study.",
+                None,
+            )
+        )
+    else:
+        plan.append(
+            Figure(
+                "training_episodes.png",
+                "Training-episode returns",
+                "Each training episode's return (faint) and the 100-episode moving average "
+                "(solid), "
+                "per seed, against episode number; one panel per variant and env.",
+                lambda p: figures.plot_training_episodes(a.study.episodes, p, threshold=thr),
+            )
+        )
+    final_aggregates = a.aggregates[a.aggregates["metric"] == PRIMARY_METRIC]
+    plan.append(
+        Figure(
+            "final_return_intervals.png",
+            f"Interval estimates of the {label}",
+            "Median, IQM and mean over seeds with 95% bootstrap CIs.",
+            lambda p: figures.plot_interval_estimates(final_aggregates, p, label=label),
+        )
+    )
+    plan.append(
+        Figure(
+            "performance_profiles.png",
+            f"Performance profiles of the {label}",
+            "Fraction of runs scoring above each threshold τ, with 95% bootstrap bands "
+            "(Agarwal et al. 2021).",
+            lambda p: figures.plot_performance_profiles(a.profiles, p, label=label, threshold=thr),
+        )
+    )
+    if primary.empty:
+        plan.append(
+            Figure(
+                "probability_of_improvement.png",
+                "Probability of improvement",
+                "Not drawn: nothing to compare with the baseline.",
+                None,
+            )
+        )
+    else:
+        plan.append(
+            Figure(
+                "probability_of_improvement.png",
+                "Probability of improvement",
+                f"P(a run of the variant scores a higher {label} than a run of "
+                f"`{a.baseline}`), with "
+                "95% bootstrap CIs; 0.5 means no improvement.",
+                lambda p: figures.plot_probability_of_improvement(primary, p, label=label),
+            )
+        )
+    return plan
+
+
+def render_readme(
+    a: Analysis, out: str | Path, plan: list[Figure], self_contained: bool, results: str | Path
+) -> str:
+    out_text = display_path(out)
+    source = f"{out_text}/tidy.csv" if self_contained else display_path(results)
+    flags = a.options.flags()
+    regenerate = f"python -m analysis report {source} --out {out_text}" + (
+        f" {flags}" if flags else ""
+    )
+    check = f"python -m analysis check {source} --out {out_text}" + (f" {flags}" if flags else "")
+    study_name = a.study.tidy["study"].iloc[0]
+    warnings = "\n".join(f"- {w}" for w in a.warnings) if a.warnings else "None."
+    figure_lines = []
+    for f in plan:
+        figure_lines.append(f"### {f.title}\n\n{f.caption}\n")
+        if f.draw is not None:
+            figure_lines.append(f"![{f.title}](figures/{f.file})\n")
+    sections = [
+        f"# Study `{study_name}`",
+        "Generated by `python -m analysis report` from the tidy table"
+        + (
+            " in this folder (`tidy.csv`, with `meta.json` and `episodes.csv` when the study "
+            "has them)."
+            if self_contained
+            else f" `{source}`."
+        )
+        + " Regenerate (README.md and the CSVs come out byte for byte the same):\n\n"
+        f"```\n{regenerate}\n```\n\nCheck that this folder is up to date: `{check}`",
+        _setup_section(a),
+        "## Warnings\n\n" + warnings,
+        _scoring_section(a),
+        _comparisons_section(a),
+        _aggregates_section(a),
+        _effects_section(a),
+        _efficiency_section(a),
+        "## Figures\n\n" + "\n".join(figure_lines).rstrip(),
+        _runs_section(a),
+        "## Files\n\n`scores.csv` (per run), `aggregates.csv` (per variant and env), "
+        "`comparisons.csv` (against the baseline)"
+        + (", `effects.csv` (2x2 effects)" if not a.effects.empty else "")
+        + ", `learning_curves.csv` (IQM and CI per evaluation step); floats to 6 significant "
+        "digits.",
+    ]
+    return "\n\n".join(s for s in sections if s) + "\n"
+
+
+def _copy_inputs(study: Study, out: Path) -> None:
+    """Put the tidy table (and meta.json, episodes.csv) in the report folder, so the report
+    regenerates from committed files."""
+    target = out / "tidy.csv"
+    if study.source.resolve() != target.resolve():
+        if study.source.suffix == ".csv":
+            shutil.copyfile(study.source, target)
+        else:
+            _write_csv_exact(study.tidy, target)
+    folder = study.source.parent
+    if folder.resolve() == out.resolve():
+        return
+    for name in ("meta.json", "episodes.csv"):
+        if (folder / name).is_file():
+            shutil.copyfile(folder / name, out / name)
+        elif (out / name).is_file():
+            (out / name).unlink()  # stale, from another study: it would be read on regeneration
+    if study.episodes is not None and not (folder / "episodes.csv").is_file():
+        _write_csv_exact(study.episodes, out / "episodes.csv")
+
+
+def _write_csv_exact(df: pd.DataFrame, path: Path) -> None:
+    df.to_csv(path, index=False, lineterminator="\n")  # full precision: this is input data
+
+
+def write_report(
+    results: str | Path,
+    out: str | Path,
+    options: ReportOptions | None = None,
+    *,
+    render_figures: bool = True,
+    self_contained: bool = True,
+    write_to: str | Path | None = None,
+) -> Path:
+    """Write the report of the study at ``results`` (a results folder or tidy file) to
+    ``out``: README.md, the CSVs, figures/*.png and, when ``self_contained``, a copy of the
+    tidy table (and meta.json / episodes.csv) so that it regenerates from the folder alone.
+
+    ``write_to`` writes the files elsewhere while README.md still describes ``out`` (used
+    by :func:`check_report`). Returns the folder written."""
+    options = options or ReportOptions()
+    a = analyse(results, options)
+    target = Path(write_to) if write_to is not None else Path(out)
+    target.mkdir(parents=True, exist_ok=True)
+    plan = figure_plan(a)
+    if render_figures:
+        drawn = {f.file for f in plan if f.draw is not None}
+        for stale in sorted((target / "figures").glob("*.png")):
+            if stale.name not in drawn:
+                stale.unlink()  # from an earlier report of another shape
+        for f in plan:
+            if f.draw is not None:
+                f.draw(target / "figures" / f.file)
+    if self_contained and write_to is None:
+        _copy_inputs(a.study, target)
+    _write_csv(a.scores, target / "scores.csv")
+    _write_csv(a.aggregates, target / "aggregates.csv")
+    _write_csv(a.comparisons, target / "comparisons.csv")
+    if not a.effects.empty:
+        _write_csv(a.effects, target / "effects.csv")
+    elif (target / "effects.csv").is_file():
+        (target / "effects.csv").unlink()  # stale from an earlier study layout
+    _write_csv(a.curves, target / "learning_curves.csv")
+    readme = render_readme(a, out, plan, self_contained, results)
+    (target / "README.md").write_text(readme, encoding="utf-8", newline="\n")
+    return target
+
+
+def _first_difference(old: bytes, new: bytes) -> int:
+    old_lines, new_lines = old.splitlines(), new.splitlines()
+    for i, (x, y) in enumerate(zip(old_lines, new_lines, strict=False), start=1):
+        if x != y:
+            return i
+    return min(len(old_lines), len(new_lines)) + 1
+
+
+def check_report(
+    results: str | Path,
+    out: str | Path,
+    options: ReportOptions | None = None,
+    *,
+    self_contained: bool = True,
+) -> list[str]:
+    """Regenerate the report of ``results`` in a temporary folder and compare README.md and
+    the CSVs with those in ``out`` byte for byte (figures: only that they exist). Returns
+    one entry per file that differs or is missing (empty: up to date)."""
+    out = Path(out)
+    problems = []
+    with tempfile.TemporaryDirectory(prefix="analysis-check-") as tmp:
+        fresh = write_report(
+            results, out, options, render_figures=False, self_contained=self_contained, write_to=tmp
+        )
+        for name in REPORT_FILES:
+            new_path, old_path = fresh / name, out / name
+            if not new_path.is_file() and not old_path.is_file():
+                continue
+            if not old_path.is_file():
+                problems.append(f"{name} missing")
+            elif not new_path.is_file():
+                problems.append(f"{name} should not exist")
+            else:
+                old, new = old_path.read_bytes(), new_path.read_bytes()
+                if old != new:
+                    problems.append(f"{name} differs (first at line {_first_difference(old, new)})")
+        readme = (fresh / "README.md").read_text(encoding="utf-8")
+    for line in readme.splitlines():
+        if line.startswith("![") and "](figures/" in line:
+            figure = line.split("](", 1)[1].rstrip(")")
+            if not (out / figure).is_file():
+                problems.append(f"{figure} missing")
+    return problems

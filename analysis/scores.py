@@ -1,0 +1,200 @@
+"""Per-run scores: one row per (variant, env, seed) from the tidy evaluation table."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from .errors import AnalysisError
+from .load import RUN_KEYS, TIDY_OPTIONAL, TIDY_REQUIRED
+
+TRAIN_WINDOW = 100  # BipedalWalker counts as solved at a 100-episode mean of 300
+# Columns that vary within a run, so they are never carried to the per-run table.
+PER_EVALUATION = set(TIDY_REQUIRED) | set(TIDY_OPTIONAL)
+SCORE_METRICS = ("final_return", "auc", "best_return")
+
+
+def _check_options(k_final: int, at_step: int | None, threshold: float) -> None:
+    if isinstance(k_final, bool) or not isinstance(k_final, (int, np.integer)) or k_final < 1:
+        raise AnalysisError(f"k_final must be a positive integer, got {k_final!r}")
+    if at_step is not None and (
+        isinstance(at_step, bool) or not isinstance(at_step, (int, np.integer)) or at_step < 0
+    ):
+        raise AnalysisError(f"at_step must be a non-negative integer step, got {at_step!r}")
+    if not isinstance(threshold, (int, float, np.number)) or not math.isfinite(threshold):
+        raise AnalysisError(f"threshold must be a finite number, got {threshold!r}")
+
+
+def run_constant_columns(df: pd.DataFrame) -> list[str]:
+    """Extra columns with one value per run (the study's factors, e.g. ``fork``, ``bc``,
+    ``init``): carried into the per-run table."""
+    extra = [c for c in df.columns if c not in PER_EVALUATION]
+    if not extra:
+        return []
+    distinct = df.groupby(RUN_KEYS, sort=False)[extra].nunique(dropna=False)
+    return [c for c in extra if (distinct[c] <= 1).all()]
+
+
+def _threshold_scores(
+    steps: np.ndarray, episodes: np.ndarray, returns: np.ndarray, threshold: float
+) -> dict:
+    above = np.flatnonzero(returns >= threshold)
+    if len(above) == 0:
+        # Censored: the run never got there within its steps; kept, with reached=False.
+        return {
+            "reached_threshold": False,
+            "steps_to_threshold": pd.NA,
+            "episodes_to_threshold": pd.NA,
+            "frac_above_after": np.nan,
+            "max_drop_after": np.nan,
+        }
+    first = above[0]
+    later = returns[first + 1 :]
+    since = returns[first:]
+    episode = episodes[first]
+    return {
+        "reached_threshold": True,
+        "steps_to_threshold": int(steps[first]),
+        "episodes_to_threshold": pd.NA if np.isnan(episode) else int(episode),
+        # Runs can collapse after solving: how much of the rest stays solved, and the
+        # deepest fall from the best return seen so far.
+        "frac_above_after": float(np.mean(later >= threshold)) if len(later) else np.nan,
+        "max_drop_after": float(np.max(np.maximum.accumulate(since) - since)),
+    }
+
+
+def _train_mean_scores(returns: np.ndarray | None, threshold: float) -> dict:
+    if returns is None:
+        return {
+            "train_episodes": pd.NA,
+            "train_mean_reached": pd.NA,
+            "episodes_to_train_mean": pd.NA,
+        }
+    # Full windows only: a mean over fewer than 100 episodes is not the solved criterion.
+    window = pd.Series(returns).rolling(TRAIN_WINDOW, min_periods=TRAIN_WINDOW).mean()
+    hits = np.flatnonzero(window.to_numpy() >= threshold)
+    return {
+        "train_episodes": len(returns),
+        "train_mean_reached": bool(len(hits)),
+        "episodes_to_train_mean": int(hits[0] + 1) if len(hits) else pd.NA,
+    }
+
+
+def score_runs(
+    df: pd.DataFrame,
+    k_final: int = 3,
+    at_step: int | None = None,
+    threshold: float = 300.0,
+    episodes_df: pd.DataFrame | None = None,
+) -> pd.DataFrame:
+    """Score every run of a validated tidy table (see :func:`analysis.load_results`).
+
+    Returns one row per (variant, env, seed) with the run's factor columns and:
+
+    - ``final_return``: mean of the run's last ``k_final`` evaluations, or, with
+      ``at_step``, its evaluation at exactly that step (NaN, with a warning, for a run
+      without one; an error when no run has it);
+    - ``auc``: mean evaluation return over all evaluations (area under the learning
+      curve divided by its length, for evenly spaced evaluations);
+    - ``best_return``: the best evaluation;
+    - ``reached_threshold``, ``steps_to_threshold``, ``episodes_to_threshold``: first
+      evaluation >= ``threshold``. A run that never gets there keeps
+      ``reached_threshold=False`` and NA steps: censored at ``last_step``, not dropped;
+    - ``frac_above_after``: fraction of the evaluations after that first one still
+      >= ``threshold``; ``max_drop_after``: the largest drop below the running best from
+      then on;
+    - ``train_mean_reached``, ``episodes_to_train_mean``: from ``episodes_df`` (the
+      training episodes), the number of episodes until the mean of the last 100 training
+      returns first reaches ``threshold``, censored at ``train_episodes`` likewise.
+
+    ``at_step`` changes only ``final_return``; the other scores use the whole run.
+    Warnings are in ``result.attrs["warnings"]``.
+    """
+    _check_options(k_final, at_step, threshold)
+    missing = [c for c in ("variant", "env", "seed", "step", "eval_return_mean") if c not in df]
+    if missing:
+        raise AnalysisError(
+            f"score_runs needs column(s) {', '.join(missing)}; pass load_results() output"
+        )
+    warnings: list[str] = []
+    if at_step is not None and not (df["step"] == at_step).any():
+        steps = np.sort(df["step"].unique())
+        spacing = np.unique(np.diff(steps))
+        every = f" every {spacing[0]:,}" if len(spacing) == 1 else ""
+        raise AnalysisError(
+            f"no run has an evaluation at step {at_step:,}; evaluations run from "
+            f"step {steps[0]:,} to {steps[-1]:,}{every}"
+        )
+
+    carried = run_constant_columns(df)
+    train_returns: dict[tuple, np.ndarray] = {}
+    if episodes_df is not None:
+        for key, group in episodes_df.groupby(RUN_KEYS, sort=False):
+            train_returns[key] = group.sort_values("episode")["return"].to_numpy(float)
+
+    rows = []
+    lacking_step = []
+    for key, run in df.groupby(RUN_KEYS, sort=False):
+        run = run.sort_values("step")
+        steps = run["step"].to_numpy()
+        returns = run["eval_return_mean"].to_numpy(float)
+        episodes = run["episode"].to_numpy(float) if "episode" in run else np.full(len(run), np.nan)
+        if at_step is None:
+            final = float(np.mean(returns[-k_final:]))
+        elif (steps == at_step).any():
+            final = float(returns[steps == at_step][0])
+        else:
+            final = np.nan
+            lacking_step.append(f"{key[0]}/{key[1]}/seed{key[2]}")
+        row = {"study": run["study"].iloc[0] if "study" in run else pd.NA}
+        row.update(dict(zip(RUN_KEYS, key, strict=True)))
+        row["trial_id"] = run["trial_id"].iloc[0] if "trial_id" in run else pd.NA
+        row.update({c: run[c].iloc[0] for c in carried})
+        row.update(
+            {
+                "n_evals": len(run),
+                "last_step": int(steps[-1]),
+                "final_return": final,
+                "auc": float(np.mean(returns)),
+                "best_return": float(np.max(returns)),
+            }
+        )
+        row.update(_threshold_scores(steps, episodes, returns, threshold))
+        row.update(_train_mean_scores(train_returns.get(key), threshold))
+        rows.append(row)
+    if lacking_step:
+        warnings.append(
+            f"{len(lacking_step)} run(s) have no evaluation at step {at_step:,} and no "
+            f"final_return: {', '.join(lacking_step[:8])}"
+            + (f" and {len(lacking_step) - 8} more" if len(lacking_step) > 8 else "")
+        )
+    if train_returns:
+        short = [
+            f"{k[0]}/{k[1]}/seed{k[2]}" for k, r in train_returns.items() if len(r) < TRAIN_WINDOW
+        ]
+        if short:
+            warnings.append(
+                f"{len(short)} run(s) have fewer than {TRAIN_WINDOW} training episodes, so no "
+                "100-episode training mean: " + ", ".join(short[:8])
+            )
+
+    scores = pd.DataFrame(rows)
+    for column in (
+        "steps_to_threshold",
+        "episodes_to_threshold",
+        "train_episodes",
+        "episodes_to_train_mean",
+    ):
+        scores[column] = scores[column].astype("Int64")  # whole numbers, NA when censored
+    scores["train_mean_reached"] = scores["train_mean_reached"].astype("boolean")
+    scores["reached_threshold"] = scores["reached_threshold"].astype(bool)
+    scores.attrs["warnings"] = warnings
+    scores.attrs["final_definition"] = (
+        f"evaluation at step {at_step:,}"
+        if at_step is not None
+        else f"mean of the last {k_final} evaluation{'s' if k_final > 1 else ''}"
+    )
+    scores.attrs["threshold"] = float(threshold)
+    return scores

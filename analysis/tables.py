@@ -1,0 +1,439 @@
+"""Tables per variant x env built from per-run scores: aggregates with CIs, learning curves,
+comparisons against a baseline, 2x2 factorial effects and performance profiles."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from . import stats
+from .errors import AnalysisError
+
+ALL_ENVS = "all envs"  # the env label of aggregates stratified over envs
+COMPARED_METRICS = ("final_return", "auc")
+
+
+def _order(values: pd.Series) -> list:
+    return list(pd.unique(values))
+
+
+def _values(scores: pd.DataFrame, metric: str, variant: str, env: str) -> np.ndarray:
+    cell = scores.loc[(scores["variant"] == variant) & (scores["env"] == env), metric]
+    return pd.to_numeric(cell, errors="coerce").dropna().to_numpy(float)
+
+
+def _check_metric(scores: pd.DataFrame, metric: str) -> None:
+    if metric not in scores.columns:
+        numeric = [c for c in ("final_return", "auc", "best_return") if c in scores.columns]
+        raise AnalysisError(
+            f"unknown metric {metric!r}; choose one of: {', '.join(numeric) or 'final_return'}"
+        )
+
+
+def aggregate(
+    scores: pd.DataFrame,
+    metric: str = "final_return",
+    *,
+    n_resamples: int = stats.N_RESAMPLES,
+    seed: int = stats.BOOTSTRAP_SEED,
+) -> pd.DataFrame:
+    """Mean, median and IQM of ``metric`` per variant x env, each with a 95% bootstrap CI
+    over seeds; with several envs also a row per variant with env ``"all envs"``: the
+    statistic of all runs pooled, CI from a bootstrap stratified over envs (Agarwal et
+    al.; raw returns, so it is only meaningful when the envs' scales are comparable)."""
+    _check_metric(scores, metric)
+    envs, variants = _order(scores["env"]), _order(scores["variant"])
+    rows = []
+    for env_label in envs + ([ALL_ENVS] if len(envs) > 1 else []):
+        for variant in variants:
+            in_envs = envs if env_label == ALL_ENVS else [env_label]
+            strata = [_values(scores, metric, variant, env) for env in in_envs]
+            if env_label == ALL_ENVS and any(len(s) == 0 for s in strata):
+                continue  # the variant is missing an env: a pooled value would mislead
+            strata = [s for s in strata if len(s)]
+            if not strata:
+                continue
+            row = {
+                "env": env_label,
+                "variant": variant,
+                "metric": metric,
+                "n": int(sum(len(s) for s in strata)),
+            }
+            for name, statistic in stats.STATISTICS.items():
+                row[name] = float(statistic(np.concatenate(strata)))
+                low, high = stats.bootstrap_ci(
+                    strata, stats.pooled(statistic), n_resamples=n_resamples, seed=seed
+                )
+                row[f"{name}_ci_low"], row[f"{name}_ci_high"] = float(low), float(high)
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _episode_grid(runs: list[pd.DataFrame], points: int) -> np.ndarray:
+    # Seeds finish different numbers of episodes by a given step, so curves against
+    # episodes are interpolated onto a shared grid up to the shortest run's last episode.
+    last = min(run["episode"].max() for run in runs)
+    return np.unique(np.round(np.linspace(0, last, points)))
+
+
+def learning_curve(
+    tidy: pd.DataFrame,
+    x: str = "step",
+    *,
+    grid_points: int = 101,
+    n_resamples: int = stats.CURVE_RESAMPLES,
+    seed: int = stats.BOOTSTRAP_SEED,
+) -> pd.DataFrame:
+    """IQM of the evaluation return across seeds, with a 95% bootstrap CI that resamples
+    whole runs, per variant x env at each evaluation step (``x="step"``) or on a grid of
+    training-episode counts (``x="episode"``; each run is interpolated linearly between
+    its evaluations, up to the last episode every run of the env reached).
+
+    Columns: env, variant, ``x``, n, iqm, ci_low, ci_high. Empty for ``x="episode"`` when
+    the table has no episode counts (e.g. imported data)."""
+    if x not in ("step", "episode"):
+        raise AnalysisError(f"learning curves are against 'step' or 'episode', not {x!r}")
+    rows = []
+    for env in _order(tidy["env"]):
+        in_env = tidy[tidy["env"] == env]
+        if x == "episode":
+            in_env = in_env.dropna(subset=["episode"])
+            runs = [g for _, g in in_env.groupby(["variant", "seed"], sort=False)]
+            if not runs:
+                continue
+            grid = _episode_grid(runs, grid_points)
+        for variant in _order(in_env["variant"]):
+            cell = in_env[in_env["variant"] == variant]
+            if x == "step":
+                matrix = cell.pivot(index="step", columns="seed", values="eval_return_mean")
+            else:
+                columns = {}
+                for seed_value, run in cell.groupby("seed", sort=True):
+                    run = run.sort_values("step").drop_duplicates("episode", keep="last")
+                    columns[seed_value] = np.interp(
+                        grid, run["episode"], run["eval_return_mean"], right=np.nan
+                    )
+                matrix = pd.DataFrame(columns, index=pd.Index(grid, name="episode"))
+            values = matrix.to_numpy(float)
+            present = ~np.isnan(values)
+            # Rows with the same set of seeds present go through one vectorized bootstrap.
+            patterns = {}
+            for i, mask in enumerate(present):
+                patterns.setdefault(mask.tobytes(), []).append(i)
+            low = np.full(len(values), np.nan)
+            high = np.full(len(values), np.nan)
+            center = np.full(len(values), np.nan)
+            for index in patterns.values():
+                mask = present[index[0]]
+                block = values[np.ix_(index, mask)]
+                if block.shape[1] == 0:
+                    continue
+                center[index] = stats.iqm(block, axis=-1)
+                low[index], high[index] = stats.bootstrap_ci(
+                    [block], stats.iqm, n_resamples=n_resamples, seed=seed
+                )
+            rows.append(
+                pd.DataFrame(
+                    {
+                        "env": env,
+                        "variant": variant,
+                        x: matrix.index.to_numpy(),
+                        "n": present.sum(axis=1),
+                        "iqm": center,
+                        "ci_low": low,
+                        "ci_high": high,
+                    }
+                )
+            )
+    if not rows:
+        return pd.DataFrame(columns=["env", "variant", x, "n", "iqm", "ci_low", "ci_high"])
+    curves = pd.concat(rows, ignore_index=True)
+    curves[x] = curves[x].astype("int64")
+    return curves
+
+
+def resolve_baseline(scores: pd.DataFrame, baseline: str | None) -> str:
+    """``baseline`` checked against the variants, or the first variant when None."""
+    variants = _order(scores["variant"])
+    if baseline is None:
+        return variants[0]
+    if baseline not in variants:
+        raise AnalysisError(
+            f"baseline {baseline!r} is not a variant in the data; choose one of: "
+            f"{', '.join(variants)}"
+        )
+    return baseline
+
+
+def _difference_of(statistic):
+    def difference(x, y, axis=-1):
+        return statistic(x, axis=axis) - statistic(y, axis=axis)
+
+    return difference
+
+
+def compare(
+    scores: pd.DataFrame,
+    baseline: str | None = None,
+    metrics: Sequence[str] | None = None,
+    *,
+    alpha: float = stats.ALPHA,
+    power: float = stats.POWER,
+    n_resamples: int = stats.N_RESAMPLES,
+    seed: int = stats.BOOTSTRAP_SEED,
+) -> pd.DataFrame:
+    """Compare every variant with ``baseline`` (default: the first variant) on each env
+    and metric (default: those of ``final_return`` and ``auc`` that the scores have). One
+    row per (metric, env, variant) with:
+
+    - ``iqm`` [``ci_low``, ``ci_high``] of the variant, ``baseline_iqm`` [...];
+    - ``diff`` = IQM(variant) - IQM(baseline), CI from a bootstrap of the difference that
+      resamples each group independently; ``mean_diff``;
+    - ``p_welch``, ``p_mwu``: two-sided Welch's t-test and Mann-Whitney U; ``p_holm`` and
+      ``p_holm_mwu``: the same Holm-Bonferroni corrected over all rows of the table;
+    - ``hedges_g``; ``prob_improvement`` = P(variant run > baseline run) with CI;
+    - ``seeds_needed``: seeds per group for a two-sample t-test at ``alpha`` to detect an
+      effect of size |g| with ``power`` (inf: more than 1000).
+    """
+    baseline = resolve_baseline(scores, baseline)
+    if metrics is None:
+        metrics = [m for m in COMPARED_METRICS if m in scores.columns] or [COMPARED_METRICS[0]]
+    for metric in metrics:
+        _check_metric(scores, metric)
+    rows = []
+    warnings = []
+    for metric in metrics:
+        for env in _order(scores["env"]):
+            y = _values(scores, metric, baseline, env)
+            if len(y) == 0:
+                warnings.append(
+                    f"baseline {baseline} has no {metric} scores on {env}: no comparisons there"
+                )
+                continue
+            in_env = scores.loc[scores["env"] == env, "variant"]
+            for variant in [v for v in _order(in_env) if v != baseline]:
+                x = _values(scores, metric, variant, env)
+                if len(x) == 0:
+                    continue
+                rows.append(
+                    _comparison_row(
+                        x, y, metric, env, variant, baseline, alpha, power, n_resamples, seed
+                    )
+                )
+    columns = [
+        "metric",
+        "env",
+        "variant",
+        "baseline",
+        "n",
+        "n_baseline",
+        "iqm",
+        "ci_low",
+        "ci_high",
+        "baseline_iqm",
+        "baseline_ci_low",
+        "baseline_ci_high",
+        "diff",
+        "diff_ci_low",
+        "diff_ci_high",
+        "mean_diff",
+        "p_welch",
+        "p_mwu",
+        "p_holm",
+        "p_holm_mwu",
+        "hedges_g",
+        "prob_improvement",
+        "poi_ci_low",
+        "poi_ci_high",
+        "seeds_needed",
+    ]
+    table = pd.DataFrame(rows, columns=[c for c in columns if c not in ("p_holm", "p_holm_mwu")])
+    # One family: every comparison in the study, so the chance of any false positive
+    # among them stays under alpha.
+    table["p_holm"] = stats.holm_bonferroni(table["p_welch"].to_numpy(float))
+    table["p_holm_mwu"] = stats.holm_bonferroni(table["p_mwu"].to_numpy(float))
+    table.attrs["warnings"] = warnings
+    table.attrs["alpha"] = alpha
+    table.attrs["power"] = power
+    return table[columns]
+
+
+def _comparison_row(x, y, metric, env, variant, baseline, alpha, power, n_resamples, seed):
+    iqm_low, iqm_high = stats.bootstrap_ci([x], stats.iqm, n_resamples=n_resamples, seed=seed)
+    base_low, base_high = stats.bootstrap_ci([y], stats.iqm, n_resamples=n_resamples, seed=seed)
+    diff_low, diff_high = stats.bootstrap_ci(
+        [x, y], _difference_of(stats.iqm), n_resamples=n_resamples, seed=seed
+    )
+    poi_low, poi_high = stats.bootstrap_ci(
+        [x, y], stats.probability_of_improvement, n_resamples=n_resamples, seed=seed
+    )
+    g = stats.hedges_g(x, y)
+    return {
+        "metric": metric,
+        "env": env,
+        "variant": variant,
+        "baseline": baseline,
+        "n": len(x),
+        "n_baseline": len(y),
+        "iqm": float(stats.iqm(x)),
+        "ci_low": float(iqm_low),
+        "ci_high": float(iqm_high),
+        "baseline_iqm": float(stats.iqm(y)),
+        "baseline_ci_low": float(base_low),
+        "baseline_ci_high": float(base_high),
+        "diff": float(stats.iqm(x) - stats.iqm(y)),
+        "diff_ci_low": float(diff_low),
+        "diff_ci_high": float(diff_high),
+        "mean_diff": float(np.mean(x) - np.mean(y)),
+        "p_welch": stats.welch_p(x, y),
+        "p_mwu": stats.mann_whitney_p(x, y),
+        "hedges_g": g,
+        "prob_improvement": float(stats.probability_of_improvement(x, y)),
+        "poi_ci_low": float(poi_low),
+        "poi_ci_high": float(poi_high),
+        "seeds_needed": stats.seeds_needed(g, alpha=alpha, power=power),
+    }
+
+
+def _as_bool(values: pd.Series) -> pd.Series | None:
+    mapping = {
+        True: True,
+        False: False,
+        "true": True,
+        "false": False,
+        "1": True,
+        "0": False,  # (1 and 0 are covered by True and False: equal keys)
+        "yes": True,
+        "no": False,
+    }
+    converted = values.map(lambda v: mapping.get(v.strip().lower() if isinstance(v, str) else v))
+    return None if converted.isna().any() else converted.astype(bool)
+
+
+def factorial_cells(scores: pd.DataFrame, env: str) -> dict[tuple[bool, bool], str] | None:
+    """For the 2x2 components study: the variant of each (fork, bc) cell on ``env``, or
+    None when the scores do not hold both levels of both factors, one variant per cell."""
+    if "fork" not in scores or "bc" not in scores:
+        return None
+    in_env = scores[scores["env"] == env]
+    fork, bc = _as_bool(in_env["fork"]), _as_bool(in_env["bc"])
+    if fork is None or bc is None:
+        return None
+    cells: dict[tuple[bool, bool], set] = {}
+    for f, b, v in zip(fork, bc, in_env["variant"], strict=True):
+        cells.setdefault((f, b), set()).add(v)
+    if len(cells) != 4 or any(len(v) != 1 for v in cells.values()):
+        return None
+    return {key: next(iter(v)) for key, v in cells.items()}
+
+
+def _effects(td3, fork, bc, fork_bc, axis=-1):
+    i = [stats.iqm(s, axis=axis) for s in (td3, fork, bc, fork_bc)]
+    return np.stack(
+        [
+            ((i[1] - i[0]) + (i[3] - i[2])) / 2,  # FORK main effect: averaged over BC off / on
+            ((i[2] - i[0]) + (i[3] - i[1])) / 2,  # BC main effect: averaged over FORK off / on
+            (i[3] - i[2]) - (i[1] - i[0]),  # interaction: FORK's gain with BC minus without
+        ]
+    )
+
+
+EFFECT_NAMES = ("FORK main effect", "BC main effect", "FORK x BC interaction")
+
+
+def factorial_effects(
+    scores: pd.DataFrame,
+    metric: str = "final_return",
+    *,
+    n_resamples: int = stats.N_RESAMPLES,
+    seed: int = stats.BOOTSTRAP_SEED,
+) -> pd.DataFrame:
+    """Main effects of FORK and BC and their interaction in the 2x2 components study, on
+    the IQM of ``metric``, per env, with 95% bootstrap CIs (each cell resampled on its
+    own). Main effect = mean over the other factor's two levels of the difference made
+    by the factor; interaction = (fork-bc - bc) - (fork - td3). Empty when the scores
+    are not a full 2x2 over the ``fork`` and ``bc`` columns."""
+    _check_metric(scores, metric)
+    rows = []
+    for env in _order(scores["env"]):
+        cells = factorial_cells(scores, env)
+        if cells is None:
+            continue
+        keys = [(False, False), (True, False), (False, True), (True, True)]
+        samples = [_values(scores, metric, cells[k], env) for k in keys]
+        if any(len(s) == 0 for s in samples):
+            continue
+        estimate = _effects(*samples)
+        low, high = (
+            stats.bootstrap_ci(
+                samples,
+                _effects,
+                n_resamples=n_resamples,
+                seed=seed,
+            )
+            if all(len(s) >= 2 for s in samples)
+            else (np.full(3, np.nan), np.full(3, np.nan))
+        )
+        for k, name in enumerate(EFFECT_NAMES):
+            rows.append(
+                {
+                    "env": env,
+                    "metric": metric,
+                    "effect": name,
+                    "estimate": float(estimate[k]),
+                    "ci_low": float(np.atleast_1d(low)[k]),
+                    "ci_high": float(np.atleast_1d(high)[k]),
+                    "cells": ", ".join(
+                        f"{cells[key]} n={len(s)}" for key, s in zip(keys, samples, strict=True)
+                    ),
+                }
+            )
+    return pd.DataFrame(
+        rows, columns=["env", "metric", "effect", "estimate", "ci_low", "ci_high", "cells"]
+    )
+
+
+def performance_profile(
+    scores: pd.DataFrame,
+    metric: str = "final_return",
+    *,
+    n_taus: int = 101,
+    n_resamples: int = stats.CURVE_RESAMPLES,
+    seed: int = stats.BOOTSTRAP_SEED,
+) -> pd.DataFrame:
+    """Performance profiles (Agarwal et al.): per env and variant, the fraction of runs with
+    ``metric`` > tau over a grid of tau spanning the env's scores, with a 95% bootstrap
+    band (runs resampled). Columns: env, variant, tau, fraction, ci_low, ci_high."""
+    _check_metric(scores, metric)
+    frames = []
+    for env in _order(scores["env"]):
+        in_env = pd.to_numeric(scores.loc[scores["env"] == env, metric], errors="coerce").dropna()
+        if in_env.empty:
+            continue
+        # A margin either side so every profile is seen to start at 1 and end at 0.
+        margin = 0.05 * (in_env.max() - in_env.min()) or 1.0
+        taus = np.linspace(in_env.min() - margin, in_env.max() + margin, n_taus)
+        for variant in _order(scores.loc[scores["env"] == env, "variant"]):
+            x = _values(scores, metric, variant, env)
+            if len(x) == 0:
+                continue
+            above = (x[None, :] > taus[:, None]).astype(float)  # (taus, runs)
+            low, high = stats.bootstrap_ci([above], stats.mean, n_resamples=n_resamples, seed=seed)
+            frames.append(
+                pd.DataFrame(
+                    {
+                        "env": env,
+                        "variant": variant,
+                        "tau": taus,
+                        "fraction": above.mean(axis=1),
+                        "ci_low": low,
+                        "ci_high": high,
+                    }
+                )
+            )
+    columns = ["env", "variant", "tau", "fraction", "ci_low", "ci_high"]
+    return (
+        pd.concat(frames, ignore_index=True)[columns] if frames else pd.DataFrame(columns=columns)
+    )
