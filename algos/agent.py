@@ -91,16 +91,20 @@ class TD3Agent:
         for net in (self.actor_target, self.q1_target, self.q2_target):
             net.requires_grad_(False)
 
+        # The critics and FORK's models are fitted on the same batch every update, each on
+        # its own loss. Adam is per parameter, so one optimizer over all of them, stepped
+        # after one backward of the summed (independent) losses, is the same maths as
+        # separate optimizers with a third of the per-call overhead.
         self.actor_opt = _adam(self.actor.parameters(), cfg.lr, dev)
-        self.critic_opt = _adam([*self.q1.parameters(), *self.q2.parameters()], cfg.lr, dev)
+        model_params = [*self.q1.parameters(), *self.q2.parameters()]
         if cfg.fork:
-            self.system_opt = _adam(self.system_model.parameters(), cfg.lr, dev)
-            self.reward_opt = _adam(self.reward_model.parameters(), cfg.lr, dev)
+            model_params += [*self.system_model.parameters(), *self.reward_model.parameters()]
+        self.model_opt = _adam(model_params, cfg.lr, dev)
 
-        self._critic_params = [*self.q1.parameters(), *self.q2.parameters()]
-        self._critic_target_params = [*self.q1_target.parameters(), *self.q2_target.parameters()]
-        self._actor_params = list(self.actor.parameters())
-        self._actor_target_params = list(self.actor_target.parameters())
+        online = (self.q1, self.q2, self.actor)
+        targets = (self.q1_target, self.q2_target, self.actor_target)
+        self._online_params = [p for net in online for p in net.parameters()]
+        self._target_params = [p for net in targets for p in net.parameters()]
         frozen = [self.q1] + ([self.system_model, self.reward_model] if cfg.fork else [])
         self._frozen_in_actor_step = _NoWeightGrad(*frozen)
 
@@ -162,42 +166,37 @@ class TD3Agent:
             target = losses.clipped_double_q_target(
                 reward, not_done, self.q1_target(next_sa), self.q2_target(next_sa), cfg.gamma)
         critic_loss = losses.critic_loss(self.q1(obs_action), self.q2(obs_action), target)
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
-        self.critic_opt.step()
         self.stats.critic_loss = critic_loss.detach()
-
+        model_loss = critic_loss
         fork_ready = False
         if cfg.fork:
             self._sync_bounds()
             sys_loss = losses.system_loss(self.predict_next_obs(obs_action), next_obs)
-            self.system_opt.zero_grad(set_to_none=True)
-            sys_loss.backward()
-            self.system_opt.step()
             rew_loss = losses.reward_loss(
                 self.reward_model(batch[:, lay.obs_action_next_obs]), reward)
-            self.reward_opt.zero_grad(set_to_none=True)
-            rew_loss.backward()
-            self.reward_opt.step()
             self.stats.system_loss, self.stats.reward_loss = sys_loss.detach(), rew_loss.detach()
+            model_loss = model_loss + sys_loss + rew_loss
             # FORK's actor terms apply only while the system model is accurate enough
             # (the authors' sys_threshold); one host read per update, cheap on CPU.
             fork_ready = sys_loss.item() < cfg.fork_threshold
+        self.model_opt.zero_grad(set_to_none=True)
+        model_loss.backward()
+        self.model_opt.step()
 
         if self.updates % cfg.policy_delay == 0:
             self._actor_step(obs, action, fork_ready)
-            losses.polyak_update(self._critic_target_params, self._critic_params, cfg.tau)
-            losses.polyak_update(self._actor_target_params, self._actor_params, cfg.tau)
+            losses.polyak_update(self._target_params, self._online_params, cfg.tau)
 
     def actor_objective(self, obs: torch.Tensor, action: torch.Tensor,
                         fork_ready: bool) -> torch.Tensor:
         """The actor loss with every enabled term (eqs. 8 and 9)."""
         cfg = self.cfg
         pi = self.actor(obs)
-        q_pi = self.q1(torch.cat([obs, pi], 1))
         fork_term = None
         if cfg.fork and fork_ready:
-            fork_term = self._fork_term(obs, pi)
+            q_pi, fork_term = self._q_and_fork_term(obs, pi)
+        else:
+            q_pi = self.q1(torch.cat([obs, pi], 1))
         lam = bc_penalty = None
         if cfg.bc:
             lam = losses.bc_lambda(q_pi, cfg.bc_alpha)
@@ -206,20 +205,27 @@ class TD3Agent:
         return losses.actor_loss(losses.td3_actor_term(q_pi), fork_term, self.fork_weight,
                                  lam, bc_penalty)
 
-    def _fork_term(self, obs: torch.Tensor, pi: torch.Tensor) -> torch.Tensor:
-        """Eq. 8's two-step look-ahead. The predicted states s~', s~'' are constants for the
-        actor's gradient (the FORK authors' code detaches them before every use); the
-        gradient reaches the actor through its actions pi(s), pi(s~'), pi(s~'')."""
+    def _q_and_fork_term(self, obs: torch.Tensor, pi: torch.Tensor):
+        """Q1(s, pi(s)) and eq. 8's two-step look-ahead.
+
+        The predicted states s~', s~'' are constants for the actor's gradient (the FORK
+        authors' code detaches them before every use); the gradient reaches the actor
+        through its actions pi(s), pi(s~'), pi(s~''). The two Q1 and the two R evaluations
+        each run as one call on a stacked batch (fewer, larger matrix products).
+        """
+        n = obs.shape[0]
+        obs_pi = torch.cat([obs, pi], 1)
         with torch.no_grad():
-            s1 = self.predict_next_obs(torch.cat([obs, pi], 1))
+            s1 = self.predict_next_obs(obs_pi)
         pi1 = self.actor(s1)
+        s1_pi1 = torch.cat([s1, pi1], 1)
         with torch.no_grad():
-            s2 = self.predict_next_obs(torch.cat([s1, pi1], 1))
+            s2 = self.predict_next_obs(s1_pi1)
         pi2 = self.actor(s2)
-        r0 = self.reward_model(torch.cat([obs, pi, s1], 1))
-        r1 = self.reward_model(torch.cat([s1, pi1, s2], 1))
-        q2 = self.q1(torch.cat([s2, pi2], 1))
-        return losses.fork_actor_term(r0, r1, q2, self.cfg.gamma)
+        q = self.q1(torch.cat([obs_pi, torch.cat([s2, pi2], 1)], 0))
+        r = self.reward_model(torch.cat([torch.cat([obs_pi, s1], 1), torch.cat([s1_pi1, s2], 1)], 0))
+        q_pi, q_two_ahead = q[:n], q[n:]
+        return q_pi, losses.fork_actor_term(r[:n], r[n:], q_two_ahead, self.cfg.gamma)
 
     def _actor_step(self, obs: torch.Tensor, action: torch.Tensor, fork_ready: bool) -> None:
         with self._frozen_in_actor_step:
@@ -249,10 +255,7 @@ class TD3Agent:
         return mods
 
     def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        opts = {"actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
-        if self.cfg.fork:
-            opts.update(system_opt=self.system_opt, reward_opt=self.reward_opt)
-        return opts
+        return {"actor_opt": self.actor_opt, "model_opt": self.model_opt}
 
     def state_dict(self) -> dict:
         state = {k: m.state_dict() for k, m in self._modules().items()}

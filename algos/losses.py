@@ -119,4 +119,4 @@ def adaptive_fork_weight(recent_returns: Sequence[float], base_weight: float,
 def polyak_update(target_params: Sequence[torch.Tensor], params: Sequence[torch.Tensor],
                   tau: float) -> None:
     """theta' <- tau * theta + (1 - tau) * theta', in one fused op over all tensors."""
-    torch._foreach_lerp_(list(target_params), list(params), tau)
+    torch._foreach_lerp_(target_params, params, tau)

@@ -12,7 +12,6 @@ import math
 from collections.abc import Sequence
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 XAVIER_BIAS = 0.001  # eq. 10 of the study: Xavier-uniform weights, every bias 0.001
@@ -31,7 +30,7 @@ class MLP(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         *hidden, last = self.layers
         for layer in hidden:
-            x = F.relu(layer(x))
+            x = layer(x).relu_()  # in place: Linear's backward does not need its output
         return last(x)
 
 
