@@ -16,10 +16,10 @@ export SDL_VIDEODRIVER ?= dummy
 
 ABLATION_ARGS = --budget $(BUDGET) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(ENVS),--envs $(ENVS)) --out $(RESULTS)
 
-.PHONY: venv test lint bench report ablation-smoke \
+.PHONY: venv test lint bench report check-reports ablation-smoke \
 	ablation-components ablation-init ablation-warmup ablation-hidden ablation-shaping \
 	ablation-failure-replay ablation-adaptive-weight ablation-bc-alpha ablation-schedule \
-	ablation-memory ablation-all
+	ablation-all
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -35,3 +35,57 @@ test: venv
 
 lint: venv
 	$(PY) -m ruff check algos ablations analysis tests
+
+bench: venv
+	$(PY) -m algos.bench
+
+report: venv
+	$(PY) -m analysis report $(RESULTS)/$(STUDY) --out reports/$(STUDY)
+
+# Every committed report must equal a fresh regeneration from its committed tidy table.
+check-reports: venv
+	$(PY) -m analysis check reports/fork-authors/tidy.csv --out reports/fork-authors --at-step 300000
+
+ABLATION_EXTRA ?=
+
+ablation-components: venv
+	$(PY) -m ablations run components $(ABLATION_ARGS) $(ABLATION_EXTRA)
+
+ablation-init: venv
+	$(PY) -m ablations run init $(ABLATION_ARGS) $(ABLATION_EXTRA)
+
+ablation-warmup: venv
+	$(PY) -m ablations run warmup $(ABLATION_ARGS) $(ABLATION_EXTRA)
+
+ablation-hidden: venv
+	$(PY) -m ablations run hidden $(ABLATION_ARGS) $(ABLATION_EXTRA)
+
+ablation-shaping: venv
+	$(PY) -m ablations run shaping $(ABLATION_ARGS) $(ABLATION_EXTRA)
+
+ablation-failure-replay: venv
+	$(PY) -m ablations run failure-replay $(ABLATION_ARGS) $(ABLATION_EXTRA)
+
+ablation-adaptive-weight: venv
+	$(PY) -m ablations run adaptive-weight $(ABLATION_ARGS) $(ABLATION_EXTRA)
+
+ablation-bc-alpha: venv
+	$(PY) -m ablations run bc-alpha $(ABLATION_ARGS) $(ABLATION_EXTRA)
+
+ablation-schedule: venv
+	$(PY) -m ablations run schedule $(ABLATION_ARGS) $(ABLATION_EXTRA)
+
+ablation-all: venv
+	$(PY) -m ablations run all $(ABLATION_ARGS) $(ABLATION_EXTRA)
+
+# The components study at the smoke budget, then its report. The report is still made when
+# a trial errored (exit 1: the tables hold what finished) and the target then fails; not
+# after bad input (2) or an interruption (130).
+ablation-smoke: venv
+	@status=0; \
+	$(PY) -m ablations run components $(ABLATION_ARGS) --budget smoke $(ABLATION_EXTRA) \
+		|| status=$$?; \
+	if [ $$status -le 1 ]; then \
+		$(PY) -m analysis report $(RESULTS)/components --out reports/smoke || exit $$?; \
+	fi; \
+	exit $$status

@@ -1,8 +1,10 @@
 """A short real run must show each variant learning Pendulum-v1.
 
 15k steps with a 1k warm-up, every other switch at its default (the study's agent:
-400-300, xavier, shaping, failure replay, adaptive weight). The four runs share the
-machine's cores through a process pool.
+400-300, xavier, shaping, failure replay, adaptive weight). "Final return" is the
+project's own score (``analysis.score_runs``): the mean of the last 3 evaluations, here at
+10k, 12.5k and 15k steps, so one unlucky evaluation does not decide the test. The four runs
+share the machine's cores through a process pool, slowest first.
 """
 
 import multiprocessing as mp
@@ -15,12 +17,14 @@ import pytest
 from algos.config import make_config
 from algos.loop import train
 
-VARIANTS = ("td3", "td3-fork", "td3-bc", "td3-fork-bc")
+VARIANTS = ("td3-fork-bc", "td3-fork", "td3", "td3-bc")  # slowest first
+K_FINAL = 3
 
 
 def _run(args):
     variant, out = args
-    cfg = make_config(variant, env="Pendulum-v1", steps=15_000, warmup=1_000, seed=0)
+    cfg = make_config(variant, env="Pendulum-v1", steps=15_000, warmup=1_000, seed=0,
+                      eval_every=2_500)
     train(cfg, out, show_progress=False)
     return variant, pd.read_csv(Path(out) / "progress.csv")
 
@@ -31,11 +35,16 @@ def curves(tmp_path_factory):
     jobs = [(v, str(root / v)) for v in VARIANTS]
     workers = min(len(jobs), max(1, os.cpu_count() or 1))
     with mp.get_context("spawn").Pool(workers) as pool:
-        results = dict(pool.map(_run, jobs))
+        results = dict(pool.map(_run, jobs, chunksize=1))
     for variant, df in results.items():
         print(f"{variant}: step-0 eval {df['eval_return_mean'].iloc[0]:.0f}, "
-              f"final eval {df['eval_return_mean'].iloc[-1]:.0f}")
+              f"last eval {df['eval_return_mean'].iloc[-1]:.0f}, final return (mean of last "
+              f"{K_FINAL}) {final_return(df):.0f}")
     return results
+
+
+def final_return(df):
+    return df["eval_return_mean"].iloc[-K_FINAL:].mean()
 
 
 @pytest.mark.slow
@@ -44,10 +53,10 @@ def test_variant_learns_pendulum(curves, variant):
     df = curves[variant]
     assert df["step"].iloc[-1] == 15_000
     assert df["eval_return_mean"].iloc[0] < -900  # the untrained policy
-    assert df["eval_return_mean"].iloc[-1] > -400
+    assert final_return(df) > -400
 
 
 @pytest.mark.slow
 def test_td3_bc_improves(curves):
     df = curves["td3-bc"]
-    assert df["eval_return_mean"].iloc[-1] >= df["eval_return_mean"].iloc[0] + 200
+    assert final_return(df) >= df["eval_return_mean"].iloc[0] + 200
