@@ -126,6 +126,16 @@ def _steps(x) -> str:
     return "n/a" if _missing(x) else f"{int(x):,}"
 
 
+def _per_env(fmt):
+    """A budget value that is one number, or one per env (e.g. 1M steps on BipedalWalker-v3
+    and 3M on Hardcore at the paper budget)."""
+    def format_value(x) -> str:
+        if isinstance(x, dict):
+            return "; ".join(f"{env}: {fmt(v)}" for env, v in sorted(x.items())) or "n/a"
+        return fmt(x)
+    return format_value
+
+
 def _seeds(x) -> str:
     if _missing(x):
         return "n/a"
@@ -290,8 +300,8 @@ def _setup_section(a: Analysis) -> str:
         ["Budget", field("budget")],
         ["Seeds (meta.json)", field("seeds", lambda s: ", ".join(map(str, s)) + f" ({len(s)})")],
         ["Seeds (in the data)", ", ".join(map(str, seeds_in_data)) + f" ({len(seeds_in_data)})"],
-        ["Steps", field("steps", _steps)],
-        ["Episodes", field("episodes", _steps)],
+        ["Steps", field("steps", _per_env(_steps))],
+        ["Episodes", field("episodes", _per_env(_steps))],
         ["Envs", ", ".join(pd.unique(tidy["env"]))],
         ["Variants", ", ".join(variants)],
         ["Factors", field("factors", lambda f: ", ".join(f) if f else "none")],

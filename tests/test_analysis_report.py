@@ -304,3 +304,11 @@ def test_verdicts_say_when_the_evidence_is_insufficient():
     null = verdict(table.loc["same"], len(table), scores)
     assert "not significant at 0.05 with 5 seeds per group" in null
     assert f"Holm-corrected p={table.loc['same', 'p_holm']:.3f} over 2 comparisons" in null
+
+
+def test_budget_values_per_env_are_shown_per_env():
+    from analysis.report import _per_env, _steps
+
+    per_env = {"BipedalWalkerHardcore-v3": 3_000_000, "BipedalWalker-v3": 1_000_000}
+    assert _per_env(_steps)(per_env) == "BipedalWalker-v3: 1,000,000; BipedalWalkerHardcore-v3: 3,000,000"
+    assert _per_env(_steps)(300_000) == "300,000"

@@ -1,0 +1,212 @@
+"""``python -m ablations list`` and ``python -m ablations run STUDY --budget B ...``.
+
+Every input is validated (studies, budgets, envs, variants, settings: each config through
+``TD3Config`` and each env through ``check_env``) before Ray is imported, so a mistake fails
+in about a second with one line and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+
+from ablations.studies import (
+    BUDGETS,
+    PAPER_ENVS,
+    STUDIES,
+    ConfigError,
+    PlanError,
+    column_value,
+    parse_set,
+    plan,
+    run_counts,
+)
+
+EPILOG = """\
+examples:
+  python -m ablations list
+  python -m ablations run components --budget smoke
+  python -m ablations run init --budget quick --envs BipedalWalker-v3 --seeds 2
+  RAY_ADDRESS=head-node:6379 python -m ablations run all --budget paper --storage /shared/results
+
+Re-running the same command resumes an interrupted experiment (finished trials are kept).
+Exit status: 0 all trials finished, 1 some trial errored (tables still written),
+2 bad input, 130 interrupted (re-run to resume).
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage mistake is one line (``error: ...``), not a usage block."""
+
+    def error(self, message: str) -> None:
+        print(f"error: {message} (see {self.prog} --help)", file=sys.stderr)
+        sys.exit(2)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return value
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m ablations", description="TD3-FORK+BC ablation grids on Ray Tune.",
+                epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", metavar="{list,run}", parser_class=_Parser)
+
+    ls = sub.add_parser("list", help="studies, their factors and run counts per budget")
+    ls.add_argument("--envs", nargs="+", metavar="ENV",
+                    help="count runs for these envs (default: the paper's two)")
+
+    r = sub.add_parser("run", help="run (or resume) a study's grid", epilog=EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    r.add_argument("study", help=f"one of: {', '.join(STUDIES)}")
+    r.add_argument("--budget", default="smoke",
+                   help=f"one of: {', '.join(BUDGETS)} (default smoke)")
+    r.add_argument("--envs", nargs="+", metavar="ENV",
+                   help="Gymnasium ids, space- or comma-separated "
+                        f"(default: {' '.join(PAPER_ENVS)})")
+    r.add_argument("--seeds", type=_positive_int, metavar="N",
+                   help="seeds 0..N-1 (default: the budget's)")
+    r.add_argument("--steps", type=_positive_int, metavar="N",
+                   help="env steps per run (default: the budget's; episode limits still apply)")
+    r.add_argument("--variants", nargs="+", metavar="NAME",
+                   help="run only these variants of the study (default: all)")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE", dest="settings",
+                   help="override a TD3Config setting in every run, e.g. --set lr=1e-3 "
+                        "(repeatable; not a factor of the study)")
+    r.add_argument("--out", default="results",
+                   help="tables go to OUT/<study>/ (default results)")
+    r.add_argument("--storage", metavar="URI",
+                   help="where Tune keeps the experiment and checkpoints (default: --out); any "
+                        "storage_path Tune accepts: a shared folder, s3://..., gs://...")
+    r.add_argument("--cpus-per-trial", type=_positive_float, default=1, metavar="N",
+                   help="CPUs reserved per trial; torch uses as many threads (default 1)")
+    r.add_argument("--device", default="cpu", help="cpu or cuda (default cpu)")
+    r.add_argument("--gpus-per-trial", type=_positive_float, metavar="F",
+                   help="GPU fraction per trial with --device cuda (default: the cluster's "
+                        "GPUs spread over as many trials as its CPUs run)")
+    r.add_argument("--max-concurrent", type=_positive_int, metavar="N",
+                   help="at most N trials at once (default: as many as resources allow)")
+    r.add_argument("--max-failures", type=int, default=2, metavar="N",
+                   help="retries of a trial whose worker died, from its checkpoint (default 2)")
+    r.add_argument("--retry-errored", action="store_true",
+                   help="on resume, retry errored trials from their checkpoints (a diverged "
+                        "trial fails again at once: it would diverge again)")
+    r.add_argument("--dry-run", action="store_true",
+                   help="validate and print the grid; run nothing")
+    return p
+
+
+def _list(args) -> int:
+    envs = args.envs
+    n_envs = len(envs) if envs else len(PAPER_ENVS)
+    if envs:
+        from ablations.studies import parse_envs
+
+        n_envs = len(parse_envs(envs))
+    budgets = list(BUDGETS)
+    head = f"{'study':<16} {'factors':<26} " + " ".join(f"{b:>6}" for b in budgets) + "  variants"
+    print(f"runs per budget on {n_envs} env(s) "
+          f"({', '.join(f'{b.name}: {b.seeds} seeds' for b in BUDGETS.values())})")
+    print(head)
+    for st in STUDIES.values():
+        counts = run_counts(st, n_envs)
+        factors = ", ".join(st.factors)
+        if len(factors) > 26:
+            factors = factors[:23] + "..."
+        print(f"{st.name:<16} {factors:<26} " + " ".join(f"{counts[b]:>6}" for b in budgets)
+              + "  " + ", ".join(st.variant_names))
+    print("\nbudgets:")
+    for b in BUDGETS.values():
+        print(f"  {b.name:<6} {b.description}")
+    return 0
+
+
+def _header(p) -> list[str]:
+    limits = []
+    for env in p.envs:
+        cfg = p.env_config(env)
+        limit = " or ".join(x for x in (f"{cfg.steps:,} steps" if cfg.steps else "",
+                                        f"{cfg.episodes:,} episodes" if cfg.episodes else "")
+                            if x)
+        limits.append(f"{env} {limit}")
+    cfg = p.trials[0].config
+    cap = (f"; episodes capped at {cfg.max_episode_steps} steps (train and eval) to keep it fast"
+           if cfg.max_episode_steps else "")
+    return [
+        f"study {p.study.name} ({p.study.description}), budget {p.budget.name}: "
+        f"{len(p.trials)} trials = {len(p.variants)} variant(s) x {len(p.envs)} env(s) x "
+        f"{len(p.seeds)} seed(s)",
+        f"variants (first = baseline): {', '.join(p.variants)}",
+        f"runs: {'; '.join(limits)}; evaluation every {cfg.eval_every:,} steps over "
+        f"{cfg.eval_episodes} episode(s); checkpoint every {cfg.checkpoint_every:,} steps{cap}",
+        p.warmup_note,
+    ] + ([f"overrides: {', '.join(f'{k}={column_value(v)}' for k, v in p.overrides.items())}"]
+         if p.overrides else [])
+
+
+def _run(args) -> int:
+    if args.device not in ("cpu", "cuda"):
+        raise PlanError(f"unknown device {args.device!r}; valid: cpu, cuda")
+    if args.max_failures < -1:
+        raise PlanError("--max-failures must be >= -1 (-1: retry forever), "
+                        f"got {args.max_failures}")
+    p = plan(args.study, args.budget, envs=args.envs, seeds=args.seeds, steps=args.steps,
+             variants=args.variants, overrides=parse_set(args.settings))
+    for line in _header(p):
+        print(line)
+    if args.dry_run:
+        for t in p.trials:
+            print(f"  {t.variant}/{t.env}/s{t.seed}: steps={t.config.steps} "
+                  f"episodes={t.config.episodes} warmup={t.config.warmup}")
+        return 0
+    sys.stdout.flush()
+
+    from ablations.tune import run  # imports Ray: only once the input is known to be good
+
+    command = " ".join(shlex.quote(a) for a in ["python", "-m", "ablations", *sys.argv[1:]])
+    outcome = run(p, out=args.out, storage=args.storage, cpus_per_trial=args.cpus_per_trial,
+                  gpus_per_trial=args.gpus_per_trial, max_concurrent=args.max_concurrent,
+                  device=args.device, max_failures=args.max_failures,
+                  retry_errored=args.retry_errored, command=command)
+    finished = sum(r.status == "finished" for r in outcome.trials)
+    print(f"\n{finished} of {len(outcome.trials)} trials finished; {outcome.tidy_rows} tidy rows "
+          f"-> {outcome.out_dir}/tidy.csv (and tidy.parquet, episodes.csv, trials.csv, "
+          f"meta.json)")
+    for message in outcome.messages:
+        print(message, file=sys.stderr)
+    return outcome.exit_code
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.command is None:
+        _parser().print_help()
+        return 2
+    try:
+        if args.command == "list":
+            return _list(args)
+        return _run(args)
+    except (PlanError, ConfigError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

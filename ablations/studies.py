@@ -1,0 +1,446 @@
+"""The ablation studies and budgets, as data.
+
+A study is the base agent (a preset of ``algos.config``) plus the factor(s) it varies; a
+budget says how long each run is and how many seeds there are. :func:`plan` turns (study,
+budget, envs, seeds, ...) into the validated list of runs that the Ray Tune runner
+(:mod:`ablations.tune`) executes. Nothing here imports Ray or torch, so ``python -m
+ablations list`` and every input error are fast.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from algos.config import VARIANTS, ConfigError, TD3Config, check_env, field_names, make_config
+
+PAPER_ENVS = ("BipedalWalker-v3", "BipedalWalkerHardcore-v3")
+BASE_PRESET = "td3-fork-bc"  # the study's final agent: every one-factor study varies it
+# Settings of where a trial runs, not of what it computes: they may change between a run
+# and its resume (another machine, more CPUs) and are not part of the experiment's identity.
+RUNTIME_FIELDS = ("device", "torch_threads")
+
+
+class PlanError(ValueError):
+    """Bad input to the ablation CLI; the message is one line naming the valid choices."""
+
+
+# ---- studies -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One arm of a study: a preset plus overrides; ``levels`` are its factor values as they
+    appear in the tidy table's factor columns."""
+
+    name: str
+    preset: str
+    overrides: Mapping[str, Any]
+    levels: Mapping[str, Any]
+
+    def nominal_config(self, **extra: Any) -> TD3Config:
+        return make_config(self.preset, **{**self.overrides, **extra})
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    description: str
+    factors: tuple[str, ...]  # factor column names (TD3Config field names)
+    variants: tuple[Variant, ...]  # the first is the baseline
+    member_of: Mapping[str, tuple[str, ...]] = field(default_factory=dict)  # only for "all"
+
+    @property
+    def variant_names(self) -> list[str]:
+        return [v.name for v in self.variants]
+
+    def variant(self, name: str) -> Variant:
+        for v in self.variants:
+            if v.name == name:
+                return v
+        raise PlanError(f"unknown variant {name!r} for study {self.name!r}; "
+                        f"valid: {', '.join(self.variant_names)}")
+
+
+def level_label(value: Any) -> str:
+    """How a factor value reads in a variant name: on/off, 400-300, 2.5, 10000."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, (tuple, list)):
+        return "-".join(str(v) for v in value)
+    if isinstance(value, float) and value.is_integer():
+        return str(int(value))
+    return str(value)
+
+
+def column_value(value: Any) -> Any:
+    """How a factor value is stored in the tidy table (tuples as '400-300', else as is)."""
+    if isinstance(value, (tuple, list)):
+        return "-".join(str(v) for v in value)
+    return value
+
+
+# One-factor studies: study name -> (TD3Config field, levels). The first level must be the
+# base agent's default (checked by tests/test_ablations_cli.py), so it is the baseline.
+ONE_FACTOR: dict[str, tuple[str, tuple[Any, ...], str]] = {
+    "init": ("init", ("xavier", "orthogonal", "default"),
+             "weight initialisation: Xavier (bias 0.001), orthogonal, PyTorch default"),
+    "warmup": ("warmup", (10_000, 5_000, 20_000),
+               "uniform-random steps before the policy acts and updates start"),
+    "hidden": ("hidden", ((400, 300), (256, 256)),
+               "actor and critic hidden sizes: 400-300 vs FORK's 256-256"),
+    "shaping": ("reward_shaping", (True, False),
+                "reward shaping of the stored rewards (5r, fall -100 -> -5)"),
+    "failure-replay": ("failure_replay", (True, False),
+                       "failure replay: at most 1 successful episode kept per 5 failed ones"),
+    "adaptive-weight": ("adaptive_weight", (True, False),
+                        "FORK's adaptive weight (eq. 7) vs a constant 0.6"),
+    "bc-alpha": ("bc_alpha", (2.5, 1.0, 10.0),
+                 "TD3+BC's alpha (2.5 is TD3+BC's default)"),
+    "schedule": ("update_schedule", ("step", "episode"),
+                 "one update per env step vs all updates at the end of each episode"),
+}
+
+
+def _components() -> Study:
+    variants = tuple(
+        Variant(name, name, {}, {"fork": flags["fork"], "bc": flags["bc"]})
+        for name, flags in VARIANTS.items()
+    )
+    return Study("components", "the 2x2 of FORK x BC on TD3", ("fork", "bc"), variants)
+
+
+def _one_factor(name: str) -> Study:
+    fld, levels, description = ONE_FACTOR[name]
+    variants = tuple(
+        Variant(f"{fld}={level_label(level)}", BASE_PRESET, {fld: level},
+                {fld: column_value(level)})
+        for level in levels
+    )
+    return Study(name, f"{description} (on {BASE_PRESET})", (fld,), variants)
+
+
+def _config_key(cfg: TD3Config) -> str:
+    return json.dumps(cfg.to_dict(), sort_keys=True)
+
+
+def _union(studies: Sequence[Study]) -> Study:
+    """Every distinct config of ``studies`` once; the base agent (td3-fork-bc with its
+    defaults) first and named by its preset, the rest by their first study's name."""
+    factors: list[str] = []
+    for s in studies:
+        factors += [f for f in s.factors if f not in factors]
+    base = make_config(BASE_PRESET)
+    base_key = _config_key(base)
+    by_key: dict[str, Variant] = {}
+    member_of: dict[str, list[str]] = {}
+    for s in studies:
+        for v in s.variants:
+            key = _config_key(v.nominal_config())
+            if key not in by_key:
+                name = BASE_PRESET if key == base_key else v.name
+                by_key[key] = Variant(name, v.preset, dict(v.overrides), {})
+            member_of.setdefault(by_key[key].name, [])
+            if s.name not in member_of[by_key[key].name]:
+                member_of[by_key[key].name].append(s.name)
+    ordered = sorted(by_key.values(), key=lambda v: v.name != BASE_PRESET)  # stable: base first
+    variants = []
+    for v in ordered:
+        cfg = v.nominal_config()
+        variants.append(Variant(v.name, v.preset, v.overrides,
+                                {f: column_value(getattr(cfg, f)) for f in factors}))
+    names = [v.name for v in variants]
+    assert len(set(names)) == len(names), f"variant names of 'all' collide: {names}"
+    return Study("all", "the union of every study, each distinct config run once",
+                 tuple(factors), tuple(variants),
+                 {k: tuple(v) for k, v in member_of.items()})
+
+
+def _build_studies() -> dict[str, Study]:
+    studies = {"components": _components()}
+    for name in ONE_FACTOR:
+        studies[name] = _one_factor(name)
+    studies["all"] = _union(list(studies.values()))
+    return studies
+
+
+STUDIES: dict[str, Study] = _build_studies()
+
+
+def get_study(name: str) -> Study:
+    if name not in STUDIES:
+        raise PlanError(f"unknown study {name!r}; valid: {', '.join(STUDIES)}")
+    return STUDIES[name]
+
+
+# ---- budgets -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Budget:
+    name: str
+    description: str
+    seeds: int
+    # env -> (steps, episodes); training stops at whichever limit comes first (None: no limit)
+    limits: Mapping[str, tuple[int | None, int | None]]
+    default_limits: tuple[int | None, int | None]  # any other env (e.g. Pendulum-v1 in tests)
+    eval_every: int
+    eval_episodes: int
+    checkpoint_every: int
+    max_episode_steps: int | None = None  # cap on every episode (train and eval); None: env's
+    scale_warmup: bool = False  # warm-up x (steps / paper steps) so that it keeps its share
+
+    def env_limits(self, env: str) -> tuple[int | None, int | None]:
+        return self.limits.get(env, self.default_limits)
+
+
+PAPER_LIMITS = {"BipedalWalker-v3": (1_000_000, 800), "BipedalWalkerHardcore-v3": (3_000_000, 1800)}
+PAPER_DEFAULT_LIMITS = (1_000_000, None)
+
+BUDGETS: dict[str, Budget] = {
+    "smoke": Budget(
+        "smoke", "a real but tiny run: 3000 steps, 2 seeds, episodes capped at 500 steps, "
+        "2 evaluation episodes every 1000 steps, warm-up scaled to its paper share",
+        seeds=2, limits={}, default_limits=(3000, None), eval_every=1000, eval_episodes=2,
+        checkpoint_every=1000, max_episode_steps=500, scale_warmup=True),
+    "quick": Budget(
+        "quick", "100k steps, 3 seeds, 10 evaluation episodes every 5000 steps",
+        seeds=3, limits={}, default_limits=(100_000, None), eval_every=5000, eval_episodes=10,
+        checkpoint_every=10_000),
+    "paper": Budget(
+        "paper", "the study's scale: BipedalWalker-v3 800 episodes or 1M steps, Hardcore 1800 "
+        "episodes or 3M steps (whichever first), 5 seeds, 10 evaluation episodes every 5000 "
+        "steps",
+        seeds=5, limits=PAPER_LIMITS, default_limits=PAPER_DEFAULT_LIMITS, eval_every=5000,
+        eval_episodes=10, checkpoint_every=25_000),
+}
+
+
+def get_budget(name: str) -> Budget:
+    if name not in BUDGETS:
+        raise PlanError(f"unknown budget {name!r}; valid: {', '.join(BUDGETS)}")
+    return BUDGETS[name]
+
+
+def paper_steps(env: str) -> int:
+    return (PAPER_LIMITS.get(env) or PAPER_DEFAULT_LIMITS)[0]
+
+
+def scaled_warmup(warmup: int, steps: int, env: str) -> int:
+    """The warm-up that keeps the paper budget's warm-up/steps share at ``steps`` steps."""
+    if warmup == 0:
+        return 0
+    return max(1, round(warmup * steps / paper_steps(env)))
+
+
+# ---- plans -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One run of the grid."""
+
+    variant: str
+    env: str
+    seed: int
+    config: TD3Config  # as it will run (budget applied); device/torch_threads set at run time
+    levels: Mapping[str, Any]  # factor column -> value (nominal: warm-up before scaling)
+
+
+@dataclass(frozen=True)
+class Plan:
+    study: Study
+    budget: Budget
+    envs: tuple[str, ...]
+    seeds: tuple[int, ...]
+    variants: tuple[str, ...]
+    steps: int | None  # --steps override (None: the budget's)
+    overrides: Mapping[str, Any]  # applied to every run (tests, --set)
+    trials: tuple[Trial, ...]
+    warmup_note: str
+
+    def trial_config(self, variant: str, env: str, seed: int) -> TD3Config:
+        for t in self.trials:
+            if (t.variant, t.env, t.seed) == (variant, env, seed):
+                return t.config
+        raise KeyError((variant, env, seed))
+
+    def identity(self) -> dict[str, Any]:
+        """What must match for a stored experiment to be resumed by this plan."""
+        configs = sorted(
+            json.dumps({k: v for k, v in t.config.to_dict().items() if k not in RUNTIME_FIELDS},
+                       sort_keys=True)
+            for t in self.trials
+        )
+        digest = hashlib.sha256("\n".join(configs).encode()).hexdigest()[:16]
+        by_trial = {f"{t.variant}/{t.env}/s{t.seed}":
+                    {k: v for k, v in t.config.to_dict().items() if k not in RUNTIME_FIELDS}
+                    for t in self.trials}
+        return {
+            "study": self.study.name, "budget": self.budget.name, "envs": list(self.envs),
+            "seeds": list(self.seeds), "variants": list(self.variants), "steps": self.steps,
+            "overrides": {k: column_value(v) for k, v in sorted(self.overrides.items())},
+            "trials": len(self.trials), "configs_sha256": digest, "configs": by_trial,
+        }
+
+    def env_config(self, env: str) -> TD3Config:
+        """The config of the plan's first trial on ``env`` (limits and cadence are shared)."""
+        return next(t.config for t in self.trials if t.env == env)
+
+
+def _limits(budget: Budget, env: str, steps: int | None) -> tuple[int | None, int | None]:
+    budget_steps, episodes = budget.env_limits(env)
+    return (steps if steps is not None else budget_steps), episodes
+
+
+def parse_envs(values: Sequence[str] | None) -> tuple[str, ...]:
+    """``--envs A B`` or ``--envs A,B``; None: the paper's two envs."""
+    if not values:
+        return PAPER_ENVS
+    envs: list[str] = []
+    for value in values:
+        envs += [e for e in (part.strip() for part in value.split(",")) if e]
+    if not envs:
+        raise PlanError("--envs needs at least one Gymnasium id, e.g. BipedalWalker-v3")
+    return tuple(dict.fromkeys(envs))
+
+
+def parse_set(items: Sequence[str] | None) -> dict[str, Any]:
+    """``--set key=value`` pairs into TD3Config overrides (types follow the field's default:
+    ``hidden=64,64``, ``fork=off``, ``steps=none``)."""
+    defaults = TD3Config().to_dict()
+    out: dict[str, Any] = {}
+    for item in items or []:
+        if "=" not in item:
+            raise PlanError(f"--set needs KEY=VALUE, got {item!r}")
+        key, raw = (s.strip() for s in item.split("=", 1))
+        key = key.replace("-", "_")
+        if key not in defaults:
+            raise PlanError(f"unknown setting {key!r} in --set; valid: {', '.join(field_names())}")
+        out[key] = _parse_value(key, raw, defaults[key])
+    return out
+
+
+def _parse_value(key: str, raw: str, default: Any) -> Any:
+    low = raw.lower()
+    if low in ("none", "null") and key in ("steps", "episodes", "max_episode_steps"):
+        return None
+    try:
+        if isinstance(default, bool):
+            if low in ("1", "true", "on", "yes"):
+                return True
+            if low in ("0", "false", "off", "no"):
+                return False
+            raise ValueError
+        if isinstance(default, list):
+            return tuple(int(p) for p in raw.replace("-", ",").split(",") if p.strip())
+        if isinstance(default, int) or default is None:
+            return int(raw)
+        if isinstance(default, float):
+            return float(raw)
+    except ValueError:
+        raise PlanError(f"bad value {raw!r} for {key} in --set") from None
+    return raw
+
+
+def plan(study: str, budget: str = "smoke", *, envs: Sequence[str] | None = None,
+         seeds: int | None = None, steps: int | None = None,
+         variants: Sequence[str] | None = None, overrides: Mapping[str, Any] | None = None,
+         check_envs: bool = True) -> Plan:
+    """Validate everything and build the grid. Raises :class:`PlanError` or
+    :class:`algos.config.ConfigError` (both one-line ValueErrors) on bad input."""
+    st = get_study(study)
+    bd = get_budget(budget)
+    env_ids = parse_envs(envs)
+    if seeds is not None and (not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 1):
+        raise PlanError(f"--seeds must be a positive integer, got {seeds!r}")
+    if steps is not None and (not isinstance(steps, int) or isinstance(steps, bool) or steps < 1):
+        raise PlanError(f"--steps must be a positive integer, got {steps!r}")
+    overrides = _decode_overrides(dict(overrides or {}))
+    unknown = sorted(set(overrides) - set(field_names()))
+    if unknown:
+        raise PlanError(f"unknown setting {unknown[0]!r}; valid: {', '.join(field_names())}")
+    for key, flag in (("env", "--envs"), ("seed", "--seeds"), ("variant", "--variants"),
+                      ("device", "--device"), ("torch_threads", "--cpus-per-trial")):
+        if key in overrides:
+            raise PlanError(f"cannot override {key!r} with --set: use {flag}")
+    clash = [f for f in st.factors if f in overrides]
+    if clash:
+        raise PlanError(f"cannot override {clash[0]!r}: it is a factor of study {st.name!r}")
+    chosen = st.variant_names if not variants else list(dict.fromkeys(variants))
+    for name in chosen:
+        st.variant(name)  # raises on an unknown name
+    chosen = [n for n in st.variant_names if n in chosen]  # the study's order: baseline first
+    n_seeds = seeds if seeds is not None else bd.seeds
+
+    if check_envs:
+        for env in env_ids:
+            check_env(env)
+
+    trials = []
+    notes: dict[str, list[str]] = {}
+    for env in env_ids:
+        for name in chosen:
+            v = st.variant(name)
+            for seed in range(n_seeds):
+                cfg, note = _trial_config(st, bd, v, env, seed, steps, overrides)
+                trials.append(Trial(name, env, seed, cfg, dict(v.levels)))
+                if note and note not in notes.setdefault(env, []):
+                    notes[env].append(note)
+    if bd.scale_warmup and "warmup" not in overrides:
+        per_env = "; ".join(f"{env}: {', '.join(n)}" for env, n in notes.items())
+        warmup_note = (f"{bd.name} budget: warm-up scaled to its share of the paper budget "
+                       f"(warm-up x steps / paper steps), {per_env}")
+    elif "warmup" in overrides:
+        warmup_note = f"warm-up set to {overrides['warmup']} for every run (override)"
+    else:
+        warmup_note = "warm-up as configured (not scaled)"
+    return Plan(st, bd, env_ids, tuple(range(n_seeds)), tuple(chosen), steps, overrides,
+                tuple(trials), warmup_note)
+
+
+def _trial_config(st: Study, bd: Budget, v: Variant, env: str, seed: int, steps: int | None,
+                  overrides: Mapping[str, Any]) -> tuple[TD3Config, str | None]:
+    """One run's config: the variant's preset and overrides, the budget, then ``overrides``;
+    in a warm-up-scaling budget the warm-up is scaled unless overridden."""
+    env_steps, env_episodes = _limits(bd, env, steps)
+    settings: dict[str, Any] = {
+        "env": env, "seed": seed, "steps": env_steps, "episodes": env_episodes,
+        "eval_every": bd.eval_every, "eval_episodes": bd.eval_episodes,
+        "checkpoint_every": bd.checkpoint_every, "max_episode_steps": bd.max_episode_steps,
+    }
+    settings.update(v.overrides)
+    settings.update(overrides)
+    cfg = make_config(v.preset, **settings)
+    note = None
+    if bd.scale_warmup and "warmup" not in overrides and cfg.steps is not None:
+        warm = scaled_warmup(cfg.warmup, cfg.steps, env)
+        note = f"{cfg.warmup} -> {warm}"
+        cfg = make_config(v.preset, **{**settings, "warmup": warm})
+    return cfg, note
+
+
+def _decode_overrides(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """Overrides as they come back from JSON/Ray Tune (lists, '64-64' strings for sizes)."""
+    out = {}
+    for key, value in overrides.items():
+        if key in ("hidden", "system_hidden", "reward_hidden") and isinstance(value, str):
+            value = tuple(int(p) for p in value.split("-"))
+        elif isinstance(value, list):
+            value = tuple(value)
+        out[key] = value
+    return out
+
+
+def run_counts(study: Study, n_envs: int = len(PAPER_ENVS)) -> dict[str, int]:
+    """Runs per budget with the default envs and seeds."""
+    return {b.name: len(study.variants) * n_envs * b.seeds for b in BUDGETS.values()}
+
+
+__all__ = [
+    "BUDGETS", "STUDIES", "PAPER_ENVS", "Budget", "ConfigError", "Plan", "PlanError", "Study",
+    "Trial", "Variant", "get_budget", "get_study", "parse_envs", "parse_set", "plan",
+]

@@ -1,0 +1,225 @@
+"""Fast tests of the ablation studies, budgets, CLI validation and tidy export (no Ray)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from ablations import export
+from ablations.studies import (
+    BASE_PRESET,
+    BUDGETS,
+    ONE_FACTOR,
+    PAPER_ENVS,
+    STUDIES,
+    PlanError,
+    parse_envs,
+    parse_set,
+    plan,
+)
+from algos.config import ConfigError, make_config
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def cli(*args: str, timeout: float = 60, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "ablations", *args], cwd=REPO,
+                          capture_output=True, text=True, timeout=timeout, **kwargs)
+
+
+# ---- studies as data -------------------------------------------------------------------
+
+
+def test_every_study_is_listed_with_its_factors():
+    assert list(STUDIES) == ["components", "init", "warmup", "hidden", "shaping",
+                             "failure-replay", "adaptive-weight", "bc-alpha", "schedule", "all"]
+    assert STUDIES["components"].variant_names == ["td3", "td3-fork", "td3-bc", "td3-fork-bc"]
+    assert STUDIES["components"].factors == ("fork", "bc")
+    assert STUDIES["init"].variant_names == ["init=xavier", "init=orthogonal", "init=default"]
+    assert STUDIES["warmup"].variant_names == ["warmup=10000", "warmup=5000", "warmup=20000"]
+    assert STUDIES["hidden"].variant_names == ["hidden=400-300", "hidden=256-256"]
+    assert STUDIES["bc-alpha"].variant_names == ["bc_alpha=2.5", "bc_alpha=1", "bc_alpha=10"]
+    assert STUDIES["schedule"].factors == ("update_schedule",)
+    assert STUDIES["shaping"].variant_names == ["reward_shaping=on", "reward_shaping=off"]
+
+
+@pytest.mark.parametrize("name", list(ONE_FACTOR))
+def test_one_factor_study_baseline_is_the_base_agent_and_others_flip_one_setting(name):
+    study = STUDIES[name]
+    base = make_config(BASE_PRESET).to_dict()
+    (factor,) = study.factors
+    first = study.variants[0].nominal_config().to_dict()
+    assert first == base, f"{name}: the first variant must be the base agent (its baseline)"
+    for v in study.variants[1:]:
+        cfg = v.nominal_config().to_dict()
+        assert [k for k in cfg if cfg[k] != base[k]] == [factor]
+
+
+def test_all_runs_each_distinct_config_once():
+    everything = [v.nominal_config() for s in STUDIES.values() if s.name != "all"
+                  for v in s.variants]
+    distinct = {json.dumps(c.to_dict(), sort_keys=True) for c in everything}
+    union = STUDIES["all"]
+    assert len(union.variants) == len(distinct) == 15
+    assert union.variant_names[0] == BASE_PRESET
+    assert set(union.factors) >= {"fork", "bc", "init", "warmup", "hidden", "reward_shaping",
+                                  "failure_replay", "adaptive_weight", "bc_alpha",
+                                  "update_schedule"}
+    assert set(union.member_of[BASE_PRESET]) == set(STUDIES) - {"all"}
+    p = plan("all", "paper", check_envs=False)
+    assert len(p.trials) == 15 * 2 * 5
+    assert len({json.dumps(t.config.to_dict(), sort_keys=True) for t in p.trials}) == len(p.trials)
+
+
+def test_budgets():
+    p = plan("components", "paper", check_envs=False)
+    walker, hardcore = (p.env_config(e) for e in PAPER_ENVS)
+    assert (walker.steps, walker.episodes) == (1_000_000, 800)
+    assert (hardcore.steps, hardcore.episodes) == (3_000_000, 1800)
+    assert p.seeds == (0, 1, 2, 3, 4) and walker.warmup == 10_000
+    q = plan("components", "quick", check_envs=False)
+    assert q.env_config(PAPER_ENVS[0]).steps == 100_000 and len(q.seeds) == 3
+    assert q.env_config(PAPER_ENVS[0]).eval_every == 5000
+    s = plan("warmup", "smoke", check_envs=False)
+    cfg = s.env_config(PAPER_ENVS[0])
+    assert (cfg.steps, cfg.eval_every, cfg.max_episode_steps, len(s.seeds)) == (3000, 1000, 500, 2)
+    warm = {t.variant: t.config.warmup for t in s.trials if t.env == PAPER_ENVS[0]}
+    assert warm == {"warmup=10000": 30, "warmup=5000": 15, "warmup=20000": 60}
+    assert {t.levels["warmup"] for t in s.trials} == {10000, 5000, 20000}  # nominal levels
+    assert "scaled" in s.warmup_note and "10000 -> 30" in s.warmup_note
+    o = plan("components", "paper", steps=2000, seeds=1, envs=["BipedalWalker-v3"],
+             check_envs=False)
+    assert o.env_config("BipedalWalker-v3").steps == 2000 and o.seeds == (0,)
+    assert set(BUDGETS) == {"smoke", "quick", "paper"}
+
+
+def test_plan_validation():
+    with pytest.raises(PlanError, match="unknown study 'foo'; valid: components, init"):
+        plan("foo")
+    with pytest.raises(PlanError, match="unknown budget"):
+        plan("components", "huge")
+    with pytest.raises(ConfigError, match="unknown env"):
+        plan("components", envs=["NoSuchEnv-v0"])
+    with pytest.raises(PlanError, match="unknown variant 'td4'"):
+        plan("components", variants=["td4"], check_envs=False)
+    with pytest.raises(PlanError, match="factor of study 'init'"):
+        plan("init", overrides={"init": "orthogonal"}, check_envs=False)
+    with pytest.raises(ConfigError, match="unknown init 'foo'"):
+        plan("components", overrides={"init": "foo"}, check_envs=False)
+    with pytest.raises(PlanError, match="--device"):
+        plan("components", overrides={"device": "cuda"}, check_envs=False)
+    assert parse_envs(["A-v0,B-v1", "C-v2"]) == ("A-v0", "B-v1", "C-v2")
+    assert parse_set(["hidden=64,64", "fork=off", "lr=1e-3", "steps=none"]) == {
+        "hidden": (64, 64), "fork": False, "lr": 1e-3, "steps": None}
+
+
+def test_variant_subset_keeps_the_study_order():
+    p = plan("components", envs=["Pendulum-v1"], variants=["td3-fork-bc", "td3"], seeds=1)
+    assert p.variants == ("td3", "td3-fork-bc")
+
+
+# ---- the CLI: fast, one line, exit 2, before Ray -----------------------------------------
+
+
+def test_list_is_fast_and_does_not_import_ray():
+    start = time.monotonic()
+    res = cli("list")
+    assert res.returncode == 0, res.stderr
+    assert time.monotonic() - start < 20
+    for name in STUDIES:
+        assert name in res.stdout
+    assert "components       fork, bc                       16     24     40" in res.stdout
+    probe = subprocess.run([sys.executable, "-c",
+                            "import sys, ablations.studies, ablations.__main__; "
+                            "print('ray' in sys.modules)"],
+                           cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert probe.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["run", "foo"], "error: unknown study 'foo'; valid: components, init, warmup"),
+    (["run", "components", "--budget", "huge"], "error: unknown budget 'huge'; valid: smoke"),
+    (["run", "components", "--envs", "NoSuchEnv-v0"], "error: unknown env 'NoSuchEnv-v0'"),
+    (["run", "components", "--envs", "CartPole-v1"], "Discrete action space"),
+    (["run", "init", "--variants", "init=foo"], "error: unknown variant 'init=foo'"),
+    (["run", "components", "--set", "init=foo"], "error: unknown init 'foo'; valid: xavier"),
+    (["run", "components", "--set", "bogus=1"], "error: unknown setting 'bogus'"),
+    (["run", "components", "--seeds", "0"], "error: argument --seeds"),
+    (["run", "components", "--device", "tpu"], "error: unknown device 'tpu'"),
+])
+def test_bad_input_fails_with_one_line_before_ray(args, message):
+    start = time.monotonic()
+    res = cli(*args)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    assert message in lines[0]
+    assert "Ray" not in res.stdout + res.stderr
+    assert time.monotonic() - start < 20
+
+
+def test_dry_run_prints_the_grid(tmp_path):
+    res = cli("run", "hidden", "--budget", "smoke", "--envs", "Pendulum-v1", "--dry-run",
+              "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    assert "4 trials = 2 variant(s) x 1 env(s) x 2 seed(s)" in res.stdout
+    assert "hidden=256-256/Pendulum-v1/s1" in res.stdout
+    assert not (tmp_path / "hidden").exists()
+
+
+def test_a_stored_experiment_of_another_grid_is_refused_before_ray(tmp_path):
+    from ablations.tune import IDENTITY_FILE
+
+    exp = tmp_path / "components"
+    exp.mkdir()
+    other = plan("components", "quick", envs=["Pendulum-v1"], seeds=1).identity()
+    (exp / IDENTITY_FILE).write_text(json.dumps(other))
+    res = cli("run", "components", "--budget", "smoke", "--envs", "Pendulum-v1", "--seeds", "1",
+              "--out", str(tmp_path))
+    assert res.returncode == 2
+    line = res.stderr.strip()
+    assert "\n" not in line and "holds another experiment" in line
+    assert "budget quick vs smoke" in line
+    assert "Ray" not in res.stdout + res.stderr
+
+
+# ---- the tidy export -------------------------------------------------------------------
+
+
+def _record(seed: int, steps: list[int], status: str = "finished") -> export.TrialRecord:
+    progress = pd.DataFrame({"step": steps, "episode": list(range(len(steps))),
+                             "eval_return_mean": [float(s) for s in steps],
+                             "eval_return_std": 0.0, "critic_loss": 1.0, "wall_time_s": 2.0})
+    episodes = pd.DataFrame({"episode": [1, 2], "step": [100, 200], "return": [-1.0, -2.0],
+                             "length": [100, 100], "fell": [0, 1], "stored": [1, 1]})
+    return export.TrialRecord(trial_id=f"t_{seed}", variant="init=orthogonal", env="Pendulum-v1",
+                              seed=seed, status=status, error_line="", path="x",
+                              progress=progress, episodes=episodes)
+
+
+def test_tidy_table_has_the_factor_columns_and_no_duplicated_steps(tmp_path):
+    p = plan("init", envs=["Pendulum-v1"], variants=["init=orthogonal"], seeds=2)
+    records = [_record(0, [0, 200, 200, 400]), _record(1, [0, 200], status="error")]
+    tidy = export.tidy_table(p, records)
+    assert list(tidy.columns[:8]) == ["study", "variant", "env", "seed", "step", "episode",
+                                      "eval_return_mean", "eval_return_std"]
+    assert {"init", "trial_id", "status", "critic_loss", "warmup_steps"} <= set(tidy.columns)
+    assert tidy["init"].unique().tolist() == ["orthogonal"]
+    assert tidy.groupby("trial_id")["step"].apply(list).to_dict() == {
+        "t_0": [0, 200, 400], "t_1": [0, 200]}
+    assert tidy.loc[tidy["seed"] == 1, "status"].unique().tolist() == ["error"]
+    meta = {"study": "init"}
+    rows = export.write_all(tmp_path, p, records, meta)
+    assert rows == 5
+    assert len(pd.read_parquet(tmp_path / "tidy.parquet")) == 5
+    eps = pd.read_csv(tmp_path / "episodes.csv")
+    assert {"study", "variant", "env", "seed", "init", "trial_id", "episode", "return"} <= set(eps)
+    assert len(eps) == 4
+    trials = pd.read_csv(tmp_path / "trials.csv")
+    assert trials["status"].tolist() == ["finished", "error"]
