@@ -5,7 +5,6 @@ Also home of ``evaluate_policy``, the deterministic evaluation the training loop
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
