@@ -44,7 +44,7 @@ report: venv
 
 # Every committed report must equal a fresh regeneration from its committed tidy table.
 check-reports: venv
-	$(PY) -m analysis check reports/fork-authors/tidy.csv --out reports/fork-authors --at-step 300000
+	$(PY) -m pytest -q tests/test_reports_current.py
 
 ABLATION_EXTRA ?=
 
@@ -83,7 +83,8 @@ ablation-all: venv
 # after bad input (2) or an interruption (130).
 ablation-smoke: venv
 	@status=0; \
-	$(PY) -m ablations run components $(ABLATION_ARGS) --budget smoke $(ABLATION_EXTRA) \
+	$(PY) -m ablations run components --budget smoke $(if $(SEEDS),--seeds $(SEEDS)) \
+		$(if $(ENVS),--envs $(ENVS)) --out $(RESULTS) $(ABLATION_EXTRA) \
 		|| status=$$?; \
 	if [ $$status -le 1 ]; then \
 		$(PY) -m analysis report $(RESULTS)/components --out reports/smoke || exit $$?; \
