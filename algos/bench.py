@@ -7,7 +7,7 @@ per env step, 1 torch thread), after a warm-up that fills the replay buffer:
 - ms per update alone, on the same buffer;
 - the compute floor: the FLOPs of one update counted from the layer shapes, and the time
   of exactly those matrix products run alone on this machine in the same process, plus the
-  measured env step. ``% of floor`` = floor ms / measured ms per training step.
+  env step measured inside the same loop. ``% of floor`` = floor ms / measured ms per step.
 
 FORK's actor terms are forced on (``fork_threshold`` = inf) so the FORK variants are timed
 in their steady state, where the system model is accurate enough for them to apply.
@@ -17,6 +17,7 @@ Writes ``reports/bench/bench.json`` and ``reports/bench/README.md``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -103,24 +104,30 @@ def flops(gemms: list[Gemm]) -> int:
 
 
 def bench_variant(variant: str, warmup: int, steps: int, updates: int, device: str) -> dict:
-    from algos.loop import Trainer, make_env
+    from algos.loop import Trainer
 
-    cfg = make_config(variant, env="BipedalWalker-v3", steps=warmup + steps, warmup=warmup,
+    cfg = make_config(variant, env="BipedalWalker-v3", steps=warmup + 2 * steps, warmup=warmup,
                       eval_every=10**9, checkpoint_every=10**9, fork_threshold=float("inf"),
                       torch_threads=1, device=device)
     trainer = Trainer(cfg, Path("/nonexistent"), show_progress=False)
     # Only the loop is timed: no evaluations, checkpoints or CSV rows.
     trainer._evaluate_and_log = lambda force_checkpoint=False: None
     trainer.episodes_log = _NullLog()
-    env_time = _time_env_steps(make_env(cfg), steps)
+    trainer.env = timed_env = _TimedEnv(trainer.env)
     while trainer.step < warmup:  # random actions fill the buffer, no updates
         trainer._run_episode(None)
     for _ in range(50):  # allocator and optimizer state warm
         trainer.agent.update(trainer.buffer.sample(cfg.batch_size))
-    step0, t0 = trainer.step, time.perf_counter()
-    while not trainer._finished():
-        trainer._run_episode(None)
-    loop_seconds, loop_steps = time.perf_counter() - t0, trainer.step - step0
+    # Best of two windows of `steps` steps: the first can pay one-off costs.
+    windows = []
+    for _ in range(2):
+        trainer.cfg = dataclasses.replace(cfg, steps=trainer.step + steps)
+        timed_env.reset_timer()
+        step0, t0 = trainer.step, time.perf_counter()
+        while not trainer._finished():
+            trainer._run_episode(None)
+        windows.append((time.perf_counter() - t0, trainer.step - step0, timed_env.mean()))
+    loop_seconds, loop_steps, env_time = min(windows, key=lambda w: w[0] / w[1])
     t0 = time.perf_counter()
     for _ in range(updates):
         trainer.agent.update(trainer.buffer.sample(cfg.batch_size))
@@ -147,28 +154,37 @@ def bench_variant(variant: str, warmup: int, steps: int, updates: int, device: s
     }
 
 
+class _TimedEnv:
+    """Forwards to an env and times its ``step`` calls (the env part of the floor is the env
+    step along the trajectories the run actually takes)."""
+
+    def __init__(self, env) -> None:
+        self._env = env
+        self.reset_timer()
+
+    def reset_timer(self) -> None:
+        self.seconds, self.calls = 0.0, 0
+
+    def mean(self) -> float:
+        return self.seconds / max(self.calls, 1)
+
+    def step(self, action):
+        t0 = time.perf_counter()
+        out = self._env.step(action)
+        self.seconds += time.perf_counter() - t0
+        self.calls += 1
+        return out
+
+    def __getattr__(self, name):
+        return getattr(self._env, name)
+
+
 class _NullLog:
     def write(self, row) -> None:
         pass
 
     def close(self) -> None:
         pass
-
-
-def _time_env_steps(env, steps: int) -> float:
-    """Mean seconds of one env step along random-action episodes."""
-    env.reset(seed=12345)
-    env.action_space.seed(12345)
-    total = 0.0
-    for _ in range(steps):
-        action = env.action_space.sample()
-        t0 = time.perf_counter()
-        _, _, terminated, truncated, _ = env.step(action)
-        total += time.perf_counter() - t0
-        if terminated or truncated:
-            env.reset()
-    env.close()
-    return total / steps
 
 
 def machine() -> dict:
@@ -203,7 +219,8 @@ def write_report(results: dict, out_dir: Path) -> None:
         f"{results['settings']['steps']} measured steps; device {results['settings']['device']}.",
         "",
         "Floor = the GEMMs of one update (counted from the layer shapes, timed alone here) + one "
-        "env step. FORK's terms are forced on.", "",
+        "env step (timed inside the same loop). FORK's terms are forced on. Each variant: best "
+        "of two measured windows.", "",
         "| variant | steps/s | ms/step | ms/update | update MFLOP | GEMM floor ms | env ms "
         "| floor ms | % of floor |",
         "|---|---|---|---|---|---|---|---|---|",
@@ -216,10 +233,14 @@ def write_report(results: dict, out_dir: Path) -> None:
     conc = results.get("concurrency")
     if conc:
         lines += ["", "## Concurrent trials under Ray Tune", "",
-                  f"{conc['description']}", "",
-                  "| trials | total env steps/s | speed-up |", "|---|---|---|"]
-        for row in conc["rows"]:
-            lines.append(f"| {row['trials']} | {row['steps_per_sec']:.1f} | {row['speedup']:.2f}x |")
+                  f"`{conc['variant']}` on {conc['env']}, {conc['steps']} steps per trial "
+                  f"({conc['warmup']} warm-up), 1 CPU and 1 torch thread per trial; total env "
+                  "steps/s over the window in which every trial was past its warm-up "
+                  "(`ablations/bench_concurrency.py`).", "",
+                  "| trials at once | total env steps/s | speed-up |", "|---|---|---|",
+                  f"| 1 | {conc['alone_steps_per_sec']:.1f} | 1.00x |",
+                  f"| {conc['n_trials']} | {conc['concurrent_steps_per_sec']:.1f} "
+                  f"| {conc['speedup']:.2f}x |"]
     (out_dir / "README.md").write_text("\n".join(lines) + "\n")
 
 
@@ -253,10 +274,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.concurrency:
         from ablations.bench_concurrency import measure
 
-        results["concurrency"] = measure()
-        for row in results["concurrency"]["rows"]:
-            print(f"{row['trials']} concurrent trial(s): {row['steps_per_sec']:.1f} env steps/s "
-                  f"({row['speedup']:.2f}x)")
+        conc = results["concurrency"] = measure(2)
+        print(f"Ray Tune: 1 trial {conc['alone_steps_per_sec']:.1f} env steps/s, "
+              f"2 at once {conc['concurrent_steps_per_sec']:.1f} ({conc['speedup']:.2f}x)")
     write_report(results, args.out)
     print(f"wrote {args.out}/bench.json and {args.out}/README.md")
     return 0
