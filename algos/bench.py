@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import os
 import platform
@@ -82,21 +83,25 @@ def update_gemms(cfg: TD3Config, obs_dim: int, act_dim: int) -> tuple[list[Gemm]
     return every, actor_step
 
 
-def time_gemms(gemms: list[Gemm], repeats: int = 200) -> float:
-    """Seconds to run each distinct product alone (best of 5 rounds), times its count."""
-    total = 0.0
-    for (m, k, n), count in Counter(gemms).items():
-        a, w = torch.randn(m, k), torch.randn(k, n)
-        for _ in range(20):
+@functools.cache
+def time_gemm(m: int, k: int, n: int, repeats: int = 200, rounds: int = 7) -> float:
+    """Seconds of one (m, k) @ (k, n) product alone, best of ``rounds``. Cached, so every
+    variant's floor uses the same timing of a shape they share."""
+    a, w = torch.randn(m, k), torch.randn(k, n)
+    for _ in range(20):
+        torch.mm(a, w)
+    best = float("inf")
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(repeats):
             torch.mm(a, w)
-        best = float("inf")
-        for _ in range(5):
-            t0 = time.perf_counter()
-            for _ in range(repeats):
-                torch.mm(a, w)
-            best = min(best, (time.perf_counter() - t0) / repeats)
-        total += best * count
-    return total
+        best = min(best, (time.perf_counter() - t0) / repeats)
+    return best
+
+
+def time_gemms(gemms: list[Gemm]) -> float:
+    """Seconds to run every product of ``gemms`` alone on this machine."""
+    return sum(time_gemm(*shape) * count for shape, count in Counter(gemms).items())
 
 
 def flops(gemms: list[Gemm]) -> int:
