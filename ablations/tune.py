@@ -33,7 +33,6 @@ import datetime as _dt
 import json
 import logging
 import os
-import platform
 import shlex
 import shutil
 import socket
@@ -543,19 +542,10 @@ def _uniform(by_env: dict):
 
 def machine_info() -> dict:
     import ray
-    import torch
 
-    cpu = platform.processor() or ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform(),
-            "python": platform.python_version(), "torch": torch.__version__,
-            "ray": ray.__version__, "hostname": socket.gethostname()}
+    from algos.machine import describe_machine
+
+    return {**describe_machine(), "ray": ray.__version__, "hostname": socket.gethostname()}
 
 
 def _carry_sessions(meta: dict, previous: Path, resumed: bool) -> None:

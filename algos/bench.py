@@ -20,9 +20,6 @@ import argparse
 import dataclasses
 import functools
 import json
-import os
-import platform
-import subprocess
 import sys
 import time
 from collections import Counter
@@ -32,6 +29,7 @@ import numpy as np
 import torch
 
 from algos.config import VARIANTS, TD3Config, make_config
+from algos.machine import describe_machine
 
 Gemm = tuple[int, int, int]  # (M, K, N): an (M, K) @ (K, N) product, 2 M K N FLOPs
 
@@ -192,24 +190,6 @@ class _NullLog:
         pass
 
 
-def machine() -> dict:
-    cpu = platform.processor() or ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                text=True, check=False).stdout.strip()
-    except OSError:
-        commit = ""
-    return {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform(),
-            "python": platform.python_version(), "torch": torch.__version__, "commit": commit}
-
-
 def write_report(results: dict, out_dir: Path) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "bench.json").write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
@@ -266,7 +246,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"unknown variant {v!r}; valid: {', '.join(VARIANTS)}")
     torch.set_num_threads(1)
     results = {"command": "python -m algos.bench " + " ".join(argv or sys.argv[1:]),
-               "machine": machine(),
+               "machine": describe_machine(),
                "settings": {"warmup": args.warmup, "steps": args.steps, "device": args.device},
                "variants": []}
     header = f"{'variant':<12} {'steps/s':>8} {'ms/update':>9} {'floor ms':>8} {'% floor':>7}"
