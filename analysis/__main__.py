@@ -50,7 +50,7 @@ def _add_report_options(parser: argparse.ArgumentParser) -> None:
         type=_reference,
         default="auto",
         help="FORK-authors folder drawn dashed in the learning curves, or 'none' "
-        "(default: ../shared/reference-data/fork-authors if it exists)",
+        "(default: the committed reports/fork-authors/tidy.csv)",
     )
 
 

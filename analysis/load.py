@@ -27,7 +27,9 @@ FORK_AUTHORS_COLUMNS = ("Average Return", "Timesteps", "algorithm_name")
 FORK_AUTHORS_STUDY = "fork-authors"
 # Where the importer and the report look for the FORK authors' curves by default
 # (relative to the repository root, which is where the commands are run).
-DEFAULT_REFERENCE = "../shared/reference-data/fork-authors"
+# The FORK authors' published curves, imported into the tidy schema and committed with their
+# report, so reports drawn against them regenerate the same on any clone.
+DEFAULT_REFERENCE = "reports/fork-authors/tidy.csv"
 MAX_LISTED = 8  # how many offending items a warning or error names before "and N more"
 
 
@@ -471,16 +473,21 @@ def import_results(src: str | Path, out: str | Path, command: str | None = None)
 
 def load_reference_curves(path: str | Path | None, env: str) -> pd.DataFrame:
     """The FORK authors' published evaluation curves for ``env`` as a tidy table (columns
-    variant, env, seed, step, eval_return_mean); empty when ``path`` is None or holds
-    nothing for that env. Used by the figures to draw them dashed for reference."""
+    variant, env, seed, step, eval_return_mean), read from their raw folder or from a tidy
+    table of them; empty when ``path`` is None or holds nothing for that env. Used by the
+    figures to draw them dashed for reference."""
     columns = ["variant", "env", "seed", "step", "eval_return_mean"]
     if path is None:
         return pd.DataFrame(columns=columns)
     path = Path(path)
-    if not path.is_dir():
-        raise AnalysisError(f"reference folder {path} does not exist")
-    folder = path / env
-    if not folder.is_dir():
-        return pd.DataFrame(columns=columns)
-    curves = read_fork_authors(folder)
+    if path.is_file():  # their curves already in the tidy schema (python -m analysis import)
+        curves = pd.read_csv(path) if path.suffix == ".csv" else pd.read_parquet(path)
+    elif path.is_dir():
+        folder = path / env
+        if not folder.is_dir():
+            return pd.DataFrame(columns=columns)
+        curves = read_fork_authors(folder)
+    else:
+        raise AnalysisError(f"reference {path} does not exist (give a fork-authors folder "
+                            "or a tidy table made by python -m analysis import)")
     return curves.loc[curves["env"] == env, columns].reset_index(drop=True)

@@ -76,19 +76,16 @@ def display_path(path: str | Path) -> str:
 
 
 def resolve_reference(reference: str | None) -> str | None:
-    """The reference folder to draw: ``"auto"`` means the default fork-authors folder when
-    it exists (relative to the working directory, else to the repository root)."""
+    """The reference curves to draw: a fork-authors folder or tidy table; ``"auto"`` means
+    the committed ``reports/fork-authors/tidy.csv`` of this repository."""
     if reference is None or str(reference).lower() == "none":
         return None
     if reference != "auto":
-        if not Path(reference).is_dir():
-            raise AnalysisError(f"reference folder {reference} does not exist")
+        if not Path(reference).exists():
+            raise AnalysisError(f"reference {reference} does not exist")
         return str(reference)
-    if Path(DEFAULT_REFERENCE).is_dir():
-        return DEFAULT_REFERENCE
-    if (REPO_ROOT / DEFAULT_REFERENCE).is_dir():
-        return str(REPO_ROOT / DEFAULT_REFERENCE)
-    return None
+    default = REPO_ROOT / DEFAULT_REFERENCE
+    return str(default) if default.is_file() else None
 
 
 # --- number formatting --------------------------------------------------------------------

@@ -281,7 +281,7 @@ def test_api_bad_inputs_raise(tmp_path):
 
     with pytest.raises(AnalysisError, match="no results in"):
         write_report(tmp_path, tmp_path / "o")
-    with pytest.raises(AnalysisError, match="reference folder .* does not exist"):
+    with pytest.raises(AnalysisError, match="reference .* does not exist"):
         write_report(
             REPO_ROOT / "reports" / "fork-authors",
             tmp_path / "o",
