@@ -1,0 +1,39 @@
+"""The evaluation CLI reloads a saved actor and writes a GIF headless."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from PIL import Image
+
+from algos.config import make_config
+from algos.loop import train
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_evaluate_saved_actor_and_gif(tmp_path):
+    run = tmp_path / "run"
+    cfg = make_config("td3", env="Pendulum-v1", steps=300, warmup=100, eval_every=150,
+                      checkpoint_every=300, eval_episodes=1, hidden=(8,), max_episode_steps=30)
+    train(cfg, run, show_progress=False)
+    gif = tmp_path / "pendulum.gif"
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
+    proc = subprocess.run([sys.executable, "-m", "algos.evaluate", str(run), "--episodes", "2",
+                           "--gif", str(gif)], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert summary["episodes"] == 2 and summary["return_mean"] < 0
+    with Image.open(gif) as image:
+        assert image.n_frames == 15  # 30 steps, every 2nd frame
+        assert image.size[0] >= 100
+
+
+def test_evaluate_rejects_a_folder_without_a_run(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "algos.evaluate", str(tmp_path)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().startswith("error:") and "config.json" in proc.stderr
