@@ -51,6 +51,7 @@ IDENTITY_FILE = "ablation.json"
 KEEP_CHECKPOINTS = 2  # Tune checkpoints kept per trial (each holds the replay buffer)
 COMPLETE_FILE = "ablation_complete.json"  # written into a checkpoint once Tune persisted it
 DIVERGED_FILE = "diverged.json"
+PRUNED_FILE = "pruned.json"  # left in an emptied old checkpoint folder
 ATTEMPTS_FILE = "attempts.jsonl"
 RUN_SUBDIR = "run"  # a trial's run folder inside its working dir (remote storage)
 RUNS_SUBDIR = "runs"  # <experiment>/runs/<trial folder>/: the run folders (local storage)
@@ -187,13 +188,14 @@ def _trainable(config: dict, runtime: Runtime, configs: dict[str, dict]) -> None
 
 
 def _prune_checkpoints(ctx, keep: int = KEEP_CHECKPOINTS) -> None:
-    """Delete all but the newest ``keep`` of this trial's Tune checkpoints.
+    """Empty all but the newest ``keep`` of this trial's Tune checkpoints.
 
     Done here rather than with ``CheckpointConfig(num_to_keep)``: after a hard kill of the
-    driver, Tune's restored state can name checkpoints it had already deleted, and Tune then
-    fails the trial when it tries to delete them again. Tune never deletes one here, and a
-    trial handed a checkpoint that is gone resumes from the newest one left
-    (:func:`_resume_checkpoint`)."""
+    driver, Tune's restored state can name a checkpoint that was pruned since its last
+    snapshot, and Tune refuses to restore a trial whose checkpoint folder is gone. So an old
+    checkpoint is emptied (the replay buffer is what costs disk) but its folder stays, with
+    a ``pruned.json`` note and no completion marker; a trial handed such a folder resumes
+    from the newest complete checkpoint left (:func:`_resume_checkpoint`)."""
     import pyarrow.fs
 
     try:
@@ -208,7 +210,11 @@ def _prune_checkpoints(ctx, keep: int = KEEP_CHECKPOINTS) -> None:
     # Called right after the newest was marked complete, so the newest `keep` include it.
     for old in names[:-keep]:
         try:
-            fs.delete_dir(old)
+            if fs.get_file_info(f"{old}/{PRUNED_FILE}").type == pyarrow.fs.FileType.File:
+                continue
+            fs.delete_dir_contents(old)
+            with fs.open_output_stream(f"{old}/{PRUNED_FILE}") as f:
+                f.write(json.dumps({"pruned": _now()}).encode())
         except OSError:
             pass
 
