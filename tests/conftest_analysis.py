@@ -14,7 +14,8 @@ import pandas as pd
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-FORK_AUTHORS = REPO_ROOT.parent / "shared" / "reference-data" / "fork-authors"
+# The FORK authors' published curves, committed with the tests (tests/data/fork-authors/README.md)
+FORK_AUTHORS = REPO_ROOT / "tests" / "data" / "fork-authors"
 
 COMPONENT_VARIANTS = {  # variant -> (fork, bc, plateau on BipedalWalker)
     "td3": (False, False, 220.0),
