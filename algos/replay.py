@@ -93,13 +93,8 @@ class ReplayBuffer:
 
     def add(self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray,
             terminated: bool) -> None:
-        r = self._rows_np[self.position]
-        lay = self.layout
-        r[lay.obs] = obs
-        r[lay.action] = action
-        r[lay.next_obs] = next_obs
-        r[lay.reward] = reward
-        r[lay.not_done] = 0.0 if terminated else 1.0
+        self._rows_np[self.position] = transition_row(self.layout, obs, action, reward,
+                                                      next_obs, terminated)
         self._advance(1)
 
     def add_rows(self, rows: np.ndarray) -> None:
