@@ -326,7 +326,8 @@ def parse_set(items: Sequence[str] | None) -> dict[str, Any]:
 
 def _parse_value(key: str, raw: str, default: Any) -> Any:
     low = raw.lower()
-    if low in ("none", "null") and key in ("steps", "episodes", "max_episode_steps"):
+    if low in ("none", "null") and key in ("steps", "episodes", "max_episode_steps",
+                                           "target_return"):
         return None
     try:
         if isinstance(default, bool):
@@ -337,6 +338,8 @@ def _parse_value(key: str, raw: str, default: Any) -> Any:
             raise ValueError
         if isinstance(default, list):
             return tuple(int(p) for p in raw.replace("-", ",").split(",") if p.strip())
+        if key == "target_return":
+            return float(raw)
         if isinstance(default, int) or default is None:
             return int(raw)
         if isinstance(default, float):

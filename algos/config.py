@@ -43,6 +43,10 @@ class TD3Config:
     eval_every: int = 5000
     eval_episodes: int = 10
     checkpoint_every: int = 5000
+    # Stop early once the mean raw return of the last `target_window` training episodes
+    # reaches this (the study's "solved" criterion: 300 over 100 episodes); None: never.
+    target_return: float | None = None
+    target_window: int = 100
 
     # TD3 (Fujimoto et al. 2018)
     gamma: float = 0.99
@@ -112,7 +116,8 @@ def field_names() -> list[str]:
 
 def make_config(variant: str = "td3-fork-bc", **overrides: Any) -> TD3Config:
     """The preset ``variant`` with ``overrides`` applied on top (``None`` values are ignored
-    except for ``steps``/``episodes``/``max_episode_steps``, where ``None`` means no limit)."""
+    except for ``steps``/``episodes``/``max_episode_steps``/``target_return``, where ``None``
+    means no limit)."""
     if variant not in VARIANTS:
         raise ConfigError(f"unknown variant {variant!r}; valid: {', '.join(VARIANTS)}")
     settings: dict[str, Any] = {"variant": variant, **VARIANTS[variant]}
@@ -163,7 +168,7 @@ def validate(cfg: TD3Config) -> None:
     _positive_int("episodes", cfg.episodes, allow_none=True)
     _positive_int("max_episode_steps", cfg.max_episode_steps, allow_none=True)
     for name in ("eval_every", "eval_episodes", "checkpoint_every", "batch_size", "buffer_size",
-                 "policy_delay", "failure_ratio", "torch_threads"):
+                 "policy_delay", "failure_ratio", "torch_threads", "target_window"):
         _positive_int(name, getattr(cfg, name))
     _check(0.0 <= cfg.gamma <= 1.0, f"gamma must be in [0, 1], got {cfg.gamma!r}")
     _check(0.0 < cfg.tau <= 1.0, f"tau must be in (0, 1], got {cfg.tau!r}")
@@ -171,6 +176,11 @@ def validate(cfg: TD3Config) -> None:
     for name in ("exploration_noise", "policy_noise", "noise_clip", "fork_weight",
                  "fork_threshold", "bc_alpha"):
         _check(getattr(cfg, name) >= 0, f"{name} must be >= 0, got {getattr(cfg, name)!r}")
+    _check(
+        cfg.target_return is None or (isinstance(cfg.target_return, (int, float))
+                                      and not isinstance(cfg.target_return, bool)),
+        f"target_return must be a number or None, got {cfg.target_return!r}",
+    )
     _check(cfg.adaptive_target > 0, f"adaptive_target must be > 0, got {cfg.adaptive_target!r}")
     _check(
         cfg.checkpoint_every % cfg.eval_every == 0,

@@ -159,7 +159,16 @@ class Trainer:
     def _finished(self) -> bool:
         cfg = self.cfg
         return ((cfg.steps is not None and self.step >= cfg.steps)
-                or (cfg.episodes is not None and self.episode >= cfg.episodes))
+                or (cfg.episodes is not None and self.episode >= cfg.episodes)
+                or self.reached_target())
+
+    def reached_target(self) -> bool:
+        """The mean raw return of the last ``target_window`` training episodes (a full
+        window only) is at least ``target_return``."""
+        cfg = self.cfg
+        if cfg.target_return is None or len(self.returns) < cfg.target_window:
+            return False
+        return float(np.mean(self.returns[-cfg.target_window:])) >= cfg.target_return
 
     def _run_episode(self, bar) -> None:
         cfg, agent = self.cfg, self.agent

@@ -26,6 +26,9 @@ HELP = {
     "eval_every": "env steps between evaluations (default 5000)",
     "eval_episodes": "deterministic episodes per evaluation (default 10)",
     "checkpoint_every": "env steps between checkpoints, a multiple of --eval-every (default 5000)",
+    "target_return": "stop once the mean raw return of the last --target-window training "
+                     "episodes reaches this (default: never; the study's criterion is 300)",
+    "target_window": "training episodes averaged for --target-return (100)",
     "gamma": "discount (default 0.99)",
     "tau": "Polyak rate of the target networks (default 0.005)",
     "lr": "Adam learning rate of every network (default 3e-4)",
@@ -82,7 +85,8 @@ def build_parser() -> OneLineParser:
         elif kind.startswith("tuple"):
             parser.add_argument(flag, type=int, nargs="+", default=None, help=HELP[f.name])
         else:
-            conv = {"int": int, "float": float, "str": str, "int | None": int}[kind]
+            conv = {"int": int, "float": float, "str": str, "int | None": int,
+                    "float | None": float}[kind]
             parser.add_argument(flag, type=conv, default=None, help=HELP[f.name])
     return parser
 

@@ -164,3 +164,23 @@ def test_resume_with_other_settings_is_refused(tmp_path):
     train(_pendulum(steps=300), tmp_path, show_progress=False)
     with pytest.raises(ValueError, match="other settings"):
         train(_pendulum(steps=300, bc_alpha=1.0), tmp_path, resume=True, show_progress=False)
+
+
+def test_target_return_stops_once_the_window_mean_reaches_it(tmp_path):
+    # Returns alternate -98 (fall) and 5 (walk): every full 2-episode window averages -46.5.
+    trainer, episodes = run(tmp_path / "reached", steps=40, warmup=40, target_window=2,
+                            target_return=-46.5, eval_every=6, checkpoint_every=6)
+    assert len(episodes) == 2 and trainer.step == 8  # stops after the first full window
+    progress = pd.read_csv(tmp_path / "reached" / "progress.csv")
+    assert progress["step"].tolist() == [0, 6, 8]  # a final evaluation where it stopped
+    assert progress["train_return_mean_100"].iloc[-1] == -46.5
+
+    trainer, episodes = run(tmp_path / "missed", steps=16, warmup=16, target_window=2,
+                            target_return=-46.4)
+    assert len(episodes) == 4 and trainer.step == 16  # a hair above: the step budget ends it
+
+
+def test_target_return_needs_a_full_window(tmp_path):
+    # One walk-like episode alone would exceed the target, but the window is not yet full.
+    trainer, episodes = run(tmp_path, steps=16, warmup=16, target_window=3, target_return=-1e9)
+    assert len(episodes) == 3 and trainer.step == 11
