@@ -1,4 +1,5 @@
-"""``python -m ablations list`` and ``python -m ablations run STUDY --budget B ...``.
+"""``python -m ablations list``, ``python -m ablations run STUDY --budget B ...`` and
+``python -m ablations merge PART_DIR ... --out DIR`` (one study from parts run separately).
 
 Every input is validated (studies, budgets, envs, variants, settings: each config through
 ``TD3Config`` and each env through ``check_env``) before Ray is imported, so a mistake fails
@@ -29,6 +30,7 @@ examples:
   python -m ablations run components --budget smoke
   python -m ablations run init --budget quick --envs BipedalWalker-v3 --seeds 2
   RAY_ADDRESS=head-node:6379 python -m ablations run all --budget paper --storage /shared/results
+  python -m ablations merge results/part1/components results/part2/components --out results/components
 
 Re-running the same command resumes an interrupted experiment (finished trials are kept).
 Exit status: 0 all trials finished, 1 some trial errored (tables still written),
@@ -67,7 +69,7 @@ def _positive_float(text: str) -> float:
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="python -m ablations", description="TD3-FORK+BC ablation grids on Ray Tune.",
                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", metavar="{list,run}", parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", metavar="{list,run,merge}", parser_class=_Parser)
 
     ls = sub.add_parser("list", help="studies, their factors and run counts per budget")
     ls.add_argument("--envs", nargs="+", metavar="ENV",
@@ -110,6 +112,13 @@ def _parser() -> argparse.ArgumentParser:
                         "trial fails again at once: it would diverge again)")
     r.add_argument("--dry-run", action="store_true",
                    help="validate and print the grid; run nothing")
+
+    m = sub.add_parser("merge", help="one study folder from parts of a study run separately")
+    m.add_argument("parts", nargs="+", metavar="PART_DIR",
+                   help="exported study folders (OUT/<study>/ of each part's run)")
+    m.add_argument("--out", required=True, metavar="DIR",
+                   help="the merged study folder (tidy.csv, tidy.parquet, episodes.csv, "
+                        "trials.csv, meta.json)")
     return p
 
 
@@ -194,7 +203,20 @@ def _run(args) -> int:
     return outcome.exit_code
 
 
+def _merge(args, argv: list[str]) -> int:
+    from ablations.merge import merge
+
+    command = " ".join(shlex.quote(a) for a in ["python", "-m", "ablations", *argv])
+    out, meta, rows = merge(args.parts, args.out, command)
+    print(f"merged {len(args.parts)} part(s) of study {meta['study']}: {meta['trials']} trials "
+          f"({', '.join(meta['variants'])} on {', '.join(meta['envs'])}, seeds "
+          f"{', '.join(map(str, meta['seeds']))}); {rows} tidy rows -> {out}/tidy.csv (and "
+          "tidy.parquet, episodes.csv, trials.csv, meta.json)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
     if args.command is None:
         _parser().print_help()
@@ -202,6 +224,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "list":
             return _list(args)
+        if args.command == "merge":
+            return _merge(args, argv)
         return _run(args)
     except (PlanError, ConfigError) as exc:
         print(f"error: {exc}", file=sys.stderr)

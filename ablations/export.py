@@ -227,6 +227,28 @@ def trials_table(records: list[TrialRecord]) -> pd.DataFrame:
     } for r in records])
 
 
+def one_or_by_env(by_env: dict) -> Any:
+    """One value if every env has it (null: no limit), else the {env: value} map."""
+    values = set(by_env.values())
+    return values.pop() if len(values) == 1 else by_env
+
+
+def common_or_each(labelled: list[tuple[str, Any]]) -> Any:
+    """The value every source shares, else one line naming each source's value, e.g.
+    ``"a1b2c3d (session 1, session 2); e4f5a6b (session 3)"`` (None reads ``unknown``)."""
+    distinct: list[tuple[Any, list[str]]] = []
+    for label, value in labelled:
+        same = next((labels for v, labels in distinct if v == value), None)
+        if same is None:
+            distinct.append((value, [label]))
+        else:
+            same.append(label)
+    if len(distinct) <= 1:
+        return distinct[0][0] if distinct else None
+    return "; ".join(f"{'unknown' if v is None else v} ({', '.join(labels)})"
+                     for v, labels in distinct)
+
+
 def _jsonable(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
@@ -236,16 +258,20 @@ def _jsonable(value: Any) -> Any:
 def write_all(out_dir: Path, plan: Plan, records: list[TrialRecord], meta: dict) -> int:
     """Write tidy.csv/.parquet, episodes.csv, trials.csv and meta.json; return the number
     of tidy rows. Files are written to a temporary name and renamed (never half-written)."""
-    out_dir.mkdir(parents=True, exist_ok=True)
     tidy = tidy_table(plan, records)
+    write_tables(out_dir, tidy, episodes_table(plan, records), trials_table(records), meta)
+    return len(tidy)
+
+
+def write_tables(out_dir: Path, tidy: pd.DataFrame, episodes: pd.DataFrame,
+                 trials: pd.DataFrame, meta: dict) -> None:
+    """Write a study folder's tables and meta.json (each to a temporary name, then renamed)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
     _atomic(out_dir / "tidy.csv", lambda p: tidy.to_csv(p, index=False))
     _atomic(out_dir / "tidy.parquet", lambda p: tidy.to_parquet(p, index=False))
-    episodes = episodes_table(plan, records)
     _atomic(out_dir / "episodes.csv", lambda p: episodes.to_csv(p, index=False))
-    trials = trials_table(records)
     _atomic(out_dir / "trials.csv", lambda p: trials.to_csv(p, index=False))
     write_meta(out_dir, meta)
-    return len(tidy)
 
 
 def write_meta(out_dir: Path, meta: dict) -> None:

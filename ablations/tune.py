@@ -125,6 +125,7 @@ def _trainable(config: dict, runtime: Runtime, configs: dict[str, dict]) -> None
 
     from algos.config import TD3Config
     from algos.loop import DivergenceError, restore_checkpoint, train
+    from algos.machine import git_commit
 
     cpus = ctx.get_trial_resources().required_resources.get("CPU", 1)
     cfg = TD3Config.from_dict({**configs[name], "torch_threads": max(1, int(cpus)),
@@ -148,7 +149,9 @@ def _trainable(config: dict, runtime: Runtime, configs: dict[str, dict]) -> None
     with (run_dir / ATTEMPTS_FILE).open("a") as f:  # one line per start of this trial
         f.write(json.dumps({"started": _now(), "pid": os.getpid(), "host": socket.gethostname(),
                             "ray_gcs": ray.get_runtime_context().gcs_address,
-                            "resumed_from_step": resumed_from}) + "\n")
+                            # the code this worker imported (may differ from the driver's
+                            # if someone commits while a grid runs)
+                            "commit": git_commit(), "resumed_from_step": resumed_from}) + "\n")
 
     meta = {"variant": variant, "env": env, "seed": seed}
     crash_path, crash_trial = _crash_hook(runtime.crash_once)
@@ -419,6 +422,7 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
 
     started_at = time.time()
     started = _now()
+    machine = machine_info()  # once: the code that runs is the code checked out now
     we_started_ray = _init_ray(num_cpus)
     try:
         resources = _cluster_resources()
@@ -468,7 +472,7 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
         # A provisional meta.json ("finished": null) so that even a session that gets killed
         # is listed in the final one's "sessions".
         meta = _meta(plan, command, started, None, [], resources, device, cpus_per_trial,
-                     gpus_per_trial, exp_path)
+                     gpus_per_trial, exp_path, machine)
         meta["finished"] = None
         _carry_sessions(meta, out_dir / "meta.json", resumed)
         export.write_meta(out_dir, meta)
@@ -478,7 +482,7 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
                           trials=records)
         finished_at = time.time()
         meta = _meta(plan, command, started, finished_at - started_at, records, resources,
-                     device, cpus_per_trial, gpus_per_trial, exp_path)
+                     device, cpus_per_trial, gpus_per_trial, exp_path, machine)
         _carry_sessions(meta, out_dir / "meta.json", resumed)
         outcome.tidy_rows = export.write_all(out_dir, plan, records, meta)
     finally:
@@ -540,13 +544,8 @@ def _apply_runtime_settings(tuner, max_concurrent, verbose) -> None:
         run_config.verbose = verbose
 
 
-def _uniform(by_env: dict):
-    """One value if every env has it (null: no limit), else the {env: value} map."""
-    values = set(by_env.values())
-    return values.pop() if len(values) == 1 else by_env
-
-
 def machine_info() -> dict:
+    """This machine and the checked-out commit (``algos.machine.describe_machine``), Ray."""
     import ray
 
     from algos.machine import describe_machine
@@ -554,11 +553,16 @@ def machine_info() -> dict:
     return {**describe_machine(), "ray": ray.__version__, "hostname": socket.gethostname()}
 
 
+SESSION_KEYS = ("command", "started", "finished", "wall_time_s")
+
+
 def _carry_sessions(meta: dict, previous: Path, resumed: bool) -> None:
     """A resumed experiment's meta.json covers all its sessions: ``started`` is the first
     session's start, ``wall_time_s`` their sum (of those that finished), ``sessions`` one
-    entry per command run (``finished`` null: that session was killed)."""
-    session = {k: meta[k] for k in ("command", "started", "finished", "wall_time_s")}
+    entry per command run (``finished`` null: that session was killed) with the commit it
+    ran, and ``machine.commit`` the sessions' commit: one value if they share it, else e.g.
+    ``"a1b2c3d (session 1); e4f5a6b (session 2, session 3)"``."""
+    session = {**{k: meta[k] for k in SESSION_KEYS}, "commit": meta["machine"].get("commit")}
     sessions = []
     if previous.exists():
         try:
@@ -569,23 +573,27 @@ def _carry_sessions(meta: dict, previous: Path, resumed: bool) -> None:
                                                         "variants"))
         if same:
             sessions = old.get("sessions") or [
-                {k: old.get(k) for k in ("command", "started", "finished", "wall_time_s")}]
+                {**{k: old.get(k) for k in SESSION_KEYS},
+                 "commit": (old.get("machine") or {}).get("commit")}]
         if not resumed:  # a new experiment: only this session's provisional entry counts
             sessions = [x for x in sessions if x.get("started") == session["started"]]
     sessions = [x for x in sessions if x.get("started") != session["started"]] + [session]
     meta["sessions"] = sessions
     meta["started"] = sessions[0]["started"]
     meta["wall_time_s"] = round(sum(x.get("wall_time_s") or 0 for x in sessions), 1)
+    meta["machine"] = {**meta["machine"], "commit": export.common_or_each(
+        [(f"session {i}", x.get("commit")) for i, x in enumerate(sessions, 1)])}
 
 
 def _meta(plan: Plan, command, started, wall, records, resources, device, cpus_per_trial,
-          gpus_per_trial, exp_path) -> dict:
+          gpus_per_trial, exp_path, machine: dict) -> dict:
+    """meta.json of one session; ``machine``: :func:`machine_info` taken when it started."""
     return {
         "study": plan.study.name,
         "budget": plan.budget.name,
         "seeds": list(plan.seeds),
-        "steps": _uniform({env: plan.env_config(env).steps for env in plan.envs}),
-        "episodes": _uniform({env: plan.env_config(env).episodes for env in plan.envs}),
+        "steps": export.one_or_by_env({env: plan.env_config(env).steps for env in plan.envs}),
+        "episodes": export.one_or_by_env({env: plan.env_config(env).episodes for env in plan.envs}),
         "steps_by_env": {env: plan.env_config(env).steps for env in plan.envs},
         "episodes_by_env": {env: plan.env_config(env).episodes for env in plan.envs},
         "envs": list(plan.envs),
@@ -593,7 +601,7 @@ def _meta(plan: Plan, command, started, wall, records, resources, device, cpus_p
         "baseline": plan.variants[0],
         "factors": list(plan.study.factors),
         "command": command or " ".join(shlex.quote(a) for a in sys.argv),
-        "machine": machine_info(),
+        "machine": dict(machine),
         "cluster": {k: resources.get(k, 0) for k in ("CPU", "GPU")},
         "ray_address": os.environ.get("RAY_ADDRESS") or "local",
         "resources_per_trial": {"cpu": cpus_per_trial, "gpu": gpus_per_trial, "device": device},

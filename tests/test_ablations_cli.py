@@ -223,3 +223,35 @@ def test_tidy_table_has_the_factor_columns_and_no_duplicated_steps(tmp_path):
     assert len(eps) == 4
     trials = pd.read_csv(tmp_path / "trials.csv")
     assert trials["status"].tolist() == ["finished", "error"]
+
+
+# ---- meta.json: the code that ran ------------------------------------------------------
+
+
+def test_meta_names_the_commit_each_session_started_with(tmp_path):
+    from ablations.tune import _carry_sessions, _meta
+
+    p = plan("hidden", envs=["Pendulum-v1"], seeds=1)
+    path = tmp_path / "meta.json"
+
+    def session(started: str, commit: str, resumed: bool, wall: float | None = 10.0) -> dict:
+        meta = _meta(p, f"run {commit}", started, wall, [], {"CPU": 2.0}, "cpu", 1, 0, "x",
+                     {"cpu": "AMD EPYC", "commit": commit})
+        _carry_sessions(meta, path, resumed)
+        export.write_meta(tmp_path, meta)
+        return meta
+
+    session("2026-12-01T10:00:00+00:00", "aaaaaaa", False, wall=None)  # provisional
+    meta = session("2026-12-01T10:00:00+00:00", "aaaaaaa", False)  # the same session's end
+    assert meta["machine"]["commit"] == "aaaaaaa"
+    assert [s["commit"] for s in meta["sessions"]] == ["aaaaaaa"]
+    meta = session("2026-12-02T10:00:00+00:00", "aaaaaaa", True)
+    assert meta["machine"]["commit"] == "aaaaaaa" and len(meta["sessions"]) == 2
+    meta = session("2026-12-03T10:00:00+00:00", "bbbbbbb+dirty", True)
+    assert [s["commit"] for s in meta["sessions"]] == ["aaaaaaa", "aaaaaaa", "bbbbbbb+dirty"]
+    assert meta["machine"] == {"cpu": "AMD EPYC",
+                               "commit": "aaaaaaa (session 1, session 2); bbbbbbb+dirty (session 3)"}
+    assert meta["started"] == "2026-12-01T10:00:00+00:00" and meta["wall_time_s"] == 30.0
+    # a new experiment in the same place starts its own list
+    meta = session("2026-12-04T10:00:00+00:00", "ccccccc", False)
+    assert meta["machine"]["commit"] == "ccccccc" and len(meta["sessions"]) == 1

@@ -1,0 +1,183 @@
+"""One study folder from parts of a study run separately (``python -m ablations merge``).
+
+A study on a small machine takes longer than one working session, so it can be run in
+parts (by variant, env or seed, each with its own ``--out``) whose small exported folders
+(tidy.csv, episodes.csv, trials.csv, meta.json) get committed. :func:`merge` checks that
+the parts are of one experiment (same study, budget, overrides and run length per env, no
+run twice, only the study's variants), then writes one study folder the analysis reads as
+one study: the rows of every part in the study's order, and a meta.json whose ``parts``
+say where each part came from (command, machine and commit, timings).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from ablations import export
+from ablations.studies import PAPER_ENVS, PlanError, get_study
+
+FILES = ("meta.json", "tidy.csv", "episodes.csv", "trials.csv")
+META_KEYS = ("study", "budget", "envs", "variants", "seeds", "steps_by_env", "episodes_by_env")
+PART_KEYS = ("command", "machine", "started", "finished", "wall_time_s", "trials",
+             "trial_status", "cluster", "resources_per_trial")
+
+
+class MergeError(PlanError):
+    """Parts that do not make one study; the message is one line naming the bad value."""
+
+
+@dataclass
+class Part:
+    path: Path
+    label: str  # the path as given, naming the part in messages and in meta.json
+    meta: dict
+    tidy: pd.DataFrame
+    episodes: pd.DataFrame  # read as text: copied exactly
+    trials: pd.DataFrame  # read as text: copied exactly
+
+
+def read_part(path: str | Path) -> Part:
+    path = Path(path)
+    label = str(path)
+    if not path.is_dir():
+        raise MergeError(f"part {label} does not exist (expected an exported study folder)")
+    missing = [name for name in FILES if not (path / name).is_file()]
+    if missing:
+        inner = [d.name for d in sorted(path.iterdir()) if (d / "meta.json").is_file()]
+        hint = f"; did you mean {path / inner[0]}?" if inner else ""
+        raise MergeError(f"part {label} is not an exported study folder: no {missing[0]} "
+                         f"(expected {', '.join(FILES)}){hint}")
+    try:
+        meta = json.loads((path / "meta.json").read_text())
+    except ValueError as exc:
+        raise MergeError(f"part {label}: meta.json is not valid JSON ({exc})") from None
+    absent = [k for k in META_KEYS if k not in meta]
+    if absent:
+        raise MergeError(f"part {label}: meta.json has no {absent[0]!r} "
+                         "(expected the meta.json of python -m ablations run)")
+    text = {"dtype": str, "keep_default_na": False}
+    return Part(path, label, meta, pd.read_csv(path / "tidy.csv"),
+                pd.read_csv(path / "episodes.csv", **text), pd.read_csv(path / "trials.csv", **text))
+
+
+def check_parts(parts: list[Part]) -> None:
+    """Raise :class:`MergeError` unless ``parts`` are parts of one experiment."""
+    first = parts[0]
+    try:
+        study = get_study(first.meta["study"])
+    except PlanError as exc:
+        raise MergeError(f"part {first.label}: {exc}") from None
+    for p in parts:
+        if p.meta.get("finished") is None:
+            raise MergeError(f"part {p.label} did not finish (meta.json 'finished' is null: its "
+                             "last session was killed); run its command again, then merge")
+        for key in ("study", "budget", "overrides"):
+            if p.meta.get(key) != first.meta.get(key):
+                raise MergeError(f"part {p.label} has {key} {_show(p.meta.get(key))}, expected "
+                                 f"{_show(first.meta.get(key))} (as part {first.label})")
+        variants = [*p.meta["variants"], *p.trials.get("variant", []), *p.tidy.get("variant", [])]
+        for variant in dict.fromkeys(variants):
+            if variant not in study.variant_names:
+                raise MergeError(f"part {p.label} has variant {variant!r}, not a variant of study "
+                                 f"{study.name!r}; valid: {', '.join(study.variant_names)}")
+    limits: dict[tuple[str, str], tuple[Any, Part]] = {}  # (env, key) -> (value, first part)
+    for p in parts:
+        for key, noun in (("steps_by_env", "steps"), ("episodes_by_env", "episodes")):
+            for env, value in p.meta[key].items():
+                seen, where = limits.setdefault((env, key), (value, p))
+                if value != seen:
+                    raise MergeError(f"part {p.label} runs {env} for {_show(value)} {noun}, "
+                                     f"expected {_show(seen)} (as part {where.label}); the "
+                                     "runs of one env must have the same length")
+    owner: dict[tuple[str, str, str], Part] = {}
+    for p in parts:
+        for run in p.trials[["variant", "env", "seed"]].itertuples(index=False, name=None):
+            other = owner.setdefault(run, p)
+            if other is not p:
+                raise MergeError(f"run {run[0]}/{run[1]}/s{run[2]} is in part {other.label} and "
+                                 f"in part {p.label}; each (variant, env, seed) must come from "
+                                 "one part")
+
+
+def merge(paths: list[str | Path], out: str | Path, command: str) -> tuple[Path, dict, int]:
+    """Check the parts, then write their merged study folder to ``out``; return it, its
+    meta.json and its number of tidy rows. Nothing is written when a check fails."""
+    out = Path(out)
+    parts = [read_part(p) for p in paths]
+    for p in parts:
+        if p.path.resolve() == out.resolve():
+            raise MergeError(f"--out {out} is part {p.label}; merge into another folder")
+    check_parts(parts)
+    study = get_study(parts[0].meta["study"])
+    variants = [v for v in study.variant_names if any(v in p.meta["variants"] for p in parts)]
+    seen_envs = list(dict.fromkeys(e for p in parts for e in p.meta["envs"]))
+    envs = [e for e in PAPER_ENVS if e in seen_envs] + [e for e in seen_envs if e not in PAPER_ENVS]
+
+    def ordered(frames: list[pd.DataFrame], last: list[str]) -> pd.DataFrame:
+        df = pd.concat(frames, ignore_index=True)
+        keys = pd.DataFrame({"v": df["variant"].map({v: i for i, v in enumerate(variants)}),
+                             "e": df["env"].map({e: i for i, e in enumerate(envs)}),
+                             **{c: pd.to_numeric(df[c]) for c in ["seed", *last]}})
+        order = keys.sort_values(list(keys.columns), kind="mergesort").index
+        return df.loc[order].reset_index(drop=True)
+
+    tidy = ordered([p.tidy for p in parts], ["step"])
+    episodes = ordered([p.episodes for p in parts], ["episode"])
+    trials = ordered([p.trials for p in parts], [])
+    meta = merged_meta(parts, variants, envs, command)
+    export.write_tables(out, tidy, episodes, trials, meta)
+    return out, meta, len(tidy)
+
+
+def merged_meta(parts: list[Part], variants: list[str], envs: list[str], command: str) -> dict:
+    first = parts[0].meta
+    steps = {e: next(p.meta["steps_by_env"][e] for p in parts if e in p.meta["steps_by_env"])
+             for e in envs}
+    episodes = {e: next(p.meta["episodes_by_env"][e] for p in parts
+                        if e in p.meta["episodes_by_env"]) for e in envs}
+    times = {k: [p.meta[k] for p in parts if p.meta.get(k)] for k in ("started", "finished")}
+    machines = [(p.label, p.meta.get("machine") or {}) for p in parts]
+    keys = list(dict.fromkeys(k for _, m in machines for k in m))
+
+    def each(key: str) -> Any:
+        return export.common_or_each([(p.label, p.meta.get(key)) for p in parts])
+
+    return {
+        "study": first["study"],
+        "budget": first["budget"],
+        "seeds": sorted({int(s) for p in parts for s in p.meta["seeds"]}),
+        "steps": export.one_or_by_env(steps),
+        "episodes": export.one_or_by_env(episodes),
+        "steps_by_env": steps,
+        "episodes_by_env": episodes,
+        "envs": envs,
+        "variants": variants,
+        "baseline": variants[0],
+        "factors": list(get_study(first["study"]).factors),
+        "command": command,
+        # per key: the value every part shares, else each part's, e.g. for the commit
+        "machine": {k: export.common_or_each([(label, m.get(k)) for label, m in machines])
+                    for k in keys},
+        "started": min(times["started"], key=_dt.datetime.fromisoformat, default=None),
+        "finished": max(times["finished"], key=_dt.datetime.fromisoformat, default=None),
+        "wall_time_s": round(sum(p.meta.get("wall_time_s") or 0 for p in parts), 1),
+        "trials": sum(p.meta.get("trials") or 0 for p in parts),
+        "trial_status": {s: sum((p.meta.get("trial_status") or {}).get(s, 0) for p in parts)
+                         for s in ("finished", "error", "unfinished")},
+        "errored": [e for p in parts for e in p.meta.get("errored") or []],
+        "warmup_note": each("warmup_note"),
+        "eval": each("eval"),
+        "checkpoint_every": each("checkpoint_every"),
+        "overrides": first.get("overrides") or {},
+        "parts": [{"path": p.label, **{k: p.meta.get(k) for k in PART_KEYS}} for p in parts],
+    }
+
+
+def _show(value: Any) -> str:
+    return repr(value) if isinstance(value, str) else json.dumps(value)
