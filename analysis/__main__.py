@@ -1,4 +1,5 @@
-"""Command line: ``python -m analysis {import,report,check} ...`` (see analysis/README.md).
+"""Command line: ``python -m analysis {import,report,check,walker,walker-check} ...`` (see
+analysis/README.md).
 
 Bad input prints one line, ``error: <message>``, to stderr and exits with status 2.
 """
@@ -54,6 +55,38 @@ def _add_report_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_walker_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "results", help="results folder (tidy.parquet/tidy.csv, episodes.csv) or tidy .csv/.parquet"
+    )
+    parser.add_argument("--out", required=True, help="report folder, e.g. reports/walker")
+    parser.add_argument(
+        "--threshold", type=float, default=300.0, help="return that counts as walking (default 300)"
+    )
+    parser.add_argument(
+        "--reference",
+        type=_reference,
+        default="auto",
+        help="FORK-authors folder or tidy table to compare with, or 'none' "
+        "(default: the committed reports/fork-authors/tidy.csv)",
+    )
+
+
+def _walker(args: argparse.Namespace) -> int:
+    from .walker import check_walker_report, write_walker_report
+
+    if args.command == "walker":
+        out = write_walker_report(args.results, args.out, args.threshold, args.reference)
+        print(f"wrote {out}/README.md")
+        return 0
+    problems = check_walker_report(args.results, args.out, args.threshold, args.reference)
+    if problems:
+        print(f"{args.out} is out of date: {'; '.join(problems)}", file=sys.stderr)
+        return 1
+    print(f"{args.out} is up to date")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m analysis", description="Analyse walkbench results.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -66,6 +99,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_report_options(
         commands.add_parser(
             "check", help="exit 1 when a report folder differs from a fresh regeneration"
+        )
+    )
+    _add_walker_options(
+        commands.add_parser(
+            "walker", help="report of long learn-to-walk runs: milestones per seed, figures"
+        )
+    )
+    _add_walker_options(
+        commands.add_parser(
+            "walker-check", help="exit 1 when a walker report differs from a fresh regeneration"
         )
     )
     return parser
@@ -83,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
             )
             print(f"wrote {out}/tidy.csv, tidy.parquet and meta.json")
             return 0
+        if args.command in ("walker", "walker-check"):
+            return _walker(args)
         from .report import ReportOptions, check_report, write_report
 
         options = ReportOptions(

@@ -1,8 +1,9 @@
 """Every committed report equals a fresh regeneration from its committed tidy table.
 
 Each report's README names the command that made it (``python -m analysis report TIDY
---out DIR [options]``); ``python -m analysis check`` with the same arguments regenerates it
-into a temporary folder and compares README.md and the CSVs byte for byte.
+--out DIR [options]``, or ``python -m analysis walker ...`` for a walker report); the
+matching check command (``check``, ``walker-check``) with the same arguments regenerates
+it into a temporary folder and compares README.md and the CSVs byte for byte.
 """
 
 import re
@@ -14,15 +15,25 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-COMMAND = re.compile(r"^python -m analysis report (.+)$", re.MULTILINE)
+COMMAND = re.compile(r"^python -m analysis (report|walker) (.+)$", re.MULTILINE)
+CHECK = {"report": "check", "walker": "walker-check"}  # the check command of each kind
+
+
+def check_command(readme_text: str) -> list[str] | None:
+    """The arguments of ``python -m analysis`` that check a report, from its README's
+    regenerate line; None when it has none."""
+    match = COMMAND.search(readme_text)
+    if match is None:
+        return None
+    return [CHECK[match.group(1)], *shlex.split(match.group(2))]
 
 
 def report_commands():
     found = []
     for readme in sorted((ROOT / "reports").glob("*/README.md")):
-        match = COMMAND.search(readme.read_text())
-        if match:
-            found.append(pytest.param(shlex.split(match.group(1)), id=readme.parent.name))
+        args = check_command(readme.read_text())
+        if args:
+            found.append(pytest.param(args, id=readme.parent.name))
     return found
 
 
@@ -30,8 +41,21 @@ def test_reports_are_found():
     assert report_commands(), "no report with a regenerate command under reports/"
 
 
+def test_both_kinds_of_regenerate_line_are_recognised():
+    walker = (
+        "Regenerate:\n\n```\npython -m analysis walker reports/walker/tidy.csv --out reports/walker\n"
+        "```\n\nCheck: `python -m analysis walker-check reports/walker/tidy.csv --out reports/walker`\n"
+    )
+    assert check_command(walker) == ["walker-check", "reports/walker/tidy.csv", "--out", "reports/walker"]
+    report = "```\npython -m analysis report reports/x/tidy.csv --out reports/x --at-step 300000\n```\n"
+    assert check_command(report) == [
+        "check", "reports/x/tidy.csv", "--out", "reports/x", "--at-step", "300000"
+    ]
+    assert check_command("Check: `python -m analysis walker-check a --out b`\n") is None
+
+
 @pytest.mark.parametrize("args", report_commands())
 def test_committed_report_regenerates_identically(args):
-    proc = subprocess.run([sys.executable, "-m", "analysis", "check", *args], cwd=ROOT,
+    proc = subprocess.run([sys.executable, "-m", "analysis", *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
