@@ -15,7 +15,15 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from algos.config import VARIANTS, ConfigError, TD3Config, check_env, field_names, make_config
+from algos.config import (
+    FEED_FORWARD_VARIANTS,
+    VARIANTS,
+    ConfigError,
+    TD3Config,
+    check_env,
+    field_names,
+    make_config,
+)
 
 PAPER_ENVS = ("BipedalWalker-v3", "BipedalWalkerHardcore-v3")
 BASE_PRESET = "td3-fork-bc"  # the study's final agent: every one-factor study varies it
@@ -107,10 +115,22 @@ ONE_FACTOR: dict[str, tuple[str, tuple[Any, ...], str]] = {
 
 def _components() -> Study:
     variants = tuple(
-        Variant(name, name, {}, {"fork": flags["fork"], "bc": flags["bc"]})
-        for name, flags in VARIANTS.items()
+        Variant(name, name, {}, {"fork": VARIANTS[name]["fork"], "bc": VARIANTS[name]["bc"]})
+        for name in FEED_FORWARD_VARIANTS
     )
     return Study("components", "the 2x2 of FORK x BC on TD3", ("fork", "bc"), variants)
+
+
+def _memory() -> Study:
+    """LSTM-TD3's memory branch on the study's agent and on plain TD3 (baseline: the study's
+    agent; compare td3 with lstm-td3 by reporting with ``--baseline td3``)."""
+    names = ("td3-fork-bc", "lstm-td3-fork-bc", "td3", "lstm-td3")
+    variants = tuple(
+        Variant(name, name, {}, {k: VARIANTS[name][k] for k in ("memory", "fork", "bc")})
+        for name in names
+    )
+    return Study("memory", "LSTM memory in actor and critics, with and without FORK+BC",
+                 ("memory", "fork", "bc"), variants)
 
 
 def _one_factor(name: str) -> Study:
@@ -163,6 +183,7 @@ def _build_studies() -> dict[str, Study]:
     studies = {"components": _components()}
     for name in ONE_FACTOR:
         studies[name] = _one_factor(name)
+    studies["memory"] = _memory()
     studies["all"] = _union(list(studies.values()))
     return studies
 

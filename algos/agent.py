@@ -1,7 +1,8 @@
 """The TD3 family's agent: acting, and one update that sums the enabled loss terms.
 
 One code path for every variant: FORK and BC each add their term (``algos.losses``) when
-their flag is on and nothing when it is off.
+their flag is on and nothing when it is off. With memory (LSTM-TD3) the actor and critics
+also read a history (``algos.memory``); every call passes it, ``None`` without memory.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ from torch import nn
 
 from algos import losses
 from algos.config import TD3Config
-from algos.networks import MLP, Actor, init_weights
+from algos.memory import History, HistoryWindow
+from algos.networks import MLP, Actor, init_weights, make_mlp
 from algos.replay import Layout
 
 
@@ -75,9 +77,12 @@ class TD3Agent:
         self._action_high_np = np.asarray(action_high, dtype=np.float32)
         self.exploration_std = cfg.exploration_noise * (self._action_high_np - self._action_low_np) / 2
 
-        self.actor = Actor(obs_dim, act_dim, cfg.hidden, low, high).to(dev)
-        self.q1 = MLP(obs_dim + act_dim, cfg.hidden, 1).to(dev)
-        self.q2 = MLP(obs_dim + act_dim, cfg.hidden, 1).to(dev)
+        # History length 0 builds no memory branch: the agent is then the feed-forward one.
+        self.uses_memory = cfg.memory == "lstm" and cfg.history > 0
+        memory = (obs_dim + act_dim, cfg.memory_hidden) if self.uses_memory else None
+        self.actor = Actor(obs_dim, act_dim, cfg.hidden, low, high, memory).to(dev)
+        self.q1 = make_mlp(obs_dim + act_dim, cfg.hidden, 1, memory).to(dev)
+        self.q2 = make_mlp(obs_dim + act_dim, cfg.hidden, 1, memory).to(dev)
         nets = [self.actor, self.q1, self.q2]
         if cfg.fork:
             self.system_model = MLP(obs_dim + act_dim, cfg.system_hidden, obs_dim).to(dev)
@@ -122,15 +127,27 @@ class TD3Agent:
 
     # ---- acting -------------------------------------------------------------------------
     @torch.inference_mode()
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        """The deterministic policy pi(s)."""
+    def act(self, obs: np.ndarray, window: HistoryWindow | None = None) -> np.ndarray:
+        """The deterministic policy pi(s) (with memory, pi(s, h) of the episode's window)."""
         x = torch.from_numpy(np.asarray(obs, dtype=np.float32)).to(self.device).unsqueeze(0)
-        return self.actor(x)[0].cpu().numpy()
+        memory = window.as_history(self.device) if self.uses_memory else None
+        return self.actor(x, memory)[0].cpu().numpy()
 
-    def explore(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    def explore(self, obs: np.ndarray, rng: np.random.Generator,
+                window: HistoryWindow | None = None) -> np.ndarray:
         """pi(s) + N(0, 0.1 x half-range), clipped to the action box."""
-        action = self.act(obs) + rng.normal(0.0, self.exploration_std)
+        action = self.act(obs, window) + rng.normal(0.0, self.exploration_std)
         return np.clip(action, self._action_low_np, self._action_high_np)
+
+    def new_window(self) -> HistoryWindow:
+        """An empty history of this agent's length (0 without memory)."""
+        lay = self.layout
+        return HistoryWindow(lay.obs_dim, lay.act_dim, self.cfg.history if self.uses_memory else 0)
+
+    def policy(self) -> _Policy:
+        """The deterministic policy as a callable that keeps its own episode history
+        (``reset()`` at each episode start): what evaluation runs."""
+        return _Policy(self)
 
     def observe_bounds(self, obs: np.ndarray) -> None:
         np.minimum(self._obs_low_np, obs, out=self._obs_low_np)
@@ -145,13 +162,20 @@ class TD3Agent:
         return self.system_model(obs_action).clamp(self.obs_low, self.obs_high)
 
     # ---- learning -----------------------------------------------------------------------
-    def update(self, batch: torch.Tensor) -> None:
+    def update(self, batch: torch.Tensor, memory: History | None = None,
+               next_memory: History | None = None) -> None:
         """One TD3 update on a replay batch of rows ``[s | a | s' | r | not_done]``:
         the critics every call, FORK's models every call, the actor and the targets every
-        ``policy_delay`` calls (delayed policy updates)."""
+        ``policy_delay`` calls (delayed policy updates). A memory agent also takes the
+        histories of s and of s' (``ReplayBuffer.sample_with_history``)."""
         cfg, lay = self.cfg, self.layout
+        if self.uses_memory != (memory is not None):
+            raise ValueError("a memory agent's update needs the batch's histories, and only it")
         if batch.device != self.device:
             batch = batch.to(self.device, non_blocking=True)
+            if memory is not None:
+                memory, next_memory = (History(h.steps.to(self.device), h.length.to(self.device))
+                                       for h in (memory, next_memory))
         self.updates += 1
         obs, action = batch[:, lay.obs], batch[:, lay.action]
         next_obs, reward, not_done = batch[:, lay.next_obs], batch[:, lay.reward], batch[:, lay.not_done]
@@ -160,12 +184,14 @@ class TD3Agent:
         with torch.no_grad():
             noise = torch.randn_like(action) * self.policy_noise
             next_action = losses.smoothed_target_action(
-                self.actor_target(next_obs), noise, self.noise_clip, self.action_low,
-                self.action_high)
+                self.actor_target(next_obs, next_memory), noise, self.noise_clip,
+                self.action_low, self.action_high)
             next_sa = torch.cat([next_obs, next_action], 1)
             target = losses.clipped_double_q_target(
-                reward, not_done, self.q1_target(next_sa), self.q2_target(next_sa), cfg.gamma)
-        critic_loss = losses.critic_loss(self.q1(obs_action), self.q2(obs_action), target)
+                reward, not_done, self.q1_target(next_sa, next_memory),
+                self.q2_target(next_sa, next_memory), cfg.gamma)
+        critic_loss = losses.critic_loss(self.q1(obs_action, memory), self.q2(obs_action, memory),
+                                         target)
         self.stats.critic_loss = critic_loss.detach()
         model_loss = critic_loss
         fork_ready = False
@@ -184,19 +210,19 @@ class TD3Agent:
         self.model_opt.step()
 
         if self.updates % cfg.policy_delay == 0:
-            self._actor_step(obs, action, fork_ready)
+            self._actor_step(obs, action, fork_ready, memory)
             losses.polyak_update(self._target_params, self._online_params, cfg.tau)
 
-    def actor_objective(self, obs: torch.Tensor, action: torch.Tensor,
-                        fork_ready: bool) -> torch.Tensor:
+    def actor_objective(self, obs: torch.Tensor, action: torch.Tensor, fork_ready: bool,
+                        memory: History | None = None) -> torch.Tensor:
         """The actor loss with every enabled term (eqs. 8 and 9)."""
         cfg = self.cfg
-        pi = self.actor(obs)
+        pi = self.actor(obs, memory)
         fork_term = None
         if cfg.fork and fork_ready:
-            q_pi, fork_term = self._q_and_fork_term(obs, pi)
+            q_pi, fork_term = self._q_and_fork_term(obs, pi, memory)
         else:
-            q_pi = self.q1(torch.cat([obs, pi], 1))
+            q_pi = self.q1(torch.cat([obs, pi], 1), memory)
         lam = bc_penalty = None
         if cfg.bc:
             lam = losses.bc_lambda(q_pi, cfg.bc_alpha)
@@ -205,31 +231,39 @@ class TD3Agent:
         return losses.actor_loss(losses.td3_actor_term(q_pi), fork_term, self.fork_weight,
                                  lam, bc_penalty)
 
-    def _q_and_fork_term(self, obs: torch.Tensor, pi: torch.Tensor):
+    def _q_and_fork_term(self, obs: torch.Tensor, pi: torch.Tensor,
+                         memory: History | None = None):
         """Q1(s, pi(s)) and eq. 8's two-step look-ahead.
 
         The predicted states s~', s~'' are constants for the actor's gradient (the FORK
         authors' code detaches them before every use); the gradient reaches the actor
         through its actions pi(s), pi(s~'), pi(s~''). The two Q1 and the two R evaluations
-        each run as one call on a stacked batch (fewer, larger matrix products).
+        each run as one call on a stacked batch (fewer, larger matrix products). With
+        memory, s~' reads the history of s advanced by (s, pi(s)) and s~'' that of s~'
+        advanced by (s~', pi(s~')) (:meth:`History.advance`); the system and reward
+        networks stay feed-forward on the current step.
         """
         n = obs.shape[0]
         obs_pi = torch.cat([obs, pi], 1)
         with torch.no_grad():
             s1 = self.predict_next_obs(obs_pi)
-        pi1 = self.actor(s1)
+        memory1 = memory.advance(obs, pi) if memory is not None else None
+        pi1 = self.actor(s1, memory1)
         s1_pi1 = torch.cat([s1, pi1], 1)
         with torch.no_grad():
             s2 = self.predict_next_obs(s1_pi1)
-        pi2 = self.actor(s2)
-        q = self.q1(torch.cat([obs_pi, torch.cat([s2, pi2], 1)], 0))
+        memory2 = memory1.advance(s1, pi1) if memory1 is not None else None
+        pi2 = self.actor(s2, memory2)
+        both = History.cat([memory, memory2]) if memory is not None else None
+        q = self.q1(torch.cat([obs_pi, torch.cat([s2, pi2], 1)], 0), both)
         r = self.reward_model(torch.cat([torch.cat([obs_pi, s1], 1), torch.cat([s1_pi1, s2], 1)], 0))
         q_pi, q_two_ahead = q[:n], q[n:]
         return q_pi, losses.fork_actor_term(r[:n], r[n:], q_two_ahead, self.cfg.gamma)
 
-    def _actor_step(self, obs: torch.Tensor, action: torch.Tensor, fork_ready: bool) -> None:
+    def _actor_step(self, obs: torch.Tensor, action: torch.Tensor, fork_ready: bool,
+                    memory: History | None = None) -> None:
         with self._frozen_in_actor_step:
-            loss = self.actor_objective(obs, action, fork_ready)
+            loss = self.actor_objective(obs, action, fork_ready, memory)
             self.actor_opt.zero_grad(set_to_none=True)
             loss.backward()
         self.actor_opt.step()
@@ -277,3 +311,19 @@ class TD3Agent:
         c = state["counters"]
         self.updates, self.actor_updates = int(c["updates"]), int(c["actor_updates"])
         self.fork_actor_updates, self.fork_weight = int(c["fork_actor_updates"]), float(c["fork_weight"])
+
+
+class _Policy:
+    """``agent.policy()``: pi(s) that remembers the episode's (obs, action) pairs itself."""
+
+    def __init__(self, agent: TD3Agent) -> None:
+        self.agent = agent
+        self.window = agent.new_window()
+
+    def reset(self) -> None:
+        self.window.reset()
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        action = self.agent.act(obs, self.window)
+        self.window.push(obs, action)
+        return action

@@ -13,16 +13,22 @@ from typing import Any
 INIT_SCHEMES = ("xavier", "orthogonal", "default")
 UPDATE_SCHEDULES = ("step", "episode")
 DEVICES = ("cpu", "cuda")
+MEMORIES = ("none", "lstm")
 
-# The presets differ only in FORK and BC; every other default is the study's final agent
-# (xavier, warm-up 10000, 400-300, shaping, failure replay, adaptive weight), so an ablation
-# flips exactly one switch away from it.
+# The presets differ only in FORK, BC and memory; every other default is the study's final
+# agent (xavier, warm-up 10000, 400-300, shaping, failure replay, adaptive weight), so an
+# ablation flips exactly one switch away from it.
 VARIANTS: dict[str, dict[str, Any]] = {
-    "td3": {"fork": False, "bc": False},
-    "td3-fork": {"fork": True, "bc": False},
-    "td3-bc": {"fork": False, "bc": True},
-    "td3-fork-bc": {"fork": True, "bc": True},
+    "td3": {"fork": False, "bc": False, "memory": "none"},
+    "td3-fork": {"fork": True, "bc": False, "memory": "none"},
+    "td3-bc": {"fork": False, "bc": True, "memory": "none"},
+    "td3-fork-bc": {"fork": True, "bc": True, "memory": "none"},
+    # LSTM-TD3 (the study's future work): the same agents with a memory branch.
+    "lstm-td3": {"fork": False, "bc": False, "memory": "lstm"},
+    "lstm-td3-fork": {"fork": True, "bc": False, "memory": "lstm"},
+    "lstm-td3-fork-bc": {"fork": True, "bc": True, "memory": "lstm"},
 }
+FEED_FORWARD_VARIANTS = tuple(k for k, v in VARIANTS.items() if v["memory"] == "none")
 
 
 class ConfigError(ValueError):
@@ -75,6 +81,12 @@ class TD3Config:
     # Behaviour cloning (TD3+BC, Fujimoto & Gu 2021)
     bc: bool = True
     bc_alpha: float = 2.5
+
+    # Memory (LSTM-TD3, Meng et al. 2021): an LSTM branch over the last `history`
+    # (observation, action) pairs of the episode in the actor and both critics
+    memory: str = "none"
+    history: int = 5
+    memory_hidden: int = 128
 
     # What enters the replay buffer
     reward_shaping: bool = True
@@ -147,6 +159,12 @@ def validate(cfg: TD3Config) -> None:
         cfg.update_schedule in UPDATE_SCHEDULES,
         f"unknown update schedule {cfg.update_schedule!r}; valid: {', '.join(UPDATE_SCHEDULES)}",
     )
+    _check(cfg.memory in MEMORIES, f"unknown memory {cfg.memory!r}; valid: {', '.join(MEMORIES)}")
+    _check(
+        isinstance(cfg.history, int) and not isinstance(cfg.history, bool) and cfg.history >= 0,
+        f"history must be an integer >= 0, got {cfg.history!r}",
+    )
+    _positive_int("memory_hidden", cfg.memory_hidden)
     _check(cfg.device in DEVICES, f"unknown device {cfg.device!r}; valid: {', '.join(DEVICES)}")
     _check(isinstance(cfg.env, str) and cfg.env != "", f"env must be a Gymnasium id, got {cfg.env!r}")
     _check(

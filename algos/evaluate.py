@@ -25,10 +25,14 @@ def episode_seed(run_seed: int, stream: int, index: int) -> int:
 def evaluate_policy(policy: Callable[[np.ndarray], np.ndarray], env, episodes: int,
                     run_seed: int, frames: list | None = None) -> tuple[float, float]:
     """Mean and std of the raw return of ``episodes`` deterministic episodes. Every evaluation
-    of a run uses the same reset seeds, so successive evaluations are comparable."""
+    of a run uses the same reset seeds, so successive evaluations are comparable. A policy
+    with a ``reset()`` method (one that keeps an episode history) is reset before each."""
     returns = []
+    reset = getattr(policy, "reset", None)
     for k in range(episodes):
         obs, _ = env.reset(seed=episode_seed(run_seed, EVAL_STREAM, k))
+        if reset is not None:
+            reset()
         total, done = 0.0, False
         while not done:
             obs, reward, terminated, truncated, _ = env.step(policy(obs))
@@ -55,12 +59,42 @@ def load_actor(run_dir: Path, which: str = "best"):
                                 "and best_actor.pt / actor.pt")
     env = make_env(cfg)
     space = env.action_space
-    actor = Actor(env.observation_space.shape[0], space.shape[0], cfg.hidden,
-                  torch.as_tensor(space.low), torch.as_tensor(space.high))
+    obs_dim, act_dim = env.observation_space.shape[0], space.shape[0]
+    memory = (obs_dim + act_dim, cfg.memory_hidden) if uses_memory(cfg) else None
+    actor = Actor(obs_dim, act_dim, cfg.hidden, torch.as_tensor(space.low),
+                  torch.as_tensor(space.high), memory)
     actor.load_state_dict(torch.load(path, weights_only=True, map_location="cpu"))
     actor.eval()
     env.close()
     return actor, cfg
+
+
+def uses_memory(cfg) -> bool:
+    return cfg.memory == "lstm" and cfg.history > 0
+
+
+class ActorPolicy:
+    """A saved actor as a policy for :func:`evaluate_policy` (keeping the episode's history
+    when the actor has memory)."""
+
+    def __init__(self, actor, cfg, obs_dim: int, act_dim: int) -> None:
+        from algos.memory import HistoryWindow
+
+        self.actor, self.memory = actor, uses_memory(cfg)
+        self.window = HistoryWindow(obs_dim, act_dim, cfg.history if self.memory else 0)
+
+    def reset(self) -> None:
+        self.window.reset()
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        import torch
+
+        with torch.inference_mode():
+            x = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
+            history = self.window.as_history(x.device) if self.memory else None
+            action = self.actor(x, history)[0].numpy()
+        self.window.push(obs, action)
+        return action
 
 
 def write_gif(frames: list, path: Path, fps: int = 50, every: int = 2) -> None:
@@ -90,16 +124,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes <= 0:
         parser.error(f"--episodes must be positive, got {args.episodes}")
 
-    import torch
-
     from algos.loop import make_env
 
     actor, cfg = load_actor(args.run_dir, args.actor)
     seed = cfg.seed if args.seed is None else args.seed
-
-    @torch.inference_mode()
-    def policy(obs: np.ndarray) -> np.ndarray:
-        return actor(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))[0].numpy()
+    env = make_env(cfg)
+    policy = ActorPolicy(actor, cfg, env.observation_space.shape[0], env.action_space.shape[0])
 
     if args.gif is not None:
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -109,7 +139,6 @@ def main(argv: list[str] | None = None) -> int:
         render_env.close()
         write_gif(frames, args.gif)
         print(f"wrote {args.gif} ({len(frames)} frames, return {ret:.1f})")
-    env = make_env(cfg)
     mean, std = evaluate_policy(policy, env, args.episodes, seed)
     env.close()
     print(json.dumps({"env": cfg.env, "variant": cfg.variant, "actor": args.actor,

@@ -114,6 +114,8 @@ class Trainer:
         self.buffer = ReplayBuffer(self.agent.layout, cfg.buffer_size)
         self.stager = EpisodeStager(self.agent.layout)
         self.failure_replay = FailureReplay(cfg.failure_ratio)
+        self.window = self.agent.new_window()  # the training episode's recent (obs, action)
+        self.eval_policy = self.agent.policy()
         self.step = 0
         self.episode = 0
         self.returns: list[float] = []
@@ -176,26 +178,30 @@ class Trainer:
         agent.observe_bounds(obs)
         staged = cfg.failure_replay
         raw_return, length, fell = 0.0, 0, False
+        self.window.reset()
         t0 = time.perf_counter()
         while True:
             if self.step < cfg.warmup:
                 action = self.env.action_space.sample()
             else:
-                action = agent.explore(obs, self.rng)
+                action = agent.explore(obs, self.rng, self.window)
             next_obs, reward, terminated, truncated, _ = self.env.step(action)
             reward = float(reward)
             agent.observe_bounds(next_obs)
             raw_return += reward
-            length += 1
             fell = terminated and reward == cfg.fall_reward
             stored_reward = shape_reward(reward, cfg.fall_reward) if cfg.reward_shaping else reward
-            (self.stager if staged else self.buffer).add(
-                obs, action, stored_reward, next_obs, terminated)
+            if staged:
+                self.stager.add(obs, action, stored_reward, next_obs, terminated)
+            else:
+                self.buffer.add(obs, action, stored_reward, next_obs, terminated, length)
+            self.window.push(obs, action)  # the history of next_obs ends with (obs, action)
+            length += 1
             obs = next_obs
             self.step += 1
             if (cfg.update_schedule == "step" and self.step > cfg.warmup
                     and len(self.buffer) >= cfg.batch_size):
-                agent.update(self.buffer.sample(cfg.batch_size))
+                self._update()
             if bar is not None and self.step % 200 == 0:
                 bar.update(200 if cfg.steps else 0)
             if self.step % cfg.eval_every == 0:
@@ -220,7 +226,7 @@ class Trainer:
         if (cfg.update_schedule == "episode" and self.step >= cfg.warmup
                 and len(self.buffer) >= cfg.batch_size):
             for _ in range(length if stored else EPISODE_UPDATES_IF_DISCARDED):
-                agent.update(self.buffer.sample(cfg.batch_size))
+                self._update()
         self.returns.append(raw_return)
         self.episode += 1
         agent.set_fork_weight_from_returns(self.returns)
@@ -231,6 +237,12 @@ class Trainer:
         if bar is not None and cfg.steps is None:
             bar.update(1)
 
+    def _update(self) -> None:
+        if self.agent.uses_memory:
+            self.agent.update(*self.buffer.sample_with_history(self.cfg.batch_size, self.cfg.history))
+        else:
+            self.agent.update(self.buffer.sample(self.cfg.batch_size))
+
     def _add_interval(self, seconds: float) -> None:
         self._interval_seconds += seconds
         self.wall_time += seconds
@@ -239,7 +251,7 @@ class Trainer:
     def _evaluate_and_log(self, force_checkpoint: bool = False) -> None:
         cfg, agent = self.cfg, self.agent
         t0 = time.perf_counter()
-        mean, std = evaluate_policy(agent.act, self.eval_env, cfg.eval_episodes, cfg.seed)
+        mean, std = evaluate_policy(self.eval_policy, self.eval_env, cfg.eval_episodes, cfg.seed)
         self.wall_time += time.perf_counter() - t0
         stats = agent.stats.as_floats()
         for name, value in stats.items():

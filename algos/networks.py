@@ -14,6 +14,8 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
+from algos.memory import History, MemoryEncoder
+
 XAVIER_BIAS = 0.001  # eq. 10 of the study: Xavier-uniform weights, every bias 0.001
 ORTHOGONAL_HIDDEN_GAIN = math.sqrt(2.0)  # torch.nn.init.calculate_gain("relu")
 ORTHOGONAL_OUTPUT_GAIN = 1.0
@@ -27,25 +29,55 @@ class MLP(nn.Module):
         sizes = [in_dim, *hidden, out_dim]
         self.layers = nn.ModuleList(nn.Linear(a, b) for a, b in zip(sizes[:-1], sizes[1:]))
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, memory: History | None = None) -> torch.Tensor:
+        if memory is not None:
+            raise ValueError("a feed-forward network was given a history; build it with memory")
         *hidden, last = self.layers
         for layer in hidden:
             x = layer(x).relu_()  # in place: Linear's backward does not need its output
         return last(x)
 
 
+class MemoryMLP(nn.Module):
+    """LSTM-TD3's network: the memory branch's features of the history, concatenated with
+    the current input (s for the actor, (s, a) for a critic), into the usual MLP."""
+
+    def __init__(self, in_dim: int, hidden: Sequence[int], out_dim: int, step_dim: int,
+                 memory_hidden: int) -> None:
+        super().__init__()
+        # Registered before the MLP so that its last Linear stays the output layer (init).
+        self.memory = MemoryEncoder(step_dim, memory_hidden)
+        self.net = MLP(in_dim + memory_hidden, hidden, out_dim)
+
+    def forward(self, x: torch.Tensor, memory: History | None = None) -> torch.Tensor:
+        if memory is None:
+            raise ValueError("a memory network needs the history of its input")
+        return self.net(torch.cat([x, self.memory(memory)], 1))
+
+
+def make_mlp(in_dim: int, hidden: Sequence[int], out_dim: int,
+             memory: tuple[int, int] | None = None) -> nn.Module:
+    """An MLP, or with ``memory = (step_dim, memory_hidden)`` a :class:`MemoryMLP`."""
+    if memory is None:
+        return MLP(in_dim, hidden, out_dim)
+    return MemoryMLP(in_dim, hidden, out_dim, *memory)
+
+
 class Actor(nn.Module):
-    """pi(s): a tanh-squashed MLP scaled to the env's action box."""
+    """pi(s): a tanh-squashed MLP scaled to the env's action box (with ``memory``, pi(s, h)
+    reading the history h too)."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int],
-                 action_low: torch.Tensor, action_high: torch.Tensor) -> None:
+                 action_low: torch.Tensor, action_high: torch.Tensor,
+                 memory: tuple[int, int] | None = None) -> None:
         super().__init__()
-        self.net = MLP(obs_dim, hidden, act_dim)
+        self.net = make_mlp(obs_dim, hidden, act_dim, memory)
         self.register_buffer("action_scale", (action_high - action_low) / 2)
         self.register_buffer("action_center", (action_high + action_low) / 2)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.addcmul(self.action_center, self.action_scale, torch.tanh(self.net(obs)))
+    def forward(self, obs: torch.Tensor, memory: History | None = None) -> torch.Tensor:
+        return torch.addcmul(self.action_center, self.action_scale,
+                             torch.tanh(self.net(obs, memory)))
 
 
 def init_weights(module: nn.Module, scheme: str) -> None:
@@ -56,6 +88,9 @@ def init_weights(module: nn.Module, scheme: str) -> None:
     - ``orthogonal``: orthogonal weights with gain sqrt(2) (ReLU) on hidden layers and 1 on
       the output layer, zero biases.
     - ``default``: PyTorch's own Linear initialisation (Kaiming-uniform, a = sqrt(5)).
+
+    An LSTM of the memory branch keeps PyTorch's initialisation under every scheme (the
+    schemes above are defined for Linear layers; LSTM-TD3 did the same).
     """
     linears = [m for m in module.modules() if isinstance(m, nn.Linear)]
     if scheme == "default":

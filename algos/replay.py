@@ -4,6 +4,10 @@ Storage is one preallocated float32 matrix, one row per transition laid out as
 ``[s | a | s' | r | not_done]``. A batch is a single ``index_select`` with one random
 index draw, and the leading columns already are the concatenated network inputs:
 ``row[:, :obs+act]`` is (s, a) for Q and F, ``row[:, :2*obs+act]`` is (s, a, s') for R.
+
+Beside each row the buffer keeps its step within its episode, so that memory agents can
+sample the history of every transition (:meth:`ReplayBuffer.sample_with_history`): the
+rows of one episode are always stored one after another.
 """
 
 from __future__ import annotations
@@ -12,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+
+from algos.memory import History
 
 SHAPED_FALL_REWARD = -5.0
 SHAPING_SCALE = 5.0
@@ -85,6 +91,8 @@ class ReplayBuffer:
         self.capacity = capacity
         self.rows = torch.zeros((capacity, layout.width), dtype=torch.float32)
         self._rows_np = self.rows.numpy()  # shares memory: numpy writes are cheap per step
+        self.episode_step = torch.zeros(capacity, dtype=torch.int64)  # t of each row's s_t
+        self._episode_step_np = self.episode_step.numpy()
         self.position = 0
         self.size = 0
 
@@ -92,19 +100,24 @@ class ReplayBuffer:
         return self.size
 
     def add(self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray,
-            terminated: bool) -> None:
+            terminated: bool, episode_step: int = 0) -> None:
+        """One transition; ``episode_step`` is t of its s_t (0 at the episode's start)."""
         self._rows_np[self.position] = transition_row(self.layout, obs, action, reward,
                                                       next_obs, terminated)
+        self._episode_step_np[self.position] = episode_step
         self._advance(1)
 
     def add_rows(self, rows: np.ndarray) -> None:
-        """Append a block of rows (a staged episode) in at most two copies."""
+        """Append a whole episode's rows, from its first step, in at most two copies."""
         n = len(rows)
+        steps = np.arange(n, dtype=np.int64)
         if n >= self.capacity:
-            rows, n = rows[-self.capacity:], self.capacity
+            rows, steps, n = rows[-self.capacity:], steps[-self.capacity:], self.capacity
         first = min(n, self.capacity - self.position)
         self._rows_np[self.position:self.position + first] = rows[:first]
         self._rows_np[:n - first] = rows[first:]
+        self._episode_step_np[self.position:self.position + first] = steps[:first]
+        self._episode_step_np[:n - first] = steps[first:]
         self._advance(n)
 
     def _advance(self, n: int) -> None:
@@ -116,13 +129,42 @@ class ReplayBuffer:
         index = torch.randint(0, self.size, (batch_size,), generator=generator)
         return self.rows.index_select(0, index)
 
+    def sample_with_history(self, batch_size: int, length: int,
+                            generator: torch.Generator | None = None
+                            ) -> tuple[torch.Tensor, History, History]:
+        """A batch as :meth:`sample`, with the history of each row's s_t and of its s_{t+1}.
+
+        Row i holds step t of its episode. The history of s_t is rows i-n .. i-1 with
+        n = min(length, t, rows older than i still stored), so it never reaches into another
+        episode or into rows the ring has overwritten; that of s_{t+1} is rows i-n'+1 .. i,
+        with n' = min(length, t + 1, ...), i.e. it ends with (s_t, a_t) itself."""
+        index = torch.randint(0, self.size, (batch_size,), generator=generator)
+        rows = self.rows.index_select(0, index)
+        oldest = self.position if self.size == self.capacity else 0
+        older = (index - oldest) % self.capacity  # rows before i that are still stored
+        t = self.episode_step.index_select(0, index)
+        n_now = torch.minimum(torch.clamp(t, max=length), older)
+        n_next = torch.minimum(torch.clamp(t + 1, max=length), older + 1)
+        return (rows, self._window(index - n_now, n_now, length),
+                self._window(index + 1 - n_next, n_next, length))
+
+    def _window(self, start: torch.Tensor, n: torch.Tensor, length: int) -> History:
+        """Left-aligned, zero-padded windows of ``n`` rows' (s, a) from row ``start``."""
+        offsets = torch.arange(length).unsqueeze(0)
+        index = (start.unsqueeze(1) + offsets) % self.capacity  # (B, L)
+        steps = self.rows[:, self.layout.obs_action][index]  # (B, L, obs+act)
+        steps = steps * (offsets < n.unsqueeze(1)).unsqueeze(2)
+        return History(steps, n)
+
     def state_dict(self) -> dict:
         return {"rows": self.rows[: self.size].clone(), "position": self.position,
-                "size": self.size}
+                "size": self.size, "episode_step": self.episode_step[: self.size].clone()}
 
     def load_state_dict(self, state: dict) -> None:
         size = int(state["size"])
         self.rows[:size] = state["rows"]
+        if "episode_step" in state:  # absent from checkpoints made before memory agents
+            self.episode_step[:size] = state["episode_step"]
         self.position, self.size = int(state["position"]), size
 
 

@@ -38,7 +38,8 @@ def cli(*args: str, timeout: float = 60, **kwargs) -> subprocess.CompletedProces
 
 def test_every_study_is_listed_with_its_factors():
     assert list(STUDIES) == ["components", "init", "warmup", "hidden", "shaping",
-                             "failure-replay", "adaptive-weight", "bc-alpha", "schedule", "all"]
+                             "failure-replay", "adaptive-weight", "bc-alpha", "schedule", "memory",
+                             "all"]
     assert STUDIES["components"].variant_names == ["td3", "td3-fork", "td3-bc", "td3-fork-bc"]
     assert STUDIES["components"].factors == ("fork", "bc")
     assert STUDIES["init"].variant_names == ["init=xavier", "init=orthogonal", "init=default"]
@@ -47,6 +48,8 @@ def test_every_study_is_listed_with_its_factors():
     assert STUDIES["bc-alpha"].variant_names == ["bc_alpha=2.5", "bc_alpha=1", "bc_alpha=10"]
     assert STUDIES["schedule"].factors == ("update_schedule",)
     assert STUDIES["shaping"].variant_names == ["reward_shaping=on", "reward_shaping=off"]
+    assert STUDIES["memory"].variant_names == ["td3-fork-bc", "lstm-td3-fork-bc", "td3", "lstm-td3"]
+    assert STUDIES["memory"].factors == ("memory", "fork", "bc")
 
 
 @pytest.mark.parametrize("name", list(ONE_FACTOR))
@@ -66,14 +69,14 @@ def test_all_runs_each_distinct_config_once():
                   for v in s.variants]
     distinct = {json.dumps(c.to_dict(), sort_keys=True) for c in everything}
     union = STUDIES["all"]
-    assert len(union.variants) == len(distinct) == 15
+    assert len(union.variants) == len(distinct) == 17  # 15 + lstm-td3, lstm-td3-fork-bc
     assert union.variant_names[0] == BASE_PRESET
     assert set(union.factors) >= {"fork", "bc", "init", "warmup", "hidden", "reward_shaping",
                                   "failure_replay", "adaptive_weight", "bc_alpha",
-                                  "update_schedule"}
+                                  "update_schedule", "memory"}
     assert set(union.member_of[BASE_PRESET]) == set(STUDIES) - {"all"}
     p = plan("all", "paper", check_envs=False)
-    assert len(p.trials) == 15 * 2 * 5
+    assert len(p.trials) == 17 * 2 * 5
     assert len({json.dumps(t.config.to_dict(), sort_keys=True) for t in p.trials}) == len(p.trials)
 
 

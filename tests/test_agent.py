@@ -154,6 +154,9 @@ def test_delayed_actor_and_polyak_targets():
         assert torch.allclose(new, 0.75 * old + 0.25 * online.detach(), atol=1e-7)
     for old, online, new in zip(q_target0, agent.q1.parameters(), agent.q1_target.parameters()):
         assert torch.allclose(new, 0.75 * old + 0.25 * online.detach(), atol=1e-7)
+    # The targets stay constants: no autograd history grows on them update after update.
+    for net in (agent.actor_target, agent.q1_target, agent.q2_target):
+        assert all(p.grad_fn is None and not p.requires_grad for p in net.parameters())
 
 
 def test_critic_update_regresses_on_clipped_double_q_target():

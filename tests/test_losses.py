@@ -95,3 +95,14 @@ def test_polyak_step():
     # 0.25 * online + 0.75 * target
     assert target[0].tolist() == pytest.approx([1.5, 1.0])
     assert math.isclose(online[0][0].item(), 3.0)
+
+
+def test_polyak_step_records_no_graph_on_the_targets():
+    # Targets are updated from parameters that require grad; the update must not make them
+    # part of an autograd graph (it would grow by one node per update: a memory leak).
+    target = [torch.zeros(2)]
+    online = [torch.ones(2, requires_grad=True)]
+    for _ in range(3):
+        losses.polyak_update(target, online, tau=0.5)
+    assert target[0].grad_fn is None and not target[0].requires_grad
+    assert target[0].tolist() == pytest.approx([0.875, 0.875])
