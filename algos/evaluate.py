@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
+import shutil
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -44,6 +46,10 @@ def evaluate_policy(policy: Callable[[np.ndarray], np.ndarray], env, episodes: i
     return float(np.mean(returns)), float(np.std(returns))
 
 
+def actor_path(run_dir: Path, which: str = "best") -> Path:
+    return run_dir / ("best_actor.pt" if which == "best" else "actor.pt")
+
+
 def load_actor(run_dir: Path, which: str = "best"):
     """The actor saved in ``run_dir`` (``best_actor.pt`` or ``actor.pt``) and its config."""
     import torch
@@ -53,7 +59,7 @@ def load_actor(run_dir: Path, which: str = "best"):
     from algos.networks import Actor
 
     cfg = TD3Config.from_dict(json.loads((run_dir / "config.json").read_text()))
-    path = run_dir / ("best_actor.pt" if which == "best" else "actor.pt")
+    path = actor_path(run_dir, which)
     if not path.exists():
         raise FileNotFoundError(f"no {path.name} in {run_dir}; valid runs hold config.json "
                                 "and best_actor.pt / actor.pt")
@@ -97,11 +103,16 @@ class ActorPolicy:
         return action
 
 
-def write_gif(frames: list, path: Path, fps: int = 50, every: int = 2) -> None:
-    """Frames (H, W, 3 uint8) to an animated GIF with Pillow (matplotlib's own dependency)."""
+def write_gif(frames: list, path: Path, fps: int = 50, every: int = 2,
+              width: int | None = None) -> None:
+    """Frames (H, W, 3 uint8) to an animated GIF with Pillow (matplotlib's own dependency):
+    every ``every``-th frame, scaled down to ``width`` pixels (None: full size)."""
     from PIL import Image
 
     images = [Image.fromarray(f) for f in frames[::every]]
+    if width is not None and images and images[0].width > width:
+        height = round(images[0].height * width / images[0].width)
+        images = [im.resize((width, height), Image.Resampling.LANCZOS) for im in images]
     path.parent.mkdir(parents=True, exist_ok=True)
     images[0].save(path, save_all=True, append_images=images[1:],
                    duration=int(1000 * every / fps), loop=0, optimize=True)
@@ -115,7 +126,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--actor", choices=("best", "final"), default="best")
     parser.add_argument("--gif", type=Path, default=None,
-                        help="write the first episode as an animated GIF")
+                        help="write the first episode as an animated GIF, with gif.json (its "
+                             "return, length and this command) beside it")
+    parser.add_argument("--gif-every", type=int, default=2, help="keep every Nth frame (2)")
+    parser.add_argument("--gif-width", type=int, default=None,
+                        help="scale the GIF down to this width in pixels (default: full size)")
+    parser.add_argument("--export-actor", type=Path, default=None,
+                        help="also copy the evaluated actor's weights to this file")
     parser.add_argument("--seed", type=int, default=None,
                         help="evaluation seed (default: the run's seed)")
     args = parser.parse_args(argv)
@@ -123,6 +140,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"{args.run_dir} is not a run folder (no config.json)")
     if args.episodes <= 0:
         parser.error(f"--episodes must be positive, got {args.episodes}")
+    if args.gif_every <= 0 or (args.gif_width is not None and args.gif_width <= 0):
+        parser.error(f"--gif-every and --gif-width must be positive, got {args.gif_every} "
+                     f"and {args.gif_width}")
 
     from algos.loop import make_env
 
@@ -131,14 +151,24 @@ def main(argv: list[str] | None = None) -> int:
     env = make_env(cfg)
     policy = ActorPolicy(actor, cfg, env.observation_space.shape[0], env.action_space.shape[0])
 
+    if args.export_actor is not None:
+        args.export_actor.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(actor_path(args.run_dir, args.actor), args.export_actor)
     if args.gif is not None:
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
         frames: list = []
         render_env = make_env(cfg, render_mode="rgb_array")
         ret, _ = evaluate_policy(policy, render_env, 1, seed, frames=frames)
         render_env.close()
-        write_gif(frames, args.gif)
-        print(f"wrote {args.gif} ({len(frames)} frames, return {ret:.1f})")
+        write_gif(frames, args.gif, every=args.gif_every, width=args.gif_width)
+        actor_name = (os.path.relpath(args.export_actor, args.gif.parent)
+                      if args.export_actor is not None else f"{args.actor} actor of {args.run_dir}")
+        (args.gif.parent / "gif.json").write_text(json.dumps({
+            "gif": args.gif.name, "seed": cfg.seed, "evaluation_seed": seed,
+            "return": round(ret, 1), "length": len(frames), "actor": actor_name,
+            "command": "python -m algos.evaluate " + shlex.join(sys.argv[1:] if argv is None else argv),
+        }, indent=2) + "\n")
+        print(f"wrote {args.gif} ({len(frames)} frames, return {ret:.1f}) and gif.json")
     mean, std = evaluate_policy(policy, env, args.episodes, seed)
     env.close()
     print(json.dumps({"env": cfg.env, "variant": cfg.variant, "actor": args.actor,

@@ -30,6 +30,27 @@ def test_evaluate_saved_actor_and_gif(tmp_path):
     with Image.open(gif) as image:
         assert image.n_frames == 15  # 30 steps, every 2nd frame
         assert image.size[0] >= 100
+    meta = json.loads((tmp_path / "gif.json").read_text())
+    assert meta["gif"] == "pendulum.gif" and meta["length"] == 30 and meta["seed"] == 0
+    assert meta["command"].startswith("python -m algos.evaluate ")
+
+
+def test_gif_options_scale_skip_and_export_the_actor(tmp_path):
+    run = tmp_path / "run"
+    cfg = make_config("td3", env="Pendulum-v1", steps=200, warmup=100, eval_every=100,
+                      checkpoint_every=200, eval_episodes=1, hidden=(8,), max_episode_steps=30)
+    train(cfg, run, show_progress=False)
+    out = tmp_path / "report"
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
+    proc = subprocess.run([sys.executable, "-m", "algos.evaluate", str(run), "--episodes", "1",
+                           "--actor", "final", "--gif", str(out / "walker.gif"), "--gif-every",
+                           "3", "--gif-width", "120", "--export-actor", str(out / "actor.pt")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr
+    with Image.open(out / "walker.gif") as image:
+        assert image.n_frames == 10 and image.size[0] == 120
+    assert (out / "actor.pt").read_bytes() == (run / "actor.pt").read_bytes()
+    assert json.loads((out / "gif.json").read_text())["actor"] == "actor.pt"
 
 
 def test_evaluate_rejects_a_folder_without_a_run(tmp_path):
