@@ -56,28 +56,55 @@ def _mlp_gemms(batch: int, layers: list[tuple[int, int]], forward: bool = True,
     return gemms
 
 
+def _memory_gemms(batch: int, length: int, step_dim: int, hidden: int,
+                  backward: bool = False) -> list[Gemm]:
+    """The matrix products of one memory branch pass (``algos.memory.MemoryEncoder``) over
+    ``length`` steps, padding included: the per-step Linear and the LSTM's input and
+    recurrent products (4 gates); with ``backward``, their weight and input gradients (the
+    history itself needs no gradient)."""
+    rows = batch * length
+    gemms: list[Gemm] = [(rows, step_dim, hidden), (rows, hidden, 4 * hidden)]
+    gemms += length * [(batch, hidden, 4 * hidden)]
+    if backward:
+        gemms += [(hidden, rows, step_dim), (4 * hidden, rows, hidden), (rows, 4 * hidden, hidden)]
+        gemms += length * [(4 * hidden, batch, hidden), (batch, 4 * hidden, hidden)]
+    return gemms
+
+
 def update_gemms(cfg: TD3Config, obs_dim: int, act_dim: int) -> tuple[list[Gemm], list[Gemm]]:
     """The GEMMs of one critic update (every step) and of one actor update (every
     ``policy_delay`` steps), derived from the layer shapes alone."""
     b = cfg.batch_size
-    actor = _linear_shapes(obs_dim, cfg.hidden, act_dim)
-    critic = _linear_shapes(obs_dim + act_dim, cfg.hidden, 1)
+    memory = cfg.memory == "lstm" and cfg.history > 0
+    extra = cfg.memory_hidden if memory else 0  # memory features enter each first layer
+
+    def mem(batch: int, backward: bool = False) -> list[Gemm]:
+        if not memory:
+            return []
+        return _memory_gemms(batch, cfg.history, obs_dim + act_dim, cfg.memory_hidden, backward)
+
+    actor = _linear_shapes(obs_dim + extra, cfg.hidden, act_dim)
+    critic = _linear_shapes(obs_dim + act_dim + extra, cfg.hidden, 1)
     every: list[Gemm] = []
-    every += _mlp_gemms(b, actor)                      # pi'(s') for the target
-    every += 2 * _mlp_gemms(b, critic)                 # Q1'(s', a'), Q2'(s', a')
-    every += 2 * _mlp_gemms(b, critic, weight_grad=True, input_grad=True)  # Q1, Q2 fit
+    every += _mlp_gemms(b, actor) + mem(b)             # pi'(s') for the target
+    every += 2 * (_mlp_gemms(b, critic) + mem(b))      # Q1'(s', a'), Q2'(s', a')
+    every += 2 * (_mlp_gemms(b, critic, weight_grad=True, input_grad=True)  # Q1, Q2 fit
+                  + mem(b, backward=True))
     actor_step: list[Gemm] = []
-    actor_step += _mlp_gemms(b, actor, weight_grad=True, input_grad=True)   # pi(s)
-    actor_step += _mlp_gemms(b, critic, input_grad=True, first_input_grad=True)  # Q1(s, pi)
+    actor_step += _mlp_gemms(b, actor, weight_grad=True, input_grad=True) + mem(b, True)  # pi(s)
+    # Q1(s, pi): its memory branch reads a history that needs no gradient: forward only.
+    q_batch = 2 * b if cfg.fork else b  # FORK stacks Q1(s, pi) and Q1(s~'', pi(s~''))
+    actor_step += _mlp_gemms(q_batch, critic, input_grad=True, first_input_grad=True)
+    actor_step += mem(q_batch)
     if cfg.fork:
         system = _linear_shapes(obs_dim + act_dim, cfg.system_hidden, obs_dim)
         reward = _linear_shapes(2 * obs_dim + act_dim, cfg.reward_hidden, 1)
         every += _mlp_gemms(b, system, weight_grad=True, input_grad=True)
         every += _mlp_gemms(b, reward, weight_grad=True, input_grad=True)
         actor_step += 2 * _mlp_gemms(b, system)        # s~', s~'' (constants)
-        actor_step += 2 * _mlp_gemms(b, actor, weight_grad=True, input_grad=True)  # pi(s~'), pi(s~'')
+        actor_step += 2 * (_mlp_gemms(b, actor, weight_grad=True, input_grad=True)  # pi(s~'), pi(s~'')
+                           + mem(b, backward=True))
         actor_step += 2 * _mlp_gemms(b, reward, input_grad=True, first_input_grad=True)
-        actor_step += _mlp_gemms(b, critic, input_grad=True, first_input_grad=True)  # Q1(s~'', .)
     return every, actor_step
 
 
@@ -120,7 +147,7 @@ def bench_variant(variant: str, warmup: int, steps: int, updates: int, device: s
     while trainer.step < warmup:  # random actions fill the buffer, no updates
         trainer._run_episode(None)
     for _ in range(50):  # allocator and optimizer state warm
-        trainer.agent.update(trainer.buffer.sample(cfg.batch_size))
+        trainer._update()
     # Best of two windows of `steps` steps: the first can pay one-off costs.
     windows = []
     for _ in range(2):
@@ -133,7 +160,7 @@ def bench_variant(variant: str, warmup: int, steps: int, updates: int, device: s
     loop_seconds, loop_steps, env_time = min(windows, key=lambda w: w[0] / w[1])
     t0 = time.perf_counter()
     for _ in range(updates):
-        trainer.agent.update(trainer.buffer.sample(cfg.batch_size))
+        trainer._update()
     if device == "cuda":
         torch.cuda.synchronize()
     update_seconds = (time.perf_counter() - t0) / updates
