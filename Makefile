@@ -16,7 +16,8 @@ export SDL_VIDEODRIVER ?= dummy
 
 ABLATION_ARGS = --budget $(BUDGET) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(ENVS),--envs $(ENVS)) --out $(RESULTS)
 
-.PHONY: venv test lint bench report check-reports ablation-smoke \
+.PHONY: venv test lint bench report check-reports readme walker walker-report ablation-smoke \
+	ablation-memory \
 	ablation-components ablation-init ablation-warmup ablation-hidden ablation-shaping \
 	ablation-failure-replay ablation-adaptive-weight ablation-bc-alpha ablation-schedule \
 	ablation-all
@@ -46,6 +47,28 @@ report: venv
 check-reports: venv
 	$(PY) -m pytest -q tests/test_reports_current.py
 
+# README.md's generated results block and reports/README.md, from the committed reports.
+readme: venv
+	$(PY) -m analysis readme
+
+# The long run: td3-fork-bc on BipedalWalker-v3, 2 seeds, each until the mean return of its
+# last 100 training episodes reaches 300 (at most 400k steps); then its report and GIF.
+WALKER_RUNS = $(RESULTS)/walker/components
+walker: venv
+	$(PY) -m ablations run components --budget quick --variants td3-fork-bc \
+		--envs BipedalWalker-v3 --seeds 2 --steps 400000 --set target_return=300 \
+		--out $(RESULTS)/walker
+	$(MAKE) walker-report
+
+walker-report: venv
+	for s in 0 1; do \
+		$(PY) -m algos.evaluate $$(ls -d $(WALKER_RUNS)/runs/*_s$${s}_*) --actor final \
+			--episodes 1 --export-actor reports/walker/actor_seed$$s.pt \
+			$$( [ $$s = 0 ] && echo --gif reports/walker/walker.gif --gif-every 3 --gif-width 360 ) \
+			|| exit $$?; \
+	done
+	$(PY) -m analysis walker $(WALKER_RUNS) --out reports/walker
+
 ABLATION_EXTRA ?=
 
 ablation-components: venv
@@ -74,6 +97,9 @@ ablation-bc-alpha: venv
 
 ablation-schedule: venv
 	$(PY) -m ablations run schedule $(ABLATION_ARGS) $(ABLATION_EXTRA)
+
+ablation-memory: venv
+	$(PY) -m ablations run memory $(ABLATION_ARGS) $(ABLATION_EXTRA)
 
 ablation-all: venv
 	$(PY) -m ablations run all $(ABLATION_ARGS) $(ABLATION_EXTRA)

@@ -1,4 +1,4 @@
-"""Command line: ``python -m analysis {import,report,check,walker,walker-check} ...`` (see
+"""Command line: ``python -m analysis {import,report,check,walker,walker-check,readme} ...`` (see
 analysis/README.md).
 
 Bad input prints one line, ``error: <message>``, to stderr and exits with status 2.
@@ -111,6 +111,10 @@ def build_parser() -> argparse.ArgumentParser:
             "walker-check", help="exit 1 when a walker report differs from a fresh regeneration"
         )
     )
+    readme = commands.add_parser(
+        "readme", help="rewrite README.md's generated results block and reports/README.md from the reports"
+    )
+    readme.add_argument("--check", action="store_true", help="exit 1 if the block is out of date")
     return parser
 
 
@@ -128,6 +132,19 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.command in ("walker", "walker-check"):
             return _walker(args)
+        if args.command == "readme":
+            from .readme_block import update_all
+
+            stale = update_all(check=args.check)
+            if not args.check:
+                print("wrote README.md's generated block and reports/README.md")
+                return 0
+            if not stale:
+                print("README.md and reports/README.md are up to date")
+                return 0
+            print(f"{' and '.join(stale)} out of date: run python -m analysis readme",
+                  file=sys.stderr)
+            return 1
         from .report import ReportOptions, check_report, write_report
 
         options = ReportOptions(

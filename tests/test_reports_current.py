@@ -59,3 +59,9 @@ def test_committed_report_regenerates_identically(args):
     proc = subprocess.run([sys.executable, "-m", "analysis", *args], cwd=ROOT,
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_readme_numbers_are_generated_from_the_reports():
+    proc = subprocess.run([sys.executable, "-m", "analysis", "readme", "--check"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -1,0 +1,180 @@
+"""The README's results and throughput numbers, generated from the committed reports.
+
+``python -m analysis readme`` rewrites the block between the two markers below in README.md
+from ``reports/walker/milestones.csv``, ``reports/walker/gif.json`` and
+``reports/bench/bench.json``; ``--check`` exits 1 when the README differs (a test runs it),
+so no number in the README is typed by hand.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+
+from .errors import AnalysisError
+
+BEGIN = "<!-- begin generated: python -m analysis readme -->"
+END = "<!-- end generated -->"
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _walker_lines(root: Path) -> list[str]:
+    folder = root / "reports" / "walker"
+    milestones = folder / "milestones.csv"
+    if not milestones.is_file():
+        return ["No walker report yet (`reports/walker/`)."]
+    rows = pd.read_csv(milestones)
+    lines = []
+    gif = folder / "gif.json"
+    if gif.is_file():
+        meta = json.loads(gif.read_text())
+        lines += [f"![the trained walker](reports/walker/{meta['gif']})", "",
+                  f"*Seed {meta['seed']}'s final actor, one evaluation episode: return "
+                  f"{meta['return']:.1f} in {meta['length']:,} steps.*", ""]
+    variant, env = rows["variant"].iloc[0], rows["env"].iloc[0]
+    lines.append(f"`{variant}` on {env}, {len(rows)} seeds, each run until the mean return of "
+                 f"its last 100 training episodes reached {rows['threshold'].iloc[0]:g} "
+                 f"([reports/walker/](reports/walker/README.md)):")
+    lines.append("")
+    for r in rows.itertuples():
+        if bool(r.train_mean_reached):
+            mean = (f"100-episode training mean >= {r.threshold:g} after {int(r.episodes_to_train_mean):,}"
+                    f" episodes ({int(r.steps_to_train_mean):,} steps)")
+        else:
+            mean = (f"100-episode training mean never reached {r.threshold:g} "
+                    f"({int(r.episodes):,} episodes, {int(r.steps):,} steps)")
+        first = ("no evaluation reached it" if pd.isna(r.first_eval_at_threshold_step)
+                 else f"first evaluation >= {r.threshold:g} at step {int(r.first_eval_at_threshold_step):,}")
+        episode = ("no training episode reached it" if pd.isna(r.first_episode_at_threshold)
+                   else f"first training episode >= {r.threshold:g}: episode "
+                        f"{int(r.first_episode_at_threshold):,}")
+        lines.append(f"- seed {r.seed}: {mean}; {episode}; {first}; best evaluation "
+                     f"{r.best_eval:.1f}.")
+    lines += ["", "The study reports 300 first reached between training episodes 300 and 400; "
+              "the report compares each seed with it and with the FORK authors' TD3-FORK.", "",
+              "![evaluation curves](reports/walker/figures/evaluations.png)"]
+    return lines
+
+
+def _bench_lines(root: Path) -> list[str]:
+    path = root / "reports" / "bench" / "bench.json"
+    if not path.is_file():
+        return ["No benchmark yet (`make bench`)."]
+    bench = json.loads(path.read_text())
+    m = bench["machine"]
+    lines = [f"`{bench['command'].strip()}` on {m['cores']} cores ({m['cpu']}, torch {m['torch']}, "
+             f"commit {m['commit']}; [reports/bench/](reports/bench/README.md)):", "",
+             "| variant | env steps/s | ms per update | floor ms per step | % of floor |",
+             "|---|---|---|---|---|"]
+    for v in bench["variants"]:
+        lines.append(f"| {v['variant']} | {v['steps_per_sec']:.1f} | {v['ms_per_update']:.2f} | "
+                     f"{v['floor_ms']:.2f} | {v['pct_of_floor']:.0f}% |")
+    c = bench.get("concurrency")
+    if c:
+        lines += ["", f"{c['n_trials']} concurrent Ray Tune trials of {c['variant']}: "
+                  f"{c['concurrent_steps_per_sec']:.1f} env steps/s against {c['alone_steps_per_sec']:.1f}"
+                  f" alone ({c['speedup']:.2f}x)."]
+    return lines
+
+
+def render_block(root: Path = ROOT) -> str:
+    body = ["### Results", "", *_walker_lines(root), "", "### Throughput", "", *_bench_lines(root)]
+    return "\n".join([BEGIN, *body, END])
+
+
+def _split(text: str) -> tuple[str, str]:
+    if BEGIN not in text or END not in text:
+        raise AnalysisError(f"README.md has no generated block; add the lines {BEGIN!r} and {END!r}")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    return head, tail
+
+
+def update_readme(root: Path = ROOT, check: bool = False) -> bool:
+    """Rewrite (or with ``check``, compare) README.md's generated block; True if current."""
+    readme = root / "README.md"
+    text = readme.read_text(encoding="utf-8")
+    head, tail = _split(text)
+    new = head + render_block(root) + tail
+    if check:
+        return new == text
+    readme.write_text(new, encoding="utf-8")
+    return True
+
+
+# ---- reports/README.md: the index of every report ------------------------------------------
+
+# What a report of each kind can and cannot tell, keyed by the report folder's name.
+CONCLUSIONS = {
+    "smoke": "A pipeline check: every variant on both envs runs end to end through Ray Tune, "
+             "export, statistics and figures. 3,000 steps say nothing about which variant "
+             "is better.",
+    "fork-authors": "External data (the FORK authors' own runs): how large TD3-FORK's lead over "
+                    "TD3 is and how many seeds it takes to tell; not a run of this code.",
+    "walker": "Whether and when this code's td3-fork-bc learns to walk, per seed, against the "
+              "study's episode numbers and the FORK authors' TD3-FORK. Two seeds show that "
+              "it learns, not how its learning times are distributed.",
+    "bench": "Throughput of this code on this machine against its compute floor; other "
+             "machines differ.",
+}
+
+
+def _index_row(folder: Path) -> list[str] | None:
+    meta_path = folder / "meta.json"
+    if folder.name == "bench":
+        meta_path = folder / "bench.json"
+    if not meta_path.is_file():
+        return None
+    meta = json.loads(meta_path.read_text())
+    machine = meta.get("machine") or {}
+    if "source" in machine:
+        where = machine["source"]
+    else:
+        where = ", ".join(f"{k} {machine[k]}" for k in ("cpu", "cores", "torch", "commit")
+                          if k in machine)
+    seeds = meta.get("seeds")
+    seeds_text = f"{len(seeds)} ({', '.join(map(str, seeds))})" if seeds else "-"
+    wall = meta.get("wall_time_s")
+    wall_text = f"{wall:,.0f} s" if isinstance(wall, (int, float)) else "-"
+    steps = meta.get("steps")
+    steps_text = (f"{steps:,}" if isinstance(steps, int)
+                  else (", ".join(f"{k}: {v:,}" for k, v in steps.items()) if isinstance(steps, dict)
+                        else "-"))
+    return [f"[{folder.name}]({folder.name}/README.md)", f"`{meta.get('command', '-').strip()}`",
+            str(meta.get("budget", "-")), steps_text, seeds_text, wall_text, where,
+            CONCLUSIONS.get(folder.name, "See the report's verdicts.")]
+
+
+def render_reports_index(root: Path = ROOT) -> str:
+    rows = [r for f in sorted((root / "reports").iterdir()) if f.is_dir()
+            for r in [_index_row(f)] if r is not None]
+    header = ["report", "command (that made the data)", "budget", "steps per run", "seeds",
+              "wall time", "machine", "what it can and cannot tell"]
+    lines = ["# Reports", "",
+             "Every report below comes from a run of the committed code (or, for fork-authors, "
+             "from published external data), with its command, budget, seeds, wall time and "
+             "machine, all read from the report's own `meta.json` (`bench.json` for the "
+             "benchmark). Each report's README gives the command that regenerates it from the "
+             "tables in its folder; `make check-reports` checks that every one is current. "
+             "This index is written by `python -m analysis readme`.", "",
+             "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def update_all(root: Path = ROOT, check: bool = False) -> list[str]:
+    """README.md's block and reports/README.md; the names of those out of date (check) or
+    written."""
+    stale = []
+    if not update_readme(root, check):
+        stale.append("README.md")
+    index = root / "reports" / "README.md"
+    text = render_reports_index(root)
+    if check:
+        if not index.is_file() or index.read_text(encoding="utf-8") != text:
+            stale.append("reports/README.md")
+    else:
+        index.write_text(text, encoding="utf-8")
+    return stale
