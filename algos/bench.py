@@ -133,9 +133,14 @@ def flops(gemms: list[Gemm]) -> int:
     return sum(2 * m * k * n for m, k, n in gemms)
 
 
+MEMORY_SHARE = 3  # LSTM variants: windows of steps // 3 and updates // 3 (they run ~5x slower)
+
+
 def bench_variant(variant: str, warmup: int, steps: int, updates: int, device: str) -> dict:
     from algos.loop import Trainer
 
+    if VARIANTS[variant]["memory"] != "none":  # keeps make bench under 10 minutes
+        steps, updates = max(1, steps // MEMORY_SHARE), max(1, updates // MEMORY_SHARE)
     cfg = make_config(variant, env="BipedalWalker-v3", steps=warmup + 2 * steps, warmup=warmup,
                       eval_every=10**9, checkpoint_every=10**9, fork_threshold=float("inf"),
                       torch_threads=1, device=device)
@@ -228,20 +233,22 @@ def write_report(results: dict, out_dir: Path) -> None:
         f"torch {m['torch']}, commit {m['commit']}  ",
         f"Settings: BipedalWalker-v3, batch 100, 400-300 actor and critics, one update per env "
         f"step, 1 torch thread, {results['settings']['warmup']} warm-up steps, then "
-        f"{results['settings']['steps']} measured steps; device {results['settings']['device']}.",
+        f"two windows of {results['settings']['steps']} measured steps each (LSTM variants: a third "
+        f"of that, see the table); device {results['settings']['device']}.",
         "",
         "Floor = the GEMMs of one update (counted from the layer shapes, timed alone here) + one "
         "env step (timed inside the same loop). FORK's terms are forced on. Each variant: best "
         "of two measured windows.", "",
         "| variant | steps/s | ms/step | ms/update | update MFLOP | GEMM floor ms | env ms "
-        "| floor ms | % of floor |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| floor ms | % of floor | steps timed |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results["variants"]:
         lines.append(
             f"| {r['variant']} | {r['steps_per_sec']:.1f} | {r['ms_per_step']:.2f} "
             f"| {r['ms_per_update']:.2f} | {r['update_mflop']:.0f} | {r['gemm_floor_ms']:.2f} "
-            f"| {r['env_ms_per_step']:.2f} | {r['floor_ms']:.2f} | {r['pct_of_floor']:.0f}% |")
+            f"| {r['env_ms_per_step']:.2f} | {r['floor_ms']:.2f} | {r['pct_of_floor']:.0f}% "
+            f"| {r['measured_steps']} |")
     conc = results.get("concurrency")
     if conc:
         lines += ["", "## Concurrent trials under Ray Tune", "",
@@ -276,12 +283,12 @@ def main(argv: list[str] | None = None) -> int:
                "machine": describe_machine(),
                "settings": {"warmup": args.warmup, "steps": args.steps, "device": args.device},
                "variants": []}
-    header = f"{'variant':<12} {'steps/s':>8} {'ms/update':>9} {'floor ms':>8} {'% floor':>7}"
+    header = f"{'variant':<16} {'steps/s':>8} {'ms/update':>9} {'floor ms':>8} {'% floor':>7}"
     print(header)
     for v in args.variants:
         r = bench_variant(v, args.warmup, args.steps, args.updates, args.device)
         results["variants"].append(r)
-        print(f"{v:<12} {r['steps_per_sec']:8.1f} {r['ms_per_update']:9.2f} "
+        print(f"{v:<16} {r['steps_per_sec']:8.1f} {r['ms_per_update']:9.2f} "
               f"{r['floor_ms']:8.2f} {r['pct_of_floor']:6.0f}%", flush=True)
     if args.concurrency:
         from ablations.bench_concurrency import measure
