@@ -82,9 +82,9 @@ def _read_table(path: Path) -> pd.DataFrame:
         raise AnalysisError(f"cannot read {path}: {first_line}") from None
 
 
-def read_meta(folder: str | Path) -> dict | None:
-    """``meta.json`` in ``folder`` as a dict, or None when there is none."""
-    path = Path(folder) / "meta.json"
+def read_meta(folder: str | Path, name: str = "meta.json") -> dict | None:
+    """The JSON object ``name`` (default ``meta.json``) in ``folder``, or None when absent."""
+    path = Path(folder) / name
     if not path.is_file():
         return None
     try:

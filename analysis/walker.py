@@ -14,7 +14,6 @@ its inputs, and README.md and ``milestones.csv`` regenerate byte for byte
 
 from __future__ import annotations
 
-import json
 import math
 import tempfile
 from dataclasses import dataclass
@@ -30,6 +29,7 @@ from .load import (
     Study,
     load_reference_curves,
     load_study,
+    read_meta,
     validate_tidy,
 )
 from .report import (
@@ -531,16 +531,7 @@ def _comparison_section(w: Walker) -> str:
 
 def read_gif_meta(folder: Path) -> dict | None:
     """``gif.json`` in the report folder (written by whoever rendered the walker), or None."""
-    path = folder / GIF_META
-    if not path.is_file():
-        return None
-    try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise AnalysisError(f"{path} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
-    if not isinstance(meta, dict):
-        raise AnalysisError(f"{path} must hold a JSON object, not {type(meta).__name__}")
-    return meta
+    return read_meta(folder, GIF_META)
 
 
 def _gif_section(folder: Path, gif: dict | None) -> str:
