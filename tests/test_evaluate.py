@@ -14,11 +14,17 @@ from algos.loop import train
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_evaluate_saved_actor_and_gif(tmp_path):
+def _trained_run(tmp_path, steps, eval_every):
+    """A tiny saved Pendulum run (30-step episodes) to evaluate."""
     run = tmp_path / "run"
-    cfg = make_config("td3", env="Pendulum-v1", steps=300, warmup=100, eval_every=150,
-                      checkpoint_every=300, eval_episodes=1, hidden=(8,), max_episode_steps=30)
+    cfg = make_config("td3", env="Pendulum-v1", steps=steps, warmup=100, eval_every=eval_every,
+                      checkpoint_every=steps, eval_episodes=1, hidden=(8,), max_episode_steps=30)
     train(cfg, run, show_progress=False)
+    return run
+
+
+def test_evaluate_saved_actor_and_gif(tmp_path):
+    run = _trained_run(tmp_path, steps=300, eval_every=150)
     gif = tmp_path / "pendulum.gif"
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
     proc = subprocess.run([sys.executable, "-m", "algos.evaluate", str(run), "--episodes", "2",
@@ -36,10 +42,7 @@ def test_evaluate_saved_actor_and_gif(tmp_path):
 
 
 def test_gif_options_scale_skip_and_export_the_actor(tmp_path):
-    run = tmp_path / "run"
-    cfg = make_config("td3", env="Pendulum-v1", steps=200, warmup=100, eval_every=100,
-                      checkpoint_every=200, eval_episodes=1, hidden=(8,), max_episode_steps=30)
-    train(cfg, run, show_progress=False)
+    run = _trained_run(tmp_path, steps=200, eval_every=100)
     out = tmp_path / "report"
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
     proc = subprocess.run([sys.executable, "-m", "algos.evaluate", str(run), "--episodes", "1",
