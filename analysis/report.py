@@ -306,7 +306,8 @@ def _setup_section(a: Analysis) -> str:
         ["Command (that made the data)", field("command", lambda c: f"`{c}`")],
         ["Started", field("started")],
         ["Finished", field("finished")],
-        ["Wall time", field("wall_time_s", lambda s: f"{float(s):,.0f} s")],
+        ["Wall time" + (" (sum over the parts)" if meta.get("parts") else ""),
+         field("wall_time_s", lambda s: f"{float(s):,.0f} s")],
         [
             "Data",
             f"{tidy.groupby(['variant', 'env', 'seed']).ngroups} runs, {len(tidy):,} "
@@ -320,7 +321,21 @@ def _setup_section(a: Analysis) -> str:
     ]
     if a.study.meta is None:
         rows.insert(0, ["meta.json", "absent: setup fields are unknown"])
-    return "## Setup\n\n" + _table(["field", "value"], rows)
+    return "## Setup\n\n" + _table(["field", "value"], rows) + _parts_table(meta)
+
+
+def _parts_table(meta: dict) -> str:
+    """A study merged from parts (``python -m ablations merge``): the command, commit and
+    timings of each part, so every run can be traced to the command that made it."""
+    parts = meta.get("parts") or []
+    if not parts:
+        return ""
+    rows = [[f"`{p.get('path')}`", f"`{p.get('command')}`",
+             (p.get("machine") or {}).get("commit", "unknown"), p.get("started") or "unknown",
+             "unknown" if p.get("wall_time_s") is None else f"{float(p['wall_time_s']):,.0f} s",
+             p.get("trials", "unknown")] for p in parts]
+    return ("\n\nThe data were run in parts and joined by the command above; each part:\n\n"
+            + _table(["part", "command", "commit", "started", "wall time", "trials"], rows))
 
 
 def _scoring_section(a: Analysis) -> str:

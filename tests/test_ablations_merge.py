@@ -14,6 +14,7 @@ from ablations import export, tune
 from ablations.__main__ import main
 from ablations.studies import STUDIES, plan
 from analysis.load import load_study
+from analysis.report import ReportOptions, write_report
 
 REPO = Path(__file__).resolve().parents[1]
 STEPS = [0, 5000, 10000]
@@ -133,6 +134,24 @@ def test_the_analysis_loads_a_merged_study_as_one_study(tmp_path, capsys):
     assert study.episodes is not None and len(study.episodes) == 16
     machine = json.loads((tmp_path / "m" / "meta.json").read_text())["machine"]
     assert machine == {"cpu": "AMD EPYC", "cores": 2, "commit": "aaaaaaa", "hostname": "vm"}
+
+
+def test_the_report_of_a_merged_study_lists_each_part(tmp_path, capsys):
+    a = make_part(tmp_path / "a", ["td3", "td3-bc"], commit="aaaaaaa", wall=100.0)
+    b = make_part(tmp_path / "b", ["td3-fork", "td3-fork-bc"], commit="bbbbbbb", wall=250.5)
+    assert run_merge(capsys, a, b, "--out", tmp_path / "m")[0] == 0
+    readme = write_report(tmp_path / "m", tmp_path / "r", ReportOptions(reference=None),
+                          render_figures=False).joinpath("README.md").read_text()
+    assert "| Wall time (sum over the parts) | 350 s |" in readme
+    for part, commit, wall in ((a, "aaaaaaa", "100 s"), (b, "bbbbbbb", "250 s")):
+        command = json.loads((part / "meta.json").read_text())["command"]
+        row = next(line for line in readme.splitlines() if line.startswith(f"| `{part}` |"))
+        cells = [c.strip() for c in row.strip("|").split(" | ")]
+        assert cells[1:3] == [f"`{command}`", commit] and cells[4:] == [wall, "4"]
+    # an unmerged study has no parts table
+    single = write_report(a, tmp_path / "r1", ReportOptions(reference=None),
+                          render_figures=False).joinpath("README.md").read_text()
+    assert "run in parts" not in single and "| Wall time | 100 s |" in single
 
 
 def test_the_command_line(tmp_path):
