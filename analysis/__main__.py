@@ -53,6 +53,12 @@ def _add_report_options(parser: argparse.ArgumentParser) -> None:
         help="FORK-authors folder drawn dashed in the learning curves, or 'none' "
         "(default: the committed reports/fork-authors/tidy.csv)",
     )
+    parser.add_argument(
+        "--note",
+        default=None,
+        help="one line printed under the report's title, e.g. what the study is for "
+        "(a pipeline check, not a result)",
+    )
 
 
 def _add_walker_options(parser: argparse.ArgumentParser) -> None:
@@ -153,6 +159,7 @@ def main(argv: list[str] | None = None) -> int:
             at_step=args.at_step,
             threshold=args.threshold,
             reference=args.reference,
+            note=args.note,
         )
         if args.command == "report":
             out = write_report(args.results, args.out, options)

@@ -289,6 +289,25 @@ def test_api_bad_inputs_raise(tmp_path):
         )
 
 
+def test_a_note_goes_under_the_title_and_into_the_regenerate_command(tmp_path, components_report):
+    results, _ = components_report
+    note = "A pipeline check at 3 seeds' budget, not a result: don't quote it."
+    out = tmp_path / "noted"
+    assert run_cli("report", results, "--out", out, "--reference", "none", "--note", note).returncode == 0
+    lines = (out / "README.md").read_text().splitlines()
+    assert lines[:3] == ["# Study `components`", "", f"> **Note.** {note}"]
+    regenerate = lines[lines.index("```") + 1]
+    assert regenerate.endswith("--reference none --note 'A pipeline check at 3 seeds'\"'\"' "
+                               "budget, not a result: don'\"'\"'t quote it.'")
+    # the command as printed, run through a shell, reproduces the folder exactly
+    check_command = regenerate.replace("python -m analysis report", "analysis check", 1)
+    check = subprocess.run(f"{sys.executable} -m {check_command}", shell=True, cwd=REPO_ROOT,
+                           capture_output=True, text=True)
+    assert check.returncode == 0, check.stdout + check.stderr
+    assert_one_line_error(run_cli("report", results, "--out", tmp_path / "o", "--note", "a\nb"),
+                          "--note must be one non-empty line, got 'a\\nb'")
+
+
 def test_verdicts_say_when_the_evidence_is_insufficient():
     from analysis.report import verdict
 
