@@ -40,8 +40,16 @@ lint: venv
 bench: venv
 	$(PY) -m algos.bench
 
+# From a fresh run's tables when $(RESULTS)/$(STUDY) exists; otherwise the committed report
+# reports/$(STUDY) is regenerated from the tables in its own folder.
 report: venv
-	$(PY) -m analysis report $(RESULTS)/$(STUDY) --out reports/$(STUDY)
+	@if [ -d "$(RESULTS)/$(STUDY)" ]; then \
+		echo "report of $(RESULTS)/$(STUDY)"; \
+		$(PY) -m analysis report $(RESULTS)/$(STUDY) --out reports/$(STUDY); \
+	else \
+		echo "no $(RESULTS)/$(STUDY): regenerating reports/$(STUDY) from its committed tables"; \
+		$(PY) -m analysis regenerate reports/$(STUDY); \
+	fi
 
 # Every committed report must equal a fresh regeneration from its committed tidy table.
 check-reports: venv

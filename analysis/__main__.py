@@ -1,5 +1,5 @@
-"""Command line: ``python -m analysis {import,report,check,walker,walker-check,readme} ...`` (see
-analysis/README.md).
+"""Command line: ``python -m analysis {import,report,check,walker,walker-check,readme,regenerate}
+...`` (see analysis/README.md).
 
 Bad input prints one line, ``error: <message>``, to stderr and exits with status 2.
 """
@@ -121,6 +121,12 @@ def build_parser() -> argparse.ArgumentParser:
         "readme", help="rewrite README.md's generated results block and reports/README.md from the reports"
     )
     readme.add_argument("--check", action="store_true", help="exit 1 if the block is out of date")
+    regenerate = commands.add_parser(
+        "regenerate", help="rerun the command a committed report's README names (reports/<name>)"
+    )
+    regenerate.add_argument("report", help="a report folder, e.g. reports/components")
+    regenerate.add_argument("--check", action="store_true",
+                            help="only check that the folder equals a fresh regeneration")
     return parser
 
 
@@ -136,6 +142,12 @@ def main(argv: list[str] | None = None) -> int:
             )
             print(f"wrote {out}/tidy.csv, tidy.parquet and meta.json")
             return 0
+        if args.command == "regenerate":
+            from .regenerate import report_args
+
+            rerun = report_args(args.report, check=args.check)
+            print("python -m analysis " + shlex.join(rerun))
+            return main(rerun)
         if args.command in ("walker", "walker-check"):
             return _walker(args)
         if args.command == "readme":

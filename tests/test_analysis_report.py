@@ -294,18 +294,33 @@ def test_a_note_goes_under_the_title_and_into_the_regenerate_command(tmp_path, c
     note = "A pipeline check at 3 seeds' budget, not a result: don't quote it."
     out = tmp_path / "noted"
     assert run_cli("report", results, "--out", out, "--reference", "none", "--note", note).returncode == 0
-    lines = (out / "README.md").read_text().splitlines()
+    readme = (out / "README.md").read_bytes()
+    lines = readme.decode().splitlines()
     assert lines[:3] == ["# Study `components`", "", f"> **Note.** {note}"]
     regenerate = lines[lines.index("```") + 1]
     assert regenerate.endswith("--reference none --note 'A pipeline check at 3 seeds'\"'\"' "
                                "budget, not a result: don'\"'\"'t quote it.'")
-    # the command as printed, run through a shell, reproduces the folder exactly
-    check_command = regenerate.replace("python -m analysis report", "analysis check", 1)
-    check = subprocess.run(f"{sys.executable} -m {check_command}", shell=True, cwd=REPO_ROOT,
-                           capture_output=True, text=True)
-    assert check.returncode == 0, check.stdout + check.stderr
+    # `regenerate` reruns that line from the README: the check passes, a rerun changes nothing
+    check = run_cli("regenerate", out, "--check")
+    assert check.returncode == 0 and check.stdout.splitlines()[-1] == f"{out} is up to date"
+    (out / "scores.csv").write_text("stale\n")
+    assert run_cli("regenerate", out, "--check").returncode == 1
+    rerun = run_cli("regenerate", out)
+    assert rerun.returncode == 0, rerun.stderr
+    assert rerun.stdout.splitlines()[0] == "python -m analysis " + regenerate[len("python -m analysis "):]
+    assert (out / "README.md").read_bytes() == readme
+    assert run_cli("regenerate", out, "--check").returncode == 0
     assert_one_line_error(run_cli("report", results, "--out", tmp_path / "o", "--note", "a\nb"),
                           "--note must be one non-empty line, got 'a\\nb'")
+
+
+def test_regenerate_names_the_reports_it_knows_when_given_another_folder(tmp_path):
+    assert_one_line_error(run_cli("regenerate", REPO_ROOT / "reports" / "nope"),
+                          "no report README in ")
+    err = run_cli("regenerate", REPO_ROOT / "reports" / "nope").stderr
+    assert "reports with a regenerate command: " in err and "fork-authors" in err
+    (tmp_path / "README.md").write_text("# no command here\n")
+    assert_one_line_error(run_cli("regenerate", tmp_path), "has no 'python -m analysis report")
 
 
 def test_verdicts_say_when_the_evidence_is_insufficient():

@@ -6,26 +6,19 @@ matching check command (``check``, ``walker-check``) with the same arguments reg
 it into a temporary folder and compares README.md and the CSVs byte for byte.
 """
 
-import re
-import shlex
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from analysis.regenerate import regenerate_args
+
 ROOT = Path(__file__).resolve().parents[1]
-COMMAND = re.compile(r"^python -m analysis (report|walker) (.+)$", re.MULTILINE)
-CHECK = {"report": "check", "walker": "walker-check"}  # the check command of each kind
 
 
 def check_command(readme_text: str) -> list[str] | None:
-    """The arguments of ``python -m analysis`` that check a report, from its README's
-    regenerate line; None when it has none."""
-    match = COMMAND.search(readme_text)
-    if match is None:
-        return None
-    return [CHECK[match.group(1)], *shlex.split(match.group(2))]
+    return regenerate_args(readme_text, check=True)
 
 
 def report_commands():

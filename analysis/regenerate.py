@@ -1,0 +1,47 @@
+"""Regenerate (or check) a committed report from the tables in its own folder.
+
+Every report README names the command that made it: ``python -m analysis report TIDY --out
+DIR [options]``, or ``python -m analysis walker ...`` for a walker report. Running that line
+again rewrites the report; its check twin (``check``, ``walker-check``) with the same
+arguments compares a fresh regeneration with the committed files byte for byte. Reading the
+line from the README, rather than keeping a second list of options, means a report's own
+text is the one record of how it is made.
+"""
+
+from __future__ import annotations
+
+import re
+import shlex
+from pathlib import Path
+
+from .errors import AnalysisError
+
+COMMAND = re.compile(r"^python -m analysis (report|walker) (.+)$", re.MULTILINE)
+CHECK = {"report": "check", "walker": "walker-check"}  # the check command of each kind
+
+
+def regenerate_args(readme_text: str, check: bool = False) -> list[str] | None:
+    """The arguments of ``python -m analysis`` that regenerate (``check``: check) a report,
+    from its README's regenerate line; None when it has none."""
+    match = COMMAND.search(readme_text)
+    if match is None:
+        return None
+    kind = CHECK[match.group(1)] if check else match.group(1)
+    return [kind, *shlex.split(match.group(2))]
+
+
+def report_args(folder: str | Path, check: bool = False) -> list[str]:
+    """:func:`regenerate_args` of the report in ``folder``, or an AnalysisError saying why
+    there is none (no such folder, no README, no regenerate line)."""
+    folder = Path(folder)
+    readme = folder / "README.md"
+    if not readme.is_file():
+        reports = sorted(p.parent.name for p in folder.parent.glob("*/README.md")
+                         if regenerate_args(p.read_text()) is not None)
+        raise AnalysisError(f"no report README in {folder}; reports with a regenerate "
+                            f"command: {', '.join(reports) or 'none'}")
+    args = regenerate_args(readme.read_text(), check)
+    if args is None:
+        raise AnalysisError(f"{readme} has no 'python -m analysis report|walker ...' line "
+                            "to regenerate it from")
+    return args
