@@ -1,8 +1,8 @@
 """The README's results and throughput numbers, generated from the committed reports.
 
 ``python -m analysis readme`` rewrites the block between the two markers below in README.md
-from ``reports/walker/milestones.csv``, ``reports/walker/gif.json`` and
-``reports/bench/bench.json``; ``--check`` exits 1 when the README differs (a test runs it),
+from ``reports/walker/milestones.csv``, ``reports/walker/gif.json``, the components
+report's CSVs and ``reports/bench/bench.json``; ``--check`` exits 1 when the README differs (a test runs it),
 so no number in the README is typed by hand.
 """
 
@@ -58,6 +58,41 @@ def _walker_lines(root: Path) -> list[str]:
     return lines
 
 
+def _components_lines(root: Path) -> list[str]:
+    """The components study's headline: per variant, the IQM final return with its CI, how
+    many runs reached the threshold, and the difference from the baseline with its corrected
+    p-value, all read from the report's own CSVs."""
+    folder = root / "reports" / "components"
+    if not (folder / "aggregates.csv").is_file():
+        return ["No components report yet (`reports/components/`)."]
+    meta = json.loads((folder / "meta.json").read_text()) if (folder / "meta.json").is_file() else {}
+    aggregates = pd.read_csv(folder / "aggregates.csv")
+    comparisons = pd.read_csv(folder / "comparisons.csv")
+    scores = pd.read_csv(folder / "scores.csv")
+    seeds, steps = meta.get("seeds") or sorted(scores["seed"].unique()), meta.get("steps")
+    steps_text = f"{steps:,} steps" if isinstance(steps, int) else "steps as in the report"
+    lines = [f"Components study, {len(seeds)} seeds x {steps_text} per run "
+             f"([reports/components/](reports/components/README.md)); final return = "
+             "mean of the last 3 evaluations, IQM over seeds [95% bootstrap CI]:", ""]
+    lines += ["| env | variant | IQM final return | runs reaching 300 | vs baseline: IQM difference "
+              "| Holm-corrected p (Welch) |", "|---|---|---|---|---|---|"]
+    final = aggregates[aggregates["metric"] == "final_return"]
+    versus = comparisons[comparisons["metric"] == "final_return"].set_index(["env", "variant"])
+    for r in final.itertuples():
+        runs = scores[(scores["env"] == r.env) & (scores["variant"] == r.variant)]
+        reached = f"{int(runs['reached_threshold'].sum())}/{len(runs)}"
+        if (r.env, r.variant) in versus.index:
+            c = versus.loc[(r.env, r.variant)]
+            diff = f"{c['diff']:+.1f} [{c['diff_ci_low']:+.1f}, {c['diff_ci_high']:+.1f}]"
+            p = "n/a" if pd.isna(c["p_holm"]) else f"{c['p_holm']:.2f}"
+        else:
+            diff, p = "baseline", "-"
+        lines.append(f"| {r.env} | {r.variant} | {r.iqm:.1f} [{r.iqm_ci_low:.1f}, "
+                     f"{r.iqm_ci_high:.1f}] | {reached} | {diff} | {p} |")
+    lines += ["", "![components learning curves](reports/components/figures/learning_curves_steps.png)"]
+    return lines
+
+
 def _bench_lines(root: Path) -> list[str]:
     path = root / "reports" / "bench" / "bench.json"
     if not path.is_file():
@@ -80,7 +115,8 @@ def _bench_lines(root: Path) -> list[str]:
 
 
 def render_block(root: Path = ROOT) -> str:
-    body = ["### Results", "", *_walker_lines(root), "", "### Throughput", "", *_bench_lines(root)]
+    body = ["### Results", "", *_walker_lines(root), "", *_components_lines(root), "",
+            "### Throughput", "", *_bench_lines(root)]
     return "\n".join([BEGIN, *body, END])
 
 
@@ -118,6 +154,15 @@ CONCLUSIONS = {
               "it learns, not how its learning times are distributed.",
     "bench": "Throughput of this code on this machine against its compute floor; other "
              "machines differ.",
+    "components": "Whether FORK, BC or both move final return, AUC and steps to 300 on "
+                  "BipedalWalker-v3 by more than seed noise, at 3 seeds and 150k steps. Three "
+                  "seeds detect only large effects (each comparison gives the seeds it would "
+                  "need); 150k steps is early in training, so late collapse and the final "
+                  "level of a 1M-step run are not measured.",
+    "hardcore-check": "A pipeline check: the four components variants run end to end on "
+                      "BipedalWalkerHardcore-v3 through Ray Tune, export, statistics and "
+                      "figures. Hardcore needs millions of steps; this short budget says "
+                      "nothing about which variant is better.",
 }
 
 

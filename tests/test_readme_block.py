@@ -1,0 +1,43 @@
+"""The README's generated results block: numbers come from the committed report CSVs."""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from analysis.readme_block import render_block
+from analysis.report import ReportOptions, write_report
+
+from .conftest_analysis import components_meta, components_tables, write_study
+
+
+def test_components_lines_quote_the_report_csvs(tmp_path):
+    tidy, episodes = components_tables(seeds=3, envs=("BipedalWalker-v3",), steps=60_000)
+    results = write_study(tmp_path / "results", tidy, episodes, components_meta(tidy))
+    out = write_report(results, tmp_path / "reports" / "components", ReportOptions(reference=None),
+                       render_figures=False)
+    block = render_block(tmp_path).splitlines()
+
+    assert "Components study, 3 seeds x 60,000 steps per run" in "\n".join(block)
+    rows = [line for line in block if line.startswith("| BipedalWalker-v3 |")]
+    table = [[c.strip() for c in r.strip("|").split("|")] for r in rows]
+    assert [cells[1] for cells in table] == ["td3", "td3-fork", "td3-bc", "td3-fork-bc"]
+    aggregates = pd.read_csv(out / "aggregates.csv").query("metric == 'final_return'")
+    comparisons = pd.read_csv(out / "comparisons.csv").query("metric == 'final_return'")
+    scores = pd.read_csv(out / "scores.csv")
+    for cells in table:
+        variant = cells[1]
+        a = aggregates[aggregates["variant"] == variant].iloc[0]
+        assert cells[2] == f"{a.iqm:.1f} [{a.iqm_ci_low:.1f}, {a.iqm_ci_high:.1f}]"
+        runs = scores[scores["variant"] == variant]
+        assert cells[3] == f"{int(runs['reached_threshold'].sum())}/3"
+        if variant == "td3":
+            assert cells[4:] == ["baseline", "-"]
+        else:
+            c = comparisons[comparisons["variant"] == variant].iloc[0]
+            assert cells[4].startswith(f"{c['diff']:+.1f} [")
+            assert cells[5] == f"{c['p_holm']:.2f}"
+    assert "![components learning curves](reports/components/figures/learning_curves_steps.png)" in block
+
+
+def test_without_a_components_report_the_block_says_so(tmp_path):
+    assert "No components report yet (`reports/components/`)." in render_block(tmp_path)
