@@ -9,9 +9,7 @@ significant digits, nothing about when or where the report itself was made), whi
 from __future__ import annotations
 
 import math
-import os
 import shlex
-import shutil
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,12 +17,13 @@ from pathlib import Path
 
 import pandas as pd
 
+from . import markdown as md
+from . import report_files as files
 from . import stats, tables
 from .errors import AnalysisError
 from .load import DEFAULT_REFERENCE, FORK_AUTHORS_STUDY, Study, load_reference_curves, load_study
 from .scores import score_runs
 
-CSV_FLOAT_FORMAT = "%.6g"
 REPORT_FILES = (
     "README.md",
     "scores.csv",
@@ -60,23 +59,11 @@ class ReportOptions:
             parts.append(f"--threshold {self.threshold:g}")
         if self.reference != "auto":
             parts.append(
-                f"--reference {display_path(self.reference) if self.reference else 'none'}"
+                f"--reference {md.display_path(self.reference) if self.reference else 'none'}"
             )
         if self.note:
             parts.append(f"--note {shlex.quote(self.note)}")
         return " ".join(parts)
-
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
-
-
-def display_path(path: str | Path) -> str:
-    """``path`` as the report prints it: relative to the repository root (where the commands
-    are run) when it is in or beside the repository, so the text does not depend on the
-    machine or the working directory; otherwise absolute."""
-    absolute = Path(path).resolve()
-    relative = Path(os.path.relpath(absolute, REPO_ROOT)).as_posix()
-    return absolute.as_posix() if relative.startswith("../..") else relative
 
 
 def resolve_reference(reference: str | None) -> str | None:
@@ -88,69 +75,8 @@ def resolve_reference(reference: str | None) -> str | None:
         if not Path(reference).exists():
             raise AnalysisError(f"reference {reference} does not exist")
         return str(reference)
-    default = REPO_ROOT / DEFAULT_REFERENCE
+    default = md.REPO_ROOT / DEFAULT_REFERENCE
     return str(default) if default.is_file() else None
-
-
-# --- number formatting --------------------------------------------------------------------
-
-
-def _missing(x) -> bool:
-    return x is None or x is pd.NA or (isinstance(x, float) and math.isnan(x))
-
-
-def _num(x, digits: int = 1, sign: bool = False) -> str:
-    if _missing(x):
-        return "n/a"
-    if math.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    return f"{x:+.{digits}f}" if sign else f"{x:.{digits}f}"
-
-
-def _ci(low, high, digits: int = 1, sign: bool = False) -> str:
-    if _missing(low) or _missing(high):
-        return "[n/a]"
-    return f"[{_num(low, digits, sign)}, {_num(high, digits, sign)}]"
-
-
-def _signed_ci(estimate, low, high) -> str:
-    return f"{_num(estimate, sign=True)} {_ci(low, high, sign=True)}"
-
-
-def _p(p) -> str:
-    if _missing(p):
-        return "n/a"
-    return "<0.001" if p < 0.001 else f"{p:.3f}"
-
-
-def _steps(x) -> str:
-    return "n/a" if _missing(x) else f"{int(x):,}"
-
-
-def _per_env(fmt):
-    """A budget value that is one number, or one per env (e.g. 1M steps on BipedalWalker-v3
-    and 3M on Hardcore at the paper budget)."""
-    def format_value(x) -> str:
-        if isinstance(x, dict):
-            return "; ".join(f"{env}: {fmt(v)}" for env, v in sorted(x.items())) or "n/a"
-        return fmt(x)
-    return format_value
-
-
-def _seeds(x) -> str:
-    if _missing(x):
-        return "n/a"
-    return f"> {stats.MAX_SEEDS}" if math.isinf(x) else str(int(x))
-
-
-def _table(header: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in row) + " |" for row in rows]
-    return "\n".join(lines)
-
-
-def _write_csv(df: pd.DataFrame, path: Path) -> None:
-    df.to_csv(path, index=False, float_format=CSV_FLOAT_FORMAT, lineterminator="\n")
 
 
 # --- the parts of the report ----------------------------------------------------------------
@@ -231,7 +157,7 @@ def verdict(row: pd.Series, n_tests: int, scores: pd.DataFrame, alpha: float = s
     """One comparison in plain words, saying when the evidence is insufficient."""
     label = _short_label(row["metric"], scores)
     name = f"**{row['variant']} vs {row['baseline']} on {row['env']}** ({label})"
-    effect = f"IQM {_signed_ci(row['diff'], row['diff_ci_low'], row['diff_ci_high'])}"
+    effect = f"IQM {md.signed_ci(row['diff'], row['diff_ci_low'], row['diff_ci_high'])}"
     n, nb = int(row["n"]), int(row["n_baseline"])
     seeds = f"{n} seeds per group" if n == nb else f"{n} vs {nb} seeds"
     if min(n, nb) < 2:
@@ -240,42 +166,42 @@ def verdict(row: pd.Series, n_tests: int, scores: pd.DataFrame, alpha: float = s
             f"({n} vs {nb}): insufficient evidence either way; run more seeds."
         )
     tests = (
-        f"Welch p={_p(row['p_welch'])}, Holm-corrected p={_p(row['p_holm'])} over "
-        f"{n_tests} comparison{'s' if n_tests > 1 else ''} (Mann-Whitney p={_p(row['p_mwu'])})"
+        f"Welch p={md.p_value(row['p_welch'])}, Holm-corrected p={md.p_value(row['p_holm'])} over "
+        f"{n_tests} comparison{'s' if n_tests > 1 else ''} (Mann-Whitney p={md.p_value(row['p_mwu'])})"
     )
     g, needed = row["hedges_g"], row["seeds_needed"]
-    if not _missing(row["p_holm"]) and row["p_holm"] < alpha:
+    if not md.missing(row["p_holm"]) and row["p_holm"] < alpha:
         direction = "higher" if row["mean_diff"] > 0 else "lower"
         text = (
             f"{name}: {effect}; {tests}: significant at {alpha:g} with {seeds}; "
             f"{row['variant']} scores {direction} than {row['baseline']} "
-            f"(Hedges' g = {_num(g, 2)})."
+            f"(Hedges' g = {md.num(g, 2)})."
         )
         if row["diff_ci_low"] <= 0 <= row["diff_ci_high"]:
             text += " The IQM CI still includes 0, so the size of the gap is uncertain."
         return text
-    if _missing(g):
+    if md.missing(g):
         need = "the effect size is undefined (no spread between seeds)"
     elif math.isinf(needed):
         need = (
-            f"the observed effect is about zero (Hedges' g = {_num(g, 2)}): more than "
+            f"the observed effect is about zero (Hedges' g = {md.num(g, 2)}): more than "
             f"{stats.MAX_SEEDS} seeds per group would be needed to detect it"
         )
     elif needed <= min(n, nb):
         need = (
-            f"an effect of this size (Hedges' g = {_num(g, 2)}) would be detected with 80% "
+            f"an effect of this size (Hedges' g = {md.num(g, 2)}) would be detected with 80% "
             f"power by about {int(needed)} seeds per group, which this study has, so the "
             "true effect is probably smaller than observed"
         )
     else:
         need = (
             f"about {int(needed)} seeds per group would be needed to detect an effect of "
-            f"this size (Hedges' g = {_num(g, 2)}) with 80% power"
+            f"this size (Hedges' g = {md.num(g, 2)}) with 80% power"
         )
     text = f"{name}: {effect}; {tests}: not significant at {alpha:g} with {seeds}; {need}."
-    if not _missing(row["p_welch"]) and row["p_welch"] < alpha:
+    if not md.missing(row["p_welch"]) and row["p_welch"] < alpha:
         text += f" (Welch's p is under {alpha:g} before the correction for multiple comparisons.)"
-    if not _missing(row["diff_ci_low"]) and (row["diff_ci_low"] > 0 or row["diff_ci_high"] < 0):
+    if not md.missing(row["diff_ci_low"]) and (row["diff_ci_low"] > 0 or row["diff_ci_high"] < 0):
         text += (
             " The bootstrap CI of the IQM difference excludes 0, but percentile bootstrap "
             "CIs are too narrow with few seeds (Agarwal et al. 2021): suggestive only."
@@ -303,8 +229,8 @@ def _setup_section(a: Analysis) -> str:
         ["Budget", field("budget")],
         ["Seeds (meta.json)", field("seeds", lambda s: ", ".join(map(str, s)) + f" ({len(s)})")],
         ["Seeds (in the data)", ", ".join(map(str, seeds_in_data)) + f" ({len(seeds_in_data)})"],
-        ["Steps", field("steps", _per_env(_steps))],
-        ["Episodes", field("episodes", _per_env(_steps))],
+        ["Steps", field("steps", md.per_env(md.steps))],
+        ["Episodes", field("episodes", md.per_env(md.steps))],
         ["Envs", ", ".join(pd.unique(tidy["env"]))],
         ["Variants", ", ".join(variants)],
         ["Factors", field("factors", lambda f: ", ".join(f) if f else "none")],
@@ -327,7 +253,7 @@ def _setup_section(a: Analysis) -> str:
     ]
     if a.study.meta is None:
         rows.insert(0, ["meta.json", "absent: setup fields are unknown"])
-    return "## Setup\n\n" + _table(["field", "value"], rows) + _parts_table(meta)
+    return "## Setup\n\n" + md.table(["field", "value"], rows) + _parts_table(meta)
 
 
 def _parts_table(meta: dict) -> str:
@@ -341,7 +267,7 @@ def _parts_table(meta: dict) -> str:
              "unknown" if p.get("wall_time_s") is None else f"{float(p['wall_time_s']):,.0f} s",
              p.get("trials", "unknown")] for p in parts]
     return ("\n\nThe data were run in parts and joined by the command above; each part:\n\n"
-            + _table(["part", "command", "commit", "started", "wall time", "trials"], rows))
+            + md.table(["part", "command", "commit", "started", "wall time", "trials"], rows))
 
 
 def _scoring_section(a: Analysis) -> str:
@@ -389,9 +315,9 @@ def _aggregates_section(a: Analysis) -> str:
                 r["variant"],
                 _short_label(r["metric"], a.scores),
                 r["n"],
-                f"{_num(r['mean'])} {_ci(r['mean_ci_low'], r['mean_ci_high'])}",
-                f"{_num(r['median'])} {_ci(r['median_ci_low'], r['median_ci_high'])}",
-                f"**{_num(r['iqm'])}** {_ci(r['iqm_ci_low'], r['iqm_ci_high'])}",
+                f"{md.num(r['mean'])} {md.ci(r['mean_ci_low'], r['mean_ci_high'])}",
+                f"{md.num(r['median'])} {md.ci(r['median_ci_low'], r['median_ci_high'])}",
+                f"**{md.num(r['iqm'])}** {md.ci(r['iqm_ci_low'], r['iqm_ci_high'])}",
             ]
         )
     pooled = ""
@@ -405,7 +331,7 @@ def _aggregates_section(a: Analysis) -> str:
         "## Scores per variant\n\nPoint estimate [95% bootstrap CI] over seeds."
         + pooled
         + "\n\n"
-        + _table(["env", "variant", "score", "n", "mean", "median", "IQM"], rows)
+        + md.table(["env", "variant", "score", "n", "mean", "median", "IQM"], rows)
     )
 
 
@@ -424,13 +350,13 @@ def _comparisons_section(a: Analysis) -> str:
                 _short_label(r["metric"], a.scores),
                 r["variant"],
                 f"{r['n']} / {r['n_baseline']}",
-                _signed_ci(r["diff"], r["diff_ci_low"], r["diff_ci_high"]),
-                _p(r["p_welch"]),
-                _p(r["p_mwu"]),
-                _p(r["p_holm"]),
-                _num(r["hedges_g"], 2),
-                f"{_num(r['prob_improvement'], 2)} {_ci(r['poi_ci_low'], r['poi_ci_high'], 2)}",
-                _seeds(r["seeds_needed"]),
+                md.signed_ci(r["diff"], r["diff_ci_low"], r["diff_ci_high"]),
+                md.p_value(r["p_welch"]),
+                md.p_value(r["p_mwu"]),
+                md.p_value(r["p_holm"]),
+                md.num(r["hedges_g"], 2),
+                f"{md.num(r['prob_improvement'], 2)} {md.ci(r['poi_ci_low'], r['poi_ci_high'], 2)}",
+                md.seeds_needed(r["seeds_needed"]),
             ]
         )
     header = [
@@ -449,7 +375,7 @@ def _comparisons_section(a: Analysis) -> str:
     verdicts = "\n".join(f"- {verdict(r, len(c), a.scores)}" for _, r in c.iterrows())
     return (
         f"## Verdicts against `{a.baseline}`\n\n{verdicts}\n\n"
-        f"## Comparisons against `{a.baseline}`\n\n" + _table(header, rows)
+        f"## Comparisons against `{a.baseline}`\n\n" + md.table(header, rows)
     )
 
 
@@ -461,7 +387,7 @@ def _effects_section(a: Analysis) -> str:
             r["env"],
             _short_label(r["metric"], a.scores),
             r["effect"],
-            f"{_num(r['estimate'], sign=True)} {_ci(r['ci_low'], r['ci_high'], sign=True)}",
+            f"{md.num(r['estimate'], sign=True)} {md.ci(r['ci_low'], r['ci_high'], sign=True)}",
             "yes" if r["ci_low"] > 0 or r["ci_high"] < 0 else "no",
             r["cells"],
         ]
@@ -472,7 +398,7 @@ def _effects_section(a: Analysis) -> str:
         "gain averaged over the other factor off and on; interaction: (fork-bc - bc) - "
         "(fork - td3), i.e. how much more FORK adds when BC is on. 95% bootstrap CIs, "
         "each cell resampled on its own.\n\n"
-        + _table(["env", "score", "effect", "estimate [95% CI]", "CI excludes 0", "cells"], rows)
+        + md.table(["env", "score", "effect", "estimate [95% CI]", "CI excludes 0", "cells"], rows)
     )
 
 
@@ -483,7 +409,7 @@ def _efficiency_section(a: Analysis) -> str:
     for (env, variant), cell in s.groupby(["env", "variant"], sort=False):
         reached = cell["reached_threshold"]
         per_run = ", ".join(
-            _steps(r["steps_to_threshold"])
+            md.steps(r["steps_to_threshold"])
             if r["reached_threshold"]
             else f"not reached (> {r['last_step']:,})"
             for _, r in cell.iterrows()
@@ -493,11 +419,11 @@ def _efficiency_section(a: Analysis) -> str:
             train_text = "n/a (no training episodes)"
         else:
             train_text = ", ".join(
-                _steps(r["episodes_to_train_mean"])
+                md.steps(r["episodes_to_train_mean"])
                 if r["train_mean_reached"] is True
                 else (
                     "n/a"
-                    if _missing(r["train_episodes"])
+                    if md.missing(r["train_episodes"])
                     else f"not reached (> {int(r['train_episodes']):,})"
                 )
                 for _, r in cell.iterrows()
@@ -508,8 +434,8 @@ def _efficiency_section(a: Analysis) -> str:
                 variant,
                 f"{int(reached.sum())}/{len(cell)}",
                 per_run,
-                _num(cell["frac_above_after"].median(), 2),
-                _num(cell["max_drop_after"].median()),
+                md.num(cell["frac_above_after"].median(), 2),
+                md.num(cell["max_drop_after"].median()),
                 train_text,
             ]
         )
@@ -524,7 +450,7 @@ def _efficiency_section(a: Analysis) -> str:
     ]
     return (
         '## Sample efficiency and stability\n\nPer seed, in seed order; "not reached (> N)" '
-        "is censored at the run's last evaluation.\n\n" + _table(header, rows)
+        "is censored at the run's last evaluation.\n\n" + md.table(header, rows)
     )
 
 
@@ -536,14 +462,14 @@ def _runs_section(a: Analysis) -> str:
                 r["env"],
                 r["variant"],
                 r["seed"],
-                _num(r["final_return"]),
-                _num(r["auc"]),
-                _num(r["best_return"]),
-                _steps(r["steps_to_threshold"])
+                md.num(r["final_return"]),
+                md.num(r["auc"]),
+                md.num(r["best_return"]),
+                md.steps(r["steps_to_threshold"])
                 if r["reached_threshold"]
                 else f"not reached (> {r['last_step']:,})",
-                _num(r["frac_above_after"], 2),
-                _num(r["max_drop_after"]),
+                md.num(r["frac_above_after"], 2),
+                md.num(r["max_drop_after"]),
             ]
         )
     header = [
@@ -557,7 +483,7 @@ def _runs_section(a: Analysis) -> str:
         "later evals above",
         "largest drop after",
     ]
-    return "## Per-run scores\n\nAlso in `scores.csv`.\n\n" + _table(header, rows)
+    return "## Per-run scores\n\nAlso in `scores.csv`.\n\n" + md.table(header, rows)
 
 
 @dataclass
@@ -586,7 +512,7 @@ def figure_plan(a: Analysis) -> list[Figure]:
         ref_note = (
             " Dashed: the FORK authors' published curves "
             f"({', '.join(pd.unique(reference_rows['env']))},"
-            f" IQM over their seeds), from `{display_path(a.reference)}`."
+            f" IQM over their seeds), from `{md.display_path(a.reference)}`."
         )
     elif a.reference is not None:
         ref_note = " No FORK-authors reference curve matches these envs."
@@ -697,8 +623,8 @@ def figure_plan(a: Analysis) -> list[Figure]:
 def render_readme(
     a: Analysis, out: str | Path, plan: list[Figure], self_contained: bool, results: str | Path
 ) -> str:
-    out_text = display_path(out)
-    source = f"{out_text}/tidy.csv" if self_contained else display_path(results)
+    out_text = md.display_path(out)
+    source = f"{out_text}/tidy.csv" if self_contained else md.display_path(results)
     flags = a.options.flags()
     regenerate = f"python -m analysis report {source} --out {out_text}" + (
         f" {flags}" if flags else ""
@@ -741,31 +667,6 @@ def render_readme(
     return "\n\n".join(s for s in sections if s) + "\n"
 
 
-def _copy_inputs(study: Study, out: Path) -> None:
-    """Put the tidy table (and meta.json, episodes.csv) in the report folder, so the report
-    regenerates from committed files."""
-    target = out / "tidy.csv"
-    if study.source.resolve() != target.resolve():
-        if study.source.suffix == ".csv":
-            shutil.copyfile(study.source, target)
-        else:
-            _write_csv_exact(study.tidy, target)
-    folder = study.source.parent
-    if folder.resolve() == out.resolve():
-        return
-    for name in ("meta.json", "episodes.csv"):
-        if (folder / name).is_file():
-            shutil.copyfile(folder / name, out / name)
-        elif (out / name).is_file():
-            (out / name).unlink()  # stale, from another study: it would be read on regeneration
-    if study.episodes is not None and not (folder / "episodes.csv").is_file():
-        _write_csv_exact(study.episodes, out / "episodes.csv")
-
-
-def _write_csv_exact(df: pd.DataFrame, path: Path) -> None:
-    df.to_csv(path, index=False, lineterminator="\n")  # full precision: this is input data
-
-
 def write_report(
     results: str | Path,
     out: str | Path,
@@ -795,26 +696,18 @@ def write_report(
             if f.draw is not None:
                 f.draw(target / "figures" / f.file)
     if self_contained and write_to is None:
-        _copy_inputs(a.study, target)
-    _write_csv(a.scores, target / "scores.csv")
-    _write_csv(a.aggregates, target / "aggregates.csv")
-    _write_csv(a.comparisons, target / "comparisons.csv")
+        files.copy_inputs(a.study, target)
+    md.write_csv(a.scores, target / "scores.csv")
+    md.write_csv(a.aggregates, target / "aggregates.csv")
+    md.write_csv(a.comparisons, target / "comparisons.csv")
     if not a.effects.empty:
-        _write_csv(a.effects, target / "effects.csv")
+        md.write_csv(a.effects, target / "effects.csv")
     elif (target / "effects.csv").is_file():
         (target / "effects.csv").unlink()  # stale from an earlier study layout
-    _write_csv(a.curves, target / "learning_curves.csv")
+    md.write_csv(a.curves, target / "learning_curves.csv")
     readme = render_readme(a, out, plan, self_contained, results)
     (target / "README.md").write_text(readme, encoding="utf-8", newline="\n")
     return target
-
-
-def _first_difference(old: bytes, new: bytes) -> int:
-    old_lines, new_lines = old.splitlines(), new.splitlines()
-    for i, (x, y) in enumerate(zip(old_lines, new_lines, strict=False), start=1):
-        if x != y:
-            return i
-    return min(len(old_lines), len(new_lines)) + 1
 
 
 def check_report(
@@ -844,7 +737,7 @@ def check_report(
             else:
                 old, new = old_path.read_bytes(), new_path.read_bytes()
                 if old != new:
-                    problems.append(f"{name} differs (first at line {_first_difference(old, new)})")
+                    problems.append(f"{name} differs (first at line {files.first_difference(old, new)})")
         readme = (fresh / "README.md").read_text(encoding="utf-8")
     for line in readme.splitlines():
         if line.startswith("![") and "](figures/" in line:

@@ -22,6 +22,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from . import markdown as md
+from . import report_files as files
 from .errors import AnalysisError
 from .load import (
     FORK_AUTHORS_STUDY,
@@ -32,19 +34,7 @@ from .load import (
     read_meta,
     validate_tidy,
 )
-from .report import (
-    ReportOptions,
-    _copy_inputs,
-    _first_difference,
-    _missing,
-    _num,
-    _per_env,
-    _steps,
-    _table,
-    _write_csv,
-    display_path,
-    resolve_reference,
-)
+from .report import ReportOptions, resolve_reference
 from .scores import TRAIN_WINDOW, score_runs
 
 # What the study reports for BipedalWalker-v3 (the claims this report checks).
@@ -134,13 +124,13 @@ def stop_reason(meta: dict | None, env: str, steps: int, returns: np.ndarray, st
         return "episode_limit", f"episode limit ({int(episode_limit):,} episodes)"
     if not meta:
         return "unknown", "unknown (no meta.json)"
-    status_text = "" if _missing(status) else f"; trial status {status}"
+    status_text = "" if md.missing(status) else f"; trial status {status}"
     limit_text = f" of {int(step_limit):,}" if step_limit is not None else ""
     return "early", f"ended at step {steps:,}, before the step limit{limit_text}{status_text}"
 
 
 def _int_or_na(x):
-    return pd.NA if _missing(x) else int(x)
+    return pd.NA if md.missing(x) else int(x)
 
 
 def run_milestones(
@@ -168,7 +158,7 @@ def run_milestones(
     steps = int(score["last_step"])
     status = run["status"].iloc[-1] if "status" in run else None
     code, detail = stop_reason(meta, str(score["env"]), steps, returns, status)
-    mean_reached = not _missing(score["train_mean_reached"]) and bool(score["train_mean_reached"])
+    mean_reached = not md.missing(score["train_mean_reached"]) and bool(score["train_mean_reached"])
     row = {
         "variant": score["variant"],
         "env": score["env"],
@@ -183,7 +173,7 @@ def run_milestones(
         "best_episode_return": float(returns.max()),
         "train_mean_reached": mean_reached,
         "episodes_to_train_mean": mean_hit,
-        "steps_to_train_mean": pd.NA if _missing(mean_hit) else _int_or_na(ends[int(mean_hit) - 1]),
+        "steps_to_train_mean": pd.NA if md.missing(mean_hit) else _int_or_na(ends[int(mean_hit) - 1]),
         "best_train_mean": float(window.max()) if window.notna().any() else np.nan,
         "longest_streak": longest[1],
         "longest_streak_from": pd.NA if longest[0] is None else int(numbers[longest[0]]),
@@ -318,7 +308,7 @@ def _setup_section(w: Walker) -> str:
         ["Command (that made the data)", _meta_value(meta, "command", lambda c: f"`{c}`")],
         ["Budget", _meta_value(meta, "budget")],
         ["Seeds", _meta_value(meta, "seeds", lambda s: ", ".join(map(str, s)) + f" ({len(s)})")],
-        ["Step limit", _meta_value(meta, "steps", _per_env(_steps))],
+        ["Step limit", _meta_value(meta, "steps", md.per_env(md.steps))],
         [
             "Target return (stops a run)",
             "none" if target is None else f"{float(target):g}, the mean of the last "
@@ -345,45 +335,45 @@ def _setup_section(w: Walker) -> str:
     ]
     if w.study.meta is None:
         rows.insert(0, ["meta.json", "absent: setup fields are unknown"])
-    return "## Setup\n\n" + _table(["field", "value"], rows)
+    return "## Setup\n\n" + md.table(["field", "value"], rows)
 
 
 def _at(step) -> str:
-    return "" if _missing(step) else f" (step {_steps(step)})"
+    return "" if md.missing(step) else f" (step {md.steps(step)})"
 
 
 def _milestone_cells(r: pd.Series, w: Walker) -> list[str]:
     first = (
         f"episode {r['first_episode_at_threshold']}{_at(r['first_episode_step'])}"
-        if not _missing(r["first_episode_at_threshold"])
-        else f"never (best episode {_num(r['best_episode_return'])})"
+        if not md.missing(r["first_episode_at_threshold"])
+        else f"never (best episode {md.num(r['best_episode_return'])})"
     )
     mean = (
-        f"after {_steps(r['episodes_to_train_mean'])} episodes{_at(r['steps_to_train_mean'])}"
+        f"after {md.steps(r['episodes_to_train_mean'])} episodes{_at(r['steps_to_train_mean'])}"
         if r["train_mean_reached"]
-        else f"not reached (censored at {r['episodes']:,} episodes; best {_num(r['best_train_mean'])})"
+        else f"not reached (censored at {r['episodes']:,} episodes; best {md.num(r['best_train_mean'])})"
     )
     streak100 = r[f"streak_{STUDY_STREAK}_from"]
     cells = [
-        _steps(r["steps"]),
-        _steps(r["episodes"]),
+        md.steps(r["steps"]),
+        md.steps(r["episodes"]),
         r["stop_detail"],
         first,
         mean,
         f"{r['longest_streak']} episode{'s' if r['longest_streak'] != 1 else ''}"
-        + ("" if _missing(r["longest_streak_from"]) else f", from episode {r['longest_streak_from']}"),
-        "none" if _missing(streak100) else f"from episode {streak100}",
-        f"step {_steps(r['first_eval_at_threshold_step'])}"
-        if not _missing(r["first_eval_at_threshold_step"])
+        + ("" if md.missing(r["longest_streak_from"]) else f", from episode {r['longest_streak_from']}"),
+        "none" if md.missing(streak100) else f"from episode {streak100}",
+        f"step {md.steps(r['first_eval_at_threshold_step'])}"
+        if not md.missing(r["first_eval_at_threshold_step"])
         else f"not reached (censored at step {r['last_eval_step']:,})",
-        f"{_num(r['best_eval'])} at step {r['best_eval_step']:,}",
-        f"{_num(r['last_eval'])} at step {r['last_eval_step']:,}",
+        f"{md.num(r['best_eval'])} at step {r['best_eval_step']:,}",
+        f"{md.num(r['last_eval'])} at step {r['last_eval_step']:,}",
     ]
     if w.has_wall_time:
         cells.append(
             "n/a"
-            if _missing(r["steps_per_sec"])
-            else f"{_num(r['steps_per_sec'])} ({r['wall_time_s']:,.0f} s)"
+            if md.missing(r["steps_per_sec"])
+            else f"{md.num(r['steps_per_sec'])} ({r['wall_time_s']:,.0f} s)"
         )
     return cells
 
@@ -411,7 +401,7 @@ def _milestones_section(w: Walker) -> str:
         f"## Milestones per seed\n\nTraining episodes: raw env returns, numbered from 1; an "
         f"episode's step is the env step at its end. The {TRAIN_WINDOW}-episode mean counts full "
         "windows only; a run that never gets there is censored at its last episode (or step). "
-        "Also in `milestones.csv`.\n\n" + _table(header, rows)
+        "Also in `milestones.csv`.\n\n" + md.table(header, rows)
     )
 
 
@@ -433,7 +423,7 @@ def _fork_sentence(r: pd.Series, w: Walker) -> str:
         return f" The FORK authors' median TD3-FORK seed never evaluated at {thr} or more."
     median_text = f"{median:,.0f}"
     first = r["first_eval_at_threshold_step"]
-    if not _missing(first):
+    if not md.missing(first):
         relation = (
             "fewer steps than" if first < median else "more steps than" if first > median else "as many as"
         )
@@ -458,7 +448,7 @@ def seed_comparison(r: pd.Series, w: Walker) -> str:
     hold whether or not the seed reached the threshold."""
     thr = f"{w.threshold:g}"
     name = f"**Seed {r['seed']}**"
-    if _missing(r["first_episode_at_threshold"]):
+    if md.missing(r["first_episode_at_threshold"]):
         text = (
             f"{name} never had a training episode of {thr} or more in its {r['episodes']:,} "
             f"episodes ({r['steps']:,} steps)"
@@ -476,10 +466,10 @@ def seed_comparison(r: pd.Series, w: Walker) -> str:
     else:
         text += (
             f". Its {TRAIN_WINDOW}-episode training mean did not reach {thr} (censored at "
-            f"{r['episodes']:,} episodes; best {_num(r['best_train_mean'])})"
+            f"{r['episodes']:,} episodes; best {md.num(r['best_train_mean'])})"
         )
     streak_from = r[f"streak_{STUDY_STREAK}_from"]
-    if _missing(streak_from):
+    if md.missing(streak_from):
         text += (
             f", and it never had {STUDY_STREAK} consecutive episodes of {thr}+ (longest streak "
             f"{r['longest_streak']}); the study reports them from episode {STUDY_STREAK_FROM}."
@@ -516,13 +506,13 @@ def _comparison_section(w: Walker) -> str:
         )
         median = censored_median(fork["steps_to_threshold"])
         intro += (
-            f" The FORK authors' TD3-FORK ({len(fork)} seeds, `{display_path(w.reference)}`) first "
+            f" The FORK authors' TD3-FORK ({len(fork)} seeds, `{md.display_path(w.reference)}`) first "
             f"evaluated at {w.threshold:g} or more at step {per_seed}; median "
             + ("not reached" if math.isinf(median) else f"{median:,.0f}")
             + "."
         )
     elif w.reference is not None:
-        intro += f" The reference `{display_path(w.reference)}` has no TD3-FORK runs on {w.env}."
+        intro += f" The reference `{md.display_path(w.reference)}` has no TD3-FORK runs on {w.env}."
     else:
         intro += " No FORK-authors reference (none given, or the default file is absent)."
     lines = [f"- {seed_comparison(r, w)}" for _, r in w.milestones.iterrows()]
@@ -584,7 +574,7 @@ def _figures_section(w: Walker) -> str:
 
 def render_walker_readme(w: Walker, out: str | Path) -> str:
     """README.md of the report folder ``out`` (its gif.json and actor files included)."""
-    out_text = display_path(out)
+    out_text = md.display_path(out)
     flags = ReportOptions(threshold=w.threshold, reference=w.reference_option).flags()
     args = f"{out_text}/tidy.csv --out {out_text}" + (f" {flags}" if flags else "")
     warnings = "\n".join(f"- {x}" for x in w.warnings) if w.warnings else "None."
@@ -715,11 +705,11 @@ def write_walker_report(
     target = Path(write_to) if write_to is not None else out
     target.mkdir(parents=True, exist_ok=True)
     if write_to is None:
-        _copy_inputs(w.study, target)
+        files.copy_inputs(w.study, target)
     if render_figures:
         plot_walker_training(w.study.episodes, target / "figures" / FIGURES[0], w.threshold)
         plot_walker_evaluations(w.study.tidy, target / "figures" / FIGURES[1], w.threshold, w.fork_curves)
-    _write_csv(w.milestones, target / "milestones.csv")
+    md.write_csv(w.milestones, target / "milestones.csv")
     readme = render_walker_readme(w, out)
     (target / "README.md").write_text(readme, encoding="utf-8", newline="\n")
     return target
@@ -742,6 +732,6 @@ def check_walker_report(
                 continue
             old, new = old_path.read_bytes(), (fresh / name).read_bytes()
             if old != new:
-                problems.append(f"{name} differs (first at line {_first_difference(old, new)})")
+                problems.append(f"{name} differs (first at line {files.first_difference(old, new)})")
     problems += [f"figures/{f} missing" for f in FIGURES if not (out / "figures" / f).is_file()]
     return problems

@@ -341,8 +341,8 @@ def test_verdicts_say_when_the_evidence_is_insufficient():
 
 
 def test_budget_values_per_env_are_shown_per_env():
-    from analysis.report import _per_env, _steps
+    from analysis.markdown import per_env, steps
 
-    per_env = {"BipedalWalkerHardcore-v3": 3_000_000, "BipedalWalker-v3": 1_000_000}
-    assert _per_env(_steps)(per_env) == "BipedalWalker-v3: 1,000,000; BipedalWalkerHardcore-v3: 3,000,000"
-    assert _per_env(_steps)(300_000) == "300,000"
+    by_env = {"BipedalWalkerHardcore-v3": 3_000_000, "BipedalWalker-v3": 1_000_000}
+    assert per_env(steps)(by_env) == "BipedalWalker-v3: 1,000,000; BipedalWalkerHardcore-v3: 3,000,000"
+    assert per_env(steps)(300_000) == "300,000"
