@@ -46,6 +46,16 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a seed >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a seed >= 0, got {text!r}")
+    return value
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -83,8 +93,12 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--envs", nargs="+", metavar="ENV",
                    help="Gymnasium ids, space- or comma-separated "
                         f"(default: {' '.join(PAPER_ENVS)})")
-    r.add_argument("--seeds", type=_positive_int, metavar="N",
-                   help="seeds 0..N-1 (default: the budget's)")
+    which_seeds = r.add_mutually_exclusive_group()
+    which_seeds.add_argument("--seeds", type=_positive_int, metavar="N",
+                             help="seeds 0..N-1 (default: the budget's)")
+    which_seeds.add_argument("--seed-list", type=_seed, nargs="+", metavar="S",
+                             help="exactly these seeds, e.g. --seed-list 3 4 to add seeds to a "
+                                  "study run before (join the parts with merge)")
     r.add_argument("--steps", type=_positive_int, metavar="N",
                    help="env steps per run (default: the budget's; episode limits still apply)")
     r.add_argument("--variants", nargs="+", metavar="NAME",
@@ -176,7 +190,8 @@ def _run(args) -> int:
     if args.max_failures < -1:
         raise PlanError("--max-failures must be >= -1 (-1: retry forever), "
                         f"got {args.max_failures}")
-    p = plan(args.study, args.budget, envs=args.envs, seeds=args.seeds, steps=args.steps,
+    seeds = args.seed_list if args.seed_list is not None else args.seeds
+    p = plan(args.study, args.budget, envs=args.envs, seeds=seeds, steps=args.steps,
              variants=args.variants, overrides=parse_set(args.settings))
     for line in _header(p):
         print(line)

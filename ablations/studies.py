@@ -371,16 +371,17 @@ def _parse_value(key: str, raw: str, default: Any) -> Any:
 
 
 def plan(study: str, budget: str = "smoke", *, envs: Sequence[str] | None = None,
-         seeds: int | None = None, steps: int | None = None,
+         seeds: int | Sequence[int] | None = None, steps: int | None = None,
          variants: Sequence[str] | None = None, overrides: Mapping[str, Any] | None = None,
          check_envs: bool = True) -> Plan:
-    """Validate everything and build the grid. Raises :class:`PlanError` or
-    :class:`algos.config.ConfigError` (both one-line ValueErrors) on bad input."""
+    """Validate everything and build the grid. ``seeds``: a count N (seeds 0..N-1) or the
+    seeds themselves, e.g. ``[3, 4]`` to add two seeds to a study run earlier with 3.
+    Raises :class:`PlanError` or :class:`algos.config.ConfigError` (both one-line
+    ValueErrors) on bad input."""
     st = get_study(study)
     bd = get_budget(budget)
     env_ids = parse_envs(envs)
-    if seeds is not None and (not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 1):
-        raise PlanError(f"--seeds must be a positive integer, got {seeds!r}")
+    seed_ids = _seed_ids(seeds, bd)
     if steps is not None and (not isinstance(steps, int) or isinstance(steps, bool) or steps < 1):
         raise PlanError(f"--steps must be a positive integer, got {steps!r}")
     overrides = _decode_overrides(dict(overrides or {}))
@@ -398,7 +399,6 @@ def plan(study: str, budget: str = "smoke", *, envs: Sequence[str] | None = None
     for name in chosen:
         st.variant(name)  # raises on an unknown name
     chosen = [n for n in st.variant_names if n in chosen]  # the study's order: baseline first
-    n_seeds = seeds if seeds is not None else bd.seeds
 
     if check_envs:
         for env in env_ids:
@@ -409,7 +409,7 @@ def plan(study: str, budget: str = "smoke", *, envs: Sequence[str] | None = None
     for env in env_ids:
         for name in chosen:
             v = st.variant(name)
-            for seed in range(n_seeds):
+            for seed in seed_ids:
                 cfg, note = _trial_config(st, bd, v, env, seed, steps, overrides)
                 trials.append(Trial(name, env, seed, cfg, dict(v.levels)))
                 if note and note not in notes.setdefault(env, []):
@@ -422,8 +422,30 @@ def plan(study: str, budget: str = "smoke", *, envs: Sequence[str] | None = None
         warmup_note = f"warm-up set to {overrides['warmup']} for every run (override)"
     else:
         warmup_note = "warm-up as configured (not scaled)"
-    return Plan(st, bd, env_ids, tuple(range(n_seeds)), tuple(chosen), steps, overrides,
+    return Plan(st, bd, env_ids, seed_ids, tuple(chosen), steps, overrides,
                 tuple(trials), warmup_note)
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _seed_ids(seeds: int | Sequence[int] | None, bd: Budget) -> tuple[int, ...]:
+    """The seeds to run: the budget's count, a count N (0..N-1), or a list of seeds."""
+    if seeds is None:
+        return tuple(range(bd.seeds))
+    if _is_int(seeds):
+        if seeds < 1:
+            raise PlanError(f"--seeds must be a positive integer, got {seeds!r}")
+        return tuple(range(seeds))
+    if isinstance(seeds, (str, bytes)) or not isinstance(seeds, Sequence):
+        raise PlanError(f"--seeds must be a positive integer, got {seeds!r}")
+    bad = [s for s in seeds if not _is_int(s) or s < 0]
+    if bad or not seeds:
+        raise PlanError(f"--seed-list takes seeds >= 0, got {list(seeds)!r}")
+    if len(set(seeds)) != len(seeds):
+        raise PlanError(f"--seed-list names a seed twice: {list(seeds)!r}")
+    return tuple(sorted(seeds))
 
 
 def _trial_config(st: Study, bd: Budget, v: Variant, env: str, seed: int, steps: int | None,

@@ -154,6 +154,9 @@ def test_list_is_fast_and_does_not_import_ray():
     (["run", "components", "--set", "init=foo"], "error: unknown init 'foo'; valid: xavier"),
     (["run", "components", "--set", "bogus=1"], "error: unknown setting 'bogus'"),
     (["run", "components", "--seeds", "0"], "error: argument --seeds"),
+    (["run", "components", "--seed-list", "-1"], "error: argument --seed-list"),
+    (["run", "components", "--seed-list", "3", "3"], "error: --seed-list names a seed twice: [3, 3]"),
+    (["run", "components", "--seeds", "2", "--seed-list", "3"], "not allowed with argument"),
     (["run", "components", "--device", "tpu"], "error: unknown device 'tpu'"),
 ])
 def test_bad_input_fails_with_one_line_before_ray(args, message):
@@ -165,6 +168,17 @@ def test_bad_input_fails_with_one_line_before_ray(args, message):
     assert message in lines[0]
     assert "Ray" not in res.stdout + res.stderr
     assert time.monotonic() - start < 20
+
+
+def test_a_seed_list_runs_exactly_those_seeds():
+    p = plan("components", "quick", envs=["Pendulum-v1"], variants=["td3"], seeds=[4, 3])
+    assert p.seeds == (3, 4)
+    assert [(t.seed, t.config.seed) for t in p.trials] == [(3, 3), (4, 4)]
+    assert p.identity()["seeds"] == [3, 4]
+    for bad, message in (([], "takes seeds >= 0"), ([1, -2], "takes seeds >= 0"),
+                         ([True], "takes seeds >= 0"), ("3", "must be a positive integer")):
+        with pytest.raises(PlanError, match=message):
+            plan("components", "quick", envs=["Pendulum-v1"], seeds=bad)
 
 
 def test_dry_run_prints_the_grid(tmp_path):

@@ -34,9 +34,9 @@ def _record(trial, trial_id: str) -> export.TrialRecord:
 
 def make_part(root: Path, variants: list[str], envs=("BipedalWalker-v3",), *, budget="quick",
               steps=None, overrides=None, commit="aaaaaaa", started="2026-12-01T10:00:00+00:00",
-              wall=100.0, study="components") -> Path:
+              wall=100.0, study="components", seeds=2) -> Path:
     """An exported study folder as ``python -m ablations run`` writes it: root/<study>/."""
-    p = plan(study, budget, envs=list(envs), seeds=2, steps=steps, variants=variants,
+    p = plan(study, budget, envs=list(envs), seeds=seeds, steps=steps, variants=variants,
              overrides=overrides, check_envs=False)
     records = [_record(t, f"{root.name}_{i:05d}") for i, t in enumerate(p.trials)]
     machine = {"cpu": "AMD EPYC", "cores": 2, "commit": commit, "hostname": "vm"}
@@ -134,6 +134,22 @@ def test_the_analysis_loads_a_merged_study_as_one_study(tmp_path, capsys):
     assert study.episodes is not None and len(study.episodes) == 16
     machine = json.loads((tmp_path / "m" / "meta.json").read_text())["machine"]
     assert machine == {"cpu": "AMD EPYC", "cores": 2, "commit": "aaaaaaa", "hostname": "vm"}
+
+
+def test_parts_split_by_seed_join_into_one_study(tmp_path, capsys):
+    a = make_part(tmp_path / "a", ["td3", "td3-bc"], seeds=2)
+    b = make_part(tmp_path / "b", ["td3", "td3-bc"], seeds=[2, 3])
+    code, _, err = run_merge(capsys, b, a, "--out", tmp_path / "m")
+    assert (code, err) == (0, "")
+    assert json.loads((tmp_path / "m" / "meta.json").read_text())["seeds"] == [0, 1, 2, 3]
+    tidy = pd.read_csv(tmp_path / "m" / "tidy.csv")
+    runs = list(dict.fromkeys(zip(tidy["variant"], tidy["seed"])))
+    assert runs == [("td3", 0), ("td3", 1), ("td3", 2), ("td3", 3),
+                    ("td3-bc", 0), ("td3-bc", 1), ("td3-bc", 2), ("td3-bc", 3)]
+    # the same seed in two parts is one run twice
+    c = make_part(tmp_path / "c", ["td3"], seeds=[1])
+    code, _, err = run_merge(capsys, a, c, "--out", tmp_path / "m2")
+    assert code == 2 and "td3/BipedalWalker-v3/s1" in err
 
 
 def test_the_report_of_a_merged_study_lists_each_part(tmp_path, capsys):
