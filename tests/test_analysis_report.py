@@ -16,6 +16,7 @@ from scipy import stats as sps
 
 from analysis import compare, load_results, score_runs
 from analysis.__main__ import main
+from analysis.markdown import display_path
 from analysis.report import ReportOptions, check_report, write_report
 
 from .conftest_analysis import (
@@ -302,7 +303,7 @@ def test_a_note_goes_under_the_title_and_into_the_regenerate_command(tmp_path, c
                                "budget, not a result: don'\"'\"'t quote it.'")
     # `regenerate` reruns that line from the README: the check passes, a rerun changes nothing
     check = run_cli("regenerate", out, "--check")
-    assert check.returncode == 0 and check.stdout.splitlines()[-1] == f"{out} is up to date"
+    assert check.returncode == 0 and check.stdout.splitlines()[-1] == f"{display_path(out)} is up to date"
     (out / "scores.csv").write_text("stale\n")
     assert run_cli("regenerate", out, "--check").returncode == 1
     rerun = run_cli("regenerate", out)
