@@ -1,8 +1,8 @@
 """The README's results and throughput numbers, generated from the committed reports.
 
 ``python -m analysis readme`` rewrites the block between the two markers below in README.md
-from ``reports/walker/milestones.csv``, ``reports/walker/gif.json``, the components
-report's CSVs and ``reports/bench/bench.json``; ``--check`` exits 1 when the README differs (a test runs it),
+from ``reports/walker/milestones.csv``, ``reports/walker/gif.json``, the study
+reports' CSVs and ``reports/bench/bench.json``; ``--check`` exits 1 when the README differs (a test runs it),
 so no number in the README is typed by hand.
 """
 
@@ -58,29 +58,42 @@ def _walker_lines(root: Path) -> list[str]:
     return lines
 
 
-def _components_lines(root: Path) -> list[str]:
-    """The components study's headline: per variant, the IQM final return with its CI, how
-    many runs reached the threshold, and the difference from the baseline with its corrected
-    p-value, all read from the report's own CSVs."""
-    folder = root / "reports" / "components"
+# Studies whose headline the README quotes: report folder -> title. Components is always
+# listed (its absence is said); the others appear once their report is committed.
+STUDY_HEADLINES = {
+    "components": "Components study",
+    "failure-replay": "Failure-replay study",
+    "schedule": "Update-schedule study",
+}
+
+
+def _study_lines(root: Path, name: str) -> list[str]:
+    """A study's headline: per variant, the IQM final return with its CI, how many runs
+    reached the threshold and how well they stayed there, and the difference from the
+    baseline with its corrected p-value, all read from the report's own CSVs."""
+    folder = root / "reports" / name
     if not (folder / "aggregates.csv").is_file():
-        return ["No components report yet (`reports/components/`)."]
+        return [f"No {name} report yet (`reports/{name}/`)."] if name == "components" else []
     meta = json.loads((folder / "meta.json").read_text()) if (folder / "meta.json").is_file() else {}
     aggregates = pd.read_csv(folder / "aggregates.csv")
     comparisons = pd.read_csv(folder / "comparisons.csv")
     scores = pd.read_csv(folder / "scores.csv")
     seeds, steps = meta.get("seeds") or sorted(scores["seed"].unique()), meta.get("steps")
     steps_text = f"{steps:,} steps" if isinstance(steps, int) else "steps as in the report"
-    lines = [f"Components study, {len(seeds)} seeds x {steps_text} per run "
-             f"([reports/components/](reports/components/README.md)); final return = "
+    lines = [f"{STUDY_HEADLINES[name]}, {len(seeds)} seeds x {steps_text} per run "
+             f"([reports/{name}/](reports/{name}/README.md)); final return = "
              "mean of the last 3 evaluations, IQM over seeds [95% bootstrap CI]:", ""]
-    lines += ["| env | variant | IQM final return | runs reaching 300 | vs baseline: IQM difference "
-              "| Holm-corrected p (Welch) |", "|---|---|---|---|---|---|"]
+    lines += ["| env | variant | IQM final return | runs reaching 300 | median fraction of later "
+              "evals >= 300 | vs baseline: IQM difference | Holm-corrected p (Welch) |",
+              "|---|---|---|---|---|---|---|"]
     final = aggregates[aggregates["metric"] == "final_return"]
     versus = comparisons[comparisons["metric"] == "final_return"].set_index(["env", "variant"])
     for r in final.itertuples():
         runs = scores[(scores["env"] == r.env) & (scores["variant"] == r.variant)]
         reached = f"{int(runs['reached_threshold'].sum())}/{len(runs)}"
+        # Over the runs that reached 300 (NaN for the others), as in the report's table.
+        stayed = runs["frac_above_after"].median()
+        stayed_text = "-" if pd.isna(stayed) else f"{stayed:.2f}"
         if (r.env, r.variant) in versus.index:
             c = versus.loc[(r.env, r.variant)]
             diff = f"{c['diff']:+.1f} [{c['diff_ci_low']:+.1f}, {c['diff_ci_high']:+.1f}]"
@@ -88,8 +101,8 @@ def _components_lines(root: Path) -> list[str]:
         else:
             diff, p = "baseline", "-"
         lines.append(f"| {r.env} | {r.variant} | {r.iqm:.1f} [{r.iqm_ci_low:.1f}, "
-                     f"{r.iqm_ci_high:.1f}] | {reached} | {diff} | {p} |")
-    lines += ["", "![components learning curves](reports/components/figures/learning_curves_steps.png)"]
+                     f"{r.iqm_ci_high:.1f}] | {reached} | {stayed_text} | {diff} | {p} |")
+    lines += ["", f"![{name} learning curves](reports/{name}/figures/learning_curves_steps.png)"]
     return lines
 
 
@@ -115,7 +128,12 @@ def _bench_lines(root: Path) -> list[str]:
 
 
 def render_block(root: Path = ROOT) -> str:
-    body = ["### Results", "", *_walker_lines(root), "", *_components_lines(root), "",
+    studies = []
+    for name in STUDY_HEADLINES:
+        lines = _study_lines(root, name)
+        if lines:
+            studies += [*lines, ""]
+    body = ["### Results", "", *_walker_lines(root), "", *studies,
             "### Throughput", "", *_bench_lines(root)]
     return "\n".join([BEGIN, *body, END])
 
@@ -163,6 +181,15 @@ CONCLUSIONS = {
                       "BipedalWalkerHardcore-v3 through Ray Tune, export, statistics and "
                       "figures. Hardcore needs millions of steps; this short budget says "
                       "nothing about which variant is better.",
+    "failure-replay": "Whether keeping at most one successful episode per five failed ones "
+                      "changes td3-fork-bc's return, time to 300 and stability (fraction of "
+                      "later evaluations still at 300, largest drop) on BipedalWalker-v3, at "
+                      "3 seeds and 100k steps. Late collapse after a long run is not measured "
+                      "at this length; three seeds detect only large effects.",
+    "schedule": "Whether td3-fork-bc updating once per env step or in a burst at the end of "
+                "each episode changes its return, time to 300 and stability on "
+                "BipedalWalker-v3, at 3 seeds and 100k steps. Late collapse after a long run "
+                "is not measured at this length; three seeds detect only large effects.",
 }
 
 

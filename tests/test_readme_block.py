@@ -30,14 +30,29 @@ def test_components_lines_quote_the_report_csvs(tmp_path):
         assert cells[2] == f"{a.iqm:.1f} [{a.iqm_ci_low:.1f}, {a.iqm_ci_high:.1f}]"
         runs = scores[scores["variant"] == variant]
         assert cells[3] == f"{int(runs['reached_threshold'].sum())}/3"
+        stayed = runs["frac_above_after"].median()
+        assert cells[4] == ("-" if pd.isna(stayed) else f"{stayed:.2f}")
         if variant == "td3":
-            assert cells[4:] == ["baseline", "-"]
+            assert cells[5:] == ["baseline", "-"]
         else:
             c = comparisons[comparisons["variant"] == variant].iloc[0]
-            assert cells[4].startswith(f"{c['diff']:+.1f} [")
-            assert cells[5] == f"{c['p_holm']:.2f}"
+            assert cells[5].startswith(f"{c['diff']:+.1f} [")
+            assert cells[6] == f"{c['p_holm']:.2f}"
     assert "![components learning curves](reports/components/figures/learning_curves_steps.png)" in block
 
 
 def test_without_a_components_report_the_block_says_so(tmp_path):
     assert "No components report yet (`reports/components/`)." in render_block(tmp_path)
+
+
+def test_one_factor_studies_appear_only_once_reported(tmp_path):
+    tidy, episodes = components_tables(seeds=3, envs=("BipedalWalker-v3",), steps=60_000)
+    results = write_study(tmp_path / "results", tidy, episodes, components_meta(tidy))
+    assert "Failure-replay study" not in render_block(tmp_path)
+
+    write_report(results, tmp_path / "reports" / "failure-replay", ReportOptions(reference=None),
+                 render_figures=False)
+    block = render_block(tmp_path)
+    assert "Failure-replay study, 3 seeds x 60,000 steps per run" in block
+    assert "![failure-replay learning curves](reports/failure-replay/figures/" in block
+    assert "Update-schedule study" not in block
