@@ -22,10 +22,12 @@ from . import stats  # noqa: E402
 DPI = 110
 PANEL = (5.2, 3.6)  # inches per panel
 REFERENCE_LABEL = "FORK authors"
+REFERENCE_STYLES = ("--", "-.")  # not ":" (the threshold line)
+REFERENCE_GRAYS = ("0.2", "0.55")
 
 
 @contextmanager
-def _style():
+def figure_style():
     # A context, not sns.set_theme(): the caller's global matplotlib settings stay as they are.
     with sns.axes_style("whitegrid"), sns.plotting_context("notebook", font_scale=0.85):
         yield
@@ -37,7 +39,19 @@ def variant_colors(variants: list[str]) -> dict[str, tuple]:
     return {v: palette[i % len(palette)] for i, v in enumerate(variants)}
 
 
-def _steps_label(value: float, _pos=None) -> str:
+def steps_axis(ax) -> None:
+    """Label the x axis in steps as 50k, 1M."""
+    ax.xaxis.set_major_formatter(FuncFormatter(steps_label))
+
+
+def reference_style(index: int, variant: str, colors: dict) -> tuple:
+    """(color, line style) of the index-th reference curve: the study's color for a variant
+    it shares, else a gray; the line style alone keeps the reference curves apart."""
+    color = colors.get(variant, REFERENCE_GRAYS[index % len(REFERENCE_GRAYS)])
+    return color, REFERENCE_STYLES[index % len(REFERENCE_STYLES)]
+
+
+def steps_label(value: float, _pos=None) -> str:
     if abs(value) >= 1e6:
         return f"{value / 1e6:g}M"
     if abs(value) >= 1e3:
@@ -45,7 +59,7 @@ def _steps_label(value: float, _pos=None) -> str:
     return f"{value:g}"
 
 
-def _save(fig, path: str | Path) -> Path:
+def save_figure(fig, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     # No "Software" entry (it carries the matplotlib version) so bytes depend on the data.
@@ -54,7 +68,7 @@ def _save(fig, path: str | Path) -> Path:
     return path
 
 
-def _threshold_line(ax, threshold: float | None, low: float, high: float) -> None:
+def threshold_line(ax, threshold: float | None, low: float, high: float) -> None:
     # Only where the threshold is inside the plotted range (300 means nothing on Pendulum).
     if threshold is not None and low <= threshold <= high + 0.1 * (high - low):
         ax.axhline(threshold, color="0.35", lw=0.9, ls=":", zorder=1)
@@ -71,7 +85,11 @@ def _threshold_line(ax, threshold: float | None, low: float, high: float) -> Non
         )
 
 
-def _legend_below(fig, axes) -> None:
+def legend_below(fig, axes) -> None:
+    """Lay the figure out, then put one legend (each label once) under it: anchored at the
+    figure's bottom edge, it grows downwards however many rows it has, and the tight bounding
+    box of the saved file takes it in."""
+    fig.tight_layout()
     handles, labels = {}, []
     for ax in np.ravel(axes):
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
@@ -82,10 +100,11 @@ def _legend_below(fig, axes) -> None:
         fig.legend(
             [handles[lab] for lab in labels],
             labels,
-            loc="lower center",
-            ncol=min(len(labels), 4),
+            loc="upper center",
+            # At most two columns per panel: a one-panel figure stays as wide as its panel.
+            ncol=min(len(labels), 4, 2 * np.size(axes)),
             frameon=False,
-            bbox_to_anchor=(0.5, -0.01),
+            bbox_to_anchor=(0.5, 0.0),
         )
 
 
@@ -100,12 +119,12 @@ def plot_learning_curves(
 ) -> Path:
     """IQM evaluation return with its 95% CI band against ``x`` (``"step"`` or
     ``"episode"``), one panel per env. ``reference`` (tidy rows, e.g. from
-    :func:`analysis.load_reference_curves`) is drawn dashed (IQM over its seeds) in the
+    :func:`analysis.load_reference_curves`) is drawn dashed and dash-dotted (IQM over its seeds) in the
     panel of its env, over this study's steps. ``mark_step`` draws a vertical line (the
     step the final return is taken at)."""
     envs = list(pd.unique(curves["env"]))
     colors = variant_colors(list(pd.unique(curves["variant"])))
-    with _style():
+    with figure_style():
         fig, axes = plt.subplots(
             1, len(envs), figsize=(PANEL[0] * len(envs), PANEL[1] + 0.6), squeeze=False
         )
@@ -128,17 +147,18 @@ def plot_learning_curves(
             if reference is not None and x == "step":
                 # Only over this study's steps: a 1M-step reference would squash a short run.
                 ref = reference[(reference["env"] == env) & (reference["step"] <= in_env[x].max())]
-                for variant, cell in ref.groupby("variant", sort=False):
+                for i, (variant, cell) in enumerate(ref.groupby("variant", sort=False)):
                     matrix = cell.pivot(index="step", columns="seed", values="eval_return_mean")
+                    color, ls = reference_style(i, variant, colors)
                     ax.plot(
                         matrix.index,
                         stats.iqm(matrix.to_numpy(float), axis=1),
-                        color=colors.get(variant, "0.3"),
+                        color=color,
                         lw=1.2,
-                        ls="--",
+                        ls=ls,
                         label=f"{REFERENCE_LABEL}: {variant} (IQM of {matrix.shape[1]} seeds)",
                     )
-            _threshold_line(ax, threshold, low, high)
+            threshold_line(ax, threshold, low, high)
             if (
                 mark_step is not None
                 and x == "step"
@@ -146,7 +166,7 @@ def plot_learning_curves(
             ):
                 ax.axvline(mark_step, color="0.35", lw=0.9, ls="--", zorder=1)
                 ax.annotate(
-                    f"scored at {_steps_label(mark_step)}",
+                    f"scored at {steps_label(mark_step)}",
                     (mark_step, 0.02),
                     xycoords=("data", "axes fraction"),
                     xytext=(3, 0),
@@ -157,10 +177,9 @@ def plot_learning_curves(
             ax.set_xlabel("environment steps" if x == "step" else "training episodes")
             ax.set_ylabel("evaluation return")
             if x == "step":
-                ax.xaxis.set_major_formatter(FuncFormatter(_steps_label))
-        _legend_below(fig, axes)
-        fig.tight_layout(rect=(0, 0.1, 1, 1))
-        return _save(fig, path)
+                steps_axis(ax)
+        legend_below(fig, axes)
+        return save_figure(fig, path)
 
 
 def plot_training_episodes(
@@ -176,7 +195,7 @@ def plot_training_episodes(
     variants = list(pd.unique(episodes["variant"]))
     seeds = sorted(episodes["seed"].unique())
     palette = dict(zip(seeds, sns.color_palette("husl", n_colors=len(seeds)), strict=True))
-    with _style():
+    with figure_style():
         fig, axes = plt.subplots(
             len(envs),
             len(variants),
@@ -197,7 +216,7 @@ def plot_training_episodes(
                     ax.plot(
                         run["episode"], moving, color=palette[seed], lw=1.4, label=f"seed {seed}"
                     )
-                _threshold_line(ax, threshold if c == len(variants) - 1 else None, low, high)
+                threshold_line(ax, threshold if c == len(variants) - 1 else None, low, high)
                 if threshold is not None and c < len(variants) - 1 and low <= threshold <= high:
                     ax.axhline(threshold, color="0.35", lw=0.9, ls=":", zorder=1)
                 ax.set_title(f"{variant} | {env}", fontsize=9)
@@ -214,7 +233,7 @@ def plot_training_episodes(
             bbox_to_anchor=(0.5, -0.01),
         )
         fig.tight_layout(rect=(0, 0.12 / max(len(envs), 1) + 0.04, 1, 1))
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 def plot_interval_estimates(aggregates: pd.DataFrame, path: str | Path, *, label: str) -> Path:
@@ -224,7 +243,7 @@ def plot_interval_estimates(aggregates: pd.DataFrame, path: str | Path, *, label
     variants = list(pd.unique(aggregates["variant"]))
     colors = variant_colors(variants)
     names = [("median", "Median"), ("iqm", "IQM"), ("mean", "Mean")]
-    with _style():
+    with figure_style():
         fig, axes = plt.subplots(
             len(envs),
             3,
@@ -258,7 +277,7 @@ def plot_interval_estimates(aggregates: pd.DataFrame, path: str | Path, *, label
                     ax.set_xlabel(label)
         fig.suptitle("Point estimate (black) and 95% bootstrap CI per variant", fontsize=10)
         fig.tight_layout()
-        return _save(fig, path)
+        return save_figure(fig, path)
 
 
 def plot_performance_profiles(
@@ -268,7 +287,7 @@ def plot_performance_profiles(
     (Agarwal et al.'s performance profiles)."""
     envs = list(pd.unique(profiles["env"]))
     colors = variant_colors(list(pd.unique(profiles["variant"])))
-    with _style():
+    with figure_style():
         fig, axes = plt.subplots(
             1, len(envs), figsize=(PANEL[0] * len(envs), PANEL[1] + 0.6), squeeze=False
         )
@@ -298,9 +317,8 @@ def plot_performance_profiles(
             ax.set_title(env)
             ax.set_xlabel(f"τ ({label})")
             ax.set_ylabel("fraction of runs with score > τ")
-        _legend_below(fig, axes)
-        fig.tight_layout(rect=(0, 0.08, 1, 1))
-        return _save(fig, path)
+        legend_below(fig, axes)
+        return save_figure(fig, path)
 
 
 def plot_probability_of_improvement(
@@ -312,7 +330,7 @@ def plot_probability_of_improvement(
     envs = list(pd.unique(rows["env"]))
     variants = list(pd.unique(rows["variant"]))
     colors = variant_colors([rows["baseline"].iloc[0]] + variants)
-    with _style():
+    with figure_style():
         fig, axes = plt.subplots(
             1,
             len(envs),
@@ -344,4 +362,4 @@ def plot_probability_of_improvement(
             ax.set_title(env, fontsize=10)
             ax.set_xlabel(f"P(improvement) on {label}")
         fig.tight_layout()
-        return _save(fig, path)
+        return save_figure(fig, path)

@@ -611,10 +611,9 @@ def _finish(fig, ax, threshold: float, low: float, high: float, path: Path) -> P
     from . import figures
 
     # Always drawn: reaching it is what this report is about, even for a run far below it.
-    figures._threshold_line(ax, threshold, min(low, threshold), max(high, threshold))
-    figures._legend_below(fig, ax)
-    fig.tight_layout(rect=(0, 0.1, 1, 1))
-    return figures._save(fig, path)
+    figures.threshold_line(ax, threshold, min(low, threshold), max(high, threshold))
+    figures.legend_below(fig, ax)
+    return figures.save_figure(fig, path)
 
 
 def plot_walker_training(episodes: pd.DataFrame, path: Path, threshold: float) -> Path:
@@ -625,7 +624,7 @@ def plot_walker_training(episodes: pd.DataFrame, path: Path, threshold: float) -
 
     plt = figures.plt
     colors = _seed_colors(episodes["seed"].unique())
-    with figures._style():
+    with figures.figure_style():
         fig, ax = plt.subplots(figsize=(8.0, 4.4))
         low, high = STUDY_FIRST_EPISODES
         ax.axvspan(low, high, color="0.6", alpha=0.18, lw=0, label=f"study: {STUDY_SCORE:g} reached")
@@ -657,7 +656,7 @@ def plot_walker_evaluations(
     plt = figures.plt
     colors = _seed_colors(tidy["seed"].unique())
     low, high = tidy["eval_return_mean"].min(), tidy["eval_return_mean"].max()
-    with figures._style():
+    with figures.figure_style():
         fig, ax = plt.subplots(figsize=(8.0, 4.4))
         if fork_curves is not None:
             shown = fork_curves[fork_curves["step"] <= REFERENCE_REACH * tidy["step"].max()]
@@ -675,7 +674,7 @@ def plot_walker_evaluations(
             low, high = min(low, lowest.min()), max(high, highest.max())
         for seed, run in tidy.groupby("seed", sort=True):
             ax.plot(run["step"], run["eval_return_mean"], color=colors[seed], lw=1.6, label=f"seed {seed}")
-        ax.xaxis.set_major_formatter(figures.FuncFormatter(figures._steps_label))
+        figures.steps_axis(ax)
         ax.set_xlabel("environment steps")
         ax.set_ylabel("evaluation return")
         return _finish(fig, ax, threshold, low, high, path)

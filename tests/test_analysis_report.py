@@ -347,3 +347,17 @@ def test_budget_values_per_env_are_shown_per_env():
     by_env = {"BipedalWalkerHardcore-v3": 3_000_000, "BipedalWalker-v3": 1_000_000}
     assert per_env(steps)(by_env) == "BipedalWalker-v3: 1,000,000; BipedalWalkerHardcore-v3: 3,000,000"
     assert per_env(steps)(300_000) == "300,000"
+
+
+def test_reference_curves_a_study_lacks_stay_apart():
+    """Both FORK-author curves in a one-factor study (no td3 / td3-fork variant) get a gray
+    each and their own line style; a shared variant keeps the study's color."""
+    from analysis import figures
+
+    colors = figures.variant_colors(["failure_replay=on", "failure_replay=off"])
+    td3 = figures.reference_style(0, "td3", colors)
+    fork = figures.reference_style(1, "td3-fork", colors)
+    assert td3 != fork and td3[1] != fork[1] and td3[0] != fork[0]
+    assert ":" not in (td3[1], fork[1])  # dotted is the threshold line
+    shared = figures.variant_colors(["td3", "td3-fork"])
+    assert figures.reference_style(0, "td3", shared)[0] == shared["td3"]
