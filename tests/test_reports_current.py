@@ -58,3 +58,20 @@ def test_readme_numbers_are_generated_from_the_reports():
     proc = subprocess.run([sys.executable, "-m", "analysis", "readme", "--check"], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_repeated_runs_in_two_committed_studies_agree_exactly():
+    """The schedule study's baseline (update_schedule=step) is the failure-replay study's
+    baseline (failure_replay=on): the same configuration and seeds, run as separate trials.
+    Training is seeded end to end, so every evaluation must match; the schedule report's
+    note says so."""
+    import pandas as pd
+
+    reports = ROOT / "reports"
+    keys = ["env", "seed", "step"]
+    replay = pd.read_csv(reports / "failure-replay" / "tidy.csv").query("variant == 'failure_replay=on'")
+    schedule = pd.read_csv(reports / "schedule" / "tidy.csv").query("variant == 'update_schedule=step'")
+    joined = replay.merge(schedule, on=keys, suffixes=("_replay", "_schedule"), validate="1:1")
+    assert len(joined) == len(replay) == len(schedule) > 0
+    for column in ("eval_return_mean", "eval_return_std", "episode"):
+        assert (joined[f"{column}_replay"] == joined[f"{column}_schedule"]).all(), column
