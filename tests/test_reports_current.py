@@ -60,18 +60,29 @@ def test_readme_numbers_are_generated_from_the_reports():
     assert proc.returncode == 0, proc.stdout + proc.stderr
 
 
-def test_repeated_runs_in_two_committed_studies_agree_exactly():
-    """The schedule study's baseline (update_schedule=step) is the failure-replay study's
-    baseline (failure_replay=on): the same configuration and seeds, run as separate trials.
-    Training is seeded end to end, so every evaluation must match; the schedule report's
+def test_repeated_runs_in_three_committed_studies_agree_exactly():
+    """Three committed studies ran td3-fork-bc with its defaults on seeds 0-2 as separate
+    trials: the failure-replay baseline (failure_replay=on), the schedule baseline
+    (update_schedule=step), both 100k steps, and the components variant td3-fork-bc (150k
+    steps, at other commits). Training is seeded end to end and the step budget changes
+    nothing before it ends, so every evaluation up to 100k must match; the schedule report's
     note says so."""
     import pandas as pd
 
     reports = ROOT / "reports"
     keys = ["env", "seed", "step"]
-    replay = pd.read_csv(reports / "failure-replay" / "tidy.csv").query("variant == 'failure_replay=on'")
-    schedule = pd.read_csv(reports / "schedule" / "tidy.csv").query("variant == 'update_schedule=step'")
-    joined = replay.merge(schedule, on=keys, suffixes=("_replay", "_schedule"), validate="1:1")
-    assert len(joined) == len(replay) == len(schedule) > 0
-    for column in ("eval_return_mean", "eval_return_std", "episode"):
-        assert (joined[f"{column}_replay"] == joined[f"{column}_schedule"]).all(), column
+    columns = ["eval_return_mean", "eval_return_std", "episode"]
+
+    def runs(study, variant):
+        tidy = pd.read_csv(reports / study / "tidy.csv")
+        return tidy[tidy["variant"] == variant][keys + columns]
+
+    replay = runs("failure-replay", "failure_replay=on")
+    assert len(replay) > 0
+    for study, variant in (("schedule", "update_schedule=step"), ("components", "td3-fork-bc")):
+        other = runs(study, variant)
+        other = other[other["step"] <= replay["step"].max()]
+        joined = replay.merge(other, on=keys, suffixes=("", "_other"), validate="1:1")
+        assert len(joined) == len(replay) == len(other), study
+        for column in columns:
+            assert (joined[column] == joined[f"{column}_other"]).all(), (study, column)
