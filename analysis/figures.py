@@ -39,11 +39,6 @@ def variant_colors(variants: list[str]) -> dict[str, tuple]:
     return {v: palette[i % len(palette)] for i, v in enumerate(variants)}
 
 
-def steps_axis(ax) -> None:
-    """Label the x axis in steps as 50k, 1M."""
-    ax.xaxis.set_major_formatter(FuncFormatter(steps_label))
-
-
 def reference_style(index: int, variant: str, colors: dict) -> tuple:
     """(color, line style) of the index-th reference curve: the study's color for a variant
     it shares, else a gray; the line style alone keeps the reference curves apart."""
@@ -57,6 +52,11 @@ def steps_label(value: float, _pos=None) -> str:
     if abs(value) >= 1e3:
         return f"{value / 1e3:g}k"
     return f"{value:g}"
+
+
+def steps_axis(ax) -> None:
+    """Label the x axis in steps as 50k, 1M."""
+    ax.xaxis.set_major_formatter(FuncFormatter(steps_label))
 
 
 def save_figure(fig, path: str | Path) -> Path:
@@ -85,7 +85,7 @@ def threshold_line(ax, threshold: float | None, low: float, high: float) -> None
         )
 
 
-def legend_below(fig, axes) -> None:
+def legend_below(fig, axes, *, max_columns: int = 4, title: str | None = None) -> None:
     """Lay the figure out, then put one legend (each label once) under it: anchored at the
     figure's bottom edge, it grows downwards however many rows it has, and the tight bounding
     box of the saved file takes it in."""
@@ -102,8 +102,9 @@ def legend_below(fig, axes) -> None:
             labels,
             loc="upper center",
             # At most two columns per panel: a one-panel figure stays as wide as its panel.
-            ncol=min(len(labels), 4, 2 * np.size(axes)),
+            ncol=min(len(labels), max_columns, 2 * np.size(axes)),
             frameon=False,
+            title=title,
             bbox_to_anchor=(0.5, 0.0),
         )
 
@@ -222,17 +223,8 @@ def plot_training_episodes(
                 ax.set_title(f"{variant} | {env}", fontsize=9)
                 ax.set_xlabel("training episode" if r == len(envs) - 1 else "")
                 ax.set_ylabel("episode return" if c == 0 else "")
-        handles, labels = axes[0][0].get_legend_handles_labels()
-        fig.legend(
-            handles,
-            labels,
-            loc="lower center",
-            ncol=min(len(labels), 8),
-            frameon=False,
-            title=f"faint: each episode; solid: {window}-episode moving average",
-            bbox_to_anchor=(0.5, -0.01),
-        )
-        fig.tight_layout(rect=(0, 0.12 / max(len(envs), 1) + 0.04, 1, 1))
+        legend_below(fig, axes, max_columns=8,
+                     title=f"faint: each episode; solid: {window}-episode moving average")
         return save_figure(fig, path)
 
 
