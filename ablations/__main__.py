@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+from pathlib import Path
 
 from ablations.studies import (
     BUDGETS,
@@ -103,6 +104,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", metavar="KEY=VALUE", dest="settings",
                    help="override a TD3Config setting in every run, e.g. --set lr=1e-3 "
                         "(repeatable; not a factor of the study)")
+    r.add_argument("--reuse", nargs="+", metavar="DIR",
+                   help="take finished trials of the same config (and at least this budget) from "
+                        "these exported study folders or the folders below them (e.g. "
+                        "reports/components/parts) instead of running them again")
     r.add_argument("--out", default="results",
                    help="tables go to OUT/<study>/ (default results)")
     r.add_argument("--storage", metavar="URI",
@@ -190,12 +195,25 @@ def _run(args) -> int:
     seeds = args.seed_list if args.seed_list is not None else args.seeds
     p = plan(args.study, args.budget, envs=args.envs, seeds=seeds, steps=args.steps,
              variants=args.variants, overrides=parse_set(args.settings))
+    from ablations.reuse import reuse
+
+    reused = reuse(p, args.reuse, exclude=Path(args.out) / p.study.name)
     for line in _header(p):
         print(line)
+    if args.reuse:
+        print(f"reuse: {len(reused)} of {len(p.trials)} trials from earlier results, "
+              f"{len(p.trials) - len(reused)} to run")
+    by_key = {r.key: r for r in reused}
+    for r in reused:
+        c = r.candidate
+        used = f", its first {r.needed_steps:,} steps" if r.needed_steps is not None else ""
+        print(f"  reused {r.key} <- {c.source.path} ({c.variant}, trial {c.trial_id}, "
+              f"{c.last_step:,} steps{used})")
     if args.dry_run:
         for t in p.trials:
-            print(f"  {t.variant}/{t.env}/s{t.seed}: steps={t.config.steps} "
-                  f"episodes={t.config.episodes} warmup={t.config.warmup}")
+            if f"{t.variant}/{t.env}/s{t.seed}" not in by_key:
+                print(f"  {t.variant}/{t.env}/s{t.seed}: steps={t.config.steps} "
+                      f"episodes={t.config.episodes} warmup={t.config.warmup}")
         return 0
     sys.stdout.flush()
 
@@ -205,7 +223,7 @@ def _run(args) -> int:
     outcome = run(p, out=args.out, storage=args.storage, cpus_per_trial=args.cpus_per_trial,
                   gpus_per_trial=args.gpus_per_trial, max_concurrent=args.max_concurrent,
                   device=args.device, max_failures=args.max_failures,
-                  retry_errored=args.retry_errored, command=command)
+                  retry_errored=args.retry_errored, command=command, reused=reused)
     finished = sum(r.status == "finished" for r in outcome.trials)
     print(f"\n{finished} of {len(outcome.trials)} trials finished; {outcome.tidy_rows} tidy rows "
           f"-> {outcome.out_dir}/tidy.csv (and tidy.parquet, episodes.csv, trials.csv, "

@@ -27,8 +27,9 @@ from typing import Any
 
 import pandas as pd
 
-from ablations.studies import Plan
+from ablations.studies import RUNTIME_FIELDS, Plan
 
+CONFIGS_FILE = "configs.json"  # each trial's resolved config (what run reuse compares)
 ID_COLUMNS = ["study", "variant", "env", "seed"]
 LEADING = ["step", "episode", "eval_return_mean", "eval_return_std"]
 EPISODE_LEADING = ["episode", "step", "return", "length", "fell", "stored"]
@@ -147,6 +148,17 @@ def records_from_grid(grid, plan: Plan, runs_root: str | None) -> list[TrialReco
     return sort_records(records, plan)
 
 
+def trial_key(variant: str, env: str, seed: int) -> str:
+    return f"{variant}/{env}/s{seed}"
+
+
+def plan_configs(plan: Plan) -> dict[str, dict]:
+    """Each trial's config (runtime fields left out) by :func:`trial_key`."""
+    return {trial_key(t.variant, t.env, t.seed):
+            {k: v for k, v in t.config.to_dict().items() if k not in RUNTIME_FIELDS}
+            for t in plan.trials}
+
+
 def sort_records(records: list[TrialRecord], plan: Plan) -> list[TrialRecord]:
     v_order = {v: i for i, v in enumerate(plan.variants)}
     e_order = {e: i for i, e in enumerate(plan.envs)}
@@ -259,14 +271,19 @@ def write_all(out_dir: Path, plan: Plan, records: list[TrialRecord], meta: dict)
     """Write tidy.csv/.parquet, episodes.csv, trials.csv and meta.json; return the number
     of tidy rows. Files are written to a temporary name and renamed (never half-written)."""
     tidy = tidy_table(plan, records)
-    write_tables(out_dir, tidy, episodes_table(plan, records), trials_table(records), meta)
+    write_tables(out_dir, tidy, episodes_table(plan, records), trials_table(records), meta,
+                 plan_configs(plan))
     return len(tidy)
 
 
 def write_tables(out_dir: Path, tidy: pd.DataFrame, episodes: pd.DataFrame,
-                 trials: pd.DataFrame, meta: dict) -> None:
-    """Write a study folder's tables and meta.json (each to a temporary name, then renamed)."""
+                 trials: pd.DataFrame, meta: dict, configs: dict[str, dict] | None = None) -> None:
+    """Write a study folder's tables, its trials' configs (``configs.json``, when known) and
+    meta.json (each to a temporary name, then renamed)."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    if configs:
+        text = json.dumps(configs, indent=1, sort_keys=True) + "\n"
+        _atomic(out_dir / CONFIGS_FILE, lambda p: Path(p).write_text(text))
     _atomic(out_dir / "tidy.csv", lambda p: tidy.to_csv(p, index=False))
     _atomic(out_dir / "tidy.parquet", lambda p: tidy.to_parquet(p, index=False))
     _atomic(out_dir / "episodes.csv", lambda p: episodes.to_csv(p, index=False))

@@ -25,7 +25,7 @@ from ablations.studies import PAPER_ENVS, PlanError, get_study
 FILES = ("meta.json", "tidy.csv", "episodes.csv", "trials.csv")
 META_KEYS = ("study", "budget", "envs", "variants", "seeds", "steps_by_env", "episodes_by_env")
 PART_KEYS = ("command", "machine", "started", "finished", "wall_time_s", "trials",
-             "trial_status", "cluster", "resources_per_trial")
+             "trials_reused", "trial_status", "cluster", "resources_per_trial")
 
 
 class MergeError(PlanError):
@@ -40,6 +40,7 @@ class Part:
     tidy: pd.DataFrame
     episodes: pd.DataFrame  # read as text: copied exactly
     trials: pd.DataFrame  # read as text: copied exactly
+    configs: dict  # configs.json (each trial's config); {} for folders exported before it
 
 
 def read_part(path: str | Path) -> Part:
@@ -62,8 +63,11 @@ def read_part(path: str | Path) -> Part:
         raise MergeError(f"part {label}: meta.json has no {absent[0]!r} "
                          "(expected the meta.json of python -m ablations run)")
     text = {"dtype": str, "keep_default_na": False}
+    configs_path = path / export.CONFIGS_FILE
+    configs = json.loads(configs_path.read_text()) if configs_path.is_file() else {}
     return Part(path, label, meta, pd.read_csv(path / "tidy.csv"),
-                pd.read_csv(path / "episodes.csv", **text), pd.read_csv(path / "trials.csv", **text))
+                pd.read_csv(path / "episodes.csv", **text), pd.read_csv(path / "trials.csv", **text),
+                configs)
 
 
 def check_parts(parts: list[Part]) -> None:
@@ -131,7 +135,8 @@ def merge(paths: list[str | Path], out: str | Path, command: str) -> tuple[Path,
     episodes = ordered([p.episodes for p in parts], ["episode"])
     trials = ordered([p.trials for p in parts], [])
     meta = merged_meta(parts, variants, envs, command)
-    export.write_tables(out, tidy, episodes, trials, meta)
+    configs = {k: v for p in parts for k, v in p.configs.items()}
+    export.write_tables(out, tidy, episodes, trials, meta, configs)
     return out, meta, len(tidy)
 
 
@@ -175,6 +180,11 @@ def merged_meta(parts: list[Part], variants: list[str], envs: list[str], command
         "eval": each("eval"),
         "checkpoint_every": each("checkpoint_every"),
         "overrides": first.get("overrides") or {},
+        "trials_run": sum((p.meta.get("trials") or 0) - (p.meta.get("trials_reused") or 0)
+                          for p in parts),
+        "trials_reused": sum(p.meta.get("trials_reused") or 0 for p in parts),
+        # each trial a part took from earlier results, with its source, commit and machine
+        "reused": [{**r, "part": p.label} for p in parts for r in p.meta.get("reused") or []],
         "parts": [{"path": p.label, **{k: p.meta.get(k) for k in PART_KEYS}} for p in parts],
     }
 

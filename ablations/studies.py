@@ -9,6 +9,7 @@ ablations list`` and every input error are fast.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from collections.abc import Mapping, Sequence
@@ -306,6 +307,11 @@ class Plan:
             "overrides": {k: column_value(v) for k, v in sorted(self.overrides.items())},
             "trials": len(self.trials), "configs_sha256": digest, "configs": by_trial,
         }
+
+    def without(self, keys: set[str]) -> Plan:
+        """This plan less the trials named ``variant/env/sSEED`` in ``keys`` (run reuse)."""
+        kept = tuple(t for t in self.trials if f"{t.variant}/{t.env}/s{t.seed}" not in keys)
+        return dataclasses.replace(self, trials=kept)
 
     def env_config(self, env: str) -> TD3Config:
         """The config of the plan's first trial on ``env`` (limits and cadence are shared)."""

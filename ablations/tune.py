@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from ablations import export
+from ablations.reuse import Reused
 from ablations.studies import RUNTIME_FIELDS, Plan, PlanError, column_value
 
 IDENTITY_FILE = "ablation.json"
@@ -394,11 +395,13 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
         max_concurrent: int | None = None, device: str = "cpu", max_failures: int = 2,
         retry_errored: bool = False, command: str | None = None, verbose: int = 1,
         num_cpus: int | None = None, crash_once: str | None = None,
-        echo: Callable[[str], None] = print) -> Outcome:
+        reused: list[Reused] | None = None, echo: Callable[[str], None] = print) -> Outcome:
     """Run (or resume) ``plan``'s grid and export its tidy tables; see the module docstring.
 
-    Uses the running Ray instance if ``ray.init`` was already called (tests share one),
-    else starts/joins one and shuts it down at the end."""
+    ``reused``: trials of the plan taken from earlier results (:func:`ablations.reuse.reuse`);
+    Tune runs only the others, and none at all (Ray is not started) when every trial is
+    reused. Uses the running Ray instance if ``ray.init`` was already called (tests share
+    one), else starts/joins one and shuts it down at the end."""
     if cpus_per_trial <= 0:
         raise PlanError(f"--cpus-per-trial must be > 0, got {cpus_per_trial}")
     if max_concurrent is not None and max_concurrent < 1:
@@ -408,7 +411,11 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
     out_dir = Path(out).expanduser().resolve() / plan.study.name
     root = _storage_root(Path(out).expanduser(), storage)
     exp_path = f"{root.rstrip('/')}/{plan.study.name}"
-    identity = plan.identity()
+    reused = list(reused or [])
+    to_run = plan.without({r.key for r in reused})
+    if not to_run.trials:
+        return _only_reused(plan, reused, out_dir, command, cpus_per_trial, device)
+    identity = to_run.identity()
     stored = _read_identity(exp_path)
     if stored is not None:
         check_identity(stored, identity, exp_path)  # before Ray starts: fail fast
@@ -443,7 +450,7 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
         runs_root = None if _is_uri(root) else f"{exp_path}/{RUNS_SUBDIR}"
         runtime = Runtime(device=device, runs_root=runs_root, crash_once=crash_once)
         trainable = tune.with_resources(
-            tune.with_parameters(_trainable, runtime=runtime, configs=_configs(plan)),
+            tune.with_parameters(_trainable, runtime=runtime, configs=_configs(to_run)),
             {"cpu": cpus_per_trial, "gpu": gpus_per_trial},
         )
         resumed = tune.Tuner.can_restore(exp_path)
@@ -458,7 +465,7 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
             _write_identity(exp_path, identity)
             tuner = tune.Tuner(
                 trainable,
-                param_space=_param_space(plan),
+                param_space=_param_space(to_run),
                 tune_config=tune.TuneConfig(
                     max_concurrent_trials=max_concurrent, reuse_actors=False,
                     trial_name_creator=trial_name, trial_dirname_creator=trial_dirname),
@@ -472,17 +479,18 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
         # A provisional meta.json ("finished": null) so that even a session that gets killed
         # is listed in the final one's "sessions".
         meta = _meta(plan, command, started, None, [], resources, device, cpus_per_trial,
-                     gpus_per_trial, exp_path, machine)
+                     gpus_per_trial, exp_path, machine, reused)
         meta["finished"] = None
         _carry_sessions(meta, out_dir / "meta.json", resumed)
         export.write_meta(out_dir, meta)
         grid = tuner.fit()
-        records = export.records_from_grid(grid, plan, runs_root)
+        records = export.sort_records(
+            export.records_from_grid(grid, to_run, runs_root) + [r.record for r in reused], plan)
         outcome = Outcome(out_dir=out_dir, experiment_path=exp_path, resumed=resumed,
                           trials=records)
         finished_at = time.time()
         meta = _meta(plan, command, started, finished_at - started_at, records, resources,
-                     device, cpus_per_trial, gpus_per_trial, exp_path, machine)
+                     device, cpus_per_trial, gpus_per_trial, exp_path, machine, reused)
         _carry_sessions(meta, out_dir / "meta.json", resumed)
         outcome.tidy_rows = export.write_all(out_dir, plan, records, meta)
     finally:
@@ -507,8 +515,10 @@ def _param_space(plan: Plan) -> dict:
     # One grid dimension over the runs, in this order: every variant and env of seed 0
     # first, so a run cut short has all of them. Only the names: each trial's full config
     # comes from _configs (passed by reference, so it does not fill Tune's result logs).
+    planned = {(t.variant, t.env, t.seed) for t in plan.trials}
     runs = [{"variant": v, "env": e, "seed": s}
-            for s in plan.seeds for e in plan.envs for v in plan.variants]
+            for s in plan.seeds for e in plan.envs for v in plan.variants
+            if (v, e, s) in planned]
     return {"study": plan.study.name, "budget": plan.budget.name,
             "run": tune.grid_search(runs)}
 
@@ -585,9 +595,27 @@ def _carry_sessions(meta: dict, previous: Path, resumed: bool) -> None:
         [(f"session {i}", x.get("commit")) for i, x in enumerate(sessions, 1)])}
 
 
+def _only_reused(plan: Plan, reused: list[Reused], out_dir: Path, command, cpus_per_trial,
+                 device) -> Outcome:
+    """Every trial of the plan is reused: write the tables without starting Ray."""
+    from algos.machine import describe_machine
+
+    started = _now()
+    records = export.sort_records([r.record for r in reused], plan)
+    meta = _meta(plan, command, started, 0.0, records, {}, device, cpus_per_trial, 0, None,
+                 {**describe_machine(), "hostname": socket.gethostname()}, reused)
+    _carry_sessions(meta, out_dir / "meta.json", resumed=False)
+    outcome = Outcome(out_dir=out_dir, experiment_path="", resumed=False, trials=records)
+    outcome.tidy_rows = export.write_all(out_dir, plan, records, meta)
+    return outcome
+
+
 def _meta(plan: Plan, command, started, wall, records, resources, device, cpus_per_trial,
-          gpus_per_trial, exp_path, machine: dict) -> dict:
-    """meta.json of one session; ``machine``: :func:`machine_info` taken when it started."""
+          gpus_per_trial, exp_path, machine: dict, reused: list[Reused] | None = None) -> dict:
+    """meta.json of one session; ``machine``: :func:`machine_info` taken when it started.
+    ``machine`` and ``cluster`` are where this session's trials ran; each reused trial's
+    source, commit and machine are under ``reused``."""
+    reused = reused or []
     return {
         "study": plan.study.name,
         "budget": plan.budget.name,
@@ -619,4 +647,7 @@ def _meta(plan: Plan, command, started, wall, records, resources, device, cpus_p
         "checkpoint_every": plan.trials[0].config.checkpoint_every,
         "overrides": {k: column_value(v) for k, v in plan.overrides.items()},
         "experiment_path": exp_path,
+        "trials_run": len(plan.trials) - len(reused),
+        "trials_reused": len(reused),
+        "reused": [r.provenance() for r in reused],
     }

@@ -268,3 +268,27 @@ def test_cli_runs_on_an_existing_cluster(tmp_path):
         except subprocess.TimeoutExpired:
             pass
         _kill_session(head.pid)  # anything of that cluster still alive (by pid)
+
+
+def test_a_study_runs_only_the_trials_it_cannot_reuse(ray_local, tmp_path):
+    from ablations.reuse import reuse
+
+    first = _run(tmp_path / "a", _tiny_plan(["td3"], seeds=1))
+    assert first.exit_code == 0
+    source = tmp_path / "a" / "results" / "components"
+    p = _tiny_plan(["td3", "td3-bc"], seeds=1)
+    reused = reuse(p, [source])
+    assert [r.key for r in reused] == [f"td3/{ENV}/s0"]
+    for attempt in ("run", "resume"):  # the same command again resumes the same grid
+        outcome = _run(tmp_path / "b", p, reused=reused)
+        assert outcome.exit_code == 0 and outcome.resumed == (attempt == "resume")
+    out = tmp_path / "b" / "results" / "components"
+    trial_dirs = sorted(d.name for d in out.iterdir() if d.is_dir() and d.name != "runs")
+    assert len(trial_dirs) == 1 and trial_dirs[0].startswith("td3-bc_")  # td3 did not run
+    source_rows = (source / "tidy.csv").read_text().splitlines()
+    rows = (out / "tidy.csv").read_text().splitlines()
+    assert rows[0] == source_rows[0] and rows[1:len(source_rows)] == source_rows[1:]
+    assert {line.split(",")[1] for line in rows[len(source_rows):]} == {"td3-bc"}
+    meta = json.loads((out / "meta.json").read_text())
+    assert (meta["trials"], meta["trials_run"], meta["trials_reused"]) == (2, 1, 1)
+    assert meta["reused"][0]["source"] == str(source)

@@ -1,0 +1,271 @@
+"""Run reuse: a study takes a finished trial from earlier results instead of running it again.
+
+``python -m ablations run STUDY ... --reuse DIR ...`` looks in exported study folders (what
+``run`` or ``merge`` wrote: ``meta.json``, ``tidy.csv``, ``episodes.csv``; a committed report
+folder or one of its ``parts/`` qualifies; a folder holding such folders is searched below)
+for a finished trial that is the same run as one the plan needs:
+
+- the same resolved config: every ``TD3Config`` field (env and seed included) except the
+  step and episode budget and the runtime fields (device, torch threads). A field the source
+  does not record (added to the config after it ran) counts as its default: defaults never
+  change behaviour, which the reproducibility test over the committed studies guards.
+- a budget at least as long: the same steps and episodes, or, for a plan trial limited by
+  steps alone and evaluated on those steps, a longer run. A longer run contributes its
+  evaluations and episodes up to the needed step: the loop is seeded and nothing in it reads
+  the budget before it ends, so that prefix is the shorter run.
+
+The source's configs are read from its ``configs.json`` (written by every export since run
+reuse exists) or, for older folders, rebuilt from its ``meta.json`` (study, budget, steps,
+overrides) with today's study definitions.
+
+A reused trial keeps its source's trial id and its rows: in the new tables only the columns
+that name the study, variant and factors change. ``meta.json`` lists every reused trial with
+its source folder, trial id, steps, commit and machine.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from ablations import export
+from ablations.export import trial_key
+from ablations.studies import RUNTIME_FIELDS, Plan, PlanError, plan
+from algos.config import ConfigError, TD3Config
+
+CONFIGS_FILE = export.CONFIGS_FILE
+BUDGET_FIELDS = ("steps", "episodes")
+# Columns of a tidy or episodes table that name a trial rather than measure it.
+NAMING_COLUMNS = (*export.ID_COLUMNS, "warmup_steps", "trial_id", "status", "studies")
+
+
+class ReuseError(PlanError):
+    """A --reuse folder that cannot be read; the message is one line naming it."""
+
+
+@dataclass
+class Source:
+    """One exported study folder."""
+
+    path: Path
+    meta: dict
+    tidy: pd.DataFrame
+    episodes: pd.DataFrame
+    configs: dict[str, dict]  # trial key (variant/env/sSEED) -> its config, as recorded
+
+    @property
+    def is_merged(self) -> bool:
+        return bool(self.meta.get("parts"))
+
+
+@dataclass
+class Candidate:
+    """A finished trial of a source folder."""
+
+    source: Source
+    trial_id: str
+    variant: str
+    env: str
+    seed: int
+    config: dict  # normalised: every field, budget and runtime fields removed
+    steps: int | None
+    episodes: int | None
+    last_step: int
+
+
+@dataclass
+class Reused:
+    """A plan trial filled from a source trial."""
+
+    key: str  # the plan's variant/env/sSEED
+    candidate: Candidate
+    needed_steps: int | None
+    record: export.TrialRecord
+
+    def provenance(self) -> dict[str, Any]:
+        c = self.candidate
+        machine = c.source.meta.get("machine") or {}
+        return {
+            "trial": self.key,
+            "source": str(c.source.path),
+            "source_study": c.source.meta.get("study"),
+            "source_variant": c.variant,
+            "trial_id": c.trial_id,
+            "source_steps": c.steps,
+            "steps_used": self.needed_steps if self.needed_steps is not None else c.steps,
+            "commit": machine.get("commit"),
+            "machine": {k: machine.get(k) for k in ("cpu", "cores", "platform", "torch", "hostname")
+                        if k in machine},
+        }
+
+
+def normalise(config: dict) -> dict:
+    """A config as compared for reuse: every TD3Config field (missing ones at their default),
+    JSON-shaped, without the budget and runtime fields."""
+    full = {**TD3Config().to_dict(), **config}
+    try:
+        cfg = TD3Config.from_dict(full).to_dict()
+    except ConfigError:
+        return {}  # a field unknown today: not provably the same run
+    dropped = set(BUDGET_FIELDS) | set(RUNTIME_FIELDS)
+    return json.loads(json.dumps({k: v for k, v in cfg.items() if k not in dropped},
+                                 sort_keys=True))
+
+
+# ---- reading sources ---------------------------------------------------------------------
+
+
+def find_sources(dirs: list[str | Path]) -> list[Source]:
+    """Every exported study folder in or below ``dirs``, each once, in the order given."""
+    found: dict[Path, Source] = {}
+    for d in dirs:
+        path = Path(d)
+        if not path.is_dir():
+            raise ReuseError(f"--reuse folder {d} does not exist")
+        candidates = [path] if _is_study_folder(path) else sorted(
+            m.parent for m in path.rglob("meta.json") if _is_study_folder(m.parent))
+        if not candidates:
+            raise ReuseError(f"--reuse folder {d} holds no exported study folder (meta.json, "
+                             "tidy.csv and episodes.csv)")
+        for folder in candidates:
+            if folder.resolve() not in found:
+                found[folder.resolve()] = read_source(folder)
+    return list(found.values())
+
+
+def _is_study_folder(path: Path) -> bool:
+    return all((path / name).is_file() for name in ("meta.json", "tidy.csv", "episodes.csv"))
+
+
+def read_source(path: Path) -> Source:
+    try:
+        meta = json.loads((path / "meta.json").read_text())
+    except ValueError as exc:
+        raise ReuseError(f"--reuse folder {path}: meta.json is not valid JSON ({exc})") from None
+    if "study" not in meta:
+        raise ReuseError(f"--reuse folder {path}: meta.json has no 'study' (expected the "
+                         "meta.json of python -m ablations run or merge)")
+    configs_path = path / CONFIGS_FILE
+    configs = json.loads(configs_path.read_text()) if configs_path.is_file() else {}
+    return Source(path, meta, pd.read_csv(path / "tidy.csv"), pd.read_csv(path / "episodes.csv"),
+                  configs)
+
+
+def rebuilt_config(meta: dict, variant: str, env: str, seed: int) -> dict | None:
+    """A trial's config from its folder's meta.json and today's study definitions (for
+    folders exported before configs.json); None if today's studies cannot rebuild it."""
+    steps = (meta.get("steps_by_env") or {}).get(env, meta.get("steps"))
+    if isinstance(steps, dict):
+        steps = steps.get(env)
+    try:
+        p = plan(meta["study"], meta["budget"], envs=[env], seeds=[int(seed)],
+                 steps=steps, variants=[variant], overrides=meta.get("overrides") or {},
+                 check_envs=False)
+    except (PlanError, ConfigError, KeyError, TypeError):
+        return None
+    cfg = p.trial_config(variant, env, int(seed))
+    if cfg.episodes != (meta.get("episodes_by_env") or {}).get(env, cfg.episodes):
+        return None  # the folder's episode limit is not what its budget gives today
+    return {k: v for k, v in cfg.to_dict().items() if k not in RUNTIME_FIELDS}
+
+
+def candidates(sources: list[Source]) -> list[Candidate]:
+    """The finished trials of ``sources`` whose config is known, each trial id once (a
+    trial in a merged folder and in one of its parts: the part, which names its commit)."""
+    out: dict[str, Candidate] = {}
+    for src in sorted(sources, key=lambda s: s.is_merged):
+        if src.tidy.empty or "trial_id" not in src.tidy.columns:
+            continue
+        for trial_id, rows in src.tidy.groupby("trial_id", sort=False):
+            trial_id = str(trial_id)
+            if trial_id in out or "status" not in rows or set(rows["status"]) != {"finished"}:
+                continue
+            variant, env, seed = (rows[c].iloc[0] for c in ("variant", "env", "seed"))
+            key = trial_key(variant, env, int(seed))
+            recorded = src.configs.get(key)
+            config = recorded if recorded is not None else rebuilt_config(
+                src.meta, variant, env, int(seed))
+            if config is None:
+                continue
+            compared = normalise(config)
+            if not compared:
+                continue
+            out[trial_id] = Candidate(src, trial_id, str(variant), str(env), int(seed), compared,
+                                      config.get("steps"), config.get("episodes"),
+                                      int(rows["step"].max()))
+    return list(out.values())
+
+
+# ---- matching -------------------------------------------------------------------------------
+
+
+def covers(c: Candidate, needed: TD3Config) -> bool:
+    """Whether candidate ``c`` (same config) ran at least ``needed``'s budget."""
+    if (c.steps, c.episodes) == (needed.steps, needed.episodes):
+        return c.last_step >= 0
+    # A prefix of a longer run: only a step-limited plan trial whose last evaluation falls
+    # on its last step (else the shorter run ends with an evaluation the longer one lacks).
+    if needed.steps is None or needed.episodes is not None or needed.target_return is not None:
+        return False
+    if needed.steps % needed.eval_every != 0:
+        return False
+    return c.last_step >= needed.steps
+
+
+def match(p: Plan, sources: list[Source]) -> dict[str, Candidate]:
+    """Plan trial key -> the source trial it reuses: the same config; the exact budget
+    first, then a trial of the plan's own study, then the shortest longer run."""
+    pool = candidates(sources)
+    chosen: dict[str, Candidate] = {}
+    for t in p.trials:
+        wanted = normalise(t.config.to_dict())
+        fits = [c for c in pool if c.config == wanted and covers(c, t.config)]
+        if fits:
+            budget = (t.config.steps, t.config.episodes)
+            chosen[trial_key(t.variant, t.env, t.seed)] = min(fits, key=lambda c: (
+                (c.steps, c.episodes) != budget, c.source.meta.get("study") != p.study.name,
+                c.last_step))
+    return chosen
+
+
+def reuse(p: Plan, dirs: list[str | Path] | None, exclude: str | Path | None = None
+          ) -> list[Reused]:
+    """The plan's trials found finished in ``dirs``, with their rows as this plan's.
+    ``exclude``: the run's own study folder, never a source (a resumed run would else
+    take its own finished trials for earlier results)."""
+    if not dirs:
+        return []
+    sources = find_sources(list(dirs))
+    if exclude is not None:
+        sources = [s for s in sources if s.path.resolve() != Path(exclude).resolve()]
+    chosen = match(p, sources)
+    out = []
+    for t in p.trials:
+        c = chosen.get(trial_key(t.variant, t.env, t.seed))
+        if c is None:
+            continue
+        exact = (c.steps, c.episodes) == (t.config.steps, t.config.episodes)
+        limit = None if exact else t.config.steps
+        out.append(Reused(trial_key(t.variant, t.env, t.seed), c, limit,
+                          _record(c, t.variant, limit)))
+    return out
+
+
+def _record(c: Candidate, variant: str, limit: int | None) -> export.TrialRecord:
+    """The candidate's rows (up to ``limit`` steps) as a trial of the new plan."""
+    naming = set(NAMING_COLUMNS) | set(c.source.meta.get("factors") or [])
+
+    def rows(table: pd.DataFrame) -> pd.DataFrame:
+        df = table[table["trial_id"].astype(str) == c.trial_id]
+        if limit is not None:
+            df = df[df["step"] <= limit]
+        return df[[col for col in df.columns if col not in naming]].reset_index(drop=True)
+
+    return export.TrialRecord(
+        trial_id=c.trial_id, variant=variant, env=c.env, seed=c.seed, status="finished",
+        error_line="", path=f"reused from {c.source.path}", progress=rows(c.source.tidy),
+        episodes=rows(c.source.episodes))

@@ -1,0 +1,185 @@
+"""Run reuse (``python -m ablations run ... --reuse DIR``): which earlier trials a study takes
+instead of running them, and that their rows arrive unchanged. No Ray: a grid whose every
+trial is reused writes its tables without starting it (the Ray path is in
+tests/test_ablations_tune.py)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from ablations import reuse, tune
+from ablations.__main__ import main
+from ablations.studies import plan
+from algos.config import make_config
+from algos.loop import train
+from tests.test_ablations_merge import make_part
+
+REPO = Path(__file__).resolve().parents[1]
+MEASURED = ["step", "episode", "eval_return_mean", "eval_return_std", "critic_loss"]
+
+
+def _plan(study="components", variants=None, seeds=2, steps=None, overrides=None):
+    return plan(study, "quick", envs=["BipedalWalker-v3"], seeds=seeds, steps=steps,
+                variants=variants, overrides=overrides, check_envs=False)
+
+
+def _write(tmp_path, p, reused):
+    outcome = tune.run(p, out=tmp_path / "out", command="pytest", reused=reused)
+    assert outcome.exit_code == 0
+    return tmp_path / "out" / p.study.name
+
+
+def test_a_grid_runs_only_the_trials_it_cannot_reuse(tmp_path):
+    src = make_part(tmp_path / "a", ["td3"], steps=10000)
+    p = _plan(variants=["td3", "td3-bc"], steps=10000)
+    found = reuse.reuse(p, [src])
+    assert [r.key for r in found] == ["td3/BipedalWalker-v3/s0", "td3/BipedalWalker-v3/s1"]
+    left = p.without({r.key for r in found})
+    assert [(t.variant, t.seed) for t in left.trials] == [("td3-bc", 0), ("td3-bc", 1)]
+    assert tune._param_space(left)["run"]["grid_search"] == [
+        {"variant": "td3-bc", "env": "BipedalWalker-v3", "seed": 0},
+        {"variant": "td3-bc", "env": "BipedalWalker-v3", "seed": 1}]
+
+
+def test_reused_rows_are_byte_identical_to_the_source(tmp_path):
+    src = make_part(tmp_path / "a", ["td3", "td3-bc"], steps=10000)
+    p = _plan(variants=["td3", "td3-bc"], steps=10000)
+    out = _write(tmp_path, p, reuse.reuse(p, [src]))
+    for name in ("tidy.csv", "episodes.csv"):
+        assert (out / name).read_text() == (src / name).read_text(), name
+    meta = json.loads((out / "meta.json").read_text())
+    assert (meta["trials"], meta["trials_run"], meta["trials_reused"]) == (4, 0, 4)
+    first = meta["reused"][0]
+    assert first["source"] == str(src) and first["trial_id"] == "a_00000"
+    assert first["commit"] == "aaaaaaa" and first["machine"]["cpu"] == "AMD EPYC"
+    trials = pd.read_csv(out / "trials.csv")
+    assert trials["path"].str.startswith(f"reused from {src}").all()
+
+
+def test_a_trial_of_another_study_keeps_its_measurements_under_the_new_labels(tmp_path):
+    src = make_part(tmp_path / "a", ["td3-fork-bc"], steps=10000)
+    p = _plan("init", steps=10000)
+    found = reuse.reuse(p, [src])
+    assert [r.key for r in found] == ["init=xavier/BipedalWalker-v3/s0",
+                                      "init=xavier/BipedalWalker-v3/s1"]
+    new = pd.read_csv(_write(tmp_path, p.without({
+        t for t in (f"{v}/BipedalWalker-v3/s{s}" for v in ("init=orthogonal", "init=default")
+                    for s in (0, 1))}), found) / "tidy.csv")
+    old = pd.read_csv(src / "tidy.csv")
+    assert set(new["variant"]) == {"init=xavier"} and set(new["init"]) == {"xavier"}
+    assert "fork" not in new.columns and set(new["study"]) == {"init"}
+    pd.testing.assert_frame_equal(new[MEASURED + ["trial_id"]], old[MEASURED + ["trial_id"]])
+
+
+@pytest.mark.parametrize("override", [{"lr": 1e-3}, {"tau": 0.01}, {"reward_shaping": False}])
+def test_a_trial_whose_config_differs_in_one_field_is_not_reused(tmp_path, override):
+    src = make_part(tmp_path / "a", ["td3"], steps=10000, overrides=override)
+    assert reuse.reuse(_plan(variants=["td3"], steps=10000), [src]) == []
+    # the same source serves a plan with the same override
+    assert len(reuse.reuse(_plan(variants=["td3"], steps=10000, overrides=override), [src])) == 2
+
+
+def test_other_seed_env_or_variant_is_not_reused(tmp_path):
+    src = make_part(tmp_path / "a", ["td3"], steps=10000, seeds=1)
+    assert reuse.reuse(_plan(variants=["td3-bc"], steps=10000), [src]) == []
+    assert [r.key for r in reuse.reuse(_plan(variants=["td3"], seeds=2, steps=10000), [src])] \
+        == ["td3/BipedalWalker-v3/s0"]
+
+
+def test_a_longer_run_gives_its_prefix_and_a_shorter_one_nothing(tmp_path):
+    src = make_part(tmp_path / "a", ["td3"], steps=10000)  # evaluations at 0, 5000, 10000
+    found = reuse.reuse(_plan(variants=["td3"], steps=5000), [src])
+    assert [r.needed_steps for r in found] == [5000, 5000]
+    assert found[0].record.progress["step"].tolist() == [0, 5000]
+    assert found[0].record.episodes["step"].tolist() == [2500, 5000]
+    assert reuse.reuse(_plan(variants=["td3"], steps=20000), [src]) == []
+    # a budget off the evaluation grid ends with an evaluation the longer run lacks
+    assert reuse.reuse(_plan(variants=["td3"], steps=7000), [src]) == []
+
+
+def test_the_exact_budget_wins_over_a_longer_run(tmp_path):
+    long = make_part(tmp_path / "long", ["td3"], steps=10000)
+    exact = make_part(tmp_path / "exact", ["td3"], steps=5000)
+    found = reuse.reuse(_plan(variants=["td3"], steps=5000), [long, exact])
+    assert {r.candidate.source.path for r in found} == {exact}
+
+
+def test_a_field_the_source_does_not_record_counts_as_its_default(tmp_path):
+    src = make_part(tmp_path / "a", ["td3"], steps=10000)
+    configs = json.loads((src / "configs.json").read_text())
+    for cfg in configs.values():
+        del cfg["history"]  # as if the field had been added after the run
+    (src / "configs.json").write_text(json.dumps(configs))
+    assert len(reuse.reuse(_plan(variants=["td3"], steps=10000), [src])) == 2
+    assert reuse.reuse(_plan(variants=["td3"], steps=10000, overrides={"history": 7}), [src]) == []
+
+
+def test_a_folder_without_configs_json_is_matched_by_its_meta(tmp_path):
+    src = make_part(tmp_path / "a", ["td3"], steps=10000, overrides={"lr": 1e-3})
+    (src / "configs.json").unlink()
+    assert len(reuse.reuse(_plan(variants=["td3"], steps=10000, overrides={"lr": 1e-3}),
+                           [src])) == 2
+    assert reuse.reuse(_plan(variants=["td3"], steps=10000), [src]) == []
+
+
+def test_unfinished_trials_are_not_reused(tmp_path):
+    src = make_part(tmp_path / "a", ["td3"], steps=10000)
+    tidy = pd.read_csv(src / "tidy.csv")
+    tidy.loc[tidy["seed"] == 1, "status"] = "unfinished"
+    tidy.to_csv(src / "tidy.csv", index=False)
+    assert [r.key for r in reuse.reuse(_plan(variants=["td3"], steps=10000), [src])] \
+        == ["td3/BipedalWalker-v3/s0"]
+
+
+def test_sources_are_found_below_a_folder_and_bad_folders_fail_in_one_line(tmp_path, capsys):
+    make_part(tmp_path / "store" / "a", ["td3"], steps=10000)
+    assert len(reuse.reuse(_plan(variants=["td3"], steps=10000), [tmp_path / "store"])) == 2
+    (tmp_path / "empty").mkdir()
+    for bad, words in ((tmp_path / "nope", "does not exist"), (tmp_path / "empty", "holds no")):
+        code = main(["run", "components", "--budget", "quick", "--envs", "BipedalWalker-v3",
+                     "--reuse", str(bad), "--dry-run"])
+        err = capsys.readouterr().err
+        assert code == 2 and words in err and len(err.strip().splitlines()) == 1
+
+
+def test_merge_carries_each_parts_reused_trials(tmp_path):
+    src = make_part(tmp_path / "a", ["td3"], steps=10000)
+    p = _plan(variants=["td3"], steps=10000)
+    reused_part = _write(tmp_path, p, reuse.reuse(p, [src]))
+    other = make_part(tmp_path / "b", ["td3-bc"], steps=10000)
+    assert main(["merge", str(reused_part), str(other), "--out", str(tmp_path / "m")]) == 0
+    meta = json.loads((tmp_path / "m" / "meta.json").read_text())
+    assert (meta["trials_run"], meta["trials_reused"]) == (2, 2)
+    assert [r["part"] for r in meta["reused"]] == [str(reused_part)] * 2
+    assert {r["source"] for r in meta["reused"]} == {str(src)}
+    assert set(json.loads((tmp_path / "m" / "configs.json").read_text())) == {
+        f"{v}/BipedalWalker-v3/s{s}" for v in ("td3", "td3-bc") for s in (0, 1)}
+
+
+def test_the_committed_components_runs_are_the_init_studys_baseline():
+    p = plan("init", "quick", envs=["BipedalWalker-v3"], seeds=3, steps=150000, check_envs=False)
+    found = reuse.reuse(p, [REPO / "reports" / "components" / "parts"])
+    assert [r.key for r in found] == [f"init=xavier/BipedalWalker-v3/s{s}" for s in (0, 1, 2)]
+    assert {r.candidate.variant for r in found} == {"td3-fork-bc"}
+
+
+def test_a_longer_runs_prefix_equals_the_shorter_run(tmp_path):
+    """What prefix reuse rests on: the first N steps of a seeded run do not depend on its
+    budget (Pendulum-v1, td3-fork-bc with its replay and schedule defaults)."""
+    tiny = {"env": "Pendulum-v1", "eval_every": 200, "eval_episodes": 1, "warmup": 100,
+            "checkpoint_every": 200, "batch_size": 32, "max_episode_steps": 150,
+            "hidden": (32, 32), "system_hidden": (32, 32), "reward_hidden": (32, 32)}
+    for steps in (400, 800):
+        train(make_config("td3-fork-bc", steps=steps, **tiny), tmp_path / str(steps),
+              show_progress=False)
+    timing = ["steps_per_sec", "wall_time_s"]
+    short, long = (pd.read_csv(tmp_path / s / "progress.csv").drop(columns=timing)
+                   for s in ("400", "800"))
+    pd.testing.assert_frame_equal(short, long[long["step"] <= 400])
+    short, long = (pd.read_csv(tmp_path / s / "episodes.csv") for s in ("400", "800"))
+    pd.testing.assert_frame_equal(short, long[long["step"] <= 400])
+    assert len(long) > len(short) > 0
