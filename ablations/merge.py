@@ -185,7 +185,10 @@ def merged_meta(parts: list[Part], variants: list[str], envs: list[str], command
         "trials_reused": sum(p.meta.get("trials_reused") or 0 for p in parts),
         # each trial a part took from earlier results, with its source, commit and machine
         "reused": [{**r, "part": p.label} for p in parts for r in p.meta.get("reused") or []],
-        "parts": [{"path": p.label, **{k: p.meta.get(k) for k in PART_KEYS}} for p in parts],
+        "parts": [{"path": p.label, **{k: p.meta.get(k) for k in PART_KEYS},
+                   "runs": [f"{v}/{e}/s{s}" for v, e, s in
+                            p.trials[["variant", "env", "seed"]].itertuples(index=False)]}
+                  for p in parts],
     }
 
 

@@ -262,12 +262,62 @@ def _parts_table(meta: dict) -> str:
     parts = meta.get("parts") or []
     if not parts:
         return ""
+    def trials(p: dict) -> str:
+        n = p.get("trials", "unknown")
+        return f"{n} ({p['trials_reused']} reused)" if p.get("trials_reused") else str(n)
+
     rows = [[f"`{p.get('path')}`", f"`{p.get('command')}`",
              (p.get("machine") or {}).get("commit", "unknown"), p.get("started") or "unknown",
              "unknown" if p.get("wall_time_s") is None else f"{float(p['wall_time_s']):,.0f} s",
-             p.get("trials", "unknown")] for p in parts]
+             trials(p)] for p in parts]
     return ("\n\nThe data were run in parts and joined by the command above; each part:\n\n"
-            + md.table(["part", "command", "commit", "started", "wall time", "trials"], rows))
+            + md.table(["part", "command", "commit", "started", "wall time", "trials"], rows)
+            + _where_runs_ran(meta))
+
+
+def _where_runs_ran(meta: dict) -> str:
+    """For a study that reused earlier runs (``ablations run --reuse``): which runs its
+    parts ran and which came from earlier results, with the commit and CPU of each. Runs
+    repeat exactly on one machine, not across CPU models."""
+    reused = meta.get("reused") or []
+    if not reused:
+        return ""
+    taken = {r["trial"] for r in reused}
+    rows = []
+    for p in meta.get("parts") or []:
+        ran = [t for t in p.get("runs") or [] if t not in taken]
+        if ran:
+            machine = p.get("machine") or {}
+            rows.append([_run_list(ran), f"run by part `{p.get('path')}`",
+                         machine.get("commit", "unknown"), machine.get("cpu", "unknown")])
+    groups: dict[tuple, list[dict]] = {}
+    for r in reused:
+        key = (r.get("source"), r.get("source_study"), r.get("source_variant"), r.get("commit"),
+               (r.get("machine") or {}).get("cpu"))
+        groups.setdefault(key, []).append(r)
+    for (source, study, variant, commit, cpu), items in groups.items():
+        ids = ", ".join(r["trial_id"] for r in items)
+        steps = {r.get("source_steps") for r in items} - {None}
+        used = {r.get("steps_used") for r in items} - {None}
+        prefix = (f"; its first {md.steps(min(used))} steps" if used and steps
+                  and min(used) < min(steps) else "")
+        rows.append([_run_list([r["trial"] for r in items]),
+                     f"reused from `{source}` (study {study}, variant {variant}, trials "
+                     f"{ids}{prefix})", commit or "unknown", cpu or "unknown"])
+    return ("\n\nWhere each run ran (a run repeats exactly on one machine, not across CPU "
+            "models; `meta.json` `reused` has each reused run's source in full):\n\n"
+            + md.table(["runs", "how", "commit", "CPU"], rows))
+
+
+def _run_list(keys: list[str]) -> str:
+    """``a/E/s0, a/E/s1, b/E/s0`` -> ``a s0, s1; b s0`` (one env) or with the env."""
+    by: dict[str, list[str]] = {}
+    envs = {k.split("/")[1] for k in keys if k.count("/") >= 2}
+    for k in keys:
+        variant, env, seed = k.rsplit("/", 2)
+        label = variant if len(envs) <= 1 else f"{variant} on {env}"
+        by.setdefault(label, []).append(seed)
+    return "; ".join(f"{label} {', '.join(seeds)}" for label, seeds in by.items())
 
 
 def _scoring_section(a: Analysis) -> str:

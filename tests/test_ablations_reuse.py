@@ -183,3 +183,22 @@ def test_a_longer_runs_prefix_equals_the_shorter_run(tmp_path):
     short, long = (pd.read_csv(tmp_path / s / "episodes.csv") for s in ("400", "800"))
     pd.testing.assert_frame_equal(short, long[long["step"] <= 400])
     assert len(long) > len(short) > 0
+
+
+def test_the_report_says_which_runs_ran_where(tmp_path):
+    from analysis.report import ReportOptions, write_report
+
+    src = make_part(tmp_path / "a", ["td3-fork-bc"], steps=10000, commit="1111111")
+    p = _plan("init", variants=["init=xavier"], steps=10000)
+    baseline = _write(tmp_path, p, reuse.reuse(p, [src]))
+    arms = make_part(tmp_path / "b", ["init=orthogonal"], steps=10000, commit="2222222",
+                     study="init")
+    assert main(["merge", str(baseline), str(arms), "--out", str(tmp_path / "m")]) == 0
+    readme = write_report(tmp_path / "m", tmp_path / "r", ReportOptions(reference=None),
+                          render_figures=False).joinpath("README.md").read_text()
+    rows = readme.split("Where each run ran")[1].split("\n\n")[1].splitlines()[2:]
+    assert rows == [
+        f"| init=orthogonal s0, s1 | run by part `{arms}` | 2222222 | AMD EPYC |",
+        f"| init=xavier s0, s1 | reused from `{src}` (study components, variant td3-fork-bc, "
+        "trials a_00000, a_00001) | 1111111 | AMD EPYC |"]
+    assert f"| `{baseline}` |" in readme and "| 2 (2 reused) |" in readme
