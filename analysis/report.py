@@ -17,9 +17,9 @@ from pathlib import Path
 
 import pandas as pd
 
+from . import claims, stats, tables
 from . import markdown as md
 from . import report_files as files
-from . import stats, tables
 from .errors import AnalysisError
 from .load import DEFAULT_REFERENCE, FORK_AUTHORS_STUDY, Study, load_reference_curves, load_study
 from .scores import score_runs
@@ -31,6 +31,8 @@ REPORT_FILES = (
     "comparisons.csv",
     "effects.csv",
     "learning_curves.csv",
+    "claims.csv",
+    "arms.csv",
 )
 PRIMARY_METRIC = "final_return"
 
@@ -687,6 +689,7 @@ def render_readme(
         figure_lines.append(f"### {f.title}\n\n{f.caption}\n")
         if f.draw is not None:
             figure_lines.append(f"![{f.title}](figures/{f.file})\n")
+    claim_text, _, _ = _claims(a)
     sections = [
         f"# Study `{study_name}`",
         f"> **Note.** {a.options.note}" if a.options.note else "",
@@ -702,6 +705,7 @@ def render_readme(
         _setup_section(a),
         "## Warnings\n\n" + warnings,
         _scoring_section(a),
+        claim_text,
         _comparisons_section(a),
         _aggregates_section(a),
         _effects_section(a),
@@ -711,10 +715,18 @@ def render_readme(
         "## Files\n\n`scores.csv` (per run), `aggregates.csv` (per variant and env), "
         "`comparisons.csv` (against the baseline)"
         + (", `effects.csv` (2x2 effects)" if not a.effects.empty else "")
+        + (", `claims.csv` (the study's claims, tests and verdicts), `arms.csv` (each arm "
+           "against the baseline on four scores)" if claim_text else "")
         + ", `learning_curves.csv` (IQM and CI per evaluation step); floats to 6 significant "
         "digits.",
     ]
     return "\n\n".join(s for s in sections if s) + "\n"
+
+
+def _claims(a: Analysis) -> tuple[str, pd.DataFrame, pd.DataFrame]:
+    """The study's claims on its factor (:mod:`analysis.claims`), if the study makes any."""
+    return claims.claims_section(str(a.study.tidy["study"].iloc[0]), a.scores, a.comparisons,
+                                 a.baseline, a.options.threshold)
 
 
 def write_report(
@@ -755,6 +767,12 @@ def write_report(
     elif (target / "effects.csv").is_file():
         (target / "effects.csv").unlink()  # stale from an earlier study layout
     md.write_csv(a.curves, target / "learning_curves.csv")
+    _, claim_table, arm_table = _claims(a)
+    for name, table in (("claims.csv", claim_table), ("arms.csv", arm_table)):
+        if not table.empty:
+            md.write_csv(table, target / name)
+        elif (target / name).is_file():
+            (target / name).unlink()
     readme = render_readme(a, out, plan, self_contained, results)
     (target / "README.md").write_text(readme, encoding="utf-8", newline="\n")
     return target

@@ -1,0 +1,303 @@
+"""The study's claims on the design card's factors, and what a report's data say of each.
+
+"Learning to walk with TD3-FORK+BC" makes a claim on each factor it tried; a report of a
+study of that factor quotes the claim, tests it on the score that measures it, and gives a
+verdict in words:
+
+- **supported**: the test is significant (Holm-corrected over the study's claims) in the
+  claimed direction;
+- **contradicted**: significant in the other direction;
+- **not decidable** at this study's seeds and budget otherwise, with the numbers that say
+  why (the difference, its p, and the smallest p a rank test can reach at these seeds).
+
+Each arm is also compared with the baseline on the four scores the claims speak of: final
+return, AUC, steps to the threshold (censored at the run's last evaluation when not
+reached) and the fraction of later evaluations still at or above it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from scipy import stats as sps
+
+from . import markdown as md
+from . import stats
+
+CENSORED = math.inf  # a run that never reached the threshold ranks after every one that did
+
+
+@dataclass(frozen=True)
+class Claim:
+    study: str
+    variant: str  # the arm the claim is about; compared with the study's baseline
+    quote: str  # the study's words, quoted in the report
+    score: str  # the per-run score that tests it (a column of score_runs)
+    direction: int  # +1: the claim says the arm scores higher than the baseline; -1: lower
+    reading: str  # what the claim means for that score, in words
+    source: str = "the study"
+
+
+CLAIMS: tuple[Claim, ...] = (
+    Claim("warmup", "warmup=5000",
+          'with 5000 random warm-up steps the agent is "less stable": the episode reward '
+          '"drastically dropped to below 0 after appearing stable at 300+ points for several '
+          'episodes"', "frac_above_after", -1,
+          "after first reaching the threshold, fewer of its later evaluations stay there"),
+    Claim("warmup", "warmup=20000",
+          'with 20000 warm-up steps the agent reaches 300 "at much later episodes"',
+          "steps_to_threshold", +1, "it needs more steps to first reach the threshold"),
+    Claim("hidden", "hidden=256-256",
+          '400-300 hidden units (TD3\'s sizes) "yielded better convergence results" than '
+          "256-256 (FORK's)", "final_return", -1, "256-256 ends lower"),
+    Claim("init", "init=orthogonal",
+          'Xavier uniform initialisation with bias 0.001 gave "greater stability and faster '
+          'convergence" than orthogonal (seen on Hardcore)', "frac_above_after", -1,
+          "orthogonal holds the threshold less often after first reaching it"),
+    Claim("init", "init=orthogonal",
+          'Xavier uniform initialisation with bias 0.001 gave "greater stability and faster '
+          'convergence" than orthogonal (seen on Hardcore)', "steps_to_threshold", +1,
+          "orthogonal needs more steps to first reach the threshold"),
+    Claim("shaping", "reward_shaping=off",
+          "reward shaping (rewards x5, a fall's -100 stored as -5) is what makes this recipe "
+          "fast: without it, td3-fork-bc learns more slowly", "auc", -1,
+          "without shaping the area under the learning curve is smaller",
+          source="this harness's hypothesis (shaping is not on the design card)"),
+)
+
+ARM_SCORES = ("final_return", "auc", "steps_to_threshold", "frac_above_after")
+
+
+def claims_for(study: str) -> list[Claim]:
+    return [c for c in CLAIMS if c.study == study]
+
+
+# ---- per-score comparisons ---------------------------------------------------------------
+
+
+def score_values(scores: pd.DataFrame, variant: str, env: str, score: str) -> np.ndarray:
+    """One value per run (seed order); steps to the threshold of a run that never reached
+    it are :data:`CENSORED`; the fraction after is NaN (undefined) for such a run."""
+    runs = scores[(scores["variant"] == variant) & (scores["env"] == env)].sort_values("seed")
+    if score == "steps_to_threshold":
+        return np.array([CENSORED if pd.isna(v) else float(v) for v in runs[score]])
+    return pd.to_numeric(runs[score], errors="coerce").to_numpy(float)
+
+
+def min_rank_p(n1: int, n2: int) -> float:
+    """The smallest two-sided p a Mann-Whitney test can reach with n1 vs n2 runs (no ties)."""
+    if n1 < 1 or n2 < 1:
+        return 1.0
+    return min(1.0, 2.0 / math.comb(n1 + n2, n1))
+
+
+def rank_p(x: np.ndarray, y: np.ndarray) -> float:
+    """Two-sided Mann-Whitney p; censored values (inf) tie with each other, after the rest."""
+    x, y = x[~np.isnan(x)], y[~np.isnan(y)]
+    if len(x) == 0 or len(y) == 0:
+        return math.nan
+    if np.all(np.concatenate([x, y]) == x[0]):
+        return 1.0
+    both = np.concatenate([x, y])
+    finite = both[np.isfinite(both)]
+    big = float(finite.max()) + 1.0 if len(finite) else 0.0
+    x, y = (np.where(np.isinf(v), big, v) for v in (x, y))  # only the ranks matter
+    method = "exact" if len(set(np.concatenate([x, y]))) == len(x) + len(y) else "asymptotic"
+    return float(sps.mannwhitneyu(x, y, alternative="two-sided", method=method).pvalue)
+
+
+def summary(values: np.ndarray, score: str) -> str:
+    """A score's per-run values and their median, as a report cell."""
+    if score == "steps_to_threshold":
+        cells = ["not reached" if np.isinf(v) else md.steps(v) for v in values]
+        finite = values[~np.isinf(values)]
+        med = float(np.median(values)) if len(values) else math.nan
+        middle = "not reached" if np.isinf(med) else md.steps(med) if len(finite) else "n/a"
+        return f"median {middle} ({', '.join(cells)})"
+    cells = ["n/a" if np.isnan(v) else md.num(v, 2 if score == "frac_above_after" else 1)
+             for v in values]
+    defined = values[~np.isnan(values)]
+    med = md.num(float(np.median(defined)), 2 if score == "frac_above_after" else 1) \
+        if len(defined) else "n/a"
+    return f"median {med} ({', '.join(cells)})"
+
+
+def median_difference(x: np.ndarray, y: np.ndarray) -> float:
+    """The arm's median minus the baseline's (inf when exactly one median is censored)."""
+    x, y = x[~np.isnan(x)], y[~np.isnan(y)]
+    if len(x) == 0 or len(y) == 0:
+        return math.nan
+    mx, my = float(np.median(x)), float(np.median(y))
+    if np.isinf(mx) and np.isinf(my):
+        return 0.0
+    return mx - my
+
+
+def arm_rows(scores: pd.DataFrame, baseline: str) -> pd.DataFrame:
+    """Each arm against the baseline on the four scores: both sides' values, the median
+    difference and a two-sided Mann-Whitney p with the smallest p these runs allow."""
+    rows = []
+    for env in pd.unique(scores["env"]):
+        arms = [v for v in pd.unique(scores["variant"]) if v != baseline]
+        for variant in arms:
+            for score in ARM_SCORES:
+                x = score_values(scores, variant, env, score)
+                y = score_values(scores, baseline, env, score)
+                nx, ny = int((~np.isnan(x)).sum()), int((~np.isnan(y)).sum())
+                rows.append({"env": env, "variant": variant, "baseline": baseline,
+                             "score": score, "n": nx, "n_baseline": ny,
+                             "median": float(np.median(x[~np.isnan(x)])) if nx else math.nan,
+                             "baseline_median": float(np.median(y[~np.isnan(y)])) if ny
+                             else math.nan,
+                             "median_diff": median_difference(x, y), "p_mwu": rank_p(x, y),
+                             "min_attainable_p": min_rank_p(nx, ny),
+                             "values": summary(x, score), "baseline_values": summary(y, score)})
+    return pd.DataFrame(rows)
+
+
+# ---- verdicts ------------------------------------------------------------------------------
+
+
+def verdicts(claims: list[Claim], scores: pd.DataFrame, comparisons: pd.DataFrame,
+             baseline: str, alpha: float = stats.ALPHA) -> pd.DataFrame:
+    """One row per claim and env: the test, its Holm-corrected p (over the claims) and the
+    verdict. Final return and AUC use the report's comparisons (Welch's t-test on the runs);
+    steps to the threshold and the fraction after use a Mann-Whitney test."""
+    rows = []
+    for claim in claims:
+        for env in pd.unique(scores["env"]):
+            x = score_values(scores, claim.variant, env, claim.score)
+            y = score_values(scores, baseline, env, claim.score)
+            if len(x) == 0 or len(y) == 0:
+                continue
+            nx, ny = int((~np.isnan(x)).sum()), int((~np.isnan(y)).sum())
+            row = {"env": env, "variant": claim.variant, "score": claim.score,
+                   "direction": claim.direction, "n": nx, "n_baseline": ny,
+                   "values": summary(x, claim.score), "baseline_values": summary(y, claim.score)}
+            cmp = comparisons[(comparisons["metric"] == claim.score)
+                              & (comparisons["variant"] == claim.variant)
+                              & (comparisons["env"] == env)] if len(comparisons) else comparisons
+            if claim.score in ("final_return", "auc") and len(cmp):
+                c = cmp.iloc[0]
+                row.update(test="Welch's t-test", diff=float(c["diff"]), p=float(c["p_welch"]),
+                           diff_ci_low=float(c["diff_ci_low"]),
+                           diff_ci_high=float(c["diff_ci_high"]), min_attainable_p=0.0)
+            else:
+                row.update(test="Mann-Whitney U", diff=median_difference(x, y), p=rank_p(x, y),
+                           diff_ci_low=math.nan, diff_ci_high=math.nan,
+                           min_attainable_p=min_rank_p(nx, ny))
+            rows.append(row)
+    out = pd.DataFrame(rows)
+    if out.empty:
+        return out
+    p = out["p"].to_numpy(float)
+    holm = np.full(len(p), np.nan)
+    ok = ~np.isnan(p)
+    if ok.any():
+        holm[ok] = stats.holm_bonferroni(p[ok])
+    out["p_holm"] = holm
+    out["verdict"] = [_verdict(r, alpha) for r in out.to_dict("records")]
+    return out
+
+
+def _verdict(row: dict, alpha: float) -> str:
+    diff, p = row["diff"], row["p_holm"]
+    if not (isinstance(p, float) and p < alpha) or math.isnan(diff) or diff == 0:
+        return "not decidable"
+    return "supported" if math.copysign(1, diff) == row["direction"] else "contradicted"
+
+
+def verdict_text(claim: Claim, row: dict, budget: str, alpha: float = stats.ALPHA) -> str:
+    """The verdict in words, with the numbers that say so."""
+    label = {"final_return": "final return", "auc": "AUC",
+             "steps_to_threshold": "steps to the threshold",
+             "frac_above_after": "fraction of later evaluations at or above the threshold"}[
+        claim.score]
+    if row["test"] == "Welch's t-test":
+        diff = (f"difference in IQM "
+                f"{md.signed_ci(row['diff'], row['diff_ci_low'], row['diff_ci_high'])}")
+    elif claim.score == "steps_to_threshold" and math.isinf(row["diff"]):
+        diff = "difference in median: one median is censored (not reached)"
+    elif claim.score == "steps_to_threshold":
+        diff = f"difference in median {_steps_diff(row['diff'])} steps"
+    else:
+        digits = 2 if claim.score == "frac_above_after" else 0
+        diff = f"difference in median {md.num(row['diff'], digits, sign=True)}"
+    numbers = (f"{claim.variant}: {row['values']}; baseline: {row['baseline_values']}; {diff}; "
+               f"{row['test']} p={md.p_value(row['p'])}, Holm-corrected p={md.p_value(row['p_holm'])}")
+    seeds = f"{row['n']} vs {row['n_baseline']} runs"
+    verdict = row["verdict"]
+    if verdict == "not decidable":
+        why = f"not significant at {alpha:g}"
+        if row["min_attainable_p"] >= alpha:
+            why = (f"with {seeds} a rank test cannot reach p < {alpha:g} (its smallest "
+                   f"two-sided p is {md.num(row['min_attainable_p'], 3)})")
+        lean = ""
+        if not math.isnan(row["diff"]) and row["diff"] != 0:
+            lean = (" The numbers point the claimed way." if math.copysign(1, row["diff"])
+                    == claim.direction else " The numbers point the other way.")
+        return (f"**Not decidable at {budget}** ({why}). Tested on the {label}: "
+                f"{claim.reading}. {numbers}.{lean}")
+    return (f"**{verdict.capitalize()}** at {budget}. Tested on the {label}: {claim.reading}. "
+            f"{numbers}.")
+
+
+# ---- the report's sections ----------------------------------------------------------------
+
+SCORE_LABELS = {"final_return": "final return", "auc": "AUC",
+                "steps_to_threshold": "steps to the threshold",
+                "frac_above_after": "fraction of later evals >= the threshold"}
+
+
+def budget_words(scores: pd.DataFrame) -> str:
+    """``3 seeds and 150,000 steps`` (the fewest seeds of any arm, the longest run)."""
+    seeds = int(scores.groupby(["variant", "env"])["seed"].nunique().min())
+    steps = int(scores["last_step"].max())
+    return f"{seeds} seed{'s' if seeds != 1 else ''} and {steps:,} steps"
+
+
+def claims_section(study: str, scores: pd.DataFrame, comparisons: pd.DataFrame,
+                   baseline: str, threshold: float) -> tuple[str, pd.DataFrame, pd.DataFrame]:
+    """The report's "The study's claim" and "Each arm against the baseline" sections, with
+    the tables behind them (``claims.csv``, ``arms.csv``); empty for a study without claims."""
+    claims = claims_for(study)
+    if not claims:
+        return "", pd.DataFrame(), pd.DataFrame()
+    table = verdicts(claims, scores, comparisons, baseline)
+    arms = arm_rows(scores, baseline)
+    budget = budget_words(scores)
+    lines = ["## The study's claim" + ("s" if len(claims) > 1 else ""), "",
+             f"Each claim quoted, then tested against the baseline `{baseline}` on the score "
+             f"that measures it (threshold {threshold:g}). Supported or contradicted only when "
+             "the test is significant at 0.05 after Holm's correction over the claims below; "
+             "otherwise not decidable with these runs.", ""]
+    for claim in claims:
+        rows = table[(table["variant"] == claim.variant) & (table["score"] == claim.score)]
+        for row in rows.to_dict("records"):
+            where = f" on {row['env']}" if scores["env"].nunique() > 1 else ""
+            lines.append(f"- **{claim.variant} vs {baseline}{where}**, {claim.source}: "
+                         f"{claim.quote}. {verdict_text(claim, row, budget)}")
+    lines += ["", "## Each arm against the baseline", "",
+              "Median over runs (per run in seed order); Mann-Whitney U two-sided, with the "
+              "smallest p these runs allow. Steps to the threshold: a run that never reached "
+              "it ranks last (censored); the fraction after is undefined (n/a) for it.", ""]
+    rows = [[r["env"], r["variant"], SCORE_LABELS[r["score"]], r["baseline_values"],
+             r["values"], md.num(r["median_diff"], 2 if r["score"] == "frac_above_after" else 1,
+                                 sign=True) if r["score"] != "steps_to_threshold" else
+             _steps_diff(r["median_diff"]), md.p_value(r["p_mwu"]),
+             md.p_value(r["min_attainable_p"])] for r in arms.to_dict("records")]
+    lines.append(md.table(["env", "variant", "score", f"{baseline}", "arm",
+                           "median difference", "Mann-Whitney p", "smallest attainable p"],
+                          rows))
+    return "\n".join(lines), table, arms
+
+
+def _steps_diff(x: float) -> str:
+    if md.missing(x):
+        return "n/a"
+    if math.isinf(x):
+        return "censored"
+    return f"{int(x):+,}"
