@@ -233,7 +233,31 @@ def render_reports_index(root: Path = ROOT) -> str:
              "This index is written by `python -m analysis readme`.", "",
              "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]
+    lines += ["", *GROWING]
     return "\n".join(lines) + "\n"
+
+
+# How a committed study grows by seeds without running anything twice.
+GROWING = [
+    "## Adding seeds to a study",
+    "",
+    "The studies here ran seeds 0, 1 and 2. More seeds come as a new part: the same study with "
+    "`--seed-list`, taking shared runs from earlier results with `--reuse` (e.g. `td3-fork-bc`'s "
+    "seeds from the components study, once they exist there), then merged with the committed "
+    "parts and reported again. For seeds 3 and 4 of the init study:",
+    "",
+    "```",
+    "python -m ablations run init --budget quick --envs BipedalWalker-v3 --steps 150000 \\",
+    "    --seed-list 3 4 --cpus-per-trial 0.66 --reuse reports --out results/init-seeds-3-4",
+    "python -m ablations merge reports/init/parts/baseline reports/init/parts/arms \\\\",
+    "    results/init-seeds-3-4/init --out results/init",
+    "python -m analysis report results/init --out reports/init",
+    "```",
+    "",
+    "`merge` refuses parts of other budgets, step counts or overrides, and a run that two parts "
+    "both hold; the report's setup lists each part with its command, commit and machine, and "
+    "where each run ran.",
+]
 
 
 def update_all(root: Path = ROOT, check: bool = False) -> list[str]:
