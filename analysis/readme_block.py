@@ -249,7 +249,7 @@ GROWING = [
     "```",
     "python -m ablations run init --budget quick --envs BipedalWalker-v3 --steps 150000 \\",
     "    --seed-list 3 4 --cpus-per-trial 0.66 --reuse reports --out results/init-seeds-3-4",
-    "python -m ablations merge reports/init/parts/baseline reports/init/parts/arms \\\\",
+    "python -m ablations merge reports/init/parts/baseline reports/init/parts/arms \\",
     "    results/init-seeds-3-4/init --out results/init",
     "python -m analysis report results/init --out reports/init",
     "```",
