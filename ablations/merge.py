@@ -147,7 +147,7 @@ def merged_meta(parts: list[Part], variants: list[str], envs: list[str], command
     episodes = {e: next(p.meta["episodes_by_env"][e] for p in parts
                         if e in p.meta["episodes_by_env"]) for e in envs}
     times = {k: [p.meta[k] for p in parts if p.meta.get(k)] for k in ("started", "finished")}
-    machines = [(p.label, p.meta.get("machine") or {}) for p in parts]
+    machines = run_machines(parts)
     keys = list(dict.fromkeys(k for _, m in machines for k in m))
 
     def each(key: str) -> Any:
@@ -186,10 +186,30 @@ def merged_meta(parts: list[Part], variants: list[str], envs: list[str], command
         # each trial a part took from earlier results, with its source, commit and machine
         "reused": [{**r, "part": p.label} for p in parts for r in p.meta.get("reused") or []],
         "parts": [{"path": p.label, **{k: p.meta.get(k) for k in PART_KEYS},
+                   # the commit(s) the part's command ran at; for a part that only reused
+                   # runs, its machine names the commits of those runs instead
+                   "command_commit": export.common_or_each(
+                       [(f"session {i}", x.get("commit"))
+                        for i, x in enumerate(p.meta.get("sessions") or [], 1)])
+                   or (p.meta.get("machine") or {}).get("commit"),
                    "runs": [f"{v}/{e}/s{s}" for v, e, s in
                             p.trials[["variant", "env", "seed"]].itertuples(index=False)]}
                   for p in parts],
     }
+
+
+def run_machines(parts: list[Part]) -> list[tuple[str, dict]]:
+    """Where the runs ran: each part that ran trials (its machine and commit) and each source
+    its parts reused trials from (the source's machine and commit), labelled so."""
+    out: dict[str, dict] = {}
+    for p in parts:
+        ran = (p.meta.get("trials") or 0) - (p.meta.get("trials_reused") or 0)
+        if ran > 0 or not p.meta.get("reused"):
+            out.setdefault(p.label, p.meta.get("machine") or {})
+        for r in p.meta.get("reused") or []:
+            out.setdefault(f"reused from {r['source']}",
+                           {**(r.get("machine") or {}), "commit": r.get("commit")})
+    return list(out.items())
 
 
 def _show(value: Any) -> str:

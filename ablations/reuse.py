@@ -98,8 +98,7 @@ class Reused:
             "source_steps": c.steps,
             "steps_used": self.needed_steps if self.needed_steps is not None else c.steps,
             "commit": machine.get("commit"),
-            "machine": {k: machine.get(k) for k in ("cpu", "cores", "platform", "torch", "hostname")
-                        if k in machine},
+            "machine": {k: v for k, v in machine.items() if k != "commit"},
         }
 
 

@@ -605,6 +605,15 @@ def _only_reused(plan: Plan, reused: list[Reused], out_dir: Path, command, cpus_
     meta = _meta(plan, command, started, 0.0, records, {}, device, cpus_per_trial, 0, None,
                  {**describe_machine(), "hostname": socket.gethostname()}, reused)
     _carry_sessions(meta, out_dir / "meta.json", resumed=False)
+    # No trial ran here: the machine is where the reused runs ran (this command's own commit
+    # stays in "sessions").
+    sources = {}
+    for r in reused:
+        p = r.provenance()
+        sources.setdefault(f"reused from {p['source']}", {**p["machine"], "commit": p["commit"]})
+    keys = list(dict.fromkeys(k for m in sources.values() for k in m))
+    meta["machine"] = {k: export.common_or_each([(label, m.get(k)) for label, m in sources.items()])
+                       for k in keys}
     outcome = Outcome(out_dir=out_dir, experiment_path="", resumed=False, trials=records)
     outcome.tidy_rows = export.write_all(out_dir, plan, records, meta)
     return outcome

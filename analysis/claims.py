@@ -239,10 +239,10 @@ def verdict_text(claim: Claim, row: dict, budget: str, alpha: float = stats.ALPH
         if not math.isnan(row["diff"]) and row["diff"] != 0:
             lean = (" The numbers point the claimed way." if math.copysign(1, row["diff"])
                     == claim.direction else " The numbers point the other way.")
-        return (f"**Not decidable at {budget}** ({why}). Tested on the {label}: "
-                f"{claim.reading}. {numbers}.{lean}")
-    return (f"**{verdict.capitalize()}** at {budget}. Tested on the {label}: {claim.reading}. "
-            f"{numbers}.")
+        return (f"**Not decidable at {budget}** ({why}). Tested on the {label}; the claim "
+                f"holds if {claim.reading}. {numbers}.{lean}")
+    return (f"**{verdict.capitalize()}** at {budget}. Tested on the {label}; the claim holds "
+            f"if {claim.reading}. {numbers}.")
 
 
 # ---- the report's sections ----------------------------------------------------------------

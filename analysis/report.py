@@ -269,7 +269,8 @@ def _parts_table(meta: dict) -> str:
         return f"{n} ({p['trials_reused']} reused)" if p.get("trials_reused") else str(n)
 
     rows = [[f"`{p.get('path')}`", f"`{p.get('command')}`",
-             (p.get("machine") or {}).get("commit", "unknown"), p.get("started") or "unknown",
+             p.get("command_commit") or (p.get("machine") or {}).get("commit", "unknown"),
+             p.get("started") or "unknown",
              "unknown" if p.get("wall_time_s") is None else f"{float(p['wall_time_s']):,.0f} s",
              trials(p)] for p in parts]
     return ("\n\nThe data were run in parts and joined by the command above; each part:\n\n"

@@ -56,6 +56,9 @@ def test_reused_rows_are_byte_identical_to_the_source(tmp_path):
     first = meta["reused"][0]
     assert first["source"] == str(src) and first["trial_id"] == "a_00000"
     assert first["commit"] == "aaaaaaa" and first["machine"]["cpu"] == "AMD EPYC"
+    # nothing ran here: the study's machine is where its reused runs ran
+    assert (meta["machine"]["cpu"], meta["machine"]["commit"]) == ("AMD EPYC", "aaaaaaa")
+    assert meta["sessions"][0]["commit"] not in (None, "aaaaaaa")  # this command's checkout
     trials = pd.read_csv(out / "trials.csv")
     assert trials["path"].str.startswith(f"reused from {src}").all()
 
@@ -156,6 +159,12 @@ def test_merge_carries_each_parts_reused_trials(tmp_path):
     assert (meta["trials_run"], meta["trials_reused"]) == (2, 2)
     assert [r["part"] for r in meta["reused"]] == [str(reused_part)] * 2
     assert {r["source"] for r in meta["reused"]} == {str(src)}
+    other_meta = json.loads((other / "meta.json").read_text())
+    other_meta["machine"]["cpu"] = "Intel Xeon"
+    (other / "meta.json").write_text(json.dumps(other_meta))
+    assert main(["merge", str(reused_part), str(other), "--out", str(tmp_path / "m2")]) == 0
+    machine = json.loads((tmp_path / "m2" / "meta.json").read_text())["machine"]
+    assert machine["cpu"] == f"AMD EPYC (reused from {src}); Intel Xeon ({other})"
     assert set(json.loads((tmp_path / "m" / "configs.json").read_text())) == {
         f"{v}/BipedalWalker-v3/s{s}" for v in ("td3", "td3-bc") for s in (0, 1)}
 
@@ -202,3 +211,7 @@ def test_the_report_says_which_runs_ran_where(tmp_path):
         f"| init=xavier s0, s1 | reused from `{src}` (study components, variant td3-fork-bc, "
         "trials a_00000, a_00001) | 1111111 | AMD EPYC |"]
     assert f"| `{baseline}` |" in readme and "| 2 (2 reused) |" in readme
+    # the parts table names the commit each part's command ran at, not its sources'
+    part_row = next(line for line in readme.splitlines() if line.startswith(f"| `{baseline}` |"))
+    session_commit = json.loads((baseline / "meta.json").read_text())["sessions"][0]["commit"]
+    assert part_row.split(" | ")[2] == session_commit != "1111111"
