@@ -64,6 +64,10 @@ STUDY_HEADLINES = {
     "components": "Components study",
     "failure-replay": "Failure-replay study",
     "schedule": "Update-schedule study",
+    "init": "Initialisation study",
+    "warmup": "Warm-up study",
+    "hidden": "Hidden-sizes study",
+    "shaping": "Reward-shaping study",
 }
 
 
@@ -102,7 +106,25 @@ def _study_lines(root: Path, name: str) -> list[str]:
             diff, p = "baseline", "-"
         lines.append(f"| {r.env} | {r.variant} | {r.iqm:.1f} [{r.iqm_ci_low:.1f}, "
                      f"{r.iqm_ci_high:.1f}] | {reached} | {stayed_text} | {diff} | {p} |")
+    lines += _claim_lines(folder)
     lines += ["", f"![{name} learning curves](reports/{name}/figures/learning_curves_steps.png)"]
+    return lines
+
+
+def _claim_lines(folder: Path) -> list[str]:
+    """The verdict on each of the study's claims (``claims.csv``, :mod:`analysis.claims`)."""
+    path = folder / "claims.csv"
+    if not path.is_file():
+        return []
+    labels = {"final_return": "final return", "auc": "AUC",
+              "steps_to_threshold": "steps to 300",
+              "frac_above_after": "fraction of later evals >= 300"}
+    lines = [""]
+    for r in pd.read_csv(path).itertuples():
+        p = "n/a" if pd.isna(r.p_holm) else f"{r.p_holm:.2f}"
+        lines.append(f"- The study's claim on {r.variant} ({labels.get(r.score, r.score)}): "
+                     f"**{r.verdict}** (Holm-corrected p {p}; the report quotes the claim "
+                     "and gives the numbers).")
     return lines
 
 
@@ -186,6 +208,12 @@ CONCLUSIONS = {
                       "later evaluations still at 300, largest drop) on BipedalWalker-v3, at "
                       "3 seeds and 100k steps. Late collapse after a long run is not measured "
                       "at this length; three seeds detect only large effects.",
+    "hidden": "Whether FORK's 256-256 hidden sizes instead of TD3's 400-300 change "
+              "td3-fork-bc's return, time to 300 and stability on BipedalWalker-v3, and whether "
+              "the study's claim that 400-300 converges better holds, at 3 seeds and 150k "
+              "steps. Three seeds detect only large effects (the report gives the seeds each "
+              "comparison would need); 150k steps is early in training. The baseline is the "
+              "components study's td3-fork-bc, reused, run on another CPU model than the arm.",
     "schedule": "Whether td3-fork-bc updating once per env step or in a burst at the end of "
                 "each episode changes its return, time to 300 and stability on "
                 "BipedalWalker-v3, at 3 seeds and 100k steps. Late collapse after a long run "
