@@ -18,6 +18,7 @@ from algos import losses
 from algos.config import TD3Config
 from algos.memory import History, HistoryWindow
 from algos.networks import MLP, Actor, init_weights, make_mlp
+from algos.policy import Policy
 from algos.replay import Layout
 
 
@@ -144,10 +145,10 @@ class TD3Agent:
         lay = self.layout
         return HistoryWindow(lay.obs_dim, lay.act_dim, self.cfg.history if self.uses_memory else 0)
 
-    def policy(self) -> _Policy:
-        """The deterministic policy as a callable that keeps its own episode history
-        (``reset()`` at each episode start): what evaluation runs."""
-        return _Policy(self)
+    def policy(self) -> Policy:
+        """The deterministic policy, sharing this agent's actor and keeping its own episode
+        history (``reset()`` at each episode start): what evaluation runs."""
+        return Policy.of_agent(self)
 
     def observe_bounds(self, obs: np.ndarray) -> None:
         np.minimum(self._obs_low_np, obs, out=self._obs_low_np)
@@ -311,19 +312,3 @@ class TD3Agent:
         c = state["counters"]
         self.updates, self.actor_updates = int(c["updates"]), int(c["actor_updates"])
         self.fork_actor_updates, self.fork_weight = int(c["fork_actor_updates"]), float(c["fork_weight"])
-
-
-class _Policy:
-    """``agent.policy()``: pi(s) that remembers the episode's (obs, action) pairs itself."""
-
-    def __init__(self, agent: TD3Agent) -> None:
-        self.agent = agent
-        self.window = agent.new_window()
-
-    def reset(self) -> None:
-        self.window.reset()
-
-    def __call__(self, obs: np.ndarray) -> np.ndarray:
-        action = self.agent.act(obs, self.window)
-        self.window.push(obs, action)
-        return action

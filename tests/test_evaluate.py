@@ -6,9 +6,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import gymnasium as gym
+import numpy as np
+import torch
 from PIL import Image
 
 from algos.config import make_config
+from algos.evaluate import evaluate_policy
+from algos.gif import GifRecorder
 from algos.loop import train
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,8 +57,49 @@ def test_gif_options_scale_skip_and_export_the_actor(tmp_path):
     assert proc.returncode == 0, proc.stderr
     with Image.open(out / "walker.gif") as image:
         assert image.n_frames == 10 and image.size[0] == 120
-    assert (out / "actor.pt").read_bytes() == (run / "actor.pt").read_bytes()
+    exported = torch.load(out / "actor.pt", weights_only=True)
+    final = torch.load(run / "actor.pt", weights_only=True)
+    assert exported["format"] == "walkbench-policy"
+    assert exported["config"] == json.loads((run / "config.json").read_text())
+    assert all(torch.equal(exported["state_dict"][k], final[k]) for k in final)
     assert json.loads((out / "gif.json").read_text())["actor"] == "actor.pt"
+
+    # The exported file evaluates on its own, with the same return as its run folder.
+    by_file = _evaluate(out / "actor.pt", "--episodes", "2")
+    by_run = _evaluate(run, "--actor", "final", "--episodes", "2")
+    assert by_file["return_mean"] == by_run["return_mean"]
+    assert by_file["env"] == "Pendulum-v1" and by_file["actor"] == str(out / "actor.pt")
+
+
+def _evaluate(*args) -> dict:
+    proc = subprocess.run([sys.executable, "-m", "algos.evaluate", *map(str, args)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_gif_frames_are_subsampled_while_the_episode_runs(tmp_path):
+    """The recorder holds only the kept frames, as 1-byte palette images, and writes the GIF
+    Pillow makes from every full-size frame subsampled afterwards."""
+    env = gym.make("Pendulum-v1", render_mode="rgb_array", max_episode_steps=7)
+    recorder = GifRecorder(every=3, width=64)
+    everything = []
+
+    class Both:
+        def capture(self, env):
+            recorder.capture(env)
+            everything.append(env.render())
+
+    evaluate_policy(lambda obs: np.zeros(1, np.float32), env, 1, 0, recorder=Both())
+    env.close()
+    assert recorder.steps == 7 and len(recorder.frames) == 3  # steps 1, 4, 7
+    assert all(f.mode == "P" and f.size == (64, 64) for f in recorder.frames)
+    recorder.save(tmp_path / "kept.gif")
+    images = [Image.fromarray(f).resize((64, 64), Image.Resampling.LANCZOS)
+              for f in everything[::3]]
+    images[0].save(tmp_path / "all.gif", save_all=True, append_images=images[1:],
+                   duration=60, loop=0, optimize=True)
+    assert (tmp_path / "kept.gif").read_bytes() == (tmp_path / "all.gif").read_bytes()
 
 
 def test_evaluate_rejects_a_folder_without_a_run(tmp_path):
@@ -61,3 +107,13 @@ def test_evaluate_rejects_a_folder_without_a_run(tmp_path):
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert proc.stderr.strip().startswith("error:") and "config.json" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_evaluate_names_a_file_that_is_no_policy(tmp_path):
+    (tmp_path / "weights.pt").write_bytes(b"not a torch file")
+    proc = subprocess.run([sys.executable, "-m", "algos.evaluate", str(tmp_path / "weights.pt")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: cannot read ") and "weights.pt" in lines[0]

@@ -1,0 +1,201 @@
+"""A trained actor as a policy: load it, act, and save it as one self-describing file.
+
+```python
+from algos import Policy
+policy = Policy.load("reports/walker/actor_seed0.pt")
+action = policy.predict(obs)
+```
+
+A policy file is a plain dict that ``torch.load(path, weights_only=True)`` reads: the
+actor's weights, the run's settings (``config``, every ``TD3Config`` field, so the actor
+can be rebuilt), the observation and action sizes and the action bounds::
+
+    {"format": "walkbench-policy", "version": 1, "config": {...}, "obs_dim": 24,
+     "act_dim": 4, "action_low": [...], "action_high": [...], "state_dict": {...}}
+
+A policy with memory (the LSTM variants) keeps the episode's recent (observation, action)
+pairs itself: call ``reset()`` at every episode start.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from algos.memory import HistoryWindow
+from algos.networks import Actor
+
+FORMAT = "walkbench-policy"
+VERSION = 1
+RUN_ACTORS = {"best": "best_actor.pt", "final": "actor.pt"}  # a run folder's actor files
+
+
+class PolicyFileError(ValueError):
+    """A file or folder that holds no loadable policy; the message is one line."""
+
+
+def _uses_memory(config: dict[str, Any]) -> bool:
+    return config.get("memory") == "lstm" and int(config.get("history", 0)) > 0
+
+
+def build_actor(config: dict[str, Any], obs_dim: int, act_dim: int, action_low,
+                action_high) -> Actor:
+    """The actor network ``config`` describes (hidden sizes, memory branch), untrained."""
+    memory = (obs_dim + act_dim, int(config["memory_hidden"])) if _uses_memory(config) else None
+    return Actor(obs_dim, act_dim, tuple(config["hidden"]),
+                 torch.as_tensor(np.asarray(action_low, dtype=np.float32)),
+                 torch.as_tensor(np.asarray(action_high, dtype=np.float32)), memory)
+
+
+class Policy:
+    """pi(s) of a trained actor (pi(s, h) with memory, h kept by the policy itself).
+
+    ``predict(obs)`` returns the deterministic action for one observation of shape
+    ``(obs_dim,)``; calling the policy does the same. Build one with :meth:`load` (a policy
+    file or a run folder) or :meth:`of_agent` (a training agent's live actor)."""
+
+    def __init__(self, actor: Actor, config: dict[str, Any], obs_dim: int, act_dim: int,
+                 action_low, action_high, device: str | torch.device = "cpu") -> None:
+        self.actor = actor
+        self.config = dict(config)
+        self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
+        self.action_low = np.asarray(action_low, dtype=np.float32)
+        self.action_high = np.asarray(action_high, dtype=np.float32)
+        self.device = torch.device(device)
+        self.uses_memory = _uses_memory(self.config)
+        history = int(self.config["history"]) if self.uses_memory else 0
+        self.window = HistoryWindow(self.obs_dim, self.act_dim, history)
+
+    # ---- building ---------------------------------------------------------------------------
+    @classmethod
+    def of_agent(cls, agent) -> Policy:
+        """The policy of a ``TD3Agent``; it shares the agent's actor, so it acts with the
+        weights as they are at each call (what evaluation during training runs)."""
+        lay = agent.layout
+        return cls(agent.actor, agent.cfg.to_dict(), lay.obs_dim, lay.act_dim,
+                   agent.action_low.cpu().numpy(), agent.action_high.cpu().numpy(),
+                   agent.device)
+
+    @classmethod
+    def load(cls, path: str | Path, device: str | torch.device = "cpu",
+             which: str = "best") -> Policy:
+        """A policy from a policy file, or from a run folder of ``algos.train`` (its
+        ``best_actor.pt``, or with ``which="final"`` its ``actor.pt``, with its
+        ``config.json``). Raises :class:`PolicyFileError` (one line) if there is none."""
+        path = Path(path)
+        if path.is_dir():
+            return cls._from_run_folder(path, device, which)
+        if not path.is_file():
+            raise PolicyFileError(f"no policy file {path}")
+        blob = _read(path)
+        if isinstance(blob, dict) and blob.get("format") == FORMAT:
+            return cls._from_blob(blob, path, device)
+        if (path.parent / "config.json").is_file() and path.name in RUN_ACTORS.values():
+            return cls._from_run_folder(path.parent, device,
+                                        "final" if path.name == "actor.pt" else "best")
+        raise PolicyFileError(
+            f"{path} holds an actor's weights only, without the settings to rebuild it; "
+            "load its run folder, or write a policy file with "
+            "python -m algos.evaluate RUN_FOLDER --export-actor FILE")
+
+    @classmethod
+    def _from_blob(cls, blob: dict, path: Path, device) -> Policy:
+        version = blob.get("version")
+        if version != VERSION:
+            raise PolicyFileError(f"{path} is a policy file of version {version!r}; "
+                                  f"this code reads version {VERSION}")
+        try:
+            config, obs_dim, act_dim = blob["config"], int(blob["obs_dim"]), int(blob["act_dim"])
+            actor = build_actor(config, obs_dim, act_dim, blob["action_low"], blob["action_high"])
+            actor.load_state_dict(blob["state_dict"])
+        except (KeyError, RuntimeError, TypeError, ValueError) as exc:
+            raise PolicyFileError(f"{path} is not a complete policy file: "
+                                  f"{str(exc).splitlines()[0]}") from None
+        actor.eval()
+        return cls(actor.to(device), config, obs_dim, act_dim, blob["action_low"],
+                   blob["action_high"], device)
+
+    @classmethod
+    def _from_run_folder(cls, run_dir: Path, device, which: str) -> Policy:
+        from algos.config import TD3Config
+        from algos.loop import make_env  # gymnasium: only a run folder needs the env's spaces
+
+        if which not in RUN_ACTORS:
+            raise PolicyFileError(f"unknown actor {which!r}; valid: {', '.join(RUN_ACTORS)}")
+        if not (run_dir / "config.json").is_file():
+            raise PolicyFileError(f"{run_dir} is not a run folder (no config.json)")
+        weights = run_dir / RUN_ACTORS[which]
+        if not weights.is_file():
+            raise PolicyFileError(f"no {weights.name} in {run_dir}; a run folder holds "
+                                  f"{' and '.join(RUN_ACTORS.values())} once it has evaluated")
+        cfg = TD3Config.from_dict(json.loads((run_dir / "config.json").read_text()))
+        env = make_env(cfg)
+        try:
+            space = env.action_space
+            obs_dim, act_dim = env.observation_space.shape[0], space.shape[0]
+            low, high = space.low, space.high
+        finally:
+            env.close()
+        blob = {"format": FORMAT, "version": VERSION, "config": cfg.to_dict(),
+                "obs_dim": obs_dim, "act_dim": act_dim, "action_low": low.tolist(),
+                "action_high": high.tolist(), "state_dict": _read(weights)}
+        return cls._from_blob(blob, weights, device)
+
+    # ---- saving -----------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The policy file's content (plain types and CPU tensors only)."""
+        return {
+            "format": FORMAT, "version": VERSION, "config": dict(self.config),
+            "obs_dim": self.obs_dim, "act_dim": self.act_dim,
+            "action_low": [float(x) for x in self.action_low],
+            "action_high": [float(x) for x in self.action_high],
+            "state_dict": {k: v.detach().cpu().clone() for k, v in self.actor.state_dict().items()},
+        }
+
+    def save(self, path: str | Path) -> None:
+        """Write the policy file (see the module docstring)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        torch.save(self.to_dict(), path)
+
+    # ---- acting -----------------------------------------------------------------------------
+    @property
+    def env_id(self) -> str:
+        """The Gymnasium id the policy was trained on."""
+        return str(self.config["env"])
+
+    def reset(self) -> None:
+        """Forget the episode's history; call it at every episode start."""
+        self.window.reset()
+
+    @torch.inference_mode()
+    def predict(self, obs: np.ndarray) -> np.ndarray:
+        """The deterministic action pi(s) for one observation (float32, in the action box);
+        with memory it reads, then extends, the episode's history."""
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.shape != (self.obs_dim,):
+            raise ValueError(f"predict takes one observation of shape ({self.obs_dim},), "
+                             f"got shape {obs.shape}")
+        x = torch.from_numpy(obs).to(self.device).unsqueeze(0)
+        memory = self.window.as_history(self.device) if self.uses_memory else None
+        action = self.actor(x, memory)[0].cpu().numpy()
+        self.window.push(obs, action)
+        return action
+
+    __call__ = predict
+
+
+def _read(path: Path):
+    """``torch.load(weights_only=True)`` with a one-line error for a damaged file."""
+    try:
+        return torch.load(path, weights_only=True, map_location="cpu")
+    except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError,
+            zipfile.BadZipFile) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise PolicyFileError(f"cannot read {path}: {reason}") from None

@@ -1,0 +1,138 @@
+"""The policy file: self-describing, weights_only-loadable, and the same actions as the agent."""
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from algos import Policy
+from algos.agent import TD3Agent
+from algos.config import VARIANTS, make_config
+from algos.evaluate import EVAL_STREAM, episode_seed
+from algos.policy import PolicyFileError
+
+ROOT = Path(__file__).resolve().parents[1]
+WALKER_ACTORS = [ROOT / "reports/walker/actor_seed0.pt", ROOT / "reports/walker/actor_seed1.pt"]
+OBS_DIM, ACT_DIM = 3, 2
+LOW, HIGH = np.array([-2.0, -0.5], np.float32), np.array([2.0, 1.5], np.float32)
+
+
+def _agent(variant: str) -> TD3Agent:
+    torch.manual_seed(0)
+    cfg = make_config(variant, env="Pendulum-v1", hidden=(8, 8), system_hidden=(8,),
+                      reward_hidden=(8,), memory_hidden=4, history=3)
+    return TD3Agent(cfg, OBS_DIM, ACT_DIM, LOW, HIGH)
+
+
+def _episode(rng, n=6):
+    return [rng.normal(size=OBS_DIM).astype(np.float32) for _ in range(n)]
+
+
+@pytest.mark.parametrize("variant", list(VARIANTS))
+def test_saved_policy_acts_as_the_agent_every_variant(tmp_path, variant):
+    agent = _agent(variant)
+    path = tmp_path / "policy.pt"
+    agent.policy().save(path)
+    loaded = Policy.load(path)
+    rng = np.random.default_rng(1)
+    for _ in range(2):  # two episodes: reset() must forget the first one's history
+        window = agent.new_window()
+        loaded.reset()
+        for obs in _episode(rng):
+            expected = agent.act(obs, window)
+            window.push(obs, expected)
+            action = loaded.predict(obs)
+            assert action.dtype == np.float32 and action.shape == (ACT_DIM,)
+            np.testing.assert_array_equal(action, expected)
+            assert np.all(action >= LOW) and np.all(action <= HIGH)
+    assert loaded.uses_memory == (VARIANTS[variant]["memory"] == "lstm")
+
+
+def test_memory_policy_reads_its_own_history(tmp_path):
+    """With memory the same observation gets another action once the history differs, and
+    the same one again after reset()."""
+    agent = _agent("lstm-td3")
+    agent.policy().save(tmp_path / "p.pt")
+    policy = Policy.load(tmp_path / "p.pt")
+    obs = np.ones(OBS_DIM, np.float32)
+    first = policy.predict(obs)
+    second = policy.predict(obs)
+    assert not np.array_equal(first, second)
+    policy.reset()
+    np.testing.assert_array_equal(policy.predict(obs), first)
+
+
+def test_agent_policy_follows_the_agents_weights():
+    """Evaluation during training acts with the actor as it is now, not a copy."""
+    agent = _agent("td3")
+    policy = agent.policy()
+    obs = np.ones(OBS_DIM, np.float32)
+    before = policy.predict(obs)
+    with torch.no_grad():
+        agent.actor.net.layers[-1].bias.add_(0.5)
+    assert not np.array_equal(policy.predict(obs), before)
+    np.testing.assert_array_equal(policy.predict(obs), agent.act(obs))
+
+
+def test_policy_file_is_plain_data_for_weights_only(tmp_path):
+    agent = _agent("td3-fork-bc")
+    agent.policy().save(tmp_path / "p.pt")
+    blob = torch.load(tmp_path / "p.pt", weights_only=True)
+    assert blob["format"] == "walkbench-policy" and blob["version"] == 1
+    assert (blob["obs_dim"], blob["act_dim"]) == (OBS_DIM, ACT_DIM)
+    assert blob["action_low"] == [-2.0, -0.5] and blob["action_high"] == [2.0, 1.5]
+    assert blob["config"] == agent.cfg.to_dict()
+    assert set(blob["state_dict"]) == set(agent.actor.state_dict())
+
+
+def test_weights_only_and_damaged_files_are_named_in_one_line(tmp_path):
+    agent = _agent("td3")
+    torch.save(agent.actor.state_dict(), tmp_path / "weights.pt")
+    with pytest.raises(PolicyFileError, match="weights only") as err:
+        Policy.load(tmp_path / "weights.pt")
+    assert "\n" not in str(err.value)
+    agent.policy().save(tmp_path / "p.pt")
+    data = (tmp_path / "p.pt").read_bytes()
+    (tmp_path / "cut.pt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(PolicyFileError, match="cannot read .*cut.pt") as err:
+        Policy.load(tmp_path / "cut.pt")
+    assert "\n" not in str(err.value)
+    with pytest.raises(PolicyFileError, match="no policy file"):
+        Policy.load(tmp_path / "missing.pt")
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        Policy.load(tmp_path / "p.pt").predict(np.zeros(4))
+
+
+def test_run_folder_loads_as_a_policy(tmp_path):
+    from algos.loop import train
+
+    cfg = make_config("td3", env="Pendulum-v1", steps=60, warmup=30, eval_every=30,
+                      checkpoint_every=60, eval_episodes=1, hidden=(8,), max_episode_steps=30)
+    train(cfg, tmp_path, show_progress=False)
+    final = torch.load(tmp_path / "actor.pt", weights_only=True)
+    for source in (tmp_path, tmp_path / "actor.pt"):
+        which = "final" if source == tmp_path else "best"
+        policy = Policy.load(source, which=which)
+        assert policy.config == cfg.to_dict() and policy.obs_dim == 3 and policy.act_dim == 1
+        state = policy.actor.state_dict()
+        assert all(torch.equal(state[k], final[k]) for k in final)
+
+
+@pytest.mark.parametrize("path", WALKER_ACTORS, ids=lambda p: p.name)
+def test_committed_walker_actor_walks(path):
+    """Three lines of use on the committed actor: one seeded BipedalWalker-v3 episode."""
+    policy = Policy.load(path)
+    assert policy.env_id == "BipedalWalker-v3" and policy.config["variant"] == "td3-fork-bc"
+    env = gym.make(policy.env_id)
+    seed = policy.config["seed"]
+    obs, _ = env.reset(seed=episode_seed(seed, EVAL_STREAM, 0))
+    policy.reset()
+    total, done = 0.0, False
+    while not done:
+        obs, reward, terminated, truncated, _ = env.step(policy.predict(obs))
+        total += float(reward)
+        done = terminated or truncated
+    env.close()
+    assert total >= 250, f"{path.name}: return {total:.1f}"
