@@ -10,7 +10,10 @@
 - ``best_actor.pt`` (the actor of the best evaluation so far) and ``actor.pt`` (the last).
 
 A resumed run restarts the episode that was in progress when the checkpoint was written;
-every row written before the checkpoint is kept exactly once.
+every row written before the checkpoint is kept exactly once. A resume may raise the budget
+(``steps``, ``episodes``) and so continue a finished run; no other setting may change
+(``algos.run_folder``). A damaged checkpoint file raises ``CheckpointError`` before
+anything in the run folder changes; Ctrl-C raises :class:`Interrupted` with the step reached.
 """
 
 from __future__ import annotations
@@ -31,6 +34,13 @@ from algos.agent import TD3Agent
 from algos.config import TD3Config
 from algos.evaluate import episode_seed, evaluate_policy
 from algos.replay import EpisodeStager, FailureReplay, ReplayBuffer, episode_failed, shape_reward
+from algos.run_folder import (
+    RunFolderError,
+    checkpoint_config,
+    find_checkpoint,
+    reading_checkpoint,
+    resume_conflicts,
+)
 
 TRAIN_STREAM = 0
 PROGRESS_COLUMNS = [
@@ -45,6 +55,14 @@ EPISODE_UPDATES_IF_DISCARDED = 100  # FORK authors' Hardcore notebook
 
 class DivergenceError(RuntimeError):
     """A loss became NaN or infinite; the run cannot continue meaningfully."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`train`; ``step`` is the env step it had reached."""
+
+    def __init__(self, step: int) -> None:
+        super().__init__(f"interrupted at step {step}")
+        self.step = step
 
 
 def make_env(cfg: TD3Config, render_mode: str | None = None) -> gym.Env:
@@ -328,37 +346,44 @@ class Trainer:
         self._last_checkpoint_step = self.step
 
     def _load_checkpoint(self) -> bool:
-        ckpt = self.out / "checkpoint"
-        if not ckpt.exists() and (self.out / "checkpoint.old").exists():
-            ckpt = self.out / "checkpoint.old"  # a crash between the two renames
-        if not (ckpt / "state.json").exists():
+        ckpt = find_checkpoint(self.out)
+        if ckpt is None:
             return False
-        saved_cfg = TD3Config.from_dict(json.loads((ckpt / "config.json").read_text()))
-        if saved_cfg != self.cfg:
-            diff = [k for k, v in self.cfg.to_dict().items() if saved_cfg.to_dict()[k] != v]
-            raise ValueError(f"cannot resume {self.out}: its checkpoint was made with other "
-                             f"settings ({', '.join(diff)})")
-        blob = torch.load(ckpt / "agent.pt", weights_only=True)
-        self.agent.load_state_dict(blob["agent"])
-        torch.set_rng_state(blob["torch_rng"])
-        self.buffer.load_state_dict(torch.load(ckpt / "replay.pt", weights_only=True))
-        state = json.loads((ckpt / "state.json").read_text())
-        self.step, self.episode = state["step"], state["episode"]
-        self.returns, self.best_eval = state["returns"], state["best_eval"]
-        self.wall_time = state["wall_time"]
-        self._last_logged_step = state["last_logged_step"]
-        self._last_fork_count = tuple(state["last_fork_count"])
-        self.failure_replay.load_state_dict(state["failure_replay"])
-        self.rng.bit_generator.state = state["numpy_rng"]
-        self.env.action_space.np_random.bit_generator.state = state["action_space_rng"]
+        saved_cfg = checkpoint_config(ckpt)
+        conflicts = resume_conflicts(saved_cfg, self.cfg)
+        if conflicts:
+            raise RunFolderError(f"cannot resume {self.out}: settings differ from the run's: "
+                                 f"{', '.join(conflicts)}")
+        # Every file is read before anything in the run folder is replaced: a damaged one
+        # stops the resume with the folder as it was.
+        with reading_checkpoint(ckpt / "agent.pt"):
+            blob = torch.load(ckpt / "agent.pt", weights_only=True)
+            self.agent.load_state_dict(blob["agent"])
+            torch.set_rng_state(blob["torch_rng"])
+        with reading_checkpoint(ckpt / "replay.pt"):
+            self.buffer.load_state_dict(torch.load(ckpt / "replay.pt", weights_only=True))
+        with reading_checkpoint(ckpt / "state.json"):
+            state = json.loads((ckpt / "state.json").read_text())
+            self.step, self.episode = state["step"], state["episode"]
+            self.returns, self.best_eval = state["returns"], state["best_eval"]
+            self.wall_time = state["wall_time"]
+            self._last_logged_step = state["last_logged_step"]
+            self._last_fork_count = tuple(state["last_fork_count"])
+            self.failure_replay.load_state_dict(state["failure_replay"])
+            self.rng.bit_generator.state = state["numpy_rng"]
+            self.env.action_space.np_random.bit_generator.state = state["action_space_rng"]
+        with reading_checkpoint(ckpt / "progress.csv"):
+            with (ckpt / "progress.csv").open() as f:
+                rows = list(csv.DictReader(f))
+            self._last_row = {k: float(v) if v not in ("",) else math.nan
+                              for k, v in rows[-1].items()}
         # The CSVs as of the checkpoint: rows written after it would be duplicated.
         for name in ("progress.csv", "episodes.csv", "config.json"):
             shutil.copy2(ckpt / name, self.out / name)
         if (ckpt / "best_actor.pt").exists():
             shutil.copy2(ckpt / "best_actor.pt", self.out / "best_actor.pt")
-        with (self.out / "progress.csv").open() as f:
-            rows = list(csv.DictReader(f))
-        self._last_row = {k: float(v) if v not in ("",) else math.nan for k, v in rows[-1].items()}
+        if saved_cfg != self.cfg:  # a larger budget (resume_conflicts allows only that)
+            (self.out / "config.json").write_text(self.cfg.to_json() + "\n")
         self._last_checkpoint_step = self.step
         return True
 
@@ -374,6 +399,8 @@ def train(cfg: TD3Config, out_dir: str | Path, *, resume: bool = False,
     trainer = Trainer(cfg, Path(out_dir), on_evaluation, show_progress)
     try:
         return trainer.run(resume)
+    except KeyboardInterrupt:
+        raise Interrupted(trainer.step) from None
     finally:
         trainer.env.close()
         trainer.eval_env.close()

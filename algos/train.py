@@ -4,17 +4,36 @@
 Every field of ``algos.config.TD3Config`` is a flag (``--warmup 5000``, ``--no-fork``,
 ``--hidden 256 256``, ...) overriding the variant's preset. Settings are validated before
 torch is imported, so a bad value fails at once with one line.
+
+Nothing is lost: a folder that holds a run is refused without ``--resume``. With
+``--resume`` the run's own settings apply unless given; a given one that differs is refused
+(naming it), except a larger ``--steps``/``--episodes``, which continues the run to it.
+Ctrl-C ends with one line (the step reached and the command that resumes), exit 130.
+Exit status: 0 done, 1 a damaged checkpoint, 2 bad input or a refused folder, 130 Ctrl-C.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import shlex
 import sys
 from pathlib import Path
 from typing import Any
 
 from algos.config import VARIANTS, ConfigError, TD3Config, check_env, make_config
+from algos.run_folder import (
+    BUDGET_FIELDS,
+    CheckpointError,
+    RunFolderError,
+    check_new_run,
+    check_resume,
+    checkpoint_config,
+    checkpoint_step,
+    find_checkpoint,
+    resume_base,
+    run_files,
+)
 
 HELP = {
     "env": "any Gymnasium id with a Box action space (default BipedalWalker-v3)",
@@ -94,30 +113,92 @@ def build_parser() -> OneLineParser:
     return parser
 
 
-def config_from_args(args: argparse.Namespace) -> TD3Config:
-    overrides: dict[str, Any] = {}
-    for f in dataclasses.fields(TD3Config):
-        value = getattr(args, f.name)
-        if value is not None and f.name != "variant":
-            overrides[f.name] = value
-    return make_config(args.variant or "td3-fork-bc", **overrides)
+def given_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The TD3Config fields given on the command line (the variant aside)."""
+    return {f.name: getattr(args, f.name) for f in dataclasses.fields(TD3Config)
+            if getattr(args, f.name) is not None and f.name != "variant"}
+
+
+def config_from_args(args: argparse.Namespace, base: TD3Config | None = None) -> TD3Config:
+    """The run's settings: the variant's preset with the given flags on top, or with
+    ``base`` (a resumed run's settings) the given flags (and variant) on top of it."""
+    if base is None:
+        return make_config(args.variant or "td3-fork-bc", **given_settings(args))
+    settings = base.to_dict()
+    if args.variant is not None:
+        if args.variant not in VARIANTS:
+            raise ConfigError(f"unknown variant {args.variant!r}; valid: {', '.join(VARIANTS)}")
+        settings.update(variant=args.variant, **VARIANTS[args.variant])
+    settings.update(given_settings(args))
+    return TD3Config.from_dict(settings)
+
+
+def resume_command(out: Path, cfg: TD3Config, saved: TD3Config | None) -> str:
+    """The command that continues ``out``: its checkpoint holds every other setting."""
+    parts = ["python -m algos.train", "--out", shlex.quote(str(out)), "--resume"]
+    for name in BUDGET_FIELDS:  # a raised budget reaches the checkpoint only when it saves
+        value = getattr(cfg, name)
+        if saved is not None and value != getattr(saved, name) and value is not None:
+            parts += ["--" + name, str(value)]
+    return " ".join(parts)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    out: Path = args.out
     try:
-        cfg = config_from_args(args)
+        if args.resume:  # unless given, every setting is the run's own
+            cfg = config_from_args(args, base=resume_base(out))
+            check_resume(out, cfg)
+        else:
+            cfg = config_from_args(args)
+            check_new_run(out)
         check_env(cfg.env)
-    except ConfigError as e:
+    except (ConfigError, RunFolderError) as e:
         parser.error(str(e))
-    from algos.loop import train  # torch is imported only once the settings are valid
+    except CheckpointError as e:
+        return _fail(str(e), 1)
+    try:
+        from algos.loop import train  # torch is imported only once the settings are valid
 
-    summary = train(cfg, args.out, resume=args.resume, show_progress=not args.no_progress)
+        summary = train(cfg, out, resume=args.resume, show_progress=not args.no_progress)
+    except (CheckpointError, RunFolderError) as e:
+        return _fail(str(e), 1)
+    except KeyboardInterrupt as e:
+        # after a progress bar, start a line of its own
+        return _interrupted(out, cfg, getattr(e, "step", None), "" if args.no_progress else "\n")
     print(f"done: {cfg.variant} on {cfg.env}, seed {cfg.seed}: {summary['step']} steps, "
           f"{summary['episode']} episodes, final eval {summary['final_eval']:.1f}, "
-          f"best {summary['best_eval']:.1f}; results in {args.out}")
+          f"best {summary['best_eval']:.1f}; results in {out}")
     return 0
+
+
+def _fail(message: str, code: int) -> int:
+    sys.stderr.write(f"error: {message}\n")
+    return code
+
+
+def _interrupted(out: Path, cfg: TD3Config, step: int | None, lead: str) -> int:
+    """Ctrl-C: one line with the step reached and the command that resumes; exit 130."""
+    reached = f"interrupted at step {step}" if step is not None else "interrupted"
+    ckpt = find_checkpoint(out)
+    resumes_at = checkpoint_step(out)
+    if ckpt is None or resumes_at is None:
+        if not (out.is_dir() and run_files(out)):
+            line = f"{reached} before the run started; nothing was written to {out}"
+        else:
+            line = (f"{reached}, before the first checkpoint: nothing to resume; delete {out} "
+                    "to start again")
+    else:
+        try:
+            saved = checkpoint_config(ckpt)
+        except CheckpointError:
+            saved = None
+        line = (f"{reached}; resume from its checkpoint at step {resumes_at} with: "
+                f"{resume_command(out, cfg, saved)}")
+    sys.stderr.write(f"{lead}{line}\n")
+    return 130
 
 
 if __name__ == "__main__":
