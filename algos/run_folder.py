@@ -7,8 +7,6 @@ and a refused command changes nothing in the folder.
 from __future__ import annotations
 
 import json
-import pickle
-import zipfile
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -131,21 +129,23 @@ def resume_base(out: Path) -> TD3Config:
     if ckpt is None:
         if out.is_dir() and run_files(out):
             raise RunFolderError(f"{out} holds a run but no checkpoint to resume from "
-                                 f"({', '.join(run_files(out))}); give another --out")
+                                 f"({', '.join(run_files(out))}); copy one in with "
+                                 "algos.loop.restore_checkpoint, or give another --out")
         raise RunFolderError(f"nothing to resume in {out} (no checkpoint); start the run "
                              "without --resume")
     return checkpoint_config(ckpt)
 
 
-# What a damaged checkpoint file raises on reading (torch.load, json, csv, load_state_dict).
-READ_ERRORS = (OSError, EOFError, RuntimeError, ValueError, KeyError, IndexError, TypeError,
-               pickle.UnpicklingError, zipfile.BadZipFile)
-
-
 @contextmanager
 def reading_checkpoint(path: Path):
     """Turn any failure to read or apply ``path`` into one :class:`CheckpointError` line."""
+    import pickle  # here, not at the top: the CLI's checks stay quick to import
+    import zipfile
+
+    # What a damaged file raises from torch.load, json, csv or load_state_dict.
+    errors = (OSError, EOFError, RuntimeError, ValueError, KeyError, IndexError, TypeError,
+              pickle.UnpicklingError, zipfile.BadZipFile)
     try:
         yield
-    except READ_ERRORS as exc:
+    except errors as exc:
         raise unreadable(path, exc) from None
