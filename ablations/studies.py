@@ -31,6 +31,9 @@ BASE_PRESET = "td3-fork-bc"  # the study's final agent: every one-factor study v
 # Settings of where a trial runs, not of what it computes: they may change between a run
 # and its resume (another machine, more CPUs) and are not part of the experiment's identity.
 RUNTIME_FIELDS = ("device", "torch_threads")
+# Settings added after experiments had been stored: while at these defaults they are left out
+# of an experiment's identity, so an experiment stored before they existed still resumes.
+LATER_DEFAULTS = {"failure_rule": "bank", "bc_normalise": "q"}
 
 
 class PlanError(ValueError):
@@ -104,13 +107,22 @@ ONE_FACTOR: dict[str, tuple[str, tuple[Any, ...], str]] = {
     "shaping": ("reward_shaping", (True, False),
                 "reward shaping of the stored rewards (5r, fall -100 -> -5)"),
     "failure-replay": ("failure_replay", (True, False),
-                       "failure replay: at most 1 successful episode kept per 5 failed ones"),
+                       "failure replay on (the bank rule: a success kept per 5 failures) and "
+                       "off, and the FORK authors' notebook rule"),
     "adaptive-weight": ("adaptive_weight", (True, False),
                         "FORK's adaptive weight (eq. 7) vs a constant 0.6"),
     "bc-alpha": ("bc_alpha", (2.5, 1.0, 10.0),
-                 "TD3+BC's alpha (2.5 is TD3+BC's default)"),
+                 "TD3+BC's alpha (2.5 is TD3+BC's default), and lambda over every actor term"),
     "schedule": ("update_schedule", ("step", "episode"),
                  "one update per env step vs all updates at the end of each episode"),
+}
+
+
+# Further arms of a one-factor study: each flips one other setting of the base agent, and
+# that setting becomes a factor column of the study too.
+EXTRA_ARMS: dict[str, tuple[tuple[str, Any], ...]] = {
+    "failure-replay": (("failure_rule", "notebook"),),
+    "bc-alpha": (("bc_normalise", "all"),),
 }
 
 
@@ -136,12 +148,19 @@ def _memory() -> Study:
 
 def _one_factor(name: str) -> Study:
     fld, levels, description = ONE_FACTOR[name]
+    extra = EXTRA_ARMS.get(name, ())
+    factors = (fld, *(f for f, _ in extra))
+    base = make_config(BASE_PRESET)
+    arms = [(fld, level) for level in levels] + list(extra)
+
+    def levels_of(overrides: dict[str, Any]) -> dict[str, Any]:
+        return {f: column_value(overrides.get(f, getattr(base, f))) for f in factors}
+
     variants = tuple(
-        Variant(f"{fld}={level_label(level)}", BASE_PRESET, {fld: level},
-                {fld: column_value(level)})
-        for level in levels
+        Variant(f"{f}={level_label(level)}", BASE_PRESET, {f: level}, levels_of({f: level}))
+        for f, level in arms
     )
-    return Study(name, f"{description} (on {BASE_PRESET})", (fld,), variants)
+    return Study(name, f"{description} (on {BASE_PRESET})", factors, variants)
 
 
 def _config_key(cfg: TD3Config) -> str:
@@ -292,14 +311,10 @@ class Plan:
 
     def identity(self) -> dict[str, Any]:
         """What must match for a stored experiment to be resumed by this plan."""
-        configs = sorted(
-            json.dumps({k: v for k, v in t.config.to_dict().items() if k not in RUNTIME_FIELDS},
-                       sort_keys=True)
-            for t in self.trials
-        )
+        configs = sorted(json.dumps(_identity_settings(t.config), sort_keys=True)
+                         for t in self.trials)
         digest = hashlib.sha256("\n".join(configs).encode()).hexdigest()[:16]
-        by_trial = {f"{t.variant}/{t.env}/s{t.seed}":
-                    {k: v for k, v in t.config.to_dict().items() if k not in RUNTIME_FIELDS}
+        by_trial = {f"{t.variant}/{t.env}/s{t.seed}": _identity_settings(t.config)
                     for t in self.trials}
         return {
             "study": self.study.name, "budget": self.budget.name, "envs": list(self.envs),
@@ -316,6 +331,11 @@ class Plan:
     def env_config(self, env: str) -> TD3Config:
         """The config of the plan's first trial on ``env`` (limits and cadence are shared)."""
         return next(t.config for t in self.trials if t.env == env)
+
+
+def _identity_settings(cfg: TD3Config) -> dict[str, Any]:
+    return {k: v for k, v in cfg.to_dict().items()
+            if k not in RUNTIME_FIELDS and not (k in LATER_DEFAULTS and v == LATER_DEFAULTS[k])}
 
 
 def _limits(budget: Budget, env: str, steps: int | None) -> tuple[int | None, int | None]:

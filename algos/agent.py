@@ -23,12 +23,19 @@ from algos.replay import Layout
 
 @dataclass
 class UpdateStats:
-    """The last update's losses, kept as tensors so the hot path never syncs for logging."""
+    """The last update's losses, kept as tensors so the hot path never syncs for logging.
+
+    The actor's terms are logged apart, each before its weight or lambda: ``td3_term``
+    -mean Q1(s, pi(s)), ``fork_term`` eq. 8's look-ahead (None when FORK's terms did not
+    apply in the last actor step), ``bc_term`` ||pi(s) - a||^2."""
 
     critic_loss: torch.Tensor | None = None
     actor_loss: torch.Tensor | None = None
     system_loss: torch.Tensor | None = None
     reward_loss: torch.Tensor | None = None
+    td3_term: torch.Tensor | None = None
+    fork_term: torch.Tensor | None = None
+    bc_term: torch.Tensor | None = None
     bc_lambda: torch.Tensor | None = None
 
     def as_floats(self) -> dict[str, float]:
@@ -110,6 +117,8 @@ class TD3Agent:
         targets = (self.q1_target, self.q2_target, self.actor_target)
         self._online_params = [p for net in online for p in net.parameters()]
         self._target_params = [p for net in targets for p in net.parameters()]
+        self._critic_params = [p for net in online[:2] for p in net.parameters()]
+        self._critic_target_params = [p for net in targets[:2] for p in net.parameters()]
         frozen = [self.q1] + ([self.system_model, self.reward_model] if cfg.fork else [])
         self._frozen_in_actor_step = _NoWeightGrad(*frozen)
 
@@ -163,11 +172,15 @@ class TD3Agent:
 
     # ---- learning -----------------------------------------------------------------------
     def update(self, batch: torch.Tensor, memory: History | None = None,
-               next_memory: History | None = None) -> None:
+               next_memory: History | None = None, critic_only: bool = False) -> None:
         """One TD3 update on a replay batch of rows ``[s | a | s' | r | not_done]``:
         the critics every call, FORK's models every call, the actor and the targets every
         ``policy_delay`` calls (delayed policy updates). A memory agent also takes the
-        histories of s and of s' (``ReplayBuffer.sample_with_history``)."""
+        histories of s and of s' (``ReplayBuffer.sample_with_history``).
+
+        ``critic_only``: the critics, FORK's models and, on the delayed calls, the critics'
+        targets, but neither the actor nor its target (the FORK authors' Hardcore notebook
+        after an episode it did not store). The call still counts towards the delay."""
         cfg, lay = self.cfg, self.layout
         if self.uses_memory != (memory is not None):
             raise ValueError("a memory agent's update needs the batch's histories, and only it")
@@ -210,8 +223,11 @@ class TD3Agent:
         self.model_opt.step()
 
         if self.updates % cfg.policy_delay == 0:
-            self._actor_step(obs, action, fork_ready, memory)
-            losses.polyak_update(self._target_params, self._online_params, cfg.tau)
+            if critic_only:
+                losses.polyak_update(self._critic_target_params, self._critic_params, cfg.tau)
+            else:
+                self._actor_step(obs, action, fork_ready, memory)
+                losses.polyak_update(self._target_params, self._online_params, cfg.tau)
 
     def actor_objective(self, obs: torch.Tensor, action: torch.Tensor, fork_ready: bool,
                         memory: History | None = None) -> torch.Tensor:
@@ -228,8 +244,12 @@ class TD3Agent:
             lam = losses.bc_lambda(q_pi, cfg.bc_alpha)
             bc_penalty = losses.bc_term(pi, action)
             self.stats.bc_lambda = lam
-        return losses.actor_loss(losses.td3_actor_term(q_pi), fork_term, self.fork_weight,
-                                 lam, bc_penalty)
+            self.stats.bc_term = bc_penalty.detach()
+        td3_term = losses.td3_actor_term(q_pi)
+        self.stats.td3_term = td3_term.detach()
+        self.stats.fork_term = None if fork_term is None else fork_term.detach()
+        return losses.actor_loss(td3_term, fork_term, self.fork_weight, lam, bc_penalty,
+                                 cfg.bc_normalise)
 
     def _q_and_fork_term(self, obs: torch.Tensor, pi: torch.Tensor,
                          memory: History | None = None):

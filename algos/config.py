@@ -14,6 +14,9 @@ INIT_SCHEMES = ("xavier", "orthogonal", "default")
 UPDATE_SCHEDULES = ("step", "episode")
 DEVICES = ("cpu", "cuda")
 MEMORIES = ("none", "lstm")
+FAILURE_RULES = ("bank", "notebook")
+BC_NORMALISATIONS = ("q", "all")
+PRESET_FLAGS = ("fork", "bc", "memory")  # what a variant preset fixes
 
 # The presets differ only in FORK, BC and memory; every other default is the study's final
 # agent (xavier, warm-up 10000, 400-300, shaping, failure replay, adaptive weight), so an
@@ -81,6 +84,9 @@ class TD3Config:
     # Behaviour cloning (TD3+BC, Fujimoto & Gu 2021)
     bc: bool = True
     bc_alpha: float = 2.5
+    # q: lambda scales -Q1(s, pi(s)) alone (TD3+BC); all: every Q and reward term of eq. 9,
+    # FORK's included, so BC keeps its relative strength with FORK on
+    bc_normalise: str = "q"
 
     # Memory (LSTM-TD3, Meng et al. 2021): an LSTM branch over the last `history`
     # (observation, action) pairs of the episode in the actor and both critics
@@ -92,6 +98,10 @@ class TD3Config:
     reward_shaping: bool = True
     failure_replay: bool = True
     failure_ratio: int = 5
+    # bank: every failed episode earns a credit, a success needs and spends failure_ratio of
+    # them; notebook: the FORK authors' Hardcore rule (only falls earn credits, a success
+    # enters on a coin flip while credits remain and costs 10); see algos.replay
+    failure_rule: str = "bank"
     success_return: float = 250.0
     fall_reward: float = -100.0
 
@@ -137,6 +147,26 @@ def make_config(variant: str = "td3-fork-bc", **overrides: Any) -> TD3Config:
     return TD3Config.from_dict(settings)
 
 
+def _preset_mismatch(cfg: TD3Config) -> str | None:
+    """One line saying how ``cfg``'s FORK/BC/memory flags contradict its variant's preset,
+    or None when they agree (the variant label never lies about what ran)."""
+    preset = VARIANTS[cfg.variant]
+    wrong = [f for f in PRESET_FLAGS if getattr(cfg, f) != preset[f]]
+    if not wrong:
+        return None
+
+    def show(name: str, value: Any) -> str:
+        return f"{name} {'on' if value is True else 'off' if value is False else value}"
+
+    flags = {f: getattr(cfg, f) for f in PRESET_FLAGS}
+    match = [k for k, v in VARIANTS.items() if v == flags]
+    fix = (f"use variant {match[0]}" if match
+           else f"no variant has {', '.join(show(f, v) for f, v in flags.items())}; "
+                f"valid: {', '.join(VARIANTS)}")
+    return (f"variant {cfg.variant!r} has {', '.join(show(f, preset[f]) for f in wrong)}, "
+            f"but {', '.join(show(f, flags[f]) for f in wrong)} was asked; {fix}")
+
+
 def _check(ok: bool, message: str) -> None:
     if not ok:
         raise ConfigError(message)
@@ -160,6 +190,16 @@ def validate(cfg: TD3Config) -> None:
         f"unknown update schedule {cfg.update_schedule!r}; valid: {', '.join(UPDATE_SCHEDULES)}",
     )
     _check(cfg.memory in MEMORIES, f"unknown memory {cfg.memory!r}; valid: {', '.join(MEMORIES)}")
+    mismatch = _preset_mismatch(cfg)
+    _check(mismatch is None, mismatch or "")
+    _check(
+        cfg.failure_rule in FAILURE_RULES,
+        f"unknown failure rule {cfg.failure_rule!r}; valid: {', '.join(FAILURE_RULES)}",
+    )
+    _check(
+        cfg.bc_normalise in BC_NORMALISATIONS,
+        f"unknown bc normalise {cfg.bc_normalise!r}; valid: {', '.join(BC_NORMALISATIONS)}",
+    )
     _check(
         isinstance(cfg.history, int) and not isinstance(cfg.history, bool) and cfg.history >= 0,
         f"history must be an integer >= 0, got {cfg.history!r}",

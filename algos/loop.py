@@ -35,12 +35,15 @@ from algos.replay import EpisodeStager, FailureReplay, ReplayBuffer, episode_fai
 TRAIN_STREAM = 0
 PROGRESS_COLUMNS = [
     "step", "episode", "eval_return_mean", "eval_return_std", "train_return_mean_100",
-    "critic_loss", "actor_loss", "system_loss", "reward_loss", "bc_lambda", "fork_weight",
-    "fork_active_frac", "replay_size", "steps_per_sec", "wall_time_s",
+    "critic_loss", "actor_loss", "system_loss", "reward_loss", "td3_term", "fork_term",
+    "bc_term", "bc_lambda", "fork_weight", "fork_active_frac", "replay_size",
+    "episodes_discarded", "steps_per_sec", "wall_time_s",
 ]
 TIMING_COLUMNS = ("steps_per_sec", "wall_time_s")
 EPISODE_COLUMNS = ["episode", "step", "return", "length", "fell", "stored"]
-EPISODE_UPDATES_IF_DISCARDED = 100  # FORK authors' Hardcore notebook
+# The FORK authors' Hardcore notebook: after an episode it did not store, 100 updates of the
+# critics (and the system model) with no actor or actor-target update.
+EPISODE_UPDATES_IF_DISCARDED = 100
 
 
 class DivergenceError(RuntimeError):
@@ -69,8 +72,11 @@ class _CsvLog:
     """An append-only CSV that is flushed after every row (an interrupted run keeps them)."""
 
     def __init__(self, path: Path, columns: list[str]) -> None:
+        new = not path.exists() or path.stat().st_size == 0
+        if not new:  # a resumed run keeps the columns its file began with
+            with path.open(newline="") as f:
+                columns = next(csv.reader(f), None) or columns
         self.path, self.columns = path, columns
-        new = not path.exists()
         self._file = path.open("a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=columns, extrasaction="ignore")
         if new:
@@ -113,7 +119,8 @@ class Trainer:
         self.agent = TD3Agent(cfg, obs_dim, space.shape[0], space.low, space.high, cfg.device)
         self.buffer = ReplayBuffer(self.agent.layout, cfg.buffer_size)
         self.stager = EpisodeStager(self.agent.layout)
-        self.failure_replay = FailureReplay(cfg.failure_ratio)
+        # The notebook rule's coin comes from the run's seeded generator (checkpointed).
+        self.failure_replay = FailureReplay(cfg.failure_ratio, cfg.failure_rule, self.rng)
         self.window = self.agent.new_window()  # the training episode's recent (obs, action)
         self.eval_policy = self.agent.policy()
         self.step = 0
@@ -220,13 +227,13 @@ class Trainer:
         if staged:
             rows = self.stager.take()
             stored = self.failure_replay.admit(
-                episode_failed(fell, raw_return, cfg.success_return))
+                episode_failed(fell, raw_return, cfg.success_return), fell)
             if stored:
                 self.buffer.add_rows(rows)
         if (cfg.update_schedule == "episode" and self.step >= cfg.warmup
                 and len(self.buffer) >= cfg.batch_size):
             for _ in range(length if stored else EPISODE_UPDATES_IF_DISCARDED):
-                self._update()
+                self._update(critic_only=not stored)
         self.returns.append(raw_return)
         self.episode += 1
         agent.set_fork_weight_from_returns(self.returns)
@@ -237,11 +244,12 @@ class Trainer:
         if bar is not None and cfg.steps is None:
             bar.update(1)
 
-    def _update(self) -> None:
+    def _update(self, critic_only: bool = False) -> None:
         if self.agent.uses_memory:
-            self.agent.update(*self.buffer.sample_with_history(self.cfg.batch_size, self.cfg.history))
+            self.agent.update(*self.buffer.sample_with_history(self.cfg.batch_size, self.cfg.history),
+                              critic_only=critic_only)
         else:
-            self.agent.update(self.buffer.sample(self.cfg.batch_size))
+            self.agent.update(self.buffer.sample(self.cfg.batch_size), critic_only=critic_only)
 
     def _add_interval(self, seconds: float) -> None:
         self._interval_seconds += seconds
@@ -271,6 +279,7 @@ class Trainer:
             "fork_weight": agent.fork_weight if cfg.fork else math.nan,
             "fork_active_frac": (fork_updates / actor_updates) if (cfg.fork and actor_updates) else math.nan,
             "replay_size": len(self.buffer),
+            "episodes_discarded": self.failure_replay.successes_dropped,
             "steps_per_sec": steps_done / self._interval_seconds if self._interval_seconds > 0 else math.nan,
             "wall_time_s": self.wall_time,
         }

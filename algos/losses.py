@@ -84,20 +84,26 @@ def bc_term(policy_action: torch.Tensor, replay_action: torch.Tensor) -> torch.T
 
 def actor_loss(td3_term: torch.Tensor, fork_term: torch.Tensor | None = None,
                fork_weight: float = 0.0, lam: torch.Tensor | None = None,
-               bc_penalty: torch.Tensor | None = None) -> torch.Tensor:
+               bc_penalty: torch.Tensor | None = None, bc_normalise: str = "q") -> torch.Tensor:
     """The actor's loss as a sum of the enabled terms.
 
     TD3:           L = td3
     FORK (eq. 8):  L = td3 + w * fork
-    BC (eq. 9):    L = lambda * td3 [+ w * fork] + bc
+    BC (eq. 9), ``bc_normalise="q"``:    L = lambda * td3 [+ w * fork] + bc
+    BC (eq. 9), ``bc_normalise="all"``:  L = lambda * (td3 [+ w * fork]) + bc
 
-    lambda normalises the Q term exactly as in TD3+BC (it replaces -Q1(s, pi(s)) by
-    -lambda Q1(s, pi(s))); the FORK terms keep their own weight w. A disabled component
-    passes ``None`` and contributes nothing.
+    With ``q`` lambda normalises the Q term exactly as in TD3+BC (it replaces
+    -Q1(s, pi(s)) by -lambda Q1(s, pi(s))) and the FORK terms keep their own weight w;
+    with ``all`` lambda scales every Q and reward term of eq. 9, so that the BC term keeps
+    its relative strength when FORK is on. A disabled component passes ``None`` and
+    contributes nothing.
     """
     rl = td3_term if lam is None else lam * td3_term
     if fork_term is not None:
-        rl = rl + fork_weight * fork_term
+        if lam is not None and bc_normalise == "all":
+            rl = lam * (td3_term + fork_weight * fork_term)
+        else:
+            rl = rl + fork_weight * fork_term
     if bc_penalty is None:
         return rl
     return rl + bc_penalty

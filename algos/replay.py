@@ -191,32 +191,60 @@ class EpisodeStager:
         return rows
 
 
+# The FORK authors' Hardcore notebook (honghaow/FORK,
+# BipedalWalkerHardcore/TD3_FORK_BipedalWalkerHardcore_Colab.ipynb, training cell):
+#     if reward == -100: ... expcount += 1                      # every fall earns a credit
+#     if done:
+#         if add_reward == -1 or episodic_reward < 250:          # failed: always stored
+#             ...
+#         elif expcount > 0 and np.random.rand() > 0.5:          # success: a coin flip
+#             expcount -= 10                                     # while credits remain
+#             ...
+NOTEBOOK_SUCCESS_COST = 10
+NOTEBOOK_COIN_THRESHOLD = 0.5  # stored when the uniform draw is above it: p = 1/2
+
+
 class FailureReplay:
-    """Which finished episodes enter the replay buffer (the study's 5:1 failure replay).
+    """Which finished episodes enter the replay buffer (the study's failure replay).
 
     An episode *fails* if the walker fell (a terminal reward equal to the fall penalty,
     -100 in BipedalWalker) or if its raw return is below ``success_return`` (250); every
-    other episode *succeeds*.
+    other episode *succeeds*. A failed episode always enters. Two rules decide on a success:
 
-    - A failed episode always enters and earns one credit.
-    - A successful episode enters only if at least ``ratio`` credits are available, and then
-      spends ``ratio`` of them; otherwise it is discarded.
+    ``bank`` (the default; the study's "5:1"):
+      every failed episode, fallen or not, earns one credit; a success enters only if at
+      least ``ratio`` credits are available and then spends ``ratio`` of them. No coin:
+      credits never go negative, and at every point ``successes_kept <= failures_kept //
+      ratio``. Nothing is dropped until successes outrun the failures.
 
-    Credits never go negative, so at every point of training
-    ``successes_kept <= failures_kept // ratio``: at most one successful episode is kept per
-    ``ratio`` failed ones. This is a deterministic version of the FORK authors' Hardcore
-    notebook, where a success entered on a coin flip while a fall counter was positive and
-    then took 10 off it.
+    ``notebook`` (the FORK authors' Hardcore notebook, quoted above):
+      only a fall earns a credit (a low-return episode without a fall enters but earns
+      nothing); a success enters while credits remain (> 0) on a coin flip, p = 1/2,
+      drawn from ``rng``, and then costs 10 credits, so the balance can go negative and
+      must be earned back by falls. The coin is drawn only while credits remain, as the
+      notebook's ``and`` does. ``ratio`` plays no part.
+
+    ``successes_dropped`` counts the discarded episodes (only successes are ever dropped).
     """
 
-    def __init__(self, ratio: int = 5) -> None:
-        self.ratio = ratio
+    COUNTERS = ("credits", "failures_kept", "successes_kept", "successes_dropped")
+
+    def __init__(self, ratio: int = 5, rule: str = "bank",
+                 rng: np.random.Generator | None = None) -> None:
+        if rule not in ("bank", "notebook"):
+            raise ValueError(f"unknown failure rule {rule!r}; valid: bank, notebook")
+        if rule == "notebook" and rng is None:
+            raise ValueError("the notebook rule needs the run's seeded generator for its coin")
+        self.ratio, self.rule, self.rng = ratio, rule, rng
         self.credits = 0
         self.failures_kept = 0
         self.successes_kept = 0
         self.successes_dropped = 0
 
-    def admit(self, failed: bool) -> bool:
+    def admit(self, failed: bool, fell: bool = False) -> bool:
+        """Whether the finished episode enters replay; ``fell`` matters to the notebook rule."""
+        if self.rule == "notebook":
+            return self._admit_notebook(failed, fell)
         if failed:
             self.credits += 1
             self.failures_kept += 1
@@ -228,12 +256,26 @@ class FailureReplay:
         self.successes_dropped += 1
         return False
 
+    def _admit_notebook(self, failed: bool, fell: bool) -> bool:
+        if fell:
+            self.credits += 1
+        if failed:
+            self.failures_kept += 1
+            return True
+        if self.credits > 0 and self.rng.random() > NOTEBOOK_COIN_THRESHOLD:
+            self.credits -= NOTEBOOK_SUCCESS_COST
+            self.successes_kept += 1
+            return True
+        self.successes_dropped += 1
+        return False
+
     def state_dict(self) -> dict:
-        return dict(vars(self))
+        """The counters (the coin's generator is the run's, checkpointed with the run)."""
+        return {k: getattr(self, k) for k in self.COUNTERS}
 
     def load_state_dict(self, state: dict) -> None:
-        for key, value in state.items():
-            setattr(self, key, int(value))
+        for key in self.COUNTERS:
+            setattr(self, key, int(state[key]))
 
 
 def episode_failed(fell: bool, raw_return: float, success_return: float = 250.0) -> bool:

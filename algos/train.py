@@ -18,7 +18,8 @@ from algos.config import VARIANTS, ConfigError, TD3Config, check_env, make_confi
 
 HELP = {
     "env": "any Gymnasium id with a Box action space (default BipedalWalker-v3)",
-    "variant": f"preset over --fork/--bc: {', '.join(VARIANTS)} (default td3-fork-bc)",
+    "variant": f"preset of --fork/--bc/--memory: {', '.join(VARIANTS)} (default td3-fork-bc); "
+               "a flag that contradicts it is refused",
     "seed": "seeds torch, numpy, env resets and the action space (default 0)",
     "steps": "stop after this many env steps (default 1000000)",
     "episodes": "stop after this many episodes (whichever of steps/episodes comes first)",
@@ -41,22 +42,28 @@ HELP = {
     "hidden": "actor and critic hidden sizes (default 400 300; FORK used 256 256)",
     "init": "weight init: xavier (bias 0.001), orthogonal (gain sqrt 2), default (PyTorch)",
     "warmup": "uniform-random steps before the policy acts and updates start (10000)",
-    "update_schedule": "step: one update per env step; episode: after each episode (step)",
+    "update_schedule": "step: one update per env step; episode: after each episode as many "
+                       "as it had steps, or 100 critic-only ones if it was discarded (step)",
     "fork": "FORK's system and reward networks and forward-looking actor loss (eq. 8)",
     "system_hidden": "system network hidden sizes (400 300)",
     "reward_hidden": "reward network hidden sizes (256 256)",
     "fork_threshold": "FORK terms apply while the system loss is below this (0.010)",
     "fork_weight": "w0, the FORK weight (0.6)",
     "adaptive_weight": "eq. 7: w = w0 (1 - clip(mean return of last 100 episodes / r0, 0, 1))",
-    "adaptive_target": "r0 of eq. 7 (300)",
+    "adaptive_target": "r0 of eq. 7 (300; the FORK authors' BipedalWalker script used 320)",
     "bc": "behaviour-cloning term of TD3+BC (eq. 9)",
     "bc_alpha": "alpha of TD3+BC's lambda = alpha / mean|Q| (2.5)",
+    "bc_normalise": "q: lambda scales the Q term alone (TD3+BC); all: every Q and reward "
+                    "term, FORK's included (q)",
     "memory": "none, or lstm: an LSTM branch over the recent history in actor and critics",
     "history": "past (observation, action) pairs the memory branch reads (5; 0: no branch)",
     "memory_hidden": "width of the memory branch's Linear and LSTM (128)",
     "reward_shaping": "store 5r, and -100 as -5 (logged returns stay raw)",
-    "failure_replay": "keep at most 1 successful episode per --failure-ratio failed ones",
-    "failure_ratio": "failed episodes per kept successful one (5)",
+    "failure_replay": "stage each episode and let --failure-rule decide whether it is stored",
+    "failure_ratio": "failed episodes per kept successful one, bank rule (5)",
+    "failure_rule": "bank: each failure earns a credit, a success spends --failure-ratio; "
+                    "notebook: the FORK authors' (falls earn credits, a success enters on a "
+                    "coin flip and costs 10) (bank)",
     "success_return": "an episode with a raw return below this failed (250)",
     "fall_reward": "the env's fall penalty; a terminal step with it means the walker fell",
     "device": "cpu or cuda (default cpu)",

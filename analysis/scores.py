@@ -11,8 +11,11 @@ from .errors import AnalysisError
 from .load import RUN_KEYS, TIDY_OPTIONAL, TIDY_REQUIRED
 
 TRAIN_WINDOW = 100  # BipedalWalker counts as solved at a 100-episode mean of 300
-# Columns that vary within a run, so they are never carried to the per-run table.
-PER_EVALUATION = set(TIDY_REQUIRED) | set(TIDY_OPTIONAL)
+# Columns that vary within a run, so they are never carried to the per-run table: the
+# evaluation's keys, and the training logs' actor terms and discard count (constant in a run
+# that never used them, e.g. no episode discarded, yet no factor of it).
+LOGGED_PER_EVALUATION = ("td3_term", "fork_term", "bc_term", "episodes_discarded")
+PER_EVALUATION = set(TIDY_REQUIRED) | set(TIDY_OPTIONAL) | set(LOGGED_PER_EVALUATION)
 SCORE_METRICS = ("final_return", "auc", "best_return")
 
 

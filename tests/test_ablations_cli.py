@@ -19,6 +19,7 @@ from ablations.studies import (
     PAPER_ENVS,
     STUDIES,
     PlanError,
+    column_value,
     parse_envs,
     parse_set,
     plan,
@@ -45,7 +46,16 @@ def test_every_study_is_listed_with_its_factors():
     assert STUDIES["init"].variant_names == ["init=xavier", "init=orthogonal", "init=default"]
     assert STUDIES["warmup"].variant_names == ["warmup=10000", "warmup=5000", "warmup=20000"]
     assert STUDIES["hidden"].variant_names == ["hidden=400-300", "hidden=256-256"]
-    assert STUDIES["bc-alpha"].variant_names == ["bc_alpha=2.5", "bc_alpha=1", "bc_alpha=10"]
+    assert STUDIES["bc-alpha"].variant_names == ["bc_alpha=2.5", "bc_alpha=1", "bc_alpha=10",
+                                                 "bc_normalise=all"]
+    assert STUDIES["bc-alpha"].factors == ("bc_alpha", "bc_normalise")
+    assert STUDIES["failure-replay"].variant_names == ["failure_replay=on", "failure_replay=off",
+                                                       "failure_rule=notebook"]
+    assert STUDIES["failure-replay"].factors == ("failure_replay", "failure_rule")
+    assert [v.levels for v in STUDIES["failure-replay"].variants] == [
+        {"failure_replay": True, "failure_rule": "bank"},
+        {"failure_replay": False, "failure_rule": "bank"},
+        {"failure_replay": True, "failure_rule": "notebook"}]
     assert STUDIES["schedule"].factors == ("update_schedule",)
     assert STUDIES["shaping"].variant_names == ["reward_shaping=on", "reward_shaping=off"]
     assert STUDIES["memory"].variant_names == ["td3-fork-bc", "lstm-td3-fork-bc", "td3", "lstm-td3"]
@@ -56,12 +66,15 @@ def test_every_study_is_listed_with_its_factors():
 def test_one_factor_study_baseline_is_the_base_agent_and_others_flip_one_setting(name):
     study = STUDIES[name]
     base = make_config(BASE_PRESET).to_dict()
-    (factor,) = study.factors
+    assert study.factors[0] == ONE_FACTOR[name][0]
     first = study.variants[0].nominal_config().to_dict()
     assert first == base, f"{name}: the first variant must be the base agent (its baseline)"
     for v in study.variants[1:]:
         cfg = v.nominal_config().to_dict()
-        assert [k for k in cfg if cfg[k] != base[k]] == [factor]
+        changed = [k for k in cfg if cfg[k] != base[k]]
+        assert len(changed) == 1 and changed[0] in study.factors, (v.name, changed)
+        assert v.name.startswith(changed[0] + "=")
+        assert v.levels == {f: column_value(getattr(v.nominal_config(), f)) for f in study.factors}
 
 
 def test_all_runs_each_distinct_config_once():
@@ -69,14 +82,14 @@ def test_all_runs_each_distinct_config_once():
                   for v in s.variants]
     distinct = {json.dumps(c.to_dict(), sort_keys=True) for c in everything}
     union = STUDIES["all"]
-    assert len(union.variants) == len(distinct) == 17  # 15 + lstm-td3, lstm-td3-fork-bc
+    assert len(union.variants) == len(distinct) == 19  # 17 + lstm-td3, lstm-td3-fork-bc
     assert union.variant_names[0] == BASE_PRESET
     assert set(union.factors) >= {"fork", "bc", "init", "warmup", "hidden", "reward_shaping",
-                                  "failure_replay", "adaptive_weight", "bc_alpha",
-                                  "update_schedule", "memory"}
+                                  "failure_replay", "failure_rule", "adaptive_weight",
+                                  "bc_alpha", "bc_normalise", "update_schedule", "memory"}
     assert set(union.member_of[BASE_PRESET]) == set(STUDIES) - {"all"}
     p = plan("all", "paper", check_envs=False)
-    assert len(p.trials) == 17 * 2 * 5
+    assert len(p.trials) == 19 * 2 * 5
     assert len({json.dumps(t.config.to_dict(), sort_keys=True) for t in p.trials}) == len(p.trials)
 
 
@@ -179,6 +192,17 @@ def test_a_seed_list_runs_exactly_those_seeds():
                          ([True], "takes seeds >= 0"), ("3", "must be a positive integer")):
         with pytest.raises(PlanError, match=message):
             plan("components", "quick", envs=["Pendulum-v1"], seeds=bad)
+
+
+def test_an_experiment_stored_before_the_later_settings_keeps_its_identity():
+    """failure_rule and bc_normalise came later: at their defaults they are not part of an
+    experiment's identity (so one stored before them still resumes); set, they are."""
+    p = plan("failure-replay", "quick", envs=["Pendulum-v1"], seeds=1, check_envs=False)
+    configs = p.identity()["configs"]
+    assert "failure_rule" not in configs["failure_replay=on/Pendulum-v1/s0"]
+    assert "bc_normalise" not in configs["failure_replay=on/Pendulum-v1/s0"]
+    assert configs["failure_rule=notebook/Pendulum-v1/s0"]["failure_rule"] == "notebook"
+    assert "warmup" in configs["failure_replay=on/Pendulum-v1/s0"]
 
 
 def test_dry_run_prints_the_grid(tmp_path):

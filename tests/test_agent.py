@@ -104,6 +104,49 @@ def test_fork_bc_actor_loss_scales_only_the_q_term_by_lambda():
     assert loss == pytest.approx(expected, rel=1e-6)
 
 
+def test_bc_normalise_all_scales_every_term_of_eq9_by_lambda():
+    """L = lambda (-Q1(s, pi(s)) - w R - w gamma R - w gamma^2 Q1) + ||pi(s) - a||^2."""
+    h = by_hand()
+    lam = 2.5 / abs(h["q0"])
+    loss, grad = actor_loss_and_bias_grad(tiny_agent("td3-fork-bc", bc_normalise="all"))
+    assert loss == pytest.approx(lam * (-h["q0"] + W * h["fork"]) + (h["pi0"] - A_REPLAY) ** 2,
+                                 rel=1e-6)
+    d = [1 - h[k] ** 2 for k in ("pi0", "pi1", "pi2")]
+    rl_grad = -2 * d[0] - W * (d[0] + GAMMA * d[1] + GAMMA**2 * 2 * d[2])
+    assert grad == pytest.approx(lam * rl_grad + 2 * (h["pi0"] - A_REPLAY) * d[0], rel=1e-5)
+    # The numbers: pi(0.5) = 0.46212, Q1 = 1.92423, lambda = 2.5 / 1.92423 = 1.29922, FORK
+    # term -2.58803, BC term 0.06871. all: 1.29922 (-1.92423 + 0.3 (-2.58803)) + 0.06871 =
+    # -3.44002; q (lambda on the Q term alone): -2.5 + 0.3 (-2.58803) + 0.06871 = -3.20770.
+    assert lam == pytest.approx(1.29922, rel=1e-5) and loss == pytest.approx(-3.44002, rel=1e-5)
+    q_loss, _ = actor_loss_and_bias_grad(tiny_agent("td3-fork-bc"))
+    assert q_loss == pytest.approx(-3.20770, rel=1e-5)
+
+
+@pytest.mark.parametrize("variant, fork_ready", [("td3-bc", True), ("td3-fork-bc", False)])
+def test_bc_normalise_all_is_q_without_fork_terms(variant, fork_ready):
+    q, _ = actor_loss_and_bias_grad(tiny_agent(variant), fork_ready)
+    every, _ = actor_loss_and_bias_grad(tiny_agent(variant, bc_normalise="all"), fork_ready)
+    assert every == q
+
+
+def test_each_actor_term_is_logged_before_its_weight_and_lambda():
+    h = by_hand()
+    agent = tiny_agent("td3-fork-bc")
+    actor_loss_and_bias_grad(agent)
+    stats = agent.stats.as_floats()
+    assert stats["td3_term"] == pytest.approx(-h["q0"], rel=1e-6)
+    assert stats["fork_term"] == pytest.approx(h["fork"], rel=1e-6)
+    assert stats["bc_term"] == pytest.approx((h["pi0"] - A_REPLAY) ** 2, rel=1e-6)
+    assert stats["bc_lambda"] == pytest.approx(2.5 / abs(h["q0"]), rel=1e-6)
+    actor_loss_and_bias_grad(agent, fork_ready=False)  # FORK's terms did not apply this time
+    assert math.isnan(agent.stats.as_floats()["fork_term"])
+    plain = tiny_agent("td3")
+    actor_loss_and_bias_grad(plain)
+    stats = plain.stats.as_floats()
+    assert stats["td3_term"] == pytest.approx(-h["q0"], rel=1e-6)
+    assert math.isnan(stats["fork_term"]) and math.isnan(stats["bc_term"])
+
+
 def test_flags_off_give_plain_td3_gradient_on_real_sizes():
     torch.manual_seed(0)
     obs = torch.randn(16, 5)
@@ -157,6 +200,34 @@ def test_delayed_actor_and_polyak_targets():
     # The targets stay constants: no autograd history grows on them update after update.
     for net in (agent.actor_target, agent.q1_target, agent.q2_target):
         assert all(p.grad_fn is None and not p.requires_grad for p in net.parameters())
+
+
+def test_critic_only_updates_leave_the_actor_and_its_target_alone():
+    cfg = make_config("td3-fork", hidden=(4,), system_hidden=(4,), reward_hidden=(4,), tau=0.25,
+                      policy_delay=2)
+    agent = TD3Agent(cfg, 3, 1, -np.ones(1), np.ones(1))
+    agent.observe_bounds(np.full(3, -5.0, np.float32))
+    agent.observe_bounds(np.full(3, 5.0, np.float32))
+
+    def params(net):
+        return [p.detach().clone() for p in net.parameters()]
+
+    actor0, target0, sys0 = params(agent.actor), params(agent.actor_target), params(agent.system_model)
+    q1_0, q_target0 = params(agent.q1), params(agent.q1_target)
+    agent.update(_batch(agent), critic_only=True)
+    q1_1 = params(agent.q1)
+    agent.update(_batch(agent, seed=1), critic_only=True)  # a delayed call: critic targets only
+    assert all(torch.equal(a, b) for a, b in zip(actor0, agent.actor.parameters()))
+    assert all(torch.equal(a, b) for a, b in zip(target0, agent.actor_target.parameters()))
+    assert agent.actor_updates == 0 and agent.updates == 2
+    assert any(not torch.equal(a, b) for a, b in zip(q1_0, q1_1))  # the critics learn
+    assert any(not torch.equal(a, b) for a, b in zip(sys0, agent.system_model.parameters()))
+    for old, online, new in zip(q_target0, agent.q1.parameters(), agent.q1_target.parameters()):
+        assert torch.allclose(new, 0.75 * old + 0.25 * online.detach(), atol=1e-7)
+    agent.update(_batch(agent, seed=2))
+    agent.update(_batch(agent, seed=3))  # the 4th call: the actor's turn again
+    assert agent.actor_updates == 1
+    assert any(not torch.equal(a, b) for a, b in zip(actor0, agent.actor.parameters()))
 
 
 def test_critic_update_regresses_on_clipped_double_q_target():

@@ -94,6 +94,14 @@ def test_factor_columns_are_carried_and_per_evaluation_columns_are_not():
     assert _by_run(scores).loc[("fork", 0), "fork"]
     assert list(scores["variant"]) == ["base", "fork"]  # order of appearance
 
+    # the training logs' actor terms and discard count are per evaluation even where a run
+    # never used them (no FORK term, nothing discarded: one value throughout)
+    logged = tidy.assign(td3_term=tidy["step"] * -0.5, fork_term=np.nan, bc_term=0.1,
+                         episodes_discarded=0)
+    with_logs = score_runs(logged)
+    assert not {"td3_term", "fork_term", "bc_term", "episodes_discarded"} & set(with_logs)
+    pd.testing.assert_frame_equal(with_logs, scores)
+
 
 def _episodes(returns_per_run: dict[tuple[str, int], np.ndarray]) -> pd.DataFrame:
     rows = [

@@ -21,6 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
     (["--hidden", "400", "0"], ["400 0", "positive"]),
     (["--env", "CartPole-v1"], ["CartPole-v1", "Discrete", "Box"]),
     (["--update-schedule", "batch"], ["batch", "step, episode"]),
+    (["--failure-rule", "coin"], ["coin", "bank, notebook"]),
+    (["--bc-normalise", "every"], ["every", "q, all"]),
+    (["--variant", "td3", "--fork"], ["'td3'", "fork off", "fork on", "td3-fork"]),
 ])
 def test_bad_input_one_line_under_a_second(tmp_path, flags, names):
     t0 = time.perf_counter()
@@ -59,7 +62,25 @@ def test_unknown_setting_is_named():
 def test_flags_override_the_preset(tmp_path):
     from algos.train import build_parser, config_from_args
 
-    args = build_parser().parse_args(["--out", str(tmp_path), "--variant", "td3", "--fork",
+    args = build_parser().parse_args(["--out", str(tmp_path), "--variant", "td3-fork", "--fork",
                                       "--no-reward-shaping", "--hidden", "256", "256"])
     cfg = config_from_args(args)
     assert cfg.fork and not cfg.bc and not cfg.reward_shaping and cfg.hidden == (256, 256)
+
+
+@pytest.mark.parametrize("variant, overrides, message", [
+    ("td3", {"fork": True}, "variant 'td3' has fork off, but fork on was asked; use variant td3-fork"),
+    ("td3-fork-bc", {"bc": False}, "has bc on, but bc off was asked; use variant td3-fork"),
+    ("td3-fork-bc", {"fork": False, "bc": False}, "has fork on, bc on, but fork off, bc off was "
+                                                  "asked; use variant td3"),
+    ("td3", {"memory": "lstm"}, "memory none, but memory lstm was asked; use variant lstm-td3"),
+    ("lstm-td3", {"bc": True}, "no variant has fork off, bc on, memory lstm; valid: td3, "),
+])
+def test_a_preset_overridden_against_itself_is_refused(variant, overrides, message):
+    """The variant label always says what ran: FORK, BC and memory come from the preset."""
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(")):
+        make_config(variant, **overrides)
+    with pytest.raises(ConfigError, match="has fork on"):  # a saved config that lies, too
+        TD3Config.from_dict({"variant": "td3-fork-bc", "fork": False})
+    assert make_config(variant, **{k: v for k, v in make_config(variant).to_dict().items()
+                                   if k in overrides}).variant == variant  # agreeing is fine

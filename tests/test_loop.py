@@ -87,6 +87,24 @@ def test_failure_replay_stages_episodes_and_keeps_the_ratio(tmp_path):
     assert len(trainer.buffer) == (episodes["length"] * episodes["stored"]).sum()
 
 
+@pytest.mark.parametrize("seed, stored", [
+    # During warm-up only the coin draws from the run's generator; its first draws are
+    # seed 0: 0.637, ...; seed 2: 0.262, 0.298, 0.814, ...  Credits (falls earn 1, a
+    # stored walk costs 10) run:
+    (0, [1, 1, 1, 0, 1, 0, 1, 0]),  # 1; coin 0.637 stores, -9; -8, no coin; -7; -6
+    (2, [1, 0, 1, 0, 1, 1, 1, 0]),  # 1; 0.262 drops; 2; 0.298 drops; 3; 0.814 stores, -7; -6
+])
+def test_notebook_rule_decides_with_the_runs_seeded_coin(tmp_path, seed, stored):
+    trainer, episodes = run(tmp_path, steps=32, warmup=32, failure_replay=True,
+                            failure_rule="notebook", success_return=4.0, seed=seed)
+    assert episodes["fell"].tolist() == [1, 0] * 4
+    assert episodes["stored"].tolist() == stored
+    assert len(trainer.buffer) == (episodes["length"] * episodes["stored"]).sum()
+    progress = pd.read_csv(tmp_path / "progress.csv")  # evaluations at steps 0, 8, 16, 24, 32
+    for _, row in progress.iterrows():  # each counts the discards among its finished episodes
+        assert row["episodes_discarded"] == stored[:int(row["episode"])].count(0)
+
+
 def test_step_schedule_updates_once_per_step_after_warmup(tmp_path):
     trainer, _ = run(tmp_path, steps=24, warmup=8, failure_replay=False)
     assert trainer.agent.updates == 24 - 8
@@ -100,6 +118,30 @@ def test_episode_schedule_updates_after_each_episode(tmp_path):
     assert trainer.agent.updates == expected
 
 
+def test_episode_schedule_runs_critic_only_updates_after_a_discarded_episode(tmp_path):
+    # bank rule, ratio 2: stored 1, 0, 1, 1, 1, 0, 1, 1 (as above); episodes end at steps
+    # 3, 8, 11, 16, 19, 24, 27, 32, so from warm-up's end (8): episode 2 (discarded),
+    # 3 (3 steps), 4 (5), 5 (3), 6 (discarded), 7 (3), 8 (5)
+    cfg = make_config("td3-fork-bc", **{**TINY, **dict(
+        steps=32, warmup=8, update_schedule="episode", batch_size=2, failure_replay=True,
+        failure_ratio=2, success_return=4.0)})
+    trainer = Trainer(cfg, tmp_path, show_progress=False)
+    calls = []
+    update = trainer.agent.update
+
+    def spy(*args, critic_only=False):
+        calls.append(critic_only)
+        update(*args, critic_only=critic_only)
+
+    trainer.agent.update = spy
+    trainer.run(resume=False)
+    assert pd.read_csv(tmp_path / "episodes.csv")["stored"].tolist() == [1, 0, 1, 1, 1, 0, 1, 1]
+    assert calls == [True] * 100 + [False] * 11 + [True] * 100 + [False] * 8
+    # the actor steps on the even calls that are not critic-only: 102, ..., 110 and
+    # 212, ..., 218
+    assert trainer.agent.actor_updates == 5 + 4 and trainer.agent.updates == 219
+
+
 def test_progress_rows_and_files(tmp_path):
     run(tmp_path, "td3-fork-bc", steps=20, warmup=8)
     progress = pd.read_csv(tmp_path / "progress.csv")
@@ -107,6 +149,32 @@ def test_progress_rows_and_files(tmp_path):
     for name in ("config.json", "best_actor.pt", "actor.pt", "checkpoint/replay.pt"):
         assert (tmp_path / name).exists()
     assert progress["fork_weight"].notna().all()
+    trained = progress[progress["step"] > 8]  # after the first actor steps
+    for column in ("td3_term", "bc_term", "bc_lambda"):
+        assert trained[column].notna().all(), column
+    assert "fork_term" in progress and (progress["episodes_discarded"] == 0).all()
+
+
+def test_resume_keeps_the_columns_a_progress_file_began_with(tmp_path):
+    """A run begun before a column was added resumes without misaligning its rows."""
+
+    class Crash(Exception):
+        pass
+
+    def crash_at_300(row, checkpoint_dir):
+        if row["step"] == 300:
+            raise Crash
+
+    with pytest.raises(Crash):
+        train(_pendulum(steps=600), tmp_path, on_evaluation=crash_at_300, show_progress=False)
+    for folder in (tmp_path, tmp_path / "checkpoint"):  # as an older version wrote them
+        old = pd.read_csv(folder / "progress.csv").drop(columns=["td3_term", "episodes_discarded"])
+        old.to_csv(folder / "progress.csv", index=False)
+    train(_pendulum(steps=600), tmp_path, resume=True, show_progress=False)
+    with (tmp_path / "progress.csv").open() as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == list(old.columns) and all(len(r) == len(rows[0]) for r in rows)
+    assert [r[0] for r in rows[1:]] == ["0", "300", "600"]
 
 
 def _pendulum(**overrides):

@@ -76,6 +76,15 @@ def test_actor_loss_sums_only_enabled_terms():
     assert losses.actor_loss(td3, fork, 0.3, lam, bc).item() == pytest.approx(0.5 * -3.0 - 3.0 + 2.0)
 
 
+def test_actor_loss_with_lambda_over_every_term():
+    td3, fork, lam, bc = torch.tensor(-3.0), torch.tensor(-10.0), torch.tensor(0.5), torch.tensor(2.0)
+    # lambda * (td3 + w fork) + bc = 0.5 * (-3 - 3) + 2 = -1
+    assert losses.actor_loss(td3, fork, 0.3, lam, bc, "all").item() == pytest.approx(-1.0)
+    # without FORK's term, or without BC's lambda, "all" is "q"
+    assert losses.actor_loss(td3, None, 0.3, lam, bc, "all").item() == pytest.approx(-1.5 + 2.0)
+    assert losses.actor_loss(td3, fork, 0.3, None, None, "all").item() == pytest.approx(-6.0)
+
+
 @pytest.mark.parametrize("returns, expected", [
     ([], 0.6),
     ([150.0] * 100, 0.3),

@@ -46,6 +46,77 @@ def test_failure_replay_ratio_holds_at_every_point(ratio):
     assert fr.successes_kept == fr.failures_kept // ratio or fr.successes_dropped == 0
 
 
+class ScriptedCoin:
+    """A generator whose uniform draws are given; it fails if drawn more often."""
+
+    def __init__(self, *draws):
+        self.draws = list(draws)
+
+    def random(self):
+        return self.draws.pop(0)
+
+
+def test_notebook_rule_only_falls_earn_and_a_success_costs_ten():
+    coin = ScriptedCoin(0.9, 0.2, 0.7)
+    fr = FailureReplay(rule="notebook", rng=coin)
+    #            (failed, fell)                                credits after
+    assert not fr.admit(False, False)  # success, no credit: dropped, no coin       0
+    assert fr.admit(True, False)       # low return, no fall: stored, earns nothing 0
+    assert not fr.admit(False, False)  # so this success is dropped too, no coin    0
+    assert fr.admit(True, True)        # a fall: stored, one credit                 1
+    assert fr.admit(False, False)      # coin 0.9 > 0.5: stored, costs 10          -9
+    assert not fr.admit(False, False)  # in debt: dropped, no coin                 -9
+    assert all(fr.admit(True, True) for _ in range(10))  # ten falls                1
+    assert not fr.admit(False, False)  # coin 0.2: dropped, the credit stays        1
+    assert fr.admit(False, False)      # coin 0.7: stored                          -9
+    assert coin.draws == [] and fr.credits == -9
+    assert (fr.failures_kept, fr.successes_kept, fr.successes_dropped) == (12, 2, 4)
+    # the bank rule on the same episodes: every failure earns, a success spends 5, no coin
+    bank = FailureReplay(ratio=5)
+    kept = [bank.admit(f) for f in [False, True, False, True, False, False] + [True] * 10
+            + [False, False]]
+    assert kept == [False, True, False, True, False, False] + [True] * 10 + [True, True]
+
+
+def test_notebook_coin_is_the_seeded_generator_and_keeps_about_half():
+    def decisions(seed):
+        fr = FailureReplay(rule="notebook", rng=np.random.default_rng(seed))
+        out = []
+        for _ in range(2000):  # credits never run out: 20 falls before every success
+            out += [fr.admit(True, True) for _ in range(20)]
+            out.append(fr.admit(False, False))
+        return out[20::21], fr
+
+    kept, fr = decisions(7)
+    assert kept == decisions(7)[0]  # the same seed decides the same
+    assert kept != decisions(8)[0]
+    # each success used exactly one draw of that generator: stored iff the draw > 0.5
+    assert kept == list(np.random.default_rng(7).random(2000) > 0.5)
+    assert 0.45 < np.mean(kept) < 0.55 and fr.credits == 2000 * 20 - 10 * sum(kept)
+
+
+def test_notebook_rule_needs_a_generator_and_a_known_rule():
+    with pytest.raises(ValueError, match="seeded generator"):
+        FailureReplay(rule="notebook")
+    with pytest.raises(ValueError, match="unknown failure rule 'coin'; valid: bank, notebook"):
+        FailureReplay(rule="coin")
+
+
+def test_failure_replay_state_round_trip():
+    a = FailureReplay(rule="notebook", rng=ScriptedCoin(0.9))
+    for failed, fell in [(True, True), (False, False), (True, False)]:
+        a.admit(failed, fell)
+    b = FailureReplay(rule="notebook", rng=ScriptedCoin())
+    b.load_state_dict(a.state_dict())
+    assert b.state_dict() == a.state_dict() == {"credits": -9, "failures_kept": 2,
+                                                "successes_kept": 1, "successes_dropped": 0}
+    old = {"ratio": 5, "credits": 3, "failures_kept": 3, "successes_kept": 0,
+           "successes_dropped": 0}  # a checkpoint written before the notebook rule
+    c = FailureReplay(ratio=5)
+    c.load_state_dict(old)
+    assert c.credits == 3 and c.ratio == 5
+
+
 def test_buffer_rows_and_layout():
     lay = Layout(obs_dim=2, act_dim=1)
     buf = ReplayBuffer(lay, capacity=3)
