@@ -20,7 +20,7 @@ from typing import Any
 import pandas as pd
 
 from ablations import export
-from ablations.studies import PAPER_ENVS, PlanError, get_study
+from ablations.studies import PAPER_ENVS, PlanError, Study, get_study
 
 FILES = ("meta.json", "tidy.csv", "episodes.csv", "trials.csv")
 META_KEYS = ("study", "budget", "envs", "variants", "seeds", "steps_by_env", "episodes_by_env")
@@ -109,6 +109,23 @@ def check_parts(parts: list[Part]) -> None:
                                  "one part")
 
 
+def add_missing_factors(part: Part, study: Study) -> None:
+    """A part exported before its study gained a factor (e.g. ``failure_rule`` when
+    failure-replay gained its notebook arm) gets that column from the study's definition,
+    next to the factors before it, as a fresh export would have it."""
+    for i, factor in enumerate(study.factors):
+        levels = {v.name: v.levels[factor] for v in study.variants}
+        as_text = {name: str(level) for name, level in levels.items()}  # episodes: read as text
+        earlier = study.factors[:i]
+        for df, values_of in ((part.tidy, levels), (part.episodes, as_text)):
+            if factor in df.columns or "variant" not in df.columns:
+                continue
+            values = df["variant"].map(values_of)
+            at = max((df.columns.get_loc(f) + 1 for f in earlier if f in df.columns),
+                     default=len(df.columns))
+            df.insert(at, factor, values)
+
+
 def merge(paths: list[str | Path], out: str | Path, command: str) -> tuple[Path, dict, int]:
     """Check the parts, then write their merged study folder to ``out``; return it, its
     meta.json and its number of tidy rows. Nothing is written when a check fails."""
@@ -119,6 +136,8 @@ def merge(paths: list[str | Path], out: str | Path, command: str) -> tuple[Path,
             raise MergeError(f"--out {out} is part {p.label}; merge into another folder")
     check_parts(parts)
     study = get_study(parts[0].meta["study"])
+    for p in parts:
+        add_missing_factors(p, study)
     variants = [v for v in study.variant_names if any(v in p.meta["variants"] for p in parts)]
     seen_envs = list(dict.fromkeys(e for p in parts for e in p.meta["envs"]))
     envs = [e for e in PAPER_ENVS if e in seen_envs] + [e for e in seen_envs if e not in PAPER_ENVS]

@@ -239,3 +239,28 @@ def test_out_may_not_be_a_part(tmp_path, capsys):
     code, _, err = run_merge(capsys, a, b, "--out", a)
     assert code == 2 and err == f"error: --out {a} is part {a}; merge into another folder\n"
     assert (a / "tidy.csv").read_bytes() == before
+
+
+def test_a_part_exported_before_its_study_gained_a_factor_gets_that_column(tmp_path, capsys):
+    """failure-replay's first two arms ran before failure_rule existed: merged with a part
+    running the notebook arm, their rows read failure_rule=bank, as the study defines them."""
+    old = make_part(tmp_path / "old", ["failure_replay=on", "failure_replay=off"],
+                    study="failure-replay")
+    for name in ("tidy.csv", "episodes.csv"):
+        df = pd.read_csv(old / name)
+        df.drop(columns=["failure_rule"]).to_csv(old / name, index=False)
+    new = make_part(tmp_path / "new", ["failure_rule=notebook"], study="failure-replay")
+    code, _, err = run_merge(capsys, old, new, "--out", tmp_path / "m")
+    assert (code, err) == (0, "")
+    tidy = pd.read_csv(tmp_path / "m" / "tidy.csv")
+    assert list(tidy.columns) == list(pd.read_csv(new / "tidy.csv").columns)
+    rules = tidy.groupby("variant", sort=False)[["failure_replay", "failure_rule"]].first()
+    assert rules.to_dict("index") == {
+        "failure_replay=on": {"failure_replay": True, "failure_rule": "bank"},
+        "failure_replay=off": {"failure_replay": False, "failure_rule": "bank"},
+        "failure_rule=notebook": {"failure_replay": True, "failure_rule": "notebook"}}
+    episodes = pd.read_csv(tmp_path / "m" / "episodes.csv")
+    assert list(episodes.columns) == list(pd.read_csv(new / "episodes.csv").columns)
+    assert set(episodes.loc[episodes["variant"] == "failure_replay=off", "failure_rule"]) == {"bank"}
+    assert json.loads((tmp_path / "m" / "meta.json").read_text())["factors"] == [
+        "failure_replay", "failure_rule"]
