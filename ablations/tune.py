@@ -156,11 +156,16 @@ def _trainable(config: dict, runtime: Runtime, configs: dict[str, dict]) -> None
 
     meta = {"variant": variant, "env": env, "seed": seed}
     crash_path, crash_trial = _crash_hook(runtime.crash_once)
+    # Tune's x-axis keys: its TensorBoard, W&B and MLflow callbacks plot every result
+    # against timesteps_total (env steps here) instead of the report count.
+    counts = {"timesteps_total": 0, "episodes_total": 0}
 
     def on_evaluation(row: dict, checkpoint_dir: Path | None) -> None:
+        counts.update(timesteps_total=int(row["step"]), episodes_total=int(row["episode"]))
         metrics = {k: row[k] for k in CONSOLE_METRICS if k in row}
         metrics.update({k: v for k, v in row.items() if k not in metrics})
         metrics.update(meta)
+        metrics.update(counts)
         if checkpoint_dir is None:
             tune.report(metrics)
             return
@@ -185,7 +190,8 @@ def _trainable(config: dict, runtime: Runtime, configs: dict[str, dict]) -> None
                 if (run_dir / log_name).exists():
                     shutil.copy2(run_dir / log_name, Path(tmp) / log_name)
             (Path(tmp) / DIVERGED_FILE).write_text(json.dumps({"message": message}) + "\n")
-            tune.report({**meta, "diverged": True}, checkpoint=tune.Checkpoint.from_directory(tmp))
+            tune.report({**meta, **counts, "diverged": True},  # counts: the last evaluation's
+                        checkpoint=tune.Checkpoint.from_directory(tmp))
         _mark_complete(tune.get_checkpoint(), None)
         _prune_checkpoints(ctx)
         raise TrialDiverged(message) from None
@@ -541,15 +547,17 @@ def _reporter(plan: Plan):
 
 def _apply_runtime_settings(tuner, max_concurrent, verbose) -> None:
     """On restore Tune reuses the stored Tune/Run configs; carry over the settings that
-    may change between a run and its resume (internal attributes, hence guarded). Restored
-    trials keep the max_failures they were created with."""
+    may change between a run and its resume (internal attributes, hence guarded, and
+    pinned by tests/test_ray_internals.py). Restored trials keep the max_failures they were
+    created with."""
     internal = getattr(tuner, "_local_tuner", None)
-    if internal is None:
-        return
     tune_config = getattr(internal, "_tune_config", None)
+    run_config = getattr(internal, "_run_config", None)
+    if tune_config is None or run_config is None:
+        log.warning("this Ray version hides the restored Tuner's configs: --max-concurrent and "
+                    "the console verbosity of the first session apply to this resume")
     if tune_config is not None:
         tune_config.max_concurrent_trials = max_concurrent
-    run_config = getattr(internal, "_run_config", None)
     if run_config is not None:
         run_config.verbose = verbose
 
