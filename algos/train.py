@@ -79,6 +79,9 @@ def build_parser() -> OneLineParser:
     parser.add_argument("--resume", action="store_true",
                         help="continue from the run folder's checkpoint")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--tensorboard", action=argparse.BooleanOptionalAction, default=True,
+                        help="write TensorBoard scalars to OUT/tensorboard/ (default on; "
+                             "they mirror progress.csv and episodes.csv)")
     for f in dataclasses.fields(TD3Config):
         flag = "--" + f.name.replace("_", "-")
         kind = f.type if isinstance(f.type, str) else str(f.type)
@@ -113,7 +116,17 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(e))
     from algos.loop import train  # torch is imported only once the settings are valid
 
-    summary = train(cfg, args.out, resume=args.resume, show_progress=not args.no_progress)
+    tensorboard = None
+    if args.tensorboard:
+        from algos.tensorboard import TensorBoardLog
+
+        tensorboard = TensorBoardLog(args.out)
+    try:
+        summary = train(cfg, args.out, resume=args.resume, on_evaluation=tensorboard,
+                        show_progress=not args.no_progress)
+    finally:
+        if tensorboard is not None:
+            tensorboard.close()
     print(f"done: {cfg.variant} on {cfg.env}, seed {cfg.seed}: {summary['step']} steps, "
           f"{summary['episode']} episodes, final eval {summary['final_eval']:.1f}, "
           f"best {summary['best_eval']:.1f}; results in {args.out}")
