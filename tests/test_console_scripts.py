@@ -1,0 +1,32 @@
+"""The commands that installing the project (make venv) puts beside its Python."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from importlib.metadata import entry_points
+from pathlib import Path
+
+import pytest
+
+SCRIPTS = {  # each is the same command as python -m <its module>
+    "walkbench-train": "algos.train:main",
+    "walkbench-evaluate": "algos.evaluate:main",
+    "walkbench-ablations": "ablations.__main__:main",
+    "walkbench-analysis": "analysis.__main__:main",
+}
+
+
+def test_the_installed_distribution_declares_the_console_scripts():
+    declared = {ep.name: ep.value for ep in entry_points(group="console_scripts")
+                if ep.name.startswith("walkbench")}
+    assert declared == SCRIPTS
+
+
+@pytest.mark.parametrize("name", sorted(SCRIPTS))
+def test_each_script_is_installed_and_runs(name):
+    script = Path(sys.executable).parent / name
+    assert script.is_file(), f"{script} missing: reinstall with make venv"
+    proc = subprocess.run([str(script), "--help"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("usage: "), proc.stdout[:200]
