@@ -139,12 +139,14 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _list(args) -> int:
-    envs = args.envs
-    n_envs = len(envs) if envs else len(PAPER_ENVS)
-    if envs:
-        from ablations.studies import parse_envs
+    n_envs = len(PAPER_ENVS)
+    if args.envs:
+        from ablations.studies import check_env, parse_envs
 
-        n_envs = len(parse_envs(envs))
+        envs = parse_envs(args.envs)
+        for env in envs:
+            check_env(env)
+        n_envs = len(envs)
     budgets = list(BUDGETS)
     head = f"{'study':<16} {'factors':<26} " + " ".join(f"{b:>6}" for b in budgets) + "  variants"
     print(f"runs per budget on {n_envs} env(s) "
@@ -189,6 +191,8 @@ def _header(p) -> list[str]:
 def _run(args) -> int:
     if args.device not in ("cpu", "cuda"):
         raise PlanError(f"unknown device {args.device!r}; valid: cpu, cuda")
+    if args.gpus_per_trial and args.device != "cuda":
+        raise PlanError("--gpus-per-trial needs --device cuda")
     if args.max_failures < -1:
         raise PlanError("--max-failures must be >= -1 (-1: retry forever), "
                         f"got {args.max_failures}")

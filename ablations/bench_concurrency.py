@@ -14,7 +14,6 @@ prints the result as JSON and exits 1 if the speedup is below ``--min-speedup``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -125,14 +124,21 @@ def measure(n_trials: int = 2, steps: int = 6000, *, warmup: int = 1000,
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m ablations.bench_concurrency",
-                                description=__doc__.split("\n\n")[0])
+    from algos.train import OneLineParser
+
+    p = OneLineParser(prog="python -m ablations.bench_concurrency",
+                      description=__doc__.split("\n\n")[0])
     p.add_argument("--trials", type=int, default=2, help="concurrent trials (default 2)")
     p.add_argument("--steps", type=int, default=6000, help="env steps per trial (default 6000)")
     p.add_argument("--warmup", type=int, default=1000, help="warm-up steps (default 1000)")
     p.add_argument("--min-speedup", type=float, default=None,
                    help="exit 1 if concurrent/alone throughput is below this")
     args = p.parse_args(argv)
+    if args.trials < 2 or args.warmup < 0 or args.steps <= args.warmup:
+        p.error(f"--trials must be >= 2, --warmup >= 0 and --steps above --warmup, got "
+                f"{args.trials}, {args.warmup} and {args.steps}")
+    if args.min_speedup is not None and not args.min_speedup > 0:
+        p.error(f"--min-speedup must be > 0, got {args.min_speedup}")
     try:
         result = measure(args.trials, args.steps, warmup=args.warmup)
     except ValueError as exc:

@@ -351,10 +351,12 @@ def parse_set(items: Sequence[str] | None) -> dict[str, Any]:
     return out
 
 
+NULLABLE_SETTINGS = ("steps", "episodes", "max_episode_steps", "target_return")
+
+
 def _parse_value(key: str, raw: str, default: Any) -> Any:
     low = raw.lower()
-    if low in ("none", "null") and key in ("steps", "episodes", "max_episode_steps",
-                                           "target_return"):
+    if low in ("none", "null") and key in NULLABLE_SETTINGS:
         return None
     try:
         if isinstance(default, bool):
@@ -372,8 +374,23 @@ def _parse_value(key: str, raw: str, default: Any) -> Any:
         if isinstance(default, float):
             return float(raw)
     except ValueError:
-        raise PlanError(f"bad value {raw!r} for {key} in --set") from None
+        raise PlanError(f"bad value {raw!r} for {key} in --set: expected "
+                        f"{_expected_type(key, default)}") from None
     return raw
+
+
+def _expected_type(key: str, default: Any) -> str:
+    """What ``--set key=...`` takes, in words, with an example."""
+    if isinstance(default, bool):
+        return f"on or off (also true/false, yes/no, 1/0), e.g. {key}=off"
+    if isinstance(default, list):
+        return f"integers joined by commas or dashes, e.g. {key}={','.join(map(str, default))}"
+    if key == "target_return" or isinstance(default, float):
+        kind = "a float" + (" or none" if key in NULLABLE_SETTINGS else "")
+        example = 300 if key == "target_return" else default
+        return f"{kind}, e.g. {key}={example:g}"
+    kind = "an integer" + (" or none" if key in NULLABLE_SETTINGS else "")
+    return f"{kind}, e.g. {key}={default if default is not None else 1000}"
 
 
 def plan(study: str, budget: str = "smoke", *, envs: Sequence[str] | None = None,

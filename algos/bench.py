@@ -264,8 +264,10 @@ def write_report(results: dict, out_dir: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m algos.bench", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    from algos.train import OneLineParser
+
+    parser = OneLineParser(prog="python -m algos.bench", description=__doc__,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS))
     parser.add_argument("--warmup", type=int, default=2000)
     parser.add_argument("--steps", type=int, default=1500)
@@ -278,6 +280,9 @@ def main(argv: list[str] | None = None) -> int:
     for v in args.variants:
         if v not in VARIANTS:
             parser.error(f"unknown variant {v!r}; valid: {', '.join(VARIANTS)}")
+    if args.warmup < 0 or args.steps < 1 or args.updates < 1:
+        parser.error(f"--warmup must be >= 0 and --steps and --updates >= 1, got "
+                     f"{args.warmup}, {args.steps} and {args.updates}")
     torch.set_num_threads(1)
     results = {"command": "python -m algos.bench " + " ".join(argv or sys.argv[1:]),
                "machine": describe_machine(),

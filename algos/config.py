@@ -6,6 +6,7 @@ Nothing here imports torch, so bad input is rejected in well under a second.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import json
 from dataclasses import dataclass, fields
 from typing import Any
@@ -207,13 +208,23 @@ def validate(cfg: TD3Config) -> None:
     )
 
 
+def similar_names(name: str, valid, n: int = 3) -> list[str]:
+    """The valid names closest to a mistyped one (difflib, ignoring case), best first."""
+    by_lower = {str(v).lower(): str(v) for v in valid}
+    return [by_lower[m] for m in difflib.get_close_matches(str(name).lower(), by_lower, n=n)]
+
+
+def _one_of(names: list[str]) -> str:
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} or {names[-1]}"
+
+
 def check_env(env_id: str) -> None:
     """Fail fast on an env id Gymnasium does not know or an env without a Box action space."""
     import gymnasium as gym
 
     if env_id not in gym.envs.registry:
-        close = [k for k in gym.envs.registry if k.split("-")[0].lower() in env_id.lower()]
-        hint = f" (did you mean {', '.join(sorted(close)[:4])}?)" if close else ""
+        close = similar_names(env_id, gym.envs.registry)
+        hint = f" (did you mean {_one_of(close)}?)" if close else ""
         raise ConfigError(
             f"unknown env {env_id!r}{hint}; any Gymnasium id with a Box action space works, "
             "e.g. BipedalWalker-v3, BipedalWalkerHardcore-v3, Pendulum-v1"

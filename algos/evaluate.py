@@ -140,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"{args.run_dir} is not a run folder (no config.json)")
     if args.episodes <= 0:
         parser.error(f"--episodes must be positive, got {args.episodes}")
+    if args.seed is not None and args.seed < 0:
+        parser.error(f"--seed must be >= 0, got {args.seed}")
     if args.gif_every <= 0 or (args.gif_width is not None and args.gif_width <= 0):
         parser.error(f"--gif-every and --gif-width must be positive, got {args.gif_every} "
                      f"and {args.gif_width}")

@@ -158,6 +158,18 @@ def test_list_is_fast_and_does_not_import_ray():
     (["run", "components", "--seed-list", "3", "3"], "error: --seed-list names a seed twice: [3, 3]"),
     (["run", "components", "--seeds", "2", "--seed-list", "3"], "not allowed with argument"),
     (["run", "components", "--device", "tpu"], "error: unknown device 'tpu'"),
+    (["run", "components", "--gpus-per-trial", "0.5"], "error: --gpus-per-trial needs --device cuda"),
+    (["list", "--envs", "Foo-v0"], "error: unknown env 'Foo-v0'; any Gymnasium id"),
+    (["list", "--envs", "Pendulum-v1,BipedalWalkr-v3"],
+     "error: unknown env 'BipedalWalkr-v3' (did you mean BipedalWalker-v3, "),
+    (["run", "components", "--set", "lr=fast"],
+     "error: bad value 'fast' for lr in --set: expected a float, e.g. lr=0.0003"),
+    (["run", "components", "--set", "fork=maybe"], "for fork in --set: expected on or off"),
+    (["run", "components", "--set", "hidden=a,b"],
+     "for hidden in --set: expected integers joined by commas or dashes, e.g. hidden=400,300"),
+    (["run", "components", "--set", "warmup=1.5"],
+     "for warmup in --set: expected an integer, e.g. warmup=10000"),
+    (["run", "components", "--set", "steps=many"], "for steps in --set: expected an integer or none"),
 ])
 def test_bad_input_fails_with_one_line_before_ray(args, message):
     start = time.monotonic()

@@ -21,6 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
     (["--hidden", "400", "0"], ["400 0", "positive"]),
     (["--env", "CartPole-v1"], ["CartPole-v1", "Discrete", "Box"]),
     (["--update-schedule", "batch"], ["batch", "step, episode"]),
+    (["--env", "bipedalwalker-v3"], ["(did you mean BipedalWalker-v3, "]),
+    (["--lr", "fast"], ["--lr", "float", "'fast'"]),
 ])
 def test_bad_input_one_line_under_a_second(tmp_path, flags, names):
     t0 = time.perf_counter()
@@ -34,6 +36,23 @@ def test_bad_input_one_line_under_a_second(tmp_path, flags, names):
         assert name in lines[0]
     assert elapsed < 1.5  # "under a second" of our own work, plus interpreter start-up
     assert not (tmp_path / "config.json").exists()
+
+
+@pytest.mark.parametrize("module, flags, message", [
+    ("algos.bench", ["--steps", "0"], "--steps and --updates >= 1, got 2000, 0 and 500"),
+    ("algos.bench", ["--variants", "td4"], "unknown variant 'td4'; valid: td3, "),
+    ("ablations.bench_concurrency", ["--trials", "1"], "--trials must be >= 2"),
+    ("ablations.bench_concurrency", ["--min-speedup", "0"], "--min-speedup must be > 0, got 0.0"),
+    ("algos.evaluate", [str(ROOT / "reports" / "walker")], "is not a run folder"),
+])
+def test_the_other_commands_refuse_bad_input_in_one_line(tmp_path, module, flags, message):
+    proc = subprocess.run([sys.executable, "-m", module, *flags, "--out", str(tmp_path)]
+                          if module == "algos.bench" else [sys.executable, "-m", module, *flags],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], proc.stderr
+    assert not list(tmp_path.iterdir())
 
 
 def test_presets_differ_only_in_fork_and_bc():
