@@ -1,4 +1,4 @@
-"""Command line: ``python -m analysis {import,report,check,walker,walker-check,readme,regenerate}
+"""Command line: ``python -m analysis {import,report,check,export,walker,walker-check,readme,regenerate}
 ...`` (see analysis/README.md).
 
 Bad input prints one line, ``error: <message>``, to stderr and exits with status 2.
@@ -7,8 +7,10 @@ Bad input prints one line, ``error: <message>``, to stderr and exits with status
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shlex
 import sys
+import tempfile
 
 from .errors import AnalysisError
 
@@ -98,10 +100,53 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     importer = commands.add_parser("import", help="turn external results into the tidy schema")
     importer.add_argument(
-        "src", help="folder of FORK-authors progress CSVs (one per seed) or a file"
+        "src",
+        help="folder of FORK-authors progress CSVs (one per seed), or of Stable-Baselines3 / "
+        "RL Zoo evaluations.npz files (one per run), or one such file",
     )
     importer.add_argument("--out", required=True, help="results folder to write tidy.csv etc. into")
-    _add_report_options(commands.add_parser("report", help="write README.md, CSVs and figures"))
+    importer.add_argument(
+        "--format", default="auto", choices=("auto", "fork-authors", "sb3"),
+        help="auto (default): sb3 when SRC holds evaluations.npz files, else fork-authors",
+    )
+    importer.add_argument("--study", help="sb3: the study name (default sb3)")
+    importer.add_argument(
+        "--variant", help="sb3: the variant of every run (default sb3-<algorithm folder>)"
+    )
+    importer.add_argument(
+        "--env", help="sb3: the env of every run (default: from RL Zoo's <env>_<N> folders)"
+    )
+    report = commands.add_parser("report", help="write README.md, CSVs and figures")
+    _add_report_options(report)
+    report.add_argument(
+        "--baseline-from",
+        metavar="IMPORTED",
+        help="a folder written by 'import' (e.g. SB3 TD3): its runs join the study as extra "
+        "variants, the first of them the baseline unless --baseline; the joined tables are "
+        "written into --out",
+    )
+    export = commands.add_parser(
+        "export", help="per-run scores in rliable's {algorithm: scores[runs, tasks]} layout"
+    )
+    export.add_argument(
+        "results", help="results folder (tidy.parquet/tidy.csv) or tidy .csv/.parquet"
+    )
+    export.add_argument(
+        "--rliable", action="store_true", required=True,
+        help="write OUT.npz (one runs x envs array per variant) and OUT.json",
+    )
+    export.add_argument("--out", required=True, help="the .npz file; OUT.json is written beside it")
+    export.add_argument(
+        "--metric", default="final_return", choices=("final_return", "auc", "best_return"),
+        help="the per-run score (default final_return)",
+    )
+    export.add_argument(
+        "--k-final", type=int, default=3, help="final return = mean of the last K evaluations (3)"
+    )
+    export.add_argument(
+        "--at-step", type=int, default=None, help="final return = the evaluation at this step"
+    )
+    export.add_argument("--envs", nargs="+", metavar="ENV", help="only these envs (tasks)")
     _add_report_options(
         commands.add_parser(
             "check", help="exit 1 when a report folder differs from a fresh regeneration"
@@ -135,12 +180,24 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "import":
-            from .load import import_results
+            from .importers import import_any
 
-            out = import_results(
-                args.src, args.out, command="python -m analysis " + shlex.join(argv)
+            out, fmt = import_any(
+                args.src, args.out, fmt=args.format, study=args.study, variant=args.variant,
+                env=args.env, command="python -m analysis " + shlex.join(argv),
             )
-            print(f"wrote {out}/tidy.csv, tidy.parquet and meta.json")
+            extra = ", episodes.csv" if fmt == "sb3" and (out / "episodes.csv").is_file() else ""
+            print(f"wrote {out}/tidy.csv, tidy.parquet{extra} and meta.json ({fmt})")
+            return 0
+        if args.command == "export":
+            from .export import export_rliable
+
+            npz, js = export_rliable(
+                args.results, args.out, metric=args.metric, k_final=args.k_final,
+                at_step=args.at_step, envs=args.envs,
+                command="python -m analysis " + shlex.join(argv),
+            )
+            print(f"wrote {npz} and {js}")
             return 0
         if args.command == "regenerate":
             from .regenerate import report_args
@@ -173,6 +230,18 @@ def main(argv: list[str] | None = None) -> int:
             reference=args.reference,
             note=args.note,
         )
+        if args.command == "report" and args.baseline_from is not None:
+            from .baseline import join_external
+
+            # Joined in a scratch folder: the report checks everything before it writes, and
+            # copies the joined tables into --out, where its regenerate command finds them.
+            with tempfile.TemporaryDirectory(prefix="analysis-joined-") as tmp:
+                joined, imported = join_external(args.results, args.baseline_from, tmp)
+                if options.baseline is None:
+                    options = dataclasses.replace(options, baseline=imported[0])
+                out = write_report(joined, args.out, options)
+            print(f"wrote {out}/README.md")
+            return 0
         if args.command == "report":
             out = write_report(args.results, args.out, options)
             print(f"wrote {out}/README.md")

@@ -253,6 +253,12 @@ def _setup_section(a: Analysis) -> str:
             ),
         ],
     ]
+    for entry in meta.get("external") or []:  # python -m analysis report --baseline-from
+        made = "; ".join(f"`{x}`" if x == entry.get("command") else str(x)
+                         for x in (entry.get("budget"), entry.get("command")) if x)
+        rows.append(["Imported runs", f"{', '.join(entry['variants'])} on "
+                     f"{', '.join(entry['envs'])}, from `{entry['source']}`"
+                     + (f" ({made})" if made else "")])
     if a.study.meta is None:
         rows.insert(0, ["meta.json", "absent: setup fields are unknown"])
     return "## Setup\n\n" + md.table(["field", "value"], rows) + _parts_table(meta)

@@ -318,6 +318,9 @@ def factorial_cells(scores: pd.DataFrame, env: str) -> dict[tuple[bool, bool], s
     if "fork" not in scores or "bc" not in scores:
         return None
     in_env = scores[scores["env"] == env]
+    # Variants without the factors (an imported baseline, report --baseline-from) sit outside
+    # the 2x2.
+    in_env = in_env[in_env["fork"].notna() & in_env["bc"].notna()]
     fork, bc = _as_bool(in_env["fork"]), _as_bool(in_env["bc"])
     if fork is None or bc is None:
         return None
