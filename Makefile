@@ -5,6 +5,11 @@ PY := $(VENV)/bin/python
 # Installed before the project so that pip never resolves torch itself (an unpinned
 # torch can pull a multi-GB CUDA build). Override, e.g. TORCH_SPEC="torch==2.5.1".
 TORCH_SPEC ?= torch==2.13.0
+# Exact versions of every other dependency, those the committed reports were made with
+# (see constraints.txt); CONSTRAINTS= (empty) lets pip choose, or name your own file.
+CONSTRAINTS ?= constraints.txt
+# What only torch needs: left to the TORCH_SPEC install, so that another torch still installs.
+TORCH_ONLY = torch jinja2 markupsafe mpmath networkx sympy
 
 BUDGET ?= smoke
 SEEDS ?=
@@ -16,20 +21,30 @@ export SDL_VIDEODRIVER ?= dummy
 
 ABLATION_ARGS = --budget $(BUDGET) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(ENVS),--envs $(ENVS)) --out $(RESULTS)
 
-.PHONY: venv test lint bench report check-reports readme walker walker-report ablation-smoke \
+.PHONY: venv constraints test lint bench report check-reports readme walker walker-report ablation-smoke \
 	ablation-memory \
 	ablation-components ablation-init ablation-warmup ablation-hidden ablation-shaping \
 	ablation-failure-replay ablation-adaptive-weight ablation-bc-alpha ablation-schedule \
 	ablation-all
 
-$(VENV)/.installed: pyproject.toml
+$(VENV)/.installed: pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip
 	$(PY) -m pip install "$(TORCH_SPEC)"
-	$(PY) -m pip install -e ".[dev]"
+	$(PY) -m pip install $(if $(CONSTRAINTS),-c "$(CONSTRAINTS)") -e ".[dev]"
 	touch $@
 
 venv: $(VENV)/.installed
+
+# Rewrite constraints.txt from this venv (after make check-reports passes in it): every
+# installed distribution but walkbench and what only torch needs, for this Python version.
+constraints: venv
+	@pyver=$$($(PY) -c 'import sys; print("%d.%d" % sys.version_info[:2])'); \
+	{ sed -n '/^#/p' constraints.txt; \
+	  $(PY) -m pip freeze --exclude-editable \
+	    | grep -v -i -E '^($(shell echo $(TORCH_ONLY) | tr ' ' '|'))==' \
+	    | sed "s/\$$/ ; python_version == \"$$pyver\"/"; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt
 
 test: venv
 	$(PY) -m pytest
