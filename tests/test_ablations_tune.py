@@ -24,6 +24,8 @@ import pytest
 from ablations.studies import plan
 from ablations.tune import COMPLETE_FILE
 
+from .tensorboard_events import scalars
+
 pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[1]
@@ -101,6 +103,15 @@ def test_smoke_grid_end_to_end(ray_local, tmp_path):
         assert {"config.json", "progress.csv", "episodes.csv", "best_actor.pt",
                 "actor.pt"} <= {f.name for f in run_dir.iterdir()}
         assert len(_attempts(run_dir)) == 1
+        # Tune's own logs of the trial: each report at the env step and episode count of
+        # its evaluation, and Tune's TensorBoard events against env steps
+        progress = pd.read_csv(run_dir / "progress.csv")
+        results = [json.loads(line) for line in
+                   (out / run_dir.name / "result.json").read_text().splitlines()]
+        assert [(r["timesteps_total"], r["episodes_total"]) for r in results] == list(
+            zip(progress["step"], progress["episode"]))
+        events = scalars(out / run_dir.name)["ray/tune/eval_return_mean"]
+        assert [step for step, _ in events] == [1, 200, 400, 600]  # 0 falls back to iteration 1
 
 
 def test_killed_worker_resumes_from_its_checkpoint_and_a_diverging_trial_errors(

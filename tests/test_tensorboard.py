@@ -3,41 +3,20 @@ their env steps, rewritten from the CSVs on resume, and training unchanged by th
 
 from __future__ import annotations
 
-import struct
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from tensorboardX.proto.event_pb2 import Event
 
 from algos.loop import TIMING_COLUMNS
 from algos.tensorboard import TensorBoardLog
 from algos.train import main as train_main
 
+from .tensorboard_events import read_events, scalars
+
 PROGRESS_HEADER = ("step,episode,eval_return_mean,eval_return_std,train_return_mean_100,"
                    "critic_loss,actor_loss,system_loss,reward_loss,bc_lambda,fork_weight,"
                    "fork_active_frac,replay_size,steps_per_sec,wall_time_s\n")
-
-
-def read_events(log_dir: Path) -> list[Event]:
-    """Every event of the folder's event files (TFRecord: length, its CRC, data, CRC)."""
-    events = []
-    for path in sorted(log_dir.glob("events.out.tfevents.*")):
-        data = path.read_bytes()
-        at = 0
-        while at < len(data):
-            (length,) = struct.unpack("<Q", data[at:at + 8])
-            events.append(Event.FromString(data[at + 12:at + 12 + length]))
-            at += 12 + length + 4
-    return events
-
-
-def scalars(log_dir: Path) -> dict[str, list[tuple[int, float]]]:
-    out: dict[str, list[tuple[int, float]]] = {}
-    for event in read_events(log_dir):
-        for value in event.summary.value:
-            out.setdefault(value.tag, []).append((event.step, value.simple_value))
-    return out
 
 
 def _write(path: Path, text: str, mode: str = "w") -> None:
