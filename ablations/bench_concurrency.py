@@ -35,7 +35,8 @@ def _bench_trainable(config: dict) -> None:
                       max_episode_steps=400, torch_threads=1)
 
     def on_evaluation(row: dict, _checkpoint) -> None:
-        tune.report({"step": int(row["step"]), "time": time.time()})
+        tune.report({"step": int(row["step"]), "time": time.time(),
+                     "timesteps_total": int(row["step"]), "episodes_total": int(row["episode"])})
 
     with tempfile.TemporaryDirectory() as out:
         train(cfg, out, on_evaluation=on_evaluation, show_progress=False)
