@@ -732,8 +732,18 @@ def render_readme(
 
 def _claims(a: Analysis) -> tuple[str, pd.DataFrame, pd.DataFrame]:
     """The study's claims on its factor (:mod:`analysis.claims`), if the study makes any."""
-    return claims.claims_section(str(a.study.tidy["study"].iloc[0]), a.scores, a.comparisons,
-                                 a.baseline, a.options.threshold)
+    name = str(a.study.tidy["study"].iloc[0])
+    imported = {v for e in (a.study.meta or {}).get("external") or [] for v in e["variants"]}
+    if not imported or not claims.claims_for(name):
+        return claims.claims_section(name, a.scores, a.comparisons, a.baseline,
+                                     a.options.threshold)
+    # The claims are about the study's own arms and its own baseline, not the imported runs
+    # that report --baseline-from adds.
+    own = a.scores[~a.scores["variant"].isin(imported)]
+    baseline = a.baseline if a.baseline not in imported else tables.resolve_baseline(
+        own, (a.study.meta or {}).get("baseline"))
+    comparisons = tables.compare(own, baseline, list(tables.COMPARED_METRICS))
+    return claims.claims_section(name, own, comparisons, baseline, a.options.threshold)
 
 
 def write_report(

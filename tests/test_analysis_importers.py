@@ -198,3 +198,24 @@ def test_an_imported_baseline_must_not_reuse_a_variant_name(tmp_path, capsys):
     assert main(["report", str(study), "--out", str(tmp_path / "r"), "--baseline-from",
                  str(tmp_path / "p")]) == 2
     assert "no env in common" in capsys.readouterr().err
+
+
+def test_the_study_s_claims_stay_against_its_own_baseline(tmp_path):
+    from analysis.baseline import join_external
+    from analysis.report import ReportOptions, _claims, analyse
+
+    rows = [{"study": "hidden", "variant": v, "env": ENV, "seed": seed, "step": step,
+             "eval_return_mean": base + seed + step / 100, "hidden": v.split("=")[1]}
+            for v, base in (("hidden=400-300", 100.0), ("hidden=256-256", 50.0))
+            for seed in range(3) for step in (0, 5000, 10000)]
+    study = write_study(tmp_path / "hidden", pd.DataFrame(rows), meta={
+        "study": "hidden", "variants": ["hidden=400-300", "hidden=256-256"],
+        "baseline": "hidden=400-300", "factors": ["hidden"], "seeds": [0, 1, 2]})
+    write_run(tmp_path / "logs" / "td3" / f"{ENV}_1", [5000, 10000], [[1.0], [2.0]])
+    assert main(["import", str(tmp_path / "logs"), "--out", str(tmp_path / "sb3")]) == 0
+    joined, imported = join_external(study, tmp_path / "sb3", tmp_path / "joined")
+    a = analyse(joined, ReportOptions(baseline=imported[0], reference=None))
+    assert a.baseline == "sb3-td3"
+    text, table, arms = _claims(a)
+    assert "**hidden=256-256 vs hidden=400-300**" in text and "sb3-td3" not in text
+    assert set(table["variant"]) == {"hidden=256-256"} and set(arms["baseline"]) == {"hidden=400-300"}
