@@ -104,14 +104,16 @@ def test_smoke_grid_end_to_end(ray_local, tmp_path):
                 "actor.pt"} <= {f.name for f in run_dir.iterdir()}
         assert len(_attempts(run_dir)) == 1
         # Tune's own logs of the trial: each report at the env step and episode count of
-        # its evaluation, and Tune's TensorBoard events against env steps
+        # its evaluation (the last evaluation, on the last step, is reported again with the
+        # final checkpoint), and Tune's TensorBoard events against env steps
         progress = pd.read_csv(run_dir / "progress.csv")
         results = [json.loads(line) for line in
                    (out / run_dir.name / "result.json").read_text().splitlines()]
-        assert [(r["timesteps_total"], r["episodes_total"]) for r in results] == list(
-            zip(progress["step"], progress["episode"]))
+        reported = [(r["timesteps_total"], r["episodes_total"]) for r in results]
+        evaluations = list(zip(progress["step"], progress["episode"]))
+        assert reported == evaluations + evaluations[-1:]
         events = scalars(out / run_dir.name)["ray/tune/eval_return_mean"]
-        assert [step for step, _ in events] == [1, 200, 400, 600]  # 0 falls back to iteration 1
+        assert [step for step, _ in events] == [1, 200, 400, 600, 600]  # 0 falls back to 1
 
 
 def test_killed_worker_resumes_from_its_checkpoint_and_a_diverging_trial_errors(
