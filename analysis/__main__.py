@@ -1,5 +1,5 @@
-"""Command line: ``python -m analysis {import,report,check,walker,walker-check,readme,regenerate}
-...`` (see analysis/README.md).
+"""Command line: ``python -m analysis {import,report,check,walker,walker-check,readme,regenerate,
+coverage} ...`` (see analysis/README.md).
 
 Bad input prints one line, ``error: <message>``, to stderr and exits with status 2.
 """
@@ -59,6 +59,11 @@ def _add_report_options(parser: argparse.ArgumentParser) -> None:
         help="one line printed under the report's title, e.g. what the study is for "
         "(a pipeline check, not a result)",
     )
+    parser.add_argument(
+        "--pipeline-check",
+        action="store_true",
+        help="title and introduce the report as a pipeline check, not a result",
+    )
 
 
 def _add_walker_options(parser: argparse.ArgumentParser) -> None:
@@ -76,16 +81,26 @@ def _add_walker_options(parser: argparse.ArgumentParser) -> None:
         help="FORK-authors folder or tidy table to compare with, or 'none' "
         "(default: the committed reports/fork-authors/tidy.csv)",
     )
+    parser.add_argument(
+        "--same-config",
+        default=None,
+        help="a study (results or report folder, or tidy table) with runs of the same variant "
+        "and config, e.g. reports/components: its seeds are compared and its collapses named",
+    )
 
 
 def _walker(args: argparse.Namespace) -> int:
     from .walker import check_walker_report, write_walker_report
 
     if args.command == "walker":
-        out = write_walker_report(args.results, args.out, args.threshold, args.reference)
+        out = write_walker_report(
+            args.results, args.out, args.threshold, args.reference, same_config=args.same_config
+        )
         print(f"wrote {out}/README.md")
         return 0
-    problems = check_walker_report(args.results, args.out, args.threshold, args.reference)
+    problems = check_walker_report(
+        args.results, args.out, args.threshold, args.reference, same_config=args.same_config
+    )
     if problems:
         print(f"{args.out} is out of date: {'; '.join(problems)}", file=sys.stderr)
         return 1
@@ -127,6 +142,9 @@ def build_parser() -> argparse.ArgumentParser:
     regenerate.add_argument("report", help="a report folder, e.g. reports/components")
     regenerate.add_argument("--check", action="store_true",
                             help="only check that the folder equals a fresh regeneration")
+    commands.add_parser(
+        "coverage", help="print the simulated coverage of the report's 95%% intervals (a minute)"
+    )
     return parser
 
 
@@ -150,6 +168,10 @@ def main(argv: list[str] | None = None) -> int:
             return main(rerun)
         if args.command in ("walker", "walker-check"):
             return _walker(args)
+        if args.command == "coverage":
+            from .coverage import main as coverage_main
+
+            return coverage_main()
         if args.command == "readme":
             from .readme_block import update_all
 
@@ -172,6 +194,7 @@ def main(argv: list[str] | None = None) -> int:
             threshold=args.threshold,
             reference=args.reference,
             note=args.note,
+            pipeline_check=args.pipeline_check,
         )
         if args.command == "report":
             out = write_report(args.results, args.out, options)

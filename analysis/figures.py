@@ -15,15 +15,18 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import seaborn as sns  # noqa: E402
-from matplotlib.ticker import FuncFormatter  # noqa: E402
+from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 
-from . import stats  # noqa: E402
+from . import intervals, stats  # noqa: E402
 
 DPI = 110
 PANEL = (5.2, 3.6)  # inches per panel
 REFERENCE_LABEL = "FORK authors"
+# Reference curves are black and dark gray, dashed and dash-dotted; study variants are solid
+# and coloured (never gray), so no reference curve can be read as a variant of the study.
 REFERENCE_STYLES = ("--", "-.")  # not ":" (the threshold line)
-REFERENCE_GRAYS = ("0.2", "0.55")
+REFERENCE_GRAYS = ("0.0", "0.45")
+PROFILE_BAND_MIN_RUNS = 5  # below this a 95% band of a fraction spans most of [0, 1]
 
 
 @contextmanager
@@ -33,17 +36,33 @@ def figure_style():
         yield
 
 
+def _is_gray(color) -> bool:
+    return max(color[:3]) - min(color[:3]) < 0.05
+
+
 def variant_colors(variants: list[str]) -> dict[str, tuple]:
-    """One colour per variant, the same in every figure (colour-blind safe palette)."""
-    palette = sns.color_palette("colorblind", n_colors=max(len(variants), 1))
-    return {v: palette[i % len(palette)] for i, v in enumerate(variants)}
+    """One colour per variant, the same in every figure: the colour-blind safe palette
+    without its gray (kept for reference curves), or evenly spaced hues for more variants."""
+    palette = [c for c in sns.color_palette("colorblind") if not _is_gray(c)]
+    if len(variants) > len(palette):
+        palette = sns.color_palette("husl", n_colors=len(variants))
+    return {v: palette[i] for i, v in enumerate(variants)}
 
 
-def reference_style(index: int, variant: str, colors: dict) -> tuple:
-    """(color, line style) of the index-th reference curve: the study's color for a variant
-    it shares, else a gray; the line style alone keeps the reference curves apart."""
-    color = colors.get(variant, REFERENCE_GRAYS[index % len(REFERENCE_GRAYS)])
-    return color, REFERENCE_STYLES[index % len(REFERENCE_STYLES)]
+def reference_style(index: int) -> tuple:
+    """(color, line style) of the index-th reference curve: black or dark gray, dashed or
+    dash-dotted, none of which a study variant uses (they are coloured and solid)."""
+    return REFERENCE_GRAYS[index % len(REFERENCE_GRAYS)], REFERENCE_STYLES[index % len(REFERENCE_STYLES)]
+
+
+def episode_axis(ax) -> None:
+    """Whole episodes only on an episode axis."""
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+
+
+def center_label(n: int) -> str:
+    """What a curve's centre is with ``n`` seeds: the IQM, or the mean it equals below 4."""
+    return "mean" if intervals.iqm_is_mean(n) else "IQM"
 
 
 def steps_label(value: float, _pos=None) -> str:
@@ -118,11 +137,11 @@ def plot_learning_curves(
     threshold: float | None = None,
     mark_step: int | None = None,
 ) -> Path:
-    """IQM evaluation return with its 95% CI band against ``x`` (``"step"`` or
-    ``"episode"``), one panel per env. ``reference`` (tidy rows, e.g. from
-    :func:`analysis.load_reference_curves`) is drawn dashed and dash-dotted (IQM over its seeds) in the
-    panel of its env, over this study's steps. ``mark_step`` draws a vertical line (the
-    step the final return is taken at)."""
+    """IQM evaluation return (the mean below 4 seeds) with its 95% CI band against ``x``
+    (``"step"`` or ``"episode"``), one panel per env. ``reference`` (tidy rows, e.g. from
+    :func:`analysis.load_reference_curves`) is drawn in black and gray, dashed and
+    dash-dotted (IQM over its seeds), in the panel of its env, over this study's steps.
+    ``mark_step`` draws a vertical line (the step the final return is taken at)."""
     envs = list(pd.unique(curves["env"]))
     colors = variant_colors(list(pd.unique(curves["variant"])))
     with figure_style():
@@ -138,7 +157,7 @@ def plot_learning_curves(
                     cell["iqm"],
                     color=colors[variant],
                     lw=1.6,
-                    label=f"{variant} (IQM, 95% CI)",
+                    label=f"{variant} ({center_label(n)}, 95% CI)",
                 )
                 ax.fill_between(
                     cell[x], cell["ci_low"], cell["ci_high"], color=colors[variant], alpha=0.2, lw=0
@@ -150,7 +169,7 @@ def plot_learning_curves(
                 ref = reference[(reference["env"] == env) & (reference["step"] <= in_env[x].max())]
                 for i, (variant, cell) in enumerate(ref.groupby("variant", sort=False)):
                     matrix = cell.pivot(index="step", columns="seed", values="eval_return_mean")
-                    color, ls = reference_style(i, variant, colors)
+                    color, ls = reference_style(i)
                     ax.plot(
                         matrix.index,
                         stats.iqm(matrix.to_numpy(float), axis=1),
@@ -179,6 +198,8 @@ def plot_learning_curves(
             ax.set_ylabel("evaluation return")
             if x == "step":
                 steps_axis(ax)
+            else:
+                episode_axis(ax)
         legend_below(fig, axes)
         return save_figure(fig, path)
 
@@ -190,8 +211,9 @@ def plot_training_episodes(
     window: int = 100,
     threshold: float | None = None,
 ) -> Path:
-    """Training-episode returns (faint) and their ``window``-episode moving average against
-    episode number, one panel per env x variant and one colour per seed."""
+    """Training-episode returns (faint) and their ``window``-episode moving average (full
+    windows only: none for a run shorter than ``window``) against episode number, one panel
+    per env x variant and one colour per seed."""
     envs = list(pd.unique(episodes["env"]))
     variants = list(pd.unique(episodes["variant"]))
     seeds = sorted(episodes["seed"].unique())
@@ -212,7 +234,7 @@ def plot_training_episodes(
                 cell = in_env[in_env["variant"] == variant]
                 for seed, run in cell.groupby("seed", sort=True):
                     run = run.sort_values("episode")
-                    moving = run["return"].rolling(window, min_periods=1).mean()
+                    moving = run["return"].rolling(window, min_periods=window).mean()
                     ax.plot(run["episode"], run["return"], color=palette[seed], lw=0.5, alpha=0.25)
                     ax.plot(
                         run["episode"], moving, color=palette[seed], lw=1.4, label=f"seed {seed}"
@@ -222,6 +244,7 @@ def plot_training_episodes(
                     ax.axhline(threshold, color="0.35", lw=0.9, ls=":", zorder=1)
                 ax.set_title(f"{variant} | {env}", fontsize=9)
                 ax.set_xlabel("training episode" if r == len(envs) - 1 else "")
+                episode_axis(ax)
                 ax.set_ylabel("episode return" if c == 0 else "")
         legend_below(fig, axes, max_columns=8,
                      title=f"faint: each episode; solid: {window}-episode moving average")
@@ -230,17 +253,20 @@ def plot_training_episodes(
 
 def plot_interval_estimates(aggregates: pd.DataFrame, path: str | Path, *, label: str) -> Path:
     """Median, IQM and mean of a per-run score per variant with 95% CIs, one row of panels
-    per env (Agarwal et al.'s interval estimates). ``label`` names the score."""
+    per env (Agarwal et al.'s interval estimates). ``label`` names the score. When every
+    group has fewer than 4 runs the IQM is the mean, so its panel is left out."""
     envs = list(pd.unique(aggregates["env"]))
     variants = list(pd.unique(aggregates["variant"]))
     colors = variant_colors(variants)
     names = [("median", "Median"), ("iqm", "IQM"), ("mean", "Mean")]
+    if all(intervals.iqm_is_mean(n) for n in aggregates["n"]):
+        names = [("median", "Median"), ("mean", "Mean (= IQM below 4 runs)")]
     with figure_style():
         fig, axes = plt.subplots(
             len(envs),
-            3,
+            len(names),
             squeeze=False,
-            figsize=(11, 0.45 * len(variants) * len(envs) + 1.3 * len(envs)),
+            figsize=(11 * len(names) / 3, 0.45 * len(variants) * len(envs) + 1.3 * len(envs)),
         )
         for r, env in enumerate(envs):
             in_env = aggregates[aggregates["env"] == env].set_index("variant")
@@ -267,7 +293,7 @@ def plot_interval_estimates(aggregates: pd.DataFrame, path: str | Path, *, label
                 ax.set_title(f"{title}  ({env})" if len(envs) > 1 else title, fontsize=10)
                 if r == len(envs) - 1:
                     ax.set_xlabel(label)
-        fig.suptitle("Point estimate (black) and 95% bootstrap CI per variant", fontsize=10)
+        fig.suptitle("Point estimate (black) and 95% CI per variant", fontsize=10)
         fig.tight_layout()
         return save_figure(fig, path)
 
@@ -275,8 +301,10 @@ def plot_interval_estimates(aggregates: pd.DataFrame, path: str | Path, *, label
 def plot_performance_profiles(
     profiles: pd.DataFrame, path: str | Path, *, label: str, threshold: float | None = None
 ) -> Path:
-    """Fraction of runs with score > tau against tau, with 95% CI bands, one panel per env
-    (Agarwal et al.'s performance profiles)."""
+    """Fraction of runs with score > tau against tau, one panel per env (Agarwal et al.'s
+    performance profiles), with a light 95% band for variants with at least
+    ``PROFILE_BAND_MIN_RUNS`` runs (with fewer, a band would cover most of the panel and hide
+    the curves)."""
     envs = list(pd.unique(profiles["env"]))
     colors = variant_colors(list(pd.unique(profiles["variant"])))
     with figure_style():
@@ -285,23 +313,25 @@ def plot_performance_profiles(
         )
         for ax, env in zip(axes[0], envs, strict=True):
             for variant, cell in profiles[profiles["env"] == env].groupby("variant", sort=False):
+                banded = int(cell["n"].iloc[0]) >= PROFILE_BAND_MIN_RUNS
                 ax.step(
                     cell["tau"],
                     cell["fraction"],
                     where="post",
                     color=colors[variant],
                     lw=1.6,
-                    label=f"{variant} (95% CI band)",
+                    label=f"{variant} (n = {int(cell['n'].iloc[0])}" + (", 95% band)" if banded else ")"),
                 )
-                ax.fill_between(
-                    cell["tau"],
-                    cell["ci_low"],
-                    cell["ci_high"],
-                    step="post",
-                    color=colors[variant],
-                    alpha=0.12,
-                    lw=0,
-                )
+                if banded:
+                    ax.fill_between(
+                        cell["tau"],
+                        cell["ci_low"],
+                        cell["ci_high"],
+                        step="post",
+                        color=colors[variant],
+                        alpha=0.07,
+                        lw=0,
+                    )
             tau = profiles.loc[profiles["env"] == env, "tau"]
             if threshold is not None and tau.min() <= threshold <= tau.max():
                 ax.axvline(threshold, color="0.35", lw=0.9, ls=":")

@@ -14,6 +14,7 @@ from pathlib import Path
 import pandas as pd
 
 from .errors import AnalysisError
+from .intervals import IQM_MIN_RUNS
 
 BEGIN = "<!-- begin generated: python -m analysis readme -->"
 END = "<!-- end generated -->"
@@ -84,13 +85,17 @@ def _study_lines(root: Path, name: str) -> list[str]:
     scores = pd.read_csv(folder / "scores.csv")
     seeds, steps = meta.get("seeds") or sorted(scores["seed"].unique()), meta.get("steps")
     steps_text = f"{steps:,} steps" if isinstance(steps, int) else "steps as in the report"
+    final = aggregates[aggregates["metric"] == "final_return"]
+    # Below 4 runs the IQM trims nothing: it is the mean, and is called so.
+    center = "mean" if (final["n"] < IQM_MIN_RUNS).all() else "IQM"
+    over = ("mean over seeds (the IQM of fewer than 4 runs is the mean)" if center == "mean"
+            else "IQM over seeds")
     lines = [f"{STUDY_HEADLINES[name]}, {len(seeds)} seeds x {steps_text} per run "
              f"([reports/{name}/](reports/{name}/README.md)); final return = "
-             "mean of the last 3 evaluations, IQM over seeds [95% bootstrap CI]:", ""]
-    lines += ["| env | variant | IQM final return | runs reaching 300 | median fraction of later "
-              "evals >= 300 | vs baseline: IQM difference | Holm-corrected p (Welch) |",
+             f"mean of the last 3 evaluations, {over} [95% CI]:", ""]
+    lines += [f"| env | variant | {center} final return | runs reaching 300 | median fraction of "
+              f"later evals >= 300 | vs baseline: {center} difference | Holm-corrected p (Welch) |",
               "|---|---|---|---|---|---|---|"]
-    final = aggregates[aggregates["metric"] == "final_return"]
     versus = comparisons[comparisons["metric"] == "final_return"].set_index(["env", "variant"])
     for r in final.itertuples():
         runs = scores[(scores["env"] == r.env) & (scores["variant"] == r.variant)]

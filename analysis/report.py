@@ -9,6 +9,7 @@ significant digits, nothing about when or where the report itself was made), whi
 from __future__ import annotations
 
 import math
+import re
 import shlex
 import tempfile
 from collections.abc import Callable
@@ -17,7 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import claims, stats, tables
+from . import claims, intervals, stats, storage, tables
 from . import markdown as md
 from . import report_files as files
 from .errors import AnalysisError
@@ -47,6 +48,7 @@ class ReportOptions:
     threshold: float = 300.0
     reference: str | None = "auto"  # a fork-authors folder, None for none, "auto": default
     note: str | None = None  # one line under the title: what the study is for
+    pipeline_check: bool = False  # titled and introduced as a pipeline check, not a result
 
     def flags(self) -> str:
         """The command-line flags that reproduce these options (defaults left out)."""
@@ -65,6 +67,8 @@ class ReportOptions:
             )
         if self.note:
             parts.append(f"--note {shlex.quote(self.note)}")
+        if self.pipeline_check:
+            parts.append("--pipeline-check")
         return " ".join(parts)
 
 
@@ -126,15 +130,14 @@ def analyse(results: str | Path, options: ReportOptions) -> Analysis:
         baseline=baseline,
         aggregates=pd.concat([tables.aggregate(scores, m) for m in metrics], ignore_index=True),
         comparisons=comparisons,
-        effects=pd.concat(
-            [tables.factorial_effects(scores, m) for m in metrics], ignore_index=True
-        ),
+        effects=tables.factorial_effects(scores, metrics),
         curves=tables.learning_curve(study.tidy, "step"),
         curves_by_episode=tables.learning_curve(study.tidy, "episode"),
         profiles=tables.performance_profile(scores, PRIMARY_METRIC),
         warnings=list(study.warnings)
         + list(scores.attrs.get("warnings", []))
-        + list(comparisons.attrs.get("warnings", [])),
+        + list(comparisons.attrs.get("warnings", []))
+        + storage.warnings(study),
     )
 
 
@@ -155,12 +158,32 @@ def _short_label(metric: str, scores: pd.DataFrame) -> str:
     return "AUC" if metric == "auc" else metric
 
 
+def center_name(*ns: int) -> str:
+    """"mean" when every group has fewer than 4 runs (the IQM then trims nothing and is the
+    mean), else "IQM"."""
+    return "mean" if all(intervals.iqm_is_mean(n) for n in ns) else "IQM"
+
+
+def mann_whitney_text(row: pd.Series, alpha: float = stats.ALPHA) -> str:
+    """Mann-Whitney's p, or why it cannot reach ``alpha`` with these group sizes."""
+    n, nb = int(row["n"]), int(row["n_baseline"])
+    if not md.missing(row["p_mwu_min"]) and row["p_mwu_min"] >= alpha:
+        return (
+            f"Mann-Whitney cannot reach {alpha:g} with {n} vs {nb} seeds: its smallest "
+            f"possible p is {md.p_value(row['p_mwu_min'])}"
+        )
+    return f"Mann-Whitney p={md.p_value(row['p_mwu'])}"
+
+
 def verdict(row: pd.Series, n_tests: int, scores: pd.DataFrame, alpha: float = stats.ALPHA) -> str:
     """One comparison in plain words, saying when the evidence is insufficient."""
     label = _short_label(row["metric"], scores)
     name = f"**{row['variant']} vs {row['baseline']} on {row['env']}** ({label})"
-    effect = f"IQM {md.signed_ci(row['diff'], row['diff_ci_low'], row['diff_ci_high'])}"
     n, nb = int(row["n"]), int(row["n_baseline"])
+    effect = (
+        f"{center_name(n, nb)} difference "
+        f"{md.signed_ci(row['diff'], row['diff_ci_low'], row['diff_ci_high'])}"
+    )
     seeds = f"{n} seeds per group" if n == nb else f"{n} vs {nb} seeds"
     if min(n, nb) < 2:
         return (
@@ -169,7 +192,7 @@ def verdict(row: pd.Series, n_tests: int, scores: pd.DataFrame, alpha: float = s
         )
     tests = (
         f"Welch p={md.p_value(row['p_welch'])}, Holm-corrected p={md.p_value(row['p_holm'])} over "
-        f"{n_tests} comparison{'s' if n_tests > 1 else ''} (Mann-Whitney p={md.p_value(row['p_mwu'])})"
+        f"{n_tests} comparison{'s' if n_tests > 1 else ''} ({mann_whitney_text(row, alpha)})"
     )
     g, needed = row["hedges_g"], row["seeds_needed"]
     if not md.missing(row["p_holm"]) and row["p_holm"] < alpha:
@@ -180,35 +203,38 @@ def verdict(row: pd.Series, n_tests: int, scores: pd.DataFrame, alpha: float = s
             f"(Hedges' g = {md.num(g, 2)})."
         )
         if row["diff_ci_low"] <= 0 <= row["diff_ci_high"]:
-            text += " The IQM CI still includes 0, so the size of the gap is uncertain."
+            text += f" The {center_name(n, nb)} CI still includes 0, so the size of the gap is uncertain."
         return text
+    level = _corrected_level(row, n_tests)
     if md.missing(g):
         need = "the effect size is undefined (no spread between seeds)"
     elif math.isinf(needed):
         need = (
             f"the observed effect is about zero (Hedges' g = {md.num(g, 2)}): more than "
-            f"{stats.MAX_SEEDS} seeds per group would be needed to detect it"
-        )
-    elif needed <= min(n, nb):
-        need = (
-            f"an effect of this size (Hedges' g = {md.num(g, 2)}) would be detected with 80% "
-            f"power by about {int(needed)} seeds per group, which this study has, so the "
-            "true effect is probably smaller than observed"
+            f"{stats.MAX_SEEDS} seeds per group would be needed to detect it at {level}"
         )
     else:
         need = (
-            f"about {int(needed)} seeds per group would be needed to detect an effect of "
-            f"this size (Hedges' g = {md.num(g, 2)}) with 80% power"
+            f"planning from the observed effect (Hedges' g = {md.num(g, 2)}, itself uncertain "
+            f"with {seeds}), about {int(needed)} seeds per group would give 80% power at {level}"
         )
     text = f"{name}: {effect}; {tests}: not significant at {alpha:g} with {seeds}; {need}."
     if not md.missing(row["p_welch"]) and row["p_welch"] < alpha:
         text += f" (Welch's p is under {alpha:g} before the correction for multiple comparisons.)"
     if not md.missing(row["diff_ci_low"]) and (row["diff_ci_low"] > 0 or row["diff_ci_high"] < 0):
         text += (
-            " The bootstrap CI of the IQM difference excludes 0, but percentile bootstrap "
-            "CIs are too narrow with few seeds (Agarwal et al. 2021): suggestive only."
+            f" The 95% CI of the {center_name(n, nb)} difference excludes 0, but it is not "
+            f"corrected for the {n_tests} comparisons: suggestive only."
         )
     return text
+
+
+def _corrected_level(row: pd.Series, n_tests: int) -> str:
+    """The level seeds are planned at, in words: alpha / m, Holm's first step."""
+    level = float(row["seeds_needed_alpha"])
+    if n_tests <= 1:
+        return f"the {level:g} level"
+    return f"the corrected level {level:.3g} ({stats.ALPHA:g} / {n_tests}, as Holm asks of the smallest p)"
 
 
 def _setup_section(a: Analysis) -> str:
@@ -326,42 +352,69 @@ def _run_list(keys: list[str]) -> str:
 def _scoring_section(a: Analysis) -> str:
     o = a.options
     thr = f"{o.threshold:g}"
+    n_tests = int(a.comparisons["p_welch"].notna().sum())
+    smallest = int(a.aggregates["n"].min()) if not a.aggregates.empty else 0
+    iqm_line = (
+        "- **IQM**: the interquartile mean (`scipy.stats.trim_mean(x, 0.25)`), which cuts "
+        "floor(n/4) runs from each end: robust to an outlier seed from 4 runs on. **Below 4 runs "
+        "it cuts nothing and is the plain mean, no more robust than it**; this report then "
+        "calls it the mean"
+        + (" (every group here has fewer than 4 seeds)." if smallest and intervals.iqm_is_mean(
+            int(a.aggregates["n"].max())) else ".")
+    )
     return "\n".join(
         [
             "## How the runs are scored and compared",
             "",
             f"- **final return**: {a.scores.attrs['final_definition']} of each run"
             + (
-                " (`--at-step`); the other scores use the whole run"
+                " (`--at-step`). **AUC**: the mean evaluation return over the run's evaluations "
+                f"up to step {o.at_step:,}, the same stretch; the other scores use the whole run."
                 if o.at_step is not None
-                else ""
-            )
-            + ". **AUC**: the mean evaluation return over all of a run's evaluations.",
+                else ". **AUC**: the mean evaluation return over all of a run's evaluations."
+            ),
             f"- **Threshold {thr}**: the first evaluation at or above it (steps and episodes); "
             "a run "
             "that never gets there is censored at its last step and shown as not reached. After "
             f"that first evaluation: the fraction of later evaluations still >= {thr}, and the "
             "largest drop below the running best. **Episodes to a 100-episode training mean of "
             f"{thr}**: from the training episodes, censored likewise.",
-            "- **IQM**: the interquartile mean (25% trimmed mean, "
-            "`scipy.stats.trim_mean(x, 0.25)`), robust to outlier seeds (Agarwal et al. 2021). "
-            "95% CIs: percentile bootstrap over seeds (`scipy.stats.bootstrap`, "
-            f"{stats.N_RESAMPLES} resamples, seed {stats.BOOTSTRAP_SEED}; "
-            f"learning curves and profiles {stats.CURVE_RESAMPLES}), stratified over envs for the "
-            "all-envs rows.",
-            f"- **Comparisons** against the baseline `{a.baseline}`: IQM difference with a CI from "
-            "resampling each group independently; two-sided Welch's t-test and Mann-Whitney U, "
-            "Holm-Bonferroni corrected over all comparisons in this report (Colas et al. 2019); "
-            "Hedges' g; probability of improvement P(variant run > baseline run), ties 1/2; seeds "
-            "needed: the smallest number of seeds per group for a two-sample t-test at 0.05 to "
-            "have 80% power against an effect of size |g| (noncentral t).",
+            iqm_line,
+            "- **95% CIs** that keep their coverage at 3 to 10 seeds (simulated in "
+            "`analysis/README.md`): Student's t for a mean; for an IQM of 4 or more runs, "
+            "Tukey-McLaughlin's t interval from the winsorized variance; for a median, the "
+            "distribution-free interval between two order statistics, which needs at least 6 "
+            "runs (n/a below). Differences from the baseline: Welch's interval for means, Yuen's "
+            "for IQMs. All-envs rows pool the runs (the mean's CI stratified over envs).",
+            f"- **Comparisons** against the baseline `{a.baseline}`: two-sided Welch's t-test, "
+            "Holm-Bonferroni corrected over all "
+            f"{n_tests} comparisons in this report (Colas et al. 2019); Mann-Whitney U where its "
+            "group sizes let it reach 0.05 (else its smallest possible p is given); Hedges' g; "
+            "probability of improvement P(variant run > baseline run), ties 1/2, with a "
+            f"percentile bootstrap CI from {tables.POI_MIN_RUNS} seeds per group (n/a below, "
+            "where it undercovers); seeds needed: the smallest number of seeds per group for a "
+            "two-sample t-test to have 80% power against an effect of size |g| (noncentral t) "
+            f"at {stats.ALPHA:g} / {max(n_tests, 1)}, the level Holm's correction asks of the "
+            "smallest p.",
         ]
     )
+
+
+def _center_cell(value, low, high, n: int, bold: bool = False) -> str:
+    estimate = f"**{md.num(value)}**" if bold else md.num(value)
+    if bold and intervals.iqm_is_mean(n):
+        return "= mean"
+    return f"{estimate} {md.ci(low, high)}"
 
 
 def _aggregates_section(a: Analysis) -> str:
     rows = []
     for _, r in a.aggregates.iterrows():
+        median_ci = (
+            md.ci(r["median_ci_low"], r["median_ci_high"])
+            if not md.missing(r["median_ci_low"])
+            else "[n/a: < 6 runs]"
+        )
         rows.append(
             [
                 r["env"],
@@ -369,21 +422,19 @@ def _aggregates_section(a: Analysis) -> str:
                 _short_label(r["metric"], a.scores),
                 r["n"],
                 f"{md.num(r['mean'])} {md.ci(r['mean_ci_low'], r['mean_ci_high'])}",
-                f"{md.num(r['median'])} {md.ci(r['median_ci_low'], r['median_ci_high'])}",
-                f"**{md.num(r['iqm'])}** {md.ci(r['iqm_ci_low'], r['iqm_ci_high'])}",
+                f"{md.num(r['median'])} {median_ci}",
+                _center_cell(r["iqm"], r["iqm_ci_low"], r["iqm_ci_high"], int(r["n"]), bold=True),
             ]
         )
     pooled = ""
     if (a.aggregates["env"] == tables.ALL_ENVS).any():
         pooled = (
-            f" `{tables.ALL_ENVS}`: every env's runs pooled, the CI from a bootstrap "
-            "stratified over envs (Agarwal et al. 2021); these are raw returns, so read "
-            "that row only when the envs' returns share a scale."
+            f" `{tables.ALL_ENVS}`: every env's runs pooled, the mean's CI stratified over envs; "
+            "these are raw returns, so read that row only when the envs' returns share a scale."
         )
     return (
-        "## Scores per variant\n\nPoint estimate [95% bootstrap CI] over seeds."
-        + pooled
-        + "\n\n"
+        "## Scores per variant\n\nPoint estimate [95% CI] over seeds; \"= mean\": with fewer "
+        "than 4 runs the IQM trims nothing and equals the mean." + pooled + "\n\n"
         + md.table(["env", "variant", "score", "n", "mean", "median", "IQM"], rows)
     )
 
@@ -403,12 +454,17 @@ def _comparisons_section(a: Analysis) -> str:
                 _short_label(r["metric"], a.scores),
                 r["variant"],
                 f"{r['n']} / {r['n_baseline']}",
-                md.signed_ci(r["diff"], r["diff_ci_low"], r["diff_ci_high"]),
+                f"{center_name(r['n'], r['n_baseline'])} "
+                + md.signed_ci(r["diff"], r["diff_ci_low"], r["diff_ci_high"]),
                 md.p_value(r["p_welch"]),
-                md.p_value(r["p_mwu"]),
+                md.p_value(r["p_mwu"])
+                if md.missing(r["p_mwu_min"]) or r["p_mwu_min"] < stats.ALPHA
+                else f"n/a (min {md.p_value(r['p_mwu_min'])})",
                 md.p_value(r["p_holm"]),
                 md.num(r["hedges_g"], 2),
-                f"{md.num(r['prob_improvement'], 2)} {md.ci(r['poi_ci_low'], r['poi_ci_high'], 2)}",
+                md.num(r["prob_improvement"], 2)
+                + (" " + md.ci(r["poi_ci_low"], r["poi_ci_high"], 2)
+                   if not md.missing(r["poi_ci_low"]) else ""),
                 md.seeds_needed(r["seeds_needed"]),
             ]
         )
@@ -417,13 +473,13 @@ def _comparisons_section(a: Analysis) -> str:
         "score",
         "variant",
         "n / n baseline",
-        "IQM diff [95% CI]",
+        "IQM (or mean) diff [95% CI]",
         "Welch p",
         "MWU p",
         "Holm p (Welch)",
         "Hedges' g",
         "P(improvement) [95% CI]",
-        "seeds needed",
+        f"seeds needed (80% power at {c['seeds_needed_alpha'].iloc[0]:.3g})",
     ]
     verdicts = "\n".join(f"- {verdict(r, len(c), a.scores)}" for _, r in c.iterrows())
     return (
@@ -435,23 +491,36 @@ def _comparisons_section(a: Analysis) -> str:
 def _effects_section(a: Analysis) -> str:
     if a.effects.empty:
         return ""
+    alpha = stats.ALPHA
     rows = [
         [
             r["env"],
             _short_label(r["metric"], a.scores),
             r["effect"],
             f"{md.num(r['estimate'], sign=True)} {md.ci(r['ci_low'], r['ci_high'], sign=True)}",
-            "yes" if r["ci_low"] > 0 or r["ci_high"] < 0 else "no",
+            md.p_value(r["p"]),
+            md.p_value(r["p_holm"]),
+            "n/a" if md.missing(r["p_holm"]) else ("yes" if r["p_holm"] < alpha else "no"),
             r["cells"],
         ]
         for _, r in a.effects.iterrows()
     ]
+    sizes = [int(x) for cells in a.effects["cells"] for x in re.findall(r"n=(\d+)", cells)]
+    center = center_name(*sizes)
     return (
-        "## FORK x BC (2x2) effects\n\nOn the IQM of each cell. Main effect: the factor's "
-        "gain averaged over the other factor off and on; interaction: (fork-bc - bc) - "
-        "(fork - td3), i.e. how much more FORK adds when BC is on. 95% bootstrap CIs, "
-        "each cell resampled on its own.\n\n"
-        + md.table(["env", "score", "effect", "estimate [95% CI]", "CI excludes 0", "cells"], rows)
+        f"## FORK x BC (2x2) effects\n\nOn the {center} of each cell"
+        + (" (the IQM of fewer than 4 runs is the mean)" if center == "mean" else "")
+        + ". Main effect: the factor's gain averaged over the other factor off and on. "
+        "Interaction, on the same scale: half of (fork-bc - bc) - (fork - td3), so FORK's gain "
+        "is the main effect plus the interaction with BC on and minus it with BC off. 95% CIs "
+        "and t tests from each cell's own spread (Welch-Satterthwaite degrees of freedom); "
+        f"the flag is Holm-Bonferroni corrected over all {len(a.effects)} rows of this table, "
+        "as the comparisons are.\n\n"
+        + md.table(
+            ["env", "score", "effect", "estimate [95% CI]", "p", "Holm p",
+             f"significant at {alpha:g} (Holm)", "cells"],
+            rows,
+        )
     )
 
 
@@ -563,9 +632,10 @@ def figure_plan(a: Analysis) -> list[Figure]:
         ref_note = " The FORK authors' reference curves are not drawn: this study is that data."
     elif reference_rows is not None:
         ref_note = (
-            " Dashed: the FORK authors' published curves "
-            f"({', '.join(pd.unique(reference_rows['env']))},"
-            f" IQM over their seeds), from `{md.display_path(a.reference)}`."
+            " Black and gray, dashed and dash-dotted (styles no variant of this study uses): "
+            f"the FORK authors' published curves ({', '.join(pd.unique(reference_rows['env']))},"
+            f" IQM over their seeds), from `{md.display_path(a.reference)}`, up to this "
+            "study's last step."
         )
     elif a.reference is not None:
         ref_note = " No FORK-authors reference curve matches these envs."
@@ -574,12 +644,19 @@ def figure_plan(a: Analysis) -> list[Figure]:
     thr = a.options.threshold
     c = a.comparisons
     primary = c[c["metric"] == PRIMARY_METRIC]
+    curve_n = int(a.curves["n"].max()) if not a.curves.empty else 0
+    center = "mean" if intervals.iqm_is_mean(curve_n) else "IQM"
+    center_text = (
+        "Mean evaluation return across seeds (the IQM of fewer than 4 runs is the mean) "
+        if center == "mean"
+        else "IQM evaluation return across seeds (the mean where fewer than 4 runs remain) "
+    )
+    profile_n = int(a.profiles["n"].min()) if not a.profiles.empty else 0
     plan = [
         Figure(
             "learning_curves_steps.png",
             "Learning curves against environment steps",
-            "IQM evaluation return across seeds with its 95% bootstrap CI band (runs "
-            "resampled), one panel per env." + ref_note,
+            center_text + "with its 95% CI band (t interval), one panel per env." + ref_note,
             lambda p: figures.plot_learning_curves(
                 a.curves,
                 p,
@@ -627,8 +704,9 @@ def figure_plan(a: Analysis) -> list[Figure]:
                 "training_episodes.png",
                 "Training-episode returns",
                 "Each training episode's return (faint) and the 100-episode moving average "
-                "(solid), "
-                "per seed, against episode number; one panel per variant and env.",
+                "(solid; full windows only, so it starts at episode 100 and a run of fewer "
+                "episodes has none), per seed, against episode number; one panel per variant "
+                "and env.",
                 lambda p: figures.plot_training_episodes(a.study.episodes, p, threshold=thr),
             )
         )
@@ -637,7 +715,17 @@ def figure_plan(a: Analysis) -> list[Figure]:
         Figure(
             "final_return_intervals.png",
             f"Interval estimates of the {label}",
-            "Median, IQM and mean over seeds with 95% bootstrap CIs.",
+            (
+                "Median and mean over seeds with 95% CIs; no IQM panel, since with fewer than "
+                "4 runs per variant the IQM is the mean."
+                if all(intervals.iqm_is_mean(n) for n in final_aggregates["n"])
+                else "Median, IQM and mean over seeds with 95% CIs."
+            )
+            + (
+                " The median has no CI below 6 runs (no distribution-free 95% interval exists)."
+                if (final_aggregates["n"] < 6).any()
+                else ""
+            ),
             lambda p: figures.plot_interval_estimates(final_aggregates, p, label=label),
         )
     )
@@ -645,8 +733,14 @@ def figure_plan(a: Analysis) -> list[Figure]:
         Figure(
             "performance_profiles.png",
             f"Performance profiles of the {label}",
-            "Fraction of runs scoring above each threshold τ, with 95% bootstrap bands "
-            "(Agarwal et al. 2021).",
+            "Fraction of runs scoring above each threshold τ (Agarwal et al. 2021)"
+            + (
+                f"; no bands: with {profile_n} runs a 95% band of a fraction spans most of "
+                f"[0, 1] and would hide the curves (drawn from {figures.PROFILE_BAND_MIN_RUNS} "
+                "runs per variant)."
+                if profile_n < figures.PROFILE_BAND_MIN_RUNS
+                else ", with light exact (Clopper-Pearson) 95% bands."
+            ),
             lambda p: figures.plot_performance_profiles(a.profiles, p, label=label, threshold=thr),
         )
     )
@@ -665,8 +759,13 @@ def figure_plan(a: Analysis) -> list[Figure]:
                 "probability_of_improvement.png",
                 "Probability of improvement",
                 f"P(a run of the variant scores a higher {label} than a run of "
-                f"`{a.baseline}`), with "
-                "95% bootstrap CIs; 0.5 means no improvement.",
+                f"`{a.baseline}`); 0.5 means no improvement. "
+                + (
+                    "95% percentile bootstrap CIs."
+                    if primary["poi_ci_low"].notna().all()
+                    else f"No CI below {tables.POI_MIN_RUNS} seeds per group, where the "
+                    "bootstrap's undercovers (analysis/README.md)."
+                ),
                 lambda p: figures.plot_probability_of_improvement(primary, p, label=label),
             )
         )
@@ -691,8 +790,21 @@ def render_readme(
         if f.draw is not None:
             figure_lines.append(f"![{f.title}](figures/{f.file})\n")
     claim_text, _, _ = _claims(a)
+    title = (
+        f"# Pipeline check: study `{study_name}`"
+        if a.options.pipeline_check
+        else f"# Study `{study_name}`"
+    )
+    pipeline = (
+        "> **A pipeline check, not a result.** It shows that the code runs end to end (training, "
+        "export, statistics, figures); its budget is too small for any comparison below to say "
+        "which variant is better."
+        if a.options.pipeline_check
+        else ""
+    )
     sections = [
-        f"# Study `{study_name}`",
+        title,
+        pipeline,
         f"> **Note.** {a.options.note}" if a.options.note else "",
         "Generated by `python -m analysis report` from the tidy table"
         + (
@@ -711,6 +823,7 @@ def render_readme(
         _aggregates_section(a),
         _effects_section(a),
         _efficiency_section(a),
+        storage.section(a.study),
         "## Figures\n\n" + "\n".join(figure_lines).rstrip(),
         _runs_section(a),
         "## Files\n\n`scores.csv` (per run), `aggregates.csv` (per variant and env), "

@@ -97,7 +97,8 @@ def score_runs(
       ``at_step``, its evaluation at exactly that step (NaN, with a warning, for a run
       without one; an error when no run has it);
     - ``auc``: mean evaluation return over all evaluations (area under the learning
-      curve divided by its length, for evenly spaced evaluations);
+      curve divided by its length, for evenly spaced evaluations); with ``at_step``, over
+      the evaluations up to that step (NaN for a run without one);
     - ``best_return``: the best evaluation;
     - ``reached_threshold``, ``steps_to_threshold``, ``episodes_to_threshold``: first
       evaluation >= ``threshold``. A run that never gets there keeps
@@ -109,7 +110,7 @@ def score_runs(
       training episodes), the number of episodes until the mean of the last 100 training
       returns first reaches ``threshold``, censored at ``train_episodes`` likewise.
 
-    ``at_step`` changes only ``final_return``; the other scores use the whole run.
+    ``at_step`` changes ``final_return`` and ``auc``; the other scores use the whole run.
     Warnings are in ``result.attrs["warnings"]``.
     """
     _check_options(k_final, at_step, threshold)
@@ -141,12 +142,14 @@ def score_runs(
         steps = run["step"].to_numpy()
         returns = run["eval_return_mean"].to_numpy(float)
         episodes = run["episode"].to_numpy(float) if "episode" in run else np.full(len(run), np.nan)
+        auc = float(np.mean(returns))
         if at_step is None:
             final = float(np.mean(returns[-k_final:]))
         elif (steps == at_step).any():
             final = float(returns[steps == at_step][0])
+            auc = float(np.mean(returns[steps <= at_step]))  # the same stretch of the run
         else:
-            final = np.nan
+            final = auc = np.nan
             lacking_step.append(f"{key[0]}/{key[1]}/seed{key[2]}")
         row = {"study": run["study"].iloc[0] if "study" in run else pd.NA}
         row.update(dict(zip(RUN_KEYS, key, strict=True)))
@@ -157,7 +160,7 @@ def score_runs(
                 "n_evals": len(run),
                 "last_step": int(steps[-1]),
                 "final_return": final,
-                "auc": float(np.mean(returns)),
+                "auc": auc,
                 "best_return": float(np.max(returns)),
             }
         )
@@ -167,7 +170,7 @@ def score_runs(
     if lacking_step:
         warnings.append(
             f"{len(lacking_step)} run(s) have no evaluation at step {at_step:,} and no "
-            f"final_return: {', '.join(lacking_step[:8])}"
+            f"final_return or auc: {', '.join(lacking_step[:8])}"
             + (f" and {len(lacking_step) - 8} more" if len(lacking_step) > 8 else "")
         )
     if train_returns:

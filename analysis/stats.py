@@ -1,15 +1,18 @@
-"""Statistics on arrays of per-run scores: IQM, bootstrap CIs, tests, effect sizes, power.
+"""Statistics on arrays of per-run scores: IQM, tests, effect sizes, power, the bootstrap.
 
 Following Agarwal et al. 2021 ("Deep RL at the edge of the statistical precipice"): the
-interquartile mean (IQM) as the robust aggregate, percentile bootstrap CIs that resample
-runs (stratified: independently within each env / group), and the probability of
-improvement. Following Colas et al. 2019 ("A hitchhiker's guide to statistical
-comparisons of RL algorithms"): Welch's t-test, which does not assume equal variances,
-and a power analysis for the number of seeds.
+interquartile mean (IQM) as the robust aggregate (from 4 runs on; below that it is the
+mean) and the probability of improvement. Following Colas et al. 2019 ("A hitchhiker's
+guide to statistical comparisons of RL algorithms"): Welch's t-test, which does not assume
+equal variances, and a power analysis for the number of seeds. The confidence intervals of
+the reports are in :mod:`analysis.intervals`; the percentile bootstrap here is kept for the
+probability of improvement (from 10 runs per group, where it keeps its coverage) and for
+the coverage comparison of :mod:`analysis.coverage`.
 """
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Callable, Sequence
 
@@ -101,6 +104,15 @@ def mann_whitney_p(x: np.ndarray, y: np.ndarray) -> float:
     if len(x) < 1 or len(y) < 1:
         return np.nan
     return float(stats.mannwhitneyu(x, y, alternative="two-sided").pvalue)
+
+
+def mann_whitney_min_p(n_x: int, n_y: int) -> float:
+    """The smallest two-sided p-value the exact Mann-Whitney U test can give with ``n_x`` and
+    ``n_y`` runs: both extreme orderings out of C(n_x + n_y, n_x), 2 / C(...) (capped at 1).
+    With 3 vs 3 runs it is 0.1: the test can never reach 0.05."""
+    if n_x < 1 or n_y < 1:
+        return np.nan
+    return float(min(1.0, 2.0 / math.comb(n_x + n_y, n_x)))
 
 
 def holm_bonferroni(p_values: Sequence[float]) -> np.ndarray:

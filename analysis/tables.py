@@ -1,5 +1,6 @@
 """Tables per variant x env built from per-run scores: aggregates with CIs, learning curves,
-comparisons against a baseline, 2x2 factorial effects and performance profiles."""
+comparisons against a baseline, 2x2 factorial effects and performance profiles. The
+intervals come from :mod:`analysis.intervals` (they keep their coverage at 3 to 10 seeds)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from . import stats
+from . import intervals, stats
 from .errors import AnalysisError
 
 ALL_ENVS = "all envs"  # the env label of aggregates stratified over envs
@@ -32,17 +33,13 @@ def _check_metric(scores: pd.DataFrame, metric: str) -> None:
         )
 
 
-def aggregate(
-    scores: pd.DataFrame,
-    metric: str = "final_return",
-    *,
-    n_resamples: int = stats.N_RESAMPLES,
-    seed: int = stats.BOOTSTRAP_SEED,
-) -> pd.DataFrame:
-    """Mean, median and IQM of ``metric`` per variant x env, each with a 95% bootstrap CI
-    over seeds; with several envs also a row per variant with env ``"all envs"``: the
-    statistic of all runs pooled, CI from a bootstrap stratified over envs (Agarwal et
-    al.; raw returns, so it is only meaningful when the envs' scales are comparable)."""
+def aggregate(scores: pd.DataFrame, metric: str = "final_return") -> pd.DataFrame:
+    """Mean, median and IQM of ``metric`` per variant x env, each with a 95% CI over seeds
+    (:mod:`analysis.intervals`: t for the mean, Tukey-McLaughlin for the IQM, which is the
+    mean below 4 runs, order statistics for the median, NaN below 6 runs); with several envs
+    also a row per variant with env ``"all envs"``: the statistic of all runs pooled, the
+    mean's CI stratified over envs (raw returns, so it is only meaningful when the envs'
+    scales are comparable; the IQM's and median's CIs treat the pooled runs as one sample)."""
     _check_metric(scores, metric)
     envs, variants = _order(scores["env"]), _order(scores["variant"])
     rows = []
@@ -55,17 +52,14 @@ def aggregate(
             strata = [s for s in strata if len(s)]
             if not strata:
                 continue
-            row = {
-                "env": env_label,
-                "variant": variant,
-                "metric": metric,
-                "n": int(sum(len(s) for s in strata)),
-            }
+            pooled = np.concatenate(strata)
+            row = {"env": env_label, "variant": variant, "metric": metric, "n": len(pooled)}
             for name, statistic in stats.STATISTICS.items():
-                row[name] = float(statistic(np.concatenate(strata)))
-                low, high = stats.bootstrap_ci(
-                    strata, stats.pooled(statistic), n_resamples=n_resamples, seed=seed
-                )
+                row[name] = float(statistic(pooled))
+                if name == "mean" and len(strata) > 1:
+                    low, high = intervals.pooled_mean_ci(strata)
+                else:
+                    low, high = intervals.location_ci(pooled, name)
                 row[f"{name}_ci_low"], row[f"{name}_ci_high"] = float(low), float(high)
             rows.append(row)
     return pd.DataFrame(rows)
@@ -83,13 +77,12 @@ def learning_curve(
     x: str = "step",
     *,
     grid_points: int = 101,
-    n_resamples: int = stats.CURVE_RESAMPLES,
-    seed: int = stats.BOOTSTRAP_SEED,
 ) -> pd.DataFrame:
-    """IQM of the evaluation return across seeds, with a 95% bootstrap CI that resamples
-    whole runs, per variant x env at each evaluation step (``x="step"``) or on a grid of
-    training-episode counts (``x="episode"``; each run is interpolated linearly between
-    its evaluations, up to the last episode every run of the env reached).
+    """IQM of the evaluation return across seeds (the mean below 4 seeds), with its 95% CI
+    (:func:`analysis.intervals.location_ci`), per variant x env at each evaluation step
+    (``x="step"``) or on a grid of training-episode counts (``x="episode"``; each run is
+    interpolated linearly between its evaluations, up to the last episode every run of the
+    env reached).
 
     Columns: env, variant, ``x``, n, iqm, ci_low, ci_high. Empty for ``x="episode"`` when
     the table has no episode counts (e.g. imported data)."""
@@ -118,7 +111,7 @@ def learning_curve(
                 matrix = pd.DataFrame(columns, index=pd.Index(grid, name="episode"))
             values = matrix.to_numpy(float)
             present = ~np.isnan(values)
-            # Rows with the same set of seeds present go through one vectorized bootstrap.
+            # Rows with the same set of seeds present are computed together (vectorised).
             patterns = {}
             for i, mask in enumerate(present):
                 patterns.setdefault(mask.tobytes(), []).append(i)
@@ -131,9 +124,7 @@ def learning_curve(
                 if block.shape[1] == 0:
                     continue
                 center[index] = stats.iqm(block, axis=-1)
-                low[index], high[index] = stats.bootstrap_ci(
-                    [block], stats.iqm, n_resamples=n_resamples, seed=seed
-                )
+                low[index], high[index] = intervals.location_ci(block, "iqm")
             rows.append(
                 pd.DataFrame(
                     {
@@ -167,11 +158,7 @@ def resolve_baseline(scores: pd.DataFrame, baseline: str | None) -> str:
     return baseline
 
 
-def _difference_of(statistic):
-    def difference(x, y, axis=-1):
-        return statistic(x, axis=axis) - statistic(y, axis=axis)
-
-    return difference
+POI_MIN_RUNS = 10  # the bootstrap CI of P(improvement) undercovers below this (analysis/README.md)
 
 
 def compare(
@@ -188,14 +175,18 @@ def compare(
     and metric (default: those of ``final_return`` and ``auc`` that the scores have). One
     row per (metric, env, variant) with:
 
-    - ``iqm`` [``ci_low``, ``ci_high``] of the variant, ``baseline_iqm`` [...];
-    - ``diff`` = IQM(variant) - IQM(baseline), CI from a bootstrap of the difference that
-      resamples each group independently; ``mean_diff``;
-    - ``p_welch``, ``p_mwu``: two-sided Welch's t-test and Mann-Whitney U; ``p_holm`` and
-      ``p_holm_mwu``: the same Holm-Bonferroni corrected over all rows of the table;
-    - ``hedges_g``; ``prob_improvement`` = P(variant run > baseline run) with CI;
-    - ``seeds_needed``: seeds per group for a two-sample t-test at ``alpha`` to detect an
-      effect of size |g| with ``power`` (inf: more than 1000).
+    - ``iqm`` [``ci_low``, ``ci_high``] of the variant, ``baseline_iqm`` [...] (the IQM is
+      the mean below 4 runs; CIs from :func:`analysis.intervals.location_ci`);
+    - ``diff`` = IQM(variant) - IQM(baseline), CI from Yuen's interval for a difference of
+      trimmed means (Welch's for means when neither group is trimmed); ``mean_diff``;
+    - ``p_welch``, ``p_mwu``: two-sided Welch's t-test and Mann-Whitney U; ``p_mwu_min``:
+      the smallest p the Mann-Whitney test can give with these group sizes; ``p_holm`` and
+      ``p_holm_mwu``: Holm-Bonferroni corrected over all rows of the table;
+    - ``hedges_g``; ``prob_improvement`` = P(variant run > baseline run), with a percentile
+      bootstrap CI from ``POI_MIN_RUNS`` runs per group on (NaN below: it undercovers);
+    - ``seeds_needed``: seeds per group for a two-sample t-test to detect an effect of size
+      |g| with ``power`` at ``seeds_needed_alpha`` = ``alpha`` / (number of tests), the level
+      Holm's correction asks of the smallest p-value (inf: more than 1000).
     """
     baseline = resolve_baseline(scores, baseline)
     if metrics is None:
@@ -217,11 +208,7 @@ def compare(
                 x = _values(scores, metric, variant, env)
                 if len(x) == 0:
                     continue
-                rows.append(
-                    _comparison_row(
-                        x, y, metric, env, variant, baseline, alpha, power, n_resamples, seed
-                    )
-                )
+                rows.append(_comparison_row(x, y, metric, env, variant, baseline, n_resamples, seed))
     columns = [
         "metric",
         "env",
@@ -241,6 +228,7 @@ def compare(
         "mean_diff",
         "p_welch",
         "p_mwu",
+        "p_mwu_min",
         "p_holm",
         "p_holm_mwu",
         "hedges_g",
@@ -248,28 +236,40 @@ def compare(
         "poi_ci_low",
         "poi_ci_high",
         "seeds_needed",
+        "seeds_needed_alpha",
     ]
-    table = pd.DataFrame(rows, columns=[c for c in columns if c not in ("p_holm", "p_holm_mwu")])
+    table = pd.DataFrame(rows, columns=[c for c in columns if c not in _AFTER_HOLM])
     # One family: every comparison in the study, so the chance of any false positive
     # among them stays under alpha.
     table["p_holm"] = stats.holm_bonferroni(table["p_welch"].to_numpy(float))
     table["p_holm_mwu"] = stats.holm_bonferroni(table["p_mwu"].to_numpy(float))
+    # Plan seeds at the level the verdicts use: Holm's first step tests the smallest of the
+    # m p-values at alpha / m, so a design with power there survives the correction.
+    tests = max(int(table["p_welch"].notna().sum()), 1)
+    corrected = alpha / tests
+    table["seeds_needed_alpha"] = corrected
+    table["seeds_needed"] = [
+        stats.seeds_needed(g, alpha=corrected, power=power) for g in table["hedges_g"]
+    ]
     table.attrs["warnings"] = warnings
     table.attrs["alpha"] = alpha
     table.attrs["power"] = power
     return table[columns]
 
 
-def _comparison_row(x, y, metric, env, variant, baseline, alpha, power, n_resamples, seed):
-    iqm_low, iqm_high = stats.bootstrap_ci([x], stats.iqm, n_resamples=n_resamples, seed=seed)
-    base_low, base_high = stats.bootstrap_ci([y], stats.iqm, n_resamples=n_resamples, seed=seed)
-    diff_low, diff_high = stats.bootstrap_ci(
-        [x, y], _difference_of(stats.iqm), n_resamples=n_resamples, seed=seed
-    )
-    poi_low, poi_high = stats.bootstrap_ci(
-        [x, y], stats.probability_of_improvement, n_resamples=n_resamples, seed=seed
-    )
-    g = stats.hedges_g(x, y)
+_AFTER_HOLM = ("p_holm", "p_holm_mwu", "seeds_needed", "seeds_needed_alpha")
+
+
+def _comparison_row(x, y, metric, env, variant, baseline, n_resamples, seed):
+    iqm_low, iqm_high = intervals.location_ci(x, "iqm")
+    base_low, base_high = intervals.location_ci(y, "iqm")
+    diff_low, diff_high = intervals.difference_ci(x, y, "iqm")
+    if min(len(x), len(y)) >= POI_MIN_RUNS:
+        poi_low, poi_high = stats.bootstrap_ci(
+            [x, y], stats.probability_of_improvement, n_resamples=n_resamples, seed=seed
+        )
+    else:
+        poi_low = poi_high = np.nan
     return {
         "metric": metric,
         "env": env,
@@ -289,11 +289,11 @@ def _comparison_row(x, y, metric, env, variant, baseline, alpha, power, n_resamp
         "mean_diff": float(np.mean(x) - np.mean(y)),
         "p_welch": stats.welch_p(x, y),
         "p_mwu": stats.mann_whitney_p(x, y),
-        "hedges_g": g,
+        "p_mwu_min": stats.mann_whitney_min_p(len(x), len(y)),
+        "hedges_g": stats.hedges_g(x, y),
         "prob_improvement": float(stats.probability_of_improvement(x, y)),
         "poi_ci_low": float(poi_low),
         "poi_ci_high": float(poi_high),
-        "seeds_needed": stats.seeds_needed(g, alpha=alpha, power=power),
     }
 
 
@@ -329,83 +329,76 @@ def factorial_cells(scores: pd.DataFrame, env: str) -> dict[tuple[bool, bool], s
     return {key: next(iter(v)) for key, v in cells.items()}
 
 
-def _effects(td3, fork, bc, fork_bc, axis=-1):
-    i = [stats.iqm(s, axis=axis) for s in (td3, fork, bc, fork_bc)]
-    return np.stack(
-        [
-            ((i[1] - i[0]) + (i[3] - i[2])) / 2,  # FORK main effect: averaged over BC off / on
-            ((i[2] - i[0]) + (i[3] - i[1])) / 2,  # BC main effect: averaged over FORK off / on
-            (i[3] - i[2]) - (i[1] - i[0]),  # interaction: FORK's gain with BC minus without
-        ]
-    )
-
-
-EFFECT_NAMES = ("FORK main effect", "BC main effect", "FORK x BC interaction")
+# Weights on the cell IQMs (td3, fork, bc, fork-bc). The interaction is on the main effects'
+# scale: half the difference between FORK's gain with BC on and with BC off, so that FORK's
+# gain is (main effect + interaction) with BC on and (main effect - interaction) with BC off.
+EFFECT_WEIGHTS = {
+    "FORK main effect": (-0.5, 0.5, -0.5, 0.5),
+    "BC main effect": (-0.5, -0.5, 0.5, 0.5),
+    "FORK x BC interaction": (0.5, -0.5, -0.5, 0.5),
+}
+EFFECT_NAMES = tuple(EFFECT_WEIGHTS)
 
 
 def factorial_effects(
-    scores: pd.DataFrame,
-    metric: str = "final_return",
-    *,
-    n_resamples: int = stats.N_RESAMPLES,
-    seed: int = stats.BOOTSTRAP_SEED,
+    scores: pd.DataFrame, metrics: str | Sequence[str] | None = None, *, alpha: float = stats.ALPHA
 ) -> pd.DataFrame:
     """Main effects of FORK and BC and their interaction in the 2x2 components study, on
-    the IQM of ``metric``, per env, with 95% bootstrap CIs (each cell resampled on its
-    own). Main effect = mean over the other factor's two levels of the difference made
-    by the factor; interaction = (fork-bc - bc) - (fork - td3). Empty when the scores
-    are not a full 2x2 over the ``fork`` and ``bc`` columns."""
-    _check_metric(scores, metric)
+    the cell IQMs (means below 4 runs) of each metric (default: those of ``final_return``
+    and ``auc`` the scores have), per env. Each effect is a contrast of the four cells
+    (``EFFECT_WEIGHTS``): main effect = the factor's gain averaged over the other factor off
+    and on; interaction = half of (fork-bc - bc) - (fork - td3), on the main effects' scale.
+    95% CIs and a two-sided t test from each cell's own standard error (Welch-Satterthwaite
+    degrees of freedom); ``p_holm``: Holm-Bonferroni over every row of the table, the
+    control the comparisons use. Empty when the scores are not a full 2x2 over the ``fork``
+    and ``bc`` columns."""
+    if metrics is None:
+        metrics = [m for m in COMPARED_METRICS if m in scores.columns] or [COMPARED_METRICS[0]]
+    elif isinstance(metrics, str):
+        metrics = [metrics]
+    for metric in metrics:
+        _check_metric(scores, metric)
     rows = []
-    for env in _order(scores["env"]):
-        cells = factorial_cells(scores, env)
-        if cells is None:
-            continue
-        keys = [(False, False), (True, False), (False, True), (True, True)]
-        samples = [_values(scores, metric, cells[k], env) for k in keys]
-        if any(len(s) == 0 for s in samples):
-            continue
-        estimate = _effects(*samples)
-        low, high = (
-            stats.bootstrap_ci(
-                samples,
-                _effects,
-                n_resamples=n_resamples,
-                seed=seed,
-            )
-            if all(len(s) >= 2 for s in samples)
-            else (np.full(3, np.nan), np.full(3, np.nan))
-        )
-        for k, name in enumerate(EFFECT_NAMES):
-            rows.append(
-                {
-                    "env": env,
-                    "metric": metric,
-                    "effect": name,
-                    "estimate": float(estimate[k]),
-                    "ci_low": float(np.atleast_1d(low)[k]),
-                    "ci_high": float(np.atleast_1d(high)[k]),
-                    "cells": ", ".join(
-                        f"{cells[key]} n={len(s)}" for key, s in zip(keys, samples, strict=True)
-                    ),
-                }
-            )
-    return pd.DataFrame(
-        rows, columns=["env", "metric", "effect", "estimate", "ci_low", "ci_high", "cells"]
-    )
+    keys = [(False, False), (True, False), (False, True), (True, True)]
+    for metric in metrics:
+        for env in _order(scores["env"]):
+            cells = factorial_cells(scores, env)
+            if cells is None:
+                continue
+            samples = [_values(scores, metric, cells[k], env) for k in keys]
+            if any(len(s) == 0 for s in samples):
+                continue
+            parts = [intervals.estimate_and_se(s, "iqm") for s in samples]
+            for name, weights in EFFECT_WEIGHTS.items():
+                estimate, se, df = intervals.contrast(parts, weights)
+                low, high = intervals.t_interval(estimate, se, df)
+                rows.append(
+                    {
+                        "env": env,
+                        "metric": metric,
+                        "effect": name,
+                        "estimate": float(estimate),
+                        "ci_low": float(low),
+                        "ci_high": float(high),
+                        "p": float(intervals.contrast_p(estimate, se, df)),
+                        "cells": ", ".join(
+                            f"{cells[key]} n={len(s)}" for key, s in zip(keys, samples, strict=True)
+                        ),
+                    }
+                )
+    columns = ["env", "metric", "effect", "estimate", "ci_low", "ci_high", "p", "p_holm", "cells"]
+    table = pd.DataFrame(rows, columns=[c for c in columns if c != "p_holm"])
+    table["p_holm"] = stats.holm_bonferroni(table["p"].to_numpy(float))
+    table.attrs["alpha"] = alpha
+    return table[columns]
 
 
 def performance_profile(
-    scores: pd.DataFrame,
-    metric: str = "final_return",
-    *,
-    n_taus: int = 101,
-    n_resamples: int = stats.CURVE_RESAMPLES,
-    seed: int = stats.BOOTSTRAP_SEED,
+    scores: pd.DataFrame, metric: str = "final_return", *, n_taus: int = 101
 ) -> pd.DataFrame:
     """Performance profiles (Agarwal et al.): per env and variant, the fraction of runs with
-    ``metric`` > tau over a grid of tau spanning the env's scores, with a 95% bootstrap
-    band (runs resampled). Columns: env, variant, tau, fraction, ci_low, ci_high."""
+    ``metric`` > tau over a grid of tau spanning the env's scores, with its exact 95%
+    (Clopper-Pearson) band. Columns: env, variant, n, tau, fraction, ci_low, ci_high."""
     _check_metric(scores, metric)
     frames = []
     for env in _order(scores["env"]):
@@ -419,21 +412,22 @@ def performance_profile(
             x = _values(scores, metric, variant, env)
             if len(x) == 0:
                 continue
-            above = (x[None, :] > taus[:, None]).astype(float)  # (taus, runs)
-            low, high = stats.bootstrap_ci([above], stats.mean, n_resamples=n_resamples, seed=seed)
+            above = (x[None, :] > taus[:, None]).sum(axis=1)
+            low, high = intervals.fraction_ci(above, len(x))
             frames.append(
                 pd.DataFrame(
                     {
                         "env": env,
                         "variant": variant,
+                        "n": len(x),
                         "tau": taus,
-                        "fraction": above.mean(axis=1),
+                        "fraction": above / len(x),
                         "ci_low": low,
                         "ci_high": high,
                     }
                 )
             )
-    columns = ["env", "variant", "tau", "fraction", "ci_low", "ci_high"]
+    columns = ["env", "variant", "n", "tau", "fraction", "ci_low", "ci_high"]
     return (
         pd.concat(frames, ignore_index=True)[columns] if frames else pd.DataFrame(columns=columns)
     )

@@ -35,6 +35,8 @@ from .load import (
     validate_tidy,
 )
 from .report import ReportOptions, resolve_reference
+from .same_config import SameConfig, load_same_config
+from .same_config import section as same_config_section
 from .scores import TRAIN_WINDOW, score_runs
 
 # What the study reports for BipedalWalker-v3 (the claims this report checks).
@@ -45,7 +47,7 @@ STUDY_FIRST_EPISODES = (300, 400)  # a score of 300 first reached between these 
 STUDY_STREAK = 100  # ... and 300+ for this many consecutive episodes
 STUDY_STREAK_FROM = 645  # ... from this episode on
 REFERENCE_VARIANT = "td3-fork"  # the FORK authors' curves we compare with
-REFERENCE_REACH = 1.1  # draw their curves a little past our last step, not to their 1M
+# Their curves are drawn up to our last step, never past the data they are compared with.
 WALKER_FILES = ("README.md", "milestones.csv")  # what check compares byte for byte
 FIGURES = ("training_episodes.png", "evaluations.png")
 GIF_META = "gif.json"
@@ -64,6 +66,8 @@ class Walker:
     fork_scores: pd.DataFrame | None  # their first evaluation >= threshold, per seed
     has_wall_time: bool
     warnings: list[str]
+    same_config_option: str | None = None  # as given
+    same_config: SameConfig | None = None
 
     @property
     def variant(self) -> str:
@@ -239,7 +243,12 @@ def censored_median(steps: pd.Series) -> float:
     return float(np.median(pd.to_numeric(steps, errors="coerce").astype(float).fillna(np.inf)))
 
 
-def analyse_walker(results: str | Path, threshold: float = 300.0, reference: str | None = "auto") -> Walker:
+def analyse_walker(
+    results: str | Path,
+    threshold: float = 300.0,
+    reference: str | None = "auto",
+    same_config: str | None = None,
+) -> Walker:
     """Load and check a walker study and compute its milestones. Raises
     :class:`AnalysisError` for input this report cannot use (before anything is written)."""
     threshold = _check_threshold(threshold)
@@ -267,6 +276,11 @@ def analyse_walker(results: str | Path, threshold: float = 300.0, reference: str
         raise AnalysisError(f"episodes.csv has no training episodes for {', '.join(lacking)}")
     table = milestones(study, threshold)
     fork_curves, fork_scores = fork_reference(resolved, table["env"].iloc[0], threshold)
+    same = None
+    if same_config is not None:
+        same = load_same_config(
+            same_config, str(table["variant"].iloc[0]), str(table["env"].iloc[0]), tidy, threshold
+        )
     return Walker(
         study=study,
         threshold=threshold,
@@ -280,6 +294,8 @@ def analyse_walker(results: str | Path, threshold: float = 300.0, reference: str
         # stopped), so the loader's warning about runs shorter than others is left out.
         warnings=[x for x in study.warnings if "stop before step" not in x]
         + list(table.attrs["warnings"]),
+        same_config_option=same_config,
+        same_config=same,
     )
 
 
@@ -354,6 +370,13 @@ def _milestone_cells(r: pd.Series, w: Walker) -> list[str]:
         else f"not reached (censored at {r['episodes']:,} episodes; best {md.num(r['best_train_mean'])})"
     )
     streak100 = r[f"streak_{STUDY_STREAK}_from"]
+    stopped = r["stop_reason"] == "target"
+    if not md.missing(streak100):
+        streak100_text = f"from episode {streak100}"
+    elif stopped:
+        streak100_text = f"censored: stopped at episode {r['episodes']:,}"
+    else:
+        streak100_text = "none"
     cells = [
         md.steps(r["steps"]),
         md.steps(r["episodes"]),
@@ -362,7 +385,7 @@ def _milestone_cells(r: pd.Series, w: Walker) -> list[str]:
         mean,
         f"{r['longest_streak']} episode{'s' if r['longest_streak'] != 1 else ''}"
         + ("" if md.missing(r["longest_streak_from"]) else f", from episode {r['longest_streak_from']}"),
-        "none" if md.missing(streak100) else f"from episode {streak100}",
+        streak100_text,
         f"step {md.steps(r['first_eval_at_threshold_step'])}"
         if not md.missing(r["first_eval_at_threshold_step"])
         else f"not reached (censored at step {r['last_eval_step']:,})",
@@ -401,7 +424,27 @@ def _milestones_section(w: Walker) -> str:
         f"## Milestones per seed\n\nTraining episodes: raw env returns, numbered from 1; an "
         f"episode's step is the env step at its end. The {TRAIN_WINDOW}-episode mean counts full "
         "windows only; a run that never gets there is censored at its last episode (or step). "
-        "Also in `milestones.csv`.\n\n" + md.table(header, rows)
+        "Also in `milestones.csv`." + _stop_text(w) + "\n\n" + md.table(header, rows)
+    )
+
+
+def _stop_text(w: Walker) -> str:
+    """Which runs the target rule stopped, and what that leaves unobserved."""
+    stopped = w.milestones[w.milestones["stop_reason"] == "target"]
+    if stopped.empty:
+        return ""
+    seeds = " and ".join(", ".join(f"{s}" for s in stopped["seed"]).rsplit(", ", 1))
+    overrides = (w.study.meta or {}).get("overrides") or {}
+    window = int(overrides.get("target_window") or TRAIN_WINDOW)
+    target = float(overrides.get("target_return"))
+    return (
+        f"\n\n**Seed{'s' if len(stopped) > 1 else ''} {seeds} "
+        f"{'were' if len(stopped) > 1 else 'was'} stopped by the target rule**: a run ends at "
+        f"the first training episode at which its {window}-episode training mean reaches "
+        f"{target:g}. Nothing after the stop was observed, so every milestone that needs later "
+        f"episodes is censored at the stop: a streak still running then, {STUDY_STREAK} "
+        f"consecutive episodes of {w.threshold:g}+ (the study reports them from episode "
+        f"{STUDY_STREAK_FROM}), and any collapse after solving."
     )
 
 
@@ -469,7 +512,14 @@ def seed_comparison(r: pd.Series, w: Walker) -> str:
             f"{r['episodes']:,} episodes; best {md.num(r['best_train_mean'])})"
         )
     streak_from = r[f"streak_{STUDY_STREAK}_from"]
-    if md.missing(streak_from):
+    if md.missing(streak_from) and r["stop_reason"] == "target":
+        text += (
+            f", and the target rule stopped it at episode {r['episodes']:,}, before "
+            f"{STUDY_STREAK} consecutive episodes of {thr}+ could be seen (longest streak "
+            f"{r['longest_streak']} by then; censored); the study reports them from episode "
+            f"{STUDY_STREAK_FROM}."
+        )
+    elif md.missing(streak_from):
         text += (
             f", and it never had {STUDY_STREAK} consecutive episodes of {thr}+ (longest streak "
             f"{r['longest_streak']}); the study reports them from episode {STUDY_STREAK_FROM}."
@@ -548,21 +598,32 @@ def _gif_section(folder: Path, gif: dict | None) -> str:
 def _figures_section(w: Walker) -> str:
     low, high = STUDY_FIRST_EPISODES
     if w.fork_curves is not None:
-        reach = REFERENCE_REACH * w.milestones["last_eval_step"].max()
+        reach = w.milestones["last_eval_step"].max()
         fork = (
             f" Dashed, with a band: the FORK authors' TD3-FORK ({w.fork_curves['seed'].nunique()} "
-            f"seeds), median and min-max, up to step {reach:,.0f}."
+            f"seeds), median and min-max, up to step {reach:,}, the last step of these runs."
         )
     else:
         fork = ""
+    last_episode = int(w.milestones["episodes"].max())
+    if STUDY_STREAK_FROM <= last_episode:
+        streak_mark = (
+            f"; dashed: episode {STUDY_STREAK_FROM}, from which the study has {STUDY_STREAK} "
+            "consecutive 300+ episodes"
+        )
+    else:
+        streak_mark = (
+            f". The study's {STUDY_STREAK} consecutive 300+ episodes from episode "
+            f"{STUDY_STREAK_FROM} lie past these runs' last episode ({last_episode:,}), so "
+            "that mark is not drawn"
+        )
     return "\n\n".join(
         [
             "## Figures",
             "### Training episodes",
             f"Each training episode's return (faint) and the {TRAIN_WINDOW}-episode moving mean "
             f"(solid, full windows only), one colour per seed; dotted: {w.threshold:g}. Shaded: "
-            f"the study's episodes {low}-{high} (300 first reached); dashed: episode "
-            f"{STUDY_STREAK_FROM}, from which the study has {STUDY_STREAK} consecutive 300+ episodes.",
+            f"the study's episodes {low}-{high} (300 first reached){streak_mark}.",
             "![Training episodes](figures/training_episodes.png)",
             "### Evaluations",
             "Evaluation return (mean over the evaluation episodes) against env steps, one colour "
@@ -576,6 +637,8 @@ def render_walker_readme(w: Walker, out: str | Path) -> str:
     """README.md of the report folder ``out`` (its gif.json and actor files included)."""
     out_text = md.display_path(out)
     flags = ReportOptions(threshold=w.threshold, reference=w.reference_option).flags()
+    if w.same_config_option is not None:
+        flags = (flags + " " if flags else "") + f"--same-config {md.display_path(w.same_config_option)}"
     args = f"{out_text}/tidy.csv --out {out_text}" + (f" {flags}" if flags else "")
     warnings = "\n".join(f"- {x}" for x in w.warnings) if w.warnings else "None."
     sections = [
@@ -588,6 +651,7 @@ def render_walker_readme(w: Walker, out: str | Path) -> str:
         "## Warnings\n\n" + warnings,
         _milestones_section(w),
         _comparison_section(w),
+        same_config_section(w.same_config, w.variant, w.env, w.threshold),
         _gif_section(Path(out), read_gif_meta(Path(out))),
         _figures_section(w),
         "## Files\n\n`milestones.csv` (one row per seed; floats to 6 significant digits), the "
@@ -628,20 +692,23 @@ def plot_walker_training(episodes: pd.DataFrame, path: Path, threshold: float) -
         fig, ax = plt.subplots(figsize=(8.0, 4.4))
         low, high = STUDY_FIRST_EPISODES
         ax.axvspan(low, high, color="0.6", alpha=0.18, lw=0, label=f"study: {STUDY_SCORE:g} reached")
-        ax.axvline(
-            STUDY_STREAK_FROM,
-            color="0.3",
-            lw=1.0,
-            ls="--",
-            label=f"study: {STUDY_STREAK} × {STUDY_SCORE:g}+ from here",
-        )
+        last = int(episodes.groupby("seed")["episode"].max().max())
+        if STUDY_STREAK_FROM <= last:  # a study mark past our data would compare with nothing
+            ax.axvline(
+                STUDY_STREAK_FROM,
+                color="0.3",
+                lw=1.0,
+                ls="--",
+                label=f"study: {STUDY_STREAK} × {STUDY_SCORE:g}+ from here",
+            )
         for seed, run in episodes.groupby("seed", sort=True):
             run = run.sort_values("episode")
             moving = run["return"].rolling(TRAIN_WINDOW, min_periods=TRAIN_WINDOW).mean()
             ax.plot(run["episode"], run["return"], color=colors[seed], lw=0.5, alpha=0.25)
             ax.plot(run["episode"], moving, color=colors[seed], lw=1.6, label=f"seed {seed}")
-        ax.set_xlim(0, 1.03 * max(episodes["episode"].max(), STUDY_STREAK_FROM + STUDY_STREAK))
+        ax.set_xlim(0, 1.02 * last)
         ax.set_xlabel("training episode")
+        figures.episode_axis(ax)
         ax.set_ylabel("episode return")
         return _finish(fig, ax, threshold, episodes["return"].min(), episodes["return"].max(), path)
 
@@ -650,7 +717,7 @@ def plot_walker_evaluations(
     tidy: pd.DataFrame, path: Path, threshold: float, fork_curves: pd.DataFrame | None
 ) -> Path:
     """Evaluation return per seed against env steps; the FORK authors' TD3-FORK dashed
-    (median and min-max band over their seeds) up to a little past our last step."""
+    (median and min-max band over their seeds) up to our last step, not past it."""
     from . import figures
 
     plt = figures.plt
@@ -659,7 +726,7 @@ def plot_walker_evaluations(
     with figures.figure_style():
         fig, ax = plt.subplots(figsize=(8.0, 4.4))
         if fork_curves is not None:
-            shown = fork_curves[fork_curves["step"] <= REFERENCE_REACH * tidy["step"].max()]
+            shown = fork_curves[fork_curves["step"] <= tidy["step"].max()]
             matrix = shown.pivot(index="step", columns="seed", values="eval_return_mean")
             lowest, highest = matrix.min(axis=1), matrix.max(axis=1)
             ax.fill_between(matrix.index, lowest, highest, color="0.5", alpha=0.15, lw=0)
@@ -675,6 +742,7 @@ def plot_walker_evaluations(
         for seed, run in tidy.groupby("seed", sort=True):
             ax.plot(run["step"], run["eval_return_mean"], color=colors[seed], lw=1.6, label=f"seed {seed}")
         figures.steps_axis(ax)
+        ax.set_xlim(0, tidy["step"].max())
         ax.set_xlabel("environment steps")
         ax.set_ylabel("evaluation return")
         return _finish(fig, ax, threshold, low, high, path)
@@ -689,6 +757,7 @@ def write_walker_report(
     threshold: float = 300.0,
     reference: str | None = "auto",
     *,
+    same_config: str | None = None,
     render_figures: bool = True,
     write_to: str | Path | None = None,
 ) -> Path:
@@ -698,7 +767,7 @@ def write_walker_report(
     ``gif.json`` and the ``actor_seed*.pt`` files are read from ``out`` (someone else puts
     them there). ``write_to`` writes elsewhere while README.md still describes ``out`` (used
     by :func:`check_walker_report`). Returns the folder written."""
-    w = analyse_walker(results, threshold, reference)
+    w = analyse_walker(results, threshold, reference, same_config)
     out = Path(out)
     read_gif_meta(out)  # a broken gif.json is bad input too: fail before writing
     target = Path(write_to) if write_to is not None else out
@@ -715,7 +784,12 @@ def write_walker_report(
 
 
 def check_walker_report(
-    results: str | Path, out: str | Path, threshold: float = 300.0, reference: str | None = "auto"
+    results: str | Path,
+    out: str | Path,
+    threshold: float = 300.0,
+    reference: str | None = "auto",
+    *,
+    same_config: str | None = None,
 ) -> list[str]:
     """Regenerate the report in a temporary folder (with ``out``'s gif.json) and compare
     README.md and ``milestones.csv`` with ``out``'s byte for byte, and that the figures
@@ -723,7 +797,10 @@ def check_walker_report(
     out = Path(out)
     problems = []
     with tempfile.TemporaryDirectory(prefix="analysis-walker-check-") as tmp:
-        fresh = write_walker_report(results, out, threshold, reference, render_figures=False, write_to=tmp)
+        fresh = write_walker_report(
+            results, out, threshold, reference, same_config=same_config, render_figures=False,
+            write_to=tmp,
+        )
         for name in WALKER_FILES:
             old_path = out / name
             if not old_path.is_file():
