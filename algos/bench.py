@@ -4,7 +4,8 @@ For each variant on BipedalWalker-v3 at the paper's settings (batch 100, 400-300
 per env step, 1 torch thread), after a warm-up that fills the replay buffer:
 
 - env steps/s of the full training loop (env step + acting + one update per step);
-- ms per update alone, on the same buffer;
+- ms per update: the time spent inside the updates of that same loop (so it can never exceed
+  the whole step), over all of the window's updates;
 - the compute floor: the FLOPs of one update counted from the layer shapes, and the time
   of exactly those matrix products run alone on this machine in the same process, plus the
   env step measured inside the same loop. ``% of floor`` = floor ms / measured ms per step.
@@ -133,14 +134,33 @@ def flops(gemms: list[Gemm]) -> int:
     return sum(2 * m * k * n for m, k, n in gemms)
 
 
-MEMORY_SHARE = 3  # LSTM variants: windows of steps // 3 and updates // 3 (they run ~5x slower)
+MEMORY_SHARE = 3  # LSTM variants: windows of steps // 3 (they run ~5x slower)
 
 
-def bench_variant(variant: str, warmup: int, steps: int, updates: int, device: str) -> dict:
+class _TimedUpdate:
+    """Wraps the trainer's update and adds up the time spent in it (and the calls)."""
+
+    def __init__(self, update, device: str) -> None:
+        self._update, self._sync = update, device == "cuda"
+        self.reset()
+
+    def reset(self) -> None:
+        self.seconds, self.calls = 0.0, 0
+
+    def __call__(self) -> None:
+        t0 = time.perf_counter()
+        self._update()
+        if self._sync:
+            torch.cuda.synchronize()
+        self.seconds += time.perf_counter() - t0
+        self.calls += 1
+
+
+def bench_variant(variant: str, warmup: int, steps: int, device: str) -> dict:
     from algos.loop import Trainer
 
     if VARIANTS[variant]["memory"] != "none":  # keeps make bench under 10 minutes
-        steps, updates = max(1, steps // MEMORY_SHARE), max(1, updates // MEMORY_SHARE)
+        steps = max(1, steps // MEMORY_SHARE)
     cfg = make_config(variant, env="BipedalWalker-v3", steps=warmup + 2 * steps, warmup=warmup,
                       eval_every=10**9, checkpoint_every=10**9, fork_threshold=float("inf"),
                       torch_threads=1, device=device)
@@ -153,22 +173,21 @@ def bench_variant(variant: str, warmup: int, steps: int, updates: int, device: s
         trainer._run_episode(None)
     for _ in range(50):  # allocator and optimizer state warm
         trainer._update()
+    # The update is timed inside the loop, over every update of the window: the same updates
+    # (same buffer, same cache state) as the whole step, so it is a part of the step's time.
+    trainer._update = timed_update = _TimedUpdate(trainer._update, device)
     # Best of two windows of `steps` steps: the first can pay one-off costs.
     windows = []
     for _ in range(2):
         trainer.cfg = dataclasses.replace(cfg, steps=trainer.step + steps)
         timed_env.reset_timer()
+        timed_update.reset()
         step0, t0 = trainer.step, time.perf_counter()
         while not trainer._finished():
             trainer._run_episode(None)
-        windows.append((time.perf_counter() - t0, trainer.step - step0, timed_env.mean()))
-    loop_seconds, loop_steps, env_time = min(windows, key=lambda w: w[0] / w[1])
-    t0 = time.perf_counter()
-    for _ in range(updates):
-        trainer._update()
-    if device == "cuda":
-        torch.cuda.synchronize()
-    update_seconds = (time.perf_counter() - t0) / updates
+        windows.append((time.perf_counter() - t0, trainer.step - step0, timed_env.mean(),
+                        timed_update.seconds / max(timed_update.calls, 1)))
+    loop_seconds, loop_steps, env_time, update_seconds = min(windows, key=lambda w: w[0] / w[1])
     trainer.env.close()
     trainer.eval_env.close()
 
@@ -237,8 +256,9 @@ def write_report(results: dict, out_dir: Path) -> None:
         f"of that, see the table); device {results['settings']['device']}.",
         "",
         "Floor = the GEMMs of one update (counted from the layer shapes, timed alone here) + one "
-        "env step (timed inside the same loop). FORK's terms are forced on. Each variant: best "
-        "of two measured windows.", "",
+        "env step (timed inside the same loop). ms/update: the time inside the updates of the "
+        "same loop window, per update (a part of ms/step). FORK's terms are forced on. Each "
+        "variant: best of two measured windows.", "",
         "| variant | steps/s | ms/step | ms/update | update MFLOP | GEMM floor ms | env ms "
         "| floor ms | % of floor | steps timed |",
         "|---|---|---|---|---|---|---|---|---|---|",
@@ -269,7 +289,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS))
     parser.add_argument("--warmup", type=int, default=2000)
     parser.add_argument("--steps", type=int, default=1500)
-    parser.add_argument("--updates", type=int, default=500)
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
     parser.add_argument("--concurrency", action=argparse.BooleanOptionalAction, default=True,
                         help="also time 1 vs 2 concurrent trials under Ray Tune")
@@ -286,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
     header = f"{'variant':<16} {'steps/s':>8} {'ms/update':>9} {'floor ms':>8} {'% floor':>7}"
     print(header)
     for v in args.variants:
-        r = bench_variant(v, args.warmup, args.steps, args.updates, args.device)
+        r = bench_variant(v, args.warmup, args.steps, args.device)
         results["variants"].append(r)
         print(f"{v:<16} {r['steps_per_sec']:8.1f} {r['ms_per_update']:9.2f} "
               f"{r['floor_ms']:8.2f} {r['pct_of_floor']:6.0f}%", flush=True)

@@ -375,10 +375,21 @@ def _seed_from_filename(path: Path) -> int:
     return int(match.group(1))
 
 
+def fork_authors_run_path(path: Path) -> tuple[int, Path]:
+    """(seed, algorithm folder) of one FORK-authors progress file, in either layout:
+    ``<env>/<algorithm>/seedN/progress.csv`` (their repository's ``data/`` folder) or
+    ``<env>/<algorithm>/seedN.csv`` (the same files renamed, as committed here)."""
+    if path.name == "progress.csv":
+        return _seed_from_filename(path.parent), path.parent.parent
+    return _seed_from_filename(path), path.parent
+
+
 def read_fork_authors(src: str | Path) -> pd.DataFrame:
     """Read the FORK authors' progress CSVs (one per seed, columns ``Average Return``,
     ``Timesteps``, ``algorithm_name`` and optionally ``env``) under ``src`` (a folder,
-    searched recursively, or one file) into the tidy schema, study ``fork-authors``."""
+    searched recursively, or one file) into the tidy schema, study ``fork-authors``. Both
+    layouts are read (:func:`fork_authors_run_path`): theirs, ``seedN/progress.csv``, and
+    the renamed ``seedN.csv``."""
     src = Path(src)
     if src.is_file():
         files = [src]
@@ -402,10 +413,10 @@ def read_fork_authors(src: str | Path) -> pd.DataFrame:
         algorithms = raw["algorithm_name"].astype(str).unique()
         if len(algorithms) != 1:
             raise AnalysisError(f"{path} mixes algorithms {_listed(list(algorithms))}")
-        # Their layout is <env>/<algorithm>/seedN.csv; the env column wins when present.
-        env = raw["env"].astype(str) if "env" in raw.columns else path.parent.parent.name
+        # <env>/<algorithm>/seedN/progress.csv or .../seedN.csv; the env column wins.
+        seed, algorithm_folder = fork_authors_run_path(path)
+        env = raw["env"].astype(str) if "env" in raw.columns else algorithm_folder.parent.name
         variant = _variant_from_algorithm(algorithms[0])
-        seed = _seed_from_filename(path)
         frames.append(
             pd.DataFrame(
                 {

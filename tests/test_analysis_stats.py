@@ -32,7 +32,7 @@ def test_iqm_is_scipy_trim_mean_on_the_pooled_array():
     rng = np.random.default_rng(0)
     per_env = {"env-a": rng.normal(0, 1, 7), "env-b": rng.normal(100, 30, 5)}
     scores = pd.concat([scores_frame({"algo": x}, env=env) for env, x in per_env.items()])
-    table = aggregate(scores, n_resamples=500).set_index("env")
+    table = aggregate(scores).set_index("env")
     pooled = np.concatenate(list(per_env.values()))
     assert table.loc["all envs", "iqm"] == pytest.approx(sps.trim_mean(pooled, 0.25), rel=1e-12)
     assert table.loc["all envs", "n"] == 12
@@ -42,16 +42,18 @@ def test_iqm_is_scipy_trim_mean_on_the_pooled_array():
     assert iqm(np.arange(8.0)) == pytest.approx(3.5)  # mean of 2, 3, 4, 5
 
 
-def test_across_env_bootstrap_is_stratified():
-    # Two envs on very different scales: resampling within each env keeps five runs of
-    # each, so the pooled mean barely moves; an unstratified bootstrap would swing by
-    # hundreds as the number of runs from the high env varies.
+def test_across_env_mean_ci_is_stratified():
+    # Two envs on very different scales: the pooled mean's error comes from each env's own
+    # spread (sd 1.58 each: se 0.5, t(8) -> half-width 1.15); an unstratified bootstrap would
+    # swing by hundreds as the number of runs from the high env varies.
     low, high = np.arange(5.0), 1000 + np.arange(5.0)
     scores = pd.concat(
         [scores_frame({"algo": low}, env="a"), scores_frame({"algo": high}, env="b")]
     )
-    row = aggregate(scores, n_resamples=2000).set_index("env").loc["all envs"]
-    assert row["mean_ci_high"] - row["mean_ci_low"] < 5
+    row = aggregate(scores).set_index("env").loc["all envs"]
+    assert row["mean_ci_high"] - row["mean_ci_low"] == pytest.approx(
+        2 * sps.t.ppf(0.975, 8) * 0.5
+    )
     unstratified = bootstrap_ci([np.concatenate([low, high])], np.mean, n_resamples=2000)
     assert unstratified[1] - unstratified[0] > 300
 
@@ -152,7 +154,7 @@ def test_compare_calls_a_two_sd_effect_significant_with_its_numbers():
     assert row["p_holm"] == pytest.approx(row["p_welch"])  # a single comparison
     assert row["p_holm"] < 0.05
     assert row["hedges_g"] == pytest.approx(hedges_g(better, base))
-    assert row["seeds_needed"] == seeds_needed(row["hedges_g"]) <= 10
+    assert row["seeds_needed"] == seeds_needed(row["hedges_g"]) <= 10  # one test: alpha itself
     assert row["poi_ci_low"] <= row["prob_improvement"] <= row["poi_ci_high"]
 
 
@@ -178,7 +180,8 @@ def test_compare_rejects_a_baseline_that_is_not_in_the_data():
 
 def test_factorial_effects_recover_known_main_effects_and_interaction():
     # Cell IQMs 0, 10, 5, 25 (td3, fork, bc, fork-bc): FORK main ((10-0)+(25-5))/2 = 15,
-    # BC main ((5-0)+(25-10))/2 = 10, interaction (25-5)-(10-0) = 10.
+    # BC main ((5-0)+(25-10))/2 = 10, interaction on the same scale ((25-5)-(10-0))/2 = 5:
+    # FORK's gain is 15 + 5 = 20 with BC on and 15 - 5 = 10 with BC off.
     cells = {
         "td3": (False, False, 0.0),
         "td3-fork": (True, False, 10.0),
@@ -191,11 +194,22 @@ def test_factorial_effects_recover_known_main_effects_and_interaction():
         for v, (f, b, c) in cells.items()
         for i, j in enumerate(jitter)
     ]
-    effects = factorial_effects(pd.DataFrame(rows), n_resamples=1000).set_index("effect")
-    truth = {"FORK main effect": 15.0, "BC main effect": 10.0, "FORK x BC interaction": 10.0}
+    effects = factorial_effects(pd.DataFrame(rows)).set_index("effect")
+    truth = {"FORK main effect": 15.0, "BC main effect": 10.0, "FORK x BC interaction": 5.0}
     for name, value in truth.items():
         assert effects.loc[name, "estimate"] == pytest.approx(value)
         assert effects.loc[name, "ci_low"] <= value <= effects.loc[name, "ci_high"]
+    # Every contrast has the same standard error here (weights +-1/2 on four cells with the
+    # same spread): the winsorized sd of the jitter is 0.158, so se = sqrt(4 * 0.25 * se_cell^2).
+    jitter_se = np.sqrt(4 * np.var(np.clip(jitter, -0.1, 0.1), ddof=1) / (3 * 2))
+    se = np.sqrt(4 * 0.25 * jitter_se**2)
+    df = (4 * (0.25 * jitter_se**2)) ** 2 / (4 * (0.25 * jitter_se**2) ** 2 / 2)  # 8
+    half = sps.t.ppf(0.975, df) * se
+    for name, value in truth.items():
+        assert effects.loc[name, "ci_high"] - effects.loc[name, "ci_low"] == pytest.approx(2 * half)
+        p = 2 * sps.t.sf(value / se, df)
+        assert effects.loc[name, "p"] == pytest.approx(p)
+    np.testing.assert_allclose(effects["p_holm"], holm_bonferroni(effects["p"]))
     # Not a 2x2 (no bc column): no effects.
     assert factorial_effects(pd.DataFrame(rows).drop(columns="bc")).empty
 
@@ -215,19 +229,19 @@ def test_learning_curve_is_the_iqm_across_seeds_at_each_step():
         for t in (0, 100, 200)
     ]
     tidy = pd.DataFrame(rows)
-    curve = learning_curve(tidy, n_resamples=500).set_index("step")
+    curve = learning_curve(tidy).set_index("step")
     for t in (0, 100, 200):
         at = tidy.loc[tidy["step"] == t, "eval_return_mean"]
         assert curve.loc[t, "iqm"] == pytest.approx(sps.trim_mean(at, 0.25))
         assert curve.loc[t, "ci_low"] <= curve.loc[t, "iqm"] <= curve.loc[t, "ci_high"]
         assert curve.loc[t, "n"] == 6
-    by_episode = learning_curve(tidy, "episode", grid_points=3, n_resamples=500)
+    by_episode = learning_curve(tidy, "episode", grid_points=3)
     assert by_episode["episode"].tolist() == [0, 10, 20]
 
 
 def test_performance_profile_is_the_fraction_of_runs_above_tau():
     scores = scores_frame({"v": [1.0, 2.0, 3.0, 4.0]})
-    profile = performance_profile(scores, n_taus=23, n_resamples=500)
+    profile = performance_profile(scores, n_taus=23)
     assert profile["tau"].min() < 1 and profile["tau"].max() > 4  # spans every score
     by_tau = profile.set_index("tau")["fraction"]
     assert by_tau.iloc[0] == 1.0 and by_tau.iloc[-1] == 0.0
