@@ -97,14 +97,23 @@ def test_fork_authors_comparison_matches_scipy_at_300k(fork_report):
     diff = sps.trim_mean(fork, 0.25) - sps.trim_mean(td3, 0.25)
     assert row["diff"] == pytest.approx(diff, rel=1e-5)
     assert row["diff_ci_low"] < 0 < row["diff"] < row["diff_ci_high"]  # lead, CI includes 0
+    # The CI is Yuen's, from scipy's trimmed Welch test: diff +- t(df) diff / statistic.
+    yuen = sps.ttest_ind(fork, td3, equal_var=False, trim=0.25)
+    half = sps.t.ppf(0.975, yuen.df) * diff / yuen.statistic
+    assert (row["diff_ci_low"], row["diff_ci_high"]) == pytest.approx(
+        (diff - half, diff + half), rel=1e-5
+    )
+    assert row["p_mwu_min"] == pytest.approx(2 / 252, rel=1e-5)  # 5 vs 5 can reach 0.05
     assert row["p_holm"] >= row["p_welch"] > 0.05
 
     # Seeds needed, independently: normal approximation with Guenther's t correction,
-    # n = 2 (z_a + z_b)^2 / g^2 + z_a^2 / 4, from Hedges' g computed here.
+    # n = 2 (z_a + z_b)^2 / g^2 + z_a^2 / 4, from Hedges' g computed here, at the level
+    # Holm asks of the smaller of the report's two p-values (final return and AUC): 0.05 / 2.
     pooled = np.sqrt((4 * fork.var(ddof=1) + 4 * td3.var(ddof=1)) / 8)
     g = (1 - 3 / (4 * 10 - 9)) * (fork.mean() - td3.mean()) / pooled
     assert row["hedges_g"] == pytest.approx(g, rel=1e-5)
-    z_a, z_b = sps.norm.ppf(0.975), sps.norm.ppf(0.8)
+    assert row["seeds_needed_alpha"] == pytest.approx(0.025)
+    z_a, z_b = sps.norm.ppf(1 - 0.025 / 2), sps.norm.ppf(0.8)
     approx = 2 * (z_a + z_b) ** 2 / g**2 + z_a**2 / 4
     assert abs(row["seeds_needed"] - np.ceil(approx)) <= 1
     assert row["seeds_needed"] > 5
@@ -119,12 +128,14 @@ def test_fork_authors_comparison_matches_scipy_at_300k(fork_report):
     needed = int(row["seeds_needed"])
     assert (
         f"**td3-fork vs td3 on BipedalWalker-v3** (return at step 300,000): "
-        f"IQM +{diff:.1f} [{row['diff_ci_low']:+.1f}, +{row['diff_ci_high']:.1f}]"
+        f"IQM difference +{diff:.1f} [{row['diff_ci_low']:+.1f}, +{row['diff_ci_high']:.1f}]"
     ) in readme
     assert (
-        f"not significant at 0.05 with 5 seeds per group; about {needed} seeds per group "
-        "would be needed"
+        f"not significant at 0.05 with 5 seeds per group; planning from the observed effect "
+        f"(Hedges' g = {row['hedges_g']:.2f}, itself uncertain with 5 seeds per group), about "
+        f"{needed} seeds per group would give 80% power at the corrected level 0.025 (0.05 / 2"
     ) in readme
+    assert "probably smaller" not in readme
     assert "python -m analysis report" in readme and "--at-step 300000" in readme
     assert "| Machine | source: Wei & Ying" in readme and "| Started | unknown |" in readme
 
@@ -168,7 +179,10 @@ def test_components_report_has_the_2x2_effects_and_verdicts(components_report):
     readme = (out / "README.md").read_text()
     assert "## FORK x BC (2x2) effects" in readme
     assert "**td3-fork-bc vs td3 on BipedalWalker-v3** (final return)" in readme
-    assert "Dashed: the FORK authors' published curves (BipedalWalker-v3" in readme
+    assert (
+        "dash-dotted (styles no variant of this study uses): the FORK authors' published "
+        "curves (BipedalWalker-v3"
+    ) in readme
     effects = pd.read_csv(out / "effects.csv")
     assert set(effects["effect"]) == {"FORK main effect", "BC main effect", "FORK x BC interaction"}
     comparisons = pd.read_csv(out / "comparisons.csv")
@@ -349,15 +363,22 @@ def test_budget_values_per_env_are_shown_per_env():
     assert per_env(steps)(300_000) == "300,000"
 
 
-def test_reference_curves_a_study_lacks_stay_apart():
-    """Both FORK-author curves in a one-factor study (no td3 / td3-fork variant) get a gray
-    each and their own line style; a shared variant keeps the study's color."""
+@pytest.mark.parametrize("n_variants", [2, 4, 9, 17])
+def test_reference_curves_use_colours_and_styles_no_variant_uses(n_variants):
+    """The FORK authors' curves are black and gray, dashed and dash-dotted; study variants
+    (even a variant the reference shares, such as td3) are coloured and solid, whatever
+    their number, so no reference curve can be taken for a variant."""
+    from matplotlib.colors import to_rgb
+
     from analysis import figures
 
-    colors = figures.variant_colors(["failure_replay=on", "failure_replay=off"])
-    td3 = figures.reference_style(0, "td3", colors)
-    fork = figures.reference_style(1, "td3-fork", colors)
-    assert td3 != fork and td3[1] != fork[1] and td3[0] != fork[0]
-    assert ":" not in (td3[1], fork[1])  # dotted is the threshold line
-    shared = figures.variant_colors(["td3", "td3-fork"])
-    assert figures.reference_style(0, "td3", shared)[0] == shared["td3"]
+    colors = figures.variant_colors(["td3", "td3-fork"] + [f"v{i}" for i in range(n_variants - 2)])
+    references = [figures.reference_style(i) for i in range(2)]
+    assert references[0] != references[1]
+    assert {ls for _, ls in references}.isdisjoint({"-", ":"})  # solid: variants; dotted: threshold
+    reference_rgb = [to_rgb(c) for c, _ in references]
+    for color in colors.values():
+        rgb = to_rgb(color)
+        assert max(rgb) - min(rgb) > 0.05  # not a gray
+        assert all(np.abs(np.subtract(rgb, r)).max() > 0.1 for r in reference_rgb)
+    assert len(set(colors.values())) == n_variants
