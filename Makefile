@@ -75,7 +75,7 @@ walker-report: venv
 			$$( [ $$s = 0 ] && echo --gif reports/walker/walker.gif --gif-every 3 --gif-width 360 ) \
 			|| exit $$?; \
 	done
-	$(PY) -m analysis walker $(WALKER_RUNS) --out reports/walker
+	$(PY) -m analysis walker $(WALKER_RUNS) --out reports/walker --same-config reports/components
 
 ABLATION_EXTRA ?=
 
@@ -121,6 +121,6 @@ ablation-smoke: venv
 		$(if $(ENVS),--envs $(ENVS)) --out $(RESULTS) $(ABLATION_EXTRA) \
 		|| status=$$?; \
 	if [ $$status -le 1 ]; then \
-		$(PY) -m analysis report $(RESULTS)/components --out reports/smoke || exit $$?; \
+		$(PY) -m analysis report $(RESULTS)/components --out reports/smoke --pipeline-check || exit $$?; \
 	fi; \
 	exit $$status

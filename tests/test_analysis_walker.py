@@ -333,3 +333,55 @@ def test_without_meta_or_wall_time_the_report_says_unknown(tmp_path):
     assert "Env steps/s" not in readme
     assert "steps_per_sec" not in (out / "milestones.csv").read_text()
     assert check_walker_report(out / "tidy.csv", out, reference=None) == []
+
+
+def test_runs_stopped_by_the_target_are_said_to_be_censored(report):
+    _, out = report
+    readme = (out / "README.md").read_text()
+    assert "**Seed 0 was stopped by the target rule**: a run ends at the first training episode" in readme
+    assert "every milestone that needs later episodes is censored at the stop" in readme
+    # Seed 0 had its 100-episode streak before the stop: a milestone, not a censored one.
+    assert "| First 100 consecutive training episodes >= 300 | from episode 101 | none | none |" in readme
+
+
+def test_a_target_stop_before_a_streak_is_censored_not_none(tmp_path):
+    tidy, episodes = walker_tables(seeds=(0,))
+    episodes.loc[episodes["episode"] == 150, "return"] = 0.0  # breaks the streak at 150...
+    episodes.loc[episodes["episode"] > 150, "return"] = 400.0  # ... the mean still gets there
+    stop = int(np.flatnonzero(episodes["return"].rolling(100).mean().to_numpy() >= 300)[0]) + 1
+    episodes = episodes[episodes["episode"] <= stop]
+    tidy = tidy[tidy["step"] <= stop * EPISODE_LENGTH]
+    results = write_study(tmp_path / "r", tidy, episodes, walker_meta(seeds=(0,)))
+    readme = (write_walker_report(results, tmp_path / "out") / "README.md").read_text()
+    assert f"| censored: stopped at episode {stop:,} |" in readme
+    assert f"the target rule stopped it at episode {stop:,}, before 100 consecutive episodes" in readme
+
+
+def test_same_config_study_is_checked_and_its_collapse_named(results, tmp_path):
+    tidy = pd.read_csv(results / "tidy.csv")
+    other = tidy[tidy["seed"].isin([0, 1])].copy()  # seeds 0 and 1: the same runs ...
+    other.loc[(other["seed"] == 1) & (other["step"] == 2 * EVAL_EVERY), "eval_return_mean"] += 1.0
+    collapse = tidy[tidy["seed"] == 0].assign(seed=5, trial_id="other/seed5").copy()
+    collapse.loc[collapse["step"] == collapse["step"].max(), "eval_return_mean"] = -40.0  # 330 -> -40
+    other = pd.concat([other, collapse], ignore_index=True)
+    folder = write_study(tmp_path / "other", other.assign(study="components"))
+    out = write_walker_report(results, tmp_path / "out", same_config=str(folder))
+    readme = (out / "README.md").read_text()
+    assert "## The same config in another study" in readme
+    assert "Seed 0 is in both: its evaluations agree exactly up to step 200,000." in readme
+    assert "Seed 1 is in both, but its evaluations differ from step 40,000" in readme
+    assert (
+        "seed 5 (not run in this report) reached 300 at step 180,000 (best evaluation 330.0) and "
+        "then collapsed to -40.0 at step 200,000 (a drop of 370.0 from its best)"
+    ) in readme
+    assert "--same-config " in readme  # kept in the regenerate command
+    assert check_walker_report(results, tmp_path / "out", same_config=str(folder)) == []
+    with pytest.raises(AnalysisError, match="has no runs of td3-fork-bc"):
+        write_walker_report(results, tmp_path / "x", same_config=str(write_study(
+            tmp_path / "o2", other.assign(variant="td3"))))
+
+
+def test_reference_curves_stop_at_the_last_step(report):
+    _, out = report
+    readme = (out / "README.md").read_text()
+    assert "median and min-max, up to step 400,000, the last step of these runs." in readme
