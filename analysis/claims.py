@@ -26,6 +26,7 @@ from scipy import stats as sps
 
 from . import markdown as md
 from . import stats
+from .intervals import IQM_MIN_RUNS
 
 CENSORED = math.inf  # a run that never reached the threshold ranks after every one that did
 
@@ -217,7 +218,8 @@ def verdict_text(claim: Claim, row: dict, budget: str, alpha: float = stats.ALPH
              "frac_above_after": "fraction of later evaluations at or above the threshold"}[
         claim.score]
     if row["test"] == "Welch's t-test":
-        diff = (f"difference in IQM "
+        center = "mean" if max(row["n"], row["n_baseline"]) < IQM_MIN_RUNS else "IQM"  # no trim below 4
+        diff = (f"difference in {center} "
                 f"{md.signed_ci(row['diff'], row['diff_ci_low'], row['diff_ci_high'])}")
     elif claim.score == "steps_to_threshold" and math.isinf(row["diff"]):
         diff = "difference in median: one median is censored (not reached)"

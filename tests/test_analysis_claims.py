@@ -84,7 +84,8 @@ def test_final_return_claims_use_the_reports_welch_comparison_and_holm_over_clai
     row = claims.verdicts([claim], scores, comparisons, "hidden=400-300").iloc[0].to_dict()
     assert (row["test"], row["p"], row["verdict"]) == ("Welch's t-test", 0.004, "supported")
     text = claims.verdict_text(claim, row, "3 seeds and 150,000 steps")
-    assert "difference in IQM -50.0 [-70.0, -30.0]" in text and text.startswith("**Supported**")
+    # 3 runs a side: the IQM trims nothing, so the difference is named the mean's
+    assert "difference in mean -50.0 [-70.0, -30.0]" in text and text.startswith("**Supported**")
     # two claims: Holm doubles the smaller p
     both = claims.verdicts([claim, claim], scores, comparisons, "hidden=400-300")
     assert both["p_holm"].tolist() == pytest.approx([0.008, 0.008])
