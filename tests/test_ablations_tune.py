@@ -37,8 +37,9 @@ TINY = {"steps": 600, "eval_every": 200, "checkpoint_every": 200, "warmup": 100,
 TINY_CLI = [f"--set={k}={'-'.join(map(str, v)) if isinstance(v, tuple) else v}"
             for k, v in TINY.items() if k != "steps"]
 PROGRESS = ["step", "episode", "eval_return_mean", "eval_return_std", "train_return_mean_100",
-            "critic_loss", "actor_loss", "system_loss", "reward_loss", "bc_lambda",
-            "fork_weight", "fork_active_frac", "replay_size", "steps_per_sec", "wall_time_s"]
+            "critic_loss", "actor_loss", "system_loss", "reward_loss", "td3_term", "fork_term",
+            "bc_term", "bc_lambda", "fork_weight", "fork_active_frac", "replay_size",
+            "episodes_discarded", "steps_per_sec", "wall_time_s"]
 
 
 @pytest.fixture(scope="session")
