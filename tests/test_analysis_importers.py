@@ -14,6 +14,7 @@ from analysis import AnalysisError
 from analysis.__main__ import main
 from analysis.export import rliable_scores
 from analysis.importers import read_sb3
+from analysis.markdown import display_path
 
 from .conftest_analysis import components_meta, components_tables, write_study
 
@@ -174,7 +175,8 @@ def test_a_report_compares_a_study_with_an_imported_baseline(tmp_path, capsys):
     assert (out / "effects.csv").is_file()  # the 2x2 of the study still gets its effects
     readme = (out / "README.md").read_text()
     assert "| Imported runs | sb3-td3 on BipedalWalker-v3, from `" in readme
-    assert f"python -m analysis report {out}/tidy.csv --out {out} --baseline sb3-td3" in readme
+    shown = display_path(out)  # as the README prints it: repository-relative where it can
+    assert f"python -m analysis report {shown}/tidy.csv --out {shown} --baseline sb3-td3" in readme
     joined = pd.read_csv(out / "tidy.csv")
     assert set(joined["study"]) == {"components"} and (joined["variant"] == "sb3-td3").sum() == 12
     capsys.readouterr()
