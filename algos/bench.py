@@ -299,9 +299,8 @@ def main(argv: list[str] | None = None) -> int:
     for v in args.variants:
         if v not in VARIANTS:
             parser.error(f"unknown variant {v!r}; valid: {', '.join(VARIANTS)}")
-    if args.warmup < 0 or args.steps < 1 or args.updates < 1:
-        parser.error(f"--warmup must be >= 0 and --steps and --updates >= 1, got "
-                     f"{args.warmup}, {args.steps} and {args.updates}")
+    if args.warmup < 0 or args.steps < 1:
+        parser.error(f"--warmup must be >= 0 and --steps >= 1, got {args.warmup} and {args.steps}")
     torch.set_num_threads(1)
     results = {"command": "python -m algos.bench " + " ".join(argv or sys.argv[1:]),
                "machine": describe_machine(),

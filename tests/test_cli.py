@@ -42,7 +42,7 @@ def test_bad_input_one_line_under_a_second(tmp_path, flags, names):
 
 
 @pytest.mark.parametrize("module, flags, message", [
-    ("algos.bench", ["--steps", "0"], "--steps and --updates >= 1, got 2000, 0 and 500"),
+    ("algos.bench", ["--steps", "0"], "--steps >= 1, got 2000 and 0"),
     ("algos.bench", ["--variants", "td4"], "unknown variant 'td4'; valid: td3, "),
     ("ablations.bench_concurrency", ["--trials", "1"], "--trials must be >= 2"),
     ("ablations.bench_concurrency", ["--min-speedup", "0"], "--min-speedup must be > 0, got 0.0"),
