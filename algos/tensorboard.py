@@ -93,18 +93,13 @@ class TensorBoardLog:
         call (the arguments are not used: the CSVs are the record)."""
         if self._writer is None:
             self._open()
-        for r in self._progress.new_rows():
-            step = int(float(r["step"]))
-            for column, tag in PROGRESS_TAGS.items():
-                value = _number(r.get(column))
-                if value is not None:
-                    self._writer.add_scalar(tag, value, global_step=step)
-        for r in self._episodes.new_rows():
-            step = int(float(r["step"]))
-            for column, tag in EPISODE_TAGS.items():
-                value = _number(r.get(column))
-                if value is not None:
-                    self._writer.add_scalar(tag, value, global_step=step)
+        for log, tags in ((self._progress, PROGRESS_TAGS), (self._episodes, EPISODE_TAGS)):
+            for r in log.new_rows():
+                step = int(float(r["step"]))
+                for column, tag in tags.items():
+                    value = _number(r.get(column))
+                    if value is not None:
+                        self._writer.add_scalar(tag, value, global_step=step)
         self._writer.flush()
 
     def _open(self) -> None:
