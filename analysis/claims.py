@@ -91,8 +91,8 @@ def score_values(scores: pd.DataFrame, variant: str, env: str, score: str) -> np
 def min_rank_p(n1: int, n2: int) -> float:
     """The smallest two-sided p a Mann-Whitney test can reach with n1 vs n2 runs (no ties)."""
     if n1 < 1 or n2 < 1:
-        return 1.0
-    return min(1.0, 2.0 / math.comb(n1 + n2, n1))
+        return 1.0  # no runs on one side: no test, nothing can be decided
+    return stats.mann_whitney_min_p(n1, n2)
 
 
 def rank_p(x: np.ndarray, y: np.ndarray) -> float:
