@@ -219,6 +219,13 @@ CONCLUSIONS = {
               "steps. Three seeds detect only large effects (the report gives the seeds each "
               "comparison would need); 150k steps is early in training. The baseline is the "
               "components study's td3-fork-bc, reused, run on another CPU model than the arm.",
+    "init": "Whether orthogonal or PyTorch's default init instead of Xavier uniform (bias "
+            "0.001) changes td3-fork-bc's return, time to 300 and stability on "
+            "BipedalWalker-v3, and whether the study's claim that Xavier gives greater "
+            "stability and faster convergence holds, at 3 seeds and 150k steps. The claim was "
+            "made on Hardcore; this tests it on the easier env. Rank tests on 3 vs 3 runs "
+            "cannot reach p < 0.05; the baseline is the components study's td3-fork-bc, "
+            "reused, run on another CPU model than the arms.",
     "schedule": "Whether td3-fork-bc updating once per env step or in a burst at the end of "
                 "each episode changes its return, time to 300 and stability on "
                 "BipedalWalker-v3, at 3 seeds and 100k steps. Late collapse after a long run "
