@@ -13,8 +13,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from ablations.budgets import BUDGETS
 from ablations.studies import (
-    BUDGETS,
     PAPER_ENVS,
     STUDIES,
     ConfigError,
@@ -24,6 +24,7 @@ from ablations.studies import (
     plan,
     run_counts,
 )
+from algos.cli import OneLineParser, fail
 
 EPILOG = """\
 examples:
@@ -39,12 +40,11 @@ Exit status: 0 all trials finished, 1 some trial errored (tables still written),
 """
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse, but a usage mistake is one line (``error: ...``), not a usage block."""
+class _Parser(OneLineParser):
+    """A usage mistake is one line that points to the (sub)command's --help."""
 
-    def error(self, message: str) -> None:
-        print(f"error: {message} (see {self.prog} --help)", file=sys.stderr)
-        sys.exit(2)
+    def error(self, message: str):  # type: ignore[override]
+        super().error(f"{message} (see {self.prog} --help)")
 
 
 def _int_at_least(minimum: int, what: str):
@@ -262,8 +262,7 @@ def main(argv: list[str] | None = None) -> int:
             return _merge(args, argv)
         return _run(args)
     except (PlanError, ConfigError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return fail(str(exc), 2)
 
 
 if __name__ == "__main__":

@@ -125,7 +125,7 @@ def measure(n_trials: int = 2, steps: int = 6000, *, warmup: int = 1000,
 
 
 def main(argv: list[str] | None = None) -> int:
-    from algos.train import OneLineParser
+    from algos.cli import OneLineParser
 
     p = OneLineParser(prog="python -m ablations.bench_concurrency",
                       description=__doc__.split("\n\n")[0])

@@ -1,10 +1,10 @@
-"""The ablation studies and budgets, as data.
+"""The ablation studies, as data, and the plans they make.
 
 A study is the base agent (a preset of ``algos.config``) plus the factor(s) it varies; a
-budget says how long each run is and how many seeds there are. :func:`plan` turns (study,
-budget, envs, seeds, ...) into the validated list of runs that the Ray Tune runner
-(:mod:`ablations.tune`) executes. Nothing here imports Ray or torch, so ``python -m
-ablations list`` and every input error are fast.
+budget (:mod:`ablations.budgets`) says how long each run is and how many seeds there are.
+:func:`plan` turns (study, budget, envs, seeds, ...) into the validated list of runs that
+the Ray Tune runner (:mod:`ablations.tune`) executes. Nothing here imports Ray or torch,
+so ``python -m ablations list`` and every input error are fast.
 """
 
 from __future__ import annotations
@@ -16,14 +16,19 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from ablations.budgets import BUDGETS, Budget, scaled_warmup
 from algos.config import (
     FEED_FORWARD_VARIANTS,
+    SETTING_KINDS,
+    SIZE_SETTINGS,
     VARIANTS,
     ConfigError,
+    SettingTextError,
     TD3Config,
     check_env,
     field_names,
     make_config,
+    parse_setting,
 )
 
 PAPER_ENVS = ("BipedalWalker-v3", "BipedalWalkerHardcore-v3")
@@ -217,64 +222,10 @@ def get_study(name: str) -> Study:
     return STUDIES[name]
 
 
-# ---- budgets -----------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Budget:
-    name: str
-    description: str
-    seeds: int
-    # env -> (steps, episodes); training stops at whichever limit comes first (None: no limit)
-    limits: Mapping[str, tuple[int | None, int | None]]
-    default_limits: tuple[int | None, int | None]  # any other env (e.g. Pendulum-v1 in tests)
-    eval_every: int
-    eval_episodes: int
-    checkpoint_every: int
-    max_episode_steps: int | None = None  # cap on every episode (train and eval); None: env's
-    scale_warmup: bool = False  # warm-up x (steps / paper steps) so that it keeps its share
-
-    def env_limits(self, env: str) -> tuple[int | None, int | None]:
-        return self.limits.get(env, self.default_limits)
-
-
-PAPER_LIMITS = {"BipedalWalker-v3": (1_000_000, 800), "BipedalWalkerHardcore-v3": (3_000_000, 1800)}
-PAPER_DEFAULT_LIMITS = (1_000_000, None)
-
-BUDGETS: dict[str, Budget] = {
-    "smoke": Budget(
-        "smoke", "a real but tiny run: 3000 steps, 2 seeds, episodes capped at 500 steps, "
-        "2 evaluation episodes every 1000 steps, warm-up scaled to its paper share",
-        seeds=2, limits={}, default_limits=(3000, None), eval_every=1000, eval_episodes=2,
-        checkpoint_every=1000, max_episode_steps=500, scale_warmup=True),
-    "quick": Budget(
-        "quick", "100k steps, 3 seeds, 10 evaluation episodes every 5000 steps",
-        seeds=3, limits={}, default_limits=(100_000, None), eval_every=5000, eval_episodes=10,
-        checkpoint_every=10_000),
-    "paper": Budget(
-        "paper", "the study's scale: BipedalWalker-v3 800 episodes or 1M steps, Hardcore 1800 "
-        "episodes or 3M steps (whichever first), 5 seeds, 10 evaluation episodes every 5000 "
-        "steps",
-        seeds=5, limits=PAPER_LIMITS, default_limits=PAPER_DEFAULT_LIMITS, eval_every=5000,
-        eval_episodes=10, checkpoint_every=25_000),
-}
-
-
 def get_budget(name: str) -> Budget:
     if name not in BUDGETS:
         raise PlanError(f"unknown budget {name!r}; valid: {', '.join(BUDGETS)}")
     return BUDGETS[name]
-
-
-def paper_steps(env: str) -> int:
-    return (PAPER_LIMITS.get(env) or PAPER_DEFAULT_LIMITS)[0]
-
-
-def scaled_warmup(warmup: int, steps: int, env: str) -> int:
-    """The warm-up that keeps the paper budget's warm-up/steps share at ``steps`` steps."""
-    if warmup == 0:
-        return 0
-    return max(1, round(warmup * steps / paper_steps(env)))
 
 
 # ---- plans -------------------------------------------------------------------------------
@@ -356,61 +307,21 @@ def parse_envs(values: Sequence[str] | None) -> tuple[str, ...]:
 
 
 def parse_set(items: Sequence[str] | None) -> dict[str, Any]:
-    """``--set key=value`` pairs into TD3Config overrides (types follow the field's default:
-    ``hidden=64,64``, ``fork=off``, ``steps=none``)."""
-    defaults = TD3Config().to_dict()
+    """``--set key=value`` pairs into TD3Config overrides, each value read by
+    :func:`algos.config.parse_setting` (``hidden=64,64``, ``fork=off``, ``steps=none``)."""
     out: dict[str, Any] = {}
     for item in items or []:
         if "=" not in item:
             raise PlanError(f"--set needs KEY=VALUE, got {item!r}")
         key, raw = (s.strip() for s in item.split("=", 1))
         key = key.replace("-", "_")
-        if key not in defaults:
+        if key not in SETTING_KINDS:
             raise PlanError(f"unknown setting {key!r} in --set; valid: {', '.join(field_names())}")
-        out[key] = _parse_value(key, raw, defaults[key])
+        try:
+            out[key] = parse_setting(key, raw)
+        except SettingTextError as e:
+            raise PlanError(f"bad value {raw!r} for {key} in --set: expected {e.expected}") from None
     return out
-
-
-NULLABLE_SETTINGS = ("steps", "episodes", "max_episode_steps", "target_return")
-
-
-def _parse_value(key: str, raw: str, default: Any) -> Any:
-    low = raw.lower()
-    if low in ("none", "null") and key in NULLABLE_SETTINGS:
-        return None
-    try:
-        if isinstance(default, bool):
-            if low in ("1", "true", "on", "yes"):
-                return True
-            if low in ("0", "false", "off", "no"):
-                return False
-            raise ValueError
-        if isinstance(default, list):
-            return tuple(int(p) for p in raw.replace("-", ",").split(",") if p.strip())
-        if key == "target_return":
-            return float(raw)
-        if isinstance(default, int) or default is None:
-            return int(raw)
-        if isinstance(default, float):
-            return float(raw)
-    except ValueError:
-        raise PlanError(f"bad value {raw!r} for {key} in --set: expected "
-                        f"{_expected_type(key, default)}") from None
-    return raw
-
-
-def _expected_type(key: str, default: Any) -> str:
-    """What ``--set key=...`` takes, in words, with an example."""
-    if isinstance(default, bool):
-        return f"on or off (also true/false, yes/no, 1/0), e.g. {key}=off"
-    if isinstance(default, list):
-        return f"integers joined by commas or dashes, e.g. {key}={','.join(map(str, default))}"
-    if key == "target_return" or isinstance(default, float):
-        kind = "a float" + (" or none" if key in NULLABLE_SETTINGS else "")
-        example = 300 if key == "target_return" else default
-        return f"{kind}, e.g. {key}={example:g}"
-    kind = "an integer" + (" or none" if key in NULLABLE_SETTINGS else "")
-    return f"{kind}, e.g. {key}={default if default is not None else 1000}"
 
 
 def plan(study: str, budget: str = "smoke", *, envs: Sequence[str] | None = None,
@@ -516,8 +427,8 @@ def _decode_overrides(overrides: Mapping[str, Any]) -> dict[str, Any]:
     """Overrides as they come back from JSON/Ray Tune (lists, '64-64' strings for sizes)."""
     out = {}
     for key, value in overrides.items():
-        if key in ("hidden", "system_hidden", "reward_hidden") and isinstance(value, str):
-            value = tuple(int(p) for p in value.split("-"))
+        if key in SIZE_SETTINGS and isinstance(value, str):
+            value = parse_setting(key, value)
         elif isinstance(value, list):
             value = tuple(value)
         out[key] = value
@@ -530,6 +441,6 @@ def run_counts(study: Study, n_envs: int = len(PAPER_ENVS)) -> dict[str, int]:
 
 
 __all__ = [
-    "BUDGETS", "STUDIES", "PAPER_ENVS", "Budget", "ConfigError", "Plan", "PlanError", "Study",
-    "Trial", "Variant", "get_budget", "get_study", "parse_envs", "parse_set", "plan",
+    "STUDIES", "PAPER_ENVS", "ConfigError", "Plan", "PlanError", "Study", "Trial", "Variant",
+    "get_budget", "get_study", "parse_envs", "parse_set", "plan",
 ]

@@ -284,7 +284,7 @@ def write_report(results: dict, out_dir: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from algos.train import OneLineParser
+    from algos.cli import OneLineParser
 
     parser = OneLineParser(prog="python -m algos.bench", description=__doc__,
                            formatter_class=argparse.RawDescriptionHelpFormatter)

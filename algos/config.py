@@ -6,10 +6,13 @@ Nothing here imports torch, so bad input is rejected in well under a second.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import json
-from dataclasses import dataclass, fields
+import typing
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
 from typing import Any
+
+from algos.cli import one_of, similar_names
 
 INIT_SCHEMES = ("xavier", "orthogonal", "default")
 UPDATE_SCHEDULES = ("step", "episode")
@@ -39,86 +42,123 @@ class ConfigError(ValueError):
     """An invalid setting; the message is one line naming the value and the valid ones."""
 
 
+def _setting(default: Any, help: str, *, default_text: str | None = None,
+             example: Any = None) -> Any:
+    """A TD3Config field and what its flag's help says: ``help``, its meaning, then the
+    default, or ``default_text`` where the default is no plain value ("the env's");
+    ``example``: the value a parse error suggests where the default is None."""
+    meta = {"help": help}
+    if default_text is not None:
+        meta["default_text"] = default_text
+    if example is not None:
+        meta["example"] = example
+    return field(default=default, metadata=meta)
+
+
 @dataclass(frozen=True)
 class TD3Config:
-    """Every setting of one training run. Field names are the CLI flags (``_`` -> ``-``)."""
+    """Every setting of one training run. Field names are the CLI flags (``_`` -> ``-``);
+    each field's type is how its value is written as text (see :func:`parse_setting`)."""
 
     # What to run
-    env: str = "BipedalWalker-v3"
-    variant: str = "td3-fork-bc"
-    seed: int = 0
-    steps: int | None = 1_000_000
-    episodes: int | None = None
-    max_episode_steps: int | None = None
-    eval_every: int = 5000
-    eval_episodes: int = 10
-    checkpoint_every: int = 5000
-    # Stop early once the mean raw return of the last `target_window` training episodes
-    # reaches this (the study's "solved" criterion: 300 over 100 episodes); None: never.
-    target_return: float | None = None
-    target_window: int = 100
+    env: str = _setting("BipedalWalker-v3", "any Gymnasium id with a Box action space")
+    variant: str = _setting(
+        "td3-fork-bc", f"preset of --fork/--bc/--memory: {', '.join(VARIANTS)}; a flag that "
+        "contradicts it is refused")
+    seed: int = _setting(0, "seeds torch, numpy, env resets and the action space")
+    steps: int | None = _setting(1_000_000, "stop after this many env steps")
+    episodes: int | None = _setting(
+        None, "stop after this many episodes (whichever of steps/episodes comes first)",
+        default_text="no limit", example=1000)
+    max_episode_steps: int | None = _setting(None, "time limit per episode",
+                                             default_text="the env's", example=1000)
+    eval_every: int = _setting(5000, "env steps between evaluations")
+    eval_episodes: int = _setting(10, "deterministic episodes per evaluation")
+    checkpoint_every: int = _setting(
+        5000, "env steps between checkpoints, a multiple of --eval-every")
+    # The study's "solved" criterion: 300 over 100 episodes.
+    target_return: float | None = _setting(
+        None, "stop once the mean raw return of the last --target-window training episodes "
+        "reaches this", default_text="never; the study's criterion is 300", example=300)
+    target_window: int = _setting(100, "training episodes averaged for --target-return")
 
     # TD3 (Fujimoto et al. 2018)
-    gamma: float = 0.99
-    tau: float = 0.005
-    lr: float = 3e-4
-    batch_size: int = 100
-    buffer_size: int = 1_000_000
-    exploration_noise: float = 0.1
-    policy_noise: float = 0.2
-    noise_clip: float = 0.5
-    policy_delay: int = 2
-    hidden: tuple[int, ...] = (400, 300)
-    init: str = "xavier"
-    warmup: int = 10_000
-    update_schedule: str = "step"
+    gamma: float = _setting(0.99, "discount")
+    tau: float = _setting(0.005, "Polyak rate of the target networks")
+    lr: float = _setting(3e-4, "Adam learning rate of every network")
+    batch_size: int = _setting(100, "replay batch size")
+    buffer_size: int = _setting(1_000_000, "replay capacity")
+    exploration_noise: float = _setting(
+        0.1, "std of the Gaussian exploration noise / action half-range")
+    policy_noise: float = _setting(0.2, "std of the target smoothing noise / action half-range")
+    noise_clip: float = _setting(0.5, "clip of the target smoothing noise / action half-range")
+    policy_delay: int = _setting(2, "critic updates per actor and target update")
+    hidden: tuple[int, ...] = _setting(
+        (400, 300), "actor and critic hidden sizes (FORK used 256 256)")
+    init: str = _setting("xavier", "weight init: xavier (bias 0.001), orthogonal (gain sqrt 2), "
+                         "default (PyTorch)")
+    warmup: int = _setting(10_000, "uniform-random steps before the policy acts and updates start")
+    update_schedule: str = _setting(
+        "step", "step: one update per env step; episode: after each episode as many as it had "
+        "steps, or 100 critic-only ones if it was discarded")
 
     # FORK (Wei & Ying 2021)
-    fork: bool = True
-    system_hidden: tuple[int, ...] = (400, 300)
-    reward_hidden: tuple[int, ...] = (256, 256)
-    fork_threshold: float = 0.010
-    fork_weight: float = 0.6
-    adaptive_weight: bool = True
-    adaptive_target: float = 300.0
+    fork: bool = _setting(
+        True, "FORK's system and reward networks and forward-looking actor loss (eq. 8)",
+        default_text="the variant's")
+    system_hidden: tuple[int, ...] = _setting((400, 300), "system network hidden sizes")
+    reward_hidden: tuple[int, ...] = _setting((256, 256), "reward network hidden sizes")
+    fork_threshold: float = _setting(0.010, "FORK terms apply while the system loss is below this")
+    fork_weight: float = _setting(0.6, "w0, the FORK weight")
+    adaptive_weight: bool = _setting(
+        True, "eq. 7: w = w0 (1 - clip(mean return of last 100 episodes / r0, 0, 1))")
+    adaptive_target: float = _setting(
+        300.0, "r0 of eq. 7 (the FORK authors' BipedalWalker script used 320)")
 
     # Behaviour cloning (TD3+BC, Fujimoto & Gu 2021)
-    bc: bool = True
-    bc_alpha: float = 2.5
-    # q: lambda scales -Q1(s, pi(s)) alone (TD3+BC); all: every Q and reward term of eq. 9,
-    # FORK's included, so BC keeps its relative strength with FORK on
-    bc_normalise: str = "q"
+    bc: bool = _setting(True, "behaviour-cloning term of TD3+BC (eq. 9)",
+                        default_text="the variant's")
+    bc_alpha: float = _setting(2.5, "alpha of TD3+BC's lambda = alpha / mean|Q|")
+    # all keeps BC's relative strength with FORK on (eq. 9's FORK terms scale with Q's)
+    bc_normalise: str = _setting(
+        "q", "q: lambda scales the Q term alone (TD3+BC); all: every Q and reward term, "
+        "FORK's included")
 
-    # Memory (LSTM-TD3, Meng et al. 2021): an LSTM branch over the last `history`
-    # (observation, action) pairs of the episode in the actor and both critics
-    memory: str = "none"
-    history: int = 5
-    memory_hidden: int = 128
+    # Memory (LSTM-TD3, Meng et al. 2021)
+    memory: str = _setting(
+        "none", "none, or lstm: an LSTM branch over the recent history in actor and critics",
+        default_text="the variant's")
+    history: int = _setting(
+        5, "past (observation, action) pairs of the episode the memory branch reads (0: no "
+        "branch)")
+    memory_hidden: int = _setting(128, "width of the memory branch's Linear and LSTM")
 
-    # What enters the replay buffer
-    reward_shaping: bool = True
-    failure_replay: bool = True
-    failure_ratio: int = 5
-    # bank: every failed episode earns a credit, a success needs and spends failure_ratio of
-    # them; notebook: the FORK authors' Hardcore rule (only falls earn credits, a success
-    # enters on a coin flip while credits remain and costs 10); see algos.replay
-    failure_rule: str = "bank"
-    success_return: float = 250.0
-    fall_reward: float = -100.0
+    # What enters the replay buffer (the rules: algos.replay)
+    reward_shaping: bool = _setting(True, "store 5r, and -100 as -5 (logged returns stay raw)")
+    failure_replay: bool = _setting(
+        True, "stage each episode and let --failure-rule decide whether it is stored")
+    failure_ratio: int = _setting(5, "failed episodes per kept successful one, bank rule")
+    failure_rule: str = _setting(
+        "bank", "bank: each failure earns a credit, a success spends --failure-ratio; "
+        "notebook: the FORK authors' Hardcore rule (falls earn credits, a success enters on a "
+        "coin flip while credits remain and costs 10)")
+    success_return: float = _setting(250.0, "an episode with a raw return below this failed")
+    fall_reward: float = _setting(
+        -100.0, "the env's fall penalty; a terminal step with it means the walker fell")
 
     # Where it runs
-    device: str = "cpu"
-    torch_threads: int = 1
+    device: str = _setting("cpu", "cpu or cuda")
+    torch_threads: int = _setting(1, "torch intra-op threads")
 
     def __post_init__(self) -> None:
         # Lists arrive from JSON and Ray Tune; keep the dataclass hashable and comparable.
-        for name in ("hidden", "system_hidden", "reward_hidden"):
+        for name in SIZE_SETTINGS:
             object.__setattr__(self, name, tuple(int(h) for h in getattr(self, name)))
         validate(self)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
-        for name in ("hidden", "system_hidden", "reward_hidden"):
+        for name in SIZE_SETTINGS:
             d[name] = list(d[name])
         return d
 
@@ -135,6 +175,89 @@ class TD3Config:
 
 def field_names() -> list[str]:
     return [f.name for f in fields(TD3Config)]
+
+
+# ---- settings as text: --set KEY=VALUE, the training flags, stored overrides ---------------
+
+
+@dataclass(frozen=True)
+class SettingKind:
+    """How a setting's value is written as text, read from its annotation."""
+
+    scalar: type  # bool, int, float or str; for sizes, each size's type
+    sizes: bool = False  # a tuple of sizes
+    nullable: bool = False  # may be None
+
+
+def _kind(annotation: Any) -> SettingKind:
+    args = typing.get_args(annotation)
+    if typing.get_origin(annotation) is tuple:  # tuple[int, ...]
+        return SettingKind(args[0], sizes=True)
+    if type(None) in args:  # X | None
+        (scalar,) = (a for a in args if a is not type(None))
+        return SettingKind(scalar, nullable=True)
+    return SettingKind(annotation)
+
+
+SETTING_KINDS = {name: _kind(t) for name, t in typing.get_type_hints(TD3Config).items()}
+SIZE_SETTINGS = tuple(name for name, kind in SETTING_KINDS.items() if kind.sizes)
+NONE_WORDS = ("none", "null")
+ON_WORDS = ("1", "true", "on", "yes")
+OFF_WORDS = ("0", "false", "off", "no")
+
+
+class SettingTextError(ConfigError):
+    """Text that writes no value of its setting; ``expected`` says in words what does."""
+
+    def __init__(self, name: str, text: str, expected: str):
+        super().__init__(f"bad value {text!r} for {name}: expected {expected}")
+        self.name, self.text, self.expected = name, text, expected
+
+
+def parse_setting(name: str, text: str | Sequence[str]) -> Any:
+    """The value of setting ``name`` that ``text`` writes, by the field's type: on/off
+    (true/false, yes/no, 1/0) for a switch; none (or null) where None is allowed; sizes
+    joined by commas or dashes (``400,300``, ``400-300``), or given as separate words
+    (``--hidden 400 300``); else the int, float or str itself. Raises SettingTextError."""
+    kind = SETTING_KINDS[name]
+    if isinstance(text, str) and kind.nullable and text.lower() in NONE_WORDS:
+        return None
+    if isinstance(text, str) and kind.sizes:
+        words = [w for w in text.replace("-", ",").split(",") if w.strip()]
+    else:
+        words = [text] if isinstance(text, str) else list(text)
+    values = []
+    for word in words:
+        try:
+            values.append(_parse_word(kind.scalar, word))
+        except ValueError:
+            bad = text if isinstance(text, str) else word
+            raise SettingTextError(name, bad, expected_text(name)) from None
+    return tuple(values) if kind.sizes else values[0]
+
+
+def _parse_word(scalar: type, word: str) -> Any:
+    if scalar is bool:
+        if word.lower() in ON_WORDS:
+            return True
+        if word.lower() in OFF_WORDS:
+            return False
+        raise ValueError(word)
+    return scalar(word)  # int, float or str
+
+
+def expected_text(name: str) -> str:
+    """What setting ``name`` takes as text, in words, with an example."""
+    kind = SETTING_KINDS[name]
+    f = TD3Config.__dataclass_fields__[name]
+    example = f.metadata.get("example", f.default)
+    if kind.scalar is bool:
+        return f"on or off (also true/false, yes/no, 1/0), e.g. {name}=off"
+    if kind.sizes:
+        return f"integers joined by commas or dashes, e.g. {name}={','.join(map(str, example))}"
+    what = {int: "an integer", float: "a float", str: "text"}[kind.scalar]
+    shown = f"{example:g}" if kind.scalar is float else example
+    return f"{what}{' or none' if kind.nullable else ''}, e.g. {name}={shown}"
 
 
 def make_config(variant: str = "td3-fork-bc", **overrides: Any) -> TD3Config:
@@ -213,7 +336,7 @@ def validate(cfg: TD3Config) -> None:
         f"warmup must be an integer >= 0, got {cfg.warmup!r}",
     )
     _check(isinstance(cfg.seed, int) and cfg.seed >= 0, f"seed must be an integer >= 0, got {cfg.seed!r}")
-    for name in ("hidden", "system_hidden", "reward_hidden"):
+    for name in SIZE_SETTINGS:
         sizes = getattr(cfg, name)
         _check(
             len(sizes) > 0 and all(h > 0 for h in sizes),
@@ -248,23 +371,13 @@ def validate(cfg: TD3Config) -> None:
     )
 
 
-def similar_names(name: str, valid, n: int = 3) -> list[str]:
-    """The valid names closest to a mistyped one (difflib, ignoring case), best first."""
-    by_lower = {str(v).lower(): str(v) for v in valid}
-    return [by_lower[m] for m in difflib.get_close_matches(str(name).lower(), by_lower, n=n)]
-
-
-def _one_of(names: list[str]) -> str:
-    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} or {names[-1]}"
-
-
 def check_env(env_id: str) -> None:
     """Fail fast on an env id Gymnasium does not know or an env without a Box action space."""
     import gymnasium as gym
 
     if env_id not in gym.envs.registry:
         close = similar_names(env_id, gym.envs.registry)
-        hint = f" (did you mean {_one_of(close)}?)" if close else ""
+        hint = f" (did you mean {one_of(close)}?)" if close else ""
         raise ConfigError(
             f"unknown env {env_id!r}{hint}; any Gymnasium id with a Box action space works, "
             "e.g. BipedalWalker-v3, BipedalWalkerHardcore-v3, Pendulum-v1"

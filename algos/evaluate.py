@@ -56,7 +56,7 @@ def make_policy_env(policy, render_mode: str | None = None):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from algos.train import OneLineParser
+    from algos.cli import OneLineParser
 
     parser = OneLineParser(prog="python -m algos.evaluate", description=__doc__)
     parser.add_argument("source", type=Path, help="a run folder or a policy file")

@@ -21,7 +21,17 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from algos.config import VARIANTS, ConfigError, TD3Config, check_env, make_config
+from algos.cli import OneLineParser, fail
+from algos.config import (
+    SETTING_KINDS,
+    VARIANTS,
+    ConfigError,
+    SettingTextError,
+    TD3Config,
+    check_env,
+    make_config,
+    parse_setting,
+)
 from algos.run_folder import (
     BUDGET_FIELDS,
     CheckpointError,
@@ -34,68 +44,6 @@ from algos.run_folder import (
     resume_base,
     run_files,
 )
-
-HELP = {
-    "env": "any Gymnasium id with a Box action space (default BipedalWalker-v3)",
-    "variant": f"preset of --fork/--bc/--memory: {', '.join(VARIANTS)} (default td3-fork-bc); "
-               "a flag that contradicts it is refused",
-    "seed": "seeds torch, numpy, env resets and the action space (default 0)",
-    "steps": "stop after this many env steps (default 1000000)",
-    "episodes": "stop after this many episodes (whichever of steps/episodes comes first)",
-    "max_episode_steps": "time limit per episode (default: the env's)",
-    "eval_every": "env steps between evaluations (default 5000)",
-    "eval_episodes": "deterministic episodes per evaluation (default 10)",
-    "checkpoint_every": "env steps between checkpoints, a multiple of --eval-every (default 5000)",
-    "target_return": "stop once the mean raw return of the last --target-window training "
-                     "episodes reaches this (default: never; the study's criterion is 300)",
-    "target_window": "training episodes averaged for --target-return (100)",
-    "gamma": "discount (default 0.99)",
-    "tau": "Polyak rate of the target networks (default 0.005)",
-    "lr": "Adam learning rate of every network (default 3e-4)",
-    "batch_size": "replay batch size (default 100)",
-    "buffer_size": "replay capacity (default 1000000)",
-    "exploration_noise": "std of the Gaussian exploration noise / action half-range (0.1)",
-    "policy_noise": "std of the target smoothing noise / action half-range (0.2)",
-    "noise_clip": "clip of the target smoothing noise / action half-range (0.5)",
-    "policy_delay": "critic updates per actor and target update (2)",
-    "hidden": "actor and critic hidden sizes (default 400 300; FORK used 256 256)",
-    "init": "weight init: xavier (bias 0.001), orthogonal (gain sqrt 2), default (PyTorch)",
-    "warmup": "uniform-random steps before the policy acts and updates start (10000)",
-    "update_schedule": "step: one update per env step; episode: after each episode as many "
-                       "as it had steps, or 100 critic-only ones if it was discarded (step)",
-    "fork": "FORK's system and reward networks and forward-looking actor loss (eq. 8)",
-    "system_hidden": "system network hidden sizes (400 300)",
-    "reward_hidden": "reward network hidden sizes (256 256)",
-    "fork_threshold": "FORK terms apply while the system loss is below this (0.010)",
-    "fork_weight": "w0, the FORK weight (0.6)",
-    "adaptive_weight": "eq. 7: w = w0 (1 - clip(mean return of last 100 episodes / r0, 0, 1))",
-    "adaptive_target": "r0 of eq. 7 (300; the FORK authors' BipedalWalker script used 320)",
-    "bc": "behaviour-cloning term of TD3+BC (eq. 9)",
-    "bc_alpha": "alpha of TD3+BC's lambda = alpha / mean|Q| (2.5)",
-    "bc_normalise": "q: lambda scales the Q term alone (TD3+BC); all: every Q and reward "
-                    "term, FORK's included (q)",
-    "memory": "none, or lstm: an LSTM branch over the recent history in actor and critics",
-    "history": "past (observation, action) pairs the memory branch reads (5; 0: no branch)",
-    "memory_hidden": "width of the memory branch's Linear and LSTM (128)",
-    "reward_shaping": "store 5r, and -100 as -5 (logged returns stay raw)",
-    "failure_replay": "stage each episode and let --failure-rule decide whether it is stored",
-    "failure_ratio": "failed episodes per kept successful one, bank rule (5)",
-    "failure_rule": "bank: each failure earns a credit, a success spends --failure-ratio; "
-                    "notebook: the FORK authors' (falls earn credits, a success enters on a "
-                    "coin flip and costs 10) (bank)",
-    "success_return": "an episode with a raw return below this failed (250)",
-    "fall_reward": "the env's fall penalty; a terminal step with it means the walker fell",
-    "device": "cpu or cuda (default cpu)",
-    "torch_threads": "torch intra-op threads (default 1)",
-}
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse whose errors are one line on stderr (no usage block), exit code 2."""
-
-    def error(self, message: str):  # type: ignore[override]
-        sys.stderr.write(f"error: {message}\n")
-        raise SystemExit(2)
 
 
 def build_parser() -> OneLineParser:
@@ -110,17 +58,47 @@ def build_parser() -> OneLineParser:
                              "they mirror progress.csv and episodes.csv)")
     for f in dataclasses.fields(TD3Config):
         flag = "--" + f.name.replace("_", "-")
-        kind = f.type if isinstance(f.type, str) else str(f.type)
-        if kind == "bool":
+        kind = SETTING_KINDS[f.name]
+        if kind.scalar is bool:
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
-                                help=HELP[f.name])
-        elif kind.startswith("tuple"):
-            parser.add_argument(flag, type=int, nargs="+", default=None, help=HELP[f.name])
+                                help=flag_help(f))
         else:
-            conv = {"int": int, "float": float, "str": str, "int | None": int,
-                    "float | None": float}[kind]
-            parser.add_argument(flag, type=conv, default=None, help=HELP[f.name])
+            parser.add_argument(flag, action=SettingFlag, nargs="+" if kind.sizes else None,
+                                default=None, help=flag_help(f))
     return parser
+
+
+def flag_help(f: dataclasses.Field) -> str:
+    """A setting's help, from its field: what it means, then its default."""
+    if "default_text" in f.metadata:
+        return f"{f.metadata['help']} (default: {f.metadata['default_text']})"
+    return f"{f.metadata['help']} (default {_shown(f.default)})"
+
+
+def _shown(default) -> str:
+    """A default as its flag writes it: on/off, 400 300, 0.0003."""
+    if isinstance(default, bool):
+        return "on" if default else "off"
+    if isinstance(default, tuple):
+        return " ".join(map(str, default))
+    if isinstance(default, float):
+        return f"{default:g}"
+    return str(default)
+
+
+class SettingFlag(argparse.Action):
+    """A setting's flag, its words read by :func:`algos.config.parse_setting`; a bad one is
+    refused as argparse refuses a value of the wrong type."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        try:
+            value = parse_setting(self.dest, values)
+        except SettingTextError as e:
+            value, values = None, e.text
+        if value is None:  # none: here None means a flag not given, so it cannot be set
+            kind = SETTING_KINDS[self.dest].scalar.__name__
+            raise argparse.ArgumentError(self, f"invalid {kind} value: {values!r}")
+        setattr(namespace, self.dest, value)
 
 
 def given_settings(args: argparse.Namespace) -> dict[str, Any]:
@@ -168,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, RunFolderError) as e:
         parser.error(str(e))
     except CheckpointError as e:
-        return _fail(str(e), 1)
+        return fail(str(e), 1)
     try:
         from algos.loop import train  # torch is imported only once the settings are valid
 
@@ -184,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
             if tensorboard is not None:
                 tensorboard.close()
     except (CheckpointError, RunFolderError) as e:
-        return _fail(str(e), 1)
+        return fail(str(e), 1)
     except KeyboardInterrupt as e:
         # after a progress bar, start a line of its own
         return _interrupted(out, cfg, getattr(e, "step", None), "" if args.no_progress else "\n")
@@ -192,11 +170,6 @@ def main(argv: list[str] | None = None) -> int:
           f"{summary['episode']} episodes, final eval {summary['final_eval']:.1f}, "
           f"best {summary['best_eval']:.1f}; results in {out}")
     return 0
-
-
-def _fail(message: str, code: int) -> int:
-    sys.stderr.write(f"error: {message}\n")
-    return code
 
 
 def _interrupted(out: Path, cfg: TD3Config, step: int | None, lead: str) -> int:

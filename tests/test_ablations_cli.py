@@ -12,9 +12,9 @@ import pandas as pd
 import pytest
 
 from ablations import export
+from ablations.budgets import BUDGETS
 from ablations.studies import (
     BASE_PRESET,
-    BUDGETS,
     ONE_FACTOR,
     PAPER_ENVS,
     STUDIES,
@@ -75,6 +75,15 @@ def test_one_factor_study_baseline_is_the_base_agent_and_others_flip_one_setting
         assert len(changed) == 1 and changed[0] in study.factors, (v.name, changed)
         assert v.name.startswith(changed[0] + "=")
         assert v.levels == {f: column_value(getattr(v.nominal_config(), f)) for f in study.factors}
+
+
+@pytest.mark.parametrize("name", list(ONE_FACTOR))
+def test_a_variant_name_reads_back_as_its_setting(name):
+    """``key=label`` names the arm as ``--set key=label`` would set it."""
+    for v in STUDIES[name].variants:
+        parsed = parse_set([v.name])
+        assert {k: (x, type(x)) for k, x in parsed.items()} == {
+            k: (x, type(x)) for k, x in v.overrides.items()}, v.name
 
 
 def test_all_runs_each_distinct_config_once():

@@ -1,5 +1,6 @@
 """Bad input fails fast with one line naming the value and the valid choices."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -8,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from algos.config import ConfigError, TD3Config, make_config
+from algos.config import ConfigError, SettingTextError, TD3Config, make_config, parse_setting
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -85,6 +86,59 @@ def test_flags_override_the_preset(tmp_path):
                                       "--no-reward-shaping", "--hidden", "256", "256"])
     cfg = config_from_args(args)
     assert cfg.fork and not cfg.bc and not cfg.reward_shaping and cfg.hidden == (256, 256)
+
+
+def test_each_flag_says_what_its_setting_means_and_its_default():
+    from algos.train import build_parser
+
+    helps = {a.dest: a.help for a in build_parser()._actions}
+    for f in dataclasses.fields(TD3Config):
+        assert helps[f.name].startswith(f.metadata["help"] + " (default"), f.name
+    assert helps["lr"].endswith("(default 0.0003)")
+    assert helps["hidden"].endswith("(default 400 300)")
+    assert helps["adaptive_weight"].endswith("(default on)")
+    assert helps["max_episode_steps"].endswith("(default: the env's)")
+
+
+@pytest.mark.parametrize("flags, item", [
+    (["--lr", "1e-3"], "lr=1e-3"),
+    (["--hidden", "64", "32"], "hidden=64,32"),
+    (["--hidden", "64", "32"], "hidden=64-32"),
+    (["--init", "orthogonal"], "init=orthogonal"),
+    (["--target-return", "300"], "target_return=300"),
+    (["--no-reward-shaping"], "reward_shaping=off"),
+    (["--max-episode-steps", "500"], "max-episode-steps=500"),
+])
+def test_a_flag_and_set_read_a_setting_alike(tmp_path, flags, item):
+    from ablations.studies import parse_set
+    from algos.train import build_parser, given_settings
+
+    args = build_parser().parse_args(["--out", str(tmp_path), *flags])
+    assert given_settings(args) == parse_set([item])
+
+
+@pytest.mark.parametrize("name, text, value", [
+    ("fork", "Off", False), ("fork", "yes", True), ("steps", "none", None),
+    ("target_return", "NULL", None), ("target_return", "300", 300.0), ("hidden", "400-300", (400, 300)),
+    ("hidden", "64,", (64,)), ("hidden", ["256", "256"], (256, 256)), ("warmup", "7", 7),
+    ("lr", "3e-4", 3e-4), ("init", "orthogonal", "orthogonal"),
+])
+def test_parse_setting_follows_the_fields_type(name, text, value):
+    parsed = parse_setting(name, text)
+    assert parsed == value and type(parsed) is type(value)
+
+
+@pytest.mark.parametrize("name, text, bad, expected", [
+    ("lr", "fast", "fast", "a float, e.g. lr=0.0003"),
+    ("episodes", "many", "many", "an integer or none, e.g. episodes=1000"),
+    ("hidden", ["64", "x"], "x", "integers joined by commas or dashes, e.g. hidden=400,300"),
+    ("bc", "maybe", "maybe", "on or off (also true/false, yes/no, 1/0), e.g. bc=off"),
+])
+def test_parse_setting_names_the_bad_text_and_what_it_takes(name, text, bad, expected):
+    with pytest.raises(SettingTextError) as error:
+        parse_setting(name, text)
+    assert (error.value.text, error.value.expected) == (bad, expected)
+    assert str(error.value) == f"bad value {bad!r} for {name}: expected {expected}"
 
 
 @pytest.mark.parametrize("variant, overrides, message", [
