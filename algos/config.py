@@ -68,7 +68,7 @@ class TD3Config:
     seed: int = _setting(0, "seeds torch, numpy, env resets and the action space")
     steps: int | None = _setting(1_000_000, "stop after this many env steps")
     episodes: int | None = _setting(
-        None, "stop after this many episodes (whichever of steps/episodes comes first)",
+        None, "stop after this many episodes; whichever of steps/episodes comes first ends the run",
         default_text="no limit", example=1000)
     max_episode_steps: int | None = _setting(None, "time limit per episode",
                                              default_text="the env's", example=1000)
@@ -94,9 +94,9 @@ class TD3Config:
     noise_clip: float = _setting(0.5, "clip of the target smoothing noise / action half-range")
     policy_delay: int = _setting(2, "critic updates per actor and target update")
     hidden: tuple[int, ...] = _setting(
-        (400, 300), "actor and critic hidden sizes (FORK used 256 256)")
-    init: str = _setting("xavier", "weight init: xavier (bias 0.001), orthogonal (gain sqrt 2), "
-                         "default (PyTorch)")
+        (400, 300), "actor and critic hidden sizes; FORK used 256 256")
+    init: str = _setting("xavier", "weight init: xavier (bias 0.001), orthogonal (gain sqrt 2) or "
+                         "default, PyTorch's")
     warmup: int = _setting(10_000, "uniform-random steps before the policy acts and updates start")
     update_schedule: str = _setting(
         "step", "step: one update per env step; episode: after each episode as many as it had "
@@ -104,7 +104,7 @@ class TD3Config:
 
     # FORK (Wei & Ying 2021)
     fork: bool = _setting(
-        True, "FORK's system and reward networks and forward-looking actor loss (eq. 8)",
+        True, "FORK's system and reward networks and forward-looking actor loss, eq. 8",
         default_text="the variant's")
     system_hidden: tuple[int, ...] = _setting((400, 300), "system network hidden sizes")
     reward_hidden: tuple[int, ...] = _setting((256, 256), "reward network hidden sizes")
@@ -113,10 +113,10 @@ class TD3Config:
     adaptive_weight: bool = _setting(
         True, "eq. 7: w = w0 (1 - clip(mean return of last 100 episodes / r0, 0, 1))")
     adaptive_target: float = _setting(
-        300.0, "r0 of eq. 7 (the FORK authors' BipedalWalker script used 320)")
+        300.0, "r0 of eq. 7; the FORK authors' BipedalWalker script used 320")
 
     # Behaviour cloning (TD3+BC, Fujimoto & Gu 2021)
-    bc: bool = _setting(True, "behaviour-cloning term of TD3+BC (eq. 9)",
+    bc: bool = _setting(True, "behaviour-cloning term of TD3+BC, eq. 9",
                         default_text="the variant's")
     bc_alpha: float = _setting(2.5, "alpha of TD3+BC's lambda = alpha / mean|Q|")
     # all keeps BC's relative strength with FORK on (eq. 9's FORK terms scale with Q's)
@@ -129,19 +129,19 @@ class TD3Config:
         "none", "none, or lstm: an LSTM branch over the recent history in actor and critics",
         default_text="the variant's")
     history: int = _setting(
-        5, "past (observation, action) pairs of the episode the memory branch reads (0: no "
-        "branch)")
+        5, "past (observation, action) pairs of the episode the memory branch reads; 0: no "
+        "branch")
     memory_hidden: int = _setting(128, "width of the memory branch's Linear and LSTM")
 
     # What enters the replay buffer (the rules: algos.replay)
-    reward_shaping: bool = _setting(True, "store 5r, and -100 as -5 (logged returns stay raw)")
+    reward_shaping: bool = _setting(True, "store 5r, and -100 as -5; logged returns stay raw")
     failure_replay: bool = _setting(
         True, "stage each episode and let --failure-rule decide whether it is stored")
     failure_ratio: int = _setting(5, "failed episodes per kept successful one, bank rule")
     failure_rule: str = _setting(
         "bank", "bank: each failure earns a credit, a success spends --failure-ratio; "
-        "notebook: the FORK authors' Hardcore rule (falls earn credits, a success enters on a "
-        "coin flip while credits remain and costs 10)")
+        "notebook: the FORK authors' Hardcore rule, where falls earn credits and a success "
+        "enters on a coin flip while credits remain, costing 10")
     success_return: float = _setting(250.0, "an episode with a raw return below this failed")
     fall_reward: float = _setting(
         -100.0, "the env's fall penalty; a terminal step with it means the walker fell")

@@ -94,11 +94,15 @@ class SettingFlag(argparse.Action):
         try:
             value = parse_setting(self.dest, values)
         except SettingTextError as e:
-            value, values = None, e.text
+            raise self._wrong_type(e.text) from None
         if value is None:  # none: here None means a flag not given, so it cannot be set
-            kind = SETTING_KINDS[self.dest].scalar.__name__
-            raise argparse.ArgumentError(self, f"invalid {kind} value: {values!r}")
+            raise self._wrong_type(values)
         setattr(namespace, self.dest, value)
+
+    def _wrong_type(self, text: str) -> argparse.ArgumentError:
+        """argparse's own words for a value of the wrong type: invalid int value: 'x'."""
+        kind = SETTING_KINDS[self.dest].scalar.__name__
+        return argparse.ArgumentError(self, f"invalid {kind} value: {text!r}")
 
 
 def given_settings(args: argparse.Namespace) -> dict[str, Any]:
