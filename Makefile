@@ -21,11 +21,7 @@ export SDL_VIDEODRIVER ?= dummy
 
 ABLATION_ARGS = --budget $(BUDGET) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(ENVS),--envs $(ENVS)) --out $(RESULTS)
 
-.PHONY: venv constraints test lint bench report check-reports readme walker walker-report ablation-smoke \
-	ablation-memory \
-	ablation-components ablation-init ablation-warmup ablation-hidden ablation-shaping \
-	ablation-failure-replay ablation-adaptive-weight ablation-bc-alpha ablation-schedule \
-	ablation-all
+.PHONY: venv constraints test lint bench report check-reports readme walker walker-report ablation-smoke
 
 $(VENV)/.installed: pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
@@ -94,38 +90,10 @@ walker-report: venv
 
 ABLATION_EXTRA ?=
 
-ablation-components: venv
-	$(PY) -m ablations run components $(ABLATION_ARGS) $(ABLATION_EXTRA)
-
-ablation-init: venv
-	$(PY) -m ablations run init $(ABLATION_ARGS) $(ABLATION_EXTRA)
-
-ablation-warmup: venv
-	$(PY) -m ablations run warmup $(ABLATION_ARGS) $(ABLATION_EXTRA)
-
-ablation-hidden: venv
-	$(PY) -m ablations run hidden $(ABLATION_ARGS) $(ABLATION_EXTRA)
-
-ablation-shaping: venv
-	$(PY) -m ablations run shaping $(ABLATION_ARGS) $(ABLATION_EXTRA)
-
-ablation-failure-replay: venv
-	$(PY) -m ablations run failure-replay $(ABLATION_ARGS) $(ABLATION_EXTRA)
-
-ablation-adaptive-weight: venv
-	$(PY) -m ablations run adaptive-weight $(ABLATION_ARGS) $(ABLATION_EXTRA)
-
-ablation-bc-alpha: venv
-	$(PY) -m ablations run bc-alpha $(ABLATION_ARGS) $(ABLATION_EXTRA)
-
-ablation-schedule: venv
-	$(PY) -m ablations run schedule $(ABLATION_ARGS) $(ABLATION_EXTRA)
-
-ablation-memory: venv
-	$(PY) -m ablations run memory $(ABLATION_ARGS) $(ABLATION_EXTRA)
-
-ablation-all: venv
-	$(PY) -m ablations run all $(ABLATION_ARGS) $(ABLATION_EXTRA)
+# make ablation-STUDY runs that study (`python -m ablations list` names them); an unknown
+# name gets the CLI's one-line error. Not in .PHONY: make skips pattern rules for those.
+ablation-%: venv
+	$(PY) -m ablations run $* $(ABLATION_ARGS) $(ABLATION_EXTRA)
 
 # The components study at the smoke budget, then its report. The report is still made when
 # a trial errored (exit 1: the tables hold what finished) and the target then fails; not

@@ -227,7 +227,7 @@ def test_dry_run_prints_the_grid(tmp_path):
 
 
 def test_a_stored_experiment_of_another_grid_is_refused_before_ray(tmp_path):
-    from ablations.tune import IDENTITY_FILE
+    from ablations.storage import IDENTITY_FILE
 
     exp = tmp_path / "components"
     exp.mkdir()
@@ -282,15 +282,15 @@ def test_tidy_table_has_the_factor_columns_and_no_duplicated_steps(tmp_path):
 
 
 def test_meta_names_the_commit_each_session_started_with(tmp_path):
-    from ablations.tune import _carry_sessions, _meta
+    from ablations.meta import carry_sessions, session_meta
 
     p = plan("hidden", envs=["Pendulum-v1"], seeds=1)
     path = tmp_path / "meta.json"
 
     def session(started: str, commit: str, resumed: bool, wall: float | None = 10.0) -> dict:
-        meta = _meta(p, f"run {commit}", started, wall, [], {"CPU": 2.0}, "cpu", 1, 0, "x",
+        meta = session_meta(p, f"run {commit}", started, wall, [], {"CPU": 2.0}, "cpu", 1, 0, "x",
                      {"cpu": "AMD EPYC", "commit": commit})
-        _carry_sessions(meta, path, resumed)
+        carry_sessions(meta, path, resumed)
         export.write_meta(tmp_path, meta)
         return meta
 

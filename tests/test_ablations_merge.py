@@ -10,7 +10,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from ablations import export, tune
+from ablations import export
+from ablations import meta as meta_module
 from ablations.__main__ import main
 from ablations.studies import STUDIES, plan
 from analysis.load import load_study
@@ -41,9 +42,9 @@ def make_part(root: Path, variants: list[str], envs=("BipedalWalker-v3",), *, bu
     records = [_record(t, f"{root.name}_{i:05d}") for i, t in enumerate(p.trials)]
     machine = {"cpu": "AMD EPYC", "cores": 2, "commit": commit, "hostname": "vm"}
     command = f"python -m ablations run {study} --variants {' '.join(variants)} --out {root}"
-    meta = tune._meta(p, command, started, wall, records, {"CPU": 2.0}, "cpu", 1, 0,
+    meta = meta_module.session_meta(p, command, started, wall, records, {"CPU": 2.0}, "cpu", 1, 0,
                       str(root / study), machine)
-    tune._carry_sessions(meta, root / study / "meta.json", resumed=False)
+    meta_module.carry_sessions(meta, root / study / "meta.json", resumed=False)
     export.write_all(root / study, p, records, meta)
     return root / study
 

@@ -21,8 +21,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from ablations.checkpoints import COMPLETE_FILE
 from ablations.studies import plan
-from ablations.tune import COMPLETE_FILE
 
 from .tensorboard_events import scalars
 
