@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from .claims import claims_for
 from .errors import AnalysisError
 from .intervals import IQM_MIN_RUNS
 
@@ -124,10 +125,13 @@ def _claim_lines(folder: Path) -> list[str]:
     labels = {"final_return": "final return", "auc": "AUC",
               "steps_to_threshold": "steps to 300",
               "frac_above_after": "fraction of later evals >= 300"}
+    # A claim of this harness (not of the study) is labelled as such, as in the report.
+    ours = {(c.variant, c.score) for c in claims_for(folder.name) if c.source != "the study"}
     lines = [""]
     for r in pd.read_csv(path).itertuples():
         p = "n/a" if pd.isna(r.p_holm) else f"{r.p_holm:.2f}"
-        lines.append(f"- The study's claim on {r.variant} ({labels.get(r.score, r.score)}): "
+        whose = "This harness's hypothesis" if (r.variant, r.score) in ours else "The study's claim"
+        lines.append(f"- {whose} on {r.variant} ({labels.get(r.score, r.score)}): "
                      f"**{r.verdict}** (Holm-corrected p {p}; the report quotes the claim "
                      "and gives the numbers).")
     return lines
@@ -226,6 +230,12 @@ CONCLUSIONS = {
             "made on Hardcore; this tests it on the easier env. Rank tests on 3 vs 3 runs "
             "cannot reach p < 0.05; the baseline is the components study's td3-fork-bc, "
             "reused, run on another CPU model than the arms.",
+    "shaping": "Whether td3-fork-bc without reward shaping (rewards x5, a fall's -100 stored "
+               "as -5) learns more slowly on BipedalWalker-v3, at 3 seeds and 150k steps: this "
+               "harness's hypothesis for the recipe's speed, not a claim of the study. It does "
+               "not tell whether the unshaped agent catches up later (150k steps is early). "
+               "The baseline is the components study's td3-fork-bc, reused, run on another "
+               "CPU model than the arm.",
     "schedule": "Whether td3-fork-bc updating once per env step or in a burst at the end of "
                 "each episode changes its return, time to 300 and stability on "
                 "BipedalWalker-v3, at 3 seeds and 100k steps. Late collapse after a long run "

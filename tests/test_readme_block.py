@@ -56,3 +56,18 @@ def test_one_factor_studies_appear_only_once_reported(tmp_path):
     assert "Failure-replay study, 3 seeds x 60,000 steps per run" in block
     assert "![failure-replay learning curves](reports/failure-replay/figures/" in block
     assert "Update-schedule study" not in block
+
+
+def test_a_claim_of_the_harness_is_not_called_the_study_s(tmp_path):
+    from analysis.readme_block import _claim_lines
+
+    row = {"p_holm": 0.04, "verdict": "supported"}
+    for study, variant, score in [("shaping", "reward_shaping=off", "auc"),
+                                  ("hidden", "hidden=256-256", "final_return")]:
+        (tmp_path / study).mkdir()
+        pd.DataFrame([{**row, "variant": variant, "score": score}]).to_csv(
+            tmp_path / study / "claims.csv", index=False)
+    [shaping] = [line for line in _claim_lines(tmp_path / "shaping") if line]
+    [hidden] = [line for line in _claim_lines(tmp_path / "hidden") if line]
+    assert shaping.startswith("- This harness's hypothesis on reward_shaping=off (AUC): **supported**")
+    assert hidden.startswith("- The study's claim on hidden=256-256 (final return): **supported**")
