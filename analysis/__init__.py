@@ -12,15 +12,8 @@ matplotlib; this package alone does not).
 """
 
 from .errors import AnalysisError
-from .load import (
-    Study,
-    import_results,
-    load_episodes,
-    load_reference_curves,
-    load_results,
-    load_study,
-    read_fork_authors,
-)
+from .fork_authors import import_results, load_reference_curves, read_fork_authors
+from .load import Study, load_episodes, load_results, load_study
 from .scores import score_runs
 from .stats import (
     bootstrap_ci,

@@ -25,14 +25,18 @@ def _reference(value: str) -> str | None:
     return None if value.lower() == "none" else value
 
 
-def _add_report_options(parser: argparse.ArgumentParser) -> None:
+def _add_results(parser: argparse.ArgumentParser, out_help: str, episodes: bool = False) -> None:
+    """The study to read and where to write: every command that reads a results folder."""
     parser.add_argument(
-        "results", help="results folder (tidy.parquet/tidy.csv) or tidy .csv/.parquet"
+        "results",
+        help=f"results folder (tidy.parquet/tidy.csv{', episodes.csv' if episodes else ''}) "
+        "or tidy .csv/.parquet",
     )
-    parser.add_argument("--out", required=True, help="report folder, e.g. reports/<study>")
-    parser.add_argument(
-        "--baseline", help="variant to compare against (default: the study's first)"
-    )
+    parser.add_argument("--out", required=True, help=out_help)
+
+
+def _add_final_return(parser: argparse.ArgumentParser) -> None:
+    """How a run's final return is taken: report, check and export."""
     parser.add_argument(
         "--k-final",
         type=int,
@@ -45,6 +49,11 @@ def _add_report_options(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="final return = the evaluation at exactly this step instead",
     )
+
+
+def _add_threshold_and_reference(parser: argparse.ArgumentParser) -> None:
+    """The return a run must reach and the FORK authors' runs to compare with: both
+    reports and their checks."""
     parser.add_argument(
         "--threshold", type=float, default=300.0, help="return that counts as solved (default 300)"
     )
@@ -52,9 +61,19 @@ def _add_report_options(parser: argparse.ArgumentParser) -> None:
         "--reference",
         type=_reference,
         default="auto",
-        help="FORK-authors folder drawn dashed in the learning curves, or 'none' "
+        help="FORK-authors folder or tidy table to compare with (the study report draws it "
+        "dashed in the learning curves), or 'none' "
         "(default: the committed reports/fork-authors/tidy.csv)",
     )
+
+
+def _add_report_options(parser: argparse.ArgumentParser) -> None:
+    _add_results(parser, "report folder, e.g. reports/<study>")
+    parser.add_argument(
+        "--baseline", help="variant to compare against (default: the study's first)"
+    )
+    _add_final_return(parser)
+    _add_threshold_and_reference(parser)
     parser.add_argument(
         "--note",
         default=None,
@@ -69,26 +88,23 @@ def _add_report_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _add_walker_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "results", help="results folder (tidy.parquet/tidy.csv, episodes.csv) or tidy .csv/.parquet"
-    )
-    parser.add_argument("--out", required=True, help="report folder, e.g. reports/walker")
-    parser.add_argument(
-        "--threshold", type=float, default=300.0, help="return that counts as walking (default 300)"
-    )
-    parser.add_argument(
-        "--reference",
-        type=_reference,
-        default="auto",
-        help="FORK-authors folder or tidy table to compare with, or 'none' "
-        "(default: the committed reports/fork-authors/tidy.csv)",
-    )
+    _add_results(parser, "report folder, e.g. reports/walker", episodes=True)
+    _add_threshold_and_reference(parser)
     parser.add_argument(
         "--same-config",
         default=None,
         help="a study (results or report folder, or tidy table) with runs of the same variant "
         "and config, e.g. reports/components: its seeds are compared and its collapses named",
     )
+
+
+def _up_to_date(out: str, problems: list[str]) -> int:
+    """What ``check`` and ``walker-check`` print, and their exit status."""
+    if problems:
+        print(f"{out} is out of date: {'; '.join(problems)}", file=sys.stderr)
+        return 1
+    print(f"{out} is up to date")
+    return 0
 
 
 def _walker(args: argparse.Namespace) -> int:
@@ -100,14 +116,9 @@ def _walker(args: argparse.Namespace) -> int:
         )
         print(f"wrote {out}/README.md")
         return 0
-    problems = check_walker_report(
+    return _up_to_date(args.out, check_walker_report(
         args.results, args.out, args.threshold, args.reference, same_config=args.same_config
-    )
-    if problems:
-        print(f"{args.out} is out of date: {'; '.join(problems)}", file=sys.stderr)
-        return 1
-    print(f"{args.out} is up to date")
-    return 0
+    ))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -143,24 +154,16 @@ def build_parser() -> argparse.ArgumentParser:
     export = commands.add_parser(
         "export", help="per-run scores in rliable's {algorithm: scores[runs, tasks]} layout"
     )
-    export.add_argument(
-        "results", help="results folder (tidy.parquet/tidy.csv) or tidy .csv/.parquet"
-    )
+    _add_results(export, "the .npz file; OUT.json is written beside it")
     export.add_argument(
         "--rliable", action="store_true", required=True,
         help="write OUT.npz (one runs x envs array per variant) and OUT.json",
     )
-    export.add_argument("--out", required=True, help="the .npz file; OUT.json is written beside it")
     export.add_argument(
         "--metric", default="final_return", choices=("final_return", "auc", "best_return"),
         help="the per-run score (default final_return)",
     )
-    export.add_argument(
-        "--k-final", type=int, default=3, help="final return = mean of the last K evaluations (3)"
-    )
-    export.add_argument(
-        "--at-step", type=int, default=None, help="final return = the evaluation at this step"
-    )
+    _add_final_return(export)
     export.add_argument("--envs", nargs="+", metavar="ENV", help="only these envs (tasks)")
     _add_report_options(
         commands.add_parser(
@@ -269,12 +272,7 @@ def main(argv: list[str] | None = None) -> int:
             out = write_report(args.results, args.out, options)
             print(f"wrote {out}/README.md")
             return 0
-        problems = check_report(args.results, args.out, options)
-        if problems:
-            print(f"{args.out} is out of date: {'; '.join(problems)}", file=sys.stderr)
-            return 1
-        print(f"{args.out} is up to date")
-        return 0
+        return _up_to_date(args.out, check_report(args.results, args.out, options))
     except AnalysisError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

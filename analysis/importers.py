@@ -28,7 +28,8 @@ import numpy as np
 import pandas as pd
 
 from .errors import AnalysisError
-from .load import RUN_KEYS, import_results, validate_tidy
+from .fork_authors import import_results
+from .load import RUN_KEYS, validate_tidy
 
 SB3_FILE = "evaluations.npz"
 SB3_STUDY = "sb3"

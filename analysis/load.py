@@ -10,7 +10,6 @@ without a warning.
 from __future__ import annotations
 
 import json
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,13 +22,6 @@ TIDY_REQUIRED = ("study", "variant", "env", "seed", "step", "eval_return_mean")
 TIDY_OPTIONAL = ("trial_id", "episode", "eval_return_std")
 EPISODES_REQUIRED = ("variant", "env", "seed", "episode", "return")
 RUN_KEYS = ["variant", "env", "seed"]
-FORK_AUTHORS_COLUMNS = ("Average Return", "Timesteps", "algorithm_name")
-FORK_AUTHORS_STUDY = "fork-authors"
-# Where the importer and the report look for the FORK authors' curves by default
-# (relative to the repository root, which is where the commands are run).
-# The FORK authors' published curves, imported into the tidy schema and committed with their
-# report, so reports drawn against them regenerate the same on any clone.
-DEFAULT_REFERENCE = "reports/fork-authors/tidy.csv"
 MAX_LISTED = 8  # how many offending items a warning or error names before "and N more"
 
 
@@ -44,13 +36,13 @@ class Study:
     warnings: list[str] = field(default_factory=list)
 
 
-def _listed(items: list) -> str:
+def listed(items: list) -> str:
     items = [str(i) for i in items]
     head = ", ".join(items[:MAX_LISTED])
     return head if len(items) <= MAX_LISTED else f"{head} and {len(items) - MAX_LISTED} more"
 
 
-def _run_name(variant: str, env: str, seed: int) -> str:
+def run_name(variant: str, env: str, seed: int) -> str:
     return f"{variant}/{env}/seed{seed}"
 
 
@@ -70,7 +62,7 @@ def find_tidy_file(path: str | Path) -> Path:
     raise AnalysisError(f"results path {path} does not exist")
 
 
-def _read_table(path: Path) -> pd.DataFrame:
+def read_table(path: Path) -> pd.DataFrame:
     try:
         if path.suffix == ".parquet":
             return pd.read_parquet(path)
@@ -101,10 +93,10 @@ def _integer_column(df: pd.DataFrame, column: str, source: str) -> pd.Series:
     bad = values.isna() | ~np.isfinite(values.fillna(0)) | (values != values.round())
     if bad.any():
         rows = list(df.index[bad.to_numpy()] + 2)  # +2: header line and 1-based lines
-        examples = _listed(sorted({repr(v) for v in df.loc[bad, column].tolist()}))
+        examples = listed(sorted({repr(v) for v in df.loc[bad, column].tolist()}))
         raise AnalysisError(
             f"column {column!r} in {source} must hold integers; bad values {examples} "
-            f"(lines {_listed(rows)})"
+            f"(lines {listed(rows)})"
         )
     return values.astype("int64")
 
@@ -143,7 +135,7 @@ def validate_tidy(
         if blank.any():
             raise AnalysisError(
                 f"column {column!r} in {source} is empty on lines "
-                f"{_listed(list(df.index[blank.to_numpy()] + 2))}"
+                f"{listed(list(df.index[blank.to_numpy()] + 2))}"
             )
         df[column] = df[column].astype(str)
     df["seed"] = _integer_column(df, "seed", source)
@@ -154,7 +146,7 @@ def validate_tidy(
     studies = list(pd.unique(df["study"]))
     if len(studies) > 1:
         raise AnalysisError(
-            f"{source} holds several studies ({_listed(studies)}); analyse one study at a time"
+            f"{source} holds several studies ({listed(studies)}); analyse one study at a time"
         )
     if meta and meta.get("study") not in (None, studies[0]):
         warnings.append(
@@ -166,24 +158,24 @@ def validate_tidy(
     if not_numeric.any():
         raise AnalysisError(
             f"column 'eval_return_mean' in {source} has non-numeric values "
-            f"{_listed(sorted({repr(v) for v in df.loc[not_numeric, 'eval_return_mean']}))}"
+            f"{listed(sorted({repr(v) for v in df.loc[not_numeric, 'eval_return_mean']}))}"
         )
     df["eval_return_mean"] = returns.astype(float)
     infinite = np.isinf(df["eval_return_mean"])
     if infinite.any():
-        runs = sorted({_run_name(*r) for r in df.loc[infinite, RUN_KEYS].itertuples(index=False)})
-        raise AnalysisError(f"eval_return_mean is infinite in run(s) {_listed(runs)}")
+        runs = sorted({run_name(*r) for r in df.loc[infinite, RUN_KEYS].itertuples(index=False)})
+        raise AnalysisError(f"eval_return_mean is infinite in run(s) {listed(runs)}")
     nan_rows = df["eval_return_mean"].isna()
     if nan_rows.any():
         # A NaN return usually means a diverged agent; the evaluation is dropped but said so.
         bad = df.loc[nan_rows, RUN_KEYS + ["step"]]
         per_run = [
-            f"{_run_name(v, e, s)} (steps {_listed(sorted(g['step'].tolist()))})"
+            f"{run_name(v, e, s)} (steps {listed(sorted(g['step'].tolist()))})"
             for (v, e, s), g in bad.groupby(RUN_KEYS, sort=True)
         ]
         warnings.append(
             f"dropped {int(nan_rows.sum())} evaluation(s) with NaN eval_return_mean: "
-            f"{_listed(per_run)}"
+            f"{listed(per_run)}"
         )
         df = df.loc[~nan_rows].reset_index(drop=True)
         if df.empty:
@@ -203,16 +195,16 @@ def validate_tidy(
     trials_per_run = df.groupby(RUN_KEYS, sort=True)["trial_id"].nunique()
     shared = trials_per_run[trials_per_run > 1]
     if len(shared):
-        runs = [_run_name(*key) for key in shared.index]
+        runs = [run_name(*key) for key in shared.index]
         raise AnalysisError(
-            f"run(s) {_listed(runs)} appear under several trial_ids; "
+            f"run(s) {listed(runs)} appear under several trial_ids; "
             "each (variant, env, seed) must be one trial"
         )
     duplicated = df.duplicated(RUN_KEYS + ["step"], keep=False)
     if duplicated.any():
         bad = df.loc[duplicated, RUN_KEYS + ["step"]].drop_duplicates()
-        items = [f"{_run_name(v, e, s)} step {t}" for v, e, s, t in bad.itertuples(index=False)]
-        raise AnalysisError(f"duplicate evaluations (same run and step): {_listed(items)}")
+        items = [f"{run_name(v, e, s)} step {t}" for v, e, s, t in bad.itertuples(index=False)]
+        raise AnalysisError(f"duplicate evaluations (same run and step): {listed(items)}")
 
     variants = _ordered(df["variant"], (meta or {}).get("variants"))
     envs = _ordered(df["env"], (meta or {}).get("envs"))
@@ -233,7 +225,7 @@ def _design_warnings(df: pd.DataFrame, meta: dict | None, variants: list, envs: 
         absent = [x for x in meta.get(key) or [] if x not in present]
         if absent:
             warnings.append(
-                f"meta.json lists {key} with no rows in the tidy table: {_listed(absent)}"
+                f"meta.json lists {key} with no rows in the tidy table: {listed(absent)}"
             )
     for factor in meta.get("factors") or []:
         if factor not in df.columns:
@@ -253,7 +245,7 @@ def _design_warnings(df: pd.DataFrame, meta: dict | None, variants: list, envs: 
             lacking = sorted(expected - have)
             if lacking:
                 warnings.append(
-                    f"{variant} on {env} has no run for seed(s) {_listed(lacking)} "
+                    f"{variant} on {env} has no run for seed(s) {listed(lacking)} "
                     f"({len(have)} of {len(expected | have)} seeds)"
                 )
             if len(have) == 1:
@@ -268,10 +260,10 @@ def _design_warnings(df: pd.DataFrame, meta: dict | None, variants: list, envs: 
         longest = in_env.max()
         short = in_env[in_env < longest]
         if len(short):
-            items = [f"{_run_name(v, e, s)} at step {t:,}" for (v, e, s), t in short.items()]
+            items = [f"{run_name(v, e, s)} at step {t:,}" for (v, e, s), t in short.items()]
             warnings.append(
                 f"on {env}, {len(short)} run(s) stop before step {longest:,} reached by others: "
-                f"{_listed(items)}; their final scores come from fewer steps"
+                f"{listed(items)}; their final scores come from fewer steps"
             )
     return warnings
 
@@ -297,10 +289,10 @@ def validate_episodes(
     df["return"] = pd.to_numeric(df["return"], errors="coerce").astype(float)
     nan_rows = ~np.isfinite(df["return"])
     if nan_rows.any():
-        runs = sorted({_run_name(*r) for r in df.loc[nan_rows, RUN_KEYS].itertuples(index=False)})
+        runs = sorted({run_name(*r) for r in df.loc[nan_rows, RUN_KEYS].itertuples(index=False)})
         warnings.append(
             f"dropped {int(nan_rows.sum())} training episode(s) with a missing or infinite "
-            f"return in {source}: {_listed(runs)}"
+            f"return in {source}: {listed(runs)}"
         )
         df = df.loc[~nan_rows]
     ours = set(tidy[RUN_KEYS].drop_duplicates().itertuples(index=False, name=None))
@@ -308,13 +300,13 @@ def validate_episodes(
     if theirs - ours:
         warnings.append(
             f"{source} has runs that are not in the tidy table (ignored): "
-            f"{_listed(sorted(_run_name(*r) for r in theirs - ours))}"
+            f"{listed(sorted(run_name(*r) for r in theirs - ours))}"
         )
         df = df[[r in ours for r in df[RUN_KEYS].itertuples(index=False, name=None)]]
     if ours - theirs:
         warnings.append(
             f"{source} has no training episodes for run(s) "
-            f"{_listed(sorted(_run_name(*r) for r in ours - theirs))}"
+            f"{listed(sorted(run_name(*r) for r in ours - theirs))}"
         )
     order_v = {v: i for i, v in enumerate(pd.unique(tidy["variant"]))}
     order_e = {e: i for i, e in enumerate(pd.unique(tidy["env"]))}
@@ -331,12 +323,12 @@ def load_study(path: str | Path) -> Study:
     tidy_path = find_tidy_file(path)
     folder = tidy_path.parent
     meta = read_meta(folder)
-    tidy, warnings = validate_tidy(_read_table(tidy_path), source=str(tidy_path), meta=meta)
+    tidy, warnings = validate_tidy(read_table(tidy_path), source=str(tidy_path), meta=meta)
     episodes = None
     for name in ("episodes.parquet", "episodes.csv"):
         if (folder / name).is_file():
             episodes, more = validate_episodes(
-                _read_table(folder / name), tidy, source=str(folder / name)
+                read_table(folder / name), tidy, source=str(folder / name)
             )
             warnings += more
             break
@@ -358,147 +350,3 @@ def load_results(path: str | Path) -> pd.DataFrame:
 def load_episodes(path: str | Path) -> pd.DataFrame | None:
     """The validated training-episode table next to a results folder's tidy table, or None."""
     return load_study(path).episodes
-
-
-# --- external results -------------------------------------------------------------------
-
-
-def _variant_from_algorithm(name: str) -> str:
-    # TD3 -> td3, TD3_FORK -> td3-fork: the harness's variant names.
-    return name.strip().lower().replace("_", "-")
-
-
-def _seed_from_filename(path: Path) -> int:
-    match = re.search(r"seed[_-]?(\d+)", path.stem, flags=re.IGNORECASE)
-    if match is None:
-        raise AnalysisError(f"cannot tell the seed of {path}: expected a file name like seed0.csv")
-    return int(match.group(1))
-
-
-def fork_authors_run_path(path: Path) -> tuple[int, Path]:
-    """(seed, algorithm folder) of one FORK-authors progress file, in either layout:
-    ``<env>/<algorithm>/seedN/progress.csv`` (their repository's ``data/`` folder) or
-    ``<env>/<algorithm>/seedN.csv`` (the same files renamed, as committed here)."""
-    if path.name == "progress.csv":
-        return _seed_from_filename(path.parent), path.parent.parent
-    return _seed_from_filename(path), path.parent
-
-
-def read_fork_authors(src: str | Path) -> pd.DataFrame:
-    """Read the FORK authors' progress CSVs (one per seed, columns ``Average Return``,
-    ``Timesteps``, ``algorithm_name`` and optionally ``env``) under ``src`` (a folder,
-    searched recursively, or one file) into the tidy schema, study ``fork-authors``. Both
-    layouts are read (:func:`fork_authors_run_path`): theirs, ``seedN/progress.csv``, and
-    the renamed ``seedN.csv``."""
-    src = Path(src)
-    if src.is_file():
-        files = [src]
-    elif src.is_dir():
-        files = sorted(p for p in src.rglob("*.csv") if p.is_file())
-    else:
-        raise AnalysisError(f"import source {src} does not exist")
-    if not files:
-        raise AnalysisError(f"no .csv files under {src}")
-    frames = []
-    for path in files:
-        raw = _read_table(path)
-        missing = [c for c in FORK_AUTHORS_COLUMNS if c not in raw.columns]
-        if missing:
-            raise AnalysisError(
-                f"{path} is not a FORK-authors progress file: missing column(s) "
-                f"{', '.join(missing)}; supported format: columns {', '.join(FORK_AUTHORS_COLUMNS)}"
-            )
-        if raw.empty:
-            raise AnalysisError(f"{path} has no rows")
-        algorithms = raw["algorithm_name"].astype(str).unique()
-        if len(algorithms) != 1:
-            raise AnalysisError(f"{path} mixes algorithms {_listed(list(algorithms))}")
-        # <env>/<algorithm>/seedN/progress.csv or .../seedN.csv; the env column wins.
-        seed, algorithm_folder = fork_authors_run_path(path)
-        env = raw["env"].astype(str) if "env" in raw.columns else algorithm_folder.parent.name
-        variant = _variant_from_algorithm(algorithms[0])
-        frames.append(
-            pd.DataFrame(
-                {
-                    "study": FORK_AUTHORS_STUDY,
-                    "variant": variant,
-                    "env": env,
-                    "seed": seed,
-                    "step": raw["Timesteps"],
-                    "episode": np.nan,  # they did not log episode counts
-                    "eval_return_mean": raw["Average Return"],
-                    "eval_return_std": np.nan,
-                    "trial_id": f"{FORK_AUTHORS_STUDY}/{variant}/seed{seed}",
-                    "fork": "fork" in variant.split("-"),
-                    "source_file": str(path.relative_to(src) if src.is_dir() else path.name),
-                }
-            )
-        )
-    tidy = pd.concat(frames, ignore_index=True)
-    runs = tidy.drop_duplicates("source_file").groupby(RUN_KEYS)["source_file"].apply(list)
-    clashes = runs[runs.str.len() > 1]
-    if len(clashes):
-        raise AnalysisError(
-            "several files give the same run: "
-            + _listed([f"{_run_name(*k)} ({', '.join(v)})" for k, v in clashes.items()])
-        )
-    order = {"td3": 0, "td3-fork": 1}  # baseline first, as in the harness
-    tidy["_v"] = tidy["variant"].map(lambda v: order.get(v, len(order)))
-    tidy = tidy.sort_values(["_v", "variant", "env", "seed", "step"], kind="mergesort")
-    return tidy.drop(columns=["_v"]).reset_index(drop=True)
-
-
-def import_results(src: str | Path, out: str | Path, command: str | None = None) -> Path:
-    """Import external results from ``src`` into the tidy schema and write
-    ``out/tidy.csv``, ``out/tidy.parquet`` and ``out/meta.json``. Returns ``out``.
-
-    Supported format: the FORK authors' per-seed progress CSVs (:func:`read_fork_authors`).
-    """
-    tidy = read_fork_authors(src)
-    tidy, _ = validate_tidy(tidy, source=str(src))
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    tidy.to_csv(out / "tidy.csv", index=False, lineterminator="\n")
-    tidy.to_parquet(out / "tidy.parquet", index=False)
-    meta = {
-        "study": FORK_AUTHORS_STUDY,
-        "budget": "external: the FORK authors' published runs",
-        "seeds": sorted(int(s) for s in tidy["seed"].unique()),
-        "steps": int(tidy["step"].max()),
-        "episodes": None,
-        "envs": list(pd.unique(tidy["env"])),
-        "variants": list(pd.unique(tidy["variant"])),
-        "factors": ["fork"],
-        "command": command or f"python -m analysis import {src} --out {out}",
-        "machine": {
-            "source": "Wei & Ying, FORK (CDC 2021), github.com/honghaow/FORK data/, "
-            "commit 12e002d24ba7; their machine is not recorded"
-        },
-        "started": None,
-        "finished": None,
-        "wall_time_s": None,
-    }
-    (out / "meta.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
-    return out
-
-
-def load_reference_curves(path: str | Path | None, env: str) -> pd.DataFrame:
-    """The FORK authors' published evaluation curves for ``env`` as a tidy table (columns
-    variant, env, seed, step, eval_return_mean), read from their raw folder or from a tidy
-    table of them; empty when ``path`` is None or holds nothing for that env. Used by the
-    figures to draw them dashed for reference."""
-    columns = ["variant", "env", "seed", "step", "eval_return_mean"]
-    if path is None:
-        return pd.DataFrame(columns=columns)
-    path = Path(path)
-    if path.is_file():  # their curves already in the tidy schema (python -m analysis import)
-        curves = pd.read_csv(path) if path.suffix == ".csv" else pd.read_parquet(path)
-    elif path.is_dir():
-        folder = path / env
-        if not folder.is_dir():
-            return pd.DataFrame(columns=columns)
-        curves = read_fork_authors(folder)
-    else:
-        raise AnalysisError(f"reference {path} does not exist (give a fork-authors folder "
-                            "or a tidy table made by python -m analysis import)")
-    return curves.loc[curves["env"] == env, columns].reset_index(drop=True)

@@ -1,14 +1,87 @@
-"""The files of a report folder: the inputs copied in so that it regenerates from itself,
-and the byte comparison ``check`` uses."""
+"""The files of a report folder, for the study report and the walker report alike: writing
+the folder (README.md, CSVs, figures and the inputs copied in, so that it regenerates from
+itself) and the byte comparison of ``check`` and ``walker-check``."""
 
 from __future__ import annotations
 
 import shutil
+import tempfile
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
 import pandas as pd
 
+from . import markdown as md
 from .load import Study
+
+
+def write_folder(
+    out: str | Path,
+    readme: str,
+    tables: Mapping[str, pd.DataFrame | None],
+    *,
+    inputs: Study | None = None,
+    figures: Mapping[str, Callable[[Path], Path]] | None = None,
+    prune_figures: bool = False,
+    write_to: str | Path | None = None,
+) -> Path:
+    """Write a report folder: README.md, one CSV per table (a table of None removes its
+    file, stale from an earlier report of another shape), ``figures/<name>`` drawn by each
+    of ``figures`` (None: none drawn) and, when ``inputs`` is given, a copy of that study's
+    tables. ``prune_figures`` removes the PNGs in ``figures/`` that are not drawn.
+
+    ``write_to`` writes elsewhere (``check``'s scratch folder), without the inputs.
+    Returns the folder written."""
+    target = Path(write_to) if write_to is not None else Path(out)
+    target.mkdir(parents=True, exist_ok=True)
+    if figures is not None:
+        if prune_figures:
+            for stale in sorted((target / "figures").glob("*.png")):
+                if stale.name not in figures:
+                    stale.unlink()
+        for name, draw in figures.items():
+            draw(target / "figures" / name)
+    if inputs is not None and write_to is None:
+        copy_inputs(inputs, target)
+    for name, table in tables.items():
+        if table is not None:
+            md.write_csv(table, target / name)
+        elif (target / name).is_file():
+            (target / name).unlink()
+    (target / "README.md").write_text(readme, encoding="utf-8", newline="\n")
+    return target
+
+
+def check_folder(
+    out: str | Path, names: Iterable[str], regenerate: Callable[[str], Path]
+) -> list[str]:
+    """Regenerate a report into a scratch folder (``regenerate(folder)`` writes it there
+    without figures, its README.md describing ``out``) and compare the files ``names`` with
+    ``out``'s byte for byte, and that every figure README.md shows is in ``out``. One entry
+    per problem; empty when up to date."""
+    out = Path(out)
+    problems = []
+    with tempfile.TemporaryDirectory(prefix="analysis-check-") as tmp:
+        fresh = regenerate(tmp)
+        for name in names:
+            new_path, old_path = fresh / name, out / name
+            if not new_path.is_file() and not old_path.is_file():
+                continue
+            if not old_path.is_file():
+                problems.append(f"{name} missing")
+            elif not new_path.is_file():
+                problems.append(f"{name} should not exist")
+            else:
+                old, new = old_path.read_bytes(), new_path.read_bytes()
+                if old != new:
+                    problems.append(f"{name} differs (first at line {first_difference(old, new)})")
+        readme = (fresh / "README.md").read_text(encoding="utf-8")
+    for line in readme.splitlines():
+        if line.startswith("![") and "](figures/" in line:
+            figure = line.split("](", 1)[1].rstrip(")")
+            if not (out / figure).is_file():
+                problems.append(f"{figure} missing")
+    return problems
 
 
 def copy_inputs(study: Study, out: Path) -> None:

@@ -1,4 +1,5 @@
-"""Per-run scores: one row per (variant, env, seed) from the tidy evaluation table."""
+"""Per-run scores: one row per (variant, env, seed) from the tidy evaluation table, and the
+milestones of the walker report's long runs (one row per seed, in training episodes)."""
 
 from __future__ import annotations
 
@@ -7,8 +8,10 @@ import math
 import numpy as np
 import pandas as pd
 
+from . import markdown as md
 from .errors import AnalysisError
-from .load import RUN_KEYS, TIDY_OPTIONAL, TIDY_REQUIRED
+from .load import RUN_KEYS, TIDY_OPTIONAL, TIDY_REQUIRED, Study
+from .walker_claims import STUDY_STREAK
 
 TRAIN_WINDOW = 100  # BipedalWalker counts as solved at a 100-episode mean of 300
 # Columns that vary within a run, so they are never carried to the per-run table: the
@@ -204,3 +207,138 @@ def score_runs(
     )
     scores.attrs["threshold"] = float(threshold)
     return scores
+
+
+# --- the walker report's milestones ---------------------------------------------------------
+
+
+def streaks(above: np.ndarray) -> list[tuple[int, int]]:
+    """(start index, length) of every run of consecutive True values, in order."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], above.astype(int), [0]])))
+    return [(int(s), int(e - s)) for s, e in zip(edges[::2], edges[1::2])]
+
+
+def _limit(meta: dict, key: str, env: str):
+    """A budget limit from meta.json: one value, or one per env (``steps_by_env``)."""
+    value = meta.get(key)
+    if isinstance(value, dict):
+        return value.get(env)
+    return value
+
+
+def stop_reason(meta: dict | None, env: str, steps: int, returns: np.ndarray, status=None) -> tuple:
+    """Why a run ended, from meta.json's target and limits: (code, words).
+
+    The harness stops a run after the first training episode at which the mean raw return
+    of the last ``target_window`` episodes is at least ``target_return``; else at the step
+    (or episode) limit. Anything else (an error, an interrupted run) is said as such."""
+    meta = meta or {}
+    overrides = meta.get("overrides") or {}
+    target = overrides.get("target_return")
+    window = int(overrides.get("target_window") or TRAIN_WINDOW)  # TD3Config's default: 100
+    step_limit = _limit(meta, "steps", env)
+    episode_limit = _limit(meta, "episodes", env)
+    if target is not None and len(returns) >= window and returns[-window:].mean() >= target:
+        return "target", f"target: the {window}-episode training mean reached {float(target):g}"
+    if step_limit is not None and steps >= step_limit:
+        return "step_limit", f"step limit ({int(step_limit):,} steps)"
+    if episode_limit is not None and len(returns) >= episode_limit:
+        return "episode_limit", f"episode limit ({int(episode_limit):,} episodes)"
+    if not meta:
+        return "unknown", "unknown (no meta.json)"
+    status_text = "" if md.missing(status) else f"; trial status {status}"
+    limit_text = f" of {int(step_limit):,}" if step_limit is not None else ""
+    return "early", f"ended at step {steps:,}, before the step limit{limit_text}{status_text}"
+
+
+def _int_or_na(x):
+    return pd.NA if md.missing(x) else int(x)
+
+
+def run_milestones(
+    run: pd.DataFrame, episodes: pd.DataFrame, score: pd.Series, meta: dict | None, threshold: float
+) -> dict:
+    """The milestones of one run from its evaluations (``run``), its training episodes and
+    its :func:`analysis.score_runs` row (which gives the evaluation threshold and the
+    100-episode mean, so they are defined exactly as in the other reports)."""
+    run = run.sort_values("step")
+    episodes = episodes.sort_values("episode")
+    returns = episodes["return"].to_numpy(float)
+    numbers = episodes["episode"].to_numpy(int)
+    if "step" in episodes:
+        ends = pd.to_numeric(episodes["step"], errors="coerce").to_numpy(float)
+    else:
+        ends = np.full(len(episodes), np.nan)
+    above = returns >= threshold
+    hits = np.flatnonzero(above)
+    runs_above = streaks(above)
+    longest = max(runs_above, key=lambda s: s[1], default=(None, 0))
+    long_enough = [s for s in runs_above if s[1] >= STUDY_STREAK]
+    window = pd.Series(returns).rolling(TRAIN_WINDOW, min_periods=TRAIN_WINDOW).mean()
+    mean_hit = score["episodes_to_train_mean"]
+    best = int(np.argmax(run["eval_return_mean"].to_numpy(float)))
+    steps = int(score["last_step"])
+    status = run["status"].iloc[-1] if "status" in run else None
+    code, detail = stop_reason(meta, str(score["env"]), steps, returns, status)
+    mean_reached = not md.missing(score["train_mean_reached"]) and bool(score["train_mean_reached"])
+    row = {
+        "variant": score["variant"],
+        "env": score["env"],
+        "seed": int(score["seed"]),
+        "threshold": threshold,
+        "steps": steps,
+        "episodes": len(returns),
+        "stop_reason": code,
+        "stop_detail": detail,
+        "first_episode_at_threshold": int(numbers[hits[0]]) if len(hits) else pd.NA,
+        "first_episode_step": _int_or_na(ends[hits[0]]) if len(hits) else pd.NA,
+        "best_episode_return": float(returns.max()),
+        "train_mean_reached": mean_reached,
+        "episodes_to_train_mean": mean_hit,
+        "steps_to_train_mean": pd.NA if md.missing(mean_hit) else _int_or_na(ends[int(mean_hit) - 1]),
+        "best_train_mean": float(window.max()) if window.notna().any() else np.nan,
+        "longest_streak": longest[1],
+        "longest_streak_from": pd.NA if longest[0] is None else int(numbers[longest[0]]),
+        f"streak_{STUDY_STREAK}_from": int(numbers[long_enough[0][0]]) if long_enough else pd.NA,
+        "first_eval_at_threshold_step": score["steps_to_threshold"],
+        "best_eval": float(run["eval_return_mean"].iloc[best]),
+        "best_eval_step": int(run["step"].iloc[best]),
+        "last_eval": float(run["eval_return_mean"].iloc[-1]),
+        "last_eval_step": int(run["step"].iloc[-1]),
+    }
+    if "wall_time_s" in run:
+        wall = pd.to_numeric(run["wall_time_s"], errors="coerce").iloc[-1]
+        row["wall_time_s"] = float(wall) if wall > 0 else np.nan
+        row["steps_per_sec"] = steps / wall if wall > 0 else np.nan
+    return row
+
+
+def milestones(study: Study, threshold: float) -> pd.DataFrame:
+    """One row per seed (see ``analysis/README.md`` for the columns)."""
+    scores = score_runs(study.tidy, threshold=threshold, episodes_df=study.episodes)
+    evaluations = dict(list(study.tidy.groupby(RUN_KEYS, sort=False)))
+    episodes = dict(list(study.episodes.groupby(RUN_KEYS, sort=False)))
+    rows = []
+    for _, score in scores.iterrows():
+        key = tuple(score[k] for k in RUN_KEYS)
+        rows.append(run_milestones(evaluations[key], episodes[key], score, study.meta, threshold))
+    table = pd.DataFrame(rows)
+    for column in (
+        "first_episode_at_threshold",
+        "first_episode_step",
+        "episodes_to_train_mean",
+        "steps_to_train_mean",
+        "longest_streak_from",
+        f"streak_{STUDY_STREAK}_from",
+        "first_eval_at_threshold_step",
+    ):
+        table[column] = table[column].astype("Int64")  # whole numbers, NA when not reached
+    table.attrs["warnings"] = scores.attrs.get("warnings", [])
+    return table
+
+
+def censored_median(steps: pd.Series) -> float:
+    """Median steps to the threshold, a seed that never got there counting as later than
+    any that did: inf when the median falls on such a seed."""
+    return float(np.median(pd.to_numeric(steps, errors="coerce").astype(float).fillna(np.inf)))
+

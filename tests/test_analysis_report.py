@@ -339,7 +339,7 @@ def test_regenerate_names_the_reports_it_knows_when_given_another_folder(tmp_pat
 
 
 def test_verdicts_say_when_the_evidence_is_insufficient():
-    from analysis.report import verdict
+    from analysis.verdicts import verdict
 
     from .conftest_analysis import scores_frame
 

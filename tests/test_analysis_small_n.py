@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from analysis import compare, import_results, load_results, score_runs
-from analysis.load import read_fork_authors
+from analysis.fork_authors import read_fork_authors
 from analysis.report import ReportOptions, write_report
 from analysis.stats import seeds_needed
 

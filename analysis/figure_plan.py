@@ -1,0 +1,180 @@
+"""The study report's figures: which are drawn, with what caption, decided from the data."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from . import intervals, tables
+from . import markdown as md
+from .fork_authors import FORK_AUTHORS_STUDY, load_reference_curves
+from .study_analysis import PRIMARY_METRIC, Analysis
+from .verdicts import short_label
+
+
+@dataclass
+class Figure:
+    file: str
+    title: str
+    caption: str
+    draw: Callable[[Path], Path] | None  # None: not drawn, caption says why
+
+
+def figure_plan(a: Analysis) -> list[Figure]:
+    """The report's figures, decided from the data alone (so README.md does not depend on
+    whether they are rendered)."""
+    from . import figures  # matplotlib only when a report is made
+
+    label = short_label(PRIMARY_METRIC, a.scores)
+    study_name = a.study.tidy["study"].iloc[0]
+    reference_rows = None
+    if a.reference is not None and study_name != FORK_AUTHORS_STUDY:
+        frames = [load_reference_curves(a.reference, env) for env in pd.unique(a.study.tidy["env"])]
+        frames = [f for f in frames if not f.empty]
+        reference_rows = pd.concat(frames, ignore_index=True) if frames else None
+    if study_name == FORK_AUTHORS_STUDY:
+        ref_note = " The FORK authors' reference curves are not drawn: this study is that data."
+    elif reference_rows is not None:
+        ref_note = (
+            " Black and gray, dashed and dash-dotted (styles no variant of this study uses): "
+            f"the FORK authors' published curves ({', '.join(pd.unique(reference_rows['env']))},"
+            f" IQM over their seeds), from `{md.display_path(a.reference)}`, up to this "
+            "study's last step."
+        )
+    elif a.reference is not None:
+        ref_note = " No FORK-authors reference curve matches these envs."
+    else:
+        ref_note = " No reference curves (none given, default folder absent)."
+    thr = a.options.threshold
+    c = a.comparisons
+    primary = c[c["metric"] == PRIMARY_METRIC]
+    curve_n = int(a.curves["n"].max()) if not a.curves.empty else 0
+    center = "mean" if intervals.iqm_is_mean(curve_n) else "IQM"
+    center_text = (
+        "Mean evaluation return across seeds (the IQM of fewer than 4 runs is the mean) "
+        if center == "mean"
+        else "IQM evaluation return across seeds (the mean where fewer than 4 runs remain) "
+    )
+    profile_n = int(a.profiles["n"].min()) if not a.profiles.empty else 0
+    plan = [
+        Figure(
+            "learning_curves_steps.png",
+            "Learning curves against environment steps",
+            center_text + "with its 95% CI band (t interval), one panel per env." + ref_note,
+            lambda p: figures.plot_learning_curves(
+                a.curves,
+                p,
+                x="step",
+                reference=reference_rows,
+                threshold=thr,
+                mark_step=a.options.at_step,
+            ),
+        ),
+    ]
+    if a.curves_by_episode.empty:
+        plan.append(
+            Figure(
+                "learning_curves_episodes.png",
+                "Learning curves against training episodes",
+                "Not drawn: the tidy table has no episode counts.",
+                None,
+            )
+        )
+    else:
+        plan.append(
+            Figure(
+                "learning_curves_episodes.png",
+                "Learning curves against training episodes",
+                "As above against the number of training episodes finished; each run is "
+                "interpolated "
+                "between its evaluations, up to the last episode every run of the env reached.",
+                lambda p: figures.plot_learning_curves(
+                    a.curves_by_episode, p, x="episode", threshold=thr
+                ),
+            )
+        )
+    if a.study.episodes is None or a.study.episodes.empty:
+        plan.append(
+            Figure(
+                "training_episodes.png",
+                "Training-episode returns",
+                "Not drawn: no training episodes (episodes.csv) for this study.",
+                None,
+            )
+        )
+    else:
+        plan.append(
+            Figure(
+                "training_episodes.png",
+                "Training-episode returns",
+                "Each training episode's return (faint) and the 100-episode moving average "
+                "(solid; full windows only, so it starts at episode 100 and a run of fewer "
+                "episodes has none), per seed, against episode number; one panel per variant "
+                "and env.",
+                lambda p: figures.plot_training_episodes(a.study.episodes, p, threshold=thr),
+            )
+        )
+    final_aggregates = a.aggregates[a.aggregates["metric"] == PRIMARY_METRIC]
+    plan.append(
+        Figure(
+            "final_return_intervals.png",
+            f"Interval estimates of the {label}",
+            (
+                "Median and mean over seeds with 95% CIs; no IQM panel, since with fewer than "
+                "4 runs per variant the IQM is the mean."
+                if all(intervals.iqm_is_mean(n) for n in final_aggregates["n"])
+                else "Median, IQM and mean over seeds with 95% CIs."
+            )
+            + (
+                " The median has no CI below 6 runs (no distribution-free 95% interval exists)."
+                if (final_aggregates["n"] < 6).any()
+                else ""
+            ),
+            lambda p: figures.plot_interval_estimates(final_aggregates, p, label=label),
+        )
+    )
+    plan.append(
+        Figure(
+            "performance_profiles.png",
+            f"Performance profiles of the {label}",
+            "Fraction of runs scoring above each threshold τ (Agarwal et al. 2021)"
+            + (
+                f"; no bands: with {profile_n} runs a 95% band of a fraction spans most of "
+                f"[0, 1] and would hide the curves (drawn from {figures.PROFILE_BAND_MIN_RUNS} "
+                "runs per variant)."
+                if profile_n < figures.PROFILE_BAND_MIN_RUNS
+                else ", with light exact (Clopper-Pearson) 95% bands."
+            ),
+            lambda p: figures.plot_performance_profiles(a.profiles, p, label=label, threshold=thr),
+        )
+    )
+    if primary.empty:
+        plan.append(
+            Figure(
+                "probability_of_improvement.png",
+                "Probability of improvement",
+                "Not drawn: nothing to compare with the baseline.",
+                None,
+            )
+        )
+    else:
+        plan.append(
+            Figure(
+                "probability_of_improvement.png",
+                "Probability of improvement",
+                f"P(a run of the variant scores a higher {label} than a run of "
+                f"`{a.baseline}`); 0.5 means no improvement. "
+                + (
+                    "95% percentile bootstrap CIs."
+                    if primary["poi_ci_low"].notna().all()
+                    else f"No CI below {tables.POI_MIN_RUNS} seeds per group, where the "
+                    "bootstrap's undercovers (analysis/README.md)."
+                ),
+                lambda p: figures.plot_probability_of_improvement(primary, p, label=label),
+            )
+        )
+    return plan
+

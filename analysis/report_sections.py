@@ -1,0 +1,291 @@
+"""The study report's sections of results: how the runs are scored, the claims, the verdicts
+and comparisons against the baseline, the scores per variant, the 2x2 effects, sample
+efficiency and the per-run scores."""
+
+from __future__ import annotations
+
+import re
+
+import pandas as pd
+
+from . import claims, intervals, stats, tables
+from . import markdown as md
+from .study_analysis import Analysis
+from .verdicts import center_name, short_label, verdict
+
+
+def scoring_section(a: Analysis) -> str:
+    o = a.options
+    thr = f"{o.threshold:g}"
+    n_tests = int(a.comparisons["p_welch"].notna().sum())
+    smallest = int(a.aggregates["n"].min()) if not a.aggregates.empty else 0
+    iqm_line = (
+        "- **IQM**: the interquartile mean (`scipy.stats.trim_mean(x, 0.25)`), which cuts "
+        "floor(n/4) runs from each end: robust to an outlier seed from 4 runs on. **Below 4 runs "
+        "it cuts nothing and is the plain mean, no more robust than it**; this report then "
+        "calls it the mean"
+        + (" (every group here has fewer than 4 seeds)." if smallest and intervals.iqm_is_mean(
+            int(a.aggregates["n"].max())) else ".")
+    )
+    return "\n".join(
+        [
+            "## How the runs are scored and compared",
+            "",
+            f"- **final return**: {a.scores.attrs['final_definition']} of each run"
+            + (
+                " (`--at-step`). **AUC**: the mean evaluation return over the run's evaluations "
+                f"up to step {o.at_step:,}, the same stretch; the other scores use the whole run."
+                if o.at_step is not None
+                else ". **AUC**: the mean evaluation return over all of a run's evaluations."
+            ),
+            f"- **Threshold {thr}**: the first evaluation at or above it (steps and episodes); "
+            "a run "
+            "that never gets there is censored at its last step and shown as not reached. After "
+            f"that first evaluation: the fraction of later evaluations still >= {thr}, and the "
+            "largest drop below the running best. **Episodes to a 100-episode training mean of "
+            f"{thr}**: from the training episodes, censored likewise.",
+            iqm_line,
+            "- **95% CIs** that keep their coverage at 3 to 10 seeds (simulated in "
+            "`analysis/README.md`): Student's t for a mean; for an IQM of 4 or more runs, "
+            "Tukey-McLaughlin's t interval from the winsorized variance; for a median, the "
+            "distribution-free interval between two order statistics, which needs at least 6 "
+            "runs (n/a below). Differences from the baseline: Welch's interval for means, Yuen's "
+            "for IQMs. All-envs rows pool the runs (the mean's CI stratified over envs).",
+            f"- **Comparisons** against the baseline `{a.baseline}`: two-sided Welch's t-test, "
+            "Holm-Bonferroni corrected over all "
+            f"{n_tests} comparisons in this report (Colas et al. 2019); Mann-Whitney U where its "
+            "group sizes let it reach 0.05 (else its smallest possible p is given); Hedges' g; "
+            "probability of improvement P(variant run > baseline run), ties 1/2, with a "
+            f"percentile bootstrap CI from {tables.POI_MIN_RUNS} seeds per group (n/a below, "
+            "where it undercovers); seeds needed: the smallest number of seeds per group for a "
+            "two-sample t-test to have 80% power against an effect of size |g| (noncentral t) "
+            f"at {stats.ALPHA:g} / {max(n_tests, 1)}, the level Holm's correction asks of the "
+            "smallest p.",
+        ]
+    )
+
+
+def _center_cell(value, low, high, n: int, bold: bool = False) -> str:
+    estimate = f"**{md.num(value)}**" if bold else md.num(value)
+    if bold and intervals.iqm_is_mean(n):
+        return "= mean"
+    return f"{estimate} {md.ci(low, high)}"
+
+
+def aggregates_section(a: Analysis) -> str:
+    rows = []
+    for _, r in a.aggregates.iterrows():
+        median_ci = (
+            md.ci(r["median_ci_low"], r["median_ci_high"])
+            if not md.missing(r["median_ci_low"])
+            else "[n/a: < 6 runs]"
+        )
+        rows.append(
+            [
+                r["env"],
+                r["variant"],
+                short_label(r["metric"], a.scores),
+                r["n"],
+                f"{md.num(r['mean'])} {md.ci(r['mean_ci_low'], r['mean_ci_high'])}",
+                f"{md.num(r['median'])} {median_ci}",
+                _center_cell(r["iqm"], r["iqm_ci_low"], r["iqm_ci_high"], int(r["n"]), bold=True),
+            ]
+        )
+    pooled = ""
+    if (a.aggregates["env"] == tables.ALL_ENVS).any():
+        pooled = (
+            f" `{tables.ALL_ENVS}`: every env's runs pooled, the mean's CI stratified over envs; "
+            "these are raw returns, so read that row only when the envs' returns share a scale."
+        )
+    return (
+        "## Scores per variant\n\nPoint estimate [95% CI] over seeds; \"= mean\": with fewer "
+        "than 4 runs the IQM trims nothing and equals the mean." + pooled + "\n\n"
+        + md.table(["env", "variant", "score", "n", "mean", "median", "IQM"], rows)
+    )
+
+
+def comparisons_section(a: Analysis) -> str:
+    c = a.comparisons
+    if c.empty:
+        return (
+            f"## Comparisons against `{a.baseline}`\n\n"
+            "No other variant shares an env with the baseline."
+        )
+    rows = []
+    for _, r in c.iterrows():
+        rows.append(
+            [
+                r["env"],
+                short_label(r["metric"], a.scores),
+                r["variant"],
+                f"{r['n']} / {r['n_baseline']}",
+                f"{center_name(r['n'], r['n_baseline'])} "
+                + md.signed_ci(r["diff"], r["diff_ci_low"], r["diff_ci_high"]),
+                md.p_value(r["p_welch"]),
+                md.p_value(r["p_mwu"])
+                if md.missing(r["p_mwu_min"]) or r["p_mwu_min"] < stats.ALPHA
+                else f"n/a (min {md.p_value(r['p_mwu_min'])})",
+                md.p_value(r["p_holm"]),
+                md.num(r["hedges_g"], 2),
+                md.num(r["prob_improvement"], 2)
+                + (" " + md.ci(r["poi_ci_low"], r["poi_ci_high"], 2)
+                   if not md.missing(r["poi_ci_low"]) else ""),
+                md.seeds_needed(r["seeds_needed"]),
+            ]
+        )
+    header = [
+        "env",
+        "score",
+        "variant",
+        "n / n baseline",
+        "IQM (or mean) diff [95% CI]",
+        "Welch p",
+        "MWU p",
+        "Holm p (Welch)",
+        "Hedges' g",
+        "P(improvement) [95% CI]",
+        f"seeds needed (80% power at {c['seeds_needed_alpha'].iloc[0]:.3g})",
+    ]
+    verdicts = "\n".join(f"- {verdict(r, len(c), a.scores)}" for _, r in c.iterrows())
+    return (
+        f"## Verdicts against `{a.baseline}`\n\n{verdicts}\n\n"
+        f"## Comparisons against `{a.baseline}`\n\n" + md.table(header, rows)
+    )
+
+
+def effects_section(a: Analysis) -> str:
+    if a.effects.empty:
+        return ""
+    alpha = stats.ALPHA
+    rows = [
+        [
+            r["env"],
+            short_label(r["metric"], a.scores),
+            r["effect"],
+            f"{md.num(r['estimate'], sign=True)} {md.ci(r['ci_low'], r['ci_high'], sign=True)}",
+            md.p_value(r["p"]),
+            md.p_value(r["p_holm"]),
+            "n/a" if md.missing(r["p_holm"]) else ("yes" if r["p_holm"] < alpha else "no"),
+            r["cells"],
+        ]
+        for _, r in a.effects.iterrows()
+    ]
+    sizes = [int(x) for cells in a.effects["cells"] for x in re.findall(r"n=(\d+)", cells)]
+    center = center_name(*sizes)
+    return (
+        f"## FORK x BC (2x2) effects\n\nOn the {center} of each cell"
+        + (" (the IQM of fewer than 4 runs is the mean)" if center == "mean" else "")
+        + ". Main effect: the factor's gain averaged over the other factor off and on. "
+        "Interaction, on the same scale: half of (fork-bc - bc) - (fork - td3), so FORK's gain "
+        "is the main effect plus the interaction with BC on and minus it with BC off. 95% CIs "
+        "and t tests from each cell's own spread (Welch-Satterthwaite degrees of freedom); "
+        f"the flag is Holm-Bonferroni corrected over all {len(a.effects)} rows of this table, "
+        "as the comparisons are.\n\n"
+        + md.table(
+            ["env", "score", "effect", "estimate [95% CI]", "p", "Holm p",
+             f"significant at {alpha:g} (Holm)", "cells"],
+            rows,
+        )
+    )
+
+
+def efficiency_section(a: Analysis) -> str:
+    s = a.scores
+    thr = f"{a.options.threshold:g}"
+    rows = []
+    for (env, variant), cell in s.groupby(["env", "variant"], sort=False):
+        reached = cell["reached_threshold"]
+        per_run = ", ".join(
+            md.steps(r["steps_to_threshold"])
+            if r["reached_threshold"]
+            else f"not reached (> {r['last_step']:,})"
+            for _, r in cell.iterrows()
+        )
+        train = cell["train_mean_reached"]
+        if train.isna().all():
+            train_text = "n/a (no training episodes)"
+        else:
+            train_text = ", ".join(
+                md.steps(r["episodes_to_train_mean"])
+                if r["train_mean_reached"] is True
+                else (
+                    "n/a"
+                    if md.missing(r["train_episodes"])
+                    else f"not reached (> {int(r['train_episodes']):,})"
+                )
+                for _, r in cell.iterrows()
+            )
+        rows.append(
+            [
+                env,
+                variant,
+                f"{int(reached.sum())}/{len(cell)}",
+                per_run,
+                md.num(cell["frac_above_after"].median(), 2),
+                md.num(cell["max_drop_after"].median()),
+                train_text,
+            ]
+        )
+    header = [
+        "env",
+        "variant",
+        f"runs reaching {thr}",
+        f"steps to {thr} per seed",
+        f"median fraction of later evals >= {thr}",
+        "median largest drop after",
+        f"episodes to a 100-episode training mean of {thr}",
+    ]
+    return (
+        '## Sample efficiency and stability\n\nPer seed, in seed order; "not reached (> N)" '
+        "is censored at the run's last evaluation.\n\n" + md.table(header, rows)
+    )
+
+
+def runs_section(a: Analysis) -> str:
+    rows = []
+    for _, r in a.scores.iterrows():
+        rows.append(
+            [
+                r["env"],
+                r["variant"],
+                r["seed"],
+                md.num(r["final_return"]),
+                md.num(r["auc"]),
+                md.num(r["best_return"]),
+                md.steps(r["steps_to_threshold"])
+                if r["reached_threshold"]
+                else f"not reached (> {r['last_step']:,})",
+                md.num(r["frac_above_after"], 2),
+                md.num(r["max_drop_after"]),
+            ]
+        )
+    header = [
+        "env",
+        "variant",
+        "seed",
+        short_label("final_return", a.scores),
+        "AUC",
+        "best",
+        f"steps to {a.options.threshold:g}",
+        "later evals above",
+        "largest drop after",
+    ]
+    return "## Per-run scores\n\nAlso in `scores.csv`.\n\n" + md.table(header, rows)
+
+
+
+def study_claims(a: Analysis) -> tuple[str, pd.DataFrame, pd.DataFrame]:
+    """The study's claims on its factor (:mod:`analysis.claims`), if the study makes any."""
+    name = str(a.study.tidy["study"].iloc[0])
+    imported = {v for e in (a.study.meta or {}).get("external") or [] for v in e["variants"]}
+    if not imported or not claims.claims_for(name):
+        return claims.claims_section(name, a.scores, a.comparisons, a.baseline,
+                                     a.options.threshold)
+    # The claims are about the study's own arms and its own baseline, not the imported runs
+    # that report --baseline-from adds.
+    own = a.scores[~a.scores["variant"].isin(imported)]
+    baseline = a.baseline if a.baseline not in imported else tables.resolve_baseline(
+        own, (a.study.meta or {}).get("baseline"))
+    comparisons = tables.compare(own, baseline, list(tables.COMPARED_METRICS))
+    return claims.claims_section(name, own, comparisons, baseline, a.options.threshold)
+

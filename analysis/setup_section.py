@@ -1,0 +1,195 @@
+"""The Setup section of both reports: what made the data (meta.json's command, budget,
+machine and timings) and what the data hold. A study merged from parts adds a table of
+its parts and, when it reused earlier runs, where each run ran."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import pandas as pd
+
+from . import markdown as md
+from .load import Study
+from .scores import TRAIN_WINDOW
+
+
+def _meta_field(meta: dict, key: str, render: Callable = str) -> str:
+    """meta.json's ``key`` rendered, or "unknown" when it is absent or empty."""
+    value = meta.get(key)
+    return "unknown" if value is None or value == "" else render(value)
+
+
+def _seed_list(seeds: list) -> str:
+    return ", ".join(map(str, seeds)) + f" ({len(seeds)})"
+
+
+def _command(command: str) -> str:
+    return f"`{command}`"
+
+
+def _timing_rows(meta: dict, wall_time: str = "Wall time") -> list[list[str]]:
+    return [
+        ["Started", _meta_field(meta, "started")],
+        ["Finished", _meta_field(meta, "finished")],
+        [wall_time, _meta_field(meta, "wall_time_s", lambda s: f"{float(s):,.0f} s")],
+    ]
+
+
+def _section(study: Study, rows: list[list[str]], after: str = "") -> str:
+    """``## Setup``: the field/value table, saying first when meta.json is absent."""
+    if study.meta is None:
+        rows = [["meta.json", "absent: setup fields are unknown"], *rows]
+    return "## Setup\n\n" + md.table(["field", "value"], rows) + after
+
+
+def study_setup(study: Study, baseline: str) -> str:
+    """The study report's Setup: every variant, env and seed, and the parts it was run in."""
+    meta = study.meta or {}
+    tidy = study.tidy
+
+    def machine(value) -> str:
+        if isinstance(value, dict):
+            return "; ".join(f"{k}: {v}" for k, v in value.items()) or "unknown"
+        return str(value)
+
+    variants = [f"{v} (baseline)" if v == baseline else v for v in pd.unique(tidy["variant"])]
+    seeds_in_data = sorted(int(s) for s in tidy["seed"].unique())
+    rows = [
+        ["Study", f"`{tidy['study'].iloc[0]}`"],
+        ["Budget", _meta_field(meta, "budget")],
+        ["Seeds (meta.json)", _meta_field(meta, "seeds", _seed_list)],
+        ["Seeds (in the data)", _seed_list(seeds_in_data)],
+        ["Steps", _meta_field(meta, "steps", md.per_env(md.steps))],
+        ["Episodes", _meta_field(meta, "episodes", md.per_env(md.steps))],
+        ["Envs", ", ".join(pd.unique(tidy["env"]))],
+        ["Variants", ", ".join(variants)],
+        ["Factors", _meta_field(meta, "factors", lambda f: ", ".join(f) if f else "none")],
+        ["Machine", _meta_field(meta, "machine", machine)],
+        ["Command (that made the data)", _meta_field(meta, "command", _command)],
+        *_timing_rows(meta, "Wall time" + (" (sum over the parts)" if meta.get("parts") else "")),
+        [
+            "Data",
+            f"{tidy.groupby(['variant', 'env', 'seed']).ngroups} runs, {len(tidy):,} "
+            f"evaluations, steps {tidy['step'].min():,} to {tidy['step'].max():,}; "
+            + (
+                "training episodes: yes"
+                if study.episodes is not None
+                else "training episodes: none (no episodes.csv)"
+            ),
+        ],
+    ]
+    for entry in meta.get("external") or []:  # python -m analysis report --baseline-from
+        made = "; ".join(f"`{x}`" if x == entry.get("command") else str(x)
+                         for x in (entry.get("budget"), entry.get("command")) if x)
+        rows.append(["Imported runs", f"{', '.join(entry['variants'])} on "
+                     f"{', '.join(entry['envs'])}, from `{entry['source']}`"
+                     + (f" ({made})" if made else "")])
+    return _section(study, rows, _parts_table(meta))
+
+
+def walker_setup(study: Study, variant: str, env: str, runs: int) -> str:
+    """The walker report's Setup: the one variant and env, the step limit, the target that
+    stops a run and how often it was evaluated."""
+    meta = study.meta or {}
+    machine = meta.get("machine") if isinstance(meta.get("machine"), dict) else {}
+    overrides = meta.get("overrides") or {}
+    evaluation = meta.get("eval") if isinstance(meta.get("eval"), dict) else {}
+    target = overrides.get("target_return")
+    cadence = "unknown"
+    if evaluation.get("every"):
+        cadence = f"every {int(evaluation['every']):,} steps"
+        if evaluation.get("episodes"):
+            cadence += f", {int(evaluation['episodes'])} episodes each"
+    tidy, episodes = study.tidy, study.episodes
+    rows = [
+        ["Study", f"`{tidy['study'].iloc[0]}`: {variant} on {env}"],
+        ["Command (that made the data)", _meta_field(meta, "command", _command)],
+        ["Budget", _meta_field(meta, "budget")],
+        ["Seeds", _meta_field(meta, "seeds", _seed_list)],
+        ["Step limit", _meta_field(meta, "steps", md.per_env(md.steps))],
+        [
+            "Target return (stops a run)",
+            "none" if target is None else f"{float(target):g}, the mean of the last "
+            f"{int(overrides.get('target_window') or TRAIN_WINDOW)} training episodes",
+        ],
+        [
+            "Overrides",
+            ", ".join(f"{k}={v}" for k, v in overrides.items()) or ("none" if meta else "unknown"),
+        ],
+        ["Evaluation", cadence],
+        [
+            "Machine",
+            "; ".join(f"{k}: {machine.get(k, 'unknown')}" for k in ("cpu", "cores", "torch", "commit"))
+            if machine
+            else "unknown",
+        ],
+        *_timing_rows(meta),
+        ["Data", f"{runs} run(s), {len(tidy):,} evaluations, {len(episodes):,} training episodes"],
+    ]
+    return _section(study, rows)
+
+
+def _parts_table(meta: dict) -> str:
+    """A study merged from parts (``python -m ablations merge``): the command, commit and
+    timings of each part, so every run can be traced to the command that made it."""
+    parts = meta.get("parts") or []
+    if not parts:
+        return ""
+    def trials(p: dict) -> str:
+        n = p.get("trials", "unknown")
+        return f"{n} ({p['trials_reused']} reused)" if p.get("trials_reused") else str(n)
+
+    rows = [[f"`{p.get('path')}`", f"`{p.get('command')}`",
+             p.get("command_commit") or (p.get("machine") or {}).get("commit", "unknown"),
+             p.get("started") or "unknown",
+             "unknown" if p.get("wall_time_s") is None else f"{float(p['wall_time_s']):,.0f} s",
+             trials(p)] for p in parts]
+    return ("\n\nThe data were run in parts and joined by the command above; each part:\n\n"
+            + md.table(["part", "command", "commit", "started", "wall time", "trials"], rows)
+            + _where_runs_ran(meta))
+
+
+def _where_runs_ran(meta: dict) -> str:
+    """For a study that reused earlier runs (``ablations run --reuse``): which runs its
+    parts ran and which came from earlier results, with the commit and CPU of each. Runs
+    repeat exactly on one machine, not across CPU models."""
+    reused = meta.get("reused") or []
+    if not reused:
+        return ""
+    taken = {r["trial"] for r in reused}
+    rows = []
+    for p in meta.get("parts") or []:
+        ran = [t for t in p.get("runs") or [] if t not in taken]
+        if ran:
+            machine = p.get("machine") or {}
+            rows.append([_run_list(ran), f"run by part `{p.get('path')}`",
+                         machine.get("commit", "unknown"), machine.get("cpu", "unknown")])
+    groups: dict[tuple, list[dict]] = {}
+    for r in reused:
+        key = (r.get("source"), r.get("source_study"), r.get("source_variant"), r.get("commit"),
+               (r.get("machine") or {}).get("cpu"))
+        groups.setdefault(key, []).append(r)
+    for (source, study, variant, commit, cpu), items in groups.items():
+        ids = ", ".join(r["trial_id"] for r in items)
+        steps = {r.get("source_steps") for r in items} - {None}
+        used = {r.get("steps_used") for r in items} - {None}
+        prefix = (f"; its first {md.steps(min(used))} steps" if used and steps
+                  and min(used) < min(steps) else "")
+        rows.append([_run_list([r["trial"] for r in items]),
+                     f"reused from `{source}` (study {study}, variant {variant}, trials "
+                     f"{ids}{prefix})", commit or "unknown", cpu or "unknown"])
+    return ("\n\nWhere each run ran (a run repeats exactly on one machine, not across CPU "
+            "models; `meta.json` `reused` has each reused run's source in full):\n\n"
+            + md.table(["runs", "how", "commit", "CPU"], rows))
+
+
+def _run_list(keys: list[str]) -> str:
+    """``a/E/s0, a/E/s1, b/E/s0`` -> ``a s0, s1; b s0`` (one env) or with the env."""
+    by: dict[str, list[str]] = {}
+    envs = {k.split("/")[1] for k in keys if k.count("/") >= 2}
+    for k in keys:
+        variant, env, seed = k.rsplit("/", 2)
+        label = variant if len(envs) <= 1 else f"{variant} on {env}"
+        by.setdefault(label, []).append(seed)
+    return "; ".join(f"{label} {', '.join(seeds)}" for label, seeds in by.items())
+

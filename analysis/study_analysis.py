@@ -1,0 +1,120 @@
+"""What a study report shows, computed once: the options it was made with (the flags of
+``report`` and ``check``), the study, its per-run scores, aggregates, comparisons against
+the baseline, 2x2 effects, learning curves and performance profiles."""
+
+from __future__ import annotations
+
+import shlex
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+from . import markdown as md
+from . import storage, tables
+from .errors import AnalysisError
+from .fork_authors import DEFAULT_REFERENCE
+from .load import Study, load_study
+from .scores import score_runs
+
+PRIMARY_METRIC = "final_return"
+
+
+@dataclass(frozen=True)
+class ReportOptions:
+    """How the runs are scored and compared; the CLI flags of ``report`` and ``check``."""
+
+    baseline: str | None = None
+    k_final: int = 3
+    at_step: int | None = None
+    threshold: float = 300.0
+    reference: str | None = "auto"  # a fork-authors folder, None for none, "auto": default
+    note: str | None = None  # one line under the title: what the study is for
+    pipeline_check: bool = False  # titled and introduced as a pipeline check, not a result
+
+    def flags(self) -> str:
+        """The command-line flags that reproduce these options (defaults left out)."""
+        parts = []
+        if self.baseline is not None:
+            parts.append(f"--baseline {self.baseline}")
+        if self.k_final != 3:
+            parts.append(f"--k-final {self.k_final}")
+        if self.at_step is not None:
+            parts.append(f"--at-step {self.at_step}")
+        if self.threshold != 300.0:
+            parts.append(f"--threshold {self.threshold:g}")
+        if self.reference != "auto":
+            parts.append(
+                f"--reference {md.display_path(self.reference) if self.reference else 'none'}"
+            )
+        if self.note:
+            parts.append(f"--note {shlex.quote(self.note)}")
+        if self.pipeline_check:
+            parts.append("--pipeline-check")
+        return " ".join(parts)
+
+
+def resolve_reference(reference: str | None) -> str | None:
+    """The reference curves to draw: a fork-authors folder or tidy table; ``"auto"`` means
+    the committed ``reports/fork-authors/tidy.csv`` of this repository."""
+    if reference is None or str(reference).lower() == "none":
+        return None
+    if reference != "auto":
+        if not Path(reference).exists():
+            raise AnalysisError(f"reference {reference} does not exist")
+        return str(reference)
+    default = md.REPO_ROOT / DEFAULT_REFERENCE
+    return str(default) if default.is_file() else None
+
+
+@dataclass
+class Analysis:
+    """Everything the report shows, computed once."""
+
+    study: Study
+    options: ReportOptions
+    reference: str | None
+    scores: pd.DataFrame
+    baseline: str
+    aggregates: pd.DataFrame
+    comparisons: pd.DataFrame
+    effects: pd.DataFrame
+    curves: pd.DataFrame
+    curves_by_episode: pd.DataFrame
+    profiles: pd.DataFrame
+    warnings: list[str]
+
+
+def analyse(results: str | Path, options: ReportOptions) -> Analysis:
+    """Load, score and compare a study as the report does."""
+    if options.note is not None and (not options.note.strip() or "\n" in options.note):
+        raise AnalysisError(f"--note must be one non-empty line, got {options.note!r}")
+    study = load_study(results)
+    reference = resolve_reference(options.reference)
+    scores = score_runs(
+        study.tidy,
+        k_final=options.k_final,
+        at_step=options.at_step,
+        threshold=options.threshold,
+        episodes_df=study.episodes,
+    )
+    baseline = tables.resolve_baseline(scores, options.baseline)
+    metrics = list(tables.COMPARED_METRICS)
+    comparisons = tables.compare(scores, baseline, metrics)
+    return Analysis(
+        study=study,
+        options=options,
+        reference=reference,
+        scores=scores,
+        baseline=baseline,
+        aggregates=pd.concat([tables.aggregate(scores, m) for m in metrics], ignore_index=True),
+        comparisons=comparisons,
+        effects=tables.factorial_effects(scores, metrics),
+        curves=tables.learning_curve(study.tidy, "step"),
+        curves_by_episode=tables.learning_curve(study.tidy, "episode"),
+        profiles=tables.performance_profile(scores, PRIMARY_METRIC),
+        warnings=list(study.warnings)
+        + list(scores.attrs.get("warnings", []))
+        + list(comparisons.attrs.get("warnings", []))
+        + storage.warnings(study),
+    )

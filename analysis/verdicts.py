@@ -1,0 +1,99 @@
+"""The comparisons in words: each variant against the baseline, saying when the evidence
+is insufficient and how many seeds would settle it."""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+
+from . import intervals, stats
+from . import markdown as md
+
+
+def short_label(metric: str, scores: pd.DataFrame) -> str:
+    if metric == "final_return":
+        definition = scores.attrs.get("final_definition", "")
+        if definition.startswith("evaluation at step"):
+            return "return at step " + definition.removeprefix("evaluation at step ")
+        return "final return"
+    return "AUC" if metric == "auc" else metric
+
+
+def center_name(*ns: int) -> str:
+    """"mean" when every group has fewer than 4 runs (the IQM then trims nothing and is the
+    mean), else "IQM"."""
+    return "mean" if all(intervals.iqm_is_mean(n) for n in ns) else "IQM"
+
+
+def mann_whitney_text(row: pd.Series, alpha: float = stats.ALPHA) -> str:
+    """Mann-Whitney's p, or why it cannot reach ``alpha`` with these group sizes."""
+    n, nb = int(row["n"]), int(row["n_baseline"])
+    if not md.missing(row["p_mwu_min"]) and row["p_mwu_min"] >= alpha:
+        return (
+            f"Mann-Whitney cannot reach {alpha:g} with {n} vs {nb} seeds: its smallest "
+            f"possible p is {md.p_value(row['p_mwu_min'])}"
+        )
+    return f"Mann-Whitney p={md.p_value(row['p_mwu'])}"
+
+
+def verdict(row: pd.Series, n_tests: int, scores: pd.DataFrame, alpha: float = stats.ALPHA) -> str:
+    """One comparison in plain words, saying when the evidence is insufficient."""
+    label = short_label(row["metric"], scores)
+    name = f"**{row['variant']} vs {row['baseline']} on {row['env']}** ({label})"
+    n, nb = int(row["n"]), int(row["n_baseline"])
+    effect = (
+        f"{center_name(n, nb)} difference "
+        f"{md.signed_ci(row['diff'], row['diff_ci_low'], row['diff_ci_high'])}"
+    )
+    seeds = f"{n} seeds per group" if n == nb else f"{n} vs {nb} seeds"
+    if min(n, nb) < 2:
+        return (
+            f"{name}: {effect}; cannot be tested with {min(n, nb)} seed in a group "
+            f"({n} vs {nb}): insufficient evidence either way; run more seeds."
+        )
+    tests = (
+        f"Welch p={md.p_value(row['p_welch'])}, Holm-corrected p={md.p_value(row['p_holm'])} over "
+        f"{n_tests} comparison{'s' if n_tests > 1 else ''} ({mann_whitney_text(row, alpha)})"
+    )
+    g, needed = row["hedges_g"], row["seeds_needed"]
+    if not md.missing(row["p_holm"]) and row["p_holm"] < alpha:
+        direction = "higher" if row["mean_diff"] > 0 else "lower"
+        text = (
+            f"{name}: {effect}; {tests}: significant at {alpha:g} with {seeds}; "
+            f"{row['variant']} scores {direction} than {row['baseline']} "
+            f"(Hedges' g = {md.num(g, 2)})."
+        )
+        if row["diff_ci_low"] <= 0 <= row["diff_ci_high"]:
+            text += f" The {center_name(n, nb)} CI still includes 0, so the size of the gap is uncertain."
+        return text
+    level = _corrected_level(row, n_tests)
+    if md.missing(g):
+        need = "the effect size is undefined (no spread between seeds)"
+    elif math.isinf(needed):
+        need = (
+            f"the observed effect is about zero (Hedges' g = {md.num(g, 2)}): more than "
+            f"{stats.MAX_SEEDS} seeds per group would be needed to detect it at {level}"
+        )
+    else:
+        need = (
+            f"planning from the observed effect (Hedges' g = {md.num(g, 2)}, itself uncertain "
+            f"with {seeds}), about {int(needed)} seeds per group would give 80% power at {level}"
+        )
+    text = f"{name}: {effect}; {tests}: not significant at {alpha:g} with {seeds}; {need}."
+    if not md.missing(row["p_welch"]) and row["p_welch"] < alpha:
+        text += f" (Welch's p is under {alpha:g} before the correction for multiple comparisons.)"
+    if not md.missing(row["diff_ci_low"]) and (row["diff_ci_low"] > 0 or row["diff_ci_high"] < 0):
+        text += (
+            f" The 95% CI of the {center_name(n, nb)} difference excludes 0, but it is not "
+            f"corrected for the {n_tests} comparisons: suggestive only."
+        )
+    return text
+
+
+def _corrected_level(row: pd.Series, n_tests: int) -> str:
+    """The level seeds are planned at, in words: alpha / m, Holm's first step."""
+    level = float(row["seeds_needed_alpha"])
+    if n_tests <= 1:
+        return f"the {level:g} level"
+    return f"the corrected level {level:.3g} ({stats.ALPHA:g} / {n_tests}, as Holm asks of the smallest p)"
