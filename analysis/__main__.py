@@ -116,9 +116,10 @@ def _walker(args: argparse.Namespace) -> int:
         )
         print(f"wrote {out}/README.md")
         return 0
-    return _up_to_date(args.out, check_walker_report(
+    problems = check_walker_report(
         args.results, args.out, args.threshold, args.reference, same_config=args.same_config
-    ))
+    )
+    return _up_to_date(args.out, problems)
 
 
 def build_parser() -> argparse.ArgumentParser:
