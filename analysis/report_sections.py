@@ -273,7 +273,6 @@ def runs_section(a: Analysis) -> str:
     return "## Per-run scores\n\nAlso in `scores.csv`.\n\n" + md.table(header, rows)
 
 
-
 def study_claims(a: Analysis) -> tuple[str, pd.DataFrame, pd.DataFrame]:
     """The study's claims on its factor (:mod:`analysis.claims`), if the study makes any."""
     name = str(a.study.tidy["study"].iloc[0])

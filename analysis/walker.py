@@ -32,7 +32,6 @@ from .walker_sections import (
 )
 
 WALKER_FILES = ("README.md", "milestones.csv")  # what check compares byte for byte
-FIGURES = ("training_episodes.png", "evaluations.png")
 
 
 def render_walker_readme(w: Walker, out: str | Path) -> str:
@@ -62,7 +61,6 @@ def render_walker_readme(w: Walker, out: str | Path) -> str:
     return "\n\n".join(s for s in sections if s) + "\n"
 
 
-
 def write_walker_report(
     results: str | Path,
     out: str | Path,
@@ -86,8 +84,10 @@ def write_walker_report(
         from . import figures  # matplotlib only when the figures are drawn
 
         drawn = {
-            FIGURES[0]: lambda p: figures.plot_walker_training(w.study.episodes, p, w.threshold),
-            FIGURES[1]: lambda p: figures.plot_walker_evaluations(
+            "training_episodes.png": lambda p: figures.plot_walker_training(
+                w.study.episodes, p, w.threshold
+            ),
+            "evaluations.png": lambda p: figures.plot_walker_evaluations(
                 w.study.tidy, p, w.threshold, w.fork_curves
             ),
         }

@@ -78,7 +78,6 @@ def fork_reference(reference: str | None, env: str, threshold: float):
     return tidy, scores[["seed", "reached_threshold", "steps_to_threshold", "last_step"]]
 
 
-
 def analyse_walker(
     results: str | Path,
     threshold: float = 300.0,
