@@ -17,7 +17,7 @@ from torch import nn
 from algos import losses
 from algos.config import TD3Config
 from algos.memory import History, HistoryWindow
-from algos.networks import MLP, Actor, init_weights, make_mlp
+from algos.networks import MLP, build_actor, init_weights, make_mlp, memory_branch
 from algos.policy import Policy
 from algos.replay import Layout
 
@@ -85,10 +85,9 @@ class TD3Agent:
         self._action_high_np = np.asarray(action_high, dtype=np.float32)
         self.exploration_std = cfg.exploration_noise * (self._action_high_np - self._action_low_np) / 2
 
-        # History length 0 builds no memory branch: the agent is then the feed-forward one.
-        self.uses_memory = cfg.memory == "lstm" and cfg.history > 0
-        memory = (obs_dim + act_dim, cfg.memory_hidden) if self.uses_memory else None
-        self.actor = Actor(obs_dim, act_dim, cfg.hidden, low, high, memory).to(dev)
+        memory = memory_branch(cfg, obs_dim, act_dim)
+        self.uses_memory = memory is not None
+        self.actor = build_actor(cfg, obs_dim, act_dim, action_low, action_high).to(dev)
         self.q1 = make_mlp(obs_dim + act_dim, cfg.hidden, 1, memory).to(dev)
         self.q2 = make_mlp(obs_dim + act_dim, cfg.hidden, 1, memory).to(dev)
         nets = [self.actor, self.q1, self.q2]

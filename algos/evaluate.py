@@ -1,7 +1,6 @@
 """Evaluate a trained actor: ``python -m algos.evaluate SOURCE --episodes N [--gif out.gif]``,
-where SOURCE is a run folder of ``algos.train`` or a policy file (``algos.policy``).
-
-Also home of ``evaluate_policy``, the deterministic evaluation the training loop runs.
+where SOURCE is a run folder of ``algos.train`` or a policy file (``algos.policy``); the
+episodes are those of the evaluations during training (``algos.rollout.evaluate_policy``).
 """
 
 from __future__ import annotations
@@ -10,54 +9,19 @@ import json
 import os
 import shlex
 import sys
-from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
-EVAL_STREAM = 1  # seed-sequence stream of evaluation episodes (training episodes use 0)
-
-
-def episode_seed(run_seed: int, stream: int, index: int) -> int:
-    """A reset seed for episode ``index`` of ``stream``; training (stream 0) and evaluation
-    (stream 1) never share a seed, and each depends only on (run seed, stream, index)."""
-    return int(np.random.SeedSequence([run_seed, stream, index]).generate_state(1)[0])
-
-
-def evaluate_policy(policy: Callable[[np.ndarray], np.ndarray], env, episodes: int,
-                    run_seed: int, recorder=None) -> tuple[float, float]:
-    """Mean and std of the raw return of ``episodes`` deterministic episodes. Every evaluation
-    of a run uses the same reset seeds, so successive evaluations are comparable. A policy
-    with a ``reset()`` method (one that keeps an episode history) is reset before each.
-    ``recorder`` (an ``algos.gif.GifRecorder``) sees the env after every step."""
-    returns = []
-    reset = getattr(policy, "reset", None)
-    for k in range(episodes):
-        obs, _ = env.reset(seed=episode_seed(run_seed, EVAL_STREAM, k))
-        if reset is not None:
-            reset()
-        total, done = 0.0, False
-        while not done:
-            obs, reward, terminated, truncated, _ = env.step(policy(obs))
-            total += float(reward)
-            done = terminated or truncated
-            if recorder is not None:
-                recorder.capture(env)
-        returns.append(total)
-    return float(np.mean(returns)), float(np.std(returns))
+from algos.cli import OneLineParser
+from algos.config import TD3Config
+from algos.rollout import evaluate_policy, make_env
 
 
 def make_policy_env(policy, render_mode: str | None = None):
     """The env a policy was trained on (its id and time limit)."""
-    from algos.config import TD3Config
-    from algos.loop import make_env
-
     return make_env(TD3Config.from_dict(policy.config), render_mode=render_mode)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from algos.cli import OneLineParser
-
     parser = OneLineParser(prog="python -m algos.evaluate", description=__doc__)
     parser.add_argument("source", type=Path, help="a run folder or a policy file")
     parser.add_argument("--episodes", type=int, default=10)
@@ -90,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--gif-every and --gif-width must be positive, got {args.gif_every} "
                      f"and {args.gif_width}")
 
-    from algos.policy import Policy, PolicyFileError
+    from algos.policy import Policy, PolicyFileError  # torch: only once the arguments are valid
 
     which = args.actor or "best"
     try:

@@ -16,7 +16,7 @@ from PIL import Image
 
 
 class GifRecorder:
-    """Collects an episode's frames for :func:`algos.evaluate.evaluate_policy`: call
+    """Collects an episode's frames for :func:`algos.rollout.evaluate_policy`: call
     :meth:`capture` after every env step; :meth:`save` writes the GIF."""
 
     def __init__(self, every: int = 2, width: int | None = None) -> None:

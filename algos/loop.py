@@ -26,14 +26,13 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import torch
 
 from algos.agent import TD3Agent
 from algos.config import TD3Config
-from algos.evaluate import episode_seed, evaluate_policy
 from algos.replay import EpisodeStager, FailureReplay, ReplayBuffer, episode_failed, shape_reward
+from algos.rollout import TRAIN_STREAM, episode_seed, evaluate_policy, make_env
 from algos.run_folder import (
     RunFolderError,
     checkpoint_config,
@@ -42,7 +41,6 @@ from algos.run_folder import (
     resume_conflicts,
 )
 
-TRAIN_STREAM = 0
 PROGRESS_COLUMNS = [
     "step", "episode", "eval_return_mean", "eval_return_std", "train_return_mean_100",
     "critic_loss", "actor_loss", "system_loss", "reward_loss", "td3_term", "fork_term",
@@ -66,13 +64,6 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, step: int) -> None:
         super().__init__(f"interrupted at step {step}")
         self.step = step
-
-
-def make_env(cfg: TD3Config, render_mode: str | None = None) -> gym.Env:
-    kwargs = {"render_mode": render_mode} if render_mode else {}
-    if cfg.max_episode_steps is not None:
-        kwargs["max_episode_steps"] = cfg.max_episode_steps
-    return gym.make(cfg.env, **kwargs)
 
 
 def restore_checkpoint(src_dir: str | Path, out_dir: str | Path) -> None:

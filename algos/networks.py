@@ -11,9 +11,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from torch import nn
 
+from algos.config import TD3Config
 from algos.memory import History, MemoryEncoder
 
 XAVIER_BIAS = 0.001  # eq. 10 of the study: Xavier-uniform weights, every bias 0.001
@@ -72,12 +74,30 @@ class Actor(nn.Module):
                  memory: tuple[int, int] | None = None) -> None:
         super().__init__()
         self.net = make_mlp(obs_dim, hidden, act_dim, memory)
+        self.uses_memory = memory is not None
         self.register_buffer("action_scale", (action_high - action_low) / 2)
         self.register_buffer("action_center", (action_high + action_low) / 2)
 
     def forward(self, obs: torch.Tensor, memory: History | None = None) -> torch.Tensor:
         return torch.addcmul(self.action_center, self.action_scale,
                              torch.tanh(self.net(obs, memory)))
+
+
+def memory_branch(cfg: TD3Config, obs_dim: int, act_dim: int) -> tuple[int, int] | None:
+    """The memory branch ``cfg`` asks for, as ``(step_dim, memory_hidden)`` for
+    :func:`make_mlp`; None without memory. History length 0 builds no branch: the agent is
+    then the feed-forward one."""
+    if cfg.memory != "lstm" or cfg.history == 0:
+        return None
+    return obs_dim + act_dim, cfg.memory_hidden
+
+
+def build_actor(cfg: TD3Config, obs_dim: int, act_dim: int, action_low,
+                action_high) -> Actor:
+    """The untrained actor ``cfg`` describes (hidden sizes, memory branch) for an env with
+    these sizes and action bounds, on the CPU."""
+    low, high = (torch.as_tensor(np.asarray(b, dtype=np.float32)) for b in (action_low, action_high))
+    return Actor(obs_dim, act_dim, cfg.hidden, low, high, memory_branch(cfg, obs_dim, act_dim))
 
 
 def init_weights(module: nn.Module, scheme: str) -> None:

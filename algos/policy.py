@@ -28,8 +28,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from algos.config import TD3Config
 from algos.memory import HistoryWindow
-from algos.networks import Actor
+from algos.networks import Actor, build_actor
+from algos.rollout import make_env
 
 FORMAT = "walkbench-policy"
 VERSION = 1
@@ -38,19 +40,6 @@ RUN_ACTORS = {"best": "best_actor.pt", "final": "actor.pt"}  # a run folder's ac
 
 class PolicyFileError(ValueError):
     """A file or folder that holds no loadable policy; the message is one line."""
-
-
-def _uses_memory(config: dict[str, Any]) -> bool:
-    return config.get("memory") == "lstm" and int(config.get("history", 0)) > 0
-
-
-def build_actor(config: dict[str, Any], obs_dim: int, act_dim: int, action_low,
-                action_high) -> Actor:
-    """The actor network ``config`` describes (hidden sizes, memory branch), untrained."""
-    memory = (obs_dim + act_dim, int(config["memory_hidden"])) if _uses_memory(config) else None
-    return Actor(obs_dim, act_dim, tuple(config["hidden"]),
-                 torch.as_tensor(np.asarray(action_low, dtype=np.float32)),
-                 torch.as_tensor(np.asarray(action_high, dtype=np.float32)), memory)
 
 
 class Policy:
@@ -68,7 +57,7 @@ class Policy:
         self.action_low = np.asarray(action_low, dtype=np.float32)
         self.action_high = np.asarray(action_high, dtype=np.float32)
         self.device = torch.device(device)
-        self.uses_memory = _uses_memory(self.config)
+        self.uses_memory = actor.uses_memory
         history = int(self.config["history"]) if self.uses_memory else 0
         self.window = HistoryWindow(self.obs_dim, self.act_dim, history)
 
@@ -112,7 +101,8 @@ class Policy:
                                   f"this code reads version {VERSION}")
         try:
             config, obs_dim, act_dim = blob["config"], int(blob["obs_dim"]), int(blob["act_dim"])
-            actor = build_actor(config, obs_dim, act_dim, blob["action_low"], blob["action_high"])
+            actor = build_actor(TD3Config.from_dict(config), obs_dim, act_dim, blob["action_low"],
+                                blob["action_high"])
             actor.load_state_dict(blob["state_dict"])
         except (KeyError, RuntimeError, TypeError, ValueError) as exc:
             raise PolicyFileError(f"{path} is not a complete policy file: "
@@ -123,9 +113,6 @@ class Policy:
 
     @classmethod
     def _from_run_folder(cls, run_dir: Path, device, which: str) -> Policy:
-        from algos.config import TD3Config
-        from algos.loop import make_env  # gymnasium: only a run folder needs the env's spaces
-
         if which not in RUN_ACTORS:
             raise PolicyFileError(f"unknown actor {which!r}; valid: {', '.join(RUN_ACTORS)}")
         if not (run_dir / "config.json").is_file():

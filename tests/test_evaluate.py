@@ -12,9 +12,9 @@ import torch
 from PIL import Image
 
 from algos.config import make_config
-from algos.evaluate import evaluate_policy
 from algos.gif import GifRecorder
 from algos.loop import train
+from algos.rollout import evaluate_policy
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -10,8 +10,8 @@ import torch
 from algos import Policy
 from algos.agent import TD3Agent
 from algos.config import VARIANTS, make_config
-from algos.evaluate import EVAL_STREAM, episode_seed
 from algos.policy import PolicyFileError
+from algos.rollout import EVAL_STREAM, episode_seed
 
 ROOT = Path(__file__).resolve().parents[1]
 WALKER_ACTORS = [ROOT / "reports/walker/actor_seed0.pt", ROOT / "reports/walker/actor_seed1.pt"]
