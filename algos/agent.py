@@ -39,6 +39,12 @@ class UpdateStats:
     bc_term: torch.Tensor | None = None
     bc_lambda: torch.Tensor | None = None
 
+    def record_actor_step(self, terms: losses.ActorTerms, loss: torch.Tensor) -> None:
+        self.actor_loss, self.td3_term = loss.detach(), terms.td3.detach()
+        self.fork_term = None if terms.fork is None else terms.fork.detach()
+        if terms.bc is not None:
+            self.bc_term, self.bc_lambda = terms.bc.detach(), terms.bc_lambda
+
     def as_floats(self) -> dict[str, float]:
         return {k: (float("nan") if v is None else float(v)) for k, v in vars(self).items()}
 
@@ -62,6 +68,16 @@ class _NoWeightGrad:
     def __exit__(self, *exc) -> None:
         for p in self.params:
             p.requires_grad_(True)
+
+
+def _in_one_call(net: nn.Module, first: tuple[torch.Tensor, History | None],
+                 second: tuple[torch.Tensor, History | None]) -> tuple[torch.Tensor, torch.Tensor]:
+    """``net`` on two batches, each ``(input, history or None)``, as one call on their
+    stacked rows: fewer, larger matrix products than two calls."""
+    (x1, h1), (x2, h2) = first, second
+    out = net(torch.cat([x1, x2], 0), None if h1 is None else History.cat([h1, h2]))
+    n = x1.shape[0]
+    return out[:n], out[n:]
 
 
 class TD3Agent:
@@ -230,40 +246,36 @@ class TD3Agent:
                 losses.polyak_update(self._target_params, self._online_params, cfg.tau)
 
     def actor_objective(self, obs: torch.Tensor, action: torch.Tensor, fork_ready: bool,
-                        memory: History | None = None) -> torch.Tensor:
-        """The actor loss with every enabled term (eqs. 8 and 9)."""
+                        memory: History | None = None) -> losses.ActorTerms:
+        """The actor's loss term by term (eqs. 8 and 9); ``.total()`` sums them:
+
+            td3  = -mean Q1(s, pi(s))
+            fork = eq. 8's look-ahead along pi, while the system model is accurate enough
+            bc   = ||pi(s) - a||^2, with lambda = alpha / mean|Q1(s, pi(s))|
+        """
         cfg = self.cfg
         pi = self.actor(obs, memory)
-        fork_term = None
         if cfg.fork and fork_ready:
-            q_pi, fork_term = self._q_and_fork_term(obs, pi, memory)
+            q_pi, fork = self._q_and_fork_term(obs, pi, memory)
         else:
-            q_pi = self.q1(torch.cat([obs, pi], 1), memory)
-        lam = bc_penalty = None
-        if cfg.bc:
-            lam = losses.bc_lambda(q_pi, cfg.bc_alpha)
-            bc_penalty = losses.bc_term(pi, action)
-            self.stats.bc_lambda = lam
-            self.stats.bc_term = bc_penalty.detach()
-        td3_term = losses.td3_actor_term(q_pi)
-        self.stats.td3_term = td3_term.detach()
-        self.stats.fork_term = None if fork_term is None else fork_term.detach()
-        return losses.actor_loss(td3_term, fork_term, self.fork_weight, lam, bc_penalty,
+            q_pi, fork = self.q1(torch.cat([obs, pi], 1), memory), None
+        lam = losses.bc_lambda(q_pi, cfg.bc_alpha) if cfg.bc else None
+        bc = losses.bc_term(pi, action) if cfg.bc else None
+        return losses.ActorTerms(losses.td3_actor_term(q_pi), fork, self.fork_weight, bc, lam,
                                  cfg.bc_normalise)
 
     def _q_and_fork_term(self, obs: torch.Tensor, pi: torch.Tensor,
-                         memory: History | None = None):
-        """Q1(s, pi(s)) and eq. 8's two-step look-ahead.
+                         memory: History | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Q1(s, pi(s)) and eq. 8's two-step look-ahead from s along pi, before the weight w
+        (Q1(s, pi(s)) runs in one call with Q1(s~'', pi(s~''))).
 
-        The predicted states s~', s~'' are constants for the actor's gradient (the FORK
-        authors' code detaches them before every use); the gradient reaches the actor
-        through its actions pi(s), pi(s~'), pi(s~''). The two Q1 and the two R evaluations
-        each run as one call on a stacked batch (fewer, larger matrix products). With
-        memory, s~' reads the history of s advanced by (s, pi(s)) and s~'' that of s~'
-        advanced by (s~', pi(s~')) (:meth:`History.advance`); the system and reward
-        networks stay feed-forward on the current step.
+        The predicted states s~' = F(s, pi(s)), s~'' = F(s~', pi(s~')) are constants for the
+        actor's gradient (the FORK authors' code detaches them before every use); the
+        gradient reaches the actor through its actions pi(s), pi(s~'), pi(s~''). With memory,
+        s~' reads the history of s advanced by (s, pi(s)) and s~'' that of s~' advanced by
+        (s~', pi(s~')) (:meth:`History.advance`); the system and reward networks stay
+        feed-forward on the current step.
         """
-        n = obs.shape[0]
         obs_pi = torch.cat([obs, pi], 1)
         with torch.no_grad():
             s1 = self.predict_next_obs(obs_pi)
@@ -274,20 +286,20 @@ class TD3Agent:
             s2 = self.predict_next_obs(s1_pi1)
         memory2 = memory1.advance(s1, pi1) if memory1 is not None else None
         pi2 = self.actor(s2, memory2)
-        both = History.cat([memory, memory2]) if memory is not None else None
-        q = self.q1(torch.cat([obs_pi, torch.cat([s2, pi2], 1)], 0), both)
-        r = self.reward_model(torch.cat([torch.cat([obs_pi, s1], 1), torch.cat([s1_pi1, s2], 1)], 0))
-        q_pi, q_two_ahead = q[:n], q[n:]
-        return q_pi, losses.fork_actor_term(r[:n], r[n:], q_two_ahead, self.cfg.gamma)
+        q_pi, q_two_ahead = _in_one_call(self.q1, (obs_pi, memory), (torch.cat([s2, pi2], 1), memory2))
+        reward_now, reward_next = _in_one_call(self.reward_model, (torch.cat([obs_pi, s1], 1), None),
+                                               (torch.cat([s1_pi1, s2], 1), None))
+        return q_pi, losses.fork_actor_term(reward_now, reward_next, q_two_ahead, self.cfg.gamma)
 
     def _actor_step(self, obs: torch.Tensor, action: torch.Tensor, fork_ready: bool,
                     memory: History | None = None) -> None:
         with self._frozen_in_actor_step:
-            loss = self.actor_objective(obs, action, fork_ready, memory)
+            terms = self.actor_objective(obs, action, fork_ready, memory)
+            loss = terms.total()
             self.actor_opt.zero_grad(set_to_none=True)
             loss.backward()
         self.actor_opt.step()
-        self.stats.actor_loss = loss.detach()
+        self.stats.record_actor_step(terms, loss)
         self.actor_updates += 1
         self.fork_actor_updates += int(fork_ready)
 

@@ -8,6 +8,7 @@ formulas appear in Fujimoto et al. 2018 (TD3), Wei & Ying 2021 (FORK) and Fujimo
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -82,31 +83,40 @@ def bc_term(policy_action: torch.Tensor, replay_action: torch.Tensor) -> torch.T
     return F.mse_loss(policy_action, replay_action)
 
 
-def actor_loss(td3_term: torch.Tensor, fork_term: torch.Tensor | None = None,
-               fork_weight: float = 0.0, lam: torch.Tensor | None = None,
-               bc_penalty: torch.Tensor | None = None, bc_normalise: str = "q") -> torch.Tensor:
-    """The actor's loss as a sum of the enabled terms.
+@dataclass
+class ActorTerms:
+    """The terms of the actor's loss, each before its weight; a disabled component's is
+    None. ``td3`` -mean Q1(s, pi(s)); ``fork`` eq. 8's look-ahead, weighted by w
+    (``fork_weight``); ``bc`` eq. 9's ||pi(s) - a||^2 and ``bc_lambda`` its lambda."""
 
-    TD3:           L = td3
-    FORK (eq. 8):  L = td3 + w * fork
-    BC (eq. 9), ``bc_normalise="q"``:    L = lambda * td3 [+ w * fork] + bc
-    BC (eq. 9), ``bc_normalise="all"``:  L = lambda * (td3 [+ w * fork]) + bc
+    td3: torch.Tensor
+    fork: torch.Tensor | None = None
+    fork_weight: float = 0.0
+    bc: torch.Tensor | None = None
+    bc_lambda: torch.Tensor | None = None
+    bc_normalise: str = "q"
 
-    With ``q`` lambda normalises the Q term exactly as in TD3+BC (it replaces
-    -Q1(s, pi(s)) by -lambda Q1(s, pi(s))) and the FORK terms keep their own weight w;
-    with ``all`` lambda scales every Q and reward term of eq. 9, so that the BC term keeps
-    its relative strength when FORK is on. A disabled component passes ``None`` and
-    contributes nothing.
-    """
-    rl = td3_term if lam is None else lam * td3_term
-    if fork_term is not None:
-        if lam is not None and bc_normalise == "all":
-            rl = lam * (td3_term + fork_weight * fork_term)
-        else:
-            rl = rl + fork_weight * fork_term
-    if bc_penalty is None:
-        return rl
-    return rl + bc_penalty
+    def total(self) -> torch.Tensor:
+        """The actor's loss, the sum of the enabled terms:
+
+        TD3:           L = td3
+        FORK (eq. 8):  L = td3 + w * fork
+        BC (eq. 9), ``bc_normalise="q"``:    L = lambda * td3 [+ w * fork] + bc
+        BC (eq. 9), ``bc_normalise="all"``:  L = lambda * (td3 [+ w * fork]) + bc
+
+        With ``q`` lambda normalises the Q term exactly as in TD3+BC (it replaces
+        -Q1(s, pi(s)) by -lambda Q1(s, pi(s))) and the FORK terms keep their own weight w;
+        with ``all`` lambda scales every Q and reward term of eq. 9, so that the BC term
+        keeps its relative strength when FORK is on.
+        """
+        td3, fork, w, lam = self.td3, self.fork, self.fork_weight, self.bc_lambda
+        rl = td3 if lam is None else lam * td3
+        if fork is not None:
+            if lam is not None and self.bc_normalise == "all":
+                rl = lam * (td3 + w * fork)
+            else:
+                rl = rl + w * fork
+        return rl if self.bc is None else rl + self.bc
 
 
 def adaptive_fork_weight(recent_returns: Sequence[float], base_weight: float,

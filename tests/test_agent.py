@@ -58,9 +58,13 @@ def actor_loss_and_bias_grad(agent, fork_ready=True):
     action = torch.tensor([[A_REPLAY]])
     agent.actor.zero_grad()
     with agent._frozen_in_actor_step:
-        loss = agent.actor_objective(obs, action, fork_ready)
+        loss = agent.actor_objective(obs, action, fork_ready).total()
         loss.backward()
     return loss.item(), agent.actor.net.layers[1].bias.grad.item()
+
+
+def actor_step(agent, fork_ready=True):
+    agent._actor_step(torch.tensor([[S]]), torch.tensor([[A_REPLAY]]), fork_ready)
 
 
 def test_td3_actor_loss_and_gradient():
@@ -132,16 +136,16 @@ def test_bc_normalise_all_is_q_without_fork_terms(variant, fork_ready):
 def test_each_actor_term_is_logged_before_its_weight_and_lambda():
     h = by_hand()
     agent = tiny_agent("td3-fork-bc")
-    actor_loss_and_bias_grad(agent)
+    actor_step(agent)
     stats = agent.stats.as_floats()
     assert stats["td3_term"] == pytest.approx(-h["q0"], rel=1e-6)
     assert stats["fork_term"] == pytest.approx(h["fork"], rel=1e-6)
     assert stats["bc_term"] == pytest.approx((h["pi0"] - A_REPLAY) ** 2, rel=1e-6)
     assert stats["bc_lambda"] == pytest.approx(2.5 / abs(h["q0"]), rel=1e-6)
-    actor_loss_and_bias_grad(agent, fork_ready=False)  # FORK's terms did not apply this time
+    actor_step(agent, fork_ready=False)  # FORK's terms did not apply this time
     assert math.isnan(agent.stats.as_floats()["fork_term"])
     plain = tiny_agent("td3")
-    actor_loss_and_bias_grad(plain)
+    actor_step(plain)
     stats = plain.stats.as_floats()
     assert stats["td3_term"] == pytest.approx(-h["q0"], rel=1e-6)
     assert math.isnan(stats["fork_term"]) and math.isnan(stats["bc_term"])
@@ -163,7 +167,7 @@ def test_flags_off_give_plain_td3_gradient_on_real_sizes():
                 p.data.normal_()
         agent.actor.zero_grad()
         with agent._frozen_in_actor_step:
-            agent.actor_objective(obs, action, fork_ready=False).backward()
+            agent.actor_objective(obs, action, fork_ready=False).total().backward()
         grads[variant] = [p.grad.clone() for p in agent.actor.parameters()]
         assert all(p.grad is None for p in agent.q1.parameters())  # no critic weight grads
     for a, b in zip(grads["td3"], grads["td3-fork"]):

@@ -68,21 +68,28 @@ def test_bc_lambda_and_term():
     assert losses.bc_term(pi, a).item() == pytest.approx(0.625)
 
 
+TD3, FORK, LAMBDA, BC = torch.tensor(-3.0), torch.tensor(-10.0), torch.tensor(0.5), torch.tensor(2.0)
+
+
+def actor_loss(**terms) -> float:
+    return losses.ActorTerms(TD3, **terms).total().item()
+
+
 def test_actor_loss_sums_only_enabled_terms():
-    td3, fork, lam, bc = torch.tensor(-3.0), torch.tensor(-10.0), torch.tensor(0.5), torch.tensor(2.0)
-    assert losses.actor_loss(td3).item() == -3.0
-    assert losses.actor_loss(td3, fork, 0.3).item() == pytest.approx(-3.0 - 3.0)
-    assert losses.actor_loss(td3, None, 0.3, lam, bc).item() == pytest.approx(-1.5 + 2.0)
-    assert losses.actor_loss(td3, fork, 0.3, lam, bc).item() == pytest.approx(0.5 * -3.0 - 3.0 + 2.0)
+    assert actor_loss() == -3.0
+    assert actor_loss(fork=FORK, fork_weight=0.3) == pytest.approx(-3.0 - 3.0)
+    assert actor_loss(bc=BC, bc_lambda=LAMBDA) == pytest.approx(-1.5 + 2.0)
+    assert actor_loss(fork=FORK, fork_weight=0.3, bc=BC, bc_lambda=LAMBDA) == pytest.approx(
+        0.5 * -3.0 - 3.0 + 2.0)
 
 
 def test_actor_loss_with_lambda_over_every_term():
-    td3, fork, lam, bc = torch.tensor(-3.0), torch.tensor(-10.0), torch.tensor(0.5), torch.tensor(2.0)
     # lambda * (td3 + w fork) + bc = 0.5 * (-3 - 3) + 2 = -1
-    assert losses.actor_loss(td3, fork, 0.3, lam, bc, "all").item() == pytest.approx(-1.0)
+    assert actor_loss(fork=FORK, fork_weight=0.3, bc=BC, bc_lambda=LAMBDA,
+                      bc_normalise="all") == pytest.approx(-1.0)
     # without FORK's term, or without BC's lambda, "all" is "q"
-    assert losses.actor_loss(td3, None, 0.3, lam, bc, "all").item() == pytest.approx(-1.5 + 2.0)
-    assert losses.actor_loss(td3, fork, 0.3, None, None, "all").item() == pytest.approx(-6.0)
+    assert actor_loss(bc=BC, bc_lambda=LAMBDA, bc_normalise="all") == pytest.approx(-1.5 + 2.0)
+    assert actor_loss(fork=FORK, fork_weight=0.3, bc_normalise="all") == pytest.approx(-6.0)
 
 
 @pytest.mark.parametrize("returns, expected", [

@@ -146,6 +146,6 @@ def test_actor_gradient_matches_reference(variant):
     ref.actor_loss(s, a, ready=True).backward()
     agent.actor.zero_grad()
     with agent._frozen_in_actor_step:
-        agent.actor_objective(s, a, fork_ready=True).backward()
+        agent.actor_objective(s, a, fork_ready=True).total().backward()
     for p, q in zip(agent.actor.parameters(), ref.actor.parameters()):
         torch.testing.assert_close(p.grad, q.grad, rtol=1e-4, atol=1e-7)
