@@ -140,7 +140,6 @@ class Trainer:
         self._interval_seconds = 0.0
         self._last_fork_count = (0, 0)
         self._last_logged_step = -1
-        self._last_checkpoint_step = -1
         self._last_row: dict = {}
 
     # ---- the loop -----------------------------------------------------------------------
@@ -343,7 +342,6 @@ class Trainer:
             final.rename(old)
         tmp.rename(final)
         shutil.rmtree(old, ignore_errors=True)
-        self._last_checkpoint_step = self.step
 
     def _load_checkpoint(self) -> bool:
         ckpt = find_checkpoint(self.out)
@@ -384,7 +382,6 @@ class Trainer:
             shutil.copy2(ckpt / "best_actor.pt", self.out / "best_actor.pt")
         if saved_cfg != self.cfg:  # a larger budget (resume_conflicts allows only that)
             (self.out / "config.json").write_text(self.cfg.to_json() + "\n")
-        self._last_checkpoint_step = self.step
         return True
 
 

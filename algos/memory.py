@@ -27,10 +27,6 @@ class History:
     steps: torch.Tensor
     length: torch.Tensor
 
-    @property
-    def max_length(self) -> int:
-        return self.steps.shape[1]
-
     @staticmethod
     def cat(histories: list[History]) -> History:
         """Histories of stacked batches, in the order given (as ``torch.cat(dim=0)``)."""
@@ -100,7 +96,6 @@ class MemoryEncoder(nn.Module):
         super().__init__()
         self.pre = nn.Linear(step_dim, hidden)
         self.lstm = nn.LSTM(hidden, hidden, batch_first=True)
-        self.out_dim = hidden
 
     def forward(self, history: History) -> torch.Tensor:
         outputs, _ = self.lstm(self.pre(history.steps).relu())  # (B, L, H), causal
