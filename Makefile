@@ -49,7 +49,7 @@ lint: venv
 	$(PY) -m ruff check algos ablations analysis tests
 
 bench: venv
-	$(PY) -m algos.bench
+	$(PY) -m bench
 
 # From a fresh run's tables when $(RESULTS)/$(STUDY) exists; otherwise the committed report
 # reports/$(STUDY) is regenerated from the tables in its own folder.

@@ -100,6 +100,16 @@ class _CsvLog:
         self._file.close()
 
 
+class _NoLog:
+    """Where rows go before :meth:`Trainer.run` opens the run's CSVs."""
+
+    def write(self, row: dict) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
 def _fmt(value):
     if isinstance(value, float):
         return "" if math.isnan(value) else repr(value)
@@ -141,6 +151,7 @@ class Trainer:
         self._last_fork_count = (0, 0)
         self._last_logged_step = -1
         self._last_row: dict = {}
+        self.progress = self.episodes_log = _NoLog()
 
     # ---- the loop -----------------------------------------------------------------------
     def run(self, resume: bool) -> dict:
@@ -173,9 +184,23 @@ class Trainer:
         return {"step": self.step, "episode": self.episode, "best_eval": self.best_eval,
                 "final_eval": self._last_row["eval_return_mean"], "wall_time_s": self.wall_time}
 
-    def _finished(self) -> bool:
+    def run_steps(self, n: int) -> None:
+        """``n`` more env steps of the loop as :meth:`run` takes them (acting, replay and
+        updates; an episode still running at the last step is cut off like a run's last,
+        and the next call starts a new one), or fewer if the run's budget ends first.
+        Before :meth:`run` no rows are written: the benchmark times the loop this way."""
+        stop_step = self.step + n
+        while not self._finished(stop_step):
+            self._run_episode(None, stop_step)
+
+    def close(self) -> None:
+        self.env.close()
+        self.eval_env.close()
+
+    def _finished(self, stop_step: int | None = None) -> bool:
         cfg = self.cfg
         return ((cfg.steps is not None and self.step >= cfg.steps)
+                or (stop_step is not None and self.step >= stop_step)
                 or (cfg.episodes is not None and self.episode >= cfg.episodes)
                 or self.reached_target())
 
@@ -187,7 +212,7 @@ class Trainer:
             return False
         return float(np.mean(self.returns[-cfg.target_window:])) >= cfg.target_return
 
-    def _run_episode(self, bar) -> None:
+    def _run_episode(self, bar, stop_step: int | None = None) -> None:
         cfg, agent = self.cfg, self.agent
         obs, _ = self.env.reset(seed=episode_seed(cfg.seed, TRAIN_STREAM, self.episode))
         agent.observe_bounds(obs)
@@ -216,7 +241,7 @@ class Trainer:
             self.step += 1
             if (cfg.update_schedule == "step" and self.step > cfg.warmup
                     and len(self.buffer) >= cfg.batch_size):
-                self._update()
+                self.update()
             if bar is not None and self.step % 200 == 0:
                 bar.update(200 if cfg.steps else 0)
             if self.step % cfg.eval_every == 0:
@@ -225,7 +250,7 @@ class Trainer:
                 t0 = time.perf_counter()
             if terminated or truncated:
                 break
-            if self._finished():  # cut off by the budget: not an episode, not logged
+            if self._finished(stop_step):  # cut off by the budget: not an episode, not logged
                 self._add_interval(time.perf_counter() - t0)
                 self.stager.take()
                 return
@@ -241,7 +266,7 @@ class Trainer:
         if (cfg.update_schedule == "episode" and self.step >= cfg.warmup
                 and len(self.buffer) >= cfg.batch_size):
             for _ in range(length if stored else EPISODE_UPDATES_IF_DISCARDED):
-                self._update(critic_only=not stored)
+                self.update(critic_only=not stored)
         self.returns.append(raw_return)
         self.episode += 1
         agent.set_fork_weight_from_returns(self.returns)
@@ -252,7 +277,8 @@ class Trainer:
         if bar is not None and cfg.steps is None:
             bar.update(1)
 
-    def _update(self, critic_only: bool = False) -> None:
+    def update(self, critic_only: bool = False) -> None:
+        """One update of the agent on a replay batch (with memory, and its histories)."""
         if self.agent.uses_memory:
             self.agent.update(*self.buffer.sample_with_history(self.cfg.batch_size, self.cfg.history),
                               critic_only=critic_only)
@@ -399,5 +425,4 @@ def train(cfg: TD3Config, out_dir: str | Path, *, resume: bool = False,
     except KeyboardInterrupt:
         raise Interrupted(trainer.step) from None
     finally:
-        trainer.env.close()
-        trainer.eval_env.close()
+        trainer.close()

@@ -5,9 +5,9 @@ import pytest
 from torch.utils.flop_counter import FlopCounterMode
 
 from algos.agent import TD3Agent
-from algos.bench import _memory_gemms, flops, update_gemms
 from algos.config import make_config
 from algos.replay import ReplayBuffer
+from bench.floor import flops, memory_gemms, update_gemms
 
 
 @pytest.mark.parametrize("variant", ["td3", "td3-fork", "td3-bc", "td3-fork-bc"])
@@ -34,6 +34,6 @@ def test_floor_flops_equal_pytorchs_count_of_an_update(variant):
 def test_memory_branch_products():
     # batch 2, 3 steps, (s, a) of width 4, LSTM width 5: the step Linear, the input-to-gates
     # product over all steps, and one recurrent product per step.
-    assert _memory_gemms(2, 3, 4, 5) == [(6, 4, 5), (6, 5, 20)] + 3 * [(2, 5, 20)]
-    backward = _memory_gemms(2, 3, 4, 5, backward=True)
-    assert flops(backward) == 3 * flops(_memory_gemms(2, 3, 4, 5)) - 2 * 6 * 4 * 5  # no dL/dhistory
+    assert memory_gemms(2, 3, 4, 5) == [(6, 4, 5), (6, 5, 20)] + 3 * [(2, 5, 20)]
+    backward = memory_gemms(2, 3, 4, 5, backward=True)
+    assert flops(backward) == 3 * flops(memory_gemms(2, 3, 4, 5)) - 2 * 6 * 4 * 5  # no dL/dhistory

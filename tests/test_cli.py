@@ -43,15 +43,15 @@ def test_bad_input_one_line_under_a_second(tmp_path, flags, names):
 
 
 @pytest.mark.parametrize("module, flags, message", [
-    ("algos.bench", ["--steps", "0"], "--steps >= 1, got 2000 and 0"),
-    ("algos.bench", ["--variants", "td4"], "unknown variant 'td4'; valid: td3, "),
-    ("ablations.bench_concurrency", ["--trials", "1"], "--trials must be >= 2"),
-    ("ablations.bench_concurrency", ["--min-speedup", "0"], "--min-speedup must be > 0, got 0.0"),
+    ("bench", ["--steps", "0"], "--steps >= 1, got 2000 and 0"),
+    ("bench", ["--variants", "td4"], "unknown variant 'td4'; valid: td3, "),
+    ("bench.concurrency", ["--trials", "1"], "--trials must be >= 2"),
+    ("bench.concurrency", ["--min-speedup", "0"], "--min-speedup must be > 0, got 0.0"),
     ("algos.evaluate", [str(ROOT / "reports" / "walker")], "is not a run folder"),
 ])
 def test_the_other_commands_refuse_bad_input_in_one_line(tmp_path, module, flags, message):
     proc = subprocess.run([sys.executable, "-m", module, *flags, "--out", str(tmp_path)]
-                          if module == "algos.bench" else [sys.executable, "-m", module, *flags],
+                          if module == "bench" else [sys.executable, "-m", module, *flags],
                           cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()

@@ -7,7 +7,7 @@ for the concurrent run, only over the window in which all trials were running (s
 staggered starts and ends do not flatter it). Evaluations (1 episode of at most 400 steps
 every quarter of the run) fall inside the window in both settings alike.
 
-    python -m ablations.bench_concurrency --trials 2 --steps 6000 --min-speedup 1.7
+    python -m bench.concurrency --trials 2 --steps 6000 --min-speedup 1.7
 
 prints the result as JSON and exits 1 if the speedup is below ``--min-speedup``.
 """
@@ -20,13 +20,16 @@ import sys
 import tempfile
 import time
 
+from algos.cli import OneLineParser
+from algos.config import make_config
+
 ENV = "BipedalWalker-v3"
 
 
 def _bench_trainable(config: dict) -> None:
+    # Ray and torch load only when measuring, so that the CLI refuses bad input at once.
     from ray import tune
 
-    from algos.config import make_config
     from algos.loop import train
 
     cfg = make_config("td3", env=config["env"], seed=int(config["seed"]), steps=config["steps"],
@@ -125,9 +128,7 @@ def measure(n_trials: int = 2, steps: int = 6000, *, warmup: int = 1000,
 
 
 def main(argv: list[str] | None = None) -> int:
-    from algos.cli import OneLineParser
-
-    p = OneLineParser(prog="python -m ablations.bench_concurrency",
+    p = OneLineParser(prog="python -m bench.concurrency",
                       description=__doc__.split("\n\n")[0])
     p.add_argument("--trials", type=int, default=2, help="concurrent trials (default 2)")
     p.add_argument("--steps", type=int, default=6000, help="env steps per trial (default 6000)")
