@@ -110,6 +110,20 @@ def test_step_schedule_updates_once_per_step_after_warmup(tmp_path):
     assert trainer.agent.updates == 24 - 8
 
 
+def test_run_steps_takes_the_loops_steps_and_writes_no_rows(tmp_path):
+    # Evaluations and checkpoints beyond the steps taken, as in the benchmark.
+    cfg = make_config("td3", **{**TINY, "eval_every": 1000, "checkpoint_every": 1000,
+                                "steps": 1000, "warmup": 8, "failure_replay": False})
+    trainer = Trainer(cfg, tmp_path / "run", show_progress=False)
+    trainer.run_steps(10)  # fall (3 steps), walk (5), then a fall cut off after 2 steps
+    assert (trainer.step, trainer.episode, trainer.agent.updates) == (10, 2, 2)
+    trainer.run_steps(6)  # a new episode: walk (5), then one step of the next, cut off
+    assert (trainer.step, trainer.episode, trainer.agent.updates) == (16, 3, 8)
+    assert trainer.returns == [-98.0, 5.0, 5.0]
+    trainer.close()
+    assert not (tmp_path / "run").exists()
+
+
 def test_episode_schedule_updates_after_each_episode(tmp_path):
     trainer, episodes = run(tmp_path, steps=32, warmup=8, update_schedule="episode", batch_size=2,
                             failure_replay=True, failure_ratio=2, success_return=4.0)
