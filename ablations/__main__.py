@@ -25,6 +25,7 @@ from ablations.studies import (
     run_counts,
 )
 from algos.cli import OneLineParser, fail
+from algos.schema import run_name
 
 EPILOG = """\
 examples:
@@ -215,8 +216,8 @@ def _run(args) -> int:
               f"{c.last_step:,} steps{used})")
     if args.dry_run:
         for t in p.trials:
-            if f"{t.variant}/{t.env}/s{t.seed}" not in by_key:
-                print(f"  {t.variant}/{t.env}/s{t.seed}: steps={t.config.steps} "
+            if run_name(t.variant, t.env, t.seed) not in by_key:
+                print(f"  {run_name(t.variant, t.env, t.seed)}: steps={t.config.steps} "
                       f"episodes={t.config.episodes} warmup={t.config.warmup}")
         return 0
     sys.stdout.flush()

@@ -28,11 +28,16 @@ from typing import Any
 import pandas as pd
 
 from ablations.studies import RUNTIME_FIELDS, Plan
+from algos.schema import (
+    EPISODE_COLUMNS,
+    ID_COLUMNS,
+    TIDY_LEADING,
+    StudyMeta,
+    run_name,
+    versioned,
+)
 
 CONFIGS_FILE = "configs.json"  # each trial's resolved config (what run reuse compares)
-ID_COLUMNS = ["study", "variant", "env", "seed"]
-LEADING = ["step", "episode", "eval_return_mean", "eval_return_std"]
-EPISODE_LEADING = ["episode", "step", "return", "length", "fell", "stored"]
 
 
 @dataclass
@@ -53,7 +58,7 @@ class TrialRecord:
 
     @property
     def name(self) -> str:
-        return f"{self.variant}/{self.env}/s{self.seed}"
+        return run_name(self.variant, self.env, self.seed)
 
     @property
     def last_step(self) -> int | None:
@@ -148,13 +153,9 @@ def records_from_grid(grid, plan: Plan, runs_root: str | None) -> list[TrialReco
     return sort_records(records, plan)
 
 
-def trial_key(variant: str, env: str, seed: int) -> str:
-    return f"{variant}/{env}/s{seed}"
-
-
 def plan_configs(plan: Plan) -> dict[str, dict]:
-    """Each trial's config (runtime fields left out) by :func:`trial_key`."""
-    return {trial_key(t.variant, t.env, t.seed):
+    """Each trial's config (runtime fields left out) by run name (:func:`algos.schema.run_name`)."""
+    return {run_name(t.variant, t.env, t.seed):
             {k: v for k, v in t.config.to_dict().items() if k not in RUNTIME_FIELDS}
             for t in plan.trials}
 
@@ -193,7 +194,7 @@ def tidy_table(plan: Plan, records: list[TrialRecord]) -> pd.DataFrame:
         ident = _identity(plan, r)
         head = {k: ident[k] for k in ID_COLUMNS}
         rest = {k: v for k, v in ident.items() if k not in ID_COLUMNS}
-        lead = [c for c in LEADING if c in df.columns]
+        lead = [c for c in TIDY_LEADING if c in df.columns]
         other = [c for c in df.columns if c not in lead]
         block = pd.DataFrame({k: [v] * len(df) for k, v in head.items()}, index=df.index)
         block = pd.concat([block, df[lead],
@@ -202,7 +203,7 @@ def tidy_table(plan: Plan, records: list[TrialRecord]) -> pd.DataFrame:
                            df[other]], axis=1)
         frames.append(block)
     if not frames:
-        return pd.DataFrame(columns=ID_COLUMNS + LEADING + list(plan.study.factors)
+        return pd.DataFrame(columns=ID_COLUMNS + TIDY_LEADING + list(plan.study.factors)
                             + ["trial_id"])
     tidy = pd.concat(frames, ignore_index=True)
     tidy = tidy.drop_duplicates(["trial_id", "step"], keep="last").reset_index(drop=True)
@@ -223,7 +224,7 @@ def episodes_table(plan: Plan, records: list[TrialRecord]) -> pd.DataFrame:
         block = pd.DataFrame({k: [v] * len(df) for k, v in ident.items()}, index=df.index)
         frames.append(pd.concat([block, df], axis=1))
     if not frames:
-        return pd.DataFrame(columns=ID_COLUMNS + EPISODE_LEADING)
+        return pd.DataFrame(columns=ID_COLUMNS + EPISODE_COLUMNS)
     return pd.concat(frames, ignore_index=True)
 
 
@@ -291,9 +292,10 @@ def write_tables(out_dir: Path, tidy: pd.DataFrame, episodes: pd.DataFrame,
     write_meta(out_dir, meta)
 
 
-def write_meta(out_dir: Path, meta: dict) -> None:
+def write_meta(out_dir: Path, meta: StudyMeta) -> None:
+    """``out_dir/meta.json``, with the schema version it follows."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    text = json.dumps({k: _jsonable(v) for k, v in meta.items()}, indent=2) + "\n"
+    text = json.dumps({k: _jsonable(v) for k, v in versioned(meta).items()}, indent=2) + "\n"
     _atomic(out_dir / "meta.json", lambda p: Path(p).write_text(text))
 
 

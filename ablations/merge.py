@@ -21,6 +21,7 @@ import pandas as pd
 
 from ablations import export
 from ablations.studies import PAPER_ENVS, PlanError, Study, get_study
+from algos.schema import RUN_KEYS, StudyMeta, newer_schema, run_name
 
 FILES = ("meta.json", "tidy.csv", "episodes.csv", "trials.csv")
 META_KEYS = ("study", "budget", "envs", "variants", "seeds", "steps_by_env", "episodes_by_env")
@@ -58,6 +59,8 @@ def read_part(path: str | Path) -> Part:
         meta = json.loads((path / "meta.json").read_text())
     except ValueError as exc:
         raise MergeError(f"part {label}: meta.json is not valid JSON ({exc})") from None
+    if newer_schema(meta):
+        raise MergeError(f"part {label}: {newer_schema(meta)}")
     absent = [k for k in META_KEYS if k not in meta]
     if absent:
         raise MergeError(f"part {label}: meta.json has no {absent[0]!r} "
@@ -104,7 +107,7 @@ def check_parts(parts: list[Part]) -> None:
         for run in p.trials[["variant", "env", "seed"]].itertuples(index=False, name=None):
             other = owner.setdefault(run, p)
             if other is not p:
-                raise MergeError(f"run {run[0]}/{run[1]}/s{run[2]} is in part {other.label} and "
+                raise MergeError(f"run {run_name(*run)} is in part {other.label} and "
                                  f"in part {p.label}; each (variant, env, seed) must come from "
                                  "one part")
 
@@ -159,7 +162,8 @@ def merge(paths: list[str | Path], out: str | Path, command: str) -> tuple[Path,
     return out, meta, len(tidy)
 
 
-def merged_meta(parts: list[Part], variants: list[str], envs: list[str], command: str) -> dict:
+def merged_meta(parts: list[Part], variants: list[str], envs: list[str],
+                command: str) -> StudyMeta:
     first = parts[0].meta
     steps = {e: next(p.meta["steps_by_env"][e] for p in parts if e in p.meta["steps_by_env"])
              for e in envs}
@@ -211,8 +215,7 @@ def merged_meta(parts: list[Part], variants: list[str], envs: list[str], command
                        [(f"session {i}", x.get("commit"))
                         for i, x in enumerate(p.meta.get("sessions") or [], 1)])
                    or (p.meta.get("machine") or {}).get("commit"),
-                   "runs": [f"{v}/{e}/s{s}" for v, e, s in
-                            p.trials[["variant", "env", "seed"]].itertuples(index=False)]}
+                   "runs": [run_name(*r) for r in p.trials[RUN_KEYS].itertuples(index=False)]}
                   for p in parts],
     }
 

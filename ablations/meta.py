@@ -17,6 +17,7 @@ from pathlib import Path
 from ablations import export
 from ablations.reuse import Reused
 from ablations.studies import Plan, column_value
+from algos.schema import StudyMeta
 
 
 def now() -> str:
@@ -35,7 +36,7 @@ def machine_info() -> dict:
 SESSION_KEYS = ("command", "started", "finished", "wall_time_s")
 
 
-def carry_sessions(meta: dict, previous: Path, resumed: bool) -> None:
+def carry_sessions(meta: StudyMeta, previous: Path, resumed: bool) -> None:
     """A resumed experiment's meta.json covers all its sessions: ``started`` is the first
     session's start, ``wall_time_s`` their sum (of those that finished), ``sessions`` one
     entry per command run (``finished`` null: that session was killed) with the commit it
@@ -65,7 +66,8 @@ def carry_sessions(meta: dict, previous: Path, resumed: bool) -> None:
 
 
 def session_meta(plan: Plan, command, started, wall, records, resources, device, cpus_per_trial,
-                 gpus_per_trial, exp_path, machine: dict, reused: list[Reused] | None = None) -> dict:
+                 gpus_per_trial, exp_path, machine: dict,
+                 reused: list[Reused] | None = None) -> StudyMeta:
     """meta.json of one session; ``machine``: :func:`machine_info` taken when it started.
     ``machine`` and ``cluster`` are where this session's trials ran; each reused trial's
     source, commit and machine are under ``reused``."""

@@ -33,14 +33,14 @@ from typing import Any
 import pandas as pd
 
 from ablations import export
-from ablations.export import trial_key
 from ablations.studies import RUNTIME_FIELDS, Plan, PlanError, plan
 from algos.config import ConfigError, TD3Config
+from algos.schema import ID_COLUMNS, newer_schema, run_name
 
 CONFIGS_FILE = export.CONFIGS_FILE
 BUDGET_FIELDS = ("steps", "episodes")
 # Columns of a tidy or episodes table that name a trial rather than measure it.
-NAMING_COLUMNS = (*export.ID_COLUMNS, "warmup_steps", "trial_id", "status", "studies")
+NAMING_COLUMNS = (*ID_COLUMNS, "warmup_steps", "trial_id", "status", "studies")
 
 
 class ReuseError(PlanError):
@@ -145,6 +145,8 @@ def read_source(path: Path) -> Source:
         meta = json.loads((path / "meta.json").read_text())
     except ValueError as exc:
         raise ReuseError(f"--reuse folder {path}: meta.json is not valid JSON ({exc})") from None
+    if newer_schema(meta):
+        raise ReuseError(f"--reuse folder {path}: {newer_schema(meta)}")
     if "study" not in meta:
         raise ReuseError(f"--reuse folder {path}: meta.json has no 'study' (expected the "
                          "meta.json of python -m ablations run or merge)")
@@ -184,7 +186,7 @@ def candidates(sources: list[Source]) -> list[Candidate]:
             if trial_id in out or "status" not in rows or set(rows["status"]) != {"finished"}:
                 continue
             variant, env, seed = (rows[c].iloc[0] for c in ("variant", "env", "seed"))
-            key = trial_key(variant, env, int(seed))
+            key = run_name(variant, env, int(seed))
             recorded = src.configs.get(key)
             config = recorded if recorded is not None else rebuilt_config(
                 src.meta, variant, env, int(seed))
@@ -225,7 +227,7 @@ def match(p: Plan, sources: list[Source]) -> dict[str, Candidate]:
         fits = [c for c in pool if c.config == wanted and covers(c, t.config)]
         if fits:
             budget = (t.config.steps, t.config.episodes)
-            chosen[trial_key(t.variant, t.env, t.seed)] = min(fits, key=lambda c: (
+            chosen[run_name(t.variant, t.env, t.seed)] = min(fits, key=lambda c: (
                 (c.steps, c.episodes) != budget, c.source.meta.get("study") != p.study.name,
                 c.last_step))
     return chosen
@@ -244,12 +246,12 @@ def reuse(p: Plan, dirs: list[str | Path] | None, exclude: str | Path | None = N
     chosen = match(p, sources)
     out = []
     for t in p.trials:
-        c = chosen.get(trial_key(t.variant, t.env, t.seed))
+        c = chosen.get(run_name(t.variant, t.env, t.seed))
         if c is None:
             continue
         exact = (c.steps, c.episodes) == (t.config.steps, t.config.episodes)
         limit = None if exact else t.config.steps
-        out.append(Reused(trial_key(t.variant, t.env, t.seed), c, limit,
+        out.append(Reused(run_name(t.variant, t.env, t.seed), c, limit,
                           _record(c, t.variant, limit)))
     return out
 

@@ -30,6 +30,7 @@ from algos.config import (
     make_config,
     parse_setting,
 )
+from algos.schema import run_name
 
 PAPER_ENVS = ("BipedalWalker-v3", "BipedalWalkerHardcore-v3")
 BASE_PRESET = "td3-fork-bc"  # the study's final agent: every one-factor study varies it
@@ -265,7 +266,7 @@ class Plan:
         configs = sorted(json.dumps(_identity_settings(t.config), sort_keys=True)
                          for t in self.trials)
         digest = hashlib.sha256("\n".join(configs).encode()).hexdigest()[:16]
-        by_trial = {f"{t.variant}/{t.env}/s{t.seed}": _identity_settings(t.config)
+        by_trial = {run_name(t.variant, t.env, t.seed): _identity_settings(t.config)
                     for t in self.trials}
         return {
             "study": self.study.name, "budget": self.budget.name, "envs": list(self.envs),
@@ -276,7 +277,7 @@ class Plan:
 
     def without(self, keys: set[str]) -> Plan:
         """This plan less the trials named ``variant/env/sSEED`` in ``keys`` (run reuse)."""
-        kept = tuple(t for t in self.trials if f"{t.variant}/{t.env}/s{t.seed}" not in keys)
+        kept = tuple(t for t in self.trials if run_name(t.variant, t.env, t.seed) not in keys)
         return dataclasses.replace(self, trials=kept)
 
     def env_config(self, env: str) -> TD3Config:

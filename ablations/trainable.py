@@ -16,8 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ablations.checkpoints import mark_complete, prune_checkpoints, resume_checkpoint
-from ablations.export import trial_key
 from ablations.meta import now
+from algos.schema import run_name
 
 DIVERGED_FILE = "diverged.json"
 ATTEMPTS_FILE = "attempts.jsonl"
@@ -48,7 +48,7 @@ class Runtime:
 
 # Tune knows the trainable by this name: a restored experiment must be given the same one.
 def _trainable(config: dict, runtime: Runtime, configs: dict[str, dict]) -> None:
-    """One trial: ``configs`` maps :func:`trial_key` to the run's TD3Config (as a dict)."""
+    """One trial: ``configs`` maps :func:`algos.schema.run_name` to the run's TD3Config (as a dict)."""
     import ray
     from ray import tune
 
@@ -56,7 +56,7 @@ def _trainable(config: dict, runtime: Runtime, configs: dict[str, dict]) -> None
     ctx = tune.get_context()
     run = config["run"]
     variant, env, seed = run["variant"], run["env"], int(run["seed"])
-    name = trial_key(variant, env, seed)
+    name = run_name(variant, env, seed)
     checkpoint = resume_checkpoint(ctx, tune.get_checkpoint())
     if checkpoint is not None:
         with checkpoint.as_directory() as d:

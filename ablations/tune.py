@@ -43,6 +43,7 @@ from ablations.reuse import Reused
 from ablations.storage import check_identity, is_uri, read_identity, storage_root, write_identity
 from ablations.studies import Plan, PlanError
 from ablations.trainable import CONSOLE_METRICS, CRASH_ONCE_ENV, Runtime, _trainable
+from algos.schema import run_name
 
 RUNS_SUBDIR = "runs"  # <experiment>/runs/<trial folder>/: the run folders (local storage)
 
@@ -70,7 +71,7 @@ class Outcome:
 
 def trial_name(trial) -> str:
     c = trial.config["run"]
-    return export.trial_key(c["variant"], c["env"], c["seed"])
+    return run_name(c["variant"], c["env"], c["seed"])
 
 
 def trial_dirname(trial) -> str:

@@ -40,15 +40,8 @@ from algos.run_folder import (
     reading_checkpoint,
     resume_conflicts,
 )
+from algos.schema import EPISODE_COLUMNS, PROGRESS_COLUMNS
 
-PROGRESS_COLUMNS = [
-    "step", "episode", "eval_return_mean", "eval_return_std", "train_return_mean_100",
-    "critic_loss", "actor_loss", "system_loss", "reward_loss", "td3_term", "fork_term",
-    "bc_term", "bc_lambda", "fork_weight", "fork_active_frac", "replay_size",
-    "episodes_discarded", "steps_per_sec", "wall_time_s",
-]
-TIMING_COLUMNS = ("steps_per_sec", "wall_time_s")
-EPISODE_COLUMNS = ["episode", "step", "return", "length", "fell", "stored"]
 # The FORK authors' Hardcore notebook: after an episode it did not store, 100 updates of the
 # critics (and the system model) with no actor or actor-target update.
 EPISODE_UPDATES_IF_DISCARDED = 100

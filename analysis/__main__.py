@@ -12,13 +12,9 @@ import shlex
 import sys
 import tempfile
 
+from algos.cli import OneLineParser
+
 from .errors import AnalysisError
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, like every other input error
-        print(f"error: {message}", file=sys.stderr)
-        raise SystemExit(2)
 
 
 def _reference(value: str) -> str | None:
@@ -123,8 +119,8 @@ def _walker(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="python -m analysis", description="Analyse walkbench results.")
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = OneLineParser(prog="python -m analysis", description="Analyse walkbench results.")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     importer = commands.add_parser("import", help="turn external results into the tidy schema")
     importer.add_argument(
         "src",

@@ -12,13 +12,14 @@ any other. The first imported variant is the baseline unless ``--baseline`` says
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pandas as pd
 
+from algos.schema import TIDY_OPTIONAL, TIDY_REQUIRED, meta_text
+
 from .errors import AnalysisError
-from .load import TIDY_OPTIONAL, TIDY_REQUIRED, load_study
+from .load import load_study
 from .markdown import display_path
 from .report_files import write_csv_exact
 
@@ -69,5 +70,5 @@ def join_external(results: str | Path, external: str | Path, out: str | Path) ->
         "budget": source.get("budget"),
         "command": source.get("command"),
     }]
-    (out / "meta.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+    (out / "meta.json").write_text(meta_text(meta), encoding="utf-8")
     return out / "tidy.csv", variants

@@ -3,15 +3,16 @@ CSVs read into the tidy schema, imported as a study, and drawn as reference curv
 
 from __future__ import annotations
 
-import json
 import re
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from algos.schema import RUN_KEYS, meta_text, run_name
+
 from .errors import AnalysisError
-from .load import RUN_KEYS, listed, read_table, run_name, validate_tidy
+from .load import listed, read_table, validate_tidy
 
 FORK_AUTHORS_COLUMNS = ("Average Return", "Timesteps", "algorithm_name")
 FORK_AUTHORS_STUDY = "fork-authors"
@@ -137,7 +138,7 @@ def import_results(src: str | Path, out: str | Path, command: str | None = None)
         "finished": None,
         "wall_time_s": None,
     }
-    (out / "meta.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+    (out / "meta.json").write_text(meta_text(meta), encoding="utf-8")
     return out
 
 

@@ -27,9 +27,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from algos.schema import RUN_KEYS, meta_text
+
 from .errors import AnalysisError
 from .fork_authors import import_results
-from .load import RUN_KEYS, validate_tidy
+from .load import validate_tidy
 
 SB3_FILE = "evaluations.npz"
 SB3_STUDY = "sb3"
@@ -209,7 +211,7 @@ def import_sb3(src: str | Path, out: str | Path, *, study: str = SB3_STUDY,
         "finished": None,
         "wall_time_s": None,
     }
-    (out / "meta.json").write_text(json.dumps(meta, indent=2) + "\n", encoding="utf-8")
+    (out / "meta.json").write_text(meta_text(meta), encoding="utf-8")
     return out
 
 

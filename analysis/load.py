@@ -16,12 +16,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from algos.schema import EPISODES_REQUIRED, RUN_KEYS, TIDY_REQUIRED, newer_schema, run_name
+
 from .errors import AnalysisError
 
-TIDY_REQUIRED = ("study", "variant", "env", "seed", "step", "eval_return_mean")
-TIDY_OPTIONAL = ("trial_id", "episode", "eval_return_std")
-EPISODES_REQUIRED = ("variant", "env", "seed", "episode", "return")
-RUN_KEYS = ["variant", "env", "seed"]
 MAX_LISTED = 8  # how many offending items a warning or error names before "and N more"
 
 
@@ -40,10 +38,6 @@ def listed(items: list) -> str:
     items = [str(i) for i in items]
     head = ", ".join(items[:MAX_LISTED])
     return head if len(items) <= MAX_LISTED else f"{head} and {len(items) - MAX_LISTED} more"
-
-
-def run_name(variant: str, env: str, seed: int) -> str:
-    return f"{variant}/{env}/seed{seed}"
 
 
 def find_tidy_file(path: str | Path) -> Path:
@@ -85,6 +79,8 @@ def read_meta(folder: str | Path, name: str = "meta.json") -> dict | None:
         raise AnalysisError(f"{path} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
     if not isinstance(meta, dict):
         raise AnalysisError(f"{path} must hold a JSON object, not {type(meta).__name__}")
+    if newer_schema(meta):
+        raise AnalysisError(f"{path}: {newer_schema(meta)}")
     return meta
 
 

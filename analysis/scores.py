@@ -8,9 +8,11 @@ import math
 import numpy as np
 import pandas as pd
 
+from algos.schema import RUN_KEYS, TIDY_OPTIONAL, TIDY_REQUIRED, run_name
+
 from . import markdown as md
 from .errors import AnalysisError
-from .load import RUN_KEYS, TIDY_OPTIONAL, TIDY_REQUIRED, Study
+from .load import Study
 from .walker_claims import STUDY_STREAK
 
 TRAIN_WINDOW = 100  # BipedalWalker counts as solved at a 100-episode mean of 300
@@ -156,7 +158,7 @@ def score_runs(
             auc = float(np.mean(returns[steps <= at_step]))  # the same stretch of the run
         else:
             final = auc = np.nan
-            lacking_step.append(f"{key[0]}/{key[1]}/seed{key[2]}")
+            lacking_step.append(run_name(*key))
         row = {"study": run["study"].iloc[0] if "study" in run else pd.NA}
         row.update(dict(zip(RUN_KEYS, key, strict=True)))
         row["trial_id"] = run["trial_id"].iloc[0] if "trial_id" in run else pd.NA
@@ -181,7 +183,7 @@ def score_runs(
         )
     if train_returns:
         short = [
-            f"{k[0]}/{k[1]}/seed{k[2]}" for k, r in train_returns.items() if len(r) < TRAIN_WINDOW
+            run_name(*k) for k, r in train_returns.items() if len(r) < TRAIN_WINDOW
         ]
         if short:
             warnings.append(

@@ -11,9 +11,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from algos.schema import RUN_KEYS
+
 from .errors import AnalysisError
 from .fork_authors import FORK_AUTHORS_STUDY, load_reference_curves
-from .load import RUN_KEYS, Study, load_study, validate_tidy
+from .load import Study, load_study, validate_tidy
 from .same_config import SameConfig, load_same_config
 from .scores import milestones, score_runs
 from .study_analysis import resolve_reference

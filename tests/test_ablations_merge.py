@@ -214,6 +214,10 @@ BAD = {
                                             variants=["td3-bc", "td3-foo"]) or b),
                 "part {t}/b/components has variant 'td3-foo', not a variant of study "
                 f"'components'; valid: {', '.join(STUDIES['components'].variant_names)}"),
+    "newer schema": (lambda t, a: (a, _edit_meta(b := make_part(t / "b", ["td3-bc"]),
+                                                 schema_version=99) or b),
+                     "part {t}/b/components: meta.json has schema_version 99; this code reads "
+                     "versions up to 1 (update walkbench)"),
     "unfinished": (lambda t, a: (a, _edit_meta(b := make_part(t / "b", ["td3-bc"]),
                                                finished=None) or b),
                    "part {t}/b/components did not finish (meta.json 'finished' is null: its "

@@ -14,7 +14,8 @@ import pandas as pd
 import pytest
 
 from algos.config import make_config
-from algos.loop import TIMING_COLUMNS, Trainer, train
+from algos.loop import Trainer, train
+from algos.schema import TIMING_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
 

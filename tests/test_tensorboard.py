@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from algos.loop import TIMING_COLUMNS
+from algos.schema import TIMING_COLUMNS
 from algos.tensorboard import TensorBoardLog
 from algos.train import main as train_main
 
