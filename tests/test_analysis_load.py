@@ -91,13 +91,13 @@ def test_nan_returns_single_seeds_and_gaps_become_warnings(tmp_path, small_study
     study = load_study(write_study(tmp_path / "r", tidy, None, meta))
     text = "\n".join(study.warnings)
     assert (
-        "dropped 1 evaluation(s) with NaN eval_return_mean: td3/BipedalWalker-v3/seed1 (steps 5000)"
+        "dropped 1 evaluation(s) with NaN eval_return_mean: td3/BipedalWalker-v3/s1 (steps 5000)"
         in text
     )
     assert len(study.tidy) == len(tidy) - 1
     assert "td3-bc on BipedalWalker-v3 has a single seed" in text
     assert "td3-bc on BipedalWalker-v3 has no run for seed(s) 1, 2" in text
-    assert "td3-fork/BipedalWalker-v3/seed2 at step 10,000" in text
+    assert "td3-fork/BipedalWalker-v3/s2 at step 10,000" in text
     assert "meta.json lists variants with no rows in the tidy table: sac" in text
 
 
