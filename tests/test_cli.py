@@ -4,7 +4,6 @@ import dataclasses
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -28,17 +27,24 @@ ROOT = Path(__file__).resolve().parents[1]
     (["--env", "bipedalwalker-v3"], ["(did you mean BipedalWalker-v3, "]),
     (["--lr", "fast"], ["--lr", "float", "'fast'"]),
 ])
-def test_bad_input_one_line_under_a_second(tmp_path, flags, names):
-    t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "algos.train", "--out", str(tmp_path), *flags],
-                          cwd=ROOT, capture_output=True, text=True, timeout=30)
-    elapsed = time.perf_counter() - t0
+def test_bad_input_fails_in_one_line_before_torch_loads(tmp_path, flags, names):
+    # The command runs as `python -m algos.train`; on its exit the wrapper prints which heavy
+    # modules were imported by then (stdout), so "before any expensive work" is checked
+    # directly rather than by a wall-clock limit that a loaded machine would break.
+    wrapper = ("import runpy, sys\n"
+               "sys.argv = ['algos.train', *sys.argv[1:]]\n"
+               "try:\n"
+               "    runpy.run_module('algos.train', run_name='__main__', alter_sys=True)\n"
+               "finally:\n"
+               "    print(sorted(m for m in ('torch', 'ray') if m in sys.modules))\n")
+    proc = subprocess.run([sys.executable, "-c", wrapper, "--out", str(tmp_path), *flags],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), proc.stderr
     for name in names:
         assert name in lines[0]
-    assert elapsed < 1.5  # "under a second" of our own work, plus interpreter start-up
+    assert proc.stdout.strip() == "[]"  # neither torch nor Ray was imported
     assert not (tmp_path / "config.json").exists()
 
 
