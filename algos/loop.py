@@ -26,14 +26,13 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import torch
 
 from algos.agent import TD3Agent
 from algos.config import TD3Config
-from algos.evaluate import episode_seed, evaluate_policy
 from algos.replay import EpisodeStager, FailureReplay, ReplayBuffer, episode_failed, shape_reward
+from algos.rollout import TRAIN_STREAM, episode_seed, evaluate_policy, make_env
 from algos.run_folder import (
     RunFolderError,
     checkpoint_config,
@@ -41,16 +40,8 @@ from algos.run_folder import (
     reading_checkpoint,
     resume_conflicts,
 )
+from algos.schema import EPISODE_COLUMNS, PROGRESS_COLUMNS
 
-TRAIN_STREAM = 0
-PROGRESS_COLUMNS = [
-    "step", "episode", "eval_return_mean", "eval_return_std", "train_return_mean_100",
-    "critic_loss", "actor_loss", "system_loss", "reward_loss", "td3_term", "fork_term",
-    "bc_term", "bc_lambda", "fork_weight", "fork_active_frac", "replay_size",
-    "episodes_discarded", "steps_per_sec", "wall_time_s",
-]
-TIMING_COLUMNS = ("steps_per_sec", "wall_time_s")
-EPISODE_COLUMNS = ["episode", "step", "return", "length", "fell", "stored"]
 # The FORK authors' Hardcore notebook: after an episode it did not store, 100 updates of the
 # critics (and the system model) with no actor or actor-target update.
 EPISODE_UPDATES_IF_DISCARDED = 100
@@ -66,13 +57,6 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, step: int) -> None:
         super().__init__(f"interrupted at step {step}")
         self.step = step
-
-
-def make_env(cfg: TD3Config, render_mode: str | None = None) -> gym.Env:
-    kwargs = {"render_mode": render_mode} if render_mode else {}
-    if cfg.max_episode_steps is not None:
-        kwargs["max_episode_steps"] = cfg.max_episode_steps
-    return gym.make(cfg.env, **kwargs)
 
 
 def restore_checkpoint(src_dir: str | Path, out_dir: str | Path) -> None:
@@ -107,6 +91,16 @@ class _CsvLog:
 
     def close(self) -> None:
         self._file.close()
+
+
+class _NoLog:
+    """Where rows go before :meth:`Trainer.run` opens the run's CSVs."""
+
+    def write(self, row: dict) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
 
 
 def _fmt(value):
@@ -149,8 +143,8 @@ class Trainer:
         self._interval_seconds = 0.0
         self._last_fork_count = (0, 0)
         self._last_logged_step = -1
-        self._last_checkpoint_step = -1
         self._last_row: dict = {}
+        self.progress = self.episodes_log = _NoLog()
 
     # ---- the loop -----------------------------------------------------------------------
     def run(self, resume: bool) -> dict:
@@ -183,9 +177,23 @@ class Trainer:
         return {"step": self.step, "episode": self.episode, "best_eval": self.best_eval,
                 "final_eval": self._last_row["eval_return_mean"], "wall_time_s": self.wall_time}
 
-    def _finished(self) -> bool:
+    def run_steps(self, n: int) -> None:
+        """``n`` more env steps of the loop as :meth:`run` takes them (acting, replay and
+        updates; an episode still running at the last step is cut off like a run's last,
+        and the next call starts a new one), or fewer if the run's budget ends first.
+        Before :meth:`run` no rows are written: the benchmark times the loop this way."""
+        stop_step = self.step + n
+        while not self._finished(stop_step):
+            self._run_episode(None, stop_step)
+
+    def close(self) -> None:
+        self.env.close()
+        self.eval_env.close()
+
+    def _finished(self, stop_step: int | None = None) -> bool:
         cfg = self.cfg
         return ((cfg.steps is not None and self.step >= cfg.steps)
+                or (stop_step is not None and self.step >= stop_step)
                 or (cfg.episodes is not None and self.episode >= cfg.episodes)
                 or self.reached_target())
 
@@ -197,7 +205,7 @@ class Trainer:
             return False
         return float(np.mean(self.returns[-cfg.target_window:])) >= cfg.target_return
 
-    def _run_episode(self, bar) -> None:
+    def _run_episode(self, bar, stop_step: int | None = None) -> None:
         cfg, agent = self.cfg, self.agent
         obs, _ = self.env.reset(seed=episode_seed(cfg.seed, TRAIN_STREAM, self.episode))
         agent.observe_bounds(obs)
@@ -226,7 +234,7 @@ class Trainer:
             self.step += 1
             if (cfg.update_schedule == "step" and self.step > cfg.warmup
                     and len(self.buffer) >= cfg.batch_size):
-                self._update()
+                self.update()
             if bar is not None and self.step % 200 == 0:
                 bar.update(200 if cfg.steps else 0)
             if self.step % cfg.eval_every == 0:
@@ -235,7 +243,7 @@ class Trainer:
                 t0 = time.perf_counter()
             if terminated or truncated:
                 break
-            if self._finished():  # cut off by the budget: not an episode, not logged
+            if self._finished(stop_step):  # cut off by the budget: not an episode, not logged
                 self._add_interval(time.perf_counter() - t0)
                 self.stager.take()
                 return
@@ -251,7 +259,7 @@ class Trainer:
         if (cfg.update_schedule == "episode" and self.step >= cfg.warmup
                 and len(self.buffer) >= cfg.batch_size):
             for _ in range(length if stored else EPISODE_UPDATES_IF_DISCARDED):
-                self._update(critic_only=not stored)
+                self.update(critic_only=not stored)
         self.returns.append(raw_return)
         self.episode += 1
         agent.set_fork_weight_from_returns(self.returns)
@@ -262,7 +270,8 @@ class Trainer:
         if bar is not None and cfg.steps is None:
             bar.update(1)
 
-    def _update(self, critic_only: bool = False) -> None:
+    def update(self, critic_only: bool = False) -> None:
+        """One update of the agent on a replay batch (with memory, and its histories)."""
         if self.agent.uses_memory:
             self.agent.update(*self.buffer.sample_with_history(self.cfg.batch_size, self.cfg.history),
                               critic_only=critic_only)
@@ -352,7 +361,6 @@ class Trainer:
             final.rename(old)
         tmp.rename(final)
         shutil.rmtree(old, ignore_errors=True)
-        self._last_checkpoint_step = self.step
 
     def _load_checkpoint(self) -> bool:
         ckpt = find_checkpoint(self.out)
@@ -393,7 +401,6 @@ class Trainer:
             shutil.copy2(ckpt / "best_actor.pt", self.out / "best_actor.pt")
         if saved_cfg != self.cfg:  # a larger budget (resume_conflicts allows only that)
             (self.out / "config.json").write_text(self.cfg.to_json() + "\n")
-        self._last_checkpoint_step = self.step
         return True
 
 
@@ -411,5 +418,4 @@ def train(cfg: TD3Config, out_dir: str | Path, *, resume: bool = False,
     except KeyboardInterrupt:
         raise Interrupted(trainer.step) from None
     finally:
-        trainer.env.close()
-        trainer.eval_env.close()
+        trainer.close()

@@ -14,7 +14,8 @@ import pandas as pd
 import pytest
 
 from algos.config import make_config
-from algos.loop import TIMING_COLUMNS, Trainer, train
+from algos.loop import Trainer, train
+from algos.schema import TIMING_COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -108,6 +109,20 @@ def test_notebook_rule_decides_with_the_runs_seeded_coin(tmp_path, seed, stored)
 def test_step_schedule_updates_once_per_step_after_warmup(tmp_path):
     trainer, _ = run(tmp_path, steps=24, warmup=8, failure_replay=False)
     assert trainer.agent.updates == 24 - 8
+
+
+def test_run_steps_takes_the_loops_steps_and_writes_no_rows(tmp_path):
+    # Evaluations and checkpoints beyond the steps taken, as in the benchmark.
+    cfg = make_config("td3", **{**TINY, "eval_every": 1000, "checkpoint_every": 1000,
+                                "steps": 1000, "warmup": 8, "failure_replay": False})
+    trainer = Trainer(cfg, tmp_path / "run", show_progress=False)
+    trainer.run_steps(10)  # fall (3 steps), walk (5), then a fall cut off after 2 steps
+    assert (trainer.step, trainer.episode, trainer.agent.updates) == (10, 2, 2)
+    trainer.run_steps(6)  # a new episode: walk (5), then one step of the next, cut off
+    assert (trainer.step, trainer.episode, trainer.agent.updates) == (16, 3, 8)
+    assert trainer.returns == [-98.0, 5.0, 5.0]
+    trainer.close()
+    assert not (tmp_path / "run").exists()
 
 
 def test_episode_schedule_updates_after_each_episode(tmp_path):
