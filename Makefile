@@ -46,7 +46,7 @@ test: venv
 	$(PY) -m pytest
 
 lint: venv
-	$(PY) -m ruff check algos ablations analysis tests
+	$(PY) -m ruff check algos ablations analysis bench tests
 
 bench: venv
 	$(PY) -m bench
