@@ -236,6 +236,13 @@ CONCLUSIONS = {
                "not tell whether the unshaped agent catches up later (150k steps is early). "
                "The baseline is the components study's td3-fork-bc, reused, run on another "
                "CPU model than the arm.",
+    "warmup": "Whether 5,000 or 20,000 random warm-up steps instead of 10,000 change "
+              "td3-fork-bc's return, time to 300 and stability on BipedalWalker-v3, and whether "
+              "the study's claims hold (5k less stable, 20k reaching 300 much later), at 3 "
+              "seeds and 150k steps. Rank tests on 3 vs 3 runs cannot reach p < 0.05, and a "
+              "stability score exists only for runs that reached 300 before their last "
+              "evaluation; the baseline is the components study's td3-fork-bc, reused, run on "
+              "another CPU model than the arms.",
     "schedule": "Whether td3-fork-bc updating once per env step or in a burst at the end of "
                 "each episode changes its return, time to 300 and stability on "
                 "BipedalWalker-v3, at 3 seeds and 100k steps. Late collapse after a long run "
