@@ -269,3 +269,43 @@ def test_target_return_needs_a_full_window(tmp_path):
     # One walk-like episode alone would exceed the target, but the window is not yet full.
     trainer, episodes = run(tmp_path, steps=16, warmup=16, target_window=3, target_return=-1e9)
     assert len(episodes) == 3 and trainer.step == 11
+
+
+def test_hardcore_resume_mid_episode_restarts_that_episode_and_keeps_every_row(tmp_path):
+    """On BipedalWalkerHardcore-v3 (2000-step episodes) a checkpoint falls inside an episode.
+    A run stopped right after it and resumed keeps every row written before the checkpoint
+    exactly once, equal to an uninterrupted run's, restarts the episode that was in progress
+    (same episode number and reset seed) and runs on to the budget. The stop comes during the
+    random warm-up, so the trajectory is the same on every machine."""
+
+    class Stop(Exception):
+        pass
+
+    def stop_at_2000(row, checkpoint_dir):
+        if row["step"] == 2000:
+            assert checkpoint_dir is not None  # a checkpoint was written at this step
+            raise Stop
+
+    cfg = make_config("td3-fork-bc", env="BipedalWalkerHardcore-v3", steps=3000, warmup=2500,
+                      eval_every=1000, checkpoint_every=1000, eval_episodes=1, batch_size=16,
+                      hidden=(16, 16), system_hidden=(16,), reward_hidden=(16,))
+    train(cfg, tmp_path / "whole", show_progress=False)
+    with pytest.raises(Stop):
+        train(cfg, tmp_path / "cut", on_evaluation=stop_at_2000, show_progress=False)
+    train(cfg, tmp_path / "cut", resume=True, show_progress=False)
+
+    whole = pd.read_csv(tmp_path / "whole/episodes.csv")
+    cut = pd.read_csv(tmp_path / "cut/episodes.csv")
+    before = whole[whole["step"] <= 2000]
+    in_progress = whole[whole["step"] > 2000].iloc[0]
+    assert in_progress["step"] - in_progress["length"] < 2000  # began before the checkpoint
+    pd.testing.assert_frame_equal(cut[cut["step"] <= 2000], before)
+    restarted = cut[cut["step"] > 2000].iloc[0]
+    assert restarted["episode"] == in_progress["episode"]  # the same episode, begun again
+    assert restarted["step"] - restarted["length"] == 2000
+    assert cut["episode"].tolist() == list(range(1, len(cut) + 1))
+
+    whole_rows, cut_rows = (_without_timing(tmp_path / d / "progress.csv") for d in ("whole", "cut"))
+    assert cut_rows["step"].tolist() == [0, 1000, 2000, 3000]
+    pd.testing.assert_frame_equal(cut_rows[cut_rows["step"] <= 2000],
+                                  whole_rows[whole_rows["step"] <= 2000])
