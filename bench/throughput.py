@@ -20,25 +20,6 @@ from bench.floor import flops, time_gemms, update_gemms
 MEMORY_SHARE = 3  # LSTM variants: windows of steps // 3 (they run ~5x slower)
 
 
-class _TimedUpdate:
-    """Wraps the trainer's update and adds up the time spent in it (and the calls)."""
-
-    def __init__(self, update, device: str) -> None:
-        self._update, self._sync = update, device == "cuda"
-        self.reset()
-
-    def reset(self) -> None:
-        self.seconds, self.calls = 0.0, 0
-
-    def __call__(self, critic_only: bool = False) -> None:
-        t0 = time.perf_counter()
-        self._update(critic_only)
-        if self._sync:
-            torch.cuda.synchronize()
-        self.seconds += time.perf_counter() - t0
-        self.calls += 1
-
-
 class _TimedEnv:
     """Forwards to an env and times its ``step`` calls (the env part of the floor is the env
     step along the trajectories the run actually takes)."""
@@ -64,6 +45,29 @@ class _TimedEnv:
         return getattr(self._env, name)
 
 
+class _TimedTrainer(Trainer):
+    """The training loop as :class:`algos.loop.Trainer` runs it, adding up the time spent in
+    its updates (:meth:`update`) and in its env steps (a :class:`_TimedEnv`)."""
+
+    def __init__(self, cfg, device: str) -> None:
+        super().__init__(cfg, Path("/nonexistent"), show_progress=False)
+        self.env = _TimedEnv(self.env)
+        self._sync = device == "cuda"
+        self.reset_timers()
+
+    def reset_timers(self) -> None:
+        self.env.reset_timer()
+        self.update_seconds, self.update_calls = 0.0, 0
+
+    def update(self, critic_only: bool = False) -> None:
+        t0 = time.perf_counter()
+        super().update(critic_only)
+        if self._sync:
+            torch.cuda.synchronize()
+        self.update_seconds += time.perf_counter() - t0
+        self.update_calls += 1
+
+
 def bench_variant(variant: str, warmup: int, steps: int, device: str) -> dict:
     """One variant's row of the table: the best of two windows of ``steps`` env steps."""
     if VARIANTS[variant]["memory"] != "none":  # keeps make bench under 10 minutes
@@ -73,23 +77,20 @@ def bench_variant(variant: str, warmup: int, steps: int, device: str) -> dict:
     cfg = make_config(variant, env="BipedalWalker-v3", steps=warmup + 2 * steps, warmup=warmup,
                       eval_every=10**9, checkpoint_every=10**9, fork_threshold=float("inf"),
                       torch_threads=1, device=device)
-    trainer = Trainer(cfg, Path("/nonexistent"), show_progress=False)
-    trainer.env = timed_env = _TimedEnv(trainer.env)
+    trainer = _TimedTrainer(cfg, device)
     trainer.run_steps(warmup)  # random actions fill the buffer, no updates
     for _ in range(50):  # allocator and optimizer state warm
         trainer.update()
     # The update is timed inside the loop, over every update of the window: the same updates
     # (same buffer, same cache state) as the whole step, so it is a part of the step's time.
-    trainer.update = timed_update = _TimedUpdate(trainer.update, device)
     # Best of two windows of `steps` steps: the first can pay one-off costs.
     windows = []
     for _ in range(2):
-        timed_env.reset_timer()
-        timed_update.reset()
+        trainer.reset_timers()
         step0, t0 = trainer.step, time.perf_counter()
         trainer.run_steps(steps)
-        windows.append((time.perf_counter() - t0, trainer.step - step0, timed_env.mean(),
-                        timed_update.seconds / max(timed_update.calls, 1)))
+        windows.append((time.perf_counter() - t0, trainer.step - step0, trainer.env.mean(),
+                        trainer.update_seconds / max(trainer.update_calls, 1)))
     loop_seconds, loop_steps, env_time, update_seconds = min(windows, key=lambda w: w[0] / w[1])
     trainer.close()
 
