@@ -59,8 +59,8 @@ def read_part(path: str | Path) -> Part:
         meta = json.loads((path / "meta.json").read_text())
     except ValueError as exc:
         raise MergeError(f"part {label}: meta.json is not valid JSON ({exc})") from None
-    if newer_schema(meta):
-        raise MergeError(f"part {label}: {newer_schema(meta)}")
+    if problem := newer_schema(meta):
+        raise MergeError(f"part {label}: {problem}")
     absent = [k for k in META_KEYS if k not in meta]
     if absent:
         raise MergeError(f"part {label}: meta.json has no {absent[0]!r} "

@@ -145,8 +145,8 @@ def read_source(path: Path) -> Source:
         meta = json.loads((path / "meta.json").read_text())
     except ValueError as exc:
         raise ReuseError(f"--reuse folder {path}: meta.json is not valid JSON ({exc})") from None
-    if newer_schema(meta):
-        raise ReuseError(f"--reuse folder {path}: {newer_schema(meta)}")
+    if problem := newer_schema(meta):
+        raise ReuseError(f"--reuse folder {path}: {problem}")
     if "study" not in meta:
         raise ReuseError(f"--reuse folder {path}: meta.json has no 'study' (expected the "
                          "meta.json of python -m ablations run or merge)")

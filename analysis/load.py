@@ -79,8 +79,8 @@ def read_meta(folder: str | Path, name: str = "meta.json") -> dict | None:
         raise AnalysisError(f"{path} is not valid JSON: {exc.msg} at line {exc.lineno}") from None
     if not isinstance(meta, dict):
         raise AnalysisError(f"{path} must hold a JSON object, not {type(meta).__name__}")
-    if newer_schema(meta):
-        raise AnalysisError(f"{path}: {newer_schema(meta)}")
+    if problem := newer_schema(meta):
+        raise AnalysisError(f"{path}: {problem}")
     return meta
 
 
