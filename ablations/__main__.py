@@ -1,5 +1,6 @@
-"""``python -m ablations list``, ``python -m ablations run STUDY --budget B ...`` and
-``python -m ablations merge PART_DIR ... --out DIR`` (one study from parts run separately).
+"""``python -m ablations list``, ``python -m ablations run STUDY --budget B ...``,
+``python -m ablations merge PART_DIR ... --out DIR`` (one study from parts run separately) and
+``python -m ablations export EXPERIMENT --out DIR`` (the tables of a study still running).
 
 Every input is validated (studies, budgets, envs, variants, settings: each config through
 ``TD3Config`` and each env through ``check_env``) before Ray is imported, so a mistake fails
@@ -34,6 +35,7 @@ examples:
   python -m ablations run init --budget quick --envs BipedalWalker-v3 --seeds 2
   RAY_ADDRESS=head-node:6379 python -m ablations run all --budget paper --storage /shared/results
   python -m ablations merge results/part1/components results/part2/components --out results/components
+  python -m ablations export results/components --out results/components-so-far
 
 Re-running the same command resumes an interrupted experiment (finished trials are kept).
 Exit status: 0 all trials finished, 1 some trial errored (tables still written),
@@ -78,7 +80,7 @@ def _positive_float(text: str) -> float:
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="python -m ablations", description="TD3-FORK+BC ablation grids on Ray Tune.",
                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", metavar="{list,run,merge}", parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", metavar="{list,run,merge,export}", parser_class=_Parser)
 
     ls = sub.add_parser("list", help="studies, their factors and run counts per budget")
     ls.add_argument("--envs", nargs="+", metavar="ENV",
@@ -136,6 +138,13 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--out", required=True, metavar="DIR",
                    help="the merged study folder (tidy.csv, tidy.parquet, episodes.csv, "
                         "trials.csv, meta.json)")
+
+    e = sub.add_parser("export", help="the tables of an experiment as it stands, finished or "
+                                      "still running (no Ray; the experiment is not changed)")
+    e.add_argument("experiment", metavar="EXPERIMENT",
+                   help="a run's experiment folder, OUT/<study>/ (it holds ablation.json)")
+    e.add_argument("--out", required=True, metavar="DIR",
+                   help="where tidy.csv, tidy.parquet, episodes.csv, trials.csv and meta.json go")
     return p
 
 
@@ -250,6 +259,17 @@ def _merge(args, argv: list[str]) -> int:
     return 0
 
 
+def _export(args, argv: list[str]) -> int:
+    from ablations.snapshot import export_experiment
+
+    command = " ".join(shlex.quote(a) for a in ["python", "-m", "ablations", *argv])
+    out, meta = export_experiment(args.experiment, args.out, command)
+    status = ", ".join(f"{n} {s}" for s, n in meta["trial_status"].items() if n)
+    print(f"exported {meta['study']} ({status or 'no trials'}) -> {out}/tidy.csv (and "
+          "tidy.parquet, episodes.csv, trials.csv, meta.json)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
@@ -261,6 +281,8 @@ def main(argv: list[str] | None = None) -> int:
             return _list(args)
         if args.command == "merge":
             return _merge(args, argv)
+        if args.command == "export":
+            return _export(args, argv)
         return _run(args)
     except (PlanError, ConfigError) as exc:
         return fail(str(exc), 2)

@@ -1,0 +1,141 @@
+"""The tables of a study's experiment as it stands, finished or still running, without Ray:
+``python -m ablations export EXPERIMENT --out DIR``.
+
+``run`` writes ``tidy.csv``, ``episodes.csv``, ``trials.csv`` and ``meta.json`` when its
+trials end; a study that takes hours has none until then. This reads the same run folders
+that ``run``'s export reads (``EXPERIMENT/runs/<trial folder>/``: ``progress.csv``,
+``episodes.csv``, ``attempts.jsonl``, which training appends to as it goes) and writes the
+same tables with :mod:`ablations.export`, so a report can be made of the runs so far (and
+made again, by the same code, when they end). Nothing in the experiment is changed.
+
+A run's status comes from its folders: ``error`` when its trial left a ``diverged.json``
+marker, ``finished`` when it wrote ``actor.pt`` (training writes it once, at the end),
+else ``unfinished``; a planned trial without a run folder yet is ``pending`` in
+``trials.csv``. ``meta.json`` is the experiment's own (``finished`` stays null while its
+command runs) with the statuses counted and an ``exported`` entry: when and from where.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import pandas as pd
+
+from ablations import export
+from ablations.meta import now
+from ablations.storage import IDENTITY_FILE
+from ablations.studies import Plan, PlanError, plan
+from ablations.trainable import ATTEMPTS_FILE, DIVERGED_FILE
+from algos.schema import run_name
+
+RUNS_SUBDIR = "runs"  # as ablations.tune.RUNS_SUBDIR (not imported: that module is slow)
+
+
+def _read_json(path: Path, what: str) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise PlanError(f"cannot read {what} {path}: {exc}") from None
+    if not isinstance(data, dict):
+        raise PlanError(f"{what} {path} must hold a JSON object")
+    return data
+
+
+def experiment_plan(experiment: Path) -> Plan:
+    """The grid an experiment holds, rebuilt from its ``ablation.json`` (what ``run``
+    checks on resume) with today's study definitions."""
+    if not experiment.is_dir():
+        raise PlanError(f"no experiment folder {experiment}")
+    path = experiment / IDENTITY_FILE
+    if not path.is_file():
+        raise PlanError(f"{experiment} is not an experiment of python -m ablations run (no "
+                        f"{IDENTITY_FILE}); give OUT/<study> of a run")
+    identity = _read_json(path, "the experiment's identity")
+    return plan(identity["study"], identity["budget"], envs=identity["envs"],
+                seeds=identity["seeds"], steps=identity.get("steps"),
+                variants=identity["variants"], overrides=identity.get("overrides") or {},
+                check_envs=False)
+
+
+def _csv(path: Path) -> pd.DataFrame | None:
+    """A log that training may be appending to: its complete lines only."""
+    if not path.is_file():
+        return None
+    text = path.read_text()
+    complete = text[: text.rfind("\n") + 1]
+    if complete.count("\n") < 2:  # a header alone, or not even that: no rows yet
+        return None
+    return pd.read_csv(io.StringIO(complete))
+
+
+def _status(run_dir: Path, trial_dir: Path) -> str:
+    if any(trial_dir.glob(f"checkpoint_*/{DIVERGED_FILE}")):
+        return "error"
+    return "finished" if (run_dir / "actor.pt").is_file() else "unfinished"
+
+
+def _record(run_dir: Path, config: dict, experiment: Path) -> export.TrialRecord:
+    """A run folder as :mod:`ablations.export` takes it (trial id: the folder's last two
+    ``_`` fields, as ``run``'s export reads it)."""
+    attempts_path = run_dir / ATTEMPTS_FILE
+    lines = ([json.loads(x) for x in attempts_path.read_text().splitlines() if x.strip()]
+             if attempts_path.is_file() else [])
+    status = _status(run_dir, experiment / run_dir.name)
+    return export.TrialRecord(
+        trial_id="_".join(run_dir.name.rsplit("_", 2)[-2:]), variant=str(config["variant"]),
+        env=str(config["env"]), seed=int(config["seed"]), status=status,
+        error_line="diverged (see the trial's diverged.json)" if status == "error" else "",
+        path=str(experiment / run_dir.name), progress=_csv(run_dir / "progress.csv"),
+        episodes=_csv(run_dir / "episodes.csv"), attempts=len(lines) or None,
+        restored_from=[x.get("resumed_from_step") for x in lines[1:]])
+
+
+def experiment_records(experiment: Path, p: Plan) -> tuple[list[export.TrialRecord], list[str]]:
+    """The plan's trials that have a run folder, in the plan's order, and the names of
+    those that have none yet."""
+    found = {}
+    for config_path in sorted((experiment / RUNS_SUBDIR).glob("*/config.json")):
+        config = _read_json(config_path, "run config")
+        key = run_name(config["variant"], config["env"], int(config["seed"]))
+        if key in found:
+            raise PlanError(f"two run folders hold {key}: {found[key].parent.name} and "
+                            f"{config_path.parent.name}")
+        found[key] = config_path
+    planned = [run_name(t.variant, t.env, t.seed) for t in p.trials]
+    records = [_record(found[k].parent, _read_json(found[k], "run config"), experiment)
+               for k in planned if k in found]
+    return export.sort_records(records, p), [k for k in planned if k not in found]
+
+
+def export_experiment(experiment: str | Path, out: str | Path, command: str) -> tuple[Path, dict]:
+    """Write ``out``'s tidy.csv/.parquet, episodes.csv, trials.csv, configs.json and
+    meta.json from ``experiment``'s run folders; return the folder and its meta."""
+    experiment, out = Path(experiment).resolve(), Path(out)
+    p = experiment_plan(experiment)
+    meta_path = experiment / "meta.json"
+    if not meta_path.is_file():
+        raise PlanError(f"no meta.json in {experiment}: the run has not started its first "
+                        "session")
+    if out.resolve() == experiment:
+        raise PlanError(f"--out {out} is the experiment itself; export into another folder")
+    records, pending = experiment_records(experiment, p)
+    meta = _read_json(meta_path, "the experiment's meta.json")
+    meta["trial_status"] = {s: sum(r.status == s for r in records)
+                            for s in ("finished", "error", "unfinished")}
+    meta["trial_status"]["pending"] = len(pending)
+    meta["exported"] = {"at": now(), "from": str(experiment), "command": command}
+    tidy = export.tidy_table(p, records)
+    trials = export.trials_table(records)
+    if pending:
+        trials = pd.concat([trials, pd.DataFrame([{"variant": k.split("/")[0],
+                                                   "env": k.split("/")[1],
+                                                   "seed": int(k.split("/")[2][1:]),
+                                                   "status": "pending"} for k in pending])],
+                           ignore_index=True)
+        for column in ("last_step", "evaluations", "attempts"):
+            trials[column] = trials[column].astype("Int64")  # whole numbers, empty if pending
+    export.write_tables(out, tidy, export.episodes_table(p, records), trials, meta,
+                        export.plan_configs(p))
+    return out, meta
