@@ -11,8 +11,8 @@ made again, by the same code, when they end). Nothing in the experiment is chang
 A run's status comes from its folders: ``error`` when its trial left a ``diverged.json``
 marker, ``finished`` when it wrote ``actor.pt`` (training writes it once, at the end),
 else ``unfinished``; a planned trial without a run folder yet is ``pending`` in
-``trials.csv``. ``meta.json`` is the experiment's own (``finished`` stays null while its
-command runs) with the statuses counted and an ``exported`` entry: when and from where.
+``trials.csv``. ``meta.json`` is the experiment's own (``finished`` and ``wall_time_s`` stay null while
+its command runs) with the statuses counted and an ``exported`` entry: when and from where.
 """
 
 from __future__ import annotations
@@ -126,6 +126,8 @@ def export_experiment(experiment: str | Path, out: str | Path, command: str) -> 
                             for s in ("finished", "error", "unfinished")}
     meta["trial_status"]["pending"] = len(pending)
     meta["exported"] = {"at": now(), "from": str(experiment), "command": command}
+    if meta.get("finished") is None:  # the running session's time is known when it ends
+        meta["wall_time_s"] = None
     tidy = export.tidy_table(p, records)
     trials = export.trials_table(records)
     if pending:

@@ -7,8 +7,9 @@ picked on these courses. Every episode is deterministic (no exploration noise), 
 evaluations during training. For each one ``falls.csv`` records how it ended (fell,
 time-limited or finished), where (the hull's x, and the fraction of the way from the start
 to the finish line), the obstacle it ended at (``algos.terrain``: the first obstacle not yet
-behind the hull, if within the walker's reach; "none" otherwise) and how many obstacles of
-each kind it had left behind. ``falls.json`` records the command, the courses, the machine
+behind the hull, if within the walker's reach; "none" otherwise) and how many obstacles it
+had left behind; ``courses.csv`` lists every course's obstacles in order
+(kind, size, where). ``falls.json`` records the command, the courses, the machine
 and the evaluation's env steps per second (episodes only: no loading, no GIF).
 
 ``--gif`` also renders, per variant, the actor with the highest mean return over these
@@ -34,10 +35,12 @@ ACTORS = ("best", "final")
 ACTOR_FILES = {"best": "best_actor.pt", "final": "actor.pt"}
 OUTCOMES = ("fell", "time-limited", "finished")
 FALLS_FILE, FALLS_META = "falls.csv", "falls.json"
-PASSED = tuple(f"passed_{kind}" for kind in ("stump", "stairs", "pit"))
+COURSES_FILE = "courses.csv"
 COLUMNS = ("variant", "env", "seed", "actor", "actor_step", "course", "course_seed", "return",
            "length", "outcome", "hull_x", "max_hull_x", "course_fraction", "under_hull",
-           "obstacle", "obstacle_size", "obstacle_number", *PASSED)
+           "obstacle", "obstacle_size", "obstacle_number", "obstacles_passed")
+COURSE_COLUMNS = ("course", "course_seed", "number", "kind", "size", "first", "last",
+                  "x_start", "x_end")
 
 
 def course_seeds(base: int, n: int) -> list[int]:
@@ -77,7 +80,6 @@ def run_course(policy, env, seed: int, recorder=None) -> dict:
     x = float(env.unwrapped.hull.position.x)
     outcome = outcome_of(terminated, truncated, x)
     at = None if outcome == "finished" else course.ahead(x)
-    passed = [ob.kind for ob in course.passed(x)]
     return {
         "course_seed": seed, "return": total, "length": steps, "outcome": outcome,
         "hull_x": x, "max_hull_x": max_x, "course_fraction": course.fraction(x),
@@ -85,7 +87,8 @@ def run_course(policy, env, seed: int, recorder=None) -> dict:
         "obstacle": "none" if at is None else at.kind,
         "obstacle_size": "" if at is None else at.size,
         "obstacle_number": "" if at is None else at.number,
-        **{column: passed.count(column.split("_", 1)[1]) for column in PASSED},
+        # Obstacles lie in order along the course: those passed are numbers 1..this.
+        "obstacles_passed": len(course.passed(x)),
     }
 
 
@@ -235,9 +238,19 @@ def render_gifs(runs, rows, seeds, args) -> list[dict]:
     return gifs
 
 
-def write_rows(rows: list[dict], path: Path) -> None:
+def course_rows(seeds: list[int], hardcore: bool) -> list[dict]:
+    """Every obstacle of every course, in order: what ``obstacles_passed`` counts."""
+    from algos.terrain import replay_course
+
+    return [{"course": k, "course_seed": seed, "number": ob.number, "kind": ob.kind,
+             "size": ob.size, "first": ob.first, "last": ob.last, "x_start": ob.x_start,
+             "x_end": ob.x_end}
+            for k, seed in enumerate(seeds) for ob in replay_course(seed, hardcore).obstacles]
+
+
+def write_rows(rows: list[dict], path: Path, columns) -> None:
     with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=COLUMNS, lineterminator="\n")
+        writer = csv.DictWriter(f, fieldnames=columns, lineterminator="\n")
         writer.writeheader()
         writer.writerows(rows)
 
@@ -261,7 +274,9 @@ def main(argv: list[str] | None = None) -> int:
     if not rows:
         parser.error("no actor to evaluate: " + "; ".join(skipped))
     args.out.mkdir(parents=True, exist_ok=True)
-    write_rows(rows, args.out / FALLS_FILE)
+    write_rows(rows, args.out / FALLS_FILE, COLUMNS)
+    hardcore = "Hardcore" in runs[0][1]["env"]
+    write_rows(course_rows(seeds, hardcore), args.out / COURSES_FILE, COURSE_COLUMNS)
     steps, cpu = totals["steps"], totals["cpu_seconds"]
     meta = {
         "command": "python -m algos.falls " + shlex.join(argv),
@@ -279,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     (args.out / FALLS_META).write_text(json.dumps(meta, indent=2) + "\n")
     print(f"wrote {args.out / FALLS_FILE} ({len(rows)} episodes, {steps:,} env steps at "
-          f"{meta['steps_per_sec']} steps/s) and {FALLS_META}"
+          f"{meta['steps_per_sec']} steps/s), {COURSES_FILE} and {FALLS_META}"
           + "".join(f"; {g['gif']}" for g in meta["gifs"]))
     for line in skipped:
         print(f"skipped: {line}", file=sys.stderr)

@@ -1,5 +1,5 @@
-"""Command line: ``python -m analysis {import,report,check,export,walker,walker-check,readme,
-regenerate,coverage} ...`` (see analysis/README.md).
+"""Command line: ``python -m analysis {import,report,check,export,walker,walker-check,hardcore,
+hardcore-check,readme,regenerate,coverage} ...`` (see analysis/README.md).
 
 Bad input prints one line, ``error: <message>``, to stderr and exits with status 2.
 """
@@ -118,6 +118,24 @@ def _walker(args: argparse.Namespace) -> int:
     return _up_to_date(args.out, problems)
 
 
+def _add_hardcore_options(parser: argparse.ArgumentParser) -> None:
+    _add_results(parser, "report folder, e.g. reports/hardcore (its falls.csv, courses.csv "
+                 "and falls.json, from python -m algos.falls, are read from there)", episodes=True)
+    parser.add_argument(
+        "--threshold", type=float, default=300.0, help="return that counts as solved (default 300)"
+    )
+
+
+def _hardcore(args: argparse.Namespace) -> int:
+    from .hardcore import check_hardcore_report, write_hardcore_report
+
+    if args.command == "hardcore":
+        out = write_hardcore_report(args.results, args.out, args.threshold)
+        print(f"wrote {out}/README.md")
+        return 0
+    return _up_to_date(args.out, check_hardcore_report(args.results, args.out, args.threshold))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(prog="python -m analysis", description="Analyse walkbench results.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
@@ -177,6 +195,16 @@ def build_parser() -> argparse.ArgumentParser:
             "walker-check", help="exit 1 when a walker report differs from a fresh regeneration"
         )
     )
+    _add_hardcore_options(
+        commands.add_parser(
+            "hardcore", help="report of the Hardcore runs: progress, milestones, falls, GIFs"
+        )
+    )
+    _add_hardcore_options(
+        commands.add_parser(
+            "hardcore-check", help="exit 1 when a hardcore report differs from a fresh regeneration"
+        )
+    )
     readme = commands.add_parser(
         "readme", help="rewrite README.md's generated results block and reports/README.md from the reports"
     )
@@ -225,6 +253,8 @@ def main(argv: list[str] | None = None) -> int:
             return main(rerun)
         if args.command in ("walker", "walker-check"):
             return _walker(args)
+        if args.command in ("hardcore", "hardcore-check"):
+            return _hardcore(args)
         if args.command == "coverage":
             from .coverage import main as coverage_main
 

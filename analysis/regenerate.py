@@ -1,7 +1,8 @@
 """Regenerate (or check) a committed report from the tables in its own folder.
 
 Every report README names the command that made it: ``python -m analysis report TIDY --out
-DIR [options]``, or ``python -m analysis walker ...`` for a walker report. Running that line
+DIR [options]``, or ``python -m analysis walker ...`` (``hardcore ...``) for a walker (Hardcore)
+report. Running that line
 again rewrites the report; its check twin (``check``, ``walker-check``) with the same
 arguments compares a fresh regeneration with the committed files byte for byte. Reading the
 line from the README, rather than keeping a second list of options, means a report's own
@@ -16,8 +17,9 @@ from pathlib import Path
 
 from .errors import AnalysisError
 
-COMMAND = re.compile(r"^python -m analysis (report|walker) (.+)$", re.MULTILINE)
-CHECK = {"report": "check", "walker": "walker-check"}  # the check command of each kind
+COMMAND = re.compile(r"^python -m analysis (report|walker|hardcore) (.+)$", re.MULTILINE)
+# the check command of each kind
+CHECK = {"report": "check", "walker": "walker-check", "hardcore": "hardcore-check"}
 
 
 def regenerate_args(readme_text: str, check: bool = False) -> list[str] | None:
@@ -42,6 +44,6 @@ def report_args(folder: str | Path, check: bool = False) -> list[str]:
                             f"command: {', '.join(reports) or 'none'}")
     args = regenerate_args(readme.read_text(), check)
     if args is None:
-        raise AnalysisError(f"{readme} has no 'python -m analysis report|walker ...' line "
+        raise AnalysisError(f"{readme} has no 'python -m analysis report|walker|hardcore ...' line "
                             "to regenerate it from")
     return args

@@ -1,0 +1,163 @@
+"""The Hardcore report's sections on the fall evaluation (``python -m algos.falls``): how the
+episodes ended per arm, the falls per obstacle reached, per run, the run time, and the GIFs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from . import markdown as md
+from .hardcore_analysis import Hardcore
+from .hardcore_falls import ACTORS, KINDS, OUTCOMES, Falls
+from .hardcore_references import STUDY_CLAIM
+
+FALLS_COMMAND = "make hardcore-falls"
+MAX_STEPS = 2000  # BipedalWalkerHardcore-v3's time limit
+
+
+def _rate(k, n, low, high) -> str:
+    if not n:
+        return "-"
+    return f"{int(k)}/{int(n)} = {k / n:.2f} {md.ci(low, high, digits=2)}"
+
+
+def _outcome_table(rows: pd.DataFrame) -> str:
+    body = []
+    for r in rows.itertuples():
+        cells = [r.variant, r.actor, f"{r.episodes} ({r.runs} run{'s' if r.runs != 1 else ''})"]
+        for outcome in OUTCOMES:
+            key = outcome.replace("-", "_")
+            cells.append(_rate(getattr(r, key), r.episodes, getattr(r, f"{key}_ci_low"),
+                               getattr(r, f"{key}_ci_high")))
+        cells += [f"{r.distance_median:.2f} [{r.distance_q25:.2f}, {r.distance_q75:.2f}]",
+                  md.num(r.return_mean)]
+        body.append(cells)
+    return md.table(["arm", "actor", "episodes", "fell [95% CI]", "time-limited [95% CI]",
+                     "finished [95% CI]", "course reached: median [quartiles]", "mean return"],
+                    body)
+
+
+def _obstacle_table(falls: Falls) -> str:
+    table = falls.obstacles
+    arms = list(dict.fromkeys(zip(table["variant"], table["actor"], strict=True)))
+    header = ["obstacle"] + [f"{v}, {a} actors" for v, a in arms]
+    rows = []
+    for kind, size in dict.fromkeys(zip(table["kind"], table["size"], strict=True)):
+        label = ("open ground (share of falls)" if kind == "none"
+                 else f"{kind}" if not size else f"&nbsp;&nbsp;{kind}, {size}")
+        cells = []
+        for variant, actor in arms:
+            r = table[(table["variant"] == variant) & (table["actor"] == actor)
+                      & (table["kind"] == kind) & (table["size"] == size)].iloc[0]
+            if kind == "none":
+                cells.append(f"{int(r['falls'])} ({md.num(r['share_of_falls'], 2)})")
+            else:
+                cells.append(_rate(r["falls"], r["reached"], r["ci_low"], r["ci_high"]))
+        rows.append([label] + cells)
+    return md.table(header, rows)
+
+
+def _by_run_table(falls: Falls) -> str:
+    rows = [[r.variant, str(r.seed), r.actor, md.steps(r.actor_step), str(r.episodes),
+             f"{r.fell_rate:.2f}", f"{r.time_limited_rate:.2f}", f"{r.finished_rate:.2f}",
+             f"{r.distance_median:.2f}", md.num(r.return_mean)]
+            for r in falls.by_run.itertuples()]
+    return md.table(["arm", "seed", "actor", "actor from step", "episodes", "fell", "time-limited",
+                     "finished", "median course reached", "mean return"], rows)
+
+
+def _kind_sentence(falls: Falls, actor: str, variants: list[str]) -> str:
+    table = falls.obstacles[(falls.obstacles["actor"] == actor) & (falls.obstacles["size"] == "")]
+    parts = []
+    for kind in KINDS:
+        per_arm = []
+        for v in variants:
+            r = table[(table["variant"] == v) & (table["kind"] == kind)]
+            if len(r) and r["reached"].iloc[0]:
+                r = r.iloc[0]
+                per_arm.append(f"{v} {int(r['falls'])} of {int(r['reached'])} "
+                               f"({r['falls_per_reached']:.2f})")
+        if per_arm:
+            parts.append(f"at {kind}s, {' and '.join(per_arm)}")
+    if not parts:
+        return ""
+    return f"With the {actor} actors, falls per obstacle reached: " + "; ".join(parts) + "."
+
+
+def _run_time(meta: dict) -> str:
+    rate, cpu_rate = meta.get("steps_per_sec"), meta.get("steps_per_cpu_sec")
+    if not rate or not cpu_rate:
+        return "Run time: not recorded."
+    machine = meta.get("machine") or {}
+    worst = 8 * 100 * MAX_STEPS  # 4 runs x 2 actors x 100 courses, every one time-limited
+    return (f"Run time: {meta['env_steps']:,} env steps in {meta['episode_seconds']:,.0f} s of "
+            f"episodes ({rate:,.0f} steps/s per process, {meta.get('jobs', 1)} at once; "
+            f"{cpu_rate:,.0f} steps per CPU second; the whole evaluation "
+            f"{meta.get('wall_time_s', 'n/a')} s) on {machine.get('cpu', 'unknown')} "
+            f"({machine.get('cores', '?')} cores; torch {machine.get('torch', '?')}, one thread; "
+            f"gymnasium {machine.get('gymnasium', '?')}; commit {machine.get('commit', '?')}). "
+            f"The full evaluation, 4 runs x 2 actors x 100 courses of at most {MAX_STEPS:,} "
+            f"steps, is at most {worst:,} steps: about {worst / cpu_rate / 60:,.0f} minutes "
+            "of one free core at that speed.")
+
+
+def falls_section(h: Hardcore) -> str:
+    head = "## Where each arm fails\n\n"
+    if h.falls is None:
+        return (head + "Not evaluated yet. The fall table comes from 100 episodes of each run's "
+                f"final and best actors on fixed courses: `{FALLS_COMMAND}` writes "
+                "`falls.csv`, `courses.csv`, `falls.json` and the GIFs into this folder, and "
+                "this report is then made again.")
+    f, meta = h.falls, h.falls.meta
+    skipped = meta.get("skipped") or []
+    intro = (
+        f"The direct test of the study's claim that {STUDY_CLAIM}. Each actor walked "
+        f"{meta.get('episodes', '?')} courses, the same for every actor: course k is reset with "
+        f"seed `episode_seed({meta.get('course_seed', '?')}, {meta.get('course_stream', '?')}, "
+        "k)`, a stream neither training nor its evaluations used (`courses.csv` lists every "
+        "course's obstacles). An episode **fell** (the hull touched the ground: -100), was "
+        f"**time-limited** ({MAX_STEPS:,} steps) or **finished**; *course reached* is the "
+        "hull's final x as a fraction of the way from the start to the finish line. The "
+        "obstacle an episode ended at is the first one not yet behind the hull's rear, if it "
+        "begins within the walker's reach ahead (`algos/terrain.py`, which rebuilds each "
+        "course's obstacles from the env's own terrain draws and checks them against the env's "
+        "polygons at every reset); a fall with none there is on open ground. Made with "
+        f"`{meta.get('command', 'unknown')}`."
+    )
+    if skipped:
+        intro += " Not evaluated: " + "; ".join(skipped) + "."
+    caveat = (
+        "The intervals (Clopper-Pearson, 95%) treat the episodes, and the obstacles reached, "
+        "as independent for these actors on these courses: they say how precisely the courses "
+        "measure these actors, not how another training seed would do. An arm's row pools its "
+        "runs; the per-run rows below show how far apart its runs are."
+    )
+    sentences = [s for s in (_kind_sentence(f, a, h.variants) for a in ACTORS) if s]
+    return "\n\n".join([
+        head + intro, "### How the episodes ended", _outcome_table(f.outcomes),
+        "### Falls per obstacle reached",
+        "An obstacle counts as reached when the walker passed it or ended at it; each cell is "
+        "falls / reached = rate [95% CI]. Indented rows split each kind by size (stumps 1 or 2 "
+        "terrain steps high, stairs up or down, pits 3 or 4 steps wide).",
+        _obstacle_table(f), *sentences, caveat, "### Per run", _by_run_table(f), _run_time(meta),
+    ])
+
+
+def gif_section(h: Hardcore, folder: Path) -> str:
+    gifs = (h.falls.meta.get("gifs") if h.falls is not None else None) or []
+    if not gifs:
+        return ""
+    lines = ["## The walkers", "",
+             "Per arm, the best actor with the highest mean return over the fall courses, on "
+             "course 0 (the same course for both)."]
+    for g in gifs:
+        shown = (f"![{g['variant']}]({g['gif']})" if (folder / g["gif"]).is_file()
+                 else f"(`{g['gif']}` is not in this folder)")
+        lines += ["", f"### {g['variant']}", "", shown, "",
+                  f"Seed {g['seed']}'s {g['actor']} actor (`{g.get('policy', 'not saved')}`), "
+                  f"course seed {g['course_seed']}: return {float(g['return']):.1f} in "
+                  f"{int(g['length']):,} steps, {g['outcome']} at {g['course_fraction']:.2f} of "
+                  "the course" + (f" ({g['obstacle']}, {g['obstacle_size']})"
+                                  if g.get("obstacle") not in (None, "none") else "") + "."]
+    return "\n".join(lines)
