@@ -21,7 +21,8 @@ export SDL_VIDEODRIVER ?= dummy
 
 ABLATION_ARGS = --budget $(BUDGET) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(ENVS),--envs $(ENVS)) --out $(RESULTS)
 
-.PHONY: venv constraints test lint bench report check-reports readme walker walker-report ablation-smoke
+.PHONY: venv constraints test lint bench report check-reports readme walker walker-report \
+	hardcore-report hardcore-falls ablation-smoke
 
 $(VENV)/.installed: pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
@@ -87,6 +88,27 @@ walker-report: venv
 			|| exit $$?; \
 	done
 	$(PY) -m analysis walker $(WALKER_RUNS) --out reports/walker --same-config reports/components
+
+# The Hardcore study: td3-fork and td3-fork-bc on BipedalWalkerHardcore-v3, seeds 0 and 1, at
+# the paper budget (1800 episodes or 3M steps), run outside the repository (hours; re-running
+# the command resumes it):
+#   python -m ablations run components --budget paper --envs BipedalWalkerHardcore-v3 \
+#       --seeds 2 --variants td3-fork td3-fork-bc --out ../runs/hardcore
+# hardcore-report exports its tables as they stand (finished or still running: the report
+# then says it is in progress) and writes reports/hardcore from them and the fall
+# evaluation committed there. hardcore-falls runs that evaluation once: every run's best and
+# final actors on HARDCORE_EPISODES fixed courses, and a GIF per arm (about 16 minutes of one
+# free core at 100 courses; HARDCORE_JOBS actors at once).
+HARDCORE_RUNS ?= ../runs/hardcore/components
+HARDCORE_EPISODES ?= 100
+HARDCORE_JOBS ?= 1
+hardcore-report: venv
+	$(PY) -m ablations export $(HARDCORE_RUNS) --out $(RESULTS)/hardcore
+	$(PY) -m analysis hardcore $(RESULTS)/hardcore --out reports/hardcore
+
+hardcore-falls: venv
+	$(PY) -m algos.falls $(HARDCORE_RUNS)/runs/*/ --episodes $(HARDCORE_EPISODES) \
+		--jobs $(HARDCORE_JOBS) --gif --out reports/hardcore
 
 ABLATION_EXTRA ?=
 

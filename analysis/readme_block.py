@@ -60,6 +60,41 @@ def _walker_lines(root: Path) -> list[str]:
     return lines
 
 
+def _hardcore_lines(root: Path) -> list[str]:
+    """Where each Hardcore run stands and how it does, from ``reports/hardcore``'s CSVs."""
+    folder = root / "reports" / "hardcore"
+    if not (folder / "milestones.csv").is_file():
+        return []
+    progress = pd.read_csv(folder / "progress.csv")
+    rows = pd.read_csv(folder / "milestones.csv").set_index(["variant", "seed"])
+    running = (progress["status"] != "finished").any()
+    arms = " and ".join(f"`{v}`" for v in pd.unique(progress["variant"]))
+    lines = [f"Hardcore: does BC help TD3-FORK? {arms} on BipedalWalkerHardcore-v3, "
+             f"{progress['seed'].nunique()} seeds each, at the study's 1,800 episodes "
+             f"([reports/hardcore/](reports/hardcore/README.md)"
+             + ("; **in progress**, as exported" if running else "") + "):", ""]
+    for r in progress.itertuples():
+        if r.status == "pending":
+            lines.append(f"- {r.variant} seed {r.seed}: not started yet.")
+            continue
+        m = rows.loc[(r.variant, r.seed)]
+        mean = ("no 100-episode training mean yet" if pd.isna(m["best_train_mean"])
+                else f"best 100-episode training mean {m['best_train_mean']:.1f}")
+        lines.append(f"- {r.variant} seed {r.seed} ({r.status}): {int(r.steps):,} steps, "
+                     f"{int(r.episodes):,} of {int(r.episode_limit):,} episodes; {mean}; last "
+                     f"evaluation {m['last_eval']:.1f}.")
+    outcomes = folder / "fall_outcomes.csv"
+    if outcomes.is_file():
+        for o in pd.read_csv(outcomes).itertuples():
+            lines.append(f"- {o.variant}, {o.actor} actors on {o.episodes} fixed courses: "
+                         f"finished {o.finished_rate:.2f}, fell {o.fell_rate:.2f}, median "
+                         f"{o.distance_median:.2f} of the course reached.")
+    lines += ["", "Two runs per arm is an anecdote, as the study's one run per variant; the "
+              "report says where each arm's walkers fall (stumps, stairs, pits) and how many "
+              "seeds a test would need."]
+    return lines
+
+
 # Studies whose headline the README quotes: report folder -> title. Components is always
 # listed (its absence is said); the others appear once their report is committed.
 STUDY_HEADLINES = {
@@ -164,7 +199,9 @@ def render_block(root: Path = ROOT) -> str:
         lines = _study_lines(root, name)
         if lines:
             studies += [*lines, ""]
-    body = ["### Results", "", *_walker_lines(root), "", *studies,
+    hardcore = _hardcore_lines(root)
+    body = ["### Results", "", *_walker_lines(root), "", *([*hardcore, ""] if hardcore else []),
+            *studies,
             "### Throughput", "", *_bench_lines(root)]
     return "\n".join([BEGIN, *body, END])
 
@@ -201,6 +238,12 @@ CONCLUSIONS = {
     "walker": "Whether and when this code's td3-fork-bc learns to walk, per seed, against the "
               "study's episode numbers and the FORK authors' TD3-FORK. Two seeds show that "
               "it learns, not how its learning times are distributed.",
+    "hardcore": "Whether td3-fork-bc's walkers get over BipedalWalkerHardcore-v3's obstacles "
+                "(stumps, stairs, pits) more often than td3-fork's, in the study's 1,800 "
+                "episodes, seen in the fall table of each run's actors on fixed courses, against "
+                "the FORK authors' notebook run and RL Zoo. Two runs per arm is an anecdote, "
+                "like the study's one: no test of which arm is better, only the seeds one "
+                "would need. A snapshot says it is in progress.",
     "bench": "Throughput of this code on this machine against its compute floor; other "
              "machines differ.",
     "components": "Whether FORK, BC or both move final return, AUC and steps to 300 on "

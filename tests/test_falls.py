@@ -1,0 +1,186 @@
+"""python -m algos.falls: how an episode ends and where, on scripted walkers with known
+outcomes; the files it writes; and bad input refused before torch loads."""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.envs.box2d.bipedal_walker import BipedalWalkerHeuristics
+
+from algos.config import make_config
+from algos.falls import COLUMNS, course_seeds, outcome_of, run_course
+from algos.rollout import EVAL_STREAM, episode_seed
+from algos.terrain import FINISH_X, HULL_REAR, REACH_AHEAD, replay_course
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def gait():
+    """Gymnasium's scripted walking gait (a fresh one per episode: it keeps a state)."""
+    return BipedalWalkerHeuristics().step_heuristic
+
+
+def test_the_gait_falls_at_the_second_obstacle_of_hardcore_course_2():
+    env = gym.make("BipedalWalkerHardcore-v3")
+    row = run_course(gait(), env, 2)
+    env.close()
+    assert row["outcome"] == "fell" and row["length"] < 2000
+    assert row["obstacle"] == "stump" and row["obstacle_size"] == "2 high"
+    assert row["obstacle_number"] == row["obstacles_passed"] + 1 == 2
+    stump = replay_course(2).obstacles[1]
+    assert stump.x_start < row["hull_x"] + REACH_AHEAD and stump.x_end > row["hull_x"] - HULL_REAR
+    assert row["course_fraction"] == pytest.approx(0.1024, abs=1e-3)
+
+
+def test_the_gait_finishes_the_normal_course_given_the_time():
+    env = gym.make("BipedalWalker-v3", max_episode_steps=2000)
+    row = run_course(gait(), env, 0)
+    env.close()
+    assert row["outcome"] == "finished" and row["length"] < 2000
+    assert row["hull_x"] > FINISH_X and row["course_fraction"] > 1
+    assert row["obstacle"] == "none" and row["obstacles_passed"] == 0 and row["return"] > 250
+
+
+def test_a_walker_that_stands_still_is_time_limited_before_any_obstacle():
+    env = gym.make("BipedalWalkerHardcore-v3", max_episode_steps=30)
+    row = run_course(lambda obs: np.zeros(4, dtype=np.float32), env, 3)
+    env.close()
+    assert row["outcome"] == "time-limited" and row["length"] == 30
+    assert row["obstacle"] == "none" and row["obstacles_passed"] == 0
+    assert abs(row["course_fraction"]) < 0.01
+
+
+@pytest.mark.parametrize("terminated, truncated, x, outcome", [
+    (True, False, FINISH_X + 0.01, "finished"), (True, False, FINISH_X - 0.01, "fell"),
+    (True, False, -0.1, "fell"), (False, True, 40.0, "time-limited"),
+    (True, True, FINISH_X + 0.01, "finished"), (True, True, 40.0, "fell"),
+])
+def test_outcomes(terminated, truncated, x, outcome):
+    assert outcome_of(terminated, truncated, x) == outcome
+
+
+def test_the_courses_are_none_of_the_evaluation_episodes_of_training():
+    courses = set(course_seeds(0, 100))
+    assert len(courses) == 100
+    evaluations = {episode_seed(s, EVAL_STREAM, k) for s in range(10) for k in range(100)}
+    assert not courses & evaluations
+    assert course_seeds(0, 5) == course_seeds(0, 100)[:5] != course_seeds(1, 5)
+
+
+def _run_folder(root: Path, variant: str, seed: int, final: bool) -> Path:
+    """A run folder with an untrained actor, a short time limit and a progress log."""
+    import torch
+
+    from algos.networks import build_actor
+
+    cfg = make_config(variant, env="BipedalWalkerHardcore-v3", seed=seed, max_episode_steps=40)
+    run = root / f"{variant}_s{seed}"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(cfg.to_json())
+    torch.manual_seed(seed)
+    actor = build_actor(cfg, 24, 4, [-1.0] * 4, [1.0] * 4)
+    torch.save(actor.state_dict(), run / "best_actor.pt")
+    if final:
+        torch.save(actor.state_dict(), run / "actor.pt")
+    (run / "progress.csv").write_text("step,episode,eval_return_mean\n0,0,-5\n5000,3,-2\n"
+                                      "10000,6,-2\n15000,9,-9\n")
+    return run
+
+
+def _falls(*args) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "algos.falls", *map(str, args)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "SDL_VIDEODRIVER": "dummy"})
+
+
+def test_the_files_it_writes(tmp_path):
+    runs = [_run_folder(tmp_path / "runs", "td3-fork", 0, final=True),
+            _run_folder(tmp_path / "runs", "td3-fork-bc", 0, final=False)]
+    proc = _falls(*runs, "--episodes", 3, "--out", tmp_path / "out", "--gif")
+    assert proc.returncode == 0, proc.stderr
+    rows = list(csv.DictReader((tmp_path / "out" / "falls.csv").open()))
+    assert list(rows[0]) == list(COLUMNS)
+    # td3-fork's best and final actors, td3-fork-bc's best (it has no actor.pt yet)
+    assert [(r["variant"], r["actor"], r["course"]) for r in rows] == [
+        ("td3-fork", a, str(k)) for a in ("best", "final") for k in range(3)] + [
+        ("td3-fork-bc", "best", str(k)) for k in range(3)]
+    assert {r["actor_step"] for r in rows if r["actor"] == "best"} == {"5000"}  # first best
+    assert {r["actor_step"] for r in rows if r["actor"] == "final"} == {"15000"}
+    assert [int(r["course_seed"]) for r in rows[:3]] == course_seeds(0, 3)
+    courses = list(csv.DictReader((tmp_path / "out" / "courses.csv").open()))
+    assert {int(c["course"]) for c in courses} == {0, 1, 2}
+    assert len(courses) == sum(len(replay_course(s).obstacles) for s in course_seeds(0, 3))
+    meta = json.loads((tmp_path / "out" / "falls.json").read_text())
+    assert meta["env_steps"] == sum(int(r["length"]) for r in rows)
+    assert meta["steps_per_cpu_sec"] > 0 and meta["skipped"] == [
+        "td3-fork-bc seed 0 final (no actor.pt: the run has not finished)"]
+    for gif in meta["gifs"]:  # the GIF's episode is course 0's row of that actor
+        assert (tmp_path / "out" / gif["gif"]).is_file()
+        assert (tmp_path / "out" / gif["policy"]).is_file()
+        row = next(r for r in rows if r["variant"] == gif["variant"] and r["actor"] == "best"
+                   and r["course"] == "0")
+        assert gif["return"] == float(row["return"]) and gif["length"] == int(row["length"])
+    assert [g["variant"] for g in meta["gifs"]] == ["td3-fork", "td3-fork-bc"]
+    proc = _falls(*runs, "--episodes", 3, "--out", tmp_path / "jobs", "--jobs", 2)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "jobs" / "falls.csv").read_text() == (tmp_path / "out" / "falls.csv").read_text()
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--actors", "last"], "unknown actor 'last'; valid: best, final"),
+    (["--episodes", "0"], "--episodes must be positive, got 0"),
+    (["--jobs", "0"], "--jobs must be positive, got 0"),
+    (["--course-seed", "-1"], "--course-seed must be >= 0, got -1"),
+    (["--gif-width", "-3"], "--gif-width must be positive, got -3"),
+])
+def test_bad_options_are_refused_in_one_line_before_torch_loads(tmp_path, flags, message):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(make_config("td3-fork", env="BipedalWalkerHardcore-v3").to_json())
+    _refused(tmp_path, [str(run), *flags], message)
+
+
+def test_bad_run_folders_are_refused_in_one_line_before_torch_loads(tmp_path):
+    (tmp_path / "empty").mkdir()
+    _refused(tmp_path, [str(tmp_path / "empty")], "is not a run folder (no config.json)")
+    pendulum = tmp_path / "pendulum"
+    pendulum.mkdir()
+    (pendulum / "config.json").write_text(make_config("td3", env="Pendulum-v1").to_json())
+    _refused(tmp_path, [str(pendulum)], "ran on 'Pendulum-v1'; the courses are BipedalWalker's")
+    twice = []
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "config.json").write_text(
+            make_config("td3-fork", env="BipedalWalkerHardcore-v3").to_json())
+        twice.append(str(tmp_path / name))
+    _refused(tmp_path, twice, "are both td3-fork seed 0")
+    normal = tmp_path / "normal"
+    normal.mkdir()
+    (normal / "config.json").write_text(
+        make_config("td3-fork-bc", env="BipedalWalker-v3").to_json())
+    _refused(tmp_path, [twice[0], str(normal)], "the runs are on several envs")
+    (tmp_path / "file").write_text("")
+    _refused(tmp_path, [twice[0]], "--out", out=tmp_path / "file")
+
+
+def _refused(tmp_path, args, message, out=None):
+    wrapper = ("import runpy, sys\n"
+               "sys.argv = ['algos.falls', *sys.argv[1:]]\n"
+               "try:\n"
+               "    runpy.run_module('algos.falls', run_name='__main__', alter_sys=True)\n"
+               "finally:\n"
+               "    print(sorted(m for m in ('torch', 'ray') if m in sys.modules))\n")
+    out = out or tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-c", wrapper, *args, "--out", str(out)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], proc.stderr
+    assert proc.stdout.strip() == "[]"
+    assert not (tmp_path / "out").exists()
