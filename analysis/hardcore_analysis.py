@@ -63,7 +63,7 @@ def run_extras(episodes: pd.DataFrame, evaluations: pd.DataFrame, threshold: flo
     ends = pd.to_numeric(episodes["step"], errors="coerce").to_numpy(float)
     window = pd.Series(returns).rolling(TRAIN_WINDOW, min_periods=TRAIN_WINDOW).mean()
     full = len(returns) >= TRAIN_WINDOW
-    best = int(window.to_numpy().argmax()) if full else None  # first of equal maxima
+    best = int(np.nanargmax(window.to_numpy())) if full else None  # first of equal maxima
     at_study = STUDY_EPISODES - 1 if len(returns) >= STUDY_EPISODES else None
     evaluations = evaluations.sort_values("step")
     return {
