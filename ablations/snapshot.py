@@ -112,6 +112,7 @@ def experiment_records(experiment: Path, p: Plan) -> tuple[list[export.TrialReco
 def export_experiment(experiment: str | Path, out: str | Path, command: str) -> tuple[Path, dict]:
     """Write ``out``'s tidy.csv/.parquet, episodes.csv, trials.csv, configs.json and
     meta.json from ``experiment``'s run folders; return the folder and its meta."""
+    given = str(experiment)  # as the command named it (meta.json records it so)
     experiment, out = Path(experiment).resolve(), Path(out)
     p = experiment_plan(experiment)
     meta_path = experiment / "meta.json"
@@ -125,7 +126,7 @@ def export_experiment(experiment: str | Path, out: str | Path, command: str) -> 
     meta["trial_status"] = {s: sum(r.status == s for r in records)
                             for s in ("finished", "error", "unfinished")}
     meta["trial_status"]["pending"] = len(pending)
-    meta["exported"] = {"at": now(), "from": str(experiment), "command": command}
+    meta["exported"] = {"at": now(), "from": given, "command": command}
     if meta.get("finished") is None:  # the running session's time is known when it ends
         meta["wall_time_s"] = None
     tidy = export.tidy_table(p, records)

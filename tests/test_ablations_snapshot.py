@@ -73,7 +73,7 @@ def test_the_tables_of_a_study_still_running(tmp_path):
     assert (out / "trials.csv").read_text().splitlines()[1].split(",")[5] == "1000"  # no "1000.0"
     assert meta["trial_status"] == {"finished": 1, "error": 1, "unfinished": 1, "pending": 1}
     assert meta["finished"] is None and meta["wall_time_s"] is None
-    assert meta["exported"]["from"] == str(exp.resolve())
+    assert meta["exported"]["from"] == str(exp)
     assert json.loads((out / "meta.json").read_text())["exported"] == meta["exported"]
     study = load_study(out)  # the analysis reads it as a study
     assert len(study.tidy) == 6 and study.episodes is not None
