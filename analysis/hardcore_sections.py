@@ -68,7 +68,7 @@ def _milestone_cells(r: pd.Series, h: Hardcore) -> list[str]:
                 f"{md.num(r['train_mean_at_study_episodes'])}{_at(r['step_at_study_episodes'])}")
     frac = r["frac_last_100_at_threshold"]
     return [
-        r["stop_detail"] if r["stop_reason"] != "early" else f"{r['stop_detail']}",
+        r["stop_detail"],
         md.steps(r["steps"]),
         md.steps(r["episodes"]),
         _first_episode(r, thr),
