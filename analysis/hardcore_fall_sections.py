@@ -14,6 +14,8 @@ from .hardcore_references import STUDY_CLAIM
 
 FALLS_COMMAND = "make hardcore-falls"
 MAX_STEPS = 2000  # BipedalWalkerHardcore-v3's time limit
+PLURAL = {"stump": "stumps", "stairs": "stairs", "pit": "pits"}
+STANDING = 0.05  # an actor time-limited on every course short of this fraction stands still
 
 
 def _rate(k, n, low, high) -> str:
@@ -79,10 +81,26 @@ def _kind_sentence(falls: Falls, actor: str, variants: list[str]) -> str:
                 per_arm.append(f"{v} {int(r['falls'])} of {int(r['reached'])} "
                                f"({r['falls_per_reached']:.2f})")
         if per_arm:
-            parts.append(f"at {kind}s, {' and '.join(per_arm)}")
+            parts.append(f"at {PLURAL[kind]}, {' and '.join(per_arm)}")
     if not parts:
         return ""
     return f"With the {actor} actors, falls per obstacle reached: " + "; ".join(parts) + "."
+
+
+def _standing_sentences(falls: Falls) -> list[str]:
+    """Actors that stood still: on Hardcore standing (a small cost for the motors) scores
+    above any walk that falls (-100 at the fall), so the best evaluation can pick one."""
+    lines = []
+    for (variant, seed, actor), g in falls.episodes.groupby(["variant", "seed", "actor"],
+                                                            sort=False):
+        if (g["outcome"] == "time-limited").all() and g["course_fraction"].max() < STANDING:
+            lines.append(
+                f"{variant} seed {seed}'s {actor} actor (from step {md.steps(g['actor_step'].iloc[0])}) "
+                f"stood still: every course time-limited within the first {STANDING:.0%} of it, "
+                f"mean return {md.num(g['return'].mean())}. Standing scores above a walk "
+                "that falls (-100 at the fall), so the best evaluation can pick an actor that "
+                "does not walk.")
+    return lines
 
 
 def _run_time(meta: dict) -> str:
@@ -140,7 +158,8 @@ def falls_section(h: Hardcore) -> str:
         "An obstacle counts as reached when the walker passed it or ended at it; each cell is "
         "falls / reached = rate [95% CI]. Indented rows split each kind by size (stumps 1 or 2 "
         "terrain steps high, stairs up or down, pits 3 or 4 steps wide).",
-        _obstacle_table(f), *sentences, caveat, "### Per run", _by_run_table(f), _run_time(meta),
+        _obstacle_table(f), *sentences, caveat, "### Per run", _by_run_table(f),
+        *_standing_sentences(f), _run_time(meta),
     ])
 
 
@@ -151,7 +170,8 @@ def gif_section(h: Hardcore, folder: Path) -> str:
     lines = ["## The walkers", "",
              "Per arm, the best actor with the highest mean return over the fall courses, on "
              "course 0 (the same course for both)."]
-    for g in gifs:
+    order = {v: i for i, v in enumerate(h.variants)}
+    for g in sorted(gifs, key=lambda g: order.get(g["variant"], len(order))):
         shown = (f"![{g['variant']}]({g['gif']})" if (folder / g["gif"]).is_file()
                  else f"(`{g['gif']}` is not in this folder)")
         lines += ["", f"### {g['variant']}", "", shown, "",

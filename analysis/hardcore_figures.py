@@ -144,9 +144,12 @@ def plot_distance(falls: Falls, path: Path, variants: list[str]) -> Path:
             mine = falls.episodes[falls.episodes["actor"] == actor]
             for variant, group in mine.groupby("variant", sort=False):
                 x = np.sort(group["course_fraction"].clip(lower=0).to_numpy())
-                share = 1 - np.arange(len(x)) / len(x)  # at least x: a survival curve
-                ax.step(x, share, where="post", color=colors[variant], lw=1.6,
-                        label=f"{variant} ({group['seed'].nunique()} runs, {len(x)} episodes)")
+                # A survival curve: the share reaching at least x drops past each episode's end.
+                share = 1 - np.arange(1, len(x) + 1) / len(x)
+                runs = group["seed"].nunique()
+                ax.step(np.r_[0, x], np.r_[1, share], where="post", color=colors[variant],
+                        lw=1.6, label=f"{variant} ({runs} run{'s' if runs != 1 else ''}, "
+                        f"{len(x)} episodes)")
             ax.set_xlim(0, 1.05)
             ax.set_ylim(0, 1.02)
             ax.set_title(f"{actor} actors")
