@@ -89,6 +89,7 @@ class StudyMeta(TypedDict, total=False):
     parts: list[dict[str, Any]]  # a merge: each part's path, commit and runs
     runs: dict[str, str]  # an import: each trial id's source file
     external: list[dict[str, Any]]  # imported runs joined to a study, with their source
+    exported: dict[str, Any]  # a snapshot of a running study: when, from where, the command
 
 
 def versioned(meta: StudyMeta) -> StudyMeta:
