@@ -415,13 +415,14 @@ def _trial_config(st: Study, bd: Budget, v: Variant, env: str, seed: int, steps:
     }
     settings.update(v.overrides)
     settings.update(overrides)
-    cfg = make_config(v.preset, **settings)
     note = None
-    if bd.scale_warmup and "warmup" not in overrides and cfg.steps is not None:
-        warm = scaled_warmup(cfg.warmup, cfg.steps, env)
-        note = f"{cfg.warmup} -> {warm}"
-        cfg = make_config(v.preset, **{**settings, "warmup": warm})
-    return cfg, note
+    steps_run = settings["steps"]
+    if bd.scale_warmup and "warmup" not in overrides and steps_run is not None:
+        # scaled before the config is built: the unscaled warm-up may exceed the budget
+        warmup = settings.get("warmup", TD3Config.warmup)
+        settings["warmup"] = scaled_warmup(warmup, steps_run, env)
+        note = f"{warmup} -> {settings['warmup']}"
+    return make_config(v.preset, **settings), note
 
 
 def _decode_overrides(overrides: Mapping[str, Any]) -> dict[str, Any]:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import typing
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
@@ -21,6 +22,8 @@ MEMORIES = ("none", "lstm")
 FAILURE_RULES = ("bank", "notebook")
 BC_NORMALISATIONS = ("q", "all")
 PRESET_FLAGS = ("fork", "bc", "memory")  # what a variant preset fixes
+CHECKPOINT_EVERY = 5000  # the default checkpoint interval is its eval interval's first multiple >= this
+MAX_SEED = 2**32 - 1  # numpy's and most libraries' seed range; the tidy tables store it as int64
 
 # The presets differ only in FORK, BC and memory; every other default is the study's final
 # agent (xavier, warm-up 10000, 400-300, shaping, failure replay, adaptive weight), so an
@@ -74,8 +77,10 @@ class TD3Config:
                                              default_text="the env's", example=1000)
     eval_every: int = _setting(5000, "env steps between evaluations")
     eval_episodes: int = _setting(10, "deterministic episodes per evaluation")
-    checkpoint_every: int = _setting(
-        5000, "env steps between checkpoints, a multiple of --eval-every")
+    checkpoint_every: int | None = _setting(
+        None, "env steps between checkpoints, a multiple of --eval-every",
+        default_text=f"the smallest multiple of --eval-every at or above {CHECKPOINT_EVERY}",
+        example=CHECKPOINT_EVERY)
     # The study's "solved" criterion: 300 over 100 episodes.
     target_return: float | None = _setting(
         None, "stop once the mean raw return of the last --target-window training episodes "
@@ -154,6 +159,8 @@ class TD3Config:
         # Lists arrive from JSON and Ray Tune; keep the dataclass hashable and comparable.
         for name in SIZE_SETTINGS:
             object.__setattr__(self, name, tuple(int(h) for h in getattr(self, name)))
+        if self.checkpoint_every is None and _is_int(self.eval_every) and self.eval_every > 0:
+            object.__setattr__(self, "checkpoint_every", default_checkpoint_every(self.eval_every))
         validate(self)
 
     def to_dict(self) -> dict[str, Any]:
@@ -171,6 +178,12 @@ class TD3Config:
         if unknown:
             raise ConfigError(f"unknown setting {unknown[0]!r}; valid: {', '.join(field_names())}")
         return cls(**d)
+
+
+def default_checkpoint_every(eval_every: int) -> int:
+    """The smallest multiple of ``eval_every`` at or above CHECKPOINT_EVERY (5000), so that
+    ``--eval-every 2000`` alone checkpoints every 6000 steps."""
+    return -(-CHECKPOINT_EVERY // eval_every) * eval_every
 
 
 def field_names() -> list[str]:
@@ -296,46 +309,69 @@ def _check(ok: bool, message: str) -> None:
         raise ConfigError(message)
 
 
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def _positive_int(name: str, value: Any, allow_none: bool = False) -> None:
     if value is None and allow_none:
         return
-    _check(
-        isinstance(value, int) and not isinstance(value, bool) and value > 0,
-        f"{name} must be a positive integer, got {value!r}",
-    )
+    _check(_is_int(value) and value > 0, f"{name} must be a positive integer, got {value!r}")
+
+
+def _finite(name: str, value: Any, low: float = -math.inf, what: str = "a finite number",
+            *, low_open: bool = False, allow_inf: bool = False) -> None:
+    """``value`` is a number (not a bool, not NaN), finite unless ``allow_inf``, and at or
+    above ``low`` (above it with ``low_open``)."""
+    ok = (_is_number(value) and not math.isnan(value)
+          and (allow_inf or math.isfinite(value))
+          and (value > low if low_open else value >= low))
+    _check(ok, f"{name} must be {what}, got {value!r}")
+
+
+def _one_of(what: str, value: Any, valid: Sequence[str]) -> None:
+    _check(value in valid, f"unknown {what} {value!r}; valid: {', '.join(valid)}")
 
 
 def validate(cfg: TD3Config) -> None:
-    """Raise ConfigError with one line naming the first bad value and the valid ones."""
-    _check(cfg.variant in VARIANTS, f"unknown variant {cfg.variant!r}; valid: {', '.join(VARIANTS)}")
-    _check(cfg.init in INIT_SCHEMES, f"unknown init {cfg.init!r}; valid: {', '.join(INIT_SCHEMES)}")
-    _check(
-        cfg.update_schedule in UPDATE_SCHEDULES,
-        f"unknown update schedule {cfg.update_schedule!r}; valid: {', '.join(UPDATE_SCHEDULES)}",
-    )
-    _check(cfg.memory in MEMORIES, f"unknown memory {cfg.memory!r}; valid: {', '.join(MEMORIES)}")
+    """Raise ConfigError with one line naming the first bad value and the valid ones: each
+    setting alone (:func:`_validate_fields`), then the combinations that make a run unable
+    to do what it asks (:func:`_validate_combinations`)."""
+    _validate_choices(cfg)
+    _validate_fields(cfg)
+    _validate_combinations(cfg)
+
+
+def _validate_choices(cfg: TD3Config) -> None:
+    """The named choices and switches."""
+    _one_of("variant", cfg.variant, tuple(VARIANTS))
+    _one_of("init", cfg.init, INIT_SCHEMES)
+    _one_of("update schedule", cfg.update_schedule, UPDATE_SCHEDULES)
+    _one_of("memory", cfg.memory, MEMORIES)
+    _one_of("failure rule", cfg.failure_rule, FAILURE_RULES)
+    _one_of("bc normalise", cfg.bc_normalise, BC_NORMALISATIONS)
+    _one_of("device", cfg.device, DEVICES)
+    for name, kind in SETTING_KINDS.items():
+        if kind.scalar is bool:
+            value = getattr(cfg, name)
+            _check(isinstance(value, bool), f"{name} must be on or off (a bool), got {value!r}")
     mismatch = _preset_mismatch(cfg)
     _check(mismatch is None, mismatch or "")
-    _check(
-        cfg.failure_rule in FAILURE_RULES,
-        f"unknown failure rule {cfg.failure_rule!r}; valid: {', '.join(FAILURE_RULES)}",
-    )
-    _check(
-        cfg.bc_normalise in BC_NORMALISATIONS,
-        f"unknown bc normalise {cfg.bc_normalise!r}; valid: {', '.join(BC_NORMALISATIONS)}",
-    )
-    _check(
-        isinstance(cfg.history, int) and not isinstance(cfg.history, bool) and cfg.history >= 0,
-        f"history must be an integer >= 0, got {cfg.history!r}",
-    )
-    _positive_int("memory_hidden", cfg.memory_hidden)
-    _check(cfg.device in DEVICES, f"unknown device {cfg.device!r}; valid: {', '.join(DEVICES)}")
-    _check(isinstance(cfg.env, str) and cfg.env != "", f"env must be a Gymnasium id, got {cfg.env!r}")
-    _check(
-        isinstance(cfg.warmup, int) and not isinstance(cfg.warmup, bool) and cfg.warmup >= 0,
-        f"warmup must be an integer >= 0, got {cfg.warmup!r}",
-    )
-    _check(isinstance(cfg.seed, int) and cfg.seed >= 0, f"seed must be an integer >= 0, got {cfg.seed!r}")
+    _check(isinstance(cfg.env, str) and cfg.env.strip() != "",
+           f"env must be a Gymnasium id, got {cfg.env!r}")
+
+
+def _validate_fields(cfg: TD3Config) -> None:
+    """Each number within its own limits."""
+    _check(_is_int(cfg.seed) and 0 <= cfg.seed <= MAX_SEED,
+           f"seed must be an integer from 0 to {MAX_SEED}, got {cfg.seed!r}")
+    for name in ("warmup", "history"):
+        value = getattr(cfg, name)
+        _check(_is_int(value) and value >= 0, f"{name} must be an integer >= 0, got {value!r}")
     for name in SIZE_SETTINGS:
         sizes = getattr(cfg, name)
         _check(
@@ -346,29 +382,75 @@ def validate(cfg: TD3Config) -> None:
         cfg.steps is not None or cfg.episodes is not None,
         "give --steps or --episodes (or both; training stops at whichever comes first)",
     )
-    _positive_int("steps", cfg.steps, allow_none=True)
-    _positive_int("episodes", cfg.episodes, allow_none=True)
-    _positive_int("max_episode_steps", cfg.max_episode_steps, allow_none=True)
+    for name in ("steps", "episodes", "max_episode_steps"):
+        _positive_int(name, getattr(cfg, name), allow_none=True)
     for name in ("eval_every", "eval_episodes", "checkpoint_every", "batch_size", "buffer_size",
-                 "policy_delay", "failure_ratio", "torch_threads", "target_window"):
+                 "policy_delay", "failure_ratio", "torch_threads", "target_window",
+                 "memory_hidden"):
         _positive_int(name, getattr(cfg, name))
-    _check(0.0 <= cfg.gamma <= 1.0, f"gamma must be in [0, 1], got {cfg.gamma!r}")
-    _check(0.0 < cfg.tau <= 1.0, f"tau must be in (0, 1], got {cfg.tau!r}")
-    _check(cfg.lr > 0, f"lr must be > 0, got {cfg.lr!r}")
-    for name in ("exploration_noise", "policy_noise", "noise_clip", "fork_weight",
-                 "fork_threshold", "bc_alpha"):
-        _check(getattr(cfg, name) >= 0, f"{name} must be >= 0, got {getattr(cfg, name)!r}")
-    _check(
-        cfg.target_return is None or (isinstance(cfg.target_return, (int, float))
-                                      and not isinstance(cfg.target_return, bool)),
-        f"target_return must be a number or None, got {cfg.target_return!r}",
-    )
-    _check(cfg.adaptive_target > 0, f"adaptive_target must be > 0, got {cfg.adaptive_target!r}")
-    _check(
-        cfg.checkpoint_every % cfg.eval_every == 0,
-        f"checkpoint_every must be a multiple of eval_every ({cfg.eval_every}), "
-        f"got {cfg.checkpoint_every}",
-    )
+    _finite("gamma", cfg.gamma, 0.0, "in [0, 1]")
+    _check(cfg.gamma <= 1.0, f"gamma must be in [0, 1], got {cfg.gamma!r}")
+    _finite("tau", cfg.tau, 0.0, "in (0, 1]", low_open=True)
+    _check(cfg.tau <= 1.0, f"tau must be in (0, 1], got {cfg.tau!r}")
+    _finite("lr", cfg.lr, 0.0, "a finite number > 0", low_open=True)
+    for name in ("exploration_noise", "policy_noise", "noise_clip", "fork_weight", "bc_alpha"):
+        _finite(name, getattr(cfg, name), 0.0, "a finite number >= 0")
+    _finite("fork_threshold", cfg.fork_threshold, 0.0, "a number >= 0 (inf: always)",
+            allow_inf=True)
+    _finite("adaptive_target", cfg.adaptive_target, 0.0, "a finite number > 0", low_open=True)
+    for name in ("success_return", "fall_reward"):
+        _finite(name, getattr(cfg, name))
+    if cfg.target_return is not None:
+        _finite("target_return", cfg.target_return, what="a finite number or none")
+
+
+def _validate_combinations(cfg: TD3Config) -> None:
+    """Settings that are each valid but together leave a run unable to do what it asks:
+    refused before any work, rather than found out after hours of a run that never learns."""
+    _check(cfg.batch_size <= cfg.buffer_size,
+           f"batch_size {cfg.batch_size} is above buffer_size {cfg.buffer_size}: the replay "
+           "buffer would never hold a batch, so no update would run")
+    if cfg.fork:
+        _check(cfg.fork_threshold > 0,
+               f"fork_threshold must be > 0 with FORK on, got {cfg.fork_threshold!r}: FORK's "
+               "terms apply while the system loss is below it, which is never below 0")
+        _check(cfg.fork_weight > 0,
+               f"fork_weight must be > 0 with FORK on, got {cfg.fork_weight!r}: 0 removes "
+               "FORK's actor terms (use a variant without fork)")
+    if cfg.bc:
+        _check(cfg.bc_alpha > 0,
+               f"bc_alpha must be > 0 with BC on, got {cfg.bc_alpha!r}: 0 removes the Q term, "
+               "so the actor would only imitate its replay (use a variant without bc)")
+    if cfg.steps is not None:
+        _validate_step_budget(cfg, cfg.steps)
+    _check(cfg.checkpoint_every % cfg.eval_every == 0,
+           f"checkpoint_every must be a multiple of eval_every ({cfg.eval_every}), "
+           f"got {cfg.checkpoint_every}")
+    if cfg.target_return is not None and cfg.episodes is not None:
+        _check(cfg.target_window <= cfg.episodes,
+               f"target_window {cfg.target_window} is above the episode budget "
+               f"{cfg.episodes}: the target needs a full window of episodes")
+
+
+def _validate_step_budget(cfg: TD3Config, steps: int) -> None:
+    """What must fit in a budget of ``steps`` env steps."""
+    _check(cfg.eval_every <= steps,
+           f"eval_every {cfg.eval_every} is above the step budget {steps}: no evaluation "
+           "would fall between the first and the last; give a smaller --eval-every")
+    _check(cfg.warmup <= steps,
+           f"warmup {cfg.warmup} is above the step budget {steps}: the run would end in "
+           "its random warm-up (warmup = steps runs the random policy alone)")
+    if cfg.warmup < steps:  # the run asks for updates: they must be able to happen
+        _check(cfg.batch_size <= steps,
+               f"batch_size {cfg.batch_size} is above the step budget {steps}: the replay "
+               "buffer would never hold a batch, so no update would run")
+        _check(cfg.policy_delay <= steps - cfg.warmup,
+               f"policy_delay {cfg.policy_delay} is above the {steps - cfg.warmup} steps after "
+               f"warm-up: the actor would never be updated")
+    if cfg.target_return is not None:
+        _check(cfg.target_window <= steps,
+               f"target_window {cfg.target_window} is above the step budget {steps}: the "
+               "target needs a full window of episodes, each at least one step")
 
 
 def check_env(env_id: str) -> None:

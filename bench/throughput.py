@@ -73,10 +73,11 @@ def bench_variant(variant: str, warmup: int, steps: int, device: str) -> dict:
     if VARIANTS[variant]["memory"] != "none":  # keeps make bench under 10 minutes
         steps = max(1, steps // MEMORY_SHARE)
     # Only the loop is timed: no evaluations or checkpoints fall in it, and a trainer
-    # outside Trainer.run writes no rows.
-    cfg = make_config(variant, env="BipedalWalker-v3", steps=warmup + 2 * steps, warmup=warmup,
-                      eval_every=10**9, checkpoint_every=10**9, fork_threshold=float("inf"),
-                      torch_threads=1, device=device)
+    # outside Trainer.run writes no rows. run_steps gives the steps; the episode limit only
+    # leaves the config a budget that no evaluation interval exceeds.
+    cfg = make_config(variant, env="BipedalWalker-v3", steps=None, episodes=10**9,
+                      warmup=warmup, eval_every=10**9, checkpoint_every=10**9,
+                      fork_threshold=float("inf"), torch_threads=1, device=device)
     trainer = _TimedTrainer(cfg, device)
     trainer.run_steps(warmup)  # random actions fill the buffer, no updates
     for _ in range(50):  # allocator and optimizer state warm

@@ -118,9 +118,9 @@ def test_budgets():
     assert warm == {"warmup=10000": 30, "warmup=5000": 15, "warmup=20000": 60}
     assert {t.levels["warmup"] for t in s.trials} == {10000, 5000, 20000}  # nominal levels
     assert "scaled" in s.warmup_note and "10000 -> 30" in s.warmup_note
-    o = plan("components", "paper", steps=2000, seeds=1, envs=["BipedalWalker-v3"],
+    o = plan("components", "paper", steps=20000, seeds=1, envs=["BipedalWalker-v3"],
              check_envs=False)
-    assert o.env_config("BipedalWalker-v3").steps == 2000 and o.seeds == (0,)
+    assert o.env_config("BipedalWalker-v3").steps == 20000 and o.seeds == (0,)
     assert set(BUDGETS) == {"smoke", "quick", "paper"}
 
 

@@ -93,21 +93,25 @@ def test_other_seed_env_or_variant_is_not_reused(tmp_path):
         == ["td3/BipedalWalker-v3/s0"]
 
 
+SHORT = {"warmup": 1000}  # the quick budget's 10000-step warm-up would exceed 5000 steps
+
+
 def test_a_longer_run_gives_its_prefix_and_a_shorter_one_nothing(tmp_path):
-    src = make_part(tmp_path / "a", ["td3"], steps=10000)  # evaluations at 0, 5000, 10000
-    found = reuse.reuse(_plan(variants=["td3"], steps=5000), [src])
+    # evaluations at 0, 5000, 10000
+    src = make_part(tmp_path / "a", ["td3"], steps=10000, overrides=SHORT)
+    found = reuse.reuse(_plan(variants=["td3"], steps=5000, overrides=SHORT), [src])
     assert [r.needed_steps for r in found] == [5000, 5000]
     assert found[0].record.progress["step"].tolist() == [0, 5000]
     assert found[0].record.episodes["step"].tolist() == [2500, 5000]
-    assert reuse.reuse(_plan(variants=["td3"], steps=20000), [src]) == []
+    assert reuse.reuse(_plan(variants=["td3"], steps=20000, overrides=SHORT), [src]) == []
     # a budget off the evaluation grid ends with an evaluation the longer run lacks
-    assert reuse.reuse(_plan(variants=["td3"], steps=7000), [src]) == []
+    assert reuse.reuse(_plan(variants=["td3"], steps=7000, overrides=SHORT), [src]) == []
 
 
 def test_the_exact_budget_wins_over_a_longer_run(tmp_path):
-    long = make_part(tmp_path / "long", ["td3"], steps=10000)
-    exact = make_part(tmp_path / "exact", ["td3"], steps=5000)
-    found = reuse.reuse(_plan(variants=["td3"], steps=5000), [long, exact])
+    long = make_part(tmp_path / "long", ["td3"], steps=10000, overrides=SHORT)
+    exact = make_part(tmp_path / "exact", ["td3"], steps=5000, overrides=SHORT)
+    found = reuse.reuse(_plan(variants=["td3"], steps=5000, overrides=SHORT), [long, exact])
     assert {r.candidate.source.path for r in found} == {exact}
 
 

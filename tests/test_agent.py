@@ -258,7 +258,7 @@ def test_critic_update_regresses_on_clipped_double_q_target():
 def test_fork_models_train_every_update_and_gate_on_threshold():
     torch.manual_seed(0)
     cfg = make_config("td3-fork", hidden=(8,), system_hidden=(8,), reward_hidden=(8,),
-                      fork_threshold=0.0)  # never accurate enough
+                      fork_threshold=1e-12)  # never accurate enough
     agent = TD3Agent(cfg, 3, 1, -np.ones(1), np.ones(1))
     batch = _batch(agent)
     agent.observe_bounds(batch[:, agent.layout.obs].min(0).values.numpy())

@@ -26,6 +26,9 @@ ROOT = Path(__file__).resolve().parents[1]
     (["--variant", "td3", "--fork"], ["'td3'", "fork off", "fork on", "td3-fork"]),
     (["--env", "bipedalwalker-v3"], ["(did you mean BipedalWalker-v3, "]),
     (["--lr", "fast"], ["--lr", "float", "'fast'"]),
+    (["--buffer-size", "10", "--batch-size", "100"], ["batch_size 100", "buffer_size 10"]),
+    (["--steps", "3000", "--eval-every", "1000"], ["warmup 10000 is above the step budget 3000"]),
+    (["--device", "gpu"], ["'gpu'", "cpu, cuda"]),
 ])
 def test_bad_input_fails_in_one_line_before_torch_loads(tmp_path, flags, names):
     # The command runs as `python -m algos.train`; on its exit the wrapper prints which heavy
@@ -83,6 +86,14 @@ def test_config_round_trips_through_json():
 def test_unknown_setting_is_named():
     with pytest.raises(ConfigError, match="'hiden'"):
         TD3Config.from_dict({"hiden": [1]})
+
+
+def test_eval_every_alone_takes_a_checkpoint_interval_that_fits_it(tmp_path):
+    from algos.train import build_parser, config_from_args
+
+    args = build_parser().parse_args(["--out", str(tmp_path), "--eval-every", "2000"])
+    cfg = config_from_args(args)
+    assert (cfg.eval_every, cfg.checkpoint_every) == (2000, 6000)
 
 
 def test_flags_override_the_preset(tmp_path):

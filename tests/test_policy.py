@@ -109,7 +109,8 @@ def test_run_folder_loads_as_a_policy(tmp_path):
     from algos.loop import train
 
     cfg = make_config("td3", env="Pendulum-v1", steps=60, warmup=30, eval_every=30,
-                      checkpoint_every=60, eval_episodes=1, hidden=(8,), max_episode_steps=30)
+                      checkpoint_every=60, eval_episodes=1, hidden=(8,), max_episode_steps=30,
+                      batch_size=16)
     train(cfg, tmp_path, show_progress=False)
     final = torch.load(tmp_path / "actor.pt", weights_only=True)
     for source in (tmp_path, tmp_path / "actor.pt"):
