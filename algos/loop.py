@@ -10,10 +10,12 @@
 - ``best_actor.pt`` (the actor of the best evaluation so far) and ``actor.pt`` (the last).
 
 A resumed run restarts the episode that was in progress when the checkpoint was written;
-every row written before the checkpoint is kept exactly once. A resume may raise the budget
-(``steps``, ``episodes``) and so continue a finished run; no other setting may change
-(``algos.run_folder``). A damaged checkpoint file raises ``CheckpointError`` before
-anything in the run folder changes; Ctrl-C raises :class:`Interrupted` with the step reached.
+every row written before the checkpoint is kept exactly once. An episode that ends on a
+checkpoint step is logged before that checkpoint is written, so it is never in progress.
+A resume may raise the budget (``steps``, ``episodes``) and so continue a finished run; no
+other setting may change (``algos.run_folder``). A damaged checkpoint file raises
+``CheckpointError`` before anything in the run folder changes; Ctrl-C raises
+:class:`Interrupted` with the step reached.
 """
 
 from __future__ import annotations
@@ -144,6 +146,7 @@ class Trainer:
         self._last_fork_count = (0, 0)
         self._last_logged_step = -1
         self._last_row: dict = {}
+        self._deferred_checkpoint = False  # the last evaluation's checkpoint waits for its episode's end
         self.progress = self.episodes_log = _NoLog()
 
     # ---- the loop -----------------------------------------------------------------------
@@ -239,7 +242,10 @@ class Trainer:
                 bar.update(200 if cfg.steps else 0)
             if self.step % cfg.eval_every == 0:
                 self._add_interval(time.perf_counter() - t0)
-                self._evaluate_and_log()
+                # An episode that ends on this step is logged before the checkpoint is
+                # written, so that the checkpoint holds its row and a resume never runs it
+                # again; the evaluation itself comes first either way.
+                self._evaluate_and_log(defer_checkpoint=terminated or truncated)
                 t0 = time.perf_counter()
             if terminated or truncated:
                 break
@@ -267,6 +273,8 @@ class Trainer:
                                  "return": raw_return, "length": length, "fell": fell,
                                  "stored": stored})
         self._add_interval(time.perf_counter() - t0)
+        if self._deferred_checkpoint:
+            self._checkpoint_and_report()
         if bar is not None and cfg.steps is None:
             bar.update(1)
 
@@ -283,7 +291,11 @@ class Trainer:
         self.wall_time += seconds
 
     # ---- evaluation and logging -----------------------------------------------------------
-    def _evaluate_and_log(self, force_checkpoint: bool = False) -> None:
+    def _evaluate_and_log(self, force_checkpoint: bool = False,
+                          defer_checkpoint: bool = False) -> None:
+        """Evaluate and write the progress row; then checkpoint (on the checkpoint interval,
+        or ``force_checkpoint``) and report the row, or with ``defer_checkpoint`` leave both
+        to the end of the episode that ends on this step."""
         cfg, agent = self.cfg, self.agent
         t0 = time.perf_counter()
         mean, std = evaluate_policy(self.eval_policy, self.eval_env, cfg.eval_episodes, cfg.seed)
@@ -316,12 +328,21 @@ class Trainer:
         if mean > self.best_eval:
             self.best_eval = mean
             torch.save(agent.actor.state_dict(), self.out / "best_actor.pt")
+        if defer_checkpoint:
+            self._deferred_checkpoint = True
+        else:
+            self._checkpoint_and_report(force_checkpoint)
+
+    def _checkpoint_and_report(self, force_checkpoint: bool = False) -> None:
+        """After the last evaluation row: the checkpoint when one is due, then
+        ``on_evaluation`` with the row."""
+        self._deferred_checkpoint = False
         checkpoint_dir = None
-        if force_checkpoint or self.step % cfg.checkpoint_every == 0:
+        if force_checkpoint or self._last_logged_step % self.cfg.checkpoint_every == 0:
             self._save_checkpoint()
             checkpoint_dir = self.out / "checkpoint"
         if self.on_evaluation is not None:
-            self.on_evaluation(row, checkpoint_dir)
+            self.on_evaluation(self._last_row, checkpoint_dir)
 
     def _progress_bar(self):
         if not self.show_progress:

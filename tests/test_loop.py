@@ -12,6 +12,7 @@ import gymnasium as gym
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 
 from algos.config import make_config
 from algos.loop import Trainer, train
@@ -309,3 +310,68 @@ def test_hardcore_resume_mid_episode_restarts_that_episode_and_keeps_every_row(t
     assert cut_rows["step"].tolist() == [0, 1000, 2000, 3000]
     pd.testing.assert_frame_equal(cut_rows[cut_rows["step"] <= 2000],
                                   whole_rows[whole_rows["step"] <= 2000])
+
+
+def _first_episode_end(env: str, seed: int, tmp_path, **settings) -> int:
+    """The env step at which a run's first training episode ends under the random warm-up
+    (the loop's own steps: a trainer that runs one episode and writes nothing)."""
+    probe = make_config("td3", env=env, seed=seed, steps=None, episodes=1, warmup=10**6,
+                        eval_every=10**6, hidden=(8,), buffer_size=10_000, **settings)
+    trainer = Trainer(probe, tmp_path / "probe", show_progress=False)
+    trainer.run_steps(10**6)
+    trainer.close()
+    assert trainer.episode == 1
+    return trainer.step
+
+
+@pytest.mark.parametrize("env, cap", [
+    ("BipedalWalker-v3", 100),  # the first episode falls (terminated) before the cap
+    ("BipedalWalkerHardcore-v3", 100),  # likewise; the cap keeps the evaluations short
+    ("Pendulum-v1", None),  # its 200-step time limit ends the episode (truncated)
+])
+def test_an_episode_ending_on_the_checkpoint_step_is_kept_once_by_a_resume(tmp_path, env, cap):
+    """The first episode ends exactly on the first checkpoint's step. A run stopped right
+    after that checkpoint (the episode's row already written) and resumed keeps that row
+    once and goes on with the next episode instead of running it again: its rows, replay
+    buffer and evaluations up to the checkpoint are an uninterrupted run's. (Later
+    evaluations of the Box2D walkers may differ in the last digits: a fresh env's physics
+    is not bitwise that of an env that has run episodes before; Pendulum's are exact.)"""
+
+    class Stop(Exception):
+        pass
+
+    boundary = _first_episode_end(env, 0, tmp_path, max_episode_steps=cap)
+    # td3 with the base agent's failure replay: an episode's rows enter replay at its end
+    cfg = make_config("td3", env=env, steps=boundary + 30, warmup=boundary,
+                      eval_every=boundary, checkpoint_every=boundary, eval_episodes=1,
+                      max_episode_steps=cap, batch_size=16, buffer_size=10_000, hidden=(8, 8))
+
+    def stop_at_the_boundary(row, checkpoint_dir):
+        if row["step"] == boundary:
+            assert checkpoint_dir is not None  # the checkpoint of this step was written
+            assert len(pd.read_csv(tmp_path / "cut/episodes.csv")) == 1  # the row, before it
+            raise Stop
+
+    whole = Trainer(cfg, tmp_path / "whole", show_progress=False)
+    whole.run(resume=False)
+    whole.close()
+    with pytest.raises(Stop):
+        train(cfg, tmp_path / "cut", on_evaluation=stop_at_the_boundary, show_progress=False)
+    resumed = Trainer(cfg, tmp_path / "cut", show_progress=False)
+    resumed.run(resume=True)
+    resumed.close()
+
+    whole_ep, cut_ep = (pd.read_csv(tmp_path / d / "episodes.csv") for d in ("whole", "cut"))
+    assert whole_ep["step"].iloc[0] == boundary
+    assert (cut_ep["step"] == boundary).sum() == 1 and cut_ep["step"].is_monotonic_increasing
+    assert cut_ep["episode"].tolist() == list(range(1, len(cut_ep) + 1))
+    pd.testing.assert_frame_equal(cut_ep.iloc[:1], whole_ep.iloc[:1])
+    assert torch.equal(resumed.buffer.rows[:boundary], whole.buffer.rows[:boundary])
+    whole_rows, cut_rows = (_without_timing(tmp_path / d / "progress.csv") for d in ("whole", "cut"))
+    assert cut_rows["step"].tolist() == whole_rows["step"].tolist()
+    pd.testing.assert_frame_equal(cut_rows[cut_rows["step"] <= boundary],
+                                  whole_rows[whole_rows["step"] <= boundary])
+    assert cut_rows["episode"].tolist() == whole_rows["episode"].tolist()
+    if env == "Pendulum-v1":
+        pd.testing.assert_frame_equal(cut_ep, whole_ep)
+        pd.testing.assert_frame_equal(cut_rows, whole_rows)
