@@ -175,8 +175,7 @@ def _header(p) -> list[str]:
                             if x)
         limits.append(f"{env} {limit}")
     cfg = p.trials[0].config
-    cap = (f"; episodes capped at {cfg.max_episode_steps} steps (train and eval) to keep it fast"
-           if cfg.max_episode_steps else "")
+    cap = _cap_note(p)
     return [
         f"study {p.study.name} ({p.study.description}), budget {p.budget.name}: "
         f"{len(p.trials)} trials = {len(p.variants)} variant(s) x {len(p.envs)} env(s) x "
@@ -187,6 +186,27 @@ def _header(p) -> list[str]:
         p.warmup_note,
     ] + ([f"overrides: {', '.join(f'{k}={column_value(v)}' for k, v in p.overrides.items())}"]
          if p.overrides else [])
+
+
+def _cap_note(p) -> str:
+    """What the plan's episode time limits are, where a budget cap or an override sets them:
+    each env's own limit and the one its runs get (a cap never lengthens an episode)."""
+    from algos.config import env_time_limit
+
+    override = "max_episode_steps" in p.overrides
+    if p.budget.max_episode_steps is None and not override:
+        return ""
+    used = {env: p.env_config(env).max_episode_steps for env in p.envs}
+    if override:
+        limit = used[p.envs[0]]
+        return ("; episodes at each env's own time limit (override)" if limit is None
+                else f"; episodes limited to {limit:,} steps (train and eval, override)")
+    own = {env: env_time_limit(env) for env in p.envs}
+    capped = [f"{env} {own[env]:,} -> {used[env]:,}" if own[env] else f"{env} -> {used[env]:,}"
+              for env in p.envs if used[env] is not None]
+    kept = [f"{env} keeps its own {own[env]:,}" for env in p.envs if used[env] is None]
+    return (f"; episodes capped at {p.budget.max_episode_steps} steps (train and eval) to keep "
+            f"it fast: {', '.join(capped + kept)}")
 
 
 def _run(args) -> int:

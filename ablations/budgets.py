@@ -6,6 +6,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from algos.config import env_time_limit
+
 
 @dataclass(frozen=True)
 class Budget:
@@ -24,14 +26,24 @@ class Budget:
     def env_limits(self, env: str) -> tuple[int | None, int | None]:
         return self.limits.get(env, self.default_limits)
 
+    def episode_cap(self, env: str) -> int | None:
+        """The time limit this budget gives ``env``'s episodes: its cap where that is below
+        the env's own limit, else None (the env's own). A cap never lengthens an episode:
+        Pendulum-v1 keeps its 200 steps under the smoke budget's cap of 500."""
+        if self.max_episode_steps is None:
+            return None
+        own = env_time_limit(env)
+        return self.max_episode_steps if own is None or self.max_episode_steps < own else None
+
 
 PAPER_LIMITS = {"BipedalWalker-v3": (1_000_000, 800), "BipedalWalkerHardcore-v3": (3_000_000, 1800)}
 PAPER_DEFAULT_LIMITS = (1_000_000, None)
 
 BUDGETS: dict[str, Budget] = {
     "smoke": Budget(
-        "smoke", "a real but tiny run: 3000 steps, 2 seeds, episodes capped at 500 steps, "
-        "2 evaluation episodes every 1000 steps, warm-up scaled to its paper share",
+        "smoke", "a real but tiny run: 3000 steps, 2 seeds, episodes capped at 500 steps (an "
+        "env's shorter limit is kept), 2 evaluation episodes every 1000 steps, warm-up scaled "
+        "to its paper share",
         seeds=2, limits={}, default_limits=(3000, None), eval_every=1000, eval_episodes=2,
         checkpoint_every=1000, max_episode_steps=500, scale_warmup=True),
     "quick": Budget(

@@ -99,7 +99,9 @@ def session_meta(plan: Plan, command, started, wall, records, resources, device,
         "warmup_note": plan.warmup_note,
         "eval": {"every": plan.trials[0].config.eval_every,
                  "episodes": plan.trials[0].config.eval_episodes,
-                 "max_episode_steps": plan.trials[0].config.max_episode_steps},
+                 # one value, or one per env where a cap leaves an env its own shorter limit
+                 "max_episode_steps": export.one_or_by_env(
+                     {env: plan.env_config(env).max_episode_steps for env in plan.envs})},
         "checkpoint_every": plan.trials[0].config.checkpoint_every,
         "overrides": {k: column_value(v) for k, v in plan.overrides.items()},
         "experiment_path": exp_path,

@@ -411,7 +411,7 @@ def _trial_config(st: Study, bd: Budget, v: Variant, env: str, seed: int, steps:
     settings: dict[str, Any] = {
         "env": env, "seed": seed, "steps": env_steps, "episodes": env_episodes,
         "eval_every": bd.eval_every, "eval_episodes": bd.eval_episodes,
-        "checkpoint_every": bd.checkpoint_every, "max_episode_steps": bd.max_episode_steps,
+        "checkpoint_every": bd.checkpoint_every, "max_episode_steps": bd.episode_cap(env),
     }
     settings.update(v.overrides)
     settings.update(overrides)

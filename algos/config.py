@@ -453,6 +453,15 @@ def _validate_step_budget(cfg: TD3Config, steps: int) -> None:
                "target needs a full window of episodes, each at least one step")
 
 
+def env_time_limit(env_id: str) -> int | None:
+    """The time limit Gymnasium registers for ``env_id`` (what ``gym.make`` applies by
+    default), or None when it registers none or does not know the id."""
+    import gymnasium as gym
+
+    spec = gym.envs.registry.get(env_id)
+    return None if spec is None else spec.max_episode_steps
+
+
 def check_env(env_id: str) -> None:
     """Fail fast on an env id Gymnasium does not know or an env without a Box action space."""
     import gymnasium as gym

@@ -61,6 +61,7 @@ def study_setup(study: Study, baseline: str) -> str:
         ["Seeds (in the data)", _seed_list(seeds_in_data)],
         ["Steps", _meta_field(meta, "steps", md.per_env(md.steps))],
         ["Episodes", _meta_field(meta, "episodes", md.per_env(md.steps))],
+        *_time_limit_rows(meta, list(pd.unique(tidy["env"]))),
         ["Envs", ", ".join(pd.unique(tidy["env"]))],
         ["Variants", ", ".join(variants)],
         ["Factors", _meta_field(meta, "factors", lambda f: ", ".join(f) if f else "none")],
@@ -85,6 +86,30 @@ def study_setup(study: Study, baseline: str) -> str:
                      f"{', '.join(entry['envs'])}, from `{entry['source']}`"
                      + (f" ({made})" if made else "")])
     return _section(study, rows, _parts_table(meta))
+
+
+def _time_limit_rows(meta: dict, envs: list[str]) -> list[list[str]]:
+    """The episodes' time limit where the budget (or an override) set one, next to each
+    env's own: what a cap shortened, and what a limit lengthened. None where every env ran
+    with its own limit (meta.json's ``eval.max_episode_steps`` null)."""
+    from algos.config import env_time_limit
+
+    evaluation = meta.get("eval") if isinstance(meta.get("eval"), dict) else {}
+    limit = evaluation.get("max_episode_steps")
+    if limit is None:
+        return []
+    by_env = limit if isinstance(limit, dict) else {env: limit for env in envs}
+    parts = []
+    for env in envs:
+        used, own = by_env.get(env), env_time_limit(env)
+        if used is None:
+            parts.append(f"{env}: its own" + ("" if own is None else f", {own:,} steps"))
+        elif own is None or used == own:
+            parts.append(f"{env}: {used:,} steps" + (" (its own)" if used == own else ""))
+        else:
+            how = "capped from" if used < own else "longer than"
+            parts.append(f"{env}: {used:,} steps ({how} its own {own:,})")
+    return [["Episode time limit (training and evaluation)", "; ".join(parts)]]
 
 
 def walker_setup(study: Study, variant: str, env: str, runs: int) -> str:
