@@ -24,7 +24,7 @@ from ablations.studies import (
     plan,
     run_counts,
 )
-from algos.cli import OneLineParser, fail
+from algos.cli import OneLineParser, command_name, fail
 from algos.schema import run_name
 
 EPILOG = """\
@@ -76,7 +76,7 @@ def _positive_float(text: str) -> float:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m ablations", description="TD3-FORK+BC ablation grids on Ray Tune.",
+    p = _Parser(prog=command_name("ablations"), description="TD3-FORK+BC ablation grids on Ray Tune.",
                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", metavar="{list,run,merge}", parser_class=_Parser)
 

@@ -10,6 +10,9 @@ import argparse
 import difflib
 import sys
 from collections.abc import Iterable
+from pathlib import Path
+
+SCRIPT_PREFIX = "walkbench-"  # the console scripts pyproject.toml installs
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -35,3 +38,11 @@ def similar_names(name: str, valid: Iterable, n: int = 3) -> list[str]:
 def one_of(names: list[str]) -> str:
     """``a``, ``a or b``, ``a, b or c``: the names a did-you-mean hint offers."""
     return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} or {names[-1]}"
+
+
+def command_name(module: str) -> str:
+    """The command as it was typed, for usage lines and the commands a message suggests:
+    ``walkbench-train`` when it runs as its installed console script, else
+    ``python -m algos.train`` (``module``)."""
+    script = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else ""
+    return script if script.startswith(SCRIPT_PREFIX) else f"python -m {module}"

@@ -11,7 +11,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from algos.cli import OneLineParser
+from algos.cli import OneLineParser, command_name
 from algos.config import TD3Config
 from algos.rollout import evaluate_policy, make_env
 
@@ -22,7 +22,7 @@ def make_policy_env(policy, render_mode: str | None = None):
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = OneLineParser(prog="python -m algos.evaluate", description=__doc__)
+    parser = OneLineParser(prog=command_name("algos.evaluate"), description=__doc__)
     parser.add_argument("source", type=Path, help="a run folder or a policy file")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--actor", choices=("best", "final"), default=None,

@@ -3,7 +3,7 @@
 ```python
 from algos import Policy
 policy = Policy.load("reports/walker/actor_seed0.pt")
-action = policy.predict(obs)
+action, _ = policy.predict(obs, deterministic=True)   # as Stable-Baselines3's; or policy(obs)
 ```
 
 A policy file is a plain dict that ``torch.load(path, weights_only=True)`` reads: the
@@ -45,9 +45,10 @@ class PolicyFileError(ValueError):
 class Policy:
     """pi(s) of a trained actor (pi(s, h) with memory, h kept by the policy itself).
 
-    ``predict(obs)`` returns the deterministic action for one observation of shape
-    ``(obs_dim,)``; calling the policy does the same. Build one with :meth:`load` (a policy
-    file or a run folder) or :meth:`of_agent` (a training agent's live actor)."""
+    ``predict(obs)`` returns ``(action, None)`` as Stable-Baselines3's ``predict`` does,
+    for one observation of shape ``(obs_dim,)`` or a batch ``(n, obs_dim)``; calling the
+    policy returns the action alone. Build one with :meth:`load` (a policy file or a run
+    folder) or :meth:`of_agent` (a training agent's live actor)."""
 
     def __init__(self, actor: Actor, config: dict[str, Any], obs_dim: int, act_dim: int,
                  action_low, action_high, device: str | torch.device = "cpu") -> None:
@@ -161,13 +162,49 @@ class Policy:
         """Forget the episode's history; call it at every episode start."""
         self.window.reset()
 
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:
+        """``(action, None)``, the call of Stable-Baselines3's ``predict``: the action pi(s)
+        (float32, in the action box) for one observation of shape ``(obs_dim,)``, or one
+        per row of a batch ``(n, obs_dim)``; the second item is SB3's recurrent state, which
+        this policy keeps itself (None).
+
+        Deterministic is the only mode: a TD3 actor is a deterministic policy, and the
+        exploration noise of training is not part of it, so ``deterministic=False`` is
+        refused (a ValueError) rather than quietly answered with the deterministic action.
+        ``state`` must be None. With memory (the LSTM variants) the policy reads, then
+        extends, the episode's own history: it takes one observation at a time, and
+        ``episode_start`` (SB3's flag, true at an episode's first observation) resets the
+        history as :meth:`reset` does."""
+        if deterministic is not True:
+            raise ValueError(f"predict is deterministic only (deterministic=True): a TD3 "
+                             f"actor has no stochastic mode, got deterministic={deterministic!r}")
+        if state is not None:
+            raise ValueError("predict keeps the policy's recurrent state itself; pass state=None "
+                             "(and episode_start=True at an episode's first observation)")
+        obs = np.asarray(observation, dtype=np.float32)
+        if obs.shape == (self.obs_dim,):
+            if self.uses_memory and episode_start is not None and np.any(episode_start):
+                self.reset()
+            return self.act(obs), None
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim or len(obs) == 0:
+            raise ValueError(f"predict takes an observation of shape ({self.obs_dim},) or a "
+                             f"batch of shape (n, {self.obs_dim}), got shape {obs.shape}")
+        if self.uses_memory:
+            raise ValueError("a memory policy keeps one episode's history: predict one "
+                             f"observation of shape ({self.obs_dim},) at a time, got a batch "
+                             f"of {len(obs)}")
+        with torch.inference_mode():
+            actions = self.actor(torch.from_numpy(obs).to(self.device), None)
+        return actions.cpu().numpy(), None
+
     @torch.inference_mode()
-    def predict(self, obs: np.ndarray) -> np.ndarray:
-        """The deterministic action pi(s) for one observation (float32, in the action box);
-        with memory it reads, then extends, the episode's history."""
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The action pi(s) for one observation of shape ``(obs_dim,)``; with memory it
+        reads, then extends, the episode's history. ``policy(obs)`` is the same."""
         obs = np.asarray(obs, dtype=np.float32)
         if obs.shape != (self.obs_dim,):
-            raise ValueError(f"predict takes one observation of shape ({self.obs_dim},), "
+            raise ValueError(f"act takes one observation of shape ({self.obs_dim},), "
                              f"got shape {obs.shape}")
         x = torch.from_numpy(obs).to(self.device).unsqueeze(0)
         memory = self.window.as_history(self.device) if self.uses_memory else None
@@ -175,7 +212,7 @@ class Policy:
         self.window.push(obs, action)
         return action
 
-    __call__ = predict
+    __call__ = act
 
 
 def _read(path: Path):

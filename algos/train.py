@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from algos.cli import OneLineParser, fail
+from algos.cli import OneLineParser, command_name, fail
 from algos.config import (
     SETTING_KINDS,
     VARIANTS,
@@ -47,7 +47,7 @@ from algos.run_folder import (
 
 
 def build_parser() -> OneLineParser:
-    parser = OneLineParser(prog="python -m algos.train", description=__doc__,
+    parser = OneLineParser(prog=command_name("algos.train"), description=__doc__,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, required=True, help="run folder")
     parser.add_argument("--resume", action="store_true",
@@ -127,7 +127,7 @@ def config_from_args(args: argparse.Namespace, base: TD3Config | None = None) ->
 
 def resume_command(out: Path, cfg: TD3Config, saved: TD3Config | None) -> str:
     """The command that continues ``out``: its checkpoint holds every other setting."""
-    parts = ["python -m algos.train", "--out", shlex.quote(str(out)), "--resume"]
+    parts = [command_name("algos.train"), "--out", shlex.quote(str(out)), "--resume"]
     for name in BUDGET_FIELDS:  # a raised budget reaches the checkpoint only when it saves
         value = getattr(cfg, name)
         if saved is not None and value != getattr(saved, name) and value is not None:

@@ -12,7 +12,7 @@ import shlex
 import sys
 import tempfile
 
-from algos.cli import OneLineParser
+from algos.cli import OneLineParser, command_name
 
 from .errors import AnalysisError
 
@@ -119,7 +119,7 @@ def _walker(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(prog="python -m analysis", description="Analyse walkbench results.")
+    parser = OneLineParser(prog=command_name("analysis"), description="Analyse walkbench results.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     importer = commands.add_parser("import", help="turn external results into the tidy schema")
     importer.add_argument(

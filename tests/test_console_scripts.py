@@ -29,4 +29,14 @@ def test_each_script_is_installed_and_runs(name):
     assert script.is_file(), f"{script} missing: reinstall with make venv"
     proc = subprocess.run([str(script), "--help"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.startswith("usage: "), proc.stdout[:200]
+    assert proc.stdout.startswith(f"usage: {name} "), proc.stdout[:200]  # the command typed
+
+
+def test_a_scripts_errors_name_the_command_typed():
+    script = Path(sys.executable).parent / "walkbench-ablations"
+    proc = subprocess.run([str(script), "run"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().endswith("(see walkbench-ablations run --help)"), proc.stderr
+    module = subprocess.run([sys.executable, "-m", "ablations", "run"], capture_output=True,
+                            text=True, timeout=60)
+    assert module.stderr.strip().endswith("(see python -m ablations run --help)"), module.stderr

@@ -43,7 +43,8 @@ def test_saved_policy_acts_as_the_agent_every_variant(tmp_path, variant):
         for obs in _episode(rng):
             expected = agent.act(obs, window)
             window.push(obs, expected)
-            action = loaded.predict(obs)
+            action, state = loaded.predict(obs, deterministic=True)
+            assert state is None
             assert action.dtype == np.float32 and action.shape == (ACT_DIM,)
             np.testing.assert_array_equal(action, expected)
             assert np.all(action >= LOW) and np.all(action <= HIGH)
@@ -57,11 +58,38 @@ def test_memory_policy_reads_its_own_history(tmp_path):
     agent.policy().save(tmp_path / "p.pt")
     policy = Policy.load(tmp_path / "p.pt")
     obs = np.ones(OBS_DIM, np.float32)
-    first = policy.predict(obs)
-    second = policy.predict(obs)
+    first = policy(obs)
+    second = policy(obs)
     assert not np.array_equal(first, second)
     policy.reset()
-    np.testing.assert_array_equal(policy.predict(obs), first)
+    np.testing.assert_array_equal(policy(obs), first)
+    policy(obs)  # SB3's episode_start flag resets the history as reset() does
+    np.testing.assert_array_equal(policy.predict(obs, episode_start=np.array([True]))[0], first)
+
+
+def test_predict_is_called_as_stable_baselines3s(tmp_path):
+    """(action, None) for one observation or a batch; deterministic is the only mode."""
+    agent = _agent("td3-fork-bc")
+    agent.policy().save(tmp_path / "p.pt")
+    policy = Policy.load(tmp_path / "p.pt")
+    batch = np.random.default_rng(0).normal(size=(5, OBS_DIM)).astype(np.float32)
+    actions, state = policy.predict(batch, deterministic=True)
+    assert state is None and actions.shape == (5, ACT_DIM) and actions.dtype == np.float32
+    for obs, action in zip(batch, actions):
+        np.testing.assert_allclose(action, policy.predict(obs)[0], rtol=1e-6, atol=1e-7)
+        np.testing.assert_array_equal(policy.predict(obs)[0], policy(obs))
+    with pytest.raises(ValueError, match="deterministic only .* got deterministic=False"):
+        policy.predict(batch[0], deterministic=False)
+    with pytest.raises(ValueError, match="pass state=None"):
+        policy.predict(batch[0], state=(np.zeros(1),))
+
+
+def test_a_memory_policy_refuses_a_batch_it_cannot_keep_one_history_for(tmp_path):
+    agent = _agent("lstm-td3")
+    agent.policy().save(tmp_path / "p.pt")
+    policy = Policy.load(tmp_path / "p.pt")
+    with pytest.raises(ValueError, match="one episode's history: predict one observation"):
+        policy.predict(np.zeros((2, OBS_DIM), np.float32))
 
 
 def test_agent_policy_follows_the_agents_weights():
@@ -69,11 +97,11 @@ def test_agent_policy_follows_the_agents_weights():
     agent = _agent("td3")
     policy = agent.policy()
     obs = np.ones(OBS_DIM, np.float32)
-    before = policy.predict(obs)
+    before = policy(obs)
     with torch.no_grad():
         agent.actor.net.layers[-1].bias.add_(0.5)
-    assert not np.array_equal(policy.predict(obs), before)
-    np.testing.assert_array_equal(policy.predict(obs), agent.act(obs))
+    assert not np.array_equal(policy(obs), before)
+    np.testing.assert_array_equal(policy(obs), agent.act(obs))
 
 
 def test_policy_file_is_plain_data_for_weights_only(tmp_path):
@@ -103,6 +131,8 @@ def test_weights_only_and_damaged_files_are_named_in_one_line(tmp_path):
         Policy.load(tmp_path / "missing.pt")
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
         Policy.load(tmp_path / "p.pt").predict(np.zeros(4))
+    with pytest.raises(ValueError, match=r"shape \(3,\) or a batch of shape \(n, 3\)"):
+        Policy.load(tmp_path / "p.pt").predict(np.zeros((2, 4)))
 
 
 def test_run_folder_loads_as_a_policy(tmp_path):
@@ -132,7 +162,8 @@ def test_committed_walker_actor_walks(path):
     policy.reset()
     total, done = 0.0, False
     while not done:
-        obs, reward, terminated, truncated, _ = env.step(policy.predict(obs))
+        action, _ = policy.predict(obs, deterministic=True)
+        obs, reward, terminated, truncated, _ = env.step(action)
         total += float(reward)
         done = terminated or truncated
     env.close()
