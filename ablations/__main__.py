@@ -9,6 +9,7 @@ in about a second with one line and exit status 2.
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -24,7 +25,16 @@ from ablations.studies import (
     plan,
     run_counts,
 )
-from algos.cli import OneLineParser, command_name, fail
+from algos.cli import (
+    OneLineParser,
+    UnwritableError,
+    command_name,
+    fail,
+    os_error_text,
+    prepare_folder,
+    remove_created,
+)
+from algos.config import check_device
 from algos.schema import run_name
 
 EPILOG = """\
@@ -220,6 +230,9 @@ def _run(args) -> int:
     seeds = args.seed_list if args.seed_list is not None else args.seeds
     p = plan(args.study, args.budget, envs=args.envs, seeds=seeds, steps=args.steps,
              variants=args.variants, overrides=parse_set(args.settings))
+    if args.device == "cuda" and not os.environ.get("RAY_ADDRESS"):
+        check_device("cuda")  # local Ray: this machine's GPUs (a cluster's: Ray's resources)
+    _check_folders(args)
     from ablations.reuse import reuse
 
     reused = reuse(p, args.reuse, exclude=Path(args.out) / p.study.name)
@@ -258,11 +271,30 @@ def _run(args) -> int:
     return outcome.exit_code
 
 
+def _check_folders(args) -> None:
+    """--out and a local --storage must be writable, checked before Ray starts; a dry run
+    creates neither."""
+    from ablations.storage import is_uri
+
+    created = prepare_folder(Path(args.out), "--out", create=not args.dry_run)
+    if args.storage and not is_uri(args.storage):
+        try:
+            prepare_folder(Path(args.storage).expanduser(), "--storage", create=not args.dry_run)
+        except UnwritableError:
+            remove_created(created)
+            raise
+
+
 def _merge(args, argv: list[str]) -> int:
     from ablations.merge import merge
 
     command = " ".join(shlex.quote(a) for a in ["python", "-m", "ablations", *argv])
-    out, meta, rows = merge(args.parts, args.out, command)
+    created = prepare_folder(Path(args.out), "--out")
+    try:
+        out, meta, rows = merge(args.parts, args.out, command)
+    except BaseException:
+        remove_created(created)  # a refused or failed merge leaves no new folder
+        raise
     print(f"merged {len(args.parts)} part(s) of study {meta['study']}: {meta['trials']} trials "
           f"({', '.join(meta['variants'])} on {', '.join(meta['envs'])}, seeds "
           f"{', '.join(map(str, meta['seeds']))}); {rows} tidy rows -> {out}/tidy.csv (and "
@@ -282,8 +314,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "merge":
             return _merge(args, argv)
         return _run(args)
-    except (PlanError, ConfigError) as exc:
+    except (PlanError, ConfigError, UnwritableError) as exc:
         return fail(str(exc), 2)
+    except OSError as exc:  # e.g. a full disk while writing the tables
+        return fail(f"cannot write or read a file: {os_error_text(exc)}", 1)
 
 
 if __name__ == "__main__":

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import argparse
 import difflib
+import os
 import sys
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 SCRIPT_PREFIX = "walkbench-"  # the console scripts pyproject.toml installs
@@ -46,3 +47,66 @@ def command_name(module: str) -> str:
     ``python -m algos.train`` (``module``)."""
     script = Path(sys.argv[0]).name if sys.argv and sys.argv[0] else ""
     return script if script.startswith(SCRIPT_PREFIX) else f"python -m {module}"
+
+
+# ---- the folders and files a command writes ------------------------------------------------
+
+
+class UnwritableError(ValueError):
+    """A folder a command was asked to write that it cannot; the message is one line."""
+
+
+def os_error_text(exc: OSError) -> str:
+    """An OS error in words, its reason and then its file: ``No space left on device
+    (runs/demo/checkpoint.tmp/replay.pt)``."""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return f"{reason} ({exc.filename})" if exc.filename else reason
+
+
+def prepare_folder(path: Path, flag: str = "--out", create: bool = True) -> list[Path]:
+    """Check, before any work, that files can be written in folder ``path``: create it (and
+    its missing parents) and write and remove a probe file there. Returns the folders it
+    created, for :func:`remove_created` when the command ends leaving nothing in them.
+    ``create=False`` (a dry run) removes them again at once: the check, and nothing left.
+    Raises UnwritableError naming the path and the OS's reason."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise UnwritableError(f"{flag} {path} is a file, not a folder")
+    missing = [p for p in (path, *path.parents) if not p.exists()]
+    created: list[Path] = []
+    try:
+        for folder in reversed(missing):
+            folder.mkdir()
+            created.append(folder)
+        probe = path / ".walkbench-write-check"
+        probe.write_bytes(b"0")
+        probe.unlink()
+    except OSError as exc:
+        remove_created(created)
+        raise UnwritableError(f"cannot write to {flag} {path}: {os_error_text(exc)}") from None
+    if not create:
+        remove_created(created)
+        return []
+    return created
+
+
+def remove_created(created: list[Path]) -> None:
+    """Remove the folders :func:`prepare_folder` created, deepest first, where empty."""
+    for folder in reversed(created):
+        try:
+            folder.rmdir()
+        except OSError:
+            return  # not empty (or gone): it and its parents stay
+
+
+def write_atomically(path: Path, write: Callable[[Path], object]) -> None:
+    """``write(temporary path)`` beside ``path``, then rename it to ``path``: a failure
+    (a full disk, Ctrl-C) leaves no half-written file, only the old one if there was one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.partial{path.suffix}")  # the suffix names the format
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

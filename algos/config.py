@@ -462,6 +462,20 @@ def env_time_limit(env_id: str) -> int | None:
     return None if spec is None else spec.max_episode_steps
 
 
+def check_device(device: str) -> None:
+    """Fail fast on ``cuda`` where torch cannot use CUDA (a CPU build, or no visible GPU).
+    Imports torch, so only for ``cuda``: ``cpu`` is always there."""
+    if device != "cuda":
+        return
+    import torch
+
+    if not torch.cuda.is_available():
+        why = ("this torch build has no CUDA" if torch.version.cuda is None
+               else "no CUDA device is visible")
+        raise ConfigError(f"device 'cuda' is not available here: {why} (torch "
+                          f"{torch.__version__}); use --device cpu")
+
+
 def check_env(env_id: str) -> None:
     """Fail fast on an env id Gymnasium does not know or an env without a Box action space."""
     import gymnasium as gym

@@ -11,8 +11,17 @@ import shlex
 import sys
 from pathlib import Path
 
-from algos.cli import OneLineParser, command_name
-from algos.config import TD3Config
+from algos.cli import (
+    OneLineParser,
+    UnwritableError,
+    command_name,
+    fail,
+    os_error_text,
+    prepare_folder,
+    remove_created,
+    write_atomically,
+)
+from algos.config import ConfigError, TD3Config, check_env
 from algos.rollout import evaluate_policy, make_env
 
 
@@ -54,12 +63,30 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--gif-every and --gif-width must be positive, got {args.gif_every} "
                      f"and {args.gif_width}")
 
+    created: list[Path] = []
+    try:  # the folders of the files it writes, made (and checked) before any work
+        for flag, path in (("--gif", args.gif), ("--export-actor", args.export_actor)):
+            if path is not None:
+                created += prepare_folder(path.parent, flag=f"{flag} {path}: its folder")
+    except UnwritableError as exc:
+        remove_created(created)
+        parser.error(str(exc))
+    try:
+        return _evaluate(args, parser, argv)
+    except OSError as exc:  # e.g. a full disk: no half-written file is left (write_atomically)
+        remove_created(created)
+        return fail(f"cannot write or read a file: {os_error_text(exc)}", 1)
+
+
+def _evaluate(args, parser, argv: list[str] | None) -> int:
     from algos.policy import Policy, PolicyFileError  # torch: only once the arguments are valid
 
+    source = args.source
     which = args.actor or "best"
     try:
         policy = Policy.load(source, which=which)
-    except PolicyFileError as exc:
+        check_env(policy.env_id)
+    except (PolicyFileError, ConfigError) as exc:
         parser.error(str(exc))
     seed = int(policy.config["seed"]) if args.seed is None else args.seed
     env = make_policy_env(policy)
@@ -67,27 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.export_actor is not None:
         policy.save(args.export_actor)
     if args.gif is not None:
-        from algos.gif import GifRecorder
-
-        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-        recorder = GifRecorder(every=args.gif_every, width=args.gif_width)
-        render_env = make_policy_env(policy, render_mode="rgb_array")
-        ret, _ = evaluate_policy(policy, render_env, 1, seed, recorder=recorder)
-        render_env.close()
-        recorder.save(args.gif)
-        if args.export_actor is not None:
-            actor_name = os.path.relpath(args.export_actor, args.gif.parent)
-        elif source.is_file():
-            actor_name = os.path.relpath(source, args.gif.parent)
-        else:
-            actor_name = f"{which} actor of {source}"
-        (args.gif.parent / "gif.json").write_text(json.dumps({
-            "gif": args.gif.name, "seed": int(policy.config["seed"]), "evaluation_seed": seed,
-            "return": round(ret, 1), "length": recorder.steps, "actor": actor_name,
-            "command": "python -m algos.evaluate " + shlex.join(sys.argv[1:] if argv is None else argv),
-        }, indent=2) + "\n")
-        print(f"wrote {args.gif} ({recorder.steps} steps, {len(recorder.frames)} frames, "
-              f"return {ret:.1f}) and gif.json")
+        _write_gif(policy, args, seed, source, which, argv)
     mean, std = evaluate_policy(policy, env, args.episodes, seed)
     env.close()
     print(json.dumps({"env": policy.env_id, "variant": policy.config["variant"],
@@ -95,6 +102,32 @@ def main(argv: list[str] | None = None) -> int:
                       "episodes": args.episodes, "return_mean": round(mean, 3),
                       "return_std": round(std, 3)}))
     return 0
+
+
+def _write_gif(policy, args, seed: int, source: Path, which: str, argv) -> None:
+    """The first evaluation episode as a GIF, and gif.json beside it."""
+    from algos.gif import GifRecorder
+
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    recorder = GifRecorder(every=args.gif_every, width=args.gif_width)
+    render_env = make_policy_env(policy, render_mode="rgb_array")
+    ret, _ = evaluate_policy(policy, render_env, 1, seed, recorder=recorder)
+    render_env.close()
+    write_atomically(args.gif, recorder.save)
+    if args.export_actor is not None:
+        actor_name = os.path.relpath(args.export_actor, args.gif.parent)
+    elif source.is_file():
+        actor_name = os.path.relpath(source, args.gif.parent)
+    else:
+        actor_name = f"{which} actor of {source}"
+    text = json.dumps({
+        "gif": args.gif.name, "seed": int(policy.config["seed"]), "evaluation_seed": seed,
+        "return": round(ret, 1), "length": recorder.steps, "actor": actor_name,
+        "command": "python -m algos.evaluate " + shlex.join(sys.argv[1:] if argv is None else argv),
+    }, indent=2) + "\n"
+    write_atomically(args.gif.parent / "gif.json", lambda p: p.write_text(text))
+    print(f"wrote {args.gif} ({recorder.steps} steps, {len(recorder.frames)} frames, "
+          f"return {ret:.1f}) and gif.json")
 
 
 if __name__ == "__main__":

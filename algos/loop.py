@@ -61,6 +61,16 @@ class Interrupted(KeyboardInterrupt):
         self.step = step
 
 
+def _save(obj, path: Path) -> None:
+    """``torch.save`` through a Python file, so that a failed write (a full disk) is an
+    OSError naming the file rather than torch's RuntimeError about a zip position."""
+    try:
+        with open(path, "wb") as f:
+            torch.save(obj, f)
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
+
+
 def restore_checkpoint(src_dir: str | Path, out_dir: str | Path) -> None:
     """Copy a checkpoint folder (e.g. one handed back by Ray Tune) to where ``train(...,
     resume=True)`` looks for it."""
@@ -88,8 +98,11 @@ class _CsvLog:
             self._file.flush()
 
     def write(self, row: dict) -> None:
-        self._writer.writerow({k: _fmt(row.get(k)) for k in self.columns})
-        self._file.flush()
+        try:
+            self._writer.writerow({k: _fmt(row.get(k)) for k in self.columns})
+            self._file.flush()
+        except OSError as exc:  # name the file: a write error alone does not
+            raise OSError(exc.errno, exc.strerror, str(self.path)) from None
 
     def close(self) -> None:
         self._file.close()
@@ -171,7 +184,7 @@ class Trainer:
                 self._save_checkpoint()
                 if self.on_evaluation is not None:
                     self.on_evaluation(self._last_row, self.out / "checkpoint")
-            torch.save(self.agent.actor.state_dict(), self.out / "actor.pt")
+            _save(self.agent.actor.state_dict(), self.out / "actor.pt")
         finally:
             self.progress.close()
             self.episodes_log.close()
@@ -327,7 +340,7 @@ class Trainer:
         self._last_row, self._last_logged_step = row, self.step
         if mean > self.best_eval:
             self.best_eval = mean
-            torch.save(agent.actor.state_dict(), self.out / "best_actor.pt")
+            _save(agent.actor.state_dict(), self.out / "best_actor.pt")
         if defer_checkpoint:
             self._deferred_checkpoint = True
         else:
@@ -360,10 +373,22 @@ class Trainer:
         saving never leaves a half-written checkpoint behind."""
         final, tmp, old = (self.out / n for n in ("checkpoint", "checkpoint.tmp", "checkpoint.old"))
         shutil.rmtree(tmp, ignore_errors=True)
+        try:
+            self._write_checkpoint(tmp)
+        except BaseException:  # a full disk, Ctrl-C: no half-written checkpoint stays
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+        if final.exists():
+            final.rename(old)
+        tmp.rename(final)
+        shutil.rmtree(old, ignore_errors=True)
+
+    def _write_checkpoint(self, tmp: Path) -> None:
         tmp.mkdir()
-        torch.save({"agent": self.agent.state_dict(), "torch_rng": torch.get_rng_state()},
-                   tmp / "agent.pt")
-        torch.save(self.buffer.state_dict(), tmp / "replay.pt")
+        _save({"agent": self.agent.state_dict(), "torch_rng": torch.get_rng_state()},
+              tmp / "agent.pt")
+        _save(self.buffer.state_dict(), tmp / "replay.pt")
         state = {
             "step": self.step, "episode": self.episode, "returns": self.returns,
             "best_eval": self.best_eval, "wall_time": self.wall_time,
@@ -377,11 +402,6 @@ class Trainer:
             shutil.copy2(self.out / name, tmp / name)
         if (self.out / "best_actor.pt").exists():
             shutil.copy2(self.out / "best_actor.pt", tmp / "best_actor.pt")
-        shutil.rmtree(old, ignore_errors=True)
-        if final.exists():
-            final.rename(old)
-        tmp.rename(final)
-        shutil.rmtree(old, ignore_errors=True)
 
     def _load_checkpoint(self) -> bool:
         ckpt = find_checkpoint(self.out)

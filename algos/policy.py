@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from algos.cli import os_error_text, write_atomically
 from algos.config import TD3Config
 from algos.memory import HistoryWindow
 from algos.networks import Actor, build_actor
@@ -122,7 +123,11 @@ class Policy:
         if not weights.is_file():
             raise PolicyFileError(f"no {weights.name} in {run_dir}; a run folder holds "
                                   f"{' and '.join(RUN_ACTORS.values())} once it has evaluated")
-        cfg = TD3Config.from_dict(json.loads((run_dir / "config.json").read_text()))
+        try:
+            cfg = TD3Config.from_dict(json.loads((run_dir / "config.json").read_text()))
+        except (OSError, ValueError, TypeError) as exc:
+            reason = os_error_text(exc) if isinstance(exc, OSError) else str(exc).splitlines()[0]
+            raise PolicyFileError(f"cannot read {run_dir / 'config.json'}: {reason}") from None
         env = make_env(cfg)
         try:
             space = env.action_space
@@ -150,7 +155,12 @@ class Policy:
         """Write the policy file (see the module docstring)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        torch.save(self.to_dict(), path)
+
+        def write(tmp: Path) -> None:
+            with open(tmp, "wb") as f:  # a failed write is an OSError, not torch's RuntimeError
+                torch.save(self.to_dict(), f)
+
+        write_atomically(path, write)  # never a half-written policy file
 
     # ---- acting -----------------------------------------------------------------------------
     @property

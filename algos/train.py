@@ -9,7 +9,11 @@ Nothing is lost: a folder that holds a run is refused without ``--resume``. With
 ``--resume`` the run's own settings apply unless given; a given one that differs is refused
 (naming it), except a larger ``--steps``/``--episodes``, which continues the run to it.
 Ctrl-C ends with one line (the step reached and the command that resumes), exit 130.
-Exit status: 0 done, 1 a damaged checkpoint, 2 bad input or a refused folder, 130 Ctrl-C.
+An --out that cannot be written and --device cuda without CUDA are refused before any work;
+an OS error during the run (a full disk) ends it with one line, keeping the last complete
+checkpoint for a resume (a run without one leaves nothing behind).
+Exit status: 0 done, 1 a damaged checkpoint or an OS error during the run, 2 bad input or a
+refused folder, 130 Ctrl-C.
 """
 
 from __future__ import annotations
@@ -17,23 +21,34 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import shlex
+import shutil
 import sys
 from pathlib import Path
 from typing import Any
 
-from algos.cli import OneLineParser, command_name, fail
+from algos.cli import (
+    OneLineParser,
+    UnwritableError,
+    command_name,
+    fail,
+    os_error_text,
+    prepare_folder,
+    remove_created,
+)
 from algos.config import (
     SETTING_KINDS,
     VARIANTS,
     ConfigError,
     SettingTextError,
     TD3Config,
+    check_device,
     check_env,
     make_config,
     parse_setting,
 )
 from algos.run_folder import (
     BUDGET_FIELDS,
+    RUN_FILES,
     CheckpointError,
     RunFolderError,
     check_new_run,
@@ -44,6 +59,7 @@ from algos.run_folder import (
     resume_base,
     run_files,
 )
+from algos.tensorboard import TENSORBOARD_DIR
 
 
 def build_parser() -> OneLineParser:
@@ -147,33 +163,66 @@ def main(argv: list[str] | None = None) -> int:
             cfg = config_from_args(args)
             check_new_run(out)
         check_env(cfg.env)
-    except (ConfigError, RunFolderError) as e:
+        check_device(cfg.device)
+        created = prepare_folder(out)  # last: a refused command creates nothing
+    except (ConfigError, RunFolderError, UnwritableError) as e:
         parser.error(str(e))
     except CheckpointError as e:
         return fail(str(e), 1)
     try:
-        from algos.loop import train  # torch is imported only once the settings are valid
-
-        tensorboard = None
-        if args.tensorboard:
-            from algos.tensorboard import TensorBoardLog
-
-            tensorboard = TensorBoardLog(out)
-        try:
-            summary = train(cfg, out, resume=args.resume, on_evaluation=tensorboard,
-                            show_progress=not args.no_progress)
-        finally:
-            if tensorboard is not None:
-                tensorboard.close()
+        summary = _run(cfg, out, args)
     except (CheckpointError, RunFolderError) as e:
         return fail(str(e), 1)
+    except OSError as e:
+        return _write_failed(out, cfg, e, created, args.resume)
     except KeyboardInterrupt as e:
+        remove_created(created)  # the folders this command made, if it wrote nothing in them
         # after a progress bar, start a line of its own
         return _interrupted(out, cfg, getattr(e, "step", None), "" if args.no_progress else "\n")
     print(f"done: {cfg.variant} on {cfg.env}, seed {cfg.seed}: {summary['step']} steps, "
           f"{summary['episode']} episodes, final eval {summary['final_eval']:.1f}, "
           f"best {summary['best_eval']:.1f}; results in {out}")
     return 0
+
+
+def _run(cfg: TD3Config, out: Path, args: argparse.Namespace) -> dict:
+    from algos.loop import train  # torch is imported only once the settings are valid
+
+    tensorboard = None
+    if args.tensorboard:
+        from algos.tensorboard import TensorBoardLog
+
+        tensorboard = TensorBoardLog(out)
+    try:
+        return train(cfg, out, resume=args.resume, on_evaluation=tensorboard,
+                     show_progress=not args.no_progress)
+    finally:
+        if tensorboard is not None:
+            tensorboard.close()
+
+
+def _write_failed(out: Path, cfg: TD3Config, exc: OSError, created: list[Path],
+                  resumed: bool) -> int:
+    """An OS error while the run wrote its folder (a full disk, a folder made read-only):
+    one line, exit 1. The last complete checkpoint stays, for a resume once the cause is
+    fixed; a new run with none leaves nothing behind."""
+    shutil.rmtree(out / "checkpoint.tmp", ignore_errors=True)
+    what = f"cannot write the run folder {out}: {os_error_text(exc)}"
+    step = checkpoint_step(out)
+    if step is None and not resumed:
+        for name in (*RUN_FILES, TENSORBOARD_DIR):
+            shutil.rmtree(out / name, ignore_errors=True)
+            (out / name).unlink(missing_ok=True)
+        remove_created(created)
+        return fail(f"{what}; the run is removed, nothing of it is left in {out}", 1)
+    if step is None:
+        return fail(what, 1)
+    try:
+        saved = checkpoint_config(find_checkpoint(out))
+    except CheckpointError:
+        saved = None
+    return fail(f"{what}; it keeps its checkpoint at step {step}: once that is fixed, resume "
+                f"with: {resume_command(out, cfg, saved)}", 1)
 
 
 def _interrupted(out: Path, cfg: TD3Config, step: int | None, lead: str) -> int:

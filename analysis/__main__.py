@@ -11,8 +11,9 @@ import dataclasses
 import shlex
 import sys
 import tempfile
+from pathlib import Path
 
-from algos.cli import OneLineParser, command_name
+from algos.cli import OneLineParser, UnwritableError, command_name, os_error_text, prepare_folder
 
 from .errors import AnalysisError
 
@@ -193,86 +194,108 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _check_out(args: argparse.Namespace) -> None:
+    """The folder a writing command writes into must be writable, checked before any work
+    (a refused command leaves no folder behind)."""
+    if args.command in ("import", "report", "walker"):
+        prepare_folder(Path(args.out), "--out", create=False)
+    elif args.command == "export":
+        prepare_folder(Path(args.out).parent, f"--out {args.out}: its folder", create=False)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
     try:
-        if args.command == "import":
-            from .importers import import_any
-
-            out, fmt = import_any(
-                args.src, args.out, fmt=args.format, study=args.study, variant=args.variant,
-                env=args.env, command="python -m analysis " + shlex.join(argv),
-            )
-            extra = ", episodes.csv" if fmt == "sb3" and (out / "episodes.csv").is_file() else ""
-            print(f"wrote {out}/tidy.csv, tidy.parquet{extra} and meta.json ({fmt})")
-            return 0
-        if args.command == "export":
-            from .export import export_rliable
-
-            npz, js = export_rliable(
-                args.results, args.out, metric=args.metric, k_final=args.k_final,
-                at_step=args.at_step, envs=args.envs,
-                command="python -m analysis " + shlex.join(argv),
-            )
-            print(f"wrote {npz} and {js}")
-            return 0
-        if args.command == "regenerate":
-            from .regenerate import report_args
-
-            rerun = report_args(args.report, check=args.check)
-            print("python -m analysis " + shlex.join(rerun))
-            return main(rerun)
-        if args.command in ("walker", "walker-check"):
-            return _walker(args)
-        if args.command == "coverage":
-            from .coverage import main as coverage_main
-
-            return coverage_main()
-        if args.command == "readme":
-            from .readme_block import update_all
-
-            stale = update_all(check=args.check)
-            if not args.check:
-                print("wrote README.md's generated block and reports/README.md")
-                return 0
-            if not stale:
-                print("README.md and reports/README.md are up to date")
-                return 0
-            print(f"{' and '.join(stale)} out of date: run python -m analysis readme",
-                  file=sys.stderr)
-            return 1
-        from .report import ReportOptions, check_report, write_report
-
-        options = ReportOptions(
-            baseline=args.baseline,
-            k_final=args.k_final,
-            at_step=args.at_step,
-            threshold=args.threshold,
-            reference=args.reference,
-            note=args.note,
-            pipeline_check=args.pipeline_check,
-        )
-        if args.command == "report" and args.baseline_from is not None:
-            from .baseline import join_external
-
-            # Joined in a scratch folder: the report checks everything before it writes, and
-            # copies the joined tables into --out, where its regenerate command finds them.
-            with tempfile.TemporaryDirectory(prefix="analysis-joined-") as tmp:
-                joined, imported = join_external(args.results, args.baseline_from, tmp)
-                if options.baseline is None:
-                    options = dataclasses.replace(options, baseline=imported[0])
-                out = write_report(joined, args.out, options)
-            print(f"wrote {out}/README.md")
-            return 0
-        if args.command == "report":
-            out = write_report(args.results, args.out, options)
-            print(f"wrote {out}/README.md")
-            return 0
-        return _up_to_date(args.out, check_report(args.results, args.out, options))
-    except AnalysisError as exc:
+        return _command(args, argv)
+    except (AnalysisError, UnwritableError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full disk, a file it may not read: one line, exit 1
+        print(f"error: cannot write or read a file: {os_error_text(exc)}", file=sys.stderr)
+        return 1
+
+
+def _command(args: argparse.Namespace, argv: list[str]) -> int:
+    _check_out(args)
+    if args.command == "import":
+        from .importers import import_any
+
+        out, fmt = import_any(
+            args.src, args.out, fmt=args.format, study=args.study, variant=args.variant,
+            env=args.env, command="python -m analysis " + shlex.join(argv),
+        )
+        extra = ", episodes.csv" if fmt == "sb3" and (out / "episodes.csv").is_file() else ""
+        print(f"wrote {out}/tidy.csv, tidy.parquet{extra} and meta.json ({fmt})")
+        return 0
+    if args.command == "export":
+        from .export import export_rliable
+
+        npz, js = export_rliable(
+            args.results, args.out, metric=args.metric, k_final=args.k_final,
+            at_step=args.at_step, envs=args.envs,
+            command="python -m analysis " + shlex.join(argv),
+        )
+        print(f"wrote {npz} and {js}")
+        return 0
+    if args.command == "regenerate":
+        from .regenerate import report_args
+
+        rerun = report_args(args.report, check=args.check)
+        print("python -m analysis " + shlex.join(rerun))
+        return main(rerun)
+    if args.command in ("walker", "walker-check"):
+        return _walker(args)
+    if args.command == "coverage":
+        from .coverage import main as coverage_main
+
+        return coverage_main()
+    if args.command == "readme":
+        from .readme_block import update_all
+
+        stale = update_all(check=args.check)
+        if not args.check:
+            print("wrote README.md's generated block and reports/README.md")
+            return 0
+        if not stale:
+            print("README.md and reports/README.md are up to date")
+            return 0
+        print(f"{' and '.join(stale)} out of date: run python -m analysis readme",
+              file=sys.stderr)
+        return 1
+    return _report(args)
+
+
+def _report(args: argparse.Namespace) -> int:
+    """``report`` and ``check``."""
+    from .report import ReportOptions, check_report, write_report
+
+    options = ReportOptions(
+        baseline=args.baseline,
+        k_final=args.k_final,
+        at_step=args.at_step,
+        threshold=args.threshold,
+        reference=args.reference,
+        note=args.note,
+        pipeline_check=args.pipeline_check,
+    )
+    if args.command == "report" and args.baseline_from is not None:
+        from .baseline import join_external
+
+        # Joined in a scratch folder: the report checks everything before it writes, and
+        # copies the joined tables into --out, where its regenerate command finds them.
+        with tempfile.TemporaryDirectory(prefix="analysis-joined-") as tmp:
+            joined, imported = join_external(args.results, args.baseline_from, tmp)
+            if options.baseline is None:
+                options = dataclasses.replace(options, baseline=imported[0])
+            out = write_report(joined, args.out, options)
+        print(f"wrote {out}/README.md")
+        return 0
+    if args.command == "report":
+        out = write_report(args.results, args.out, options)
+        print(f"wrote {out}/README.md")
+        return 0
+    return _up_to_date(args.out, check_report(args.results, args.out, options))
 
 
 if __name__ == "__main__":

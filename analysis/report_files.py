@@ -4,12 +4,15 @@ itself) and the byte comparison of ``check`` and ``walker-check``."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 
 import pandas as pd
+
+from algos.cli import prepare_folder, remove_created
 
 from . import markdown as md
 from .load import Study
@@ -30,9 +33,29 @@ def write_folder(
     of ``figures`` (None: none drawn) and, when ``inputs`` is given, a copy of that study's
     tables. ``prune_figures`` removes the PNGs in ``figures/`` that are not drawn.
 
-    ``write_to`` writes elsewhere (``check``'s scratch folder), without the inputs.
+    The new files are written to a hidden scratch folder inside ``out`` first and moved
+    in once all are written, so a failure on the way (a full disk) leaves ``out`` as it
+    was. ``write_to`` writes elsewhere (``check``'s scratch folder), without the inputs.
     Returns the folder written."""
-    target = Path(write_to) if write_to is not None else Path(out)
+    if write_to is not None:
+        return _write_files(Path(write_to), readme, tables, figures, prune_figures)
+    out = Path(out)
+    created = prepare_folder(out, "--out")
+    try:
+        with tempfile.TemporaryDirectory(prefix=".writing-", dir=out) as scratch:
+            staged = _write_files(Path(scratch), readme, tables, figures, prune_figures=False)
+            _move_into(staged, out, tables, figures if prune_figures else None)
+    except BaseException:
+        remove_created(created)  # a new folder goes again; an old one is as it was
+        raise
+    if inputs is not None:
+        copy_inputs(inputs, out)
+    return out
+
+
+def _write_files(target: Path, readme: str, tables: Mapping[str, pd.DataFrame | None],
+                 figures: Mapping[str, Callable[[Path], Path]] | None,
+                 prune_figures: bool) -> Path:
     target.mkdir(parents=True, exist_ok=True)
     if figures is not None:
         if prune_figures:
@@ -41,8 +64,6 @@ def write_folder(
                     stale.unlink()
         for name, draw in figures.items():
             draw(target / "figures" / name)
-    if inputs is not None and write_to is None:
-        copy_inputs(inputs, target)
     for name, table in tables.items():
         if table is not None:
             md.write_csv(table, target / name)
@@ -50,6 +71,25 @@ def write_folder(
             (target / name).unlink()
     (target / "README.md").write_text(readme, encoding="utf-8", newline="\n")
     return target
+
+
+def _move_into(staged: Path, out: Path, tables: Mapping[str, pd.DataFrame | None],
+               drawn: Mapping[str, object] | None) -> None:
+    """Move the files written in ``staged`` into ``out`` (README.md last) and remove what
+    they make stale there: a table of None, and with ``drawn`` the PNGs not drawn."""
+    if drawn is not None:
+        for stale in sorted((out / "figures").glob("*.png")):
+            if stale.name not in drawn:
+                stale.unlink()
+    for name, table in tables.items():
+        if table is None:
+            (out / name).unlink(missing_ok=True)
+    files = sorted((p for p in staged.rglob("*") if p.is_file()),
+                   key=lambda p: p.name == "README.md")
+    for path in files:
+        dest = out / path.relative_to(staged)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(path, dest)
 
 
 def check_folder(

@@ -317,3 +317,52 @@ def test_meta_names_the_commit_each_session_started_with(tmp_path):
     # a new experiment in the same place starts its own list
     meta = session("2026-12-04T10:00:00+00:00", "ccccccc", False)
     assert meta["machine"]["commit"] == "ccccccc" and len(meta["sessions"]) == 1
+
+
+# ---- the OS: no CUDA, an unwritable or full --out ------------------------------------------
+
+
+def test_device_cuda_without_cuda_is_refused_by_a_dry_run_too(tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    res = cli("run", "components", "--envs", "Pendulum-v1", "--device", "cuda", "--dry-run",
+              "--out", str(tmp_path / "results"), timeout=120)
+    assert res.returncode == 2
+    assert res.stderr.startswith("error: device 'cuda' is not available here: ")
+    assert len(res.stderr.strip().splitlines()) == 1 and not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("command", [
+    ["run", "components", "--envs", "Pendulum-v1", "--dry-run", "--out", "/sys/walkbench"],
+    ["run", "components", "--envs", "Pendulum-v1", "--out", "/sys/walkbench"],
+    ["run", "components", "--envs", "Pendulum-v1", "--storage", "/sys/walkbench/tune",
+     "--out", "{tmp}/results"],
+    ["merge", "{tmp}/part", "--out", "/sys/walkbench/merged"],
+])
+def test_an_unwritable_folder_is_refused_in_one_line_before_ray(tmp_path, command):
+    res = cli(*(a.format(tmp=tmp_path) for a in command), timeout=120)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: cannot write to --"), res.stderr
+    assert "/sys/walkbench" in lines[0] and "Ray" not in res.stdout
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_full_disk_while_merging_is_one_line_and_leaves_no_folder(tmp_path, monkeypatch,
+                                                                   capsys):
+    from ablations.__main__ import main
+    from tests.test_ablations_merge import make_part
+
+    part = make_part(tmp_path / "a", ["td3"], steps=10000)
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device", str(tmp_path / "merged" / "tidy.csv"))
+
+    monkeypatch.setattr(export, "write_tables", full_disk)
+    assert main(["merge", str(part), "--out", str(tmp_path / "merged")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: cannot write or read a file: No space left on device "
+                   f"({tmp_path / 'merged' / 'tidy.csv'})"]
+    assert not (tmp_path / "merged").exists()

@@ -382,3 +382,32 @@ def test_reference_curves_use_colours_and_styles_no_variant_uses(n_variants):
         assert max(rgb) - min(rgb) > 0.05  # not a gray
         assert all(np.abs(np.subtract(rgb, r)).max() > 0.1 for r in reference_rgb)
     assert len(set(colors.values())) == n_variants
+
+
+def test_an_unwritable_or_full_out_is_one_line_and_changes_nothing(tmp_path, components_report,
+                                                                  monkeypatch, capsys):
+    results, report = components_report
+    for command in (["report", results, "--out", "/sys/walkbench/report"],
+                    ["export", results, "--rliable", "--out", "/sys/walkbench/scores.npz"],
+                    ["import", fork_authors_dir(), "--out", "/sys/walkbench/imported"]):
+        assert_one_line_error(run_cli(*command), "cannot write to --out /sys/walkbench/")
+
+    import analysis.markdown
+
+    written = []
+
+    def full_disk(df, path):
+        written.append(path)
+        if len(written) > 2:
+            raise OSError(28, "No space left on device", str(path))
+        df.to_csv(path, index=False)
+
+    monkeypatch.setattr(analysis.markdown, "write_csv", full_disk)
+    before = {p.relative_to(report): p.read_bytes() for p in report.rglob("*") if p.is_file()}
+    assert main(["report", str(results), "--out", str(report), "--reference", "none"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: cannot write or read a file: No space ")
+    after = {p.relative_to(report): p.read_bytes() for p in report.rglob("*") if p.is_file()}
+    assert after == before  # the earlier report, untouched: no half-written one
+    assert main(["report", str(results), "--out", str(tmp_path / "new")]) == 1
+    assert not (tmp_path / "new").exists()

@@ -117,3 +117,33 @@ def test_evaluate_names_a_file_that_is_no_policy(tmp_path):
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: cannot read ") and "weights.pt" in lines[0]
+
+
+def test_files_it_cannot_write_or_read_are_one_line_and_leave_nothing(tmp_path, monkeypatch,
+                                                                      capsys):
+    from algos.evaluate import main
+
+    run = _trained_run(tmp_path, steps=300, eval_every=150)
+    proc = subprocess.run([sys.executable, "-m", "algos.evaluate", str(run), "--gif",
+                           "/sys/walkbench/x.gif"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert proc.stderr.startswith("error: cannot write to --gif /sys/walkbench/x.gif: its folder")
+
+    def full_disk(obj, f, *args, **kwargs):
+        f.write(b"partial")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(torch, "save", full_disk)
+    exported = tmp_path / "out" / "policy.pt"
+    assert main([str(run), "--export-actor", str(exported)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == "error: cannot write or read a file: No space left on device"
+    assert not (tmp_path / "out").exists()  # no half-written policy file, nor its new folder
+    monkeypatch.undo()
+
+    (run / "config.json").write_text("{not json")
+    proc = subprocess.run([sys.executable, "-m", "algos.evaluate", str(run)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert f"cannot read {run / 'config.json'}: " in proc.stderr

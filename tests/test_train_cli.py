@@ -162,3 +162,74 @@ def test_ctrl_c_ends_with_one_line_and_the_command_that_resumes(tmp_path):
     done = _cli(*command.split()[3:], "--no-progress")
     assert done.returncode == 0, done.stderr
     assert pd.read_csv(out / "progress.csv")["step"].tolist() == list(range(0, 3001, 200))
+
+
+# ---- the OS: an unwritable or full --out, no CUDA ------------------------------------------
+
+
+@pytest.mark.parametrize("out, reason", [
+    ("/sys/walkbench-run", "cannot write to --out /sys/walkbench-run: "),  # sysfs: no new files
+    ("{tmp}/a-file/run", "cannot write to --out {tmp}/a-file/run: Not a directory"),
+    ("{tmp}/a-file", "--out {tmp}/a-file is a file, not a folder"),
+])
+def test_an_unwritable_out_is_refused_in_one_line_before_any_work(tmp_path, out, reason):
+    (tmp_path / "a-file").write_text("x")
+    out = out.format(tmp=tmp_path)
+    proc = _cli(*FLAGS, "--out", out, timeout=120)
+    assert proc.returncode == 2
+    assert reason.format(tmp=tmp_path) in _one_error_line(proc.stderr)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]  # nothing left behind
+
+
+def test_device_cuda_without_cuda_is_one_line(tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    proc = _cli(*FLAGS, "--device", "cuda", "--out", tmp_path / "run", timeout=120)
+    assert proc.returncode == 2
+    line = _one_error_line(proc.stderr)
+    assert "device 'cuda' is not available here: this torch build has no CUDA" in line
+    assert not (tmp_path / "run").exists()
+
+
+def _full_disk_at(monkeypatch, name: str, after: int):
+    """Make algos.loop's saves of ``name`` fail as on a full disk after ``after`` good ones."""
+    import algos.loop
+
+    save, calls = algos.loop._save, []
+
+    def failing(obj, path):
+        if Path(path).name == name:
+            calls.append(path)
+            if len(calls) > after:
+                raise OSError(28, "No space left on device", str(path))
+        save(obj, path)
+
+    monkeypatch.setattr(algos.loop, "_save", failing)
+
+
+def test_a_full_disk_keeps_the_last_checkpoint_and_no_half_written_one(tmp_path, monkeypatch,
+                                                                       capsys):
+    out = tmp_path / "run"
+    _full_disk_at(monkeypatch, "replay.pt", after=2)  # checkpoints at steps 0 and 100, not 200
+    assert main([*FLAGS, "--out", str(out)]) == 1
+    line = _one_error_line(capsys.readouterr().err)
+    assert f"cannot write the run folder {out}: No space left on device (" in line
+    assert "checkpoint.tmp/replay.pt)" in line
+    assert "keeps its checkpoint at step 100: once that is fixed, resume with: " in line
+    assert line.endswith(f"--out {out} --resume")
+    assert not (out / "checkpoint.tmp").exists() and not (out / "checkpoint.old").exists()
+    monkeypatch.undo()
+    assert main([*FLAGS, "--out", str(out), "--resume"]) == 0  # once there is room again
+    assert pd.read_csv(out / "progress.csv")["step"].tolist() == [0, 100, 200, 300, 400]
+
+
+def test_a_full_disk_before_the_first_checkpoint_leaves_nothing_behind(tmp_path, monkeypatch,
+                                                                       capsys):
+    out = tmp_path / "new" / "run"
+    _full_disk_at(monkeypatch, "replay.pt", after=0)
+    assert main([*FLAGS, "--out", str(out)]) == 1
+    line = _one_error_line(capsys.readouterr().err)
+    assert "No space left on device" in line and "nothing of it is left in" in line
+    assert list(tmp_path.iterdir()) == []  # the folders this command made are gone too
