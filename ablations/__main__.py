@@ -137,6 +137,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--retry-errored", action="store_true",
                    help="on resume, retry errored trials from their checkpoints (a diverged "
                         "trial fails again at once: it would diverge again)")
+    r.add_argument("--allow-mismatch", action="store_true",
+                   help="with --reuse: reuse a trial whose source measured it differently "
+                        "(episode time limit, evaluation episodes, reward scale) anyway; "
+                        "meta.json and the report's verdicts then say how")
     r.add_argument("--dry-run", action="store_true",
                    help="validate and print the grid; run nothing")
 
@@ -146,6 +150,10 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--out", required=True, metavar="DIR",
                    help="the merged study folder (tidy.csv, tidy.parquet, episodes.csv, "
                         "trials.csv, meta.json)")
+    m.add_argument("--allow-mismatch", action="store_true",
+                   help="merge parts that measured an env's runs differently (episode time "
+                        "limit, evaluation episodes, reward scale); the report's verdicts "
+                        "then say how")
     return p
 
 
@@ -235,7 +243,8 @@ def _run(args) -> int:
     _check_folders(args)
     from ablations.reuse import reuse
 
-    reused = reuse(p, args.reuse, exclude=Path(args.out) / p.study.name)
+    reused = reuse(p, args.reuse, exclude=Path(args.out) / p.study.name,
+                   allow_mismatch=args.allow_mismatch)
     for line in _header(p):
         print(line)
     if args.reuse:
@@ -245,8 +254,9 @@ def _run(args) -> int:
     for r in reused:
         c = r.candidate
         used = f", its first {r.needed_steps:,} steps" if r.needed_steps is not None else ""
+        differs = f"; measured differently: {'; '.join(r.mismatches)}" if r.mismatches else ""
         print(f"  reused {r.key} <- {c.source.path} ({c.variant}, trial {c.trial_id}, "
-              f"{c.last_step:,} steps{used})")
+              f"{c.last_step:,} steps{used}{differs})")
     if args.dry_run:
         for t in p.trials:
             if run_name(t.variant, t.env, t.seed) not in by_key:
@@ -291,7 +301,8 @@ def _merge(args, argv: list[str]) -> int:
     command = " ".join(shlex.quote(a) for a in ["python", "-m", "ablations", *argv])
     created = prepare_folder(Path(args.out), "--out")
     try:
-        out, meta, rows = merge(args.parts, args.out, command)
+        out, meta, rows = merge(args.parts, args.out, command,
+                                allow_mismatch=args.allow_mismatch)
     except BaseException:
         remove_created(created)  # a refused or failed merge leaves no new folder
         raise

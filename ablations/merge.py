@@ -21,6 +21,7 @@ import pandas as pd
 
 from ablations import export
 from ablations.studies import PAPER_ENVS, PlanError, Study, get_study
+from algos.protocol import compare, refusal, study_protocols
 from algos.schema import RUN_KEYS, StudyMeta, newer_schema, run_name
 
 FILES = ("meta.json", "tidy.csv", "episodes.csv", "trials.csv")
@@ -112,6 +113,25 @@ def check_parts(parts: list[Part]) -> None:
                                  "one part")
 
 
+def check_measured_alike(parts: list[Part], allow_mismatch: bool) -> list[str]:
+    """The ways the parts measured the same env's runs differently (episode time limit,
+    evaluation episodes, reward scale: ``algos.protocol``), each part against the first
+    with that env; a MergeError naming both parts unless ``allow_mismatch``."""
+    mismatches: list[str] = []
+    first: dict[str, tuple[Part, dict]] = {}
+    for p in parts:
+        mine = study_protocols(p.meta, p.meta["envs"])
+        for env, protocol in mine.items():
+            other, theirs = first.setdefault(env, (p, protocol))
+            if other is not p:
+                found, _ = compare(f"part {other.label}", {env: theirs}, f"part {p.label}",
+                                   {env: protocol})
+                mismatches += found
+    if mismatches and not allow_mismatch:
+        raise MergeError(refusal(mismatches).replace("compares them", "merges them"))
+    return mismatches
+
+
 def add_missing_factors(part: Part, study: Study) -> None:
     """A part exported before its study gained a factor (e.g. ``failure_rule`` when
     failure-replay gained its notebook arm) gets that column from the study's definition,
@@ -129,15 +149,19 @@ def add_missing_factors(part: Part, study: Study) -> None:
             df.insert(at, factor, values)
 
 
-def merge(paths: list[str | Path], out: str | Path, command: str) -> tuple[Path, dict, int]:
+def merge(paths: list[str | Path], out: str | Path, command: str,
+          allow_mismatch: bool = False) -> tuple[Path, dict, int]:
     """Check the parts, then write their merged study folder to ``out``; return it, its
-    meta.json and its number of tidy rows. Nothing is written when a check fails."""
+    meta.json and its number of tidy rows. Nothing is written when a check fails. Parts
+    that measured an env's runs differently are refused unless ``allow_mismatch``; the
+    merged meta.json's ``comparability`` then names each difference."""
     out = Path(out)
     parts = [read_part(p) for p in paths]
     for p in parts:
         if p.path.resolve() == out.resolve():
             raise MergeError(f"--out {out} is part {p.label}; merge into another folder")
     check_parts(parts)
+    mismatches = check_measured_alike(parts, allow_mismatch)
     study = get_study(parts[0].meta["study"])
     for p in parts:
         add_missing_factors(p, study)
@@ -157,6 +181,8 @@ def merge(paths: list[str | Path], out: str | Path, command: str) -> tuple[Path,
     episodes = ordered([p.episodes for p in parts], ["episode"])
     trials = ordered([p.trials for p in parts], [])
     meta = merged_meta(parts, variants, envs, command)
+    if mismatches:
+        meta["comparability"] = {"variants": variants, "mismatches": mismatches, "unknown": []}
     configs = {k: v for p in parts for k, v in p.configs.items()}
     export.write_tables(out, tidy, episodes, trials, meta, configs)
     return out, meta, len(tidy)

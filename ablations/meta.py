@@ -108,4 +108,17 @@ def session_meta(plan: Plan, command, started, wall, records, resources, device,
         "trials_run": len(plan.trials) - len(reused),
         "trials_reused": len(reused),
         "reused": [r.provenance() for r in reused],
+        **_comparability(reused),
     }
+
+
+def _comparability(reused: list[Reused]) -> dict:
+    """meta.json's ``comparability`` where trials measured differently were reused (with
+    --allow-mismatch): the report's verdicts name each difference."""
+    different = [r for r in reused if r.mismatches]
+    if not different:
+        return {}
+    return {"comparability": {
+        "variants": list(dict.fromkeys(r.key.split("/")[0] for r in different)),
+        "mismatches": list(dict.fromkeys(f"{r.key}: {m}" for r in different for m in r.mismatches)),
+        "unknown": []}}

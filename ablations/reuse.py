@@ -26,15 +26,16 @@ its source folder, trial id, steps, commit and machine.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
 from ablations import export
-from ablations.studies import RUNTIME_FIELDS, Plan, PlanError, plan
+from ablations.studies import RUNTIME_FIELDS, Plan, PlanError, Trial, plan
 from algos.config import ConfigError, TD3Config
+from algos.protocol import compare, refusal, run_protocol, study_protocols
 from algos.schema import ID_COLUMNS, newer_schema, run_name
 
 CONFIGS_FILE = export.CONFIGS_FILE
@@ -85,11 +86,13 @@ class Reused:
     candidate: Candidate
     needed_steps: int | None
     record: export.TrialRecord
+    mismatches: list[str] = field(default_factory=list)  # reused with --allow-mismatch
 
     def provenance(self) -> dict[str, Any]:
         c = self.candidate
         machine = c.source.meta.get("machine") or {}
-        return {
+        extra = {"measured_differently": self.mismatches} if self.mismatches else {}
+        return {**extra,
             "trial": self.key,
             "source": str(c.source.path),
             "source_study": c.source.meta.get("study"),
@@ -233,11 +236,23 @@ def match(p: Plan, sources: list[Source]) -> dict[str, Candidate]:
     return chosen
 
 
-def reuse(p: Plan, dirs: list[str | Path] | None, exclude: str | Path | None = None
-          ) -> list[Reused]:
+def measured_differently(c: Candidate, trial: Trial) -> list[str]:
+    """How the source's meta.json says its runs on the trial's env were measured, where
+    that differs from the trial's settings (``algos.protocol``). Empty for a configs.json
+    config; a config rebuilt from meta.json with today's budgets can differ: e.g. a smoke
+    run on Pendulum-v1 from before the cap stopped lengthening its episodes ran 500 steps."""
+    theirs = study_protocols(c.source.meta, [trial.env])
+    found, _ = compare(f"{c.source.path}", theirs, "this plan", {trial.env: run_protocol(trial.config)})
+    return found
+
+
+def reuse(p: Plan, dirs: list[str | Path] | None, exclude: str | Path | None = None,
+          allow_mismatch: bool = False) -> list[Reused]:
     """The plan's trials found finished in ``dirs``, with their rows as this plan's.
     ``exclude``: the run's own study folder, never a source (a resumed run would else
-    take its own finished trials for earlier results)."""
+    take its own finished trials for earlier results). A trial measured differently from
+    the plan's (:func:`measured_differently`) is refused in one line unless
+    ``allow_mismatch``; then it is reused and meta.json says so."""
     if not dirs:
         return []
     sources = find_sources(list(dirs))
@@ -246,13 +261,17 @@ def reuse(p: Plan, dirs: list[str | Path] | None, exclude: str | Path | None = N
     chosen = match(p, sources)
     out = []
     for t in p.trials:
-        c = chosen.get(run_name(t.variant, t.env, t.seed))
+        key = run_name(t.variant, t.env, t.seed)
+        c = chosen.get(key)
         if c is None:
             continue
+        mismatches = measured_differently(c, t)
+        if mismatches and not allow_mismatch:
+            raise ReuseError(f"cannot reuse {key} from {c.source.path}: "
+                             + refusal(mismatches).replace("compares them", "reuses it"))
         exact = (c.steps, c.episodes) == (t.config.steps, t.config.episodes)
         limit = None if exact else t.config.steps
-        out.append(Reused(run_name(t.variant, t.env, t.seed), c, limit,
-                          _record(c, t.variant, limit)))
+        out.append(Reused(key, c, limit, _record(c, t.variant, limit), mismatches))
     return out
 
 

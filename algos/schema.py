@@ -89,6 +89,8 @@ class StudyMeta(TypedDict, total=False):
     parts: list[dict[str, Any]]  # a merge: each part's path, commit and runs
     runs: dict[str, str]  # an import: each trial id's source file
     external: list[dict[str, Any]]  # imported runs joined to a study, with their source
+    protocol: dict[str, dict[str, Any]]  # an import: per env, how its returns were measured
+    comparability: dict[str, Any]  # runs joined although measured differently (algos.protocol)
 
 
 def versioned(meta: StudyMeta) -> StudyMeta:

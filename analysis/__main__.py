@@ -147,7 +147,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="IMPORTED",
         help="a folder written by 'import' (e.g. SB3 TD3): its runs join the study as extra "
         "variants, the first of them the baseline unless --baseline; the joined tables are "
-        "written into --out",
+        "written into --out. Runs measured differently (episode time limit, evaluation "
+        "episodes, reward scale) are refused",
+    )
+    report.add_argument(
+        "--allow-mismatch",
+        action="store_true",
+        help="with --baseline-from: join runs measured differently anyway; the report's "
+        "verdicts then say how they differ",
     )
     export = commands.add_parser(
         "export", help="per-run scores in rliable's {algorithm: scores[runs, tasks]} layout"
@@ -279,13 +286,20 @@ def _report(args: argparse.Namespace) -> int:
         note=args.note,
         pipeline_check=args.pipeline_check,
     )
+    if args.command == "report" and args.allow_mismatch and args.baseline_from is None:
+        raise AnalysisError("--allow-mismatch applies to --baseline-from only")
     if args.command == "report" and args.baseline_from is not None:
         from .baseline import join_external
+        from .load import read_meta
+        from .verdicts import comparability_lines
 
         # Joined in a scratch folder: the report checks everything before it writes, and
         # copies the joined tables into --out, where its regenerate command finds them.
         with tempfile.TemporaryDirectory(prefix="analysis-joined-") as tmp:
-            joined, imported = join_external(args.results, args.baseline_from, tmp)
+            joined, imported = join_external(args.results, args.baseline_from, tmp,
+                                             allow_mismatch=args.allow_mismatch)
+            for line in comparability_lines(read_meta(tmp)):
+                print(f"note: {line.replace('**', '')}", file=sys.stderr)
             if options.baseline is None:
                 options = dataclasses.replace(options, baseline=imported[0])
             out = write_report(joined, args.out, options)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from algos.protocol import compare, refusal, study_protocols
 from algos.schema import TIDY_OPTIONAL, TIDY_REQUIRED, meta_text
 
 from .errors import AnalysisError
@@ -26,10 +27,13 @@ from .report_files import write_csv_exact
 EPISODE_COLUMNS = ("variant", "env", "seed", "trial_id", "episode", "step", "return", "length")
 
 
-def join_external(results: str | Path, external: str | Path, out: str | Path) -> tuple[Path, list[str]]:
+def join_external(results: str | Path, external: str | Path, out: str | Path,
+                  allow_mismatch: bool = False) -> tuple[Path, list[str]]:
     """Write the study at ``results`` joined with the imported runs at ``external`` into
     ``out`` (see the module docstring). Returns the joined tidy table's path and the
-    imported variants, in their order."""
+    imported variants, in their order. Runs measured differently (``algos.protocol``) are
+    refused unless ``allow_mismatch``; the joined meta.json's ``comparability`` then names
+    each mismatch, and what neither side records, for the report's verdicts."""
     study, other = load_study(results), load_study(external)
     tidy, theirs = study.tidy, other.tidy
     name = str(tidy["study"].iloc[0])
@@ -44,9 +48,15 @@ def join_external(results: str | Path, external: str | Path, out: str | Path) ->
         raise AnalysisError(
             f"the imported runs are on {', '.join(pd.unique(other.tidy['env']))}; study "
             f"{name} is on {', '.join(envs)}: no env in common")
+    variants = list(pd.unique(theirs["variant"]))
+    shared = [e for e in envs if e in set(theirs["env"])]
+    mismatches, unknowns = compare(
+        f"study {name}", study_protocols(study.meta, shared),
+        ", ".join(variants), study_protocols(other.meta, shared))
+    if mismatches and not allow_mismatch:
+        raise AnalysisError(refusal(mismatches))
     columns = [c for c in (*TIDY_REQUIRED, *TIDY_OPTIONAL) if c in theirs.columns]
     joined = pd.concat([tidy, theirs[columns].assign(study=name)], ignore_index=True)
-    variants = list(pd.unique(theirs["variant"]))
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -70,5 +80,8 @@ def join_external(results: str | Path, external: str | Path, out: str | Path) ->
         "budget": source.get("budget"),
         "command": source.get("command"),
     }]
+    if mismatches or unknowns:
+        meta["comparability"] = {"variants": variants, "mismatches": mismatches,
+                                 "unknown": unknowns}
     (out / "meta.json").write_text(meta_text(meta), encoding="utf-8")
     return out / "tidy.csv", variants

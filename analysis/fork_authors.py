@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from algos.config import env_time_limit
 from algos.schema import RUN_KEYS, meta_text, run_name
 
 from .errors import AnalysisError
@@ -134,12 +135,22 @@ def import_results(src: str | Path, out: str | Path, command: str | None = None)
             "source": "Wei & Ying, FORK (CDC 2021), github.com/honghaow/FORK data/, "
             "commit 12e002d24ba7; their machine is not recorded"
         },
+        "protocol": {env: fork_authors_protocol(env) for env in pd.unique(tidy["env"])},
         "started": None,
         "finished": None,
         "wall_time_s": None,
     }
     (out / "meta.json").write_text(meta_text(meta), encoding="utf-8")
     return out
+
+
+def fork_authors_protocol(env: str) -> dict:
+    """How the FORK authors' progress files were measured (``algos.protocol``): their
+    ``TD3-FORK/main_td3_fork.py`` writes them from ``eval_policy``, 10 episodes of
+    ``gym.make(env)`` (the env's registered time limit) summing the env's raw rewards."""
+    how = "their main_td3_fork.py: eval_policy, 10 episodes of gym.make(env), raw rewards"
+    return {"max_episode_steps": env_time_limit(env), "eval_episodes": 10, "returns": "raw",
+            "notes": {f: how for f in ("max_episode_steps", "eval_episodes", "returns")}}
 
 
 def load_reference_curves(path: str | Path | None, env: str) -> pd.DataFrame:

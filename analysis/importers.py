@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from algos.config import env_time_limit
 from algos.schema import RUN_KEYS, meta_text
 
 from .errors import AnalysisError
@@ -55,7 +56,8 @@ def _sort_key(folder: Path) -> tuple:
     return (int(match.group(1)) if match else -1, folder.name, str(folder))
 
 
-def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray]:
+def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """timesteps, results and (where SB3 saved them) the evaluation episodes' lengths."""
     try:
         with np.load(path) as data:
             missing = [k for k in ("timesteps", "results") if k not in data.files]
@@ -66,6 +68,7 @@ def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray]:
                     "timesteps and results"
                 )
             timesteps, results = np.asarray(data["timesteps"]), np.asarray(data["results"])
+            lengths = np.asarray(data["ep_lengths"]) if "ep_lengths" in data.files else None
     except (OSError, ValueError) as exc:
         raise AnalysisError(f"cannot read {path}: {exc}") from None
     if results.ndim == 1:
@@ -79,7 +82,9 @@ def _read_evaluations(path: Path) -> tuple[np.ndarray, np.ndarray]:
         raise AnalysisError(f"{path} holds no evaluations")
     if not np.all(np.isfinite(timesteps)) or np.any(timesteps != np.round(timesteps)):
         raise AnalysisError(f"{path}: timesteps are not whole env steps")
-    return timesteps.astype(np.int64), results.astype(float)
+    if lengths is not None and lengths.size == 0:
+        lengths = None
+    return timesteps.astype(np.int64), results.astype(float), lengths
 
 
 def _read_monitor(folder: Path) -> tuple[pd.DataFrame | None, str | None]:
@@ -133,7 +138,7 @@ def read_sb3(src: str | Path, *, study: str = SB3_STUDY, variant: str | None = N
     runs = []
     for path in sorted(files, key=lambda p: _sort_key(p.parent)):
         folder = path.parent
-        timesteps, results = _read_evaluations(path)
+        timesteps, results, eval_lengths = _read_evaluations(path)
         episodes, monitor_env = _read_monitor(folder)
         zoo = RL_ZOO_RUN.match(folder.name)
         run_env = env or (zoo.group("env") if zoo else None) or monitor_env
@@ -146,10 +151,10 @@ def read_sb3(src: str | Path, *, study: str = SB3_STUDY, variant: str | None = N
         if variant is None and not algo:
             raise AnalysisError(f"cannot tell the algorithm of {path}; give --variant")
         run_variant = variant or f"sb3-{algo}"
-        runs.append((run_variant, run_env, path, timesteps, results, episodes))
+        runs.append((run_variant, run_env, path, timesteps, results, episodes, eval_lengths))
 
     frames, episode_frames, index = [], [], {}
-    for run_variant, run_env, path, timesteps, results, episodes in runs:
+    for run_variant, run_env, path, timesteps, results, episodes, _ in runs:
         seed = index[(run_variant, run_env)] = index.get((run_variant, run_env), -1) + 1
         trial_id = f"{study}/{run_variant}/{run_env}/seed{seed}"
         source = str(path.relative_to(src) if src.is_dir() else path.name)
@@ -170,6 +175,7 @@ def read_sb3(src: str | Path, *, study: str = SB3_STUDY, variant: str | None = N
             episode_frames.append(episodes.assign(study=study, variant=run_variant, env=run_env,
                                                   seed=seed, trial_id=trial_id))
     tidy = pd.concat(frames, ignore_index=True)
+    tidy.attrs["protocol"] = sb3_protocol(runs)
     episodes_df = None
     if episode_frames:
         episodes_df = pd.concat(episode_frames, ignore_index=True)[
@@ -178,12 +184,47 @@ def read_sb3(src: str | Path, *, study: str = SB3_STUDY, variant: str | None = N
     return tidy, episodes_df
 
 
+def sb3_protocol(runs: list[tuple]) -> dict[str, dict]:
+    """env -> what SB3's files tell of how its runs were measured (``algos.protocol``).
+    Evaluation episodes: the columns of ``results``. The time limit is not recorded; it is
+    inferred from the episode lengths (``ep_lengths``, and the monitor's ``l``) where they
+    show it: every evaluation episode ran the same number of steps (none ended before the
+    limit), or the longest episode is the env's registered limit (``gym.make``'s, which SB3
+    and RL Zoo use) and none is longer; else unknown, with the longest episode seen. The
+    reward scale is not recorded: SB3's evaluation sums the Monitor's raw rewards where the
+    eval env has one (RL Zoo's has), else whatever the env's wrappers return."""
+    out: dict[str, dict] = {}
+    for env in dict.fromkeys(r[1] for r in runs):
+        mine = [r for r in runs if r[1] == env]
+        counts = {int(r[4].shape[1]) for r in mine}
+        evals = [r[6] for r in mine if r[6] is not None]
+        trains = [r[5]["length"].to_numpy() for r in mine if r[5] is not None]
+        lengths = np.concatenate([np.ravel(x) for x in evals + trains]) if evals + trains else None
+        protocol = {"max_episode_steps": None, "eval_episodes": counts.pop() if len(counts) == 1
+                    else None, "returns": None, "notes": {}}
+        if lengths is not None and len(lengths):
+            longest = int(lengths.max())
+            protocol["longest_episode"] = longest
+            eval_lengths = {int(x) for e in evals for x in np.ravel(e)}
+            same = eval_lengths == {longest}
+            if same or longest == env_time_limit(env):
+                protocol["max_episode_steps"] = longest
+                protocol["notes"]["max_episode_steps"] = (
+                    "inferred: every evaluation episode ran exactly this many steps" if same
+                    else "inferred: the longest episode is the env's registered limit")
+        protocol["notes"]["returns"] = ("not recorded: SB3 evaluates the Monitor's raw rewards "
+                                        "where the eval env has one, else the wrapped env's")
+        out[env] = protocol
+    return out
+
+
 def import_sb3(src: str | Path, out: str | Path, *, study: str = SB3_STUDY,
                variant: str | None = None, env: str | None = None,
                command: str | None = None) -> Path:
     """:func:`read_sb3` into ``out/``: tidy.csv, tidy.parquet, episodes.csv (when there are
     monitor files) and meta.json. Returns ``out``."""
     tidy, episodes = read_sb3(src, study=study, variant=variant, env=env)
+    protocol = tidy.attrs["protocol"]
     tidy, _ = validate_tidy(tidy, source=str(src))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -204,6 +245,7 @@ def import_sb3(src: str | Path, out: str | Path, *, study: str = SB3_STUDY,
         "variants": list(pd.unique(tidy["variant"])),
         "factors": [],
         "eval": {"episodes": sorted(int(n) for n in tidy["eval_episodes"].unique())},
+        "protocol": protocol,
         "runs": dict(zip(first["trial_id"], first["source_file"], strict=True)),
         "command": command or f"python -m analysis import {src} --out {out}",
         "machine": {"source": f"{SB3_FILE} files under {src}; their machine is not recorded"},

@@ -323,9 +323,9 @@ def load_study(path: str | Path) -> Study:
     episodes = None
     for name in ("episodes.parquet", "episodes.csv"):
         if (folder / name).is_file():
-            episodes, more = validate_episodes(
-                read_table(folder / name), tidy, source=str(folder / name)
-            )
+            # named by its file name alone: a report's warnings must not depend on where
+            # the study was read from (a joined study is read from a scratch folder)
+            episodes, more = validate_episodes(read_table(folder / name), tidy, source=name)
             warnings += more
             break
     return Study(tidy=tidy, episodes=episodes, meta=meta, source=tidy_path, warnings=warnings)

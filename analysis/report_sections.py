@@ -11,7 +11,7 @@ import pandas as pd
 from . import claims, intervals, stats, tables
 from . import markdown as md
 from .study_analysis import Analysis
-from .verdicts import center_name, short_label, verdict
+from .verdicts import center_name, comparability_lines, short_label, verdict
 
 
 def scoring_section(a: Analysis) -> str:
@@ -146,7 +146,8 @@ def comparisons_section(a: Analysis) -> str:
         "P(improvement) [95% CI]",
         f"seeds needed (80% power at {c['seeds_needed_alpha'].iloc[0]:.3g})",
     ]
-    verdicts = "\n".join(f"- {verdict(r, len(c), a.scores)}" for _, r in c.iterrows())
+    verdicts = "\n".join([*(f"- {line}" for line in comparability_lines(a.study.meta)),
+                          *(f"- {verdict(r, len(c), a.scores)}" for _, r in c.iterrows())])
     return (
         f"## Verdicts against `{a.baseline}`\n\n{verdicts}\n\n"
         f"## Comparisons against `{a.baseline}`\n\n" + md.table(header, rows)

@@ -97,3 +97,21 @@ def _corrected_level(row: pd.Series, n_tests: int) -> str:
     if n_tests <= 1:
         return f"the {level:g} level"
     return f"the corrected level {level:.3g} ({stats.ALPHA:g} / {n_tests}, as Holm asks of the smallest p)"
+
+
+def comparability_lines(meta: dict | None) -> list[str]:
+    """The verdicts' first lines where the study joins runs measured differently (allowed
+    with ``--allow-mismatch``) or runs whose protocol is partly not recorded: meta.json's
+    ``comparability`` (``algos.protocol``)."""
+    entry = (meta or {}).get("comparability") or {}
+    lines = []
+    if entry.get("mismatches"):
+        who = ", ".join(entry.get("variants") or []) or "some runs"
+        lines.append(
+            f"**Measured differently** (joined with --allow-mismatch): "
+            f"{'; '.join(entry['mismatches'])}. Every verdict that involves {who} compares "
+            "returns that are not on the same scale: read it as a pipeline check, not a result."
+        )
+    if entry.get("unknown"):
+        lines.append(f"Not checked, as not recorded: {'; '.join(entry['unknown'])}.")
+    return lines
