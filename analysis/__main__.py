@@ -48,12 +48,18 @@ def _add_final_return(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_threshold_and_reference(parser: argparse.ArgumentParser) -> None:
+def _add_threshold_and_reference(parser: argparse.ArgumentParser, walker: bool = False) -> None:
     """The return a run must reach and the FORK authors' runs to compare with: both
     reports and their checks."""
-    parser.add_argument(
-        "--threshold", type=float, default=300.0, help="return that counts as solved (default 300)"
-    )
+    if walker:
+        parser.add_argument("--threshold", type=float, default=300.0,
+                            help="return that counts as walking (default 300)")
+    else:
+        parser.add_argument(
+            "--threshold", type=float, default=None,
+            help="return that counts as solved (default: the one Gymnasium registers for the "
+            "study's envs, 300 for both walkers; required where an env registers none, e.g. "
+            "Pendulum-v1)")
     parser.add_argument(
         "--reference",
         type=_reference,
@@ -86,7 +92,7 @@ def _add_report_options(parser: argparse.ArgumentParser) -> None:
 
 def _add_walker_options(parser: argparse.ArgumentParser) -> None:
     _add_results(parser, "report folder, e.g. reports/walker", episodes=True)
-    _add_threshold_and_reference(parser)
+    _add_threshold_and_reference(parser, walker=True)
     parser.add_argument(
         "--same-config",
         default=None,

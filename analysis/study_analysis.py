@@ -4,6 +4,7 @@ the baseline, 2x2 effects, learning curves and performance profiles."""
 
 from __future__ import annotations
 
+import dataclasses
 import shlex
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +28,8 @@ class ReportOptions:
     baseline: str | None = None
     k_final: int = 3
     at_step: int | None = None
-    threshold: float = 300.0
+    threshold: float | None = None  # None: the envs' registered solved return (default_threshold)
+    env_threshold: float | None = None  # what None means for the study's envs (set by analyse)
     reference: str | None = "auto"  # a fork-authors folder, None for none, "auto": default
     note: str | None = None  # one line under the title: what the study is for
     pipeline_check: bool = False  # titled and introduced as a pipeline check, not a result
@@ -41,7 +43,7 @@ class ReportOptions:
             parts.append(f"--k-final {self.k_final}")
         if self.at_step is not None:
             parts.append(f"--at-step {self.at_step}")
-        if self.threshold != 300.0:
+        if self.threshold is not None and self.threshold != self.env_threshold:
             parts.append(f"--threshold {self.threshold:g}")
         if self.reference != "auto":
             parts.append(
@@ -52,6 +54,41 @@ class ReportOptions:
         if self.pipeline_check:
             parts.append("--pipeline-check")
         return " ".join(parts)
+
+
+def _registered_threshold(env: str) -> float | None:
+    """The ``reward_threshold`` Gymnasium registers for ``env`` (None: none, or unknown id)."""
+    import gymnasium as gym
+
+    spec = gym.envs.registry.get(env)
+    return None if spec is None or spec.reward_threshold is None else float(spec.reward_threshold)
+
+
+def _shown(threshold: float | None) -> str:
+    return "none" if threshold is None else f"{threshold:g}"
+
+
+def default_threshold(envs: list[str]) -> float | None:
+    """The return that counts as solved when ``--threshold`` is not given: the one
+    Gymnasium registers for the study's envs (``reward_threshold``: 300 for both walkers),
+    or None where an env registers none (Pendulum-v1) or the envs' differ."""
+    found = {_registered_threshold(env) for env in envs}
+    return found.pop() if len(found) == 1 else None
+
+
+def resolve_threshold(options: ReportOptions, envs: list[str]) -> ReportOptions:
+    """``options`` with its threshold resolved for ``envs``; an AnalysisError where none is
+    given and the envs register no common one (300 means nothing on Pendulum-v1, whose
+    returns run from about -1500 to -150)."""
+    default = default_threshold(envs)
+    if options.threshold is None and default is None:
+        registered = ", ".join(f"{env} {_shown(_registered_threshold(env))}" for env in envs)
+        raise AnalysisError(
+            "no solved threshold for the steps-to-threshold and stability scores: Gymnasium "
+            f"registers none common to the study's envs ({registered}); give --threshold, the "
+            "return that counts as solved")
+    threshold = default if options.threshold is None else options.threshold
+    return dataclasses.replace(options, threshold=threshold, env_threshold=default)
 
 
 def resolve_reference(reference: str | None) -> str | None:
@@ -90,6 +127,7 @@ def analyse(results: str | Path, options: ReportOptions) -> Analysis:
     if options.note is not None and (not options.note.strip() or "\n" in options.note):
         raise AnalysisError(f"--note must be one non-empty line, got {options.note!r}")
     study = load_study(results)
+    options = resolve_threshold(options, list(pd.unique(study.tidy["env"])))
     reference = resolve_reference(options.reference)
     scores = score_runs(
         study.tidy,

@@ -118,7 +118,7 @@ def test_a_report_of_a_study_with_claims_has_the_sections_and_tables(tmp_path):
     from tests.test_ablations_merge import make_part
 
     part = make_part(tmp_path / "a", ["warmup=10000", "warmup=5000", "warmup=20000"],
-                     study="warmup", steps=10000)
+                     study="warmup", steps=20000)  # the 20000-step warm-up fits
     out = write_report(part, tmp_path / "r", ReportOptions(reference=None), render_figures=False)
     readme = (out / "README.md").read_text()
     assert "## The study's claims" in readme and "## Each arm against the baseline" in readme

@@ -157,7 +157,9 @@ def components_report(tmp_path_factory):
     root = tmp_path_factory.mktemp("components")
     tidy, episodes = components_tables(seeds=4, steps=60_000)
     results = write_study(root / "results", tidy, episodes, components_meta(tidy))
-    out = write_report(results, root / "report", ReportOptions(reference=str(fork_authors_dir())))
+    # Pendulum-v1 registers no solved return: the threshold is given, as it must be
+    out = write_report(results, root / "report",
+                       ReportOptions(reference=str(fork_authors_dir()), threshold=300.0))
     return results, out
 
 
@@ -216,7 +218,7 @@ def test_regeneration_is_byte_identical_and_check_spots_a_change(
     components_report, tmp_path, capsys
 ):
     results, out = components_report
-    options = ReportOptions(reference=str(fork_authors_dir()))
+    options = ReportOptions(reference=str(fork_authors_dir()), threshold=300.0)
     assert check_report(results, out, options) == []
     # A second, independent regeneration gives the same bytes.
     again = write_report(results, out, options, render_figures=False, write_to=tmp_path / "again")
@@ -234,7 +236,8 @@ def test_regeneration_is_byte_identical_and_check_spots_a_change(
     (stale / "comparisons.csv").write_text("edited\n")
     capsys.readouterr()
     assert (
-        main(["check", str(results), "--out", str(stale), "--reference", str(fork_authors_dir())])
+        main(["check", str(results), "--out", str(stale), "--reference", str(fork_authors_dir()),
+              "--threshold", "300"])
         == 1
     )
     assert capsys.readouterr().err.strip().splitlines() == [
@@ -276,7 +279,8 @@ def test_cli_bad_inputs_fail_with_one_line(tmp_path, components_report):
         run_cli("report", no_seed, "--out", tmp_path / "o"), "missing column(s) seed"
     )
     assert_one_line_error(
-        run_cli("report", results, "--out", tmp_path / "o", "--baseline", "sac"),
+        run_cli("report", results, "--out", tmp_path / "o", "--baseline", "sac", "--threshold",
+                "300"),
         "baseline 'sac' is not a variant in the data; "
         "choose one of: td3, td3-fork, td3-bc, td3-fork-bc",
     )
@@ -308,7 +312,8 @@ def test_a_note_goes_under_the_title_and_into_the_regenerate_command(tmp_path, c
     results, _ = components_report
     note = "A pipeline check at 3 seeds' budget, not a result: don't quote it."
     out = tmp_path / "noted"
-    assert run_cli("report", results, "--out", out, "--reference", "none", "--note", note).returncode == 0
+    assert run_cli("report", results, "--out", out, "--reference", "none", "--note", note,
+                   "--threshold", "300").returncode == 0
     readme = (out / "README.md").read_bytes()
     lines = readme.decode().splitlines()
     assert lines[:3] == ["# Study `components`", "", f"> **Note.** {note}"]
@@ -404,10 +409,11 @@ def test_an_unwritable_or_full_out_is_one_line_and_changes_nothing(tmp_path, com
 
     monkeypatch.setattr(analysis.markdown, "write_csv", full_disk)
     before = {p.relative_to(report): p.read_bytes() for p in report.rglob("*") if p.is_file()}
-    assert main(["report", str(results), "--out", str(report), "--reference", "none"]) == 1
+    assert main(["report", str(results), "--out", str(report), "--reference", "none",
+                 "--threshold", "300"]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: cannot write or read a file: No space ")
     after = {p.relative_to(report): p.read_bytes() for p in report.rglob("*") if p.is_file()}
     assert after == before  # the earlier report, untouched: no half-written one
-    assert main(["report", str(results), "--out", str(tmp_path / "new")]) == 1
+    assert main(["report", str(results), "--out", str(tmp_path / "new"), "--threshold", "300"]) == 1
     assert not (tmp_path / "new").exists()

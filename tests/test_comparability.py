@@ -61,7 +61,7 @@ def test_with_allow_mismatch_the_verdicts_say_how_the_runs_differ(tmp_path, caps
     study, sb3 = _study(tmp_path, limit=500, eval_episodes=2), _sb3(tmp_path)
     out = tmp_path / "report"
     assert main(["report", str(study), "--out", str(out), "--baseline-from", str(sb3),
-                 "--allow-mismatch", "--reference", "none"]) == 0
+                 "--allow-mismatch", "--reference", "none", "--threshold", "-200"]) == 0
     assert "note: Measured differently (joined with --allow-mismatch): episode time limit" \
         in capsys.readouterr().err
     readme = (out / "README.md").read_text()
@@ -82,7 +82,7 @@ def test_runs_measured_alike_join_and_what_is_not_recorded_is_said(tmp_path, cap
     study, sb3 = _study(tmp_path, limit=None, eval_episodes=5), _sb3(tmp_path)
     out = tmp_path / "report"
     assert main(["report", str(study), "--out", str(out), "--baseline-from", str(sb3),
-                 "--reference", "none"]) == 0
+                 "--reference", "none", "--threshold", "-200"]) == 0
     readme = (out / "README.md").read_text()
     assert "Measured differently" not in readme
     assert ("- Not checked, as not recorded: reward scale on Pendulum-v1: study components raw, "
@@ -181,7 +181,7 @@ def test_parts_that_measured_an_env_differently_are_not_merged(tmp_path, capsys)
     assert meta["comparability"]["mismatches"] == [
         f"episode time limit on Pendulum-v1: part {old} 500 steps, part {new} 200 steps"]
     assert main(["report", str(out), "--out", str(tmp_path / "report"), "--reference",
-                 "none"]) == 0
+                 "none", "--threshold", "-200"]) == 0
     assert "- **Measured differently** (joined with --allow-mismatch): episode time limit" \
         in (tmp_path / "report" / "README.md").read_text()
 
