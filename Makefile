@@ -16,6 +16,10 @@ SEEDS ?=
 ENVS ?=
 STUDY ?= components
 RESULTS ?= results
+# The report's solved return; empty: the envs' registered one (300 for the walkers). An env
+# that registers none (Pendulum-v1) needs it, e.g. THRESHOLD=-200.
+THRESHOLD ?=
+REPORT_ARGS = $(if $(THRESHOLD),--threshold $(THRESHOLD))
 
 export SDL_VIDEODRIVER ?= dummy
 
@@ -56,7 +60,7 @@ bench: venv
 report: venv
 	@if [ -d "$(RESULTS)/$(STUDY)" ]; then \
 		echo "report of $(RESULTS)/$(STUDY)"; \
-		$(PY) -m analysis report $(RESULTS)/$(STUDY) --out reports/$(STUDY); \
+		$(PY) -m analysis report $(RESULTS)/$(STUDY) --out reports/$(STUDY) $(REPORT_ARGS); \
 	else \
 		echo "no $(RESULTS)/$(STUDY): regenerating reports/$(STUDY) from its committed tables"; \
 		$(PY) -m analysis regenerate reports/$(STUDY); \
@@ -104,6 +108,7 @@ ablation-smoke: venv
 		$(if $(ENVS),--envs $(ENVS)) --out $(RESULTS) $(ABLATION_EXTRA) \
 		|| status=$$?; \
 	if [ $$status -le 1 ]; then \
-		$(PY) -m analysis report $(RESULTS)/components --out reports/smoke --pipeline-check || exit $$?; \
+		$(PY) -m analysis report $(RESULTS)/components --out reports/smoke --pipeline-check \
+			$(REPORT_ARGS) || exit $$?; \
 	fi; \
 	exit $$status
