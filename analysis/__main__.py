@@ -207,6 +207,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _stderr(line: str) -> None:
+    """Progress and warnings: on stderr, so that stdout keeps only what was written."""
+    print(line, file=sys.stderr, flush=True)
+
+
 def _check_out(args: argparse.Namespace) -> None:
     """The folder a writing command writes into must be writable, checked before any work
     (a refused command leaves no folder behind)."""
@@ -248,6 +253,7 @@ def _command(args: argparse.Namespace, argv: list[str]) -> int:
             args.results, args.out, metric=args.metric, k_final=args.k_final,
             at_step=args.at_step, envs=args.envs,
             command="python -m analysis " + shlex.join(argv),
+            warn=lambda warning: _stderr(f"warning: {warning}"),
         )
         print(f"wrote {npz} and {js}")
         return 0
@@ -308,11 +314,11 @@ def _report(args: argparse.Namespace) -> int:
                 print(f"note: {line.replace('**', '')}", file=sys.stderr)
             if options.baseline is None:
                 options = dataclasses.replace(options, baseline=imported[0])
-            out = write_report(joined, args.out, options)
+            out = write_report(joined, args.out, options, progress=_stderr)
         print(f"wrote {out}/README.md")
         return 0
     if args.command == "report":
-        out = write_report(args.results, args.out, options)
+        out = write_report(args.results, args.out, options, progress=_stderr)
         print(f"wrote {out}/README.md")
         return 0
     return _up_to_date(args.out, check_report(args.results, args.out, options))

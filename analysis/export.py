@@ -18,6 +18,7 @@ seeds on one env than another is refused.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -58,13 +59,17 @@ def rliable_scores(scores: pd.DataFrame, metric: str = "final_return"
 
 def export_rliable(results: str | Path, out: str | Path, *, metric: str = "final_return",
                    k_final: int = 3, at_step: int | None = None,
-                   envs: list[str] | None = None, command: str | None = None) -> tuple[Path, Path]:
-    """Write ``out`` (.npz) and its .json twin (see the module docstring); returns both."""
+                   envs: list[str] | None = None, command: str | None = None,
+                   warn: Callable[[str], None] | None = None) -> tuple[Path, Path]:
+    """Write ``out`` (.npz) and its .json twin (see the module docstring); returns both.
+    ``warn`` hears each warning of loading the study (e.g. NaN returns dropped)."""
     out = Path(out)
     if out.suffix not in ("", ".npz"):
         raise AnalysisError(f"--out must be a .npz file, got {out}")
     npz_path, json_path = out.with_suffix(".npz"), out.with_suffix(".json")
     study = load_study(results)
+    for warning in study.warnings if warn is not None else []:
+        warn(warning)
     tidy = study.tidy
     if envs:
         unknown = [e for e in envs if e not in set(tidy["env"])]

@@ -8,6 +8,8 @@ significant digits, nothing about when or where the report itself was made), whi
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 from . import markdown as md
@@ -115,17 +117,26 @@ def write_report(
     render_figures: bool = True,
     self_contained: bool = True,
     write_to: str | Path | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> Path:
     """Write the report of the study at ``results`` (a results folder or tidy file) to
     ``out``: README.md, the CSVs, figures/*.png and, when ``self_contained``, a copy of the
     tidy table (and meta.json / episodes.csv) so that it regenerates from the folder alone.
 
     ``write_to`` writes the files elsewhere while README.md still describes ``out`` (used
-    by :func:`check_report`). Returns the folder written."""
+    by :func:`check_report`). ``progress(line)`` hears of each stage as it starts, with
+    the seconds since the start, and of each warning the README lists (the files are the
+    same with or without it). Returns the folder written."""
     options = options or ReportOptions()
-    a = analyse(results, options)
+    say = _timed(progress)
+    a = analyse(results, options, progress=say)
+    for warning in a.warnings if progress is not None else []:
+        progress(f"warning: {warning}")
     plan = figure_plan(a)
+    say("the study's claims")
     claim_text, claim_table, arm_table = study_claims(a)
+    drawn = [f for f in plan if f.draw is not None] if render_figures else []
+    say(f"writing {md.display_path(out)}" + (f", {len(drawn)} figures" if drawn else ""))
     return files.write_folder(
         out,
         render_readme(a, out, plan, claim_text, self_contained, results),
@@ -139,10 +150,28 @@ def write_report(
             "arms.csv": None if arm_table.empty else arm_table,
         },
         inputs=a.study if self_contained else None,
-        figures={f.file: f.draw for f in plan if f.draw is not None} if render_figures else None,
+        figures={f.file: _announced(f.file, f.draw, i, len(drawn), say)
+                 for i, f in enumerate(drawn, 1)} if render_figures else None,
         prune_figures=True,  # the figures drawn depend on the study's shape
         write_to=write_to,
     )
+
+
+def _timed(progress: Callable[[str], None] | None) -> Callable[[str], None]:
+    """``progress`` with each stage prefixed by the seconds since the report started."""
+    if progress is None:
+        return lambda _stage: None
+    start = time.perf_counter()
+    return lambda stage: progress(f"report: [{time.perf_counter() - start:5.1f} s] {stage}")
+
+
+def _announced(name: str, draw: Callable[[Path], Path], i: int, n: int,
+               say: Callable[[str], None]) -> Callable[[Path], Path]:
+    def announced(path: Path) -> Path:
+        say(f"drawing figure {i} of {n}: {name}")
+        return draw(path)
+
+    return announced
 
 
 def check_report(

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import shlex
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -122,13 +123,19 @@ class Analysis:
     warnings: list[str]
 
 
-def analyse(results: str | Path, options: ReportOptions) -> Analysis:
-    """Load, score and compare a study as the report does."""
+def analyse(results: str | Path, options: ReportOptions,
+            progress: Callable[[str], None] | None = None) -> Analysis:
+    """Load, score and compare a study as the report does; ``progress(stage)`` hears of
+    each stage as it starts (the slow ones: the bootstrap intervals and the figures)."""
+    say = progress or (lambda _stage: None)
     if options.note is not None and (not options.note.strip() or "\n" in options.note):
         raise AnalysisError(f"--note must be one non-empty line, got {options.note!r}")
+    say(f"loading {md.display_path(results)}")
     study = load_study(results)
     options = resolve_threshold(options, list(pd.unique(study.tidy["env"])))
     reference = resolve_reference(options.reference)
+    runs = study.tidy.groupby(["variant", "env", "seed"]).ngroups
+    say(f"scoring {runs} runs")
     scores = score_runs(
         study.tidy,
         k_final=options.k_final,
@@ -138,7 +145,9 @@ def analyse(results: str | Path, options: ReportOptions) -> Analysis:
     )
     baseline = tables.resolve_baseline(scores, options.baseline)
     metrics = list(tables.COMPARED_METRICS)
+    say(f"comparing every variant with {baseline} (tests and bootstrap intervals)")
     comparisons = tables.compare(scores, baseline, metrics)
+    say("aggregates, 2x2 effects, learning curves and performance profiles")
     return Analysis(
         study=study,
         options=options,

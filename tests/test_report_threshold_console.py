@@ -1,5 +1,6 @@
 """The report's solved threshold follows the study's envs: 300 is the walkers' (Gymnasium's
-registered reward_threshold), never applied silently to an env without one."""
+registered reward_threshold), never applied silently to an env without one. And what the
+report says on the console: its stages as they start and its warnings, on stderr."""
 
 from __future__ import annotations
 
@@ -52,3 +53,33 @@ def test_a_walker_report_keeps_300_and_its_regenerate_line(tmp_path, capsys):
         readme = (out / "README.md").read_text()
         assert "**Threshold 300**" in readme and "--threshold" not in readme
     assert ReportOptions(threshold=250.0, env_threshold=300.0).flags() == "--threshold 250"
+
+
+# ---- what the report says on the console -------------------------------------------------
+
+
+def test_the_report_says_its_stages_and_warnings_on_stderr_and_writes_the_same_files(
+        tmp_path, capsys):
+    from analysis.report import write_report
+
+    tidy, episodes = components_tables(seeds=2, envs=("BipedalWalker-v3",), steps=20_000)
+    tidy.loc[(tidy["variant"] == "td3") & (tidy["seed"] == 1) & (tidy["step"] == 5000),
+             "eval_return_mean"] = float("nan")  # a diverged evaluation, dropped
+    study = write_study(tmp_path / "study", tidy, episodes, components_meta(tidy))
+    capsys.readouterr()
+    assert main(["report", str(study), "--out", str(tmp_path / "cli"), "--reference", "none"]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.strip().splitlines() == [f"wrote {tmp_path / 'cli'}/README.md"]
+    err = captured.err.strip().splitlines()
+    stages = [line.split("] ", 1)[1] for line in err if line.startswith("report: [")]
+    assert stages[:3] == [f"loading {study}", "scoring 8 runs",
+                          "comparing every variant with td3 (tests and bootstrap intervals)"]
+    assert "drawing figure 1 of 6: learning_curves_steps.png" in stages
+    assert ("warning: dropped 1 evaluation(s) with NaN eval_return_mean: "
+            "td3/BipedalWalker-v3/s1 (steps 5000)") in err
+    quiet = write_report(study, tmp_path / "cli", ReportOptions(reference=None),
+                         write_to=tmp_path / "quiet")
+    for name in ("README.md", "scores.csv", "comparisons.csv", "aggregates.csv"):
+        assert (quiet / name).read_bytes() == (tmp_path / "cli" / name).read_bytes(), name
+    assert main(["export", str(study), "--rliable", "--out", str(tmp_path / "s.npz")]) == 0
+    assert "warning: dropped 1 evaluation(s) with NaN eval_return_mean" in capsys.readouterr().err
