@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import shlex
 import sys
 import tempfile
@@ -258,11 +259,17 @@ def _command(args: argparse.Namespace, argv: list[str]) -> int:
         print(f"wrote {npz} and {js}")
         return 0
     if args.command == "regenerate":
-        from .regenerate import report_args
+        from .regenerate import report_args, report_root
 
         rerun = report_args(args.report, check=args.check)
         print("python -m analysis " + shlex.join(rerun))
-        return main(rerun)
+        root = report_root(args.report, rerun)
+        here = os.getcwd()
+        os.chdir(root or here)  # the README's paths are relative to that root, not to here
+        try:
+            return main(rerun)
+        finally:
+            os.chdir(here)
     if args.command in ("walker", "walker-check"):
         return _walker(args)
     if args.command == "coverage":

@@ -45,3 +45,18 @@ def report_args(folder: str | Path, check: bool = False) -> list[str]:
         raise AnalysisError(f"{readme} has no 'python -m analysis report|walker ...' line "
                             "to regenerate it from")
     return args
+
+
+def report_root(folder: str | Path, args: list[str]) -> Path | None:
+    """The folder the README's command is relative to (its paths are written relative to the
+    repository root): ``folder`` (the report, as the user named it, from anywhere) with the
+    command's ``--out`` path taken off its end. None when ``--out`` is absolute or does not
+    end the folder's path (then the command runs from where it was called)."""
+    if "--out" not in args or args.index("--out") + 1 >= len(args):
+        return None
+    out = Path(args[args.index("--out") + 1])
+    here = Path(folder).resolve()
+    if out.is_absolute() or len(out.parts) > len(here.parts) or here.parts[-len(out.parts):] \
+            != out.parts:
+        return None
+    return Path(*here.parts[:-len(out.parts)])

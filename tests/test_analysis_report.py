@@ -417,3 +417,22 @@ def test_an_unwritable_or_full_out_is_one_line_and_changes_nothing(tmp_path, com
     assert after == before  # the earlier report, untouched: no half-written one
     assert main(["report", str(results), "--out", str(tmp_path / "new"), "--threshold", "300"]) == 1
     assert not (tmp_path / "new").exists()
+
+
+def test_a_reports_commands_do_not_depend_on_where_they_are_run(tmp_path):
+    """The committed smoke report's README names repository-relative paths: regenerating it
+    from elsewhere, or checking it from inside reports/, finds it the same."""
+    def run(cwd, *args):
+        return subprocess.run([sys.executable, "-m", "analysis", *map(str, args)], cwd=cwd,
+                              capture_output=True, text=True, timeout=300)
+
+    elsewhere = run(tmp_path, "regenerate", REPO_ROOT / "reports" / "smoke", "--check")
+    assert elsewhere.returncode == 0, elsewhere.stderr
+    assert elsewhere.stdout.splitlines() == [
+        "python -m analysis check reports/smoke/tidy.csv --out reports/smoke --pipeline-check",
+        "reports/smoke is up to date"]
+    inside = run(REPO_ROOT / "reports", "check", "smoke/tidy.csv", "--out", "smoke",
+                 "--pipeline-check")
+    assert inside.returncode == 0 and inside.stdout.strip() == "smoke is up to date", \
+        inside.stdout + inside.stderr
+    assert not list(tmp_path.iterdir())
