@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ablations.budgets import BUDGETS, Budget, scaled_warmup
+from algos.cli import unknown_name
 from algos.config import (
     FEED_FORWARD_VARIANTS,
     SETTING_KINDS,
@@ -79,8 +80,8 @@ class Study:
         for v in self.variants:
             if v.name == name:
                 return v
-        raise PlanError(f"unknown variant {name!r} for study {self.name!r}; "
-                        f"valid: {', '.join(self.variant_names)}")
+        raise PlanError(unknown_name("variant", name, self.variant_names)
+                        .replace("; valid:", f" for study {self.name!r}; valid:", 1))
 
 
 def level_label(value: Any) -> str:
@@ -219,13 +220,13 @@ STUDIES: dict[str, Study] = _build_studies()
 
 def get_study(name: str) -> Study:
     if name not in STUDIES:
-        raise PlanError(f"unknown study {name!r}; valid: {', '.join(STUDIES)}")
+        raise PlanError(unknown_name("study", name, STUDIES))
     return STUDIES[name]
 
 
 def get_budget(name: str) -> Budget:
     if name not in BUDGETS:
-        raise PlanError(f"unknown budget {name!r}; valid: {', '.join(BUDGETS)}")
+        raise PlanError(unknown_name("budget", name, BUDGETS))
     return BUDGETS[name]
 
 
@@ -317,7 +318,8 @@ def parse_set(items: Sequence[str] | None) -> dict[str, Any]:
         key, raw = (s.strip() for s in item.split("=", 1))
         key = key.replace("-", "_")
         if key not in SETTING_KINDS:
-            raise PlanError(f"unknown setting {key!r} in --set; valid: {', '.join(field_names())}")
+            raise PlanError(unknown_name("setting", key, field_names())
+                            .replace("; valid:", " in --set; valid:", 1))
         try:
             out[key] = parse_setting(key, raw)
         except SettingTextError as e:
@@ -342,7 +344,7 @@ def plan(study: str, budget: str = "smoke", *, envs: Sequence[str] | None = None
     overrides = _decode_overrides(dict(overrides or {}))
     unknown = sorted(set(overrides) - set(field_names()))
     if unknown:
-        raise PlanError(f"unknown setting {unknown[0]!r}; valid: {', '.join(field_names())}")
+        raise PlanError(unknown_name("setting", unknown[0], field_names()))
     for key, flag in (("env", "--envs"), ("seed", "--seeds"), ("variant", "--variants"),
                       ("device", "--device"), ("torch_threads", "--cpus-per-trial")):
         if key in overrides:

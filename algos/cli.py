@@ -36,6 +36,15 @@ def similar_names(name: str, valid: Iterable, n: int = 3) -> list[str]:
     return [by_lower[m] for m in difflib.get_close_matches(str(name).lower(), by_lower, n=n)]
 
 
+def unknown_name(what: str, name, valid: Iterable) -> str:
+    """``unknown study 'compnents'; valid: components, init, ... (did you mean
+    components?)``: the one line for a name that is not one of ``valid``."""
+    valid = [str(v) for v in valid]
+    close = similar_names(name, valid)
+    hint = f" (did you mean {one_of(close)}?)" if close else ""
+    return f"unknown {what} {name!r}; valid: {', '.join(valid)}{hint}"
+
+
 def one_of(names: list[str]) -> str:
     """``a``, ``a or b``, ``a, b or c``: the names a did-you-mean hint offers."""
     return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} or {names[-1]}"

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from algos.cli import one_of, similar_names
+from algos.cli import one_of, similar_names, unknown_name
 
 INIT_SCHEMES = ("xavier", "orthogonal", "default")
 UPDATE_SCHEDULES = ("step", "episode")
@@ -176,7 +176,7 @@ class TD3Config:
     def from_dict(cls, d: dict[str, Any]) -> TD3Config:
         unknown = sorted(set(d) - {f.name for f in fields(cls)})
         if unknown:
-            raise ConfigError(f"unknown setting {unknown[0]!r}; valid: {', '.join(field_names())}")
+            raise ConfigError(unknown_name("setting", unknown[0], field_names()))
         return cls(**d)
 
 
@@ -278,7 +278,7 @@ def make_config(variant: str = "td3-fork-bc", **overrides: Any) -> TD3Config:
     except for ``steps``/``episodes``/``max_episode_steps``/``target_return``, where ``None``
     means no limit)."""
     if variant not in VARIANTS:
-        raise ConfigError(f"unknown variant {variant!r}; valid: {', '.join(VARIANTS)}")
+        raise ConfigError(unknown_name("variant", variant, VARIANTS))
     settings: dict[str, Any] = {"variant": variant, **VARIANTS[variant]}
     settings.update(overrides)
     return TD3Config.from_dict(settings)
@@ -334,7 +334,7 @@ def _finite(name: str, value: Any, low: float = -math.inf, what: str = "a finite
 
 
 def _one_of(what: str, value: Any, valid: Sequence[str]) -> None:
-    _check(value in valid, f"unknown {what} {value!r}; valid: {', '.join(valid)}")
+    _check(value in valid, unknown_name(what, value, valid))
 
 
 def validate(cfg: TD3Config) -> None:

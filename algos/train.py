@@ -34,6 +34,7 @@ from algos.cli import (
     os_error_text,
     prepare_folder,
     remove_created,
+    unknown_name,
 )
 from algos.config import (
     SETTING_KINDS,
@@ -135,7 +136,7 @@ def config_from_args(args: argparse.Namespace, base: TD3Config | None = None) ->
     settings = base.to_dict()
     if args.variant is not None:
         if args.variant not in VARIANTS:
-            raise ConfigError(f"unknown variant {args.variant!r}; valid: {', '.join(VARIANTS)}")
+            raise ConfigError(unknown_name("variant", args.variant, VARIANTS))
         settings.update(variant=args.variant, **VARIANTS[args.variant])
     settings.update(given_settings(args))
     return TD3Config.from_dict(settings)

@@ -366,3 +366,28 @@ def test_a_full_disk_while_merging_is_one_line_and_leaves_no_folder(tmp_path, mo
     assert err == [f"error: cannot write or read a file: No space left on device "
                    f"({tmp_path / 'merged' / 'tidy.csv'})"]
     assert not (tmp_path / "merged").exists()
+
+
+@pytest.mark.parametrize("args, hint", [
+    (["run", "compnents"], "(did you mean components?)"),
+    (["run", "components", "--budget", "quik"], "(did you mean quick?)"),
+    (["run", "init", "--variants", "init=orthogonl"], "(did you mean init=orthogonal?)"),
+    (["run", "init", "--set", "lrr=1"], "(did you mean lr?)"),
+    (["run", "components", "--set", "init=xavir"], "(did you mean xavier?)"),
+    (["run", "components", "--envs", "BipedalWalkr-v3"], "(did you mean BipedalWalker-v3, "),
+])
+def test_a_mistyped_name_gets_its_closest_matches(args, hint):
+    res = cli(*args, "--dry-run", timeout=120)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and hint in lines[0], res.stderr
+
+
+def test_an_unknown_env_reads_as_trains_does(tmp_path):
+    for env in ("Foo-v0", "bipedalwalker-v3"):
+        ours = cli("run", "components", "--envs", env, "--dry-run", timeout=120)
+        train = subprocess.run([sys.executable, "-m", "algos.train", "--env", env, "--out",
+                                str(tmp_path / "run")], cwd=REPO, capture_output=True, text=True,
+                               timeout=120)
+        assert ours.returncode == train.returncode == 2
+        assert ours.stderr == train.stderr, (ours.stderr, train.stderr)
