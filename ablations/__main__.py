@@ -46,8 +46,9 @@ examples:
   python -m ablations merge results/part1/components results/part2/components --out results/components
 
 Re-running the same command resumes an interrupted experiment (finished trials are kept).
-Exit status: 0 all trials finished, 1 some trial errored (tables still written),
-2 bad input, 130 interrupted (re-run to resume).
+Exit status: 0 all trials finished, 1 some trial errored (tables still written) or an OS
+error (a full disk), 2 bad input (an unwritable --out, --device cuda without CUDA included),
+130 interrupted (re-run to resume).
 """
 
 
