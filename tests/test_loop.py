@@ -334,8 +334,9 @@ def test_an_episode_ending_on_the_checkpoint_step_is_kept_once_by_a_resume(tmp_p
     after that checkpoint (the episode's row already written) and resumed keeps that row
     once and goes on with the next episode instead of running it again: its rows, replay
     buffer and evaluations up to the checkpoint are an uninterrupted run's. (Later
-    evaluations of the Box2D walkers may differ in the last digits: a fresh env's physics
-    is not bitwise that of an env that has run episodes before; Pendulum's are exact.)"""
+    evaluations of the Box2D walkers may differ: the resumed run's fresh evaluation env is
+    not bitwise the one that has run episodes before, and the difference grows over an
+    episode; Pendulum's are exact.)"""
 
     class Stop(Exception):
         pass
