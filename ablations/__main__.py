@@ -10,6 +10,7 @@ in about a second with one line and exit status 2.
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -25,7 +26,16 @@ from ablations.studies import (
     plan,
     run_counts,
 )
-from algos.cli import OneLineParser, fail
+from algos.cli import (
+    OneLineParser,
+    UnwritableError,
+    command_name,
+    fail,
+    os_error_text,
+    prepare_folder,
+    remove_created,
+)
+from algos.config import check_device
 from algos.schema import run_name
 
 EPILOG = """\
@@ -38,8 +48,9 @@ examples:
   python -m ablations export results/components --out results/components-so-far
 
 Re-running the same command resumes an interrupted experiment (finished trials are kept).
-Exit status: 0 all trials finished, 1 some trial errored (tables still written),
-2 bad input, 130 interrupted (re-run to resume).
+Exit status: 0 all trials finished, 1 some trial errored (tables still written) or an OS
+error (a full disk), 2 bad input (an unwritable --out, --device cuda without CUDA included),
+130 interrupted (re-run to resume).
 """
 
 
@@ -78,7 +89,7 @@ def _positive_float(text: str) -> float:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="python -m ablations", description="TD3-FORK+BC ablation grids on Ray Tune.",
+    p = _Parser(prog=command_name("ablations"), description="TD3-FORK+BC ablation grids on Ray Tune.",
                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", metavar="{list,run,merge,export}", parser_class=_Parser)
 
@@ -129,6 +140,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--retry-errored", action="store_true",
                    help="on resume, retry errored trials from their checkpoints (a diverged "
                         "trial fails again at once: it would diverge again)")
+    r.add_argument("--allow-mismatch", action="store_true",
+                   help="with --reuse: reuse a trial whose source measured it differently "
+                        "(episode time limit, evaluation episodes, reward scale) anyway; "
+                        "meta.json and the report's verdicts then say how")
     r.add_argument("--dry-run", action="store_true",
                    help="validate and print the grid; run nothing")
 
@@ -138,6 +153,10 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("--out", required=True, metavar="DIR",
                    help="the merged study folder (tidy.csv, tidy.parquet, episodes.csv, "
                         "trials.csv, meta.json)")
+    m.add_argument("--allow-mismatch", action="store_true",
+                   help="merge parts that measured an env's runs differently (episode time "
+                        "limit, evaluation episodes, reward scale); the report's verdicts "
+                        "then say how")
 
     e = sub.add_parser("export", help="the tables of an experiment as it stands, finished or "
                                       "still running (no Ray; the experiment is not changed)")
@@ -184,8 +203,7 @@ def _header(p) -> list[str]:
                             if x)
         limits.append(f"{env} {limit}")
     cfg = p.trials[0].config
-    cap = (f"; episodes capped at {cfg.max_episode_steps} steps (train and eval) to keep it fast"
-           if cfg.max_episode_steps else "")
+    cap = _cap_note(p)
     return [
         f"study {p.study.name} ({p.study.description}), budget {p.budget.name}: "
         f"{len(p.trials)} trials = {len(p.variants)} variant(s) x {len(p.envs)} env(s) x "
@@ -196,6 +214,27 @@ def _header(p) -> list[str]:
         p.warmup_note,
     ] + ([f"overrides: {', '.join(f'{k}={column_value(v)}' for k, v in p.overrides.items())}"]
          if p.overrides else [])
+
+
+def _cap_note(p) -> str:
+    """What the plan's episode time limits are, where a budget cap or an override sets them:
+    each env's own limit and the one its runs get (a cap never lengthens an episode)."""
+    from algos.config import env_time_limit
+
+    override = "max_episode_steps" in p.overrides
+    if p.budget.max_episode_steps is None and not override:
+        return ""
+    used = {env: p.env_config(env).max_episode_steps for env in p.envs}
+    if override:
+        limit = used[p.envs[0]]
+        return ("; episodes at each env's own time limit (override)" if limit is None
+                else f"; episodes limited to {limit:,} steps (train and eval, override)")
+    own = {env: env_time_limit(env) for env in p.envs}
+    capped = [f"{env} {own[env]:,} -> {used[env]:,}" if own[env] else f"{env} -> {used[env]:,}"
+              for env in p.envs if used[env] is not None]
+    kept = [f"{env} keeps its own {own[env]:,}" for env in p.envs if used[env] is None]
+    return (f"; episodes capped at {p.budget.max_episode_steps} steps (train and eval) to keep "
+            f"it fast: {', '.join(capped + kept)}")
 
 
 def _run(args) -> int:
@@ -209,9 +248,13 @@ def _run(args) -> int:
     seeds = args.seed_list if args.seed_list is not None else args.seeds
     p = plan(args.study, args.budget, envs=args.envs, seeds=seeds, steps=args.steps,
              variants=args.variants, overrides=parse_set(args.settings))
+    if args.device == "cuda" and not os.environ.get("RAY_ADDRESS"):
+        check_device("cuda")  # local Ray: this machine's GPUs (a cluster's: Ray's resources)
+    _check_folders(args)
     from ablations.reuse import reuse
 
-    reused = reuse(p, args.reuse, exclude=Path(args.out) / p.study.name)
+    reused = reuse(p, args.reuse, exclude=Path(args.out) / p.study.name,
+                   allow_mismatch=args.allow_mismatch)
     for line in _header(p):
         print(line)
     if args.reuse:
@@ -221,8 +264,9 @@ def _run(args) -> int:
     for r in reused:
         c = r.candidate
         used = f", its first {r.needed_steps:,} steps" if r.needed_steps is not None else ""
+        differs = f"; measured differently: {'; '.join(r.mismatches)}" if r.mismatches else ""
         print(f"  reused {r.key} <- {c.source.path} ({c.variant}, trial {c.trial_id}, "
-              f"{c.last_step:,} steps{used})")
+              f"{c.last_step:,} steps{used}{differs})")
     if args.dry_run:
         for t in p.trials:
             if run_name(t.variant, t.env, t.seed) not in by_key:
@@ -247,11 +291,31 @@ def _run(args) -> int:
     return outcome.exit_code
 
 
+def _check_folders(args) -> None:
+    """--out and a local --storage must be writable, checked before Ray starts; a dry run
+    creates neither."""
+    from ablations.storage import is_uri
+
+    created = prepare_folder(Path(args.out), "--out", create=not args.dry_run)
+    if args.storage and not is_uri(args.storage):
+        try:
+            prepare_folder(Path(args.storage).expanduser(), "--storage", create=not args.dry_run)
+        except UnwritableError:
+            remove_created(created)
+            raise
+
+
 def _merge(args, argv: list[str]) -> int:
     from ablations.merge import merge
 
     command = " ".join(shlex.quote(a) for a in ["python", "-m", "ablations", *argv])
-    out, meta, rows = merge(args.parts, args.out, command)
+    created = prepare_folder(Path(args.out), "--out")
+    try:
+        out, meta, rows = merge(args.parts, args.out, command,
+                                allow_mismatch=args.allow_mismatch)
+    except BaseException:
+        remove_created(created)  # a refused or failed merge leaves no new folder
+        raise
     print(f"merged {len(args.parts)} part(s) of study {meta['study']}: {meta['trials']} trials "
           f"({', '.join(meta['variants'])} on {', '.join(meta['envs'])}, seeds "
           f"{', '.join(map(str, meta['seeds']))}); {rows} tidy rows -> {out}/tidy.csv (and "
@@ -284,8 +348,10 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "export":
             return _export(args, argv)
         return _run(args)
-    except (PlanError, ConfigError) as exc:
+    except (PlanError, ConfigError, UnwritableError) as exc:
         return fail(str(exc), 2)
+    except OSError as exc:  # e.g. a full disk while writing the tables
+        return fail(f"cannot write or read a file: {os_error_text(exc)}", 1)
 
 
 if __name__ == "__main__":

@@ -99,11 +99,26 @@ def session_meta(plan: Plan, command, started, wall, records, resources, device,
         "warmup_note": plan.warmup_note,
         "eval": {"every": plan.trials[0].config.eval_every,
                  "episodes": plan.trials[0].config.eval_episodes,
-                 "max_episode_steps": plan.trials[0].config.max_episode_steps},
+                 # one value, or one per env where a cap leaves an env its own shorter limit
+                 "max_episode_steps": export.one_or_by_env(
+                     {env: plan.env_config(env).max_episode_steps for env in plan.envs})},
         "checkpoint_every": plan.trials[0].config.checkpoint_every,
         "overrides": {k: column_value(v) for k, v in plan.overrides.items()},
         "experiment_path": exp_path,
         "trials_run": len(plan.trials) - len(reused),
         "trials_reused": len(reused),
         "reused": [r.provenance() for r in reused],
+        **_comparability(reused),
     }
+
+
+def _comparability(reused: list[Reused]) -> dict:
+    """meta.json's ``comparability`` where trials measured differently were reused (with
+    --allow-mismatch): the report's verdicts name each difference."""
+    different = [r for r in reused if r.mismatches]
+    if not different:
+        return {}
+    return {"comparability": {
+        "variants": list(dict.fromkeys(r.key.split("/")[0] for r in different)),
+        "mismatches": list(dict.fromkeys(f"{r.key}: {m}" for r in different for m in r.mismatches)),
+        "unknown": []}}

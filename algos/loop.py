@@ -10,10 +10,12 @@
 - ``best_actor.pt`` (the actor of the best evaluation so far) and ``actor.pt`` (the last).
 
 A resumed run restarts the episode that was in progress when the checkpoint was written;
-every row written before the checkpoint is kept exactly once. A resume may raise the budget
-(``steps``, ``episodes``) and so continue a finished run; no other setting may change
-(``algos.run_folder``). A damaged checkpoint file raises ``CheckpointError`` before
-anything in the run folder changes; Ctrl-C raises :class:`Interrupted` with the step reached.
+every row written before the checkpoint is kept exactly once. An episode that ends on a
+checkpoint step is logged before that checkpoint is written, so it is never in progress.
+A resume may raise the budget (``steps``, ``episodes``) and so continue a finished run; no
+other setting may change (``algos.run_folder``). A damaged checkpoint file raises
+``CheckpointError`` before anything in the run folder changes; Ctrl-C raises
+:class:`Interrupted` with the step reached.
 """
 
 from __future__ import annotations
@@ -59,6 +61,16 @@ class Interrupted(KeyboardInterrupt):
         self.step = step
 
 
+def _save(obj, path: Path) -> None:
+    """``torch.save`` through a Python file, so that a failed write (a full disk) is an
+    OSError naming the file rather than torch's RuntimeError about a zip position."""
+    try:
+        with open(path, "wb") as f:
+            torch.save(obj, f)
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror, str(path)) from None
+
+
 def restore_checkpoint(src_dir: str | Path, out_dir: str | Path) -> None:
     """Copy a checkpoint folder (e.g. one handed back by Ray Tune) to where ``train(...,
     resume=True)`` looks for it."""
@@ -86,8 +98,11 @@ class _CsvLog:
             self._file.flush()
 
     def write(self, row: dict) -> None:
-        self._writer.writerow({k: _fmt(row.get(k)) for k in self.columns})
-        self._file.flush()
+        try:
+            self._writer.writerow({k: _fmt(row.get(k)) for k in self.columns})
+            self._file.flush()
+        except OSError as exc:  # name the file: a write error alone does not
+            raise OSError(exc.errno, exc.strerror, str(self.path)) from None
 
     def close(self) -> None:
         self._file.close()
@@ -144,6 +159,7 @@ class Trainer:
         self._last_fork_count = (0, 0)
         self._last_logged_step = -1
         self._last_row: dict = {}
+        self._deferred_checkpoint = False  # the last evaluation's checkpoint waits for its episode's end
         self.progress = self.episodes_log = _NoLog()
 
     # ---- the loop -----------------------------------------------------------------------
@@ -168,7 +184,7 @@ class Trainer:
                 self._save_checkpoint()
                 if self.on_evaluation is not None:
                     self.on_evaluation(self._last_row, self.out / "checkpoint")
-            torch.save(self.agent.actor.state_dict(), self.out / "actor.pt")
+            _save(self.agent.actor.state_dict(), self.out / "actor.pt")
         finally:
             self.progress.close()
             self.episodes_log.close()
@@ -239,7 +255,10 @@ class Trainer:
                 bar.update(200 if cfg.steps else 0)
             if self.step % cfg.eval_every == 0:
                 self._add_interval(time.perf_counter() - t0)
-                self._evaluate_and_log()
+                # An episode that ends on this step is logged before the checkpoint is
+                # written, so that the checkpoint holds its row and a resume never runs it
+                # again; the evaluation itself comes first either way.
+                self._evaluate_and_log(defer_checkpoint=terminated or truncated)
                 t0 = time.perf_counter()
             if terminated or truncated:
                 break
@@ -267,6 +286,8 @@ class Trainer:
                                  "return": raw_return, "length": length, "fell": fell,
                                  "stored": stored})
         self._add_interval(time.perf_counter() - t0)
+        if self._deferred_checkpoint:
+            self._checkpoint_and_report()
         if bar is not None and cfg.steps is None:
             bar.update(1)
 
@@ -283,7 +304,11 @@ class Trainer:
         self.wall_time += seconds
 
     # ---- evaluation and logging -----------------------------------------------------------
-    def _evaluate_and_log(self, force_checkpoint: bool = False) -> None:
+    def _evaluate_and_log(self, force_checkpoint: bool = False,
+                          defer_checkpoint: bool = False) -> None:
+        """Evaluate and write the progress row; then checkpoint (on the checkpoint interval,
+        or ``force_checkpoint``) and report the row, or with ``defer_checkpoint`` leave both
+        to the end of the episode that ends on this step."""
         cfg, agent = self.cfg, self.agent
         t0 = time.perf_counter()
         mean, std = evaluate_policy(self.eval_policy, self.eval_env, cfg.eval_episodes, cfg.seed)
@@ -315,13 +340,22 @@ class Trainer:
         self._last_row, self._last_logged_step = row, self.step
         if mean > self.best_eval:
             self.best_eval = mean
-            torch.save(agent.actor.state_dict(), self.out / "best_actor.pt")
+            _save(agent.actor.state_dict(), self.out / "best_actor.pt")
+        if defer_checkpoint:
+            self._deferred_checkpoint = True
+        else:
+            self._checkpoint_and_report(force_checkpoint)
+
+    def _checkpoint_and_report(self, force_checkpoint: bool = False) -> None:
+        """After the last evaluation row: the checkpoint when one is due, then
+        ``on_evaluation`` with the row."""
+        self._deferred_checkpoint = False
         checkpoint_dir = None
-        if force_checkpoint or self.step % cfg.checkpoint_every == 0:
+        if force_checkpoint or self._last_logged_step % self.cfg.checkpoint_every == 0:
             self._save_checkpoint()
             checkpoint_dir = self.out / "checkpoint"
         if self.on_evaluation is not None:
-            self.on_evaluation(row, checkpoint_dir)
+            self.on_evaluation(self._last_row, checkpoint_dir)
 
     def _progress_bar(self):
         if not self.show_progress:
@@ -339,10 +373,22 @@ class Trainer:
         saving never leaves a half-written checkpoint behind."""
         final, tmp, old = (self.out / n for n in ("checkpoint", "checkpoint.tmp", "checkpoint.old"))
         shutil.rmtree(tmp, ignore_errors=True)
+        try:
+            self._write_checkpoint(tmp)
+        except BaseException:  # a full disk, Ctrl-C: no half-written checkpoint stays
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+        if final.exists():
+            final.rename(old)
+        tmp.rename(final)
+        shutil.rmtree(old, ignore_errors=True)
+
+    def _write_checkpoint(self, tmp: Path) -> None:
         tmp.mkdir()
-        torch.save({"agent": self.agent.state_dict(), "torch_rng": torch.get_rng_state()},
-                   tmp / "agent.pt")
-        torch.save(self.buffer.state_dict(), tmp / "replay.pt")
+        _save({"agent": self.agent.state_dict(), "torch_rng": torch.get_rng_state()},
+              tmp / "agent.pt")
+        _save(self.buffer.state_dict(), tmp / "replay.pt")
         state = {
             "step": self.step, "episode": self.episode, "returns": self.returns,
             "best_eval": self.best_eval, "wall_time": self.wall_time,
@@ -356,11 +402,6 @@ class Trainer:
             shutil.copy2(self.out / name, tmp / name)
         if (self.out / "best_actor.pt").exists():
             shutil.copy2(self.out / "best_actor.pt", tmp / "best_actor.pt")
-        shutil.rmtree(old, ignore_errors=True)
-        if final.exists():
-            final.rename(old)
-        tmp.rename(final)
-        shutil.rmtree(old, ignore_errors=True)
 
     def _load_checkpoint(self) -> bool:
         ckpt = find_checkpoint(self.out)

@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import shlex
 import sys
 import tempfile
+from pathlib import Path
 
-from algos.cli import OneLineParser
+from algos.cli import OneLineParser, UnwritableError, command_name, os_error_text, prepare_folder
 
 from .errors import AnalysisError
 
@@ -47,12 +49,18 @@ def _add_final_return(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_threshold_and_reference(parser: argparse.ArgumentParser) -> None:
+def _add_threshold_and_reference(parser: argparse.ArgumentParser, walker: bool = False) -> None:
     """The return a run must reach and the FORK authors' runs to compare with: both
     reports and their checks."""
-    parser.add_argument(
-        "--threshold", type=float, default=300.0, help="return that counts as solved (default 300)"
-    )
+    if walker:
+        parser.add_argument("--threshold", type=float, default=300.0,
+                            help="return that counts as walking (default 300)")
+    else:
+        parser.add_argument(
+            "--threshold", type=float, default=None,
+            help="return that counts as solved (default: the one Gymnasium registers for the "
+            "study's envs, 300 for both walkers; required where an env registers none, e.g. "
+            "Pendulum-v1)")
     parser.add_argument(
         "--reference",
         type=_reference,
@@ -85,7 +93,7 @@ def _add_report_options(parser: argparse.ArgumentParser) -> None:
 
 def _add_walker_options(parser: argparse.ArgumentParser) -> None:
     _add_results(parser, "report folder, e.g. reports/walker", episodes=True)
-    _add_threshold_and_reference(parser)
+    _add_threshold_and_reference(parser, walker=True)
     parser.add_argument(
         "--same-config",
         default=None,
@@ -137,7 +145,7 @@ def _hardcore(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(prog="python -m analysis", description="Analyse walkbench results.")
+    parser = OneLineParser(prog=command_name("analysis"), description="Analyse walkbench results.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
     importer = commands.add_parser("import", help="turn external results into the tidy schema")
     importer.add_argument(
@@ -164,7 +172,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="IMPORTED",
         help="a folder written by 'import' (e.g. SB3 TD3): its runs join the study as extra "
         "variants, the first of them the baseline unless --baseline; the joined tables are "
-        "written into --out",
+        "written into --out. Runs measured differently (episode time limit, evaluation "
+        "episodes, reward scale) are refused",
+    )
+    report.add_argument(
+        "--allow-mismatch",
+        action="store_true",
+        help="with --baseline-from: join runs measured differently anyway; the report's "
+        "verdicts then say how they differ",
     )
     export = commands.add_parser(
         "export", help="per-run scores in rliable's {algorithm: scores[runs, tasks]} layout"
@@ -221,88 +236,129 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _stderr(line: str) -> None:
+    """Progress and warnings: on stderr, so that stdout keeps only what was written."""
+    print(line, file=sys.stderr, flush=True)
+
+
+def _check_out(args: argparse.Namespace) -> None:
+    """The folder a writing command writes into must be writable, checked before any work
+    (a refused command leaves no folder behind)."""
+    if args.command in ("import", "report", "walker"):
+        prepare_folder(Path(args.out), "--out", create=False)
+    elif args.command == "export":
+        prepare_folder(Path(args.out).parent, f"--out {args.out}: its folder", create=False)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
     try:
-        if args.command == "import":
-            from .importers import import_any
-
-            out, fmt = import_any(
-                args.src, args.out, fmt=args.format, study=args.study, variant=args.variant,
-                env=args.env, command="python -m analysis " + shlex.join(argv),
-            )
-            extra = ", episodes.csv" if fmt == "sb3" and (out / "episodes.csv").is_file() else ""
-            print(f"wrote {out}/tidy.csv, tidy.parquet{extra} and meta.json ({fmt})")
-            return 0
-        if args.command == "export":
-            from .export import export_rliable
-
-            npz, js = export_rliable(
-                args.results, args.out, metric=args.metric, k_final=args.k_final,
-                at_step=args.at_step, envs=args.envs,
-                command="python -m analysis " + shlex.join(argv),
-            )
-            print(f"wrote {npz} and {js}")
-            return 0
-        if args.command == "regenerate":
-            from .regenerate import report_args
-
-            rerun = report_args(args.report, check=args.check)
-            print("python -m analysis " + shlex.join(rerun))
-            return main(rerun)
-        if args.command in ("walker", "walker-check"):
-            return _walker(args)
-        if args.command in ("hardcore", "hardcore-check"):
-            return _hardcore(args)
-        if args.command == "coverage":
-            from .coverage import main as coverage_main
-
-            return coverage_main()
-        if args.command == "readme":
-            from .readme_block import update_all
-
-            stale = update_all(check=args.check)
-            if not args.check:
-                print("wrote README.md's generated block and reports/README.md")
-                return 0
-            if not stale:
-                print("README.md and reports/README.md are up to date")
-                return 0
-            print(f"{' and '.join(stale)} out of date: run python -m analysis readme",
-                  file=sys.stderr)
-            return 1
-        from .report import ReportOptions, check_report, write_report
-
-        options = ReportOptions(
-            baseline=args.baseline,
-            k_final=args.k_final,
-            at_step=args.at_step,
-            threshold=args.threshold,
-            reference=args.reference,
-            note=args.note,
-            pipeline_check=args.pipeline_check,
-        )
-        if args.command == "report" and args.baseline_from is not None:
-            from .baseline import join_external
-
-            # Joined in a scratch folder: the report checks everything before it writes, and
-            # copies the joined tables into --out, where its regenerate command finds them.
-            with tempfile.TemporaryDirectory(prefix="analysis-joined-") as tmp:
-                joined, imported = join_external(args.results, args.baseline_from, tmp)
-                if options.baseline is None:
-                    options = dataclasses.replace(options, baseline=imported[0])
-                out = write_report(joined, args.out, options)
-            print(f"wrote {out}/README.md")
-            return 0
-        if args.command == "report":
-            out = write_report(args.results, args.out, options)
-            print(f"wrote {out}/README.md")
-            return 0
-        return _up_to_date(args.out, check_report(args.results, args.out, options))
-    except AnalysisError as exc:
+        return _command(args, argv)
+    except (AnalysisError, UnwritableError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full disk, a file it may not read: one line, exit 1
+        print(f"error: cannot write or read a file: {os_error_text(exc)}", file=sys.stderr)
+        return 1
+
+
+def _command(args: argparse.Namespace, argv: list[str]) -> int:
+    _check_out(args)
+    if args.command == "import":
+        from .importers import import_any
+
+        out, fmt = import_any(
+            args.src, args.out, fmt=args.format, study=args.study, variant=args.variant,
+            env=args.env, command="python -m analysis " + shlex.join(argv),
+        )
+        extra = ", episodes.csv" if fmt == "sb3" and (out / "episodes.csv").is_file() else ""
+        print(f"wrote {out}/tidy.csv, tidy.parquet{extra} and meta.json ({fmt})")
+        return 0
+    if args.command == "export":
+        from .export import export_rliable
+
+        npz, js = export_rliable(
+            args.results, args.out, metric=args.metric, k_final=args.k_final,
+            at_step=args.at_step, envs=args.envs,
+            command="python -m analysis " + shlex.join(argv),
+            warn=lambda warning: _stderr(f"warning: {warning}"),
+        )
+        print(f"wrote {npz} and {js}")
+        return 0
+    if args.command == "regenerate":
+        from .regenerate import report_args, report_root
+
+        rerun = report_args(args.report, check=args.check)
+        print("python -m analysis " + shlex.join(rerun))
+        root = report_root(args.report, rerun)
+        here = os.getcwd()
+        os.chdir(root or here)  # the README's paths are relative to that root, not to here
+        try:
+            return main(rerun)
+        finally:
+            os.chdir(here)
+    if args.command in ("walker", "walker-check"):
+        return _walker(args)
+    if args.command in ("hardcore", "hardcore-check"):
+        return _hardcore(args)
+    if args.command == "coverage":
+        from .coverage import main as coverage_main
+
+        return coverage_main()
+    if args.command == "readme":
+        from .readme_block import update_all
+
+        stale = update_all(check=args.check)
+        if not args.check:
+            print("wrote README.md's generated block and reports/README.md")
+            return 0
+        if not stale:
+            print("README.md and reports/README.md are up to date")
+            return 0
+        print(f"{' and '.join(stale)} out of date: run python -m analysis readme",
+              file=sys.stderr)
+        return 1
+    return _report(args)
+
+
+def _report(args: argparse.Namespace) -> int:
+    """``report`` and ``check``."""
+    from .report import ReportOptions, check_report, write_report
+
+    options = ReportOptions(
+        baseline=args.baseline,
+        k_final=args.k_final,
+        at_step=args.at_step,
+        threshold=args.threshold,
+        reference=args.reference,
+        note=args.note,
+        pipeline_check=args.pipeline_check,
+    )
+    if args.command == "report" and args.allow_mismatch and args.baseline_from is None:
+        raise AnalysisError("--allow-mismatch applies to --baseline-from only")
+    if args.command == "report" and args.baseline_from is not None:
+        from .baseline import join_external
+        from .load import read_meta
+        from .verdicts import comparability_lines
+
+        # Joined in a scratch folder: the report checks everything before it writes, and
+        # copies the joined tables into --out, where its regenerate command finds them.
+        with tempfile.TemporaryDirectory(prefix="analysis-joined-") as tmp:
+            joined, imported = join_external(args.results, args.baseline_from, tmp,
+                                             allow_mismatch=args.allow_mismatch)
+            for line in comparability_lines(read_meta(tmp)):
+                print(f"note: {line.replace('**', '')}", file=sys.stderr)
+            if options.baseline is None:
+                options = dataclasses.replace(options, baseline=imported[0])
+            out = write_report(joined, args.out, options, progress=_stderr)
+        print(f"wrote {out}/README.md")
+        return 0
+    if args.command == "report":
+        out = write_report(args.results, args.out, options, progress=_stderr)
+        print(f"wrote {out}/README.md")
+        return 0
+    return _up_to_date(args.out, check_report(args.results, args.out, options))
 
 
 if __name__ == "__main__":

@@ -118,9 +118,9 @@ def test_budgets():
     assert warm == {"warmup=10000": 30, "warmup=5000": 15, "warmup=20000": 60}
     assert {t.levels["warmup"] for t in s.trials} == {10000, 5000, 20000}  # nominal levels
     assert "scaled" in s.warmup_note and "10000 -> 30" in s.warmup_note
-    o = plan("components", "paper", steps=2000, seeds=1, envs=["BipedalWalker-v3"],
+    o = plan("components", "paper", steps=20000, seeds=1, envs=["BipedalWalker-v3"],
              check_envs=False)
-    assert o.env_config("BipedalWalker-v3").steps == 2000 and o.seeds == (0,)
+    assert o.env_config("BipedalWalker-v3").steps == 20000 and o.seeds == (0,)
     assert set(BUDGETS) == {"smoke", "quick", "paper"}
 
 
@@ -317,3 +317,77 @@ def test_meta_names_the_commit_each_session_started_with(tmp_path):
     # a new experiment in the same place starts its own list
     meta = session("2026-12-04T10:00:00+00:00", "ccccccc", False)
     assert meta["machine"]["commit"] == "ccccccc" and len(meta["sessions"]) == 1
+
+
+# ---- the OS: no CUDA, an unwritable or full --out ------------------------------------------
+
+
+def test_device_cuda_without_cuda_is_refused_by_a_dry_run_too(tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    res = cli("run", "components", "--envs", "Pendulum-v1", "--device", "cuda", "--dry-run",
+              "--out", str(tmp_path / "results"), timeout=120)
+    assert res.returncode == 2
+    assert res.stderr.startswith("error: device 'cuda' is not available here: ")
+    assert len(res.stderr.strip().splitlines()) == 1 and not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("command", [
+    ["run", "components", "--envs", "Pendulum-v1", "--dry-run", "--out", "/sys/walkbench"],
+    ["run", "components", "--envs", "Pendulum-v1", "--out", "/sys/walkbench"],
+    ["run", "components", "--envs", "Pendulum-v1", "--storage", "/sys/walkbench/tune",
+     "--out", "{tmp}/results"],
+    ["merge", "{tmp}/part", "--out", "/sys/walkbench/merged"],
+])
+def test_an_unwritable_folder_is_refused_in_one_line_before_ray(tmp_path, command):
+    res = cli(*(a.format(tmp=tmp_path) for a in command), timeout=120)
+    assert res.returncode == 2, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: cannot write to --"), res.stderr
+    assert "/sys/walkbench" in lines[0] and "Ray" not in res.stdout
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_full_disk_while_merging_is_one_line_and_leaves_no_folder(tmp_path, monkeypatch,
+                                                                   capsys):
+    from ablations.__main__ import main
+    from tests.test_ablations_merge import make_part
+
+    part = make_part(tmp_path / "a", ["td3"], steps=10000)
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device", str(tmp_path / "merged" / "tidy.csv"))
+
+    monkeypatch.setattr(export, "write_tables", full_disk)
+    assert main(["merge", str(part), "--out", str(tmp_path / "merged")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: cannot write or read a file: No space left on device "
+                   f"({tmp_path / 'merged' / 'tidy.csv'})"]
+    assert not (tmp_path / "merged").exists()
+
+
+@pytest.mark.parametrize("args, hint", [
+    (["run", "compnents"], "(did you mean components?)"),
+    (["run", "components", "--budget", "quik"], "(did you mean quick?)"),
+    (["run", "init", "--variants", "init=orthogonl"], "(did you mean init=orthogonal?)"),
+    (["run", "init", "--set", "lrr=1"], "(did you mean lr?)"),
+    (["run", "components", "--set", "init=xavir"], "(did you mean xavier?)"),
+    (["run", "components", "--envs", "BipedalWalkr-v3"], "(did you mean BipedalWalker-v3, "),
+])
+def test_a_mistyped_name_gets_its_closest_matches(args, hint):
+    res = cli(*args, "--dry-run", timeout=120)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and hint in lines[0], res.stderr
+
+
+def test_an_unknown_env_reads_as_trains_does(tmp_path):
+    for env in ("Foo-v0", "bipedalwalker-v3"):
+        ours = cli("run", "components", "--envs", env, "--dry-run", timeout=120)
+        train = subprocess.run([sys.executable, "-m", "algos.train", "--env", env, "--out",
+                                str(tmp_path / "run")], cwd=REPO, capture_output=True, text=True,
+                               timeout=120)
+        assert ours.returncode == train.returncode == 2
+        assert ours.stderr == train.stderr, (ours.stderr, train.stderr)

@@ -157,7 +157,9 @@ def components_report(tmp_path_factory):
     root = tmp_path_factory.mktemp("components")
     tidy, episodes = components_tables(seeds=4, steps=60_000)
     results = write_study(root / "results", tidy, episodes, components_meta(tidy))
-    out = write_report(results, root / "report", ReportOptions(reference=str(fork_authors_dir())))
+    # Pendulum-v1 registers no solved return: the threshold is given, as it must be
+    out = write_report(results, root / "report",
+                       ReportOptions(reference=str(fork_authors_dir()), threshold=300.0))
     return results, out
 
 
@@ -216,7 +218,7 @@ def test_regeneration_is_byte_identical_and_check_spots_a_change(
     components_report, tmp_path, capsys
 ):
     results, out = components_report
-    options = ReportOptions(reference=str(fork_authors_dir()))
+    options = ReportOptions(reference=str(fork_authors_dir()), threshold=300.0)
     assert check_report(results, out, options) == []
     # A second, independent regeneration gives the same bytes.
     again = write_report(results, out, options, render_figures=False, write_to=tmp_path / "again")
@@ -234,7 +236,8 @@ def test_regeneration_is_byte_identical_and_check_spots_a_change(
     (stale / "comparisons.csv").write_text("edited\n")
     capsys.readouterr()
     assert (
-        main(["check", str(results), "--out", str(stale), "--reference", str(fork_authors_dir())])
+        main(["check", str(results), "--out", str(stale), "--reference", str(fork_authors_dir()),
+              "--threshold", "300"])
         == 1
     )
     assert capsys.readouterr().err.strip().splitlines() == [
@@ -276,7 +279,8 @@ def test_cli_bad_inputs_fail_with_one_line(tmp_path, components_report):
         run_cli("report", no_seed, "--out", tmp_path / "o"), "missing column(s) seed"
     )
     assert_one_line_error(
-        run_cli("report", results, "--out", tmp_path / "o", "--baseline", "sac"),
+        run_cli("report", results, "--out", tmp_path / "o", "--baseline", "sac", "--threshold",
+                "300"),
         "baseline 'sac' is not a variant in the data; "
         "choose one of: td3, td3-fork, td3-bc, td3-fork-bc",
     )
@@ -308,7 +312,8 @@ def test_a_note_goes_under_the_title_and_into_the_regenerate_command(tmp_path, c
     results, _ = components_report
     note = "A pipeline check at 3 seeds' budget, not a result: don't quote it."
     out = tmp_path / "noted"
-    assert run_cli("report", results, "--out", out, "--reference", "none", "--note", note).returncode == 0
+    assert run_cli("report", results, "--out", out, "--reference", "none", "--note", note,
+                   "--threshold", "300").returncode == 0
     readme = (out / "README.md").read_bytes()
     lines = readme.decode().splitlines()
     assert lines[:3] == ["# Study `components`", "", f"> **Note.** {note}"]
@@ -382,3 +387,52 @@ def test_reference_curves_use_colours_and_styles_no_variant_uses(n_variants):
         assert max(rgb) - min(rgb) > 0.05  # not a gray
         assert all(np.abs(np.subtract(rgb, r)).max() > 0.1 for r in reference_rgb)
     assert len(set(colors.values())) == n_variants
+
+
+def test_an_unwritable_or_full_out_is_one_line_and_changes_nothing(tmp_path, components_report,
+                                                                  monkeypatch, capsys):
+    results, report = components_report
+    for command in (["report", results, "--out", "/sys/walkbench/report"],
+                    ["export", results, "--rliable", "--out", "/sys/walkbench/scores.npz"],
+                    ["import", fork_authors_dir(), "--out", "/sys/walkbench/imported"]):
+        assert_one_line_error(run_cli(*command), "cannot write to --out /sys/walkbench/")
+
+    import analysis.markdown
+
+    written = []
+
+    def full_disk(df, path):
+        written.append(path)
+        if len(written) > 2:
+            raise OSError(28, "No space left on device", str(path))
+        df.to_csv(path, index=False)
+
+    monkeypatch.setattr(analysis.markdown, "write_csv", full_disk)
+    before = {p.relative_to(report): p.read_bytes() for p in report.rglob("*") if p.is_file()}
+    assert main(["report", str(results), "--out", str(report), "--reference", "none",
+                 "--threshold", "300"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: cannot write or read a file: No space ")
+    after = {p.relative_to(report): p.read_bytes() for p in report.rglob("*") if p.is_file()}
+    assert after == before  # the earlier report, untouched: no half-written one
+    assert main(["report", str(results), "--out", str(tmp_path / "new"), "--threshold", "300"]) == 1
+    assert not (tmp_path / "new").exists()
+
+
+def test_a_reports_commands_do_not_depend_on_where_they_are_run(tmp_path):
+    """The committed smoke report's README names repository-relative paths: regenerating it
+    from elsewhere, or checking it from inside reports/, finds it the same."""
+    def run(cwd, *args):
+        return subprocess.run([sys.executable, "-m", "analysis", *map(str, args)], cwd=cwd,
+                              capture_output=True, text=True, timeout=300)
+
+    elsewhere = run(tmp_path, "regenerate", REPO_ROOT / "reports" / "smoke", "--check")
+    assert elsewhere.returncode == 0, elsewhere.stderr
+    assert elsewhere.stdout.splitlines() == [
+        "python -m analysis check reports/smoke/tidy.csv --out reports/smoke --pipeline-check",
+        "reports/smoke is up to date"]
+    inside = run(REPO_ROOT / "reports", "check", "smoke/tidy.csv", "--out", "smoke",
+                 "--pipeline-check")
+    assert inside.returncode == 0 and inside.stdout.strip() == "smoke is up to date", \
+        inside.stdout + inside.stderr
+    assert not list(tmp_path.iterdir())
