@@ -33,9 +33,10 @@ def _study(tmp_path, envs):
 def test_a_pendulum_report_needs_a_threshold_given(tmp_path, capsys):
     study = _study(tmp_path, ("Pendulum-v1",))
     assert main(["report", str(study), "--out", str(tmp_path / "r"), "--reference", "none"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "Gymnasium registers none common to the study's envs " \
-        "(Pendulum-v1 none); give --threshold" in err[0]
+    *stages, error = capsys.readouterr().err.strip().splitlines()
+    assert "Gymnasium registers none common to the study's envs (Pendulum-v1 none); give " \
+        "--threshold" in error and error.startswith("error: ")  # one line, after the stage
+    assert stages == [stage for stage in stages if stage.startswith("report: [")]
     assert not (tmp_path / "r").exists()
     assert main(["report", str(study), "--out", str(tmp_path / "r"), "--reference", "none",
                  "--threshold", "-200"]) == 0
