@@ -4,8 +4,8 @@
 study of that factor quotes the claim, tests it on the score that measures it, and gives a
 verdict in words:
 
-- **supported**: the test is significant (Holm-corrected over the study's claims) in the
-  claimed direction;
+- **supported**: the test is significant (Holm-corrected over the report's one family of
+  tests, :mod:`analysis.family`) in the claimed direction;
 - **contradicted**: significant in the other direction;
 - **not decidable** at this study's seeds and budget otherwise, with the numbers that say
   why (the difference, its p, and the smallest p a rank test can reach at these seeds).
@@ -22,10 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy import stats as sps
 
+from . import family, stats
 from . import markdown as md
-from . import stats
 from .intervals import IQM_MIN_RUNS
 
 CENSORED = math.inf  # a run that never reached the threshold ranks after every one that did
@@ -95,21 +94,6 @@ def min_rank_p(n1: int, n2: int) -> float:
     return stats.mann_whitney_min_p(n1, n2)
 
 
-def rank_p(x: np.ndarray, y: np.ndarray) -> float:
-    """Two-sided Mann-Whitney p; censored values (inf) tie with each other, after the rest."""
-    x, y = x[~np.isnan(x)], y[~np.isnan(y)]
-    if len(x) == 0 or len(y) == 0:
-        return math.nan
-    if np.all(np.concatenate([x, y]) == x[0]):
-        return 1.0
-    both = np.concatenate([x, y])
-    finite = both[np.isfinite(both)]
-    big = float(finite.max()) + 1.0 if len(finite) else 0.0
-    x, y = (np.where(np.isinf(v), big, v) for v in (x, y))  # only the ranks matter
-    method = "exact" if len(set(np.concatenate([x, y]))) == len(x) + len(y) else "asymptotic"
-    return float(sps.mannwhitneyu(x, y, alternative="two-sided", method=method).pvalue)
-
-
 def summary(values: np.ndarray, score: str) -> str:
     """A score's per-run values and their median, as a report cell."""
     if score == "steps_to_threshold":
@@ -153,7 +137,8 @@ def arm_rows(scores: pd.DataFrame, baseline: str) -> pd.DataFrame:
                              "median": float(np.median(x[~np.isnan(x)])) if nx else math.nan,
                              "baseline_median": float(np.median(y[~np.isnan(y)])) if ny
                              else math.nan,
-                             "median_diff": median_difference(x, y), "p_mwu": rank_p(x, y),
+                             "median_diff": median_difference(x, y),
+                             "p_mwu": stats.mann_whitney_p(x, y),
                              "min_attainable_p": min_rank_p(nx, ny),
                              "values": summary(x, score), "baseline_values": summary(y, score)})
     return pd.DataFrame(rows)
@@ -162,11 +147,12 @@ def arm_rows(scores: pd.DataFrame, baseline: str) -> pd.DataFrame:
 # ---- verdicts ------------------------------------------------------------------------------
 
 
-def verdicts(claims: list[Claim], scores: pd.DataFrame, comparisons: pd.DataFrame,
-             baseline: str, alpha: float = stats.ALPHA) -> pd.DataFrame:
-    """One row per claim and env: the test, its Holm-corrected p (over the claims) and the
-    verdict. Final return and AUC use the report's comparisons (Welch's t-test on the runs);
-    steps to the threshold and the fraction after use a Mann-Whitney test."""
+def claim_tests(claims: list[Claim], scores: pd.DataFrame, comparisons: pd.DataFrame,
+                baseline: str) -> pd.DataFrame:
+    """One row per claim and env: the test and its (uncorrected) p. Final return and AUC
+    use the report's comparison of the arm with ``baseline`` (its Welch's t-test: the same
+    test, so one p and one verdict); steps to the threshold and the fraction after use a
+    Mann-Whitney test (exact at these sizes, :func:`analysis.stats.mann_whitney_p`)."""
     rows = []
     for claim in claims:
         for env in pd.unique(scores["env"]):
@@ -175,49 +161,48 @@ def verdicts(claims: list[Claim], scores: pd.DataFrame, comparisons: pd.DataFram
             if len(x) == 0 or len(y) == 0:
                 continue
             nx, ny = int((~np.isnan(x)).sum()), int((~np.isnan(y)).sum())
-            row = {"env": env, "variant": claim.variant, "score": claim.score,
-                   "direction": claim.direction, "n": nx, "n_baseline": ny,
-                   "values": summary(x, claim.score), "baseline_values": summary(y, claim.score)}
+            row = {"env": env, "variant": claim.variant, "baseline": baseline,
+                   "score": claim.score, "direction": claim.direction, "n": nx,
+                   "n_baseline": ny, "values": summary(x, claim.score),
+                   "baseline_values": summary(y, claim.score)}
             cmp = comparisons[(comparisons["metric"] == claim.score)
                               & (comparisons["variant"] == claim.variant)
+                              & (comparisons["baseline"] == baseline)
                               & (comparisons["env"] == env)] if len(comparisons) else comparisons
             if claim.score in ("final_return", "auc") and len(cmp):
                 c = cmp.iloc[0]
-                row.update(test="Welch's t-test", diff=float(c["diff"]), p=float(c["p_welch"]),
+                row.update(test=family.WELCH, diff=float(c["diff"]), p=float(c["p_welch"]),
                            diff_ci_low=float(c["diff_ci_low"]),
                            diff_ci_high=float(c["diff_ci_high"]), min_attainable_p=0.0)
             else:
-                row.update(test="Mann-Whitney U", diff=median_difference(x, y), p=rank_p(x, y),
-                           diff_ci_low=math.nan, diff_ci_high=math.nan,
-                           min_attainable_p=min_rank_p(nx, ny))
+                row.update(test=family.RANK, diff=median_difference(x, y),
+                           p=stats.mann_whitney_p(x, y), diff_ci_low=math.nan,
+                           diff_ci_high=math.nan, min_attainable_p=min_rank_p(nx, ny))
             rows.append(row)
-    out = pd.DataFrame(rows)
-    if out.empty:
-        return out
-    p = out["p"].to_numpy(float)
-    holm = np.full(len(p), np.nan)
-    ok = ~np.isnan(p)
-    if ok.any():
-        holm[ok] = stats.holm_bonferroni(p[ok])
-    out["p_holm"] = holm
-    out["verdict"] = [_verdict(r, alpha) for r in out.to_dict("records")]
-    return out
+    return pd.DataFrame(rows)
 
 
-def _verdict(row: dict, alpha: float) -> str:
-    diff, p = row["diff"], row["p_holm"]
-    if not (isinstance(p, float) and p < alpha) or math.isnan(diff) or diff == 0:
-        return "not decidable"
-    return "supported" if math.copysign(1, diff) == row["direction"] else "contradicted"
+def verdicts(claims: list[Claim], scores: pd.DataFrame, comparisons: pd.DataFrame,
+             baseline: str, alpha: float = stats.ALPHA) -> pd.DataFrame:
+    """The claims' tests with their verdicts, Holm-corrected over one family: the
+    ``comparisons`` given and the claims' own rank tests (a report adds its 2x2 effects,
+    :func:`analysis.family.correct`)."""
+    tests = claim_tests(claims, scores, comparisons, baseline)
+    if tests.empty:
+        return tests
+    return family.correct(comparisons if len(comparisons) else None, None, tests,
+                          alpha=alpha)[2]
 
 
-def verdict_text(claim: Claim, row: dict, budget: str, alpha: float = stats.ALPHA) -> str:
-    """The verdict in words, with the numbers that say so."""
+def verdict_text(claim: Claim, row: dict, budget: str, alpha: float = stats.ALPHA,
+                 note: str = "") -> str:
+    """The verdict in words, with the numbers that say so; ``note`` (a sentence, e.g. that
+    the arms ran on different CPU models) ends it."""
     label = {"final_return": "final return", "auc": "AUC",
              "steps_to_threshold": "steps to the threshold",
              "frac_above_after": "fraction of later evaluations at or above the threshold"}[
         claim.score]
-    if row["test"] == "Welch's t-test":
+    if row["test"] == family.WELCH:
         center = "mean" if max(row["n"], row["n_baseline"]) < IQM_MIN_RUNS else "IQM"  # no trim below 4
         diff = (f"difference in {center} "
                 f"{md.signed_ci(row['diff'], row['diff_ci_low'], row['diff_ci_high'])}")
@@ -232,7 +217,7 @@ def verdict_text(claim: Claim, row: dict, budget: str, alpha: float = stats.ALPH
                f"{row['test']} p={md.p_value(row['p'])}, Holm-corrected p={md.p_value(row['p_holm'])}")
     seeds = f"{row['n']} vs {row['n_baseline']} runs"
     verdict = row["verdict"]
-    if verdict == "not decidable":
+    if verdict == family.NOT_DECIDABLE:
         why = f"not significant at {alpha:g}"
         if row["min_attainable_p"] >= alpha:
             why = (f"with {seeds} a rank test cannot reach p < {alpha:g} (its smallest "
@@ -242,9 +227,9 @@ def verdict_text(claim: Claim, row: dict, budget: str, alpha: float = stats.ALPH
             lean = (" The numbers point the claimed way." if math.copysign(1, row["diff"])
                     == claim.direction else " The numbers point the other way.")
         return (f"**Not decidable at {budget}** ({why}). Tested on the {label}; the claim "
-                f"holds if {claim.reading}. {numbers}.{lean}")
+                f"holds if {claim.reading}. {numbers}.{lean}" + (f" {note}" if note else ""))
     return (f"**{verdict.capitalize()}** at {budget}. Tested on the {label}; the claim holds "
-            f"if {claim.reading}. {numbers}.")
+            f"if {claim.reading}. {numbers}." + (f" {note}" if note else ""))
 
 
 # ---- the report's sections ----------------------------------------------------------------
@@ -261,40 +246,45 @@ def budget_words(scores: pd.DataFrame) -> str:
     return f"{seeds} seed{'s' if seeds != 1 else ''} and {steps:,} steps"
 
 
-def claims_section(study: str, scores: pd.DataFrame, comparisons: pd.DataFrame,
-                   baseline: str, threshold: float) -> tuple[str, pd.DataFrame, pd.DataFrame]:
-    """The report's "The study's claim" and "Each arm against the baseline" sections, with
-    the tables behind them (``claims.csv``, ``arms.csv``); empty for a study without claims."""
+def claims_section(study: str, scores: pd.DataFrame, table: pd.DataFrame, arms: pd.DataFrame,
+                   baseline: str, threshold: float, notes: dict | None = None) -> str:
+    """The report's "The study's claim" and "Each arm against the baseline" sections from
+    the tables behind them (``claims.csv`` with the family's verdicts, ``arms.csv``); empty
+    for a study without claims. ``notes``: a sentence per (env, variant) to end its
+    verdicts with (the arms ran on different CPU models)."""
     claims = claims_for(study)
-    if not claims:
-        return "", pd.DataFrame(), pd.DataFrame()
-    table = verdicts(claims, scores, comparisons, baseline)
-    arms = arm_rows(scores, baseline)
+    if not claims or table.empty:
+        return ""
+    notes = notes or {}
     budget = budget_words(scores)
     lines = ["## The study's claim" + ("s" if len(claims) > 1 else ""), "",
              f"Each claim quoted, then tested against the baseline `{baseline}` on the score "
              f"that measures it (threshold {threshold:g}). Supported or contradicted only when "
-             "the test is significant at 0.05 after Holm's correction over the claims below; "
-             "otherwise not decidable with these runs.", ""]
+             "the test is significant at 0.05 after Holm's correction over this report's "
+             "family of tests (see How the runs are scored and compared); otherwise not "
+             "decidable with these runs.", ""]
     for claim in claims:
         rows = table[(table["variant"] == claim.variant) & (table["score"] == claim.score)]
         for row in rows.to_dict("records"):
             where = f" on {row['env']}" if scores["env"].nunique() > 1 else ""
+            note = notes.get((row["env"], claim.variant), "")
             lines.append(f"- **{claim.variant} vs {baseline}{where}**, {claim.source}: "
-                         f"{claim.quote}. {verdict_text(claim, row, budget)}")
+                         f"{claim.quote}. {verdict_text(claim, row, budget, note=note)}")
     lines += ["", "## Each arm against the baseline", "",
-              "Median over runs (per run in seed order); Mann-Whitney U two-sided, with the "
-              "smallest p these runs allow. Steps to the threshold: a run that never reached "
-              "it ranks last (censored); the fraction after is undefined (n/a) for it.", ""]
+              "Median over runs (per run in seed order); Mann-Whitney U two-sided (exact), with "
+              "the smallest p these runs allow. These p-values describe; they are not "
+              "corrected and carry no verdict (a claim's own test has its verdict above). "
+              "Steps to the threshold: a run that never reached it ranks last (censored); the "
+              "fraction after is undefined (n/a) for it.", ""]
     rows = [[r["env"], r["variant"], SCORE_LABELS[r["score"]], r["baseline_values"],
              r["values"], md.num(r["median_diff"], 2 if r["score"] == "frac_above_after" else 1,
                                  sign=True) if r["score"] != "steps_to_threshold" else
              _steps_diff(r["median_diff"]), md.p_value(r["p_mwu"]),
              md.p_value(r["min_attainable_p"])] for r in arms.to_dict("records")]
     lines.append(md.table(["env", "variant", "score", f"{baseline}", "arm",
-                           "median difference", "Mann-Whitney p", "smallest attainable p"],
-                          rows))
-    return "\n".join(lines), table, arms
+                           "median difference", "Mann-Whitney p (uncorrected)",
+                           "smallest attainable p"], rows))
+    return "\n".join(lines)
 
 
 def _steps_diff(x: float) -> str:

@@ -54,20 +54,25 @@ def figure_plan(a: Analysis) -> list[Figure]:
     curve_n = int(a.curves["n"].max()) if not a.curves.empty else 0
     center = "mean" if intervals.iqm_is_mean(curve_n) else "IQM"
     center_text = (
-        "Mean evaluation return across seeds (the IQM of fewer than 4 runs is the mean) "
+        "Mean evaluation return across seeds (thick; the IQM of fewer than 4 runs is the mean) "
         if center == "mean"
-        else "IQM evaluation return across seeds (the mean where fewer than 4 runs remain) "
+        else "IQM evaluation return across seeds (thick; the mean where fewer than 4 runs remain) "
     )
-    profile_n = int(a.profiles["n"].min()) if not a.profiles.empty else 0
+    tidy = a.study.tidy
     plan = [
         Figure(
             "learning_curves_steps.png",
             "Learning curves against environment steps",
-            center_text + "with its 95% CI band (t interval), one panel per env." + ref_note,
+            center_text + "over each run (thin, in its variant's colour), with the 95% CI band "
+            "of the centre (t interval), one panel per env."
+            + _range_note(a.curves, "step", figures.run_points(tidy, "step"), reference_rows,
+                          figures)
+            + _dropout_note(a.curves, figures) + ref_note,
             lambda p: figures.plot_learning_curves(
                 a.curves,
                 p,
                 x="step",
+                tidy=tidy,
                 reference=reference_rows,
                 threshold=thr,
                 mark_step=a.options.at_step,
@@ -88,11 +93,14 @@ def figure_plan(a: Analysis) -> list[Figure]:
             Figure(
                 "learning_curves_episodes.png",
                 "Learning curves against training episodes",
-                "As above against the number of training episodes finished; each run is "
-                "interpolated "
-                "between its evaluations, up to the last episode every run of the env reached.",
+                "As above against the number of training episodes finished: each run is drawn "
+                "up to its last evaluation, and the centre is taken over the runs interpolated "
+                "between their evaluations, up to the longest run's last episode."
+                + _range_note(a.curves_by_episode, "episode",
+                              figures.run_points(tidy, "episode"), None, figures)
+                + _dropout_note(a.curves_by_episode, figures),
                 lambda p: figures.plot_learning_curves(
-                    a.curves_by_episode, p, x="episode", threshold=thr
+                    a.curves_by_episode, p, x="episode", tidy=tidy, threshold=thr
                 ),
             )
         )
@@ -140,13 +148,14 @@ def figure_plan(a: Analysis) -> list[Figure]:
         Figure(
             "performance_profiles.png",
             f"Performance profiles of the {label}",
-            "Fraction of runs scoring above each threshold τ (Agarwal et al. 2021)"
+            "Fraction of runs scoring above each threshold τ (Agarwal et al. 2021), from "
+            + _run_counts(a.profiles)
             + (
-                f"; no bands: with {profile_n} runs a 95% band of a fraction spans most of "
-                f"[0, 1] and would hide the curves (drawn from {figures.PROFILE_BAND_MIN_RUNS} "
-                "runs per variant)."
-                if profile_n < figures.PROFILE_BAND_MIN_RUNS
-                else ", with light exact (Clopper-Pearson) 95% bands."
+                f"; no bands: with so few runs a 95% band of a fraction spans most of [0, 1] and "
+                f"would hide the curves (bands are drawn from {figures.PROFILE_BAND_MIN_RUNS} "
+                "runs per variant on)."
+                if _fewest_runs(a.profiles) < figures.PROFILE_BAND_MIN_RUNS
+                else "; light exact (Clopper-Pearson) 95% bands."
             ),
             lambda p: figures.plot_performance_profiles(a.profiles, p, label=label, threshold=thr),
         )
@@ -178,3 +187,42 @@ def figure_plan(a: Analysis) -> list[Figure]:
         )
     return plan
 
+
+
+def _range_note(curves: pd.DataFrame, x: str, runs: pd.DataFrame,
+                reference: pd.DataFrame | None, figures) -> str:
+    """The caption's words on the y-axis: it follows the data, and where the band is cut."""
+    cut = []
+    for env in pd.unique(curves["env"]):
+        last = curves.loc[curves["env"] == env, x].max()
+        refs = figures.reference_centres(reference, env, last) if x == "step" else []
+        low, high = figures.curve_range(curves, runs, env, refs)
+        beyond = figures.band_beyond(curves, env, low, high)
+        if beyond is not None:
+            cut.append(f"{md.num(beyond[0], 0)} to {md.num(beyond[1], 0)}"
+                       + (f" on {env}" if curves["env"].nunique() > 1 else ""))
+    text = " The y-axis follows the runs, not the band"
+    if not cut:
+        return text + "."
+    return (text + ": the band is cut at the panel's edge where it leaves it (it spans "
+            + "; ".join(cut) + ").")
+
+
+def _dropout_note(curves: pd.DataFrame, figures) -> str:
+    if not figures.runs_drop_out(curves):
+        return ""
+    return (" Where runs end before others, fewer are behind the centre: its line fades, and "
+            "the strip under each panel counts the runs behind each point.")
+
+
+def _fewest_runs(profiles: pd.DataFrame) -> int:
+    return int(profiles["n"].min()) if not profiles.empty else 0
+
+
+def _run_counts(profiles: pd.DataFrame) -> str:
+    """``3 runs per variant`` or ``2 to 5 runs per variant``: the true counts."""
+    if profiles.empty:
+        return "no runs"
+    low, high = _fewest_runs(profiles), int(profiles["n"].max())
+    return f"{low} run{'s' if high != 1 else ''} per variant" if low == high else (
+        f"{low} to {high} runs per variant")

@@ -137,80 +137,159 @@ def legend_below(fig, axes, *, max_columns: int = 4, title: str | None = None) -
         )
 
 
+RANGE_MARGIN = 0.05  # of the data's span, either side of a learning-curve panel
+
+
+def run_points(tidy: pd.DataFrame, x: str) -> pd.DataFrame:
+    """Each run's evaluations against ``x`` (``"step"`` or ``"episode"``, rows without an
+    episode count left out): env, variant, seed, ``x``, eval_return_mean, in run order."""
+    rows = tidy.dropna(subset=[x]) if x in tidy else tidy.iloc[0:0]
+    columns = ["env", "variant", "seed", x, "eval_return_mean"]
+    return rows[columns].sort_values(["env", "variant", "seed", x], kind="mergesort")
+
+
+def reference_centres(reference: pd.DataFrame | None, env: str, last_step: float) -> list:
+    """The reference curves of ``env`` up to ``last_step`` (a longer reference would squash a
+    short study): (variant, steps, IQM over its seeds, number of seeds) each."""
+    if reference is None:
+        return []
+    ref = reference[(reference["env"] == env) & (reference["step"] <= last_step)]
+    out = []
+    for variant, cell in ref.groupby("variant", sort=False):
+        matrix = cell.pivot(index="step", columns="seed", values="eval_return_mean")
+        out.append((variant, matrix.index, stats.iqm(matrix.to_numpy(float), axis=1),
+                    matrix.shape[1]))
+    return out
+
+
+def curve_range(curves: pd.DataFrame, runs: pd.DataFrame, env: str,
+                reference: list | None = None) -> tuple[float, float]:
+    """The y range of a learning-curve panel: it follows the data (every run, the centre
+    curves, the reference curves drawn), not the CI band, which at 3 seeds can be several
+    times as wide as the runs' spread and would squash them."""
+    values = [curves.loc[curves["env"] == env, "iqm"].to_numpy(float),
+              runs.loc[runs["env"] == env, "eval_return_mean"].to_numpy(float)]
+    values += [np.asarray(centre, dtype=float) for _, _, centre, _ in reference or []]
+    both = np.concatenate(values)
+    both = both[np.isfinite(both)]
+    low, high = float(both.min()), float(both.max())
+    pad = RANGE_MARGIN * (high - low) or 1.0
+    return low - pad, high + pad
+
+
+def band_beyond(curves: pd.DataFrame, env: str, low: float, high: float) -> tuple | None:
+    """The band's extent when it leaves the plotted range ``[low, high]`` (None if not)."""
+    cell = curves[curves["env"] == env]
+    band_low, band_high = cell["ci_low"].min(), cell["ci_high"].max()
+    if band_low < low or band_high > high:
+        return float(band_low), float(band_high)
+    return None
+
+
+def runs_drop_out(curves: pd.DataFrame) -> bool:
+    """Whether some variant has fewer runs behind some point of its curve than elsewhere."""
+    return bool((curves.groupby(["env", "variant"])["n"].nunique() > 1).any())
+
+
 def plot_learning_curves(
     curves: pd.DataFrame,
     path: str | Path,
     *,
     x: str = "step",
+    tidy: pd.DataFrame | None = None,
     reference: pd.DataFrame | None = None,
     threshold: float | None = None,
     mark_step: int | None = None,
 ) -> Path:
     """IQM evaluation return (the mean below 4 seeds) with its 95% CI band against ``x``
-    (``"step"`` or ``"episode"``), one panel per env. ``reference`` (tidy rows, e.g. from
-    :func:`analysis.load_reference_curves`) is drawn in black and gray, dashed and
-    dash-dotted (IQM over its seeds), in the panel of its env, over this study's steps.
-    ``mark_step`` draws a vertical line (the step the final return is taken at)."""
+    (``"step"`` or ``"episode"``), one panel per env, over each run of ``tidy`` drawn thin in
+    its variant's colour. The y-axis follows the data, not the band (cut at the panel's
+    edge). Where runs drop out (they end at different episodes), the centre line fades and
+    a strip under the panel counts the runs behind each point. ``reference`` (tidy rows,
+    e.g. from :func:`analysis.load_reference_curves`) is drawn in black and gray, dashed and
+    dash-dotted (IQM over its seeds), over this study's steps. ``mark_step`` draws a
+    vertical line (the step the final return is taken at)."""
     envs = list(pd.unique(curves["env"]))
     colors = variant_colors(list(pd.unique(curves["variant"])))
+    runs = run_points(tidy, x) if tidy is not None else pd.DataFrame(
+        columns=["env", "variant", "seed", x, "eval_return_mean"])
+    strip = runs_drop_out(curves)
     with figure_style():
         fig, axes = plt.subplots(
-            1, len(envs), figsize=(PANEL[0] * len(envs), PANEL[1] + 0.6), squeeze=False
+            2 if strip else 1, len(envs), squeeze=False, sharex="col",
+            figsize=(PANEL[0] * len(envs), PANEL[1] + (1.4 if strip else 0.6)),
+            gridspec_kw={"height_ratios": [4, 1]} if strip else None,
         )
-        for ax, env in zip(axes[0], envs, strict=True):
+        for column, env in enumerate(envs):
+            ax = axes[0][column]
             in_env = curves[curves["env"] == env]
+            last = in_env[x].max()
+            refs = reference_centres(reference, env, last) if x == "step" else []
+            for (variant, _), run in runs[runs["env"] == env].groupby(["variant", "seed"], sort=False):
+                ax.plot(run[x], run["eval_return_mean"], color=colors[variant], lw=0.7, alpha=0.45)
             for variant, cell in in_env.groupby("variant", sort=False):
-                n = int(cell["n"].max())
-                ax.plot(
-                    cell[x],
-                    cell["iqm"],
-                    color=colors[variant],
-                    lw=1.6,
-                    label=f"{variant} ({center_label(n)}, 95% CI)",
-                )
-                ax.fill_between(
-                    cell[x], cell["ci_low"], cell["ci_high"], color=colors[variant], alpha=0.2, lw=0
-                )
-                ax.set_title(f"{env}  (n = {n} seeds per variant)" if n else env)
-            low, high = in_env["ci_low"].min(), in_env["ci_high"].max()
-            if reference is not None and x == "step":
-                # Only over this study's steps: a 1M-step reference would squash a short run.
-                ref = reference[(reference["env"] == env) & (reference["step"] <= in_env[x].max())]
-                for i, (variant, cell) in enumerate(ref.groupby("variant", sort=False)):
-                    matrix = cell.pivot(index="step", columns="seed", values="eval_return_mean")
-                    color, ls = reference_style(i)
-                    ax.plot(
-                        matrix.index,
-                        stats.iqm(matrix.to_numpy(float), axis=1),
-                        color=color,
-                        lw=1.2,
-                        ls=ls,
-                        label=f"{REFERENCE_LABEL}: {variant} (IQM of {matrix.shape[1]} seeds)",
-                    )
+                _centre_line(ax, cell, x, colors[variant], variant)
+            for i, (variant, steps, centre, n_seeds) in enumerate(refs):
+                color, ls = reference_style(i)
+                ax.plot(steps, centre, color=color, lw=1.2, ls=ls,
+                        label=f"{REFERENCE_LABEL}: {variant} (IQM of {n_seeds} seeds)")
+            low, high = curve_range(curves, runs, env, refs)
+            ax.set_ylim(low, high)
+            ax.set_xlim(in_env[x].min(), last)
             threshold_line(ax, threshold, low, high)
-            if (
-                mark_step is not None
-                and x == "step"
-                and in_env[x].min() <= mark_step <= in_env[x].max()
-            ):
-                ax.axvline(mark_step, color="0.35", lw=0.9, ls="--", zorder=1)
-                ax.annotate(
-                    f"scored at {steps_label(mark_step)}",
-                    (mark_step, 0.02),
-                    xycoords=("data", "axes fraction"),
-                    xytext=(3, 0),
-                    textcoords="offset points",
-                    fontsize=8,
-                    color="0.35",
-                )
-            ax.set_xlabel("environment steps" if x == "step" else "training episodes")
+            if mark_step is not None and x == "step" and in_env[x].min() <= mark_step <= last:
+                _mark_step(ax, mark_step)
+            ax.set_title(env)
             ax.set_ylabel("evaluation return")
+            bottom = axes[-1][column]
+            if strip:
+                _count_strip(bottom, in_env, x, colors)
+            bottom.set_xlabel("environment steps" if x == "step" else "training episodes")
             if x == "step":
-                steps_axis(ax)
+                steps_axis(bottom)
             else:
-                episode_axis(ax)
-        legend_below(fig, axes)
+                episode_axis(bottom)
+        if len(runs):
+            axes[0][0].plot([], [], color="0.4", lw=0.7, alpha=0.6, label="each run (thin)")
+        legend_below(fig, axes[0])
         return save_figure(fig, path)
+
+
+def _centre_line(ax, cell: pd.DataFrame, x: str, color, variant: str) -> None:
+    """The centre curve (solid where every run is behind it, faded where fewer are) and its
+    band."""
+    n_max = int(cell["n"].max())
+    full = cell["iqm"].where(cell["n"] == n_max)
+    ax.plot(cell[x], cell["iqm"], color=color, lw=2.0, alpha=0.4)
+    ax.plot(cell[x], full, color=color, lw=2.0,
+            label=f"{variant} ({center_label(n_max)} of {n_max} runs, 95% CI)")
+    ax.fill_between(cell[x], cell["ci_low"], cell["ci_high"], color=color, alpha=0.12, lw=0)
+
+
+def _count_strip(ax, in_env: pd.DataFrame, x: str, colors: dict) -> None:
+    """The number of runs behind each point of each variant's curve, under the panel
+    (variants nudged apart so that equal counts stay visible)."""
+    variants = list(pd.unique(in_env["variant"]))
+    for i, (variant, cell) in enumerate(in_env.groupby("variant", sort=False)):
+        nudge = 0.12 * (i - (len(variants) - 1) / 2)
+        ax.step(cell[x], cell["n"] + nudge, where="post", color=colors[variant], lw=1.4)
+    n_max = int(in_env["n"].max())
+    ax.set_ylim(-0.5, n_max + 0.5)
+    ax.set_yticks(range(0, n_max + 1, max(1, n_max // 4)))
+    ax.set_ylabel("runs", fontsize=8)
+
+
+def _mark_step(ax, step: int) -> None:
+    ax.axvline(step, color="0.35", lw=0.9, ls="--", zorder=1)
+    ax.annotate(
+        f"scored at {steps_label(step)}",
+        (step, 0.02),
+        xycoords=("data", "axes fraction"),
+        xytext=(3, 0),
+        textcoords="offset points",
+        fontsize=8,
+        color="0.35",
+    )
 
 
 def plot_training_episodes(
@@ -343,7 +422,7 @@ def plot_performance_profiles(
             tau = profiles.loc[profiles["env"] == env, "tau"]
             if threshold is not None and tau.min() <= threshold <= tau.max():
                 ax.axvline(threshold, color="0.35", lw=0.9, ls=":")
-            ax.set_ylim(-0.02, 1.02)
+            ax.set_ylim(-0.05, 1.05)  # a profile at 0 or 1 stays off the frame
             ax.set_title(env)
             ax.set_xlabel(f"τ ({label})")
             ax.set_ylabel("fraction of runs with score > τ")
@@ -355,18 +434,22 @@ def plot_probability_of_improvement(
     comparisons: pd.DataFrame, path: str | Path, *, label: str
 ) -> Path:
     """P(variant run > baseline run) with its 95% CI for each variant and env, against 0.5
-    (no improvement) (Agarwal et al.)."""
+    (no improvement) (Agarwal et al.). The value is written beside each point, and the axis
+    runs a little past 0 and 1 so that a point there stays in sight."""
     rows = comparisons.reset_index(drop=True)
     envs = list(pd.unique(rows["env"]))
     variants = list(pd.unique(rows["variant"]))
-    colors = variant_colors([rows["baseline"].iloc[0]] + variants)
+    baseline = rows["baseline"].iloc[0]
+    colors = variant_colors([baseline] + variants)
+    # Room for the longest variant name beside the first panel (about 0.075 in per letter).
+    labels_width = 0.075 * max(len(v) for v in variants) + 0.3
     with figure_style():
         fig, axes = plt.subplots(
             1,
             len(envs),
             squeeze=False,
             sharey=True,
-            figsize=(4.6 * len(envs), 0.5 * len(variants) + 1.6),
+            figsize=(3.8 * len(envs) + labels_width, 0.5 * len(variants) + 1.7),
         )
         for ax, env in zip(axes[0], envs, strict=True):
             for y, variant in enumerate(variants):
@@ -375,22 +458,21 @@ def plot_probability_of_improvement(
                     continue
                 row = cell.iloc[0]
                 if np.isfinite(row["poi_ci_low"]):
-                    ax.plot(
-                        [row["poi_ci_low"], row["poi_ci_high"]],
-                        [y, y],
-                        color=colors[variant],
-                        lw=7,
-                        alpha=0.5,
-                        solid_capstyle="butt",
-                    )
-                ax.plot([row["prob_improvement"]], [y], "|", color="black", ms=14, mew=2)
+                    ax.plot([row["poi_ci_low"], row["poi_ci_high"]], [y, y], color=colors[variant],
+                            lw=7, alpha=0.5, solid_capstyle="butt")
+                value = row["prob_improvement"]
+                ax.plot([value], [y], "|", color="black", ms=14, mew=2)
+                ax.annotate(f"{value:.2f}", (value, y), xytext=(6 if value < 0.85 else -6, 7),
+                            textcoords="offset points", ha="left" if value < 0.85 else "right",
+                            fontsize=8)
             ax.axvline(0.5, color="0.35", lw=0.9, ls="--")
-            ax.set_xlim(-0.02, 1.02)
+            ax.set_xlim(-0.08, 1.08)
+            ax.set_xticks([0, 0.25, 0.5, 0.75, 1])
             ax.set_yticks(range(len(variants)))
-            ax.set_yticklabels([f"{v} > {rows['baseline'].iloc[0]}" for v in variants])
+            ax.set_yticklabels(variants)
             ax.set_ylim(len(variants) - 0.5, -0.5)
             ax.set_title(env, fontsize=10)
-            ax.set_xlabel(f"P(improvement) on {label}")
+            ax.set_xlabel(f"P(a run of the variant beats a {baseline} run)\non {label}", fontsize=9)
         fig.tight_layout()
         return save_figure(fig, path)
 

@@ -16,6 +16,7 @@ import pandas as pd
 from .claims import claims_for
 from .errors import AnalysisError
 from .intervals import IQM_MIN_RUNS
+from .setup_section import cpu_models, cpu_notes
 
 BEGIN = "<!-- begin generated: python -m analysis readme -->"
 END = "<!-- end generated -->"
@@ -112,13 +113,28 @@ def _study_lines(root: Path, name: str) -> list[str]:
             diff, p = "baseline", "-"
         lines.append(f"| {r.env} | {r.variant} | {r.iqm:.1f} [{r.iqm_ci_low:.1f}, "
                      f"{r.iqm_ci_high:.1f}] | {reached} | {stayed_text} | {diff} | {p} |")
-    lines += _claim_lines(folder)
+    notes = cpu_notes(meta, scores, str(comparisons["baseline"].iloc[0])) if len(comparisons) else {}
+    if notes:
+        lines += ["", "The baseline and the arms ran on different CPU models (a run repeats exactly "
+                  "only on one): " + "; ".join(
+                      f"{variant} on {', '.join(cpu_models(meta, scores, variant, env))}"
+                      for variant, env in _sides(scores, notes)) + "."]
+    lines += _claim_lines(folder, meta, scores)
     lines += ["", f"![{name} learning curves](reports/{name}/figures/learning_curves_steps.png)"]
     return lines
 
 
-def _claim_lines(folder: Path) -> list[str]:
-    """The verdict on each of the study's claims (``claims.csv``, :mod:`analysis.claims`)."""
+def _sides(scores: pd.DataFrame, notes: dict) -> list[tuple[str, str]]:
+    """(variant, env) of every run group on a side of a test that crosses CPU models."""
+    envs = {env for env, _ in notes}
+    return [(v, e) for (e, v), _ in scores.groupby(["env", "variant"], sort=False) if e in envs]
+
+
+def _claim_lines(folder: Path, meta: dict | None = None,
+                 scores: pd.DataFrame | None = None) -> list[str]:
+    """The verdict on each of the study's claims (``claims.csv``, :mod:`analysis.claims`),
+    from the report's one family of tests, as the report gives it; with the report's
+    ``meta.json`` and ``scores``, it says when the two sides ran on different CPU models."""
     path = folder / "claims.csv"
     if not path.is_file():
         return []
@@ -128,12 +144,15 @@ def _claim_lines(folder: Path) -> list[str]:
     # A claim of this harness (not of the study) is labelled as such, as in the report.
     ours = {(c.variant, c.score) for c in claims_for(folder.name) if c.source != "the study"}
     lines = [""]
-    for r in pd.read_csv(path).itertuples():
+    table = pd.read_csv(path)
+    for r in table.itertuples():
         p = "n/a" if pd.isna(r.p_holm) else f"{r.p_holm:.2f}"
         whose = "This harness's hypothesis" if (r.variant, r.score) in ours else "The study's claim"
+        crosses = scores is not None and (r.env, r.variant) in cpu_notes(meta, scores, r.baseline)
         lines.append(f"- {whose} on {r.variant} ({labels.get(r.score, r.score)}): "
-                     f"**{r.verdict}** (Holm-corrected p {p}; the report quotes the claim "
-                     "and gives the numbers).")
+                     f"**{r.verdict}** (Holm-corrected p {p}"
+                     + ("; its two sides ran on different CPU models" if crosses else "")
+                     + "; the report quotes the claim and gives the numbers).")
     return lines
 
 

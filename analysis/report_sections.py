@@ -8,16 +8,24 @@ import re
 
 import pandas as pd
 
-from . import claims, intervals, stats, tables
+from . import claims, family, intervals, stats, tables
 from . import markdown as md
-from .study_analysis import Analysis
+from .setup_section import cpu_notes
+from .study_analysis import Analysis, own_runs
 from .verdicts import center_name, short_label, verdict
 
 
 def scoring_section(a: Analysis) -> str:
     o = a.options
     thr = f"{o.threshold:g}"
-    n_tests = int(a.comparisons["p_welch"].notna().sum())
+    n_tests = a.family.size
+    where = ", ".join(
+        part for part, shown in (
+            ("the claims", not a.claims.empty),
+            ("the verdicts and the Holm p of the comparisons", not a.comparisons.empty),
+            ("the 2x2 effects' flags", not a.effects.empty),
+        ) if shown
+    )
     smallest = int(a.aggregates["n"].min()) if not a.aggregates.empty else 0
     iqm_line = (
         "- **IQM**: the interquartile mean (`scipy.stats.trim_mean(x, 0.25)`), which cuts "
@@ -51,16 +59,20 @@ def scoring_section(a: Analysis) -> str:
             "distribution-free interval between two order statistics, which needs at least 6 "
             "runs (n/a below). Differences from the baseline: Welch's interval for means, Yuen's "
             "for IQMs. All-envs rows pool the runs (the mean's CI stratified over envs).",
-            f"- **Comparisons** against the baseline `{a.baseline}`: two-sided Welch's t-test, "
-            "Holm-Bonferroni corrected over all "
-            f"{n_tests} comparisons in this report (Colas et al. 2019); Mann-Whitney U where its "
-            "group sizes let it reach 0.05 (else its smallest possible p is given); Hedges' g; "
+            f"- **Comparisons** against the baseline `{a.baseline}`: two-sided Welch's t-test "
+            "(Colas et al. 2019); Mann-Whitney U, exact (every split of the runs, ties at their "
+            "midranks), where its group sizes let it reach 0.05 (else its smallest possible p "
+            "is given); Hedges' g; "
             "probability of improvement P(variant run > baseline run), ties 1/2, with a "
             f"percentile bootstrap CI from {tables.POI_MIN_RUNS} seeds per group (n/a below, "
             "where it undercovers); seeds needed: the smallest number of seeds per group for a "
             "two-sample t-test to have 80% power against an effect of size |g| (noncentral t) "
             f"at {stats.ALPHA:g} / {max(n_tests, 1)}, the level Holm's correction asks of the "
             "smallest p.",
+            f"- **One family of tests**: every verdict in this report ({where}) comes from one "
+            f"Holm-Bonferroni correction over {a.family.describe()}. A test that appears in "
+            "two places is one test, with one corrected p and one verdict. The Mann-Whitney "
+            "p-values describe: they are not corrected and carry no verdict.",
         ]
     )
 
@@ -146,11 +158,24 @@ def comparisons_section(a: Analysis) -> str:
         "P(improvement) [95% CI]",
         f"seeds needed (80% power at {c['seeds_needed_alpha'].iloc[0]:.3g})",
     ]
-    verdicts = "\n".join(f"- {verdict(r, len(c), a.scores)}" for _, r in c.iterrows())
+    notes = cpu_notes(a.study.meta, a.scores, a.baseline)
+    lines = [verdict(r, a.family.size, a.scores, claim=_claim_of(a, r),
+                     note=notes.get((r["env"], r["variant"]), "")) for _, r in c.iterrows()]
+    verdicts = "\n".join(f"- {line}" for line in lines)
     return (
         f"## Verdicts against `{a.baseline}`\n\n{verdicts}\n\n"
         f"## Comparisons against `{a.baseline}`\n\n" + md.table(header, rows)
     )
+
+
+def _claim_of(a: Analysis, row: pd.Series) -> str:
+    """The verdict of the study's claim whose test this comparison is ("" if none)."""
+    if a.claims.empty:
+        return ""
+    same = a.claims[(a.claims["test"] == family.WELCH) & (a.claims["score"] == row["metric"])
+                    & (a.claims["env"] == row["env"]) & (a.claims["variant"] == row["variant"])
+                    & (a.claims["baseline"] == row["baseline"])]
+    return str(same["verdict"].iloc[0]) if len(same) else ""
 
 
 def effects_section(a: Analysis) -> str:
@@ -165,7 +190,7 @@ def effects_section(a: Analysis) -> str:
             f"{md.num(r['estimate'], sign=True)} {md.ci(r['ci_low'], r['ci_high'], sign=True)}",
             md.p_value(r["p"]),
             md.p_value(r["p_holm"]),
-            "n/a" if md.missing(r["p_holm"]) else ("yes" if r["p_holm"] < alpha else "no"),
+            {family.SIGNIFICANT: "yes", family.NOT_SIGNIFICANT: "no"}.get(r["verdict"], "n/a"),
             r["cells"],
         ]
         for _, r in a.effects.iterrows()
@@ -179,8 +204,8 @@ def effects_section(a: Analysis) -> str:
         "Interaction, on the same scale: half of (fork-bc - bc) - (fork - td3), so FORK's gain "
         "is the main effect plus the interaction with BC on and minus it with BC off. 95% CIs "
         "and t tests from each cell's own spread (Welch-Satterthwaite degrees of freedom); "
-        f"the flag is Holm-Bonferroni corrected over all {len(a.effects)} rows of this table, "
-        "as the comparisons are.\n\n"
+        "the flag is Holm-Bonferroni corrected over the report's one family of tests (above)."
+        "\n\n"
         + md.table(
             ["env", "score", "effect", "estimate [95% CI]", "p", "Holm p",
              f"significant at {alpha:g} (Holm)", "cells"],
@@ -274,17 +299,11 @@ def runs_section(a: Analysis) -> str:
 
 
 def study_claims(a: Analysis) -> tuple[str, pd.DataFrame, pd.DataFrame]:
-    """The study's claims on its factor (:mod:`analysis.claims`), if the study makes any."""
+    """The study's claims on its factor (:mod:`analysis.claims`), if the study makes any:
+    the section's text and the tables behind it (``claims.csv``, ``arms.csv``)."""
     name = str(a.study.tidy["study"].iloc[0])
-    imported = {v for e in (a.study.meta or {}).get("external") or [] for v in e["variants"]}
-    if not imported or not claims.claims_for(name):
-        return claims.claims_section(name, a.scores, a.comparisons, a.baseline,
-                                     a.options.threshold)
-    # The claims are about the study's own arms and its own baseline, not the imported runs
-    # that report --baseline-from adds.
-    own = a.scores[~a.scores["variant"].isin(imported)]
-    baseline = a.baseline if a.baseline not in imported else tables.resolve_baseline(
-        own, (a.study.meta or {}).get("baseline"))
-    comparisons = tables.compare(own, baseline, list(tables.COMPARED_METRICS))
-    return claims.claims_section(name, own, comparisons, baseline, a.options.threshold)
-
+    own = own_runs(a.study, a.scores)
+    text = claims.claims_section(name, own, a.claims, a.arms, a.claims_baseline,
+                                 a.options.threshold,
+                                 cpu_notes(a.study.meta, a.scores, a.claims_baseline))
+    return text, a.claims, a.arms

@@ -8,6 +8,8 @@ from collections.abc import Callable
 
 import pandas as pd
 
+from algos.schema import run_name
+
 from . import markdown as md
 from .load import Study
 from .scores import TRAIN_WINDOW
@@ -193,3 +195,50 @@ def _run_list(keys: list[str]) -> str:
         by.setdefault(label, []).append(seed)
     return "; ".join(f"{label} {', '.join(seeds)}" for label, seeds in by.items())
 
+
+
+# ---- the CPU model of each run: verdicts say when the two sides of a test differ ----------
+
+
+def run_cpus(meta: dict | None) -> dict[str, str]:
+    """The CPU model each run ran on, by run name (``td3/BipedalWalker-v3/s0``), as far as
+    meta.json records it: a reused run's own machine, else the machine of the part that ran
+    it. ``"*"`` holds the model of every other run when the study names only one."""
+    meta = meta or {}
+    parts = meta.get("parts") or []
+    models = {(p.get("machine") or {}).get("cpu") for p in parts}
+    machine = meta.get("machine") if isinstance(meta.get("machine"), dict) else {}
+    single = machine.get("cpu") if not parts else (models.pop() if len(models) == 1 else None)
+    cpus = {"*": single} if single else {}
+    for p in parts:
+        cpu = (p.get("machine") or {}).get("cpu")
+        cpus.update({run: cpu for run in p.get("runs") or [] if cpu})
+    for r in meta.get("reused") or []:
+        cpu = (r.get("machine") or {}).get("cpu")
+        if cpu:
+            cpus[r["trial"]] = cpu
+    return cpus
+
+
+def cpu_models(meta: dict | None, scores: pd.DataFrame, variant: str, env: str) -> list[str]:
+    """The CPU models the runs of ``variant`` on ``env`` ran on (empty when any is unknown)."""
+    cpus = run_cpus(meta)
+    seeds = scores.loc[(scores["variant"] == variant) & (scores["env"] == env), "seed"]
+    found = [cpus.get(run_name(variant, env, int(s)), cpus.get("*")) for s in seeds]
+    return [] if not found or None in found else sorted(set(found))
+
+
+def cpu_notes(meta: dict | None, scores: pd.DataFrame, baseline: str) -> dict:
+    """For each (env, variant) whose runs and the baseline's did not all run on one CPU
+    model, the sentence its verdicts end with. A run repeats exactly only on its own CPU
+    model (``ablations --reuse``), so there the machine changes along with the arm."""
+    notes = {}
+    for (env, variant), _ in scores.groupby(["env", "variant"], sort=False):
+        if variant == baseline:
+            continue
+        arm, base = (cpu_models(meta, scores, v, env) for v in (variant, baseline))
+        if arm and base and (arm != base or len(arm) > 1):
+            notes[(env, variant)] = (
+                f"The two sides ran on different CPU models ({variant}: {', '.join(arm)}; "
+                f"{baseline}: {', '.join(base)}), so the machine changes along with the arm.")
+    return notes

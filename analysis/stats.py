@@ -98,12 +98,67 @@ def welch_p(x: np.ndarray, y: np.ndarray) -> float:
         return float(stats.ttest_ind(x, y, equal_var=False).pvalue)
 
 
+# Mann-Whitney U: exact at every group size this project runs. The normal approximation
+# (tie and continuity corrected, scipy's "asymptotic") is used only when both groups have
+# more than NORMAL_MIN_RUNS runs and together more than EXACT_MAX_RUNS: there its p is within
+# 0.003 of the exact p (simulated in tests/test_analysis_stats.py); with a small group it is
+# not (off by 0.02 at 3 vs 97 runs, 0.05 at 5 vs 5), however many runs the other has.
+NORMAL_MIN_RUNS = 20
+EXACT_MAX_RUNS = 100
+
+
 def mann_whitney_p(x: np.ndarray, y: np.ndarray) -> float:
-    """Two-sided Mann-Whitney U p-value (scipy's default method: exact for small samples
-    without ties). NaN with an empty group."""
+    """Two-sided Mann-Whitney U p-value of the runs ``x`` against ``y``: NaNs are dropped,
+    ``inf`` (a run censored at its last evaluation) ties with ``inf`` and ranks after every
+    finite value. Exact (:func:`mann_whitney_exact_p`), so never below
+    :func:`mann_whitney_min_p`; the normal approximation only for large groups (see
+    ``NORMAL_MIN_RUNS``). NaN with an empty group; 1 when every run ties."""
+    x, y = (np.asarray(v, dtype=float) for v in (x, y))
+    x, y = x[~np.isnan(x)], y[~np.isnan(y)]
     if len(x) < 1 or len(y) < 1:
         return np.nan
-    return float(stats.mannwhitneyu(x, y, alternative="two-sided").pvalue)
+    if min(len(x), len(y)) > NORMAL_MIN_RUNS and len(x) + len(y) > EXACT_MAX_RUNS:
+        return mann_whitney_normal_p(x, y)
+    return mann_whitney_exact_p(x, y)
+
+
+def mann_whitney_exact_p(x: np.ndarray, y: np.ndarray) -> float:
+    """The exact two-sided Mann-Whitney p of two groups without NaNs: the permutation
+    distribution of the rank sum over every split of the pooled runs into groups of these
+    sizes, ties at their midranks, and p = 2 min(P(R <= r), P(R >= r)) capped at 1
+    (scipy.stats.permutation_test's two-sided p on the U statistic). Counting splits by rank
+    sum takes (k + 1) x (rank sums) x (n1 + n2) steps, k the smaller group: about 40 ms at
+    50 vs 50 runs."""
+    # Twice the midranks are whole numbers: count the splits by their (doubled) rank sum.
+    doubled = np.rint(2 * stats.rankdata(np.concatenate([x, y]))).astype(np.int64)
+    small = doubled[: len(x)] if len(x) <= len(y) else doubled[len(x):]
+    counts = _rank_sum_counts(doubled, len(small))
+    observed = int(small.sum())
+    lower, upper = counts[: observed + 1].sum(), counts[observed:].sum()
+    return float(min(1.0, 2 * min(lower, upper) / counts.sum()))
+
+
+def mann_whitney_normal_p(x: np.ndarray, y: np.ndarray) -> float:
+    """The normal approximation to the two-sided Mann-Whitney p (tie and continuity
+    corrected, scipy's ``method="asymptotic"``); ``inf`` ranks last."""
+    both = np.concatenate([x, y])
+    finite = both[np.isfinite(both)]
+    big = float(finite.max()) + 1.0 if len(finite) else 0.0  # only the ranks matter
+    x, y = (np.where(np.isposinf(v), big, v) for v in (x, y))
+    return float(stats.mannwhitneyu(x, y, alternative="two-sided", method="asymptotic").pvalue)
+
+
+def _rank_sum_counts(doubled: np.ndarray, k: int) -> np.ndarray:
+    """counts[s]: how many k-subsets of the runs have doubled ranks summing to s (a 0/1
+    knapsack count over the runs; float64 holds the counts' size at every n used)."""
+    top = int(np.sort(doubled)[len(doubled) - k:].sum())
+    counts = np.zeros((k + 1, top + 1))
+    counts[0, 0] = 1.0
+    for r in doubled:
+        # The right side is read before the write (numpy buffers overlapping operands), so
+        # each run joins a subset at most once.
+        counts[1:, r:] += counts[:-1, : top + 1 - r]
+    return counts[k]
 
 
 def mann_whitney_min_p(n_x: int, n_y: int) -> float:

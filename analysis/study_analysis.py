@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from . import claims, family, storage, tables
 from . import markdown as md
-from . import storage, tables
 from .errors import AnalysisError
 from .fork_authors import DEFAULT_REFERENCE
 from .load import Study, load_study
@@ -83,6 +83,10 @@ class Analysis:
     curves_by_episode: pd.DataFrame
     profiles: pd.DataFrame
     warnings: list[str]
+    claims: pd.DataFrame  # the study's claims, tests and verdicts (empty: no claims)
+    arms: pd.DataFrame  # each arm against the claims' baseline on four scores
+    claims_baseline: str  # the baseline the claims are tested against
+    family: family.Family  # the one family of tests every verdict is corrected over
 
 
 def analyse(results: str | Path, options: ReportOptions) -> Analysis:
@@ -101,6 +105,10 @@ def analyse(results: str | Path, options: ReportOptions) -> Analysis:
     baseline = tables.resolve_baseline(scores, options.baseline)
     metrics = list(tables.COMPARED_METRICS)
     comparisons = tables.compare(scores, baseline, metrics)
+    claim_tests, arms, claims_baseline = _claim_tables(study, scores, comparisons, baseline)
+    comparisons, effects, claim_table, tests = family.correct(
+        comparisons, tables.factorial_effects(scores, metrics), claim_tests,
+        power=comparisons.attrs["power"])
     return Analysis(
         study=study,
         options=options,
@@ -109,7 +117,7 @@ def analyse(results: str | Path, options: ReportOptions) -> Analysis:
         baseline=baseline,
         aggregates=pd.concat([tables.aggregate(scores, m) for m in metrics], ignore_index=True),
         comparisons=comparisons,
-        effects=tables.factorial_effects(scores, metrics),
+        effects=effects,
         curves=tables.learning_curve(study.tidy, "step"),
         curves_by_episode=tables.learning_curve(study.tidy, "episode"),
         profiles=tables.performance_profile(scores, PRIMARY_METRIC),
@@ -117,4 +125,38 @@ def analyse(results: str | Path, options: ReportOptions) -> Analysis:
         + list(scores.attrs.get("warnings", []))
         + list(comparisons.attrs.get("warnings", []))
         + storage.warnings(study),
+        claims=claim_table,
+        arms=arms,
+        claims_baseline=claims_baseline,
+        family=tests,
     )
+
+
+def _claim_tables(study: Study, scores: pd.DataFrame, comparisons: pd.DataFrame,
+                  baseline: str) -> tuple[pd.DataFrame, pd.DataFrame, str]:
+    """The study's claims' tests (uncorrected) and the arms table, against the baseline the
+    claims are about: the study's own, not the imported runs that ``report
+    --baseline-from`` adds (their comparisons are then computed among the study's own runs,
+    and join the family as tests of their own)."""
+    name = str(study.tidy["study"].iloc[0])
+    listed = claims.claims_for(name)
+    if not listed:
+        return pd.DataFrame(), pd.DataFrame(), baseline
+    imported = imported_variants(study)
+    if imported:
+        scores = own_runs(study, scores)
+        if baseline in imported:
+            baseline = tables.resolve_baseline(scores, (study.meta or {}).get("baseline"))
+        comparisons = tables.compare(scores, baseline, list(tables.COMPARED_METRICS))
+    return (claims.claim_tests(listed, scores, comparisons, baseline),
+            claims.arm_rows(scores, baseline), baseline)
+
+
+def imported_variants(study: Study) -> set[str]:
+    """The variants ``report --baseline-from`` joined to the study (meta.json's external)."""
+    return {v for e in (study.meta or {}).get("external") or [] for v in e["variants"]}
+
+
+def own_runs(study: Study, scores: pd.DataFrame) -> pd.DataFrame:
+    """The scores of the study's own runs, without imported ones."""
+    return scores[~scores["variant"].isin(imported_variants(study))]

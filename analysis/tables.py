@@ -67,8 +67,9 @@ def aggregate(scores: pd.DataFrame, metric: str = "final_return") -> pd.DataFram
 
 def _episode_grid(runs: list[pd.DataFrame], points: int) -> np.ndarray:
     # Seeds finish different numbers of episodes by a given step, so curves against
-    # episodes are interpolated onto a shared grid up to the shortest run's last episode.
-    last = min(run["episode"].max() for run in runs)
+    # episodes are interpolated onto a shared grid up to the longest run's last episode;
+    # past a run's last episode it is not behind the curve (``n`` counts who is).
+    last = max(run["episode"].max() for run in runs)
     return np.unique(np.round(np.linspace(0, last, points)))
 
 
@@ -81,8 +82,8 @@ def learning_curve(
     """IQM of the evaluation return across seeds (the mean below 4 seeds), with its 95% CI
     (:func:`analysis.intervals.location_ci`), per variant x env at each evaluation step
     (``x="step"``) or on a grid of training-episode counts (``x="episode"``; each run is
-    interpolated linearly between its evaluations, up to the last episode every run of the
-    env reached).
+    interpolated linearly between its evaluations, up to the last episode the longest run of
+    the env reached; ``n`` is the number of runs still going at each point).
 
     Columns: env, variant, ``x``, n, iqm, ci_low, ci_high. Empty for ``x="episode"`` when
     the table has no episode counts (e.g. imported data)."""
@@ -180,8 +181,10 @@ def compare(
     - ``diff`` = IQM(variant) - IQM(baseline), CI from Yuen's interval for a difference of
       trimmed means (Welch's for means when neither group is trimmed); ``mean_diff``;
     - ``p_welch``, ``p_mwu``: two-sided Welch's t-test and Mann-Whitney U; ``p_mwu_min``:
-      the smallest p the Mann-Whitney test can give with these group sizes; ``p_holm`` and
-      ``p_holm_mwu``: Holm-Bonferroni corrected over all rows of the table;
+      the smallest p the Mann-Whitney test can give with these group sizes (the test is exact
+      at these sizes, so its p is never smaller); ``p_holm``: Welch's p, Holm-Bonferroni
+      corrected over all rows of the table (a report corrects over its whole family of tests
+      instead, :mod:`analysis.family`);
     - ``hedges_g``; ``prob_improvement`` = P(variant run > baseline run), with a percentile
       bootstrap CI from ``POI_MIN_RUNS`` runs per group on (NaN below: it undercovers);
     - ``seeds_needed``: seeds per group for a two-sample t-test to detect an effect of size
@@ -230,7 +233,6 @@ def compare(
         "p_mwu",
         "p_mwu_min",
         "p_holm",
-        "p_holm_mwu",
         "hedges_g",
         "prob_improvement",
         "poi_ci_low",
@@ -242,7 +244,6 @@ def compare(
     # One family: every comparison in the study, so the chance of any false positive
     # among them stays under alpha.
     table["p_holm"] = stats.holm_bonferroni(table["p_welch"].to_numpy(float))
-    table["p_holm_mwu"] = stats.holm_bonferroni(table["p_mwu"].to_numpy(float))
     # Plan seeds at the level the verdicts use: Holm's first step tests the smallest of the
     # m p-values at alpha / m, so a design with power there survives the correction.
     tests = max(int(table["p_welch"].notna().sum()), 1)
@@ -257,7 +258,7 @@ def compare(
     return table[columns]
 
 
-_AFTER_HOLM = ("p_holm", "p_holm_mwu", "seeds_needed", "seeds_needed_alpha")
+_AFTER_HOLM = ("p_holm", "seeds_needed", "seeds_needed_alpha")
 
 
 def _comparison_row(x, y, metric, env, variant, baseline, n_resamples, seed):

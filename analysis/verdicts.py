@@ -7,7 +7,7 @@ import math
 
 import pandas as pd
 
-from . import intervals, stats
+from . import family, intervals, stats
 from . import markdown as md
 
 
@@ -37,27 +37,30 @@ def mann_whitney_text(row: pd.Series, alpha: float = stats.ALPHA) -> str:
     return f"Mann-Whitney p={md.p_value(row['p_mwu'])}"
 
 
-def verdict(row: pd.Series, n_tests: int, scores: pd.DataFrame, alpha: float = stats.ALPHA) -> str:
-    """One comparison in plain words, saying when the evidence is insufficient."""
+def verdict(row: pd.Series, n_tests: int, scores: pd.DataFrame, alpha: float = stats.ALPHA,
+            *, claim: str = "", note: str = "") -> str:
+    """One comparison in plain words, saying when the evidence is insufficient. The verdict
+    is the row's (``row["verdict"]``, from the report's one family of ``n_tests`` tests,
+    :mod:`analysis.family`); ``claim`` is the verdict of the study's claim when this is its
+    test, ``note`` a sentence to end with (the two sides ran on different CPU models)."""
     label = short_label(row["metric"], scores)
     name = f"**{row['variant']} vs {row['baseline']} on {row['env']}** ({label})"
     n, nb = int(row["n"]), int(row["n_baseline"])
-    effect = (
-        f"{center_name(n, nb)} difference "
-        f"{md.signed_ci(row['diff'], row['diff_ci_low'], row['diff_ci_high'])}"
-    )
+    center = center_name(n, nb)
+    effect = f"{center} difference {md.signed_ci(row['diff'], row['diff_ci_low'], row['diff_ci_high'])}"
     seeds = f"{n} seeds per group" if n == nb else f"{n} vs {nb} seeds"
+    ending = "".join(f" {t}" for t in (_claim_words(claim), note) if t)
     if min(n, nb) < 2:
         return (
             f"{name}: {effect}; cannot be tested with {min(n, nb)} seed in a group "
-            f"({n} vs {nb}): insufficient evidence either way; run more seeds."
+            f"({n} vs {nb}): insufficient evidence either way; run more seeds.{ending}"
         )
     tests = (
-        f"Welch p={md.p_value(row['p_welch'])}, Holm-corrected p={md.p_value(row['p_holm'])} over "
-        f"{n_tests} comparison{'s' if n_tests > 1 else ''} ({mann_whitney_text(row, alpha)})"
+        f"Welch p={md.p_value(row['p_welch'])}, Holm-corrected p={md.p_value(row['p_holm'])} "
+        f"({mann_whitney_text(row, alpha)})"
     )
     g, needed = row["hedges_g"], row["seeds_needed"]
-    if not md.missing(row["p_holm"]) and row["p_holm"] < alpha:
+    if row["verdict"] == family.SIGNIFICANT:
         direction = "higher" if row["mean_diff"] > 0 else "lower"
         text = (
             f"{name}: {effect}; {tests}: significant at {alpha:g} with {seeds}; "
@@ -65,8 +68,8 @@ def verdict(row: pd.Series, n_tests: int, scores: pd.DataFrame, alpha: float = s
             f"(Hedges' g = {md.num(g, 2)})."
         )
         if row["diff_ci_low"] <= 0 <= row["diff_ci_high"]:
-            text += f" The {center_name(n, nb)} CI still includes 0, so the size of the gap is uncertain."
-        return text
+            text += f" The {center} CI still includes 0, so the size of the gap is uncertain."
+        return text + ending
     level = _corrected_level(row, n_tests)
     if md.missing(g):
         need = "the effect size is undefined (no spread between seeds)"
@@ -81,14 +84,25 @@ def verdict(row: pd.Series, n_tests: int, scores: pd.DataFrame, alpha: float = s
             f"with {seeds}), about {int(needed)} seeds per group would give 80% power at {level}"
         )
     text = f"{name}: {effect}; {tests}: not significant at {alpha:g} with {seeds}; {need}."
-    if not md.missing(row["p_welch"]) and row["p_welch"] < alpha:
-        text += f" (Welch's p is under {alpha:g} before the correction for multiple comparisons.)"
-    if not md.missing(row["diff_ci_low"]) and (row["diff_ci_low"] > 0 or row["diff_ci_high"] < 0):
-        text += (
-            f" The 95% CI of the {center_name(n, nb)} difference excludes 0, but it is not "
-            f"corrected for the {n_tests} comparisons: suggestive only."
-        )
-    return text
+    return text + _uncorrected(row, center, n_tests, alpha) + ending
+
+
+def _claim_words(claim: str) -> str:
+    return (f"It is the test of the study's claim on this arm, which is therefore {claim} "
+            "(see the claim above)." if claim else "")
+
+
+def _uncorrected(row: pd.Series, center: str, n_tests: int, alpha: float) -> str:
+    """What the numbers say before the correction, without a verdict of their own."""
+    below = not md.missing(row["p_welch"]) and row["p_welch"] < alpha
+    excludes = not md.missing(row["diff_ci_low"]) and (row["diff_ci_low"] > 0 or row["diff_ci_high"] < 0)
+    if not (below or excludes):
+        return ""
+    said = " and ".join(
+        s for s, on in ((f"Welch's p is under {alpha:g}", below),
+                        (f"the 95% CI of the {center} difference excludes 0", excludes)) if on)
+    tests = f"the {n_tests} tests" if n_tests > 1 else "the one test"
+    return f" Before the correction over {tests} of this report's family, {said}."
 
 
 def _corrected_level(row: pd.Series, n_tests: int) -> str:

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import claims
+from analysis import claims, family, stats
 
 NAN = math.nan
 
@@ -38,11 +38,11 @@ def test_rank_p_puts_censored_runs_last():
     never = np.array([math.inf, math.inf, math.inf])
     later = np.array([80000.0, 90000.0, 100000.0])
     # censored ranks like "after every reached run": the same p as any three later runs
-    assert claims.rank_p(reached, later) == pytest.approx(0.1)
-    assert claims.rank_p(reached, never) == pytest.approx(
-        claims.rank_p(reached, np.array([1e9, 1e9, 1e9])))
-    assert claims.rank_p(never, never) == 1.0
-    assert math.isnan(claims.rank_p(np.array([NAN, NAN]), reached))
+    assert stats.mann_whitney_p(reached, later) == pytest.approx(0.1)
+    assert stats.mann_whitney_p(reached, never) == pytest.approx(
+        stats.mann_whitney_p(reached, np.array([1e9, 1e9, 1e9])))
+    assert stats.mann_whitney_p(never, never) == 1.0
+    assert math.isnan(stats.mann_whitney_p(np.array([NAN, NAN]), reached))
 
 
 def test_three_seeds_cannot_decide_a_rank_claim_and_say_why():
@@ -52,7 +52,7 @@ def test_three_seeds_cannot_decide_a_rank_claim_and_say_why():
     table = claims.verdicts([claim], scores, pd.DataFrame(), "warmup=10000")
     row = table.iloc[0].to_dict()
     assert row["verdict"] == "not decidable"
-    assert row["p"] == pytest.approx(claims.rank_p(np.array([120000.0, 120001, 120002]),
+    assert row["p"] == pytest.approx(stats.mann_whitney_p(np.array([120000.0, 120001, 120002]),
                                                    np.array([80000.0] * 3)))
     text = claims.verdict_text(claim, row, "3 seeds and 150,000 steps")
     assert text.startswith("**Not decidable at 3 seeds and 150,000 steps** (with 3 vs 3 runs a "
@@ -74,11 +74,12 @@ def test_ten_seeds_decide_for_and_against():
     assert against.iloc[0]["p_holm"] < 0.001
 
 
-def test_final_return_claims_use_the_reports_welch_comparison_and_holm_over_claims():
+def test_final_return_claims_use_the_reports_welch_comparison_and_its_corrected_p():
     scores = _scores({"hidden=400-300": [(300, 100, 80000, 0.9)] * 3,
                       "hidden=256-256": [(250, 90, 90000, 0.8)] * 3})
     comparisons = pd.DataFrame([{"metric": "final_return", "env": "BipedalWalker-v3",
-                                 "variant": "hidden=256-256", "diff": -50.0, "p_welch": 0.004,
+                                 "variant": "hidden=256-256", "baseline": "hidden=400-300",
+                                 "diff": -50.0, "p_welch": 0.004, "hedges_g": -2.0,
                                  "diff_ci_low": -70.0, "diff_ci_high": -30.0}])
     [claim] = claims.claims_for("hidden")
     row = claims.verdicts([claim], scores, comparisons, "hidden=400-300").iloc[0].to_dict()
@@ -86,9 +87,17 @@ def test_final_return_claims_use_the_reports_welch_comparison_and_holm_over_clai
     text = claims.verdict_text(claim, row, "3 seeds and 150,000 steps")
     # 3 runs a side: the IQM trims nothing, so the difference is named the mean's
     assert "difference in mean -50.0 [-70.0, -30.0]" in text and text.startswith("**Supported**")
-    # two claims: Holm doubles the smaller p
+    # The claim's test is the comparison's: one test in the family, however often it is named.
     both = claims.verdicts([claim, claim], scores, comparisons, "hidden=400-300")
-    assert both["p_holm"].tolist() == pytest.approx([0.008, 0.008])
+    assert both["p_holm"].tolist() == pytest.approx([0.004, 0.004])
+    # A second comparison joins the family: Holm doubles the smaller p, for both tables.
+    auc = comparisons.assign(metric="auc", p_welch=0.3)
+    two = pd.concat([comparisons, auc], ignore_index=True)
+    row = claims.verdicts([claim], scores, two, "hidden=400-300").iloc[0]
+    fixed, _, _, tests = family.correct(two, None, claims.claim_tests([claim], scores, two,
+                                                                      "hidden=400-300"))
+    assert row["p_holm"] == pytest.approx(0.008) == fixed["p_holm"].iloc[0]
+    assert tests.size == 2 and tests.shared == 1
 
 
 def test_each_arm_is_compared_on_four_scores_with_censored_steps():
@@ -107,9 +116,9 @@ def test_each_arm_is_compared_on_four_scores_with_censored_steps():
 
 
 def test_studies_without_claims_get_no_section():
-    section, table, arms = claims.claims_section("components", _scores({"td3": []}),
-                                                 pd.DataFrame(), "td3", 300)
-    assert section == "" and table.empty and arms.empty
+    section = claims.claims_section("components", _scores({"td3": []}), pd.DataFrame(),
+                                    pd.DataFrame(), "td3", 300)
+    assert section == ""
     assert {c.study for c in claims.CLAIMS} == {"init", "warmup", "hidden", "shaping"}
 
 

@@ -38,16 +38,18 @@ def test_three_seeds_call_the_iqm_the_mean_and_mann_whitney_unreachable(three_se
     assert "n/a (min 0.100)" in readme and "| = mean |" in readme
     assert "probably smaller" not in readme and "percentile bootstrap CIs are too narrow" not in readme
     assert "no IQM panel, since with fewer than 4 runs" in readme
-    assert "no bands: with 3 runs" in readme
+    assert "from 3 runs per variant; no bands" in readme
 
 
 def test_seeds_needed_are_planned_at_the_holm_level(three_seed_report):
     _, out = three_seed_report
     table = pd.read_csv(out / "comparisons.csv")
-    tests = int(table["p_welch"].notna().sum())
-    assert tests == 6 and np.allclose(table["seeds_needed_alpha"], 0.05 / 6, rtol=1e-5)
+    effects = pd.read_csv(out / "effects.csv")
+    # The family: 6 comparisons and the 6 2x2 effects; seeds are planned at 0.05 / 12.
+    tests = int(table["p_welch"].notna().sum()) + int(effects["p"].notna().sum())
+    assert tests == 12 and np.allclose(table["seeds_needed_alpha"], 0.05 / 12, rtol=1e-5)
     for _, row in table.iterrows():
-        assert row["seeds_needed"] == seeds_needed(row["hedges_g"], alpha=0.05 / 6)
+        assert row["seeds_needed"] == seeds_needed(row["hedges_g"], alpha=0.05 / 12)
     # Planning at 0.05 / 6 asks for more seeds than at 0.05 (here, for d = 1: 17 -> 28).
     assert seeds_needed(1.0, alpha=0.05 / 6) > seeds_needed(1.0)
     assert np.allclose(table["p_mwu_min"], 0.1)
