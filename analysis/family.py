@@ -75,8 +75,7 @@ class Family:
 
     def describe(self) -> str:
         """The family in words, e.g. ``6 tests: the comparisons with the baseline (4) and
-        the claims' own tests (2)``; a claim
-        tested on the final return or the AUC is that comparison's test."""
+        the claims' own tests (2)``, and how many comparisons are also a claim's test."""
         counts = self.tests[self.tests["p"].notna()].groupby("kind", sort=False).size()
         parts = [f"the {KIND_NAMES[k]} ({n})" for k, n in counts.items()]
         listed = parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
