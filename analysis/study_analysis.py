@@ -134,12 +134,14 @@ def analyse(results: str | Path, options: ReportOptions,
     say = progress or (lambda _stage: None)
     if options.note is not None and (not options.note.strip() or "\n" in options.note):
         raise AnalysisError(f"--note must be one non-empty line, got {options.note!r}")
-    say(f"loading {md.display_path(results)}")
     study = load_study(results)
     options = resolve_threshold(options, list(pd.unique(study.tidy["env"])))
     reference = resolve_reference(options.reference)
+    tables.resolve_baseline(study.tidy, options.baseline)  # a bad --baseline before any work
     runs = study.tidy.groupby(["variant", "env", "seed"]).ngroups
-    say(f"scoring {runs} runs")
+    # The first stage is said once the input is known to be good, so that a refused
+    # report prints its one-line error alone.
+    say(f"scoring {runs} runs of {md.display_path(results)}")
     scores = score_runs(
         study.tidy,
         k_final=options.k_final,

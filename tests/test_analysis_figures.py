@@ -81,7 +81,7 @@ def test_the_report_captions_say_the_runs_are_drawn_and_the_band_is_cut(tmp_path
     from tests.conftest_analysis import write_study
 
     folder = write_study(tmp_path / "results", three_seed_tidy())
-    out = write_report(folder, tmp_path / "report", ReportOptions(reference=None),
+    out = write_report(folder, tmp_path / "report", ReportOptions(reference=None, threshold=300.0),
                        render_figures=False)
     readme = (out / "README.md").read_text()
     assert "over each run (thin, in its variant's colour)" in readme

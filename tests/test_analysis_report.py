@@ -344,6 +344,7 @@ def test_regenerate_names_the_reports_it_knows_when_given_another_folder(tmp_pat
 
 
 def test_verdicts_say_when_the_evidence_is_insufficient():
+    from analysis import family
     from analysis.verdicts import verdict
 
     from .conftest_analysis import scores_frame
@@ -351,13 +352,15 @@ def test_verdicts_say_when_the_evidence_is_insufficient():
     rng = np.random.default_rng(4)
     scores = scores_frame({"base": rng.normal(0, 1, 5), "one": [3.0], "same": rng.normal(0, 1, 5)})
     scores.attrs["final_definition"] = "mean of the last 3 evaluations"
-    table = compare(scores, metrics=["final_return"])
+    table, _, _, tests = family.correct(compare(scores, metrics=["final_return"]))
     table.index = table["variant"]
-    single = verdict(table.loc["one"], len(table), scores)
+    assert tests.size == 1  # "one" cannot be tested, so only "same" is in the family
+    single = verdict(table.loc["one"], tests.size, scores)
     assert "cannot be tested with 1 seed in a group (1 vs 5): insufficient evidence" in single
-    null = verdict(table.loc["same"], len(table), scores)
+    null = verdict(table.loc["same"], tests.size, scores)
     assert "not significant at 0.05 with 5 seeds per group" in null
-    assert f"Holm-corrected p={table.loc['same', 'p_holm']:.3f} over 2 comparisons" in null
+    assert f"Holm-corrected p={table.loc['same', 'p_holm']:.3f}" in null
+    assert table.loc["same", "p_holm"] == table.loc["same", "p_welch"]  # a family of one
 
 
 def test_budget_values_per_env_are_shown_per_env():
@@ -411,8 +414,9 @@ def test_an_unwritable_or_full_out_is_one_line_and_changes_nothing(tmp_path, com
     before = {p.relative_to(report): p.read_bytes() for p in report.rglob("*") if p.is_file()}
     assert main(["report", str(results), "--out", str(report), "--reference", "none",
                  "--threshold", "300"]) == 1
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error: cannot write or read a file: No space ")
+    *stages, error = capsys.readouterr().err.strip().splitlines()
+    assert error.startswith("error: cannot write or read a file: No space ")  # one line,
+    assert all(line.startswith(("report: [", "warning: ")) for line in stages)  # after work
     after = {p.relative_to(report): p.read_bytes() for p in report.rglob("*") if p.is_file()}
     assert after == before  # the earlier report, untouched: no half-written one
     assert main(["report", str(results), "--out", str(tmp_path / "new"), "--threshold", "300"]) == 1

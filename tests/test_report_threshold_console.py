@@ -33,10 +33,9 @@ def _study(tmp_path, envs):
 def test_a_pendulum_report_needs_a_threshold_given(tmp_path, capsys):
     study = _study(tmp_path, ("Pendulum-v1",))
     assert main(["report", str(study), "--out", str(tmp_path / "r"), "--reference", "none"]) == 2
-    *stages, error = capsys.readouterr().err.strip().splitlines()
-    assert "Gymnasium registers none common to the study's envs (Pendulum-v1 none); give " \
-        "--threshold" in error and error.startswith("error: ")  # one line, after the stage
-    assert stages == [stage for stage in stages if stage.startswith("report: [")]
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Gymnasium registers none common to the study's envs " \
+        "(Pendulum-v1 none); give --threshold" in err[0]
     assert not (tmp_path / "r").exists()
     assert main(["report", str(study), "--out", str(tmp_path / "r"), "--reference", "none",
                  "--threshold", "-200"]) == 0
@@ -73,7 +72,7 @@ def test_the_report_says_its_stages_and_warnings_on_stderr_and_writes_the_same_f
     assert captured.out.strip().splitlines() == [f"wrote {tmp_path / 'cli'}/README.md"]
     err = captured.err.strip().splitlines()
     stages = [line.split("] ", 1)[1] for line in err if line.startswith("report: [")]
-    assert stages[:3] == [f"loading {study}", "scoring 8 runs",
+    assert stages[:2] == [f"scoring 8 runs of {study}",
                           "comparing every variant with td3 (tests and bootstrap intervals)"]
     assert "drawing figure 1 of 6: learning_curves_steps.png" in stages
     assert ("warning: dropped 1 evaluation(s) with NaN eval_return_mean: "
