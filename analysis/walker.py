@@ -21,7 +21,7 @@ from . import markdown as md
 from . import report_files as files
 from .same_config import section as same_config_section
 from .setup_section import walker_setup
-from .study_analysis import ReportOptions
+from .study_analysis import ReportOptions, default_threshold
 from .walker_analysis import Walker, analyse_walker
 from .walker_sections import (
     comparison_section,
@@ -37,7 +37,8 @@ WALKER_FILES = ("README.md", "milestones.csv")  # what check compares byte for b
 def render_walker_readme(w: Walker, out: str | Path) -> str:
     """README.md of the report folder ``out`` (its gif.json and actor files included)."""
     out_text = md.display_path(out)
-    flags = ReportOptions(threshold=w.threshold, reference=w.reference_option).flags()
+    flags = ReportOptions(threshold=w.threshold, env_threshold=default_threshold([w.env]),
+                          reference=w.reference_option).flags()
     if w.same_config_option is not None:
         flags = (flags + " " if flags else "") + f"--same-config {md.display_path(w.same_config_option)}"
     args = f"{out_text}/tidy.csv --out {out_text}" + (f" {flags}" if flags else "")
