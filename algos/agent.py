@@ -3,6 +3,11 @@
 One code path for every variant: FORK and BC each add their term (``algos.losses``) when
 their flag is on and nothing when it is off. With memory (LSTM-TD3) the actor and critics
 also read a history (``algos.memory``); every call passes it, ``None`` without memory.
+
+This is the fast path: its speed comes from ``algos.fast_update`` (fused Adam, one optimizer
+step for the critics and FORK's models, no weight gradients for the critic in the actor step,
+stacked calls). ``algos.reference`` is the same update written as the papers' reference code
+reads; the tests check that both agree.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from torch import nn
 
 from algos import losses
 from algos.config import TD3Config
+from algos.fast_update import NoWeightGrad, fused_adam, in_one_call, minimise, parameters_of
 from algos.memory import History, HistoryWindow
 from algos.networks import MLP, build_actor, init_weights, make_mlp, memory_branch
 from algos.policy import Policy
@@ -47,37 +53,6 @@ class UpdateStats:
 
     def as_floats(self) -> dict[str, float]:
         return {k: (float("nan") if v is None else float(v)) for k, v in vars(self).items()}
-
-
-def _adam(params, lr: float, device: torch.device) -> torch.optim.Adam:
-    # Fused Adam is about 2.7x faster than foreach on these shapes (measured by make bench).
-    return torch.optim.Adam(params, lr=lr, fused=True if device.type in ("cpu", "cuda") else None)
-
-
-class _NoWeightGrad:
-    """Context in which ``modules`` pass gradients to their inputs but compute none for their
-    own weights (the actor step needs dQ/da, not dQ/dtheta)."""
-
-    def __init__(self, *modules: nn.Module) -> None:
-        self.params = [p for m in modules for p in m.parameters()]
-
-    def __enter__(self) -> None:
-        for p in self.params:
-            p.requires_grad_(False)
-
-    def __exit__(self, *exc) -> None:
-        for p in self.params:
-            p.requires_grad_(True)
-
-
-def _in_one_call(net: nn.Module, first: tuple[torch.Tensor, History | None],
-                 second: tuple[torch.Tensor, History | None]) -> tuple[torch.Tensor, torch.Tensor]:
-    """``net`` on two batches, each ``(input, history or None)``, as one call on their
-    stacked rows: fewer, larger matrix products than two calls."""
-    (x1, h1), (x2, h2) = first, second
-    out = net(torch.cat([x1, x2], 0), None if h1 is None else History.cat([h1, h2]))
-    n = x1.shape[0]
-    return out[:n], out[n:]
 
 
 class TD3Agent:
@@ -120,23 +95,16 @@ class TD3Agent:
             net.requires_grad_(False)
 
         # The critics and FORK's models are fitted on the same batch every update, each on
-        # its own loss. Adam is per parameter, so one optimizer over all of them, stepped
-        # after one backward of the summed (independent) losses, is the same maths as
-        # separate optimizers with a third of the per-call overhead.
-        self.actor_opt = _adam(self.actor.parameters(), cfg.lr, dev)
-        model_params = [*self.q1.parameters(), *self.q2.parameters()]
-        if cfg.fork:
-            model_params += [*self.system_model.parameters(), *self.reward_model.parameters()]
-        self.model_opt = _adam(model_params, cfg.lr, dev)
-
-        online = (self.q1, self.q2, self.actor)
-        targets = (self.q1_target, self.q2_target, self.actor_target)
-        self._online_params = [p for net in online for p in net.parameters()]
-        self._target_params = [p for net in targets for p in net.parameters()]
-        self._critic_params = [p for net in online[:2] for p in net.parameters()]
-        self._critic_target_params = [p for net in targets[:2] for p in net.parameters()]
-        frozen = [self.q1] + ([self.system_model, self.reward_model] if cfg.fork else [])
-        self._frozen_in_actor_step = _NoWeightGrad(*frozen)
+        # its own loss, by one optimizer (see algos.fast_update.minimise).
+        self.actor_opt = fused_adam(self.actor.parameters(), cfg.lr, dev)
+        fork_models = (self.system_model, self.reward_model) if cfg.fork else ()
+        self.model_opt = fused_adam(parameters_of(self.q1, self.q2, *fork_models), cfg.lr, dev)
+        # Polyak pairs: the targets of (critics, actor), and of the critics alone.
+        self._online_params = parameters_of(self.q1, self.q2, self.actor)
+        self._target_params = parameters_of(self.q1_target, self.q2_target, self.actor_target)
+        self._critic_params = parameters_of(self.q1, self.q2)
+        self._critic_target_params = parameters_of(self.q1_target, self.q2_target)
+        self._frozen_in_actor_step = NoWeightGrad(self.q1, *fork_models)
 
         # FORK clips predicted states to the observation bounds seen so far (per dimension).
         self.obs_low = torch.full((obs_dim,), float("inf"), device=dev)
@@ -197,19 +165,14 @@ class TD3Agent:
         ``critic_only``: the critics, FORK's models and, on the delayed calls, the critics'
         targets, but neither the actor nor its target (the FORK authors' Hardcore notebook
         after an episode it did not store). The call still counts towards the delay."""
+        batch, memory, next_memory = self._on_device(batch, memory, next_memory)
         cfg, lay = self.cfg, self.layout
-        if self.uses_memory != (memory is not None):
-            raise ValueError("a memory agent's update needs the batch's histories, and only it")
-        if batch.device != self.device:
-            batch = batch.to(self.device, non_blocking=True)
-            if memory is not None:
-                memory, next_memory = (History(h.steps.to(self.device), h.length.to(self.device))
-                                       for h in (memory, next_memory))
         self.updates += 1
-        obs, action = batch[:, lay.obs], batch[:, lay.action]
-        next_obs, reward, not_done = batch[:, lay.next_obs], batch[:, lay.reward], batch[:, lay.not_done]
-        obs_action = batch[:, lay.obs_action]
+        obs, action, next_obs = batch[:, lay.obs], batch[:, lay.action], batch[:, lay.next_obs]
+        reward, not_done, obs_action = batch[:, lay.reward], batch[:, lay.not_done], batch[:, lay.obs_action]
 
+        # The critics regress onto the clipped double-Q target of eq. 2, with target policy
+        # smoothing a' = clip(pi'(s') + clip(eps, -c, c)).
         with torch.no_grad():
             noise = torch.randn_like(action) * self.policy_noise
             next_action = losses.smoothed_target_action(
@@ -222,28 +185,47 @@ class TD3Agent:
         critic_loss = losses.critic_loss(self.q1(obs_action, memory), self.q2(obs_action, memory),
                                          target)
         self.stats.critic_loss = critic_loss.detach()
-        model_loss = critic_loss
-        fork_ready = False
+        # FORK's system and reward networks learn on the same batch (eqs. 4-6), in the same
+        # optimizer step as the critics.
+        model_loss, fork_ready = critic_loss, False
         if cfg.fork:
-            self._sync_bounds()
-            sys_loss = losses.system_loss(self.predict_next_obs(obs_action), next_obs)
-            rew_loss = losses.reward_loss(
-                self.reward_model(batch[:, lay.obs_action_next_obs]), reward)
-            self.stats.system_loss, self.stats.reward_loss = sys_loss.detach(), rew_loss.detach()
+            sys_loss, rew_loss = self._fork_model_losses(batch)
             model_loss = model_loss + sys_loss + rew_loss
             # FORK's actor terms apply only while the system model is accurate enough
             # (the authors' sys_threshold); one host read per update, cheap on CPU.
             fork_ready = sys_loss.item() < cfg.fork_threshold
-        self.model_opt.zero_grad(set_to_none=True)
-        model_loss.backward()
-        self.model_opt.step()
+        minimise(self.model_opt, model_loss)
 
+        # Delayed policy updates: the actor and every target each policy_delay-th call.
         if self.updates % cfg.policy_delay == 0:
             if critic_only:
                 losses.polyak_update(self._critic_target_params, self._critic_params, cfg.tau)
             else:
                 self._actor_step(obs, action, fork_ready, memory)
                 losses.polyak_update(self._target_params, self._online_params, cfg.tau)
+
+    def _on_device(self, batch: torch.Tensor, memory: History | None,
+                   next_memory: History | None) -> tuple[torch.Tensor, History | None, History | None]:
+        """The batch and its histories on the agent's device (a no-op on the CPU)."""
+        if self.uses_memory != (memory is not None):
+            raise ValueError("a memory agent's update needs the batch's histories, and only it")
+        if batch.device != self.device:
+            batch = batch.to(self.device, non_blocking=True)
+            if memory is not None:
+                memory, next_memory = (History(h.steps.to(self.device), h.length.to(self.device))
+                                       for h in (memory, next_memory))
+        return batch, memory, next_memory
+
+    def _fork_model_losses(self, batch: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """FORK's system loss (eq. 4) and reward loss (eqs. 5-6) on a replay batch."""
+        lay = self.layout
+        self._sync_bounds()
+        sys_loss = losses.system_loss(self.predict_next_obs(batch[:, lay.obs_action]),
+                                      batch[:, lay.next_obs])
+        rew_loss = losses.reward_loss(self.reward_model(batch[:, lay.obs_action_next_obs]),
+                                      batch[:, lay.reward])
+        self.stats.system_loss, self.stats.reward_loss = sys_loss.detach(), rew_loss.detach()
+        return sys_loss, rew_loss
 
     def actor_objective(self, obs: torch.Tensor, action: torch.Tensor, fork_ready: bool,
                         memory: History | None = None) -> losses.ActorTerms:
@@ -286,9 +268,9 @@ class TD3Agent:
             s2 = self.predict_next_obs(s1_pi1)
         memory2 = memory1.advance(s1, pi1) if memory1 is not None else None
         pi2 = self.actor(s2, memory2)
-        q_pi, q_two_ahead = _in_one_call(self.q1, (obs_pi, memory), (torch.cat([s2, pi2], 1), memory2))
-        reward_now, reward_next = _in_one_call(self.reward_model, (torch.cat([obs_pi, s1], 1), None),
-                                               (torch.cat([s1_pi1, s2], 1), None))
+        q_pi, q_two_ahead = in_one_call(self.q1, (obs_pi, memory), (torch.cat([s2, pi2], 1), memory2))
+        reward_now, reward_next = in_one_call(self.reward_model, (torch.cat([obs_pi, s1], 1), None),
+                                              (torch.cat([s1_pi1, s2], 1), None))
         return q_pi, losses.fork_actor_term(reward_now, reward_next, q_two_ahead, self.cfg.gamma)
 
     def _actor_step(self, obs: torch.Tensor, action: torch.Tensor, fork_ready: bool,
