@@ -17,11 +17,12 @@ ENVS ?=
 STUDY ?= components
 RESULTS ?= results
 
+# Rendering (GIFs) runs headless.
 export SDL_VIDEODRIVER ?= dummy
 
 ABLATION_ARGS = --budget $(BUDGET) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(ENVS),--envs $(ENVS)) --out $(RESULTS)
 
-.PHONY: venv constraints test lint bench report check-reports readme walker walker-report ablation-smoke
+.PHONY: venv constraints test lint bench report check-reports readme flags walker walker-report ablation-smoke
 
 $(VENV)/.installed: pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
@@ -66,9 +67,14 @@ report: venv
 check-reports: venv
 	$(PY) -m pytest -q tests/test_reports_current.py
 
-# README.md's generated results block and reports/README.md, from the committed reports.
+# README.md's generated results block and reports/README.md, from the committed reports;
+# algos/README.md's flags table, from TD3Config.
 readme: venv
 	$(PY) -m analysis readme
+	$(PY) -m algos.flags
+
+flags: venv
+	$(PY) -m algos.flags
 
 # The long run: td3-fork-bc on BipedalWalker-v3, 2 seeds, each until the mean return of its
 # last 100 training episodes reaches 300 (at most 400k steps); then its report and GIF.

@@ -1,0 +1,108 @@
+"""The flags table of ``algos/README.md``, generated: ``python -m algos.flags`` (``make flags``).
+
+One row per flag of ``python -m algos.train``: every ``TD3Config`` field (its help text and
+default from the field's metadata, as ``--help`` shows them), then the flags of the run
+itself (``--out``, ``--resume``, ...). The table sits between the two markers below;
+``--check`` exits 1 when it is out of date, and ``tests/test_flags.py`` runs that check, so
+the table cannot drift from the config.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+from algos.cli import OneLineParser
+from algos.config import SETTING_KINDS, TD3Config
+
+README = Path(__file__).resolve().parent / "README.md"
+BEGIN = "<!-- begin generated: python -m algos.flags -->"
+END = "<!-- end generated -->"
+
+
+def shown_default(value) -> str:
+    """A default as its flag writes it: on/off, 400 300, 0.0003."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, tuple):
+        return " ".join(map(str, value))
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def config_rows() -> list[tuple[str, str, str]]:
+    """(flag, default, meaning) of every TD3Config field, in the dataclass's order."""
+    rows = []
+    for f in dataclasses.fields(TD3Config):
+        flag = "--" + f.name.replace("_", "-")
+        if SETTING_KINDS[f.name].scalar is bool:
+            flag = f"`{flag}` / `--no-{flag[2:]}`"
+        else:
+            flag = f"`{flag}`"
+        default = f.metadata.get("default_text") or f"`{shown_default(f.default)}`"
+        rows.append((flag, default, f.metadata["help"]))
+    return rows
+
+
+def run_rows() -> list[tuple[str, str, str]]:
+    """(flag, default, meaning) of the training CLI's flags that are not settings."""
+    from algos.train import build_parser
+
+    settings = {f.name for f in dataclasses.fields(TD3Config)}
+    rows = []
+    for action in build_parser()._actions:
+        if action.dest in settings or not action.option_strings or action.dest == "help":
+            continue
+        if isinstance(action, argparse.BooleanOptionalAction):
+            flags = " / ".join(f"`{s}`" for s in action.option_strings)
+        else:
+            flags = f"`{action.option_strings[0]}`"
+        default = "required" if action.required else f"`{shown_default(bool(action.default))}`"
+        rows.append((flags, default, action.help))
+    return rows
+
+
+def render_table() -> str:
+    def cell(text: str) -> str:
+        return text.replace("|", "\\|")
+
+    lines = ["| flag | default | meaning |", "|---|---|---|"]
+    lines += [f"| {flag} | {cell(default)} | {cell(meaning)} |"
+              for flag, default, meaning in config_rows() + run_rows()]
+    return "\n".join([BEGIN, *lines, END])
+
+
+def with_table(text: str) -> str:
+    """``text`` (a README) with the generated table between its markers."""
+    if BEGIN not in text or END not in text:
+        raise ValueError(f"no flags table markers in the README; add {BEGIN!r} and {END!r}")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    return head + render_table() + tail
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = OneLineParser(prog="python -m algos.flags", description=__doc__,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--check", action="store_true",
+                        help="exit 1 if algos/README.md's flags table is out of date")
+    args = parser.parse_args(argv)
+    text = README.read_text(encoding="utf-8")
+    new = with_table(text)
+    if args.check:
+        if new != text:
+            sys.stderr.write("error: algos/README.md's flags table is out of date; "
+                             "run python -m algos.flags\n")
+            return 1
+        print("algos/README.md's flags table is up to date")
+        return 0
+    README.write_text(new, encoding="utf-8")
+    print("wrote algos/README.md's flags table")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
