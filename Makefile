@@ -6,7 +6,9 @@ PY := $(VENV)/bin/python
 # torch can pull a multi-GB CUDA build). Override, e.g. TORCH_SPEC="torch==2.5.1".
 TORCH_SPEC ?= torch==2.13.0
 # Exact versions of every other dependency, those the committed reports were made with
-# (see constraints.txt); CONSTRAINTS= (empty) lets pip choose, or name your own file.
+# (see constraints.txt); CONSTRAINTS= (empty) lets pip choose, or name your own file. The
+# pins apply on the Python version each line names; elsewhere pip resolves pyproject.toml's
+# ranges (ray[tune]'s is bounded to the versions tested; see pyproject.toml).
 CONSTRAINTS ?= constraints.txt
 # What only torch needs: left to the TORCH_SPEC install, so that another torch still installs.
 TORCH_ONLY = torch jinja2 markupsafe mpmath networkx sympy
