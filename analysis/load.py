@@ -123,9 +123,26 @@ def validate_tidy(
         )
     if df.empty:
         raise AnalysisError(f"{source} has no rows")
-    warnings: list[str] = []
-    df = df.reset_index(drop=True).copy()
+    df = _identity_columns(df.reset_index(drop=True).copy(), source)
+    warnings = _one_study(df, source, meta)
+    df, dropped = _returns(df, source)
+    warnings += dropped
+    df = _optional_columns(df)
+    _check_one_trial_per_run(df)
 
+    variants = _ordered(df["variant"], (meta or {}).get("variants"))
+    envs = _ordered(df["env"], (meta or {}).get("envs"))
+    df["_v"] = df["variant"].map({v: i for i, v in enumerate(variants)})
+    df["_e"] = df["env"].map({e: i for i, e in enumerate(envs)})
+    df = df.sort_values(["_v", "_e", "seed", "step"], kind="mergesort")
+    df = df.drop(columns=["_v", "_e"]).reset_index(drop=True)
+
+    warnings += _design_warnings(df, meta, variants, envs)
+    return df, warnings
+
+
+def _identity_columns(df: pd.DataFrame, source: str) -> pd.DataFrame:
+    """study, variant and env as non-empty text; seed and step as integers, step >= 0."""
     for column in ("study", "variant", "env"):
         blank = df[column].isna() | (df[column].astype(str).str.strip() == "")
         if blank.any():
@@ -138,17 +155,24 @@ def validate_tidy(
     df["step"] = _integer_column(df, "step", source)
     if (df["step"] < 0).any():
         raise AnalysisError(f"column 'step' in {source} has negative values")
+    return df
 
+
+def _one_study(df: pd.DataFrame, source: str, meta: dict | None) -> list[str]:
+    """Refuse a table of several studies; warn when meta.json names another."""
     studies = list(pd.unique(df["study"]))
     if len(studies) > 1:
         raise AnalysisError(
             f"{source} holds several studies ({listed(studies)}); analyse one study at a time"
         )
     if meta and meta.get("study") not in (None, studies[0]):
-        warnings.append(
-            f"meta.json names study {meta.get('study')!r} but the tidy table holds {studies[0]!r}"
-        )
+        return [f"meta.json names study {meta.get('study')!r} but the tidy table holds {studies[0]!r}"]
+    return []
 
+
+def _returns(df: pd.DataFrame, source: str) -> tuple[pd.DataFrame, list[str]]:
+    """eval_return_mean as floats: text or an infinity is refused, a NaN row dropped with a
+    warning."""
     returns = pd.to_numeric(df["eval_return_mean"], errors="coerce")
     not_numeric = returns.isna() & df["eval_return_mean"].notna()
     if not_numeric.any():
@@ -162,21 +186,25 @@ def validate_tidy(
         runs = sorted({run_name(*r) for r in df.loc[infinite, RUN_KEYS].itertuples(index=False)})
         raise AnalysisError(f"eval_return_mean is infinite in run(s) {listed(runs)}")
     nan_rows = df["eval_return_mean"].isna()
-    if nan_rows.any():
-        # A NaN return usually means a diverged agent; the evaluation is dropped but said so.
-        bad = df.loc[nan_rows, RUN_KEYS + ["step"]]
-        per_run = [
-            f"{run_name(v, e, s)} (steps {listed(sorted(g['step'].tolist()))})"
-            for (v, e, s), g in bad.groupby(RUN_KEYS, sort=True)
-        ]
-        warnings.append(
-            f"dropped {int(nan_rows.sum())} evaluation(s) with NaN eval_return_mean: "
-            f"{listed(per_run)}"
-        )
-        df = df.loc[~nan_rows].reset_index(drop=True)
-        if df.empty:
-            raise AnalysisError(f"every eval_return_mean in {source} is NaN")
+    if not nan_rows.any():
+        return df, []
+    # A NaN return usually means a diverged agent; the evaluation is dropped but said so.
+    bad = df.loc[nan_rows, RUN_KEYS + ["step"]]
+    per_run = [
+        f"{run_name(v, e, s)} (steps {listed(sorted(g['step'].tolist()))})"
+        for (v, e, s), g in bad.groupby(RUN_KEYS, sort=True)
+    ]
+    warning = (f"dropped {int(nan_rows.sum())} evaluation(s) with NaN eval_return_mean: "
+               f"{listed(per_run)}")
+    df = df.loc[~nan_rows].reset_index(drop=True)
+    if df.empty:
+        raise AnalysisError(f"every eval_return_mean in {source} is NaN")
+    return df, [warning]
 
+
+def _optional_columns(df: pd.DataFrame) -> pd.DataFrame:
+    """episode and eval_return_std as floats (NaN where absent); a trial_id per run where
+    the table has none."""
     for column in ("episode", "eval_return_std"):
         if column not in df.columns:
             df[column] = np.nan
@@ -187,7 +215,11 @@ def validate_tidy(
             for s, v, e, d in zip(df["study"], df["variant"], df["env"], df["seed"], strict=True)
         ]
     df["trial_id"] = df["trial_id"].astype(str)
+    return df
 
+
+def _check_one_trial_per_run(df: pd.DataFrame) -> None:
+    """Each (variant, env, seed) is one trial, with one evaluation per step."""
     trials_per_run = df.groupby(RUN_KEYS, sort=True)["trial_id"].nunique()
     shared = trials_per_run[trials_per_run > 1]
     if len(shared):
@@ -201,16 +233,6 @@ def validate_tidy(
         bad = df.loc[duplicated, RUN_KEYS + ["step"]].drop_duplicates()
         items = [f"{run_name(v, e, s)} step {t}" for v, e, s, t in bad.itertuples(index=False)]
         raise AnalysisError(f"duplicate evaluations (same run and step): {listed(items)}")
-
-    variants = _ordered(df["variant"], (meta or {}).get("variants"))
-    envs = _ordered(df["env"], (meta or {}).get("envs"))
-    df["_v"] = df["variant"].map({v: i for i, v in enumerate(variants)})
-    df["_e"] = df["env"].map({e: i for i, e in enumerate(envs)})
-    df = df.sort_values(["_v", "_e", "seed", "step"], kind="mergesort")
-    df = df.drop(columns=["_v", "_e"]).reset_index(drop=True)
-
-    warnings += _design_warnings(df, meta, variants, envs)
-    return df, warnings
 
 
 def _design_warnings(df: pd.DataFrame, meta: dict | None, variants: list, envs: list) -> list:

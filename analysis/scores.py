@@ -127,7 +127,6 @@ def score_runs(
         raise AnalysisError(
             f"score_runs needs column(s) {', '.join(missing)}; pass load_results() output"
         )
-    warnings: list[str] = []
     if at_step is not None and not (df["step"] == at_step).any():
         steps = np.sort(df["step"].unique())
         spacing = np.unique(np.diff(steps))
@@ -146,35 +145,52 @@ def score_runs(
     rows = []
     lacking_step = []
     for key, run in df.groupby(RUN_KEYS, sort=False):
-        run = run.sort_values("step")
-        steps = run["step"].to_numpy()
-        returns = run["eval_return_mean"].to_numpy(float)
-        episodes = run["episode"].to_numpy(float) if "episode" in run else np.full(len(run), np.nan)
-        auc = float(np.mean(returns))
-        if at_step is None:
-            final = float(np.mean(returns[-k_final:]))
-        elif (steps == at_step).any():
-            final = float(returns[steps == at_step][0])
-            auc = float(np.mean(returns[steps <= at_step]))  # the same stretch of the run
-        else:
-            final = auc = np.nan
-            lacking_step.append(run_name(*key))
-        row = {"study": run["study"].iloc[0] if "study" in run else pd.NA}
-        row.update(dict(zip(RUN_KEYS, key, strict=True)))
-        row["trial_id"] = run["trial_id"].iloc[0] if "trial_id" in run else pd.NA
-        row.update({c: run[c].iloc[0] for c in carried})
-        row.update(
-            {
-                "n_evals": len(run),
-                "last_step": int(steps[-1]),
-                "final_return": final,
-                "auc": auc,
-                "best_return": float(np.max(returns)),
-            }
-        )
-        row.update(_threshold_scores(steps, episodes, returns, threshold))
+        row = _score_run(key, run.sort_values("step"), k_final, at_step, threshold, carried)
         row.update(_train_mean_scores(train_returns.get(key), threshold))
         rows.append(row)
+        if at_step is not None and not (run["step"] == at_step).any():
+            lacking_step.append(run_name(*key))  # its final_return and auc are NaN
+    warnings = _scoring_warnings(lacking_step, at_step, train_returns)
+    return _score_table(rows, warnings, k_final, at_step, threshold)
+
+
+def _score_run(key: tuple, run: pd.DataFrame, k_final: int, at_step: int | None,
+               threshold: float, carried: list[str]) -> dict:
+    """One run's row: its identity, factor columns and evaluation scores (``run`` sorted
+    by step)."""
+    steps = run["step"].to_numpy()
+    returns = run["eval_return_mean"].to_numpy(float)
+    episodes = run["episode"].to_numpy(float) if "episode" in run else np.full(len(run), np.nan)
+    auc = float(np.mean(returns))
+    if at_step is None:
+        final = float(np.mean(returns[-k_final:]))
+    elif (steps == at_step).any():
+        final = float(returns[steps == at_step][0])
+        auc = float(np.mean(returns[steps <= at_step]))  # the same stretch of the run
+    else:
+        final = auc = np.nan
+    row = {"study": run["study"].iloc[0] if "study" in run else pd.NA}
+    row.update(dict(zip(RUN_KEYS, key, strict=True)))
+    row["trial_id"] = run["trial_id"].iloc[0] if "trial_id" in run else pd.NA
+    row.update({c: run[c].iloc[0] for c in carried})
+    row.update(
+        {
+            "n_evals": len(run),
+            "last_step": int(steps[-1]),
+            "final_return": final,
+            "auc": auc,
+            "best_return": float(np.max(returns)),
+        }
+    )
+    row.update(_threshold_scores(steps, episodes, returns, threshold))
+    return row
+
+
+def _scoring_warnings(lacking_step: list[str], at_step: int | None,
+                      train_returns: dict[tuple, np.ndarray]) -> list[str]:
+    """What the scores lack: runs without the ``at_step`` evaluation, runs too short for a
+    100-episode training mean."""
+    warnings = []
     if lacking_step:
         warnings.append(
             f"{len(lacking_step)} run(s) have no evaluation at step {at_step:,} and no "
@@ -190,7 +206,13 @@ def score_runs(
                 f"{len(short)} run(s) have fewer than {TRAIN_WINDOW} training episodes, so no "
                 "100-episode training mean: " + ", ".join(short[:8])
             )
+    return warnings
 
+
+def _score_table(rows: list[dict], warnings: list[str], k_final: int, at_step: int | None,
+                 threshold: float) -> pd.DataFrame:
+    """The per-run rows as a table: whole numbers as Int64 (NA when censored), the
+    definitions and warnings in ``attrs``."""
     scores = pd.DataFrame(rows)
     for column in (
         "steps_to_threshold",

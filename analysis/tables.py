@@ -158,6 +158,37 @@ def resolve_baseline(scores: pd.DataFrame, baseline: str | None) -> str:
     return baseline
 
 
+# The columns of compare()'s table, in order.
+COMPARISON_COLUMNS = [
+    "metric",
+    "env",
+    "variant",
+    "baseline",
+    "n",
+    "n_baseline",
+    "iqm",
+    "ci_low",
+    "ci_high",
+    "baseline_iqm",
+    "baseline_ci_low",
+    "baseline_ci_high",
+    "diff",
+    "diff_ci_low",
+    "diff_ci_high",
+    "mean_diff",
+    "p_welch",
+    "p_mwu",
+    "p_mwu_min",
+    "p_holm",
+    "p_holm_mwu",
+    "hedges_g",
+    "prob_improvement",
+    "poi_ci_low",
+    "poi_ci_high",
+    "seeds_needed",
+    "seeds_needed_alpha",
+]
+
 POI_MIN_RUNS = 10  # the bootstrap CI of P(improvement) undercovers below this (analysis/README.md)
 
 
@@ -209,35 +240,7 @@ def compare(
                 if len(x) == 0:
                     continue
                 rows.append(_comparison_row(x, y, metric, env, variant, baseline, n_resamples, seed))
-    columns = [
-        "metric",
-        "env",
-        "variant",
-        "baseline",
-        "n",
-        "n_baseline",
-        "iqm",
-        "ci_low",
-        "ci_high",
-        "baseline_iqm",
-        "baseline_ci_low",
-        "baseline_ci_high",
-        "diff",
-        "diff_ci_low",
-        "diff_ci_high",
-        "mean_diff",
-        "p_welch",
-        "p_mwu",
-        "p_mwu_min",
-        "p_holm",
-        "p_holm_mwu",
-        "hedges_g",
-        "prob_improvement",
-        "poi_ci_low",
-        "poi_ci_high",
-        "seeds_needed",
-        "seeds_needed_alpha",
-    ]
+    columns = COMPARISON_COLUMNS
     table = pd.DataFrame(rows, columns=[c for c in columns if c not in _AFTER_HOLM])
     # One family: every comparison in the study, so the chance of any false positive
     # among them stays under alpha.

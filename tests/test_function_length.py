@@ -1,0 +1,67 @@
+"""No function over 80 lines in the project's packages, but for a list that may only shrink.
+
+A function is measured from its ``def`` (decorators aside) to its last line, docstring and
+comments included, as ``ast`` reports them; nested functions count on their own too.
+"""
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("algos", "ablations", "analysis", "bench")
+MAX_LINES = 80
+
+# Today's offenders, to be split: remove an entry once its function is short. A function
+# that is not here and grows over the limit fails the test, and so does an entry whose
+# function got short or was renamed.
+ALLOWED = {
+    "ablations/trainable.py: _trainable",
+    "ablations/tune.py: run",
+    "analysis/figure_plan.py: figure_plan",
+}
+
+
+def long_functions() -> dict[str, int]:
+    """``"package/module.py: name"`` (``Class.name`` for a method) -> its length in lines."""
+    found = {}
+    for package in PACKAGES:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+            for node, qualname in _functions(tree):
+                length = node.end_lineno - node.lineno + 1
+                if length > MAX_LINES:
+                    found[f"{path.relative_to(ROOT).as_posix()}: {qualname}"] = length
+    return found
+
+
+def _functions(tree: ast.AST, prefix: str = ""):
+    for node in ast.iter_child_nodes(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            yield node, prefix + node.name
+            yield from _functions(node, f"{prefix}{node.name}.")
+        elif isinstance(node, ast.ClassDef):
+            yield from _functions(node, f"{prefix}{node.name}.")
+        else:
+            yield from _functions(node, prefix)
+
+
+def test_no_new_function_over_80_lines():
+    new = {name: n for name, n in long_functions().items() if name not in ALLOWED}
+    assert not new, "functions over 80 lines; split them: " + ", ".join(
+        f"{name} ({n} lines)" for name, n in sorted(new.items()))
+
+
+def test_the_allowed_list_only_names_functions_still_too_long():
+    fixed = ALLOWED - set(long_functions())
+    assert not fixed, f"now 80 lines or shorter (or gone): remove from ALLOWED: {sorted(fixed)}"
+
+
+def test_the_measure_counts_methods_and_nested_functions():
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_LINES))
+    source = f"class A:\n    def long(self):\n    {body.replace(chr(10), chr(10) + '    ')}\n"
+    source += f"def outer():\n    def inner():\n    {body.replace(chr(10), chr(10) + '    ')}\n"
+    tree = ast.parse(source)
+    lengths = {name: node.end_lineno - node.lineno + 1 for node, name in _functions(tree)}
+    assert lengths["A.long"] == MAX_LINES + 1
+    assert lengths["outer.inner"] == MAX_LINES + 1
+    assert lengths["outer"] == MAX_LINES + 2
