@@ -24,7 +24,7 @@ export SDL_VIDEODRIVER ?= dummy
 
 ABLATION_ARGS = --budget $(BUDGET) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(ENVS),--envs $(ENVS)) --out $(RESULTS)
 
-.PHONY: venv constraints test lint bench report check-reports readme flags walker walker-report ablation-smoke
+.PHONY: venv constraints test test-fast lint bench report check-reports readme flags walker walker-report ablation-smoke
 
 $(VENV)/.installed: pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
@@ -45,8 +45,13 @@ constraints: venv
 	    | sed "s/\$$/ ; python_version == \"$$pyver\"/"; } > constraints.txt.new
 	mv constraints.txt.new constraints.txt
 
+# Every test, the slow ones too (learning, Ray Tune end to end); pytest's exit status is make's.
 test: venv
 	$(PY) -m pytest
+
+# The tests not marked slow, for the edit-test loop (under 2 minutes on 2 cores).
+test-fast: venv
+	$(PY) -m pytest -m "not slow"
 
 lint: venv
 	$(PY) -m ruff check algos ablations analysis bench tests

@@ -176,6 +176,7 @@ def test_the_committed_components_runs_are_the_init_studys_baseline():
     assert {r.candidate.variant for r in found} == {"td3-fork-bc"}
 
 
+@pytest.mark.slow  # two training runs
 def test_a_longer_runs_prefix_equals_the_shorter_run(tmp_path):
     """What prefix reuse rests on: the first N steps of a seeded run do not depend on its
     budget (Pendulum-v1, td3-fork-bc with its replay and schedule defaults)."""

@@ -304,6 +304,7 @@ def test_api_bad_inputs_raise(tmp_path):
         )
 
 
+@pytest.mark.slow  # six report runs in subprocesses
 def test_a_note_goes_under_the_title_and_into_the_regenerate_command(tmp_path, components_report):
     results, _ = components_report
     note = "A pipeline check at 3 seeds' budget, not a result: don't quote it."

@@ -274,6 +274,7 @@ def test_reference_none_leaves_out_the_fork_comparison(results, tmp_path):
     assert check_walker_report(tmp_path / "o" / "tidy.csv", tmp_path / "o", reference=None) == []
 
 
+@pytest.mark.slow  # ten command runs in subprocesses
 def test_bad_input_is_one_line_and_exit_2_before_any_work(results, tmp_path):
     out = tmp_path / "o"
     assert_one_line_error(run_cli("walker", tmp_path / "nowhere", "--out", out), "does not exist")

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 from PIL import Image
 
@@ -28,6 +29,7 @@ def _trained_run(tmp_path, steps, eval_every):
     return run
 
 
+@pytest.mark.slow  # a training run, then evaluation with a GIF
 def test_evaluate_saved_actor_and_gif(tmp_path):
     run = _trained_run(tmp_path, steps=300, eval_every=150)
     gif = tmp_path / "pendulum.gif"
@@ -46,6 +48,7 @@ def test_evaluate_saved_actor_and_gif(tmp_path):
     assert meta["command"].startswith("python -m algos.evaluate ")
 
 
+@pytest.mark.slow  # a training run, then evaluation with a GIF
 def test_gif_options_scale_skip_and_export_the_actor(tmp_path):
     run = _trained_run(tmp_path, steps=200, eval_every=100)
     out = tmp_path / "report"

@@ -204,6 +204,7 @@ def _without_timing(path):
     return df.drop(columns=list(TIMING_COLUMNS))
 
 
+@pytest.mark.slow  # three training runs
 def test_same_seed_same_progress(tmp_path):
     train(_pendulum(), tmp_path / "a", show_progress=False)
     train(_pendulum(), tmp_path / "b", show_progress=False)
@@ -214,6 +215,7 @@ def test_same_seed_same_progress(tmp_path):
     assert not a["eval_return_mean"].equals(other["eval_return_mean"])
 
 
+@pytest.mark.slow  # training in subprocesses, killed and resumed
 def test_resume_after_kill_loses_and_duplicates_nothing(tmp_path):
     out = tmp_path / "run"
     args = [sys.executable, "-m", "algos.train", "--env", "Pendulum-v1", "--variant", "td3",
@@ -271,6 +273,7 @@ def test_target_return_needs_a_full_window(tmp_path):
     assert len(episodes) == 3 and trainer.step == 11
 
 
+@pytest.mark.slow  # BipedalWalkerHardcore-v3 runs, stopped and resumed
 def test_hardcore_resume_mid_episode_restarts_that_episode_and_keeps_every_row(tmp_path):
     """On BipedalWalkerHardcore-v3 (2000-step episodes) a checkpoint falls inside an episode.
     A run stopped right after it and resumed keeps every row written before the checkpoint

@@ -47,6 +47,7 @@ def test_both_kinds_of_regenerate_line_are_recognised():
     assert check_command("Check: `python -m analysis walker-check a --out b`\n") is None
 
 
+@pytest.mark.slow  # minutes in all (make check-reports runs them alone)
 @pytest.mark.parametrize("args", report_commands())
 def test_committed_report_regenerates_identically(args):
     proc = subprocess.run([sys.executable, "-m", "analysis", *args], cwd=ROOT,

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from algos.schema import TIMING_COLUMNS
 from algos.tensorboard import TensorBoardLog
@@ -86,6 +87,7 @@ def _train(out: Path, *flags: str) -> int:
                        "--out", str(out), *flags])
 
 
+@pytest.mark.slow  # two training runs
 def test_training_writes_the_csvs_into_tensorboard_and_is_unchanged_by_it(tmp_path):
     assert _train(tmp_path / "with") == 0
     assert _train(tmp_path / "without", "--no-tensorboard") == 0

@@ -133,6 +133,7 @@ def test_resume_to_a_larger_budget_keeps_every_earlier_row_once(run, finished_ru
     assert pd.read_csv(run / "progress.csv")["step"].tolist() == list(range(0, 701, 100))
 
 
+@pytest.mark.slow  # a training run, interrupted and resumed
 def test_ctrl_c_ends_with_one_line_and_the_command_that_resumes(tmp_path):
     out = tmp_path / "run"
     flags = [*FLAGS, "--steps", "3000", "--eval-every", "200", "--checkpoint-every", "200",
