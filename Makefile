@@ -6,7 +6,9 @@ PY := $(VENV)/bin/python
 # torch can pull a multi-GB CUDA build). Override, e.g. TORCH_SPEC="torch==2.5.1".
 TORCH_SPEC ?= torch==2.13.0
 # Exact versions of every other dependency, those the committed reports were made with
-# (see constraints.txt); CONSTRAINTS= (empty) lets pip choose, or name your own file.
+# (see constraints.txt); CONSTRAINTS= (empty) lets pip choose, or name your own file. The
+# pins apply on the Python version each line names; elsewhere pip resolves pyproject.toml's
+# ranges (ray[tune]'s is bounded to the versions tested; see pyproject.toml).
 CONSTRAINTS ?= constraints.txt
 # What only torch needs: left to the TORCH_SPEC install, so that another torch still installs.
 TORCH_ONLY = torch jinja2 markupsafe mpmath networkx sympy
@@ -21,12 +23,13 @@ RESULTS ?= results
 THRESHOLD ?=
 REPORT_ARGS = $(if $(THRESHOLD),--threshold $(THRESHOLD))
 
+# Rendering (GIFs) runs headless.
 export SDL_VIDEODRIVER ?= dummy
 
 ABLATION_ARGS = --budget $(BUDGET) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(ENVS),--envs $(ENVS)) --out $(RESULTS)
 
-.PHONY: venv constraints test lint bench report check-reports readme walker walker-report \
-	hardcore-report hardcore-falls ablation-smoke
+.PHONY: venv constraints test test-fast lint bench report check-reports readme flags walker \
+	walker-report hardcore-report hardcore-falls ablation-smoke
 
 $(VENV)/.installed: pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
@@ -47,8 +50,13 @@ constraints: venv
 	    | sed "s/\$$/ ; python_version == \"$$pyver\"/"; } > constraints.txt.new
 	mv constraints.txt.new constraints.txt
 
+# Every test, the slow ones too (learning, Ray Tune end to end); pytest's exit status is make's.
 test: venv
 	$(PY) -m pytest
+
+# The tests not marked slow, for the edit-test loop (under 2 minutes on 2 cores).
+test-fast: venv
+	$(PY) -m pytest -m "not slow"
 
 lint: venv
 	$(PY) -m ruff check algos ablations analysis bench tests
@@ -71,9 +79,14 @@ report: venv
 check-reports: venv
 	$(PY) -m pytest -q tests/test_reports_current.py
 
-# README.md's generated results block and reports/README.md, from the committed reports.
+# README.md's generated results block and reports/README.md, from the committed reports;
+# algos/README.md's flags table, from TD3Config.
 readme: venv
 	$(PY) -m analysis readme
+	$(PY) -m algos.flags
+
+flags: venv
+	$(PY) -m algos.flags
 
 # The long run: td3-fork-bc on BipedalWalker-v3, 2 seeds, each until the mean return of its
 # last 100 training episodes reaches 300 (at most 400k steps); then its report and GIF.
