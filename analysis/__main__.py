@@ -144,9 +144,7 @@ def _hardcore(args: argparse.Namespace) -> int:
     return _up_to_date(args.out, check_hardcore_report(args.results, args.out, args.threshold))
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(prog=command_name("analysis"), description="Analyse walkbench results.")
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+def _add_import_command(commands) -> None:
     importer = commands.add_parser("import", help="turn external results into the tidy schema")
     importer.add_argument(
         "src",
@@ -165,6 +163,12 @@ def build_parser() -> argparse.ArgumentParser:
     importer.add_argument(
         "--env", help="sb3: the env of every run (default: from RL Zoo's <env>_<N> folders)"
     )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(prog=command_name("analysis"), description="Analyse walkbench results.")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+    _add_import_command(commands)
     report = commands.add_parser("report", help="write README.md, CSVs and figures")
     _add_report_options(report)
     report.add_argument(
