@@ -1,13 +1,21 @@
 """A short real run must show each variant learning Pendulum-v1.
 
-15k steps with a 1k warm-up, every other switch at its default (the study's agent:
-400-300, xavier, shaping, failure replay, adaptive weight). "Final return" is the
-project's own score (``analysis.score_runs``): the mean of the last 3 evaluations, here at
-10k, 12.5k and 15k steps, so one unlucky evaluation does not decide the test. The runs
-share the machine's cores through a process pool, slowest first. The LSTM variant reads the
-default 5-step history through a 32-wide memory branch (LSTM-TD3 uses 128) to keep the
-test's time down; Pendulum is fully observed, so the test asks only that memory does not
-stop learning.
+10k steps with a 1k warm-up and an evaluation every 1000 steps, every other switch at its
+default (the study's agent: 400-300, xavier, shaping, failure replay, adaptive weight).
+"Final return" is the project's own score (``analysis.score_runs``): the mean of the last 3
+evaluations, here at 8k, 9k and 10k steps, so one unlucky evaluation does not decide the
+test. On this machine's seed 0 every variant below is past -250 there (the untrained
+policy: about -1400), so the -400 bar leaves room without letting a broken agent through.
+The runs share the machine's cores through a process pool, slowest first.
+
+The variants: TD3 itself, FORK alone, the study's agent (FORK and BC) and LSTM-TD3 (the
+study's future work: a 5-step history through a 32-wide memory branch, where LSTM-TD3 uses
+128, to keep the test's time down; Pendulum is fully observed, so the test asks only that
+memory does not stop learning). TD3+BC alone is left out: online from a random warm-up its
+BC term pulls the actor toward that data, and it improves slowly (on seed 0, about 250 by
+10k steps where the others gain over 1100), too little to tell learning from noise in a
+test's budget; the BC term is pinned by tests/test_losses.py and tests/test_agent.py, and
+learns here as part of the study's agent.
 """
 
 import multiprocessing as mp
@@ -20,15 +28,16 @@ import pytest
 from algos.config import make_config
 from algos.loop import train
 
-VARIANTS = ("lstm-td3-fork-bc", "td3-fork-bc", "td3-fork", "td3", "td3-bc")  # slowest first
-TEST_SETTINGS = {"lstm-td3-fork-bc": {"memory_hidden": 32}}
+VARIANTS = ("td3-fork", "td3-fork-bc", "lstm-td3", "td3")  # slowest first
+TEST_SETTINGS = {"lstm-td3": {"memory_hidden": 32}}
+STEPS = 10_000
 K_FINAL = 3
 
 
 def _run(args):
     variant, out = args
-    cfg = make_config(variant, env="Pendulum-v1", steps=15_000, warmup=1_000, seed=0,
-                      eval_every=2_500, **TEST_SETTINGS.get(variant, {}))
+    cfg = make_config(variant, env="Pendulum-v1", steps=STEPS, warmup=1_000, seed=0,
+                      eval_every=1_000, **TEST_SETTINGS.get(variant, {}))
     train(cfg, out, show_progress=False)
     return variant, pd.read_csv(Path(out) / "progress.csv")
 
@@ -52,15 +61,9 @@ def final_return(df):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("variant", ["td3", "td3-fork", "td3-fork-bc", "lstm-td3-fork-bc"])
+@pytest.mark.parametrize("variant", VARIANTS)
 def test_variant_learns_pendulum(curves, variant):
     df = curves[variant]
-    assert df["step"].iloc[-1] == 15_000
+    assert df["step"].iloc[-1] == STEPS
     assert df["eval_return_mean"].iloc[0] < -900  # the untrained policy
     assert final_return(df) > -400
-
-
-@pytest.mark.slow
-def test_td3_bc_improves(curves):
-    df = curves["td3-bc"]
-    assert final_return(df) >= df["eval_return_mean"].iloc[0] + 200
