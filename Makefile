@@ -79,7 +79,7 @@ report: venv
 check-reports: venv
 	$(PY) -m pytest -q tests/test_reports_current.py
 
-# README.md's generated results block and reports/README.md, from the committed reports;
+# README.md's generated headline and reports/README.md, from the committed reports;
 # algos/README.md's flags table, from TD3Config.
 readme: venv
 	$(PY) -m analysis readme

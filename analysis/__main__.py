@@ -225,7 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
         )
     )
     readme = commands.add_parser(
-        "readme", help="rewrite README.md's generated results block and reports/README.md from the reports"
+        "readme", help="rewrite README.md's generated headline and reports/README.md from the reports"
     )
     readme.add_argument("--check", action="store_true", help="exit 1 if the block is out of date")
     regenerate = commands.add_parser(

@@ -38,6 +38,7 @@ class Claim:
     score: str  # the per-run score that tests it (a column of score_runs)
     direction: int  # +1: the claim says the arm scores higher than the baseline; -1: lower
     reading: str  # what the claim means for that score, in words
+    headline: str  # the claim in a few words, for the README's headline table
     source: str = "the study"
 
 
@@ -46,25 +47,31 @@ CLAIMS: tuple[Claim, ...] = (
           'with 5000 random warm-up steps the agent is "less stable": the episode reward '
           '"drastically dropped to below 0 after appearing stable at 300+ points for several '
           'episodes"', "frac_above_after", -1,
-          "after first reaching the threshold, fewer of its later evaluations stay there"),
+          "after first reaching the threshold, fewer of its later evaluations stay there",
+          "5k warm-up steps: less stable than 10k"),
     Claim("warmup", "warmup=20000",
           'with 20000 warm-up steps the agent reaches 300 "at much later episodes"',
-          "steps_to_threshold", +1, "it needs more steps to first reach the threshold"),
+          "steps_to_threshold", +1, "it needs more steps to first reach the threshold",
+          "20k warm-up steps: 300 much later than 10k"),
     Claim("hidden", "hidden=256-256",
           '400-300 hidden units (TD3\'s sizes) "yielded better convergence results" than '
-          "256-256 (FORK's)", "final_return", -1, "256-256 ends lower"),
+          "256-256 (FORK's)", "final_return", -1, "256-256 ends lower",
+          "400-300 hidden units converge better than 256-256"),
     Claim("init", "init=orthogonal",
           'Xavier uniform initialisation with bias 0.001 gave "greater stability and faster '
           'convergence" than orthogonal (seen on Hardcore)', "frac_above_after", -1,
-          "orthogonal holds the threshold less often after first reaching it"),
+          "orthogonal holds the threshold less often after first reaching it",
+          "Xavier init: more stable than orthogonal"),
     Claim("init", "init=orthogonal",
           'Xavier uniform initialisation with bias 0.001 gave "greater stability and faster '
           'convergence" than orthogonal (seen on Hardcore)', "steps_to_threshold", +1,
-          "orthogonal needs more steps to first reach the threshold"),
+          "orthogonal needs more steps to first reach the threshold",
+          "Xavier init: converges faster than orthogonal"),
     Claim("shaping", "reward_shaping=off",
           "reward shaping (rewards x5, a fall's -100 stored as -5) is what makes this recipe "
           "fast: without it, td3-fork-bc learns more slowly", "auc", -1,
           "without shaping the area under the learning curve is smaller",
+          "without reward shaping, slower learning",
           source="this harness's hypothesis (shaping is not on the design card)"),
 )
 

@@ -1,227 +1,259 @@
-"""The README's results and throughput numbers, generated from the committed reports.
+"""README.md's headline, generated from the committed reports.
 
-``python -m analysis readme`` rewrites the block between the two markers below in README.md
-from ``reports/walker/milestones.csv``, ``reports/walker/gif.json``, the study
-reports' CSVs and ``reports/bench/bench.json``; ``--check`` exits 1 when the README differs (a test runs it),
-so no number in the README is typed by hand.
+``python -m analysis readme`` rewrites the block between the two markers below in README.md:
+the walker GIF with a one-line caption (``reports/walker/gif.json``, ``milestones.csv``),
+one table with a row per claim a report tests (its ``claims.csv``), the Hardcore question
+(``reports/hardcore``'s progress and fall tables) and the headline comparison of the
+studies without claims (their ``comparisons.csv``), then a line on throughput
+(``reports/bench/bench.json``). It writes ``reports/README.md`` too
+(:mod:`analysis.reports_index`: the index and every study's detail). ``--check`` exits 1
+when either differs (a test runs it), so no number in them is typed by hand.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pandas as pd
 
-from .claims import claims_for
+from .claims import CLAIMS, claims_for
 from .errors import AnalysisError
 from .intervals import IQM_MIN_RUNS
+from .reports_index import render_reports_index
 from .setup_section import cpu_models, cpu_notes
 
 BEGIN = "<!-- begin generated: python -m analysis readme -->"
 END = "<!-- end generated -->"
 ROOT = Path(__file__).resolve().parents[1]
 
+HEADER = ["claim or question", "arm vs baseline", "tested on (arm - baseline)", "verdict",
+          "seeds per arm", "Holm-corrected p", "report"]
+SCORE_LABELS = {"final_return": "final return", "auc": "AUC", "steps_to_threshold": "steps to 300",
+                "frac_above_after": "fraction of later evals >= 300"}
+# Where the two sides of a verdict ran on different CPU models, its verdict cell says so
+# and a line under the table names the models.
+CPU_MARK = " (CPUs differ)"
 
-def _walker_lines(root: Path) -> list[str]:
-    folder = root / "reports" / "walker"
-    milestones = folder / "milestones.csv"
-    if not milestones.is_file():
-        return ["No walker report yet (`reports/walker/`)."]
-    rows = pd.read_csv(milestones)
-    lines = []
-    gif = folder / "gif.json"
-    if gif.is_file():
-        meta = json.loads(gif.read_text())
-        lines += [f"![the trained walker](reports/walker/{meta['gif']})", "",
-                  f"*Seed {meta['seed']}'s final actor, one evaluation episode: return "
-                  f"{meta['return']:.1f} in {meta['length']:,} steps.*", ""]
-    variant, env = rows["variant"].iloc[0], rows["env"].iloc[0]
-    lines.append(f"`{variant}` on {env}, {len(rows)} seeds, each run until the mean return of "
-                 f"its last 100 training episodes reached {rows['threshold'].iloc[0]:g} "
-                 f"([reports/walker/](reports/walker/README.md)):")
-    lines.append("")
-    for r in rows.itertuples():
-        if bool(r.train_mean_reached):
-            mean = (f"100-episode training mean >= {r.threshold:g} after {int(r.episodes_to_train_mean):,}"
-                    f" episodes ({int(r.steps_to_train_mean):,} steps)")
-        else:
-            mean = (f"100-episode training mean never reached {r.threshold:g} "
-                    f"({int(r.episodes):,} episodes, {int(r.steps):,} steps)")
-        first = ("no evaluation reached it" if pd.isna(r.first_eval_at_threshold_step)
-                 else f"first evaluation >= {r.threshold:g} at step {int(r.first_eval_at_threshold_step):,}")
-        episode = ("no training episode reached it" if pd.isna(r.first_episode_at_threshold)
-                   else f"first training episode >= {r.threshold:g}: episode "
-                        f"{int(r.first_episode_at_threshold):,}")
-        lines.append(f"- seed {r.seed}: {mean}; {episode}; {first}; best evaluation "
-                     f"{r.best_eval:.1f}.")
-    lines += ["", "The study reports 300 first reached between training episodes 300 and 400; "
-              "the report compares each seed with it and with the FORK authors' TD3-FORK.", "",
-              "![evaluation curves](reports/walker/figures/evaluations.png)"]
-    return lines
-
-
-def _hardcore_lines(root: Path) -> list[str]:
-    """Where each Hardcore run stands and how it does, from ``reports/hardcore``'s CSVs."""
-    folder = root / "reports" / "hardcore"
-    if not (folder / "milestones.csv").is_file():
-        return []
-    progress = pd.read_csv(folder / "progress.csv")
-    rows = pd.read_csv(folder / "milestones.csv").set_index(["variant", "seed"])
-    running = (progress["status"] != "finished").any()
-    arms = " and ".join(f"`{v}`" for v in pd.unique(progress["variant"]))
-    lines = [f"Hardcore: does BC help TD3-FORK? {arms} on BipedalWalkerHardcore-v3, "
-             f"{progress['seed'].nunique()} seeds each, at the study's 1,800 episodes "
-             f"([reports/hardcore/](reports/hardcore/README.md)"
-             + ("; **in progress**, as exported" if running else "") + "):", ""]
-    for r in progress.itertuples():
-        if r.status == "pending":
-            lines.append(f"- {r.variant} seed {r.seed}: not started yet.")
-            continue
-        m = rows.loc[(r.variant, r.seed)]
-        mean = ("no 100-episode training mean yet" if pd.isna(m["best_train_mean"])
-                else f"best 100-episode training mean {m['best_train_mean']:.1f}")
-        lines.append(f"- {r.variant} seed {r.seed} ({r.status}): {int(r.steps):,} steps, "
-                     f"{int(r.episodes):,} of {int(r.episode_limit):,} episodes; {mean}; last "
-                     f"evaluation {m['last_eval']:.1f}.")
-    outcomes = folder / "fall_outcomes.csv"
-    if outcomes.is_file():
-        for o in pd.read_csv(outcomes).itertuples():
-            lines.append(f"- {o.variant}, {o.actor} actors on {o.episodes} fixed courses: "
-                         f"finished {o.finished_rate:.2f}, fell {o.fell_rate:.2f}, median "
-                         f"{o.distance_median:.2f} of the course reached.")
-    lines += ["", "Two runs per arm is an anecdote, as the study's one run per variant; the "
-              "report says where each arm's walkers fall (stumps, stairs, pits) and how many "
-              "seeds a test would need."]
-    return lines
-
-
-# Studies whose headline the README quotes: report folder -> title. Components is always
-# listed (its absence is said); the others appear once their report is committed.
-STUDY_HEADLINES = {
-    "components": "Components study",
-    "failure-replay": "Failure-replay study",
-    "schedule": "Update-schedule study",
-    "init": "Initialisation study",
-    "warmup": "Warm-up study",
-    "hidden": "Hidden-sizes study",
-    "shaping": "Reward-shaping study",
+# The studies without claims, by the one comparison their report exists for: report
+# folder -> (arm, score, the question in a few words); the arm is compared with the
+# report's baseline.
+COMPARISONS = {
+    "components": ("td3-fork-bc", "final_return", "FORK+BC together vs plain TD3"),
+    "failure-replay": ("failure_replay=off", "final_return", "without 5:1 failure replay"),
+    "schedule": ("update_schedule=episode", "final_return",
+                 "updates in a burst per episode, not per step"),
 }
 
 
-def _study_lines(root: Path, name: str) -> list[str]:
-    """A study's headline: per variant, the IQM final return with its CI, how many runs
-    reached the threshold and how well they stayed there, and the difference from the
-    baseline with its corrected p-value, all read from the report's own CSVs."""
+def _report(root: Path, name: str) -> tuple[dict, pd.DataFrame] | None:
+    """A study report's ``meta.json`` and ``scores.csv``; None when it is not committed."""
     folder = root / "reports" / name
-    if not (folder / "aggregates.csv").is_file():
-        return [f"No {name} report yet (`reports/{name}/`)."] if name == "components" else []
+    if not (folder / "scores.csv").is_file():
+        return None
     meta = json.loads((folder / "meta.json").read_text()) if (folder / "meta.json").is_file() else {}
-    aggregates = pd.read_csv(folder / "aggregates.csv")
-    comparisons = pd.read_csv(folder / "comparisons.csv")
-    scores = pd.read_csv(folder / "scores.csv")
-    seeds, steps = meta.get("seeds") or sorted(scores["seed"].unique()), meta.get("steps")
-    steps_text = f"{steps:,} steps" if isinstance(steps, int) else "steps as in the report"
-    final = aggregates[aggregates["metric"] == "final_return"]
-    # Below 4 runs the IQM trims nothing: it is the mean, and is called so.
-    center = "mean" if (final["n"] < IQM_MIN_RUNS).all() else "IQM"
-    over = ("mean over seeds (the IQM of fewer than 4 runs is the mean)" if center == "mean"
-            else "IQM over seeds")
-    lines = [f"{STUDY_HEADLINES[name]}, {len(seeds)} seeds x {steps_text} per run "
-             f"([reports/{name}/](reports/{name}/README.md)); final return = "
-             f"mean of the last 3 evaluations, {over} [95% CI]:", ""]
-    lines += [f"| env | variant | {center} final return | runs reaching 300 | median fraction of "
-              f"later evals >= 300 | vs baseline: {center} difference | Holm-corrected p (Welch) |",
-              "|---|---|---|---|---|---|---|"]
-    versus = comparisons[comparisons["metric"] == "final_return"].set_index(["env", "variant"])
-    for r in final.itertuples():
-        runs = scores[(scores["env"] == r.env) & (scores["variant"] == r.variant)]
-        reached = f"{int(runs['reached_threshold'].sum())}/{len(runs)}"
-        # Over the runs that reached 300 (NaN for the others), as in the report's table.
-        stayed = runs["frac_above_after"].median()
-        stayed_text = "-" if pd.isna(stayed) else f"{stayed:.2f}"
-        if (r.env, r.variant) in versus.index:
-            c = versus.loc[(r.env, r.variant)]
-            diff = f"{c['diff']:+.1f} [{c['diff_ci_low']:+.1f}, {c['diff_ci_high']:+.1f}]"
-            p = "n/a" if pd.isna(c["p_holm"]) else f"{c['p_holm']:.2f}"
-        else:
-            diff, p = "baseline", "-"
-        lines.append(f"| {r.env} | {r.variant} | {r.iqm:.1f} [{r.iqm_ci_low:.1f}, "
-                     f"{r.iqm_ci_high:.1f}] | {reached} | {stayed_text} | {diff} | {p} |")
-    notes = cpu_notes(meta, scores, str(comparisons["baseline"].iloc[0])) if len(comparisons) else {}
-    if notes:
-        lines += ["", "The baseline and the arms ran on different CPU models (a run repeats exactly "
-                  "only on one): " + "; ".join(
-                      f"{variant} on {', '.join(cpu_models(meta, scores, variant, env))}"
-                      for variant, env in _sides(scores, notes)) + "."]
-    lines += _claim_lines(folder, meta, scores)
-    lines += ["", f"![{name} learning curves](reports/{name}/figures/learning_curves_steps.png)"]
-    return lines
+    return meta, pd.read_csv(folder / "scores.csv")
 
 
-def _sides(scores: pd.DataFrame, notes: dict) -> list[tuple[str, str]]:
-    """(variant, env) of every run group on a side of a test that crosses CPU models."""
-    envs = {env for env, _ in notes}
-    return [(v, e) for (e, v), _ in scores.groupby(["env", "variant"], sort=False) if e in envs]
+def _seeds(scores: pd.DataFrame, env: str, arm: str, baseline: str, tested=None) -> str:
+    """``3 vs 3``; with ``tested`` (runs with a score, e.g. those that reached 300), also
+    ``(1 vs 3 with a score)`` where fewer."""
+    def count(variant):
+        return scores[(scores["env"] == env) & (scores["variant"] == variant)]["seed"].nunique()
+
+    text = f"{count(arm)} vs {count(baseline)}"
+    if tested is not None and tested != (count(arm), count(baseline)):
+        text += f" ({tested[0]} vs {tested[1]} with a score)"
+    return text
 
 
-def _claim_lines(folder: Path, meta: dict | None = None,
-                 scores: pd.DataFrame | None = None) -> list[str]:
-    """The verdict on each of the study's claims (``claims.csv``, :mod:`analysis.claims`),
-    from the report's one family of tests, as the report gives it; with the report's
-    ``meta.json`` and ``scores``, it says when the two sides ran on different CPU models."""
-    path = folder / "claims.csv"
-    if not path.is_file():
+def _difference(score: str, test: str, diff: float, low: float, high: float, n: int) -> str:
+    """The tested score and the arm's difference from the baseline: the mean (or IQM) with
+    its 95% CI for a Welch test, the median for a rank test."""
+    label = SCORE_LABELS.get(score, score)
+    if math.isnan(diff):
+        return f"{label}: n/a"
+    if test.startswith("Welch"):
+        center = "mean" if n < IQM_MIN_RUNS else "IQM"
+        return f"{label}, {center} {diff:+.1f} [{low:+.1f}, {high:+.1f}]"
+    if score == "steps_to_threshold":
+        return f"{label}, median " + ("censored" if math.isinf(diff) else f"{int(diff):+,}")
+    return f"{label}, median {diff:+.{2 if score == 'frac_above_after' else 1}f}"
+
+
+def _p(p: float) -> str:
+    return "n/a" if pd.isna(p) else f"{p:.2f}"
+
+
+def _versus(arm: str, baseline: str) -> str:
+    return f"`{arm}` vs `{baseline}`"
+
+
+def _link(name: str) -> str:
+    return f"[{name}](reports/{name}/README.md)"
+
+
+def _claim_rows(root: Path, crossing: dict) -> list[list[str]]:
+    """A row per row of every committed report's ``claims.csv``: the claim in a few words
+    (:data:`analysis.claims.CLAIMS`), the tested score, the verdict of the report's one
+    family of tests, its seeds and Holm-corrected p. ``crossing`` collects the CPU models
+    of each verdict whose two sides ran on different ones."""
+    studies = list(dict.fromkeys(c.study for c in CLAIMS))
+    studies += sorted(f.parent.name for f in (root / "reports").glob("*/claims.csv")
+                      if f.parent.name not in studies)
+    rows = []
+    for name in studies:
+        path, report = root / "reports" / name / "claims.csv", _report(root, name)
+        if not path.is_file() or report is None:
+            continue
+        meta, scores = report
+        claims = {(c.variant, c.score): c for c in claims_for(name)}
+        table = pd.read_csv(path)
+        for r in table.itertuples():
+            claim = claims.get((r.variant, r.score))
+            words = claim.headline if claim else f"{r.variant} vs {r.baseline}"
+            if claim and claim.source != "the study":
+                words += " (this harness's hypothesis)"
+            if table["env"].nunique() > 1:
+                words += f" on {r.env}"
+            tested = _difference(r.score, r.test, r.diff, r.diff_ci_low, r.diff_ci_high,
+                                 max(r.n, r.n_baseline))
+            rows.append([words, _versus(r.variant, r.baseline), tested,
+                         r.verdict + _crossing(meta, scores, r.env, r.variant, r.baseline,
+                                               name, crossing),
+                         _seeds(scores, r.env, r.variant, r.baseline, (r.n, r.n_baseline)),
+                         _p(r.p_holm), _link(name)])
+    return rows
+
+
+def _crossing(meta: dict, scores: pd.DataFrame, env: str, arm: str, baseline: str, study: str,
+              crossing: dict) -> str:
+    """:data:`CPU_MARK` when the arm's runs and the baseline's ran on different CPU models
+    (a run repeats exactly only on its own: the machine changes along with the arm); the
+    models go into ``crossing``, with the study."""
+    if (env, arm) not in cpu_notes(meta, scores, baseline):
+        return ""
+    models = tuple(", ".join(cpu_models(meta, scores, v, env)) for v in (arm, baseline))
+    crossing.setdefault(models, []).append(study)
+    return CPU_MARK
+
+
+def _comparison_rows(root: Path, crossing: dict) -> list[list[str]]:
+    """The one headline comparison of each committed study of :data:`COMPARISONS`, from its
+    ``comparisons.csv``."""
+    rows = []
+    for name, (arm, score, words) in COMPARISONS.items():
+        report, path = _report(root, name), root / "reports" / name / "comparisons.csv"
+        if report is None or not path.is_file():
+            continue
+        meta, scores = report
+        found = pd.read_csv(path).query("variant == @arm and metric == @score")
+        for c in found.itertuples():
+            rows.append([words + (f" on {c.env}" if len(found) > 1 else ""),
+                         _versus(arm, c.baseline),
+                         _difference(score, "Welch", c.diff, c.diff_ci_low, c.diff_ci_high,
+                                     max(c.n, c.n_baseline)),
+                         c.verdict + _crossing(meta, scores, c.env, arm, c.baseline, name,
+                                               crossing),
+                         _seeds(scores, c.env, arm, c.baseline), _p(c.p_holm), _link(name)])
+    return rows
+
+
+def _hardcore_row(root: Path) -> list[list[str]]:
+    """Does BC help TD3-FORK on BipedalWalkerHardcore-v3: where its runs stand (in progress
+    until every run finished) and the share of fixed courses each arm's best actors
+    finish. Two runs per arm: no test, so no p."""
+    folder = root / "reports" / "hardcore"
+    if not (folder / "progress.csv").is_file():
         return []
-    labels = {"final_return": "final return", "auc": "AUC",
-              "steps_to_threshold": "steps to 300",
-              "frac_above_after": "fraction of later evals >= 300"}
-    # A claim of this harness (not of the study) is labelled as such, as in the report.
-    ours = {(c.variant, c.score) for c in claims_for(folder.name) if c.source != "the study"}
-    lines = [""]
-    table = pd.read_csv(path)
-    for r in table.itertuples():
-        p = "n/a" if pd.isna(r.p_holm) else f"{r.p_holm:.2f}"
-        whose = "This harness's hypothesis" if (r.variant, r.score) in ours else "The study's claim"
-        crosses = scores is not None and (r.env, r.variant) in cpu_notes(meta, scores, r.baseline)
-        lines.append(f"- {whose} on {r.variant} ({labels.get(r.score, r.score)}): "
-                     f"**{r.verdict}** (Holm-corrected p {p}"
-                     + ("; its two sides ran on different CPU models" if crosses else "")
-                     + "; the report quotes the claim and gives the numbers).")
-    return lines
+    progress = pd.read_csv(folder / "progress.csv")
+    meta = json.loads((folder / "meta.json").read_text())
+    baseline = meta["baseline"]
+    arm = next(v for v in pd.unique(progress["variant"]) if v != baseline)
+    limit = int(progress["episode_limit"].max())
+    started = progress[progress["status"] != "pending"]
+    if (progress["status"] == "finished").all():
+        status = "finished; two runs per arm: no test"
+    else:
+        episodes = " and ".join(f"{int(e):,}" for e in started["episodes"])
+        status = (f"in progress: {len(started)} of {len(progress)} runs started, at "
+                  f"{episodes} of {limit:,} episodes")
+    tested = "fixed courses finished"
+    outcomes = folder / "fall_outcomes.csv"
+    if outcomes.is_file():
+        best = pd.read_csv(outcomes).query("actor == 'best'").set_index("variant")
+        if {arm, baseline} <= set(best.index):
+            tested = (f"{tested} by the best actors, {best.loc[arm, 'finished_rate']:.2f} vs "
+                      f"{best.loc[baseline, 'finished_rate']:.2f} "
+                      f"(of {int(best.loc[arm, 'episodes'])})")
+    seeds = progress.groupby("variant")["seed"].nunique()
+    return [["BC helps TD3-FORK on Hardcore", _versus(arm, baseline), tested, status,
+             f"{seeds[arm]} vs {seeds[baseline]}", "-", _link("hardcore")]]
 
 
-def _bench_lines(root: Path) -> list[str]:
+def _table(rows: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER),
+            *("| " + " | ".join(r) + " |" for r in rows)]
+
+
+def _walker_caption(root: Path) -> list[str]:
+    """The walker GIF and its caption: the episode shown and when each seed's 100-episode
+    training mean reached the threshold (``reports/walker``)."""
+    folder = root / "reports" / "walker"
+    if not (folder / "gif.json").is_file() or not (folder / "milestones.csv").is_file():
+        return ["No walker report yet (`reports/walker/`)."]
+    gif = json.loads((folder / "gif.json").read_text())
+    rows = pd.read_csv(folder / "milestones.csv")
+    reached = rows[rows["train_mean_reached"].astype(bool)]
+    threshold = f"{rows['threshold'].iloc[0]:g}"
+    if len(reached):
+        after = " and ".join(f"{int(e):,}" for e in reached["episodes_to_train_mean"])
+        which = (f"{len(reached)} of {len(rows)} seeds" if len(reached) < len(rows)
+                 else "both seeds" if len(rows) == 2 else f"all {len(rows)} seeds")
+        learned = (f"the 100-episode training mean of {which} reached {threshold}, after "
+                   f"{after} episodes")
+    else:
+        learned = f"no seed's 100-episode training mean reached {threshold}"
+    return [f"![the trained walker](reports/walker/{gif['gif']})", "",
+            f"*`{rows['variant'].iloc[0]}` on {rows['env'].iloc[0]}, seed {gif['seed']}'s final "
+            f"actor, one evaluation episode: return {gif['return']:.1f} in {gif['length']:,} "
+            f"steps; {learned} ([reports/walker/](reports/walker/README.md)).*"]
+
+
+def _bench_line(root: Path) -> str:
     path = root / "reports" / "bench" / "bench.json"
     if not path.is_file():
-        return ["No benchmark yet (`make bench`)."]
+        return "No benchmark yet (`make bench`)."
     bench = json.loads(path.read_text())
-    m = bench["machine"]
-    lines = [f"`{bench['command'].strip()}` on {m['cores']} cores ({m['cpu']}, torch {m['torch']}, "
-             f"commit {m['commit']}; [reports/bench/](reports/bench/README.md)):", "",
-             "| variant | env steps/s | ms per update | floor ms per step | % of floor |",
-             "|---|---|---|---|---|"]
-    for v in bench["variants"]:
-        lines.append(f"| {v['variant']} | {v['steps_per_sec']:.1f} | {v['ms_per_update']:.2f} | "
-                     f"{v['floor_ms']:.2f} | {v['pct_of_floor']:.0f}% |")
+    m, variants = bench["machine"], bench["variants"]
+    floor = sorted(round(v["pct_of_floor"]) for v in variants)
+    line = (f"Throughput, `{bench['command'].strip()}` on {m['cores']} cores ({m['cpu']}, torch "
+            f"{m['torch']}), env steps/s: "
+            + ", ".join(f"{v['variant']} {v['steps_per_sec']:.1f}" for v in variants)
+            + f" ({floor[0]}-{floor[-1]}% of the compute floor")
     c = bench.get("concurrency")
     if c:
-        lines += ["", f"{c['n_trials']} concurrent Ray Tune trials of {c['variant']}: "
-                  f"{c['concurrent_steps_per_sec']:.1f} env steps/s against {c['alone_steps_per_sec']:.1f}"
-                  f" alone ({c['speedup']:.2f}x)."]
-    return lines
+        line += f"; {c['n_trials']} concurrent Ray Tune trials: {c['speedup']:.2f}x the steps/s of one"
+    return line + "; [reports/bench/](reports/bench/README.md))."
+
+
+def _cpu_lines(crossing: dict) -> list[str]:
+    return [f"CPUs differ: in {', '.join(dict.fromkeys(studies))}, the arm ran on {arm} and "
+            f"the baseline on {base}; a run repeats exactly only on its own CPU model, so the "
+            "machine changes along with the arm." for (arm, base), studies in crossing.items()]
 
 
 def render_block(root: Path = ROOT) -> str:
-    studies = []
-    for name in STUDY_HEADLINES:
-        lines = _study_lines(root, name)
-        if lines:
-            studies += [*lines, ""]
-    hardcore = _hardcore_lines(root)
-    body = ["### Results", "", *_walker_lines(root), "", *([*hardcore, ""] if hardcore else []),
-            *studies,
-            "### Throughput", "", *_bench_lines(root)]
+    crossing: dict = {}
+    rows = _claim_rows(root, crossing) + _hardcore_row(root) + _comparison_rows(root, crossing)
+    table = _table(rows) if rows else ["No study report yet (`reports/`)."]
+    body = [*_walker_caption(root), "", *table, "",
+            *(line for text in _cpu_lines(crossing) for line in (text, "")),
+            "Supported or contradicted only where the Holm-corrected p (over each report's "
+            "one family of tests) is below 0.05; otherwise not decidable, or not significant, "
+            "at these seeds. Every study's table, curves and the walker's milestones: "
+            "[reports/README.md](reports/README.md).", "", _bench_line(root)]
     return "\n".join([BEGIN, *body, END])
 
 
@@ -243,140 +275,6 @@ def update_readme(root: Path = ROOT, check: bool = False) -> bool:
         return new == text
     readme.write_text(new, encoding="utf-8")
     return True
-
-
-# ---- reports/README.md: the index of every report ------------------------------------------
-
-# What a report of each kind can and cannot tell, keyed by the report folder's name.
-CONCLUSIONS = {
-    "smoke": "A pipeline check: every variant on both envs runs end to end through Ray Tune, "
-             "export, statistics and figures. 3,000 steps say nothing about which variant "
-             "is better.",
-    "fork-authors": "External data (the FORK authors' own runs): how large TD3-FORK's lead over "
-                    "TD3 is and how many seeds it takes to tell; not a run of this code.",
-    "walker": "Whether and when this code's td3-fork-bc learns to walk, per seed, against the "
-              "study's episode numbers and the FORK authors' TD3-FORK. Two seeds show that "
-              "it learns, not how its learning times are distributed.",
-    "hardcore": "Whether td3-fork-bc's walkers get over BipedalWalkerHardcore-v3's obstacles "
-                "(stumps, stairs, pits) more often than td3-fork's, in the study's 1,800 "
-                "episodes, seen in the fall table of each run's actors on fixed courses, against "
-                "the FORK authors' notebook run and RL Zoo. Two runs per arm is an anecdote, "
-                "like the study's one: no test of which arm is better, only the seeds one "
-                "would need. A snapshot says it is in progress.",
-    "bench": "Throughput of this code on this machine against its compute floor; other "
-             "machines differ.",
-    "components": "Whether FORK, BC or both move final return, AUC and steps to 300 on "
-                  "BipedalWalker-v3 by more than seed noise, at 3 seeds and 150k steps. Three "
-                  "seeds detect only large effects (each comparison gives the seeds it would "
-                  "need); 150k steps is early in training, so late collapse and the final "
-                  "level of a 1M-step run are not measured.",
-    "hardcore-check": "A pipeline check: the four components variants run end to end on "
-                      "BipedalWalkerHardcore-v3 through Ray Tune, export, statistics and "
-                      "figures. Hardcore needs millions of steps; this short budget says "
-                      "nothing about which variant is better.",
-    "failure-replay": "Whether keeping at most one successful episode per five failed ones "
-                      "changes td3-fork-bc's return, time to 300 and stability (fraction of "
-                      "later evaluations still at 300, largest drop) on BipedalWalker-v3, at "
-                      "3 seeds and 100k steps. Late collapse after a long run is not measured "
-                      "at this length; three seeds detect only large effects.",
-    "hidden": "Whether FORK's 256-256 hidden sizes instead of TD3's 400-300 change "
-              "td3-fork-bc's return, time to 300 and stability on BipedalWalker-v3, and whether "
-              "the study's claim that 400-300 converges better holds, at 3 seeds and 150k "
-              "steps. Three seeds detect only large effects (the report gives the seeds each "
-              "comparison would need); 150k steps is early in training. The baseline is the "
-              "components study's td3-fork-bc, reused, run on another CPU model than the arm.",
-    "init": "Whether orthogonal or PyTorch's default init instead of Xavier uniform (bias "
-            "0.001) changes td3-fork-bc's return, time to 300 and stability on "
-            "BipedalWalker-v3, and whether the study's claim that Xavier gives greater "
-            "stability and faster convergence holds, at 3 seeds and 150k steps. The claim was "
-            "made on Hardcore; this tests it on the easier env. Rank tests on 3 vs 3 runs "
-            "cannot reach p < 0.05; the baseline is the components study's td3-fork-bc, "
-            "reused, run on another CPU model than the arms.",
-    "shaping": "Whether td3-fork-bc without reward shaping (rewards x5, a fall's -100 stored "
-               "as -5) learns more slowly on BipedalWalker-v3, at 3 seeds and 150k steps: this "
-               "harness's hypothesis for the recipe's speed, not a claim of the study. It does "
-               "not tell whether the unshaped agent catches up later (150k steps is early). "
-               "The baseline is the components study's td3-fork-bc, reused, run on another "
-               "CPU model than the arm.",
-    "warmup": "Whether 5,000 or 20,000 random warm-up steps instead of 10,000 change "
-              "td3-fork-bc's return, time to 300 and stability on BipedalWalker-v3, and whether "
-              "the study's claims hold (5k less stable, 20k reaching 300 much later), at 3 "
-              "seeds and 150k steps. Rank tests on 3 vs 3 runs cannot reach p < 0.05, and a "
-              "stability score exists only for runs that reached 300 before their last "
-              "evaluation; the baseline is the components study's td3-fork-bc, reused, run on "
-              "another CPU model than the arms.",
-    "schedule": "Whether td3-fork-bc updating once per env step or in a burst at the end of "
-                "each episode changes its return, time to 300 and stability on "
-                "BipedalWalker-v3, at 3 seeds and 100k steps. Late collapse after a long run "
-                "is not measured at this length; three seeds detect only large effects.",
-}
-
-
-def _index_row(folder: Path) -> list[str] | None:
-    meta_path = folder / "meta.json"
-    if folder.name == "bench":
-        meta_path = folder / "bench.json"
-    if not meta_path.is_file():
-        return None
-    meta = json.loads(meta_path.read_text())
-    machine = meta.get("machine") or {}
-    if "source" in machine:
-        where = machine["source"]
-    else:
-        where = ", ".join(f"{k} {machine[k]}" for k in ("cpu", "cores", "torch", "commit")
-                          if k in machine)
-    seeds = meta.get("seeds")
-    seeds_text = f"{len(seeds)} ({', '.join(map(str, seeds))})" if seeds else "-"
-    wall = meta.get("wall_time_s")
-    wall_text = f"{wall:,.0f} s" if isinstance(wall, (int, float)) else "-"
-    steps = meta.get("steps")
-    steps_text = (f"{steps:,}" if isinstance(steps, int)
-                  else (", ".join(f"{k}: {v:,}" for k, v in steps.items()) if isinstance(steps, dict)
-                        else "-"))
-    return [f"[{folder.name}]({folder.name}/README.md)", f"`{meta.get('command', '-').strip()}`",
-            str(meta.get("budget", "-")), steps_text, seeds_text, wall_text, where,
-            CONCLUSIONS.get(folder.name, "See the report's verdicts.")]
-
-
-def render_reports_index(root: Path = ROOT) -> str:
-    rows = [r for f in sorted((root / "reports").iterdir()) if f.is_dir()
-            for r in [_index_row(f)] if r is not None]
-    header = ["report", "command (that made the data)", "budget", "steps per run", "seeds",
-              "wall time", "machine", "what it can and cannot tell"]
-    lines = ["# Reports", "",
-             "Every report below comes from a run of the committed code (or, for fork-authors, "
-             "from published external data), with its command, budget, seeds, wall time and "
-             "machine, all read from the report's own `meta.json` (`bench.json` for the "
-             "benchmark). Each report's README gives the command that regenerates it from the "
-             "tables in its folder; `make check-reports` checks that every one is current. "
-             "This index is written by `python -m analysis readme`.", "",
-             "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    lines += ["", *GROWING]
-    return "\n".join(lines) + "\n"
-
-
-# How a committed study grows by seeds without running anything twice.
-GROWING = [
-    "## Adding seeds to a study",
-    "",
-    "The studies here ran seeds 0, 1 and 2. More seeds come as a new part: the same study with "
-    "`--seed-list`, taking shared runs from earlier results with `--reuse` (e.g. `td3-fork-bc`'s "
-    "seeds from the components study, once they exist there), then merged with the committed "
-    "parts and reported again. For seeds 3 and 4 of the init study:",
-    "",
-    "```",
-    "python -m ablations run init --budget quick --envs BipedalWalker-v3 --steps 150000 \\",
-    "    --seed-list 3 4 --cpus-per-trial 0.66 --reuse reports --out results/init-seeds-3-4",
-    "python -m ablations merge reports/init/parts/baseline reports/init/parts/arms \\",
-    "    results/init-seeds-3-4/init --out results/init",
-    "python -m analysis report results/init --out reports/init",
-    "```",
-    "",
-    "`merge` refuses parts of other budgets, step counts or overrides, and a run that two parts "
-    "both hold; the report's setup lists each part with its command, commit and machine, and "
-    "where each run ran.",
-]
 
 
 def update_all(root: Path = ROOT, check: bool = False) -> list[str]:

@@ -14,8 +14,8 @@ from analysis.errors import AnalysisError
 from analysis.hardcore import check_hardcore_report, write_hardcore_report
 from analysis.hardcore_analysis import analyse_hardcore
 from analysis.hardcore_falls import load_falls
-from analysis.readme_block import _hardcore_lines
 from analysis.regenerate import regenerate_args
+from analysis.reports_index import _hardcore_lines
 
 ENV = "BipedalWalkerHardcore-v3"
 

@@ -1,24 +1,177 @@
-"""The README's generated results block: numbers come from the committed report CSVs."""
+"""README.md's generated headline and reports/README.md's detail: every number comes from
+the committed reports' CSV and JSON files."""
 
 from __future__ import annotations
 
+import json
+import shutil
+from pathlib import Path
+
 import pandas as pd
 
-from analysis.readme_block import render_block
+from analysis.claims import claims_for
+from analysis.readme_block import BEGIN, CPU_MARK, HEADER, render_block
 from analysis.report import ReportOptions, write_report
+from analysis.reports_index import _claim_lines, render_reports_index
+from analysis.setup_section import cpu_notes
 
 from .conftest_analysis import components_meta, components_tables, write_study
 
+ROOT = Path(__file__).resolve().parents[1]
 
-def test_components_lines_quote_the_report_csvs(tmp_path):
+
+def _rows(text: str) -> list[list[str]]:
+    """The cells of the headline table's body rows."""
+    lines = text.splitlines()
+    start = lines.index("| " + " | ".join(HEADER) + " |") + 2
+    rows = []
+    for line in lines[start:]:
+        if not line.startswith("| "):
+            break
+        rows.append([c.strip() for c in line.strip("|").split(" | ")])
+    return rows
+
+
+def _components(tmp_path: Path, name: str = "components") -> Path:
     tidy, episodes = components_tables(seeds=3, envs=("BipedalWalker-v3",), steps=60_000)
     results = write_study(tmp_path / "results", tidy, episodes, components_meta(tidy))
-    out = write_report(results, tmp_path / "reports" / "components", ReportOptions(reference=None),
-                       render_figures=False)
-    block = render_block(tmp_path).splitlines()
+    return write_report(results, tmp_path / "reports" / name, ReportOptions(reference=None),
+                        render_figures=False)
 
-    assert "Components study, 3 seeds x 60,000 steps per run" in "\n".join(block)
-    rows = [line for line in block if line.startswith("| BipedalWalker-v3 |")]
+
+# ---- the committed README.md -----------------------------------------------------------------
+
+
+def test_the_readme_is_short_with_the_headline_table_on_its_first_screen():
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert len(text) < 12_000, f"README.md has {len(text):,} characters"
+    first = text.splitlines()[:80]
+    header = "| " + " | ".join(HEADER) + " |"
+    assert header in first, "the headline table does not start in README.md's first 80 lines"
+    assert any(line.startswith("![the trained walker](reports/walker/") for line in first)
+    assert _rows(text)  # the table's rows follow its header
+
+
+def test_every_committed_claim_has_its_row_with_its_verdict_and_p():
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    rows = _rows(text)
+    found = 0
+    for path in sorted((ROOT / "reports").glob("*/claims.csv")):
+        study = path.parent.name
+        meta = json.loads((path.parent / "meta.json").read_text())
+        scores = pd.read_csv(path.parent / "scores.csv")
+        claims = {(c.variant, c.score): c for c in claims_for(study)}
+        for r in pd.read_csv(path).itertuples():
+            crosses = (r.env, r.variant) in cpu_notes(meta, scores, r.baseline)
+            claim = claims[(r.variant, r.score)]
+            expected = [claim.headline, f"`{r.variant}` vs `{r.baseline}`",
+                        r.verdict + (CPU_MARK if crosses else ""), f"{r.p_holm:.2f}",
+                        f"[{study}](reports/{study}/README.md)"]
+            matches = [row for row in rows if row[0].startswith(expected[0])
+                       and [row[1], row[3], row[5], row[6]] == expected[1:]]
+            assert len(matches) == 1, (study, r.variant, r.score, expected)
+            ours = claim.source != "the study"
+            assert matches[0][0].endswith("(this harness's hypothesis)") == ours
+            found += 1
+    assert found >= 6  # init (2), warmup (2), hidden, shaping
+
+
+def test_the_cpu_models_of_a_crossing_verdict_are_named_under_the_table():
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    crossing = [row for row in _rows(text) if row[3].endswith(CPU_MARK)]
+    assert crossing  # the committed one-factor studies reuse components' runs on AMD EPYC
+    [line] = [x for x in text.splitlines() if x.startswith("CPUs differ: in ")]
+    assert "Intel(R) Xeon(R) Processor" in line and "AMD EPYC" in line
+    for row in crossing:
+        study = row[6].split("]")[0].lstrip("[")
+        assert study in line.split(", the arm ran")[0]
+
+
+def test_the_hardcore_row_says_where_its_runs_stand(tmp_path):
+    folder = tmp_path / "reports" / "hardcore"
+    folder.mkdir(parents=True)
+    for name in ("progress.csv", "meta.json", "fall_outcomes.csv"):
+        shutil.copyfile(ROOT / "reports" / "hardcore" / name, folder / name)
+    progress = pd.read_csv(folder / "progress.csv")
+    started = progress[progress["status"] != "pending"]
+    [row] = _rows(render_block(tmp_path))
+    assert row[0] == "BC helps TD3-FORK on Hardcore" and row[1] == "`td3-fork-bc` vs `td3-fork`"
+    assert row[3] == (f"in progress: {len(started)} of {len(progress)} runs started, at "
+                      + " and ".join(f"{int(e):,}" for e in started["episodes"])
+                      + " of 1,800 episodes")
+    best = pd.read_csv(folder / "fall_outcomes.csv").query("actor == 'best'").set_index("variant")
+    assert row[2].endswith(f"{best.loc['td3-fork-bc', 'finished_rate']:.2f} vs "
+                           f"{best.loc['td3-fork', 'finished_rate']:.2f} (of 5)")
+    assert row[4:] == ["2 vs 2", "-", "[hardcore](reports/hardcore/README.md)"]
+
+    progress.assign(status="finished").to_csv(folder / "progress.csv", index=False)
+    [row] = _rows(render_block(tmp_path))
+    assert row[3] == "finished; two runs per arm: no test"
+
+
+def test_the_walker_caption_and_the_throughput_line_quote_their_files():
+    block = render_block(ROOT)
+    gif = json.loads((ROOT / "reports" / "walker" / "gif.json").read_text())
+    milestones = pd.read_csv(ROOT / "reports" / "walker" / "milestones.csv")
+    [caption] = [x for x in block.splitlines() if x.startswith("*`td3-fork-bc`")]
+    assert f"return {gif['return']:.1f} in {gif['length']:,} steps" in caption
+    episodes = " and ".join(f"{e:,}" for e in milestones["episodes_to_train_mean"])
+    assert f"both seeds reached 300, after {episodes} episodes" in caption
+    bench = json.loads((ROOT / "reports" / "bench" / "bench.json").read_text())
+    [line] = [x for x in block.splitlines() if x.startswith("Throughput, ")]
+    for v in bench["variants"]:
+        assert f"{v['variant']} {v['steps_per_sec']:.1f}" in line
+    assert f"{bench['concurrency']['speedup']:.2f}x" in line
+
+
+# ---- the headline of a fresh report ----------------------------------------------------------
+
+
+def test_a_study_without_claims_gives_its_headline_comparison(tmp_path):
+    out = _components(tmp_path)
+    block = render_block(tmp_path)
+    assert BEGIN in block and "No walker report yet" in block
+    [row] = _rows(block)
+    c = pd.read_csv(out / "comparisons.csv").query(
+        "metric == 'final_return' and variant == 'td3-fork-bc'").iloc[0]
+    assert row[:3] == ["FORK+BC together vs plain TD3", "`td3-fork-bc` vs `td3`",
+                       f"final return, mean {c['diff']:+.1f} [{c['diff_ci_low']:+.1f}, "
+                       f"{c['diff_ci_high']:+.1f}]"]
+    assert row[3:] == [c["verdict"], "3 vs 3", f"{c['p_holm']:.2f}",
+                       "[components](reports/components/README.md)"]
+    assert "CPUs differ" not in block  # one machine made every run
+
+    # td3's runs reused from another machine: the verdict says so, the line names both.
+    meta = json.loads((out / "meta.json").read_text())
+    meta["reused"] = [{"trial": f"td3/BipedalWalker-v3/s{s}", "machine": {"cpu": "Other CPU"}}
+                      for s in range(3)]
+    (out / "meta.json").write_text(json.dumps(meta))
+    block = render_block(tmp_path)
+    [row] = _rows(block)
+    assert row[3] == c["verdict"] + CPU_MARK
+    assert ("CPUs differ: in components, the arm ran on synthetic and the baseline on Other "
+            "CPU; a run repeats exactly only on its own CPU model") in block
+
+
+def test_without_any_report_the_block_says_so(tmp_path):
+    (tmp_path / "reports").mkdir()
+    block = render_block(tmp_path)
+    assert "No study report yet (`reports/`)." in block
+    assert "No walker report yet (`reports/walker/`)." in block
+    assert "No benchmark yet (`make bench`)." in block
+
+
+# ---- reports/README.md: every study's detail -------------------------------------------------
+
+
+def test_the_index_holds_each_study_s_table_from_its_csvs(tmp_path):
+    out = _components(tmp_path)
+    index = render_reports_index(tmp_path).splitlines()
+
+    assert "Components study, 3 seeds x 60,000 steps per run ([components/](components/README.md)); " \
+           "final return = mean of the last 3 evaluations, mean over seeds (the IQM of fewer than " \
+           "4 runs is the mean) [95% CI]:" in index
+    rows = [line for line in index if line.startswith("| BipedalWalker-v3 |")]
     table = [[c.strip() for c in r.strip("|").split("|")] for r in rows]
     assert [cells[1] for cells in table] == ["td3", "td3-fork", "td3-bc", "td3-fork-bc"]
     aggregates = pd.read_csv(out / "aggregates.csv").query("metric == 'final_return'")
@@ -38,29 +191,31 @@ def test_components_lines_quote_the_report_csvs(tmp_path):
             c = comparisons[comparisons["variant"] == variant].iloc[0]
             assert cells[5].startswith(f"{c['diff']:+.1f} [")
             assert cells[6] == f"{c['p_holm']:.2f}"
-    assert "![components learning curves](reports/components/figures/learning_curves_steps.png)" in block
+    assert "![components learning curves](components/figures/learning_curves_steps.png)" in index
+    assert index[index.index("## Results") - 2].startswith("| [components](components/README.md) |")
 
 
-def test_without_a_components_report_the_block_says_so(tmp_path):
-    assert "No components report yet (`reports/components/`)." in render_block(tmp_path)
+def test_without_a_components_report_the_index_says_so(tmp_path):
+    (tmp_path / "reports").mkdir()
+    assert "No components report yet (`components/`)." in render_reports_index(tmp_path)
 
 
 def test_one_factor_studies_appear_only_once_reported(tmp_path):
-    tidy, episodes = components_tables(seeds=3, envs=("BipedalWalker-v3",), steps=60_000)
-    results = write_study(tmp_path / "results", tidy, episodes, components_meta(tidy))
-    assert "Failure-replay study" not in render_block(tmp_path)
+    _components(tmp_path)
+    assert "Failure-replay study" not in render_reports_index(tmp_path)
+    assert "without 5:1 failure replay" not in render_block(tmp_path)
 
-    write_report(results, tmp_path / "reports" / "failure-replay", ReportOptions(reference=None),
-                 render_figures=False)
-    block = render_block(tmp_path)
-    assert "Failure-replay study, 3 seeds x 60,000 steps per run" in block
-    assert "![failure-replay learning curves](reports/failure-replay/figures/" in block
-    assert "Update-schedule study" not in block
+    write_report(tmp_path / "results", tmp_path / "reports" / "failure-replay",
+                 ReportOptions(reference=None), render_figures=False)
+    index = render_reports_index(tmp_path)
+    assert "Failure-replay study, 3 seeds x 60,000 steps per run" in index
+    assert "![failure-replay learning curves](failure-replay/figures/" in index
+    assert "Update-schedule study" not in index
+    # Its headline comparison is failure_replay=off's, which these runs do not have.
+    assert "without 5:1 failure replay" not in render_block(tmp_path)
 
 
 def test_a_claim_of_the_harness_is_not_called_the_study_s(tmp_path):
-    from analysis.readme_block import _claim_lines
-
     row = {"p_holm": 0.04, "verdict": "supported"}
     for study, variant, score in [("shaping", "reward_shaping=off", "auc"),
                                   ("hidden", "hidden=256-256", "final_return")]:
@@ -71,3 +226,21 @@ def test_a_claim_of_the_harness_is_not_called_the_study_s(tmp_path):
     [hidden] = [line for line in _claim_lines(tmp_path / "hidden") if line]
     assert shaping.startswith("- This harness's hypothesis on reward_shaping=off (AUC): **supported**")
     assert hidden.startswith("- The study's claim on hidden=256-256 (final return): **supported**")
+
+
+def test_the_headline_labels_a_claim_of_the_harness_and_quotes_claims_csv(tmp_path):
+    out = _components(tmp_path, name="shaping")
+    scores = pd.read_csv(out / "scores.csv")
+    claim = {"env": "BipedalWalker-v3", "variant": "td3-bc", "baseline": "td3", "score": "auc",
+             "n": 3, "n_baseline": 3, "test": "Welch's t-test", "diff": -12.26,
+             "diff_ci_low": -30.5, "diff_ci_high": 6.0, "p_holm": 0.0312, "verdict": "supported"}
+    rank = {**claim, "variant": "td3-fork", "score": "steps_to_threshold", "n": 2,
+            "test": "Mann-Whitney U", "diff": 5000.0, "p_holm": float("nan"),
+            "verdict": "not decidable"}
+    pd.DataFrame([claim, rank]).to_csv(out / "claims.csv", index=False)
+    rows = _rows(render_block(tmp_path))
+    assert rows[0] == ["td3-bc vs td3", "`td3-bc` vs `td3`", "AUC, mean -12.3 [-30.5, +6.0]",
+                       "supported", "3 vs 3", "0.03", "[shaping](reports/shaping/README.md)"]
+    assert rows[1][2:6] == ["steps to 300, median +5,000", "not decidable",
+                            "3 vs 3 (2 vs 3 with a score)", "n/a"]
+    assert scores["variant"].nunique() == 4
