@@ -160,6 +160,20 @@ def _comparison_rows(root: Path, crossing: dict) -> list[list[str]]:
     return rows
 
 
+def _hardcore_status(progress: pd.DataFrame, limit: int) -> str:
+    """E.g. ``in progress: 1 of 4 runs finished; 2 running, at 1,632 and 29 of 1,800
+    episodes; 1 pending``, each part where it applies."""
+    status = progress["status"]
+    running = progress[~status.isin(["finished", "pending"])]
+    parts = [f"{int((status == 'finished').sum())} of {len(progress)} runs finished"]
+    if len(running):
+        at = " and ".join(f"{int(e):,}" for e in running["episodes"])
+        parts.append(f"{len(running)} running, at {at} of {limit:,} episodes")
+    if (status == "pending").any():
+        parts.append(f"{int((status == 'pending').sum())} pending")
+    return "in progress: " + "; ".join(parts)
+
+
 def _hardcore_row(root: Path) -> list[list[str]]:
     """Does BC help TD3-FORK on BipedalWalkerHardcore-v3: where its runs stand (in progress
     until every run finished) and the share of fixed courses each arm's best actors
@@ -172,13 +186,10 @@ def _hardcore_row(root: Path) -> list[list[str]]:
     baseline = meta["baseline"]
     arm = next(v for v in pd.unique(progress["variant"]) if v != baseline)
     limit = int(progress["episode_limit"].max())
-    started = progress[progress["status"] != "pending"]
     if (progress["status"] == "finished").all():
         status = "finished; two runs per arm: no test"
     else:
-        episodes = " and ".join(f"{int(e):,}" for e in started["episodes"])
-        status = (f"in progress: {len(started)} of {len(progress)} runs started, at "
-                  f"{episodes} of {limit:,} episodes")
+        status = _hardcore_status(progress, limit)
     tested = "fixed courses finished"
     outcomes = folder / "fall_outcomes.csv"
     if outcomes.is_file():

@@ -93,12 +93,22 @@ def test_the_hardcore_row_says_where_its_runs_stand(tmp_path):
     for name in ("progress.csv", "meta.json", "fall_outcomes.csv"):
         shutil.copyfile(ROOT / "reports" / "hardcore" / name, folder / name)
     progress = pd.read_csv(folder / "progress.csv")
-    started = progress[progress["status"] != "pending"]
+    progress["status"] = ["unfinished", "unfinished", "finished", "pending"]
+    progress["episodes"] = [1632, 29, 1800, float("nan")]
+    progress.to_csv(folder / "progress.csv", index=False)
     [row] = _rows(render_block(tmp_path))
     assert row[0] == "BC helps TD3-FORK on Hardcore" and row[1] == "`td3-fork-bc` vs `td3-fork`"
-    assert row[3] == (f"in progress: {len(started)} of {len(progress)} runs started, at "
-                      + " and ".join(f"{int(e):,}" for e in started["episodes"])
-                      + " of 1,800 episodes")
+    assert row[3] == ("in progress: 1 of 4 runs finished; 2 running, at 1,632 and 29 of "
+                      "1,800 episodes; 1 pending")
+    progress["status"] = ["finished", "unfinished", "finished", "unfinished"]
+    progress["episodes"] = [1800, 900, 1800, 10]
+    progress.to_csv(folder / "progress.csv", index=False)
+    [row] = _rows(render_block(tmp_path))
+    assert row[3] == "in progress: 2 of 4 runs finished; 2 running, at 900 and 10 of 1,800 episodes"
+    progress["status"] = "finished"
+    progress.to_csv(folder / "progress.csv", index=False)
+    [row] = _rows(render_block(tmp_path))
+    assert row[3] == "finished; two runs per arm: no test"
     best = pd.read_csv(folder / "fall_outcomes.csv").query("actor == 'best'").set_index("variant")
     assert row[2].endswith(f"{best.loc['td3-fork-bc', 'finished_rate']:.2f} vs "
                            f"{best.loc['td3-fork', 'finished_rate']:.2f} (of 5)")
