@@ -14,6 +14,7 @@ from analysis.errors import AnalysisError
 from analysis.hardcore import check_hardcore_report, write_hardcore_report
 from analysis.hardcore_analysis import analyse_hardcore
 from analysis.hardcore_falls import load_falls
+from analysis.markdown import display_path
 from analysis.regenerate import regenerate_args
 from analysis.reports_index import _hardcore_lines
 
@@ -162,7 +163,7 @@ def test_the_report_regenerates_and_its_check_sees_a_change(tmp_path):
     for name in ("training", "evaluations", "distance", "obstacles"):
         assert (out / "figures" / f"{name}.png").is_file()
     args = regenerate_args(readme, check=True)
-    assert args[0] == "hardcore-check" and args[-2:] == ["--out", str(out)]
+    assert args[0] == "hardcore-check" and args[-2:] == ["--out", display_path(out)]
     assert check_hardcore_report(out / "tidy.csv", out) == []
     (out / "falls_by_run.csv").write_text("changed\n")
     assert check_hardcore_report(out / "tidy.csv", out) == ["falls_by_run.csv differs (first at line 1)"]

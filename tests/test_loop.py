@@ -247,11 +247,14 @@ def test_resume_after_kill_loses_and_duplicates_nothing(tmp_path):
 
 
 def test_resume_with_other_settings_is_refused(tmp_path):
-    train(_pendulum(steps=300), tmp_path, show_progress=False)
+    # Settings a 200-step run can have too, so that only the resume check refuses it.
+    small = dict(warmup=100, eval_every=100, checkpoint_every=100)
+    train(_pendulum(steps=300, **small), tmp_path, show_progress=False)
     with pytest.raises(ValueError, match="settings differ from the run's: bc_alpha 2.5 -> 1.0$"):
-        train(_pendulum(steps=300, bc_alpha=1.0), tmp_path, resume=True, show_progress=False)
+        train(_pendulum(steps=300, bc_alpha=1.0, **small), tmp_path, resume=True,
+              show_progress=False)
     with pytest.raises(ValueError, match=r"steps 300 -> 200 \(a budget may only grow\)$"):
-        train(_pendulum(steps=200), tmp_path, resume=True, show_progress=False)
+        train(_pendulum(steps=200, **small), tmp_path, resume=True, show_progress=False)
 
 
 def test_target_return_stops_once_the_window_mean_reaches_it(tmp_path):

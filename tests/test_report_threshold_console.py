@@ -7,6 +7,7 @@ from __future__ import annotations
 import pytest
 
 from analysis.__main__ import main
+from analysis.markdown import display_path
 from analysis.study_analysis import ReportOptions, default_threshold
 
 from .conftest_analysis import components_meta, components_tables, write_study
@@ -72,7 +73,7 @@ def test_the_report_says_its_stages_and_warnings_on_stderr_and_writes_the_same_f
     assert captured.out.strip().splitlines() == [f"wrote {tmp_path / 'cli'}/README.md"]
     err = captured.err.strip().splitlines()
     stages = [line.split("] ", 1)[1] for line in err if line.startswith("report: [")]
-    assert stages[:2] == [f"scoring 8 runs of {study}",
+    assert stages[:2] == [f"scoring 8 runs of {display_path(study)}",
                           "comparing every variant with td3 (tests and bootstrap intervals)"]
     assert "drawing figure 1 of 6: learning_curves_steps.png" in stages
     assert ("warning: dropped 1 evaluation(s) with NaN eval_return_mean: "
