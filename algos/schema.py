@@ -27,7 +27,7 @@ TIMING_COLUMNS = ("steps_per_sec", "wall_time_s")
 # episodes.csv: one row per finished training episode.
 EPISODE_COLUMNS = ["episode", "step", "return", "length", "fell", "stored"]
 
-# ---- a study's tables (ablations.export, read by analysis.load) ----------------------------
+# ---- a study's tables (ablations.export, read by analysis.numbers.load) -------------------
 
 RUN_KEYS = ["variant", "env", "seed"]  # one run of a study
 ID_COLUMNS = ["study", *RUN_KEYS]  # the first columns of every tidy and episodes row
@@ -43,7 +43,7 @@ def run_name(variant: str, env: str, seed: int) -> str:
     return f"{variant}/{env}/s{seed}"
 
 
-# ---- a study's meta.json (ablations.meta, ablations.merge, analysis.importers) -------------
+# ---- a study's meta.json (ablations.meta, ablations.merge, analysis.numbers.importers) ----
 
 # Version 1: the meta.json below. Files written before the version was recorded have none
 # and read as version 1 (the keys are the same).

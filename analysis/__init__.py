@@ -7,15 +7,19 @@ sizes and power), figures and a deterministic Markdown report.
     scores = score_runs(tidy)
     comparisons = compare(scores, baseline="td3")
 
-Figures and the report live in ``analysis.figures`` and ``analysis.report`` (they import
-matplotlib; this package alone does not).
+Two rooms: ``analysis.numbers`` loads the runs and computes every number (scores,
+intervals, tests, the one family of tests and its correction, the claims' verdicts, the
+importers); ``analysis.writing`` turns them into text and pictures (report sections,
+figures, the README's headline, regeneration). Writing reads numbers, never the reverse.
+Figures and the report (``analysis.writing.figures``, ``analysis.writing.report``) import
+matplotlib; this package alone does not.
 """
 
-from .errors import AnalysisError
-from .fork_authors import import_results, load_reference_curves, read_fork_authors
-from .load import Study, load_episodes, load_results, load_study
-from .scores import score_runs
-from .stats import (
+from .numbers.errors import AnalysisError
+from .numbers.fork_authors import import_results, load_reference_curves, read_fork_authors
+from .numbers.load import Study, load_episodes, load_results, load_study
+from .numbers.scores import score_runs
+from .numbers.stats import (
     bootstrap_ci,
     hedges_g,
     holm_bonferroni,
@@ -26,7 +30,7 @@ from .stats import (
     t_test_power,
     welch_p,
 )
-from .tables import aggregate, compare, factorial_effects, learning_curve, performance_profile
+from .numbers.tables import aggregate, compare, factorial_effects, learning_curve, performance_profile
 
 __all__ = [
     "AnalysisError",

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from algos.cli import OneLineParser, UnwritableError, command_name, os_error_text, prepare_folder
 
-from .errors import AnalysisError
+from .numbers.errors import AnalysisError
 
 
 def _reference(value: str) -> str | None:
@@ -112,7 +112,7 @@ def _up_to_date(out: str, problems: list[str]) -> int:
 
 
 def _walker(args: argparse.Namespace) -> int:
-    from .walker import check_walker_report, write_walker_report
+    from .writing.walker import check_walker_report, write_walker_report
 
     if args.command == "walker":
         out = write_walker_report(
@@ -135,7 +135,7 @@ def _add_hardcore_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _hardcore(args: argparse.Namespace) -> int:
-    from .hardcore import check_hardcore_report, write_hardcore_report
+    from .writing.hardcore import check_hardcore_report, write_hardcore_report
 
     if args.command == "hardcore":
         out = write_hardcore_report(args.results, args.out, args.threshold)
@@ -270,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
 def _command(args: argparse.Namespace, argv: list[str]) -> int:
     _check_out(args)
     if args.command == "import":
-        from .importers import import_any
+        from .numbers.importers import import_any
 
         out, fmt = import_any(
             args.src, args.out, fmt=args.format, study=args.study, variant=args.variant,
@@ -280,7 +280,7 @@ def _command(args: argparse.Namespace, argv: list[str]) -> int:
         print(f"wrote {out}/tidy.csv, tidy.parquet{extra} and meta.json ({fmt})")
         return 0
     if args.command == "export":
-        from .export import export_rliable
+        from .numbers.export import export_rliable
 
         npz, js = export_rliable(
             args.results, args.out, metric=args.metric, k_final=args.k_final,
@@ -291,7 +291,7 @@ def _command(args: argparse.Namespace, argv: list[str]) -> int:
         print(f"wrote {npz} and {js}")
         return 0
     if args.command == "regenerate":
-        from .regenerate import report_args, report_root
+        from .writing.regenerate import report_args, report_root
 
         rerun = report_args(args.report, check=args.check)
         print("python -m analysis " + shlex.join(rerun))
@@ -307,11 +307,11 @@ def _command(args: argparse.Namespace, argv: list[str]) -> int:
     if args.command in ("hardcore", "hardcore-check"):
         return _hardcore(args)
     if args.command == "coverage":
-        from .coverage import main as coverage_main
+        from .numbers.coverage import main as coverage_main
 
         return coverage_main()
     if args.command == "readme":
-        from .readme_block import update_all
+        from .writing.readme_block import update_all
 
         stale = update_all(check=args.check)
         if not args.check:
@@ -328,7 +328,7 @@ def _command(args: argparse.Namespace, argv: list[str]) -> int:
 
 def _report(args: argparse.Namespace) -> int:
     """``report`` and ``check``."""
-    from .report import ReportOptions, check_report, write_report
+    from .writing.report import ReportOptions, check_report, write_report
 
     options = ReportOptions(
         baseline=args.baseline,
@@ -342,9 +342,9 @@ def _report(args: argparse.Namespace) -> int:
     if args.command == "report" and args.allow_mismatch and args.baseline_from is None:
         raise AnalysisError("--allow-mismatch applies to --baseline-from only")
     if args.command == "report" and args.baseline_from is not None:
-        from .baseline import join_external
-        from .load import read_meta
-        from .verdicts import comparability_lines
+        from .numbers.baseline import join_external
+        from .numbers.load import read_meta
+        from .writing.verdicts import comparability_lines
 
         # Joined in a scratch folder: the report checks everything before it writes, and
         # copies the joined tables into --out, where its regenerate command finds them.

@@ -14,8 +14,8 @@ from ablations import export
 from ablations import meta as meta_module
 from ablations.__main__ import main
 from ablations.studies import STUDIES, plan
-from analysis.load import load_study
-from analysis.report import ReportOptions, write_report
+from analysis.numbers.load import load_study
+from analysis.writing.report import ReportOptions, write_report
 
 REPO = Path(__file__).resolve().parents[1]
 STEPS = [0, 5000, 10000]

@@ -200,7 +200,7 @@ def test_a_longer_runs_prefix_equals_the_shorter_run(tmp_path):
 
 
 def test_the_report_says_which_runs_ran_where(tmp_path):
-    from analysis.report import ReportOptions, write_report
+    from analysis.writing.report import ReportOptions, write_report
 
     src = make_part(tmp_path / "a", ["td3-fork-bc"], steps=10000, commit="1111111")
     p = _plan("init", variants=["init=xavier"], steps=10000)

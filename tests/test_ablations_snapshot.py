@@ -11,7 +11,7 @@ import pytest
 
 from ablations.snapshot import export_experiment
 from ablations.studies import PlanError, plan
-from analysis.load import load_study
+from analysis.numbers.load import load_study
 
 ROOT = Path(__file__).resolve().parents[1]
 PROGRESS = ("step,episode,eval_return_mean,eval_return_std,train_return_mean_100,wall_time_s\n"

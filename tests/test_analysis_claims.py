@@ -8,7 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import claims, family, stats
+from analysis.numbers import claims, family, stats
+from analysis.writing import claim_sections
 
 NAN = math.nan
 
@@ -54,7 +55,7 @@ def test_three_seeds_cannot_decide_a_rank_claim_and_say_why():
     assert row["verdict"] == "not decidable"
     assert row["p"] == pytest.approx(stats.mann_whitney_p(np.array([120000.0, 120001, 120002]),
                                                    np.array([80000.0] * 3)))
-    text = claims.verdict_text(claim, row, "3 seeds and 150,000 steps")
+    text = claim_sections.verdict_text(claim, row, "3 seeds and 150,000 steps")
     assert text.startswith("**Not decidable at 3 seeds and 150,000 steps** (with 3 vs 3 runs a "
                            "rank test cannot reach p < 0.05 (its smallest two-sided p is 0.100))")
     assert "The numbers point the claimed way." in text
@@ -84,7 +85,7 @@ def test_final_return_claims_use_the_reports_welch_comparison_and_its_corrected_
     [claim] = claims.claims_for("hidden")
     row = claims.verdicts([claim], scores, comparisons, "hidden=400-300").iloc[0].to_dict()
     assert (row["test"], row["p"], row["verdict"]) == ("Welch's t-test", 0.004, "supported")
-    text = claims.verdict_text(claim, row, "3 seeds and 150,000 steps")
+    text = claim_sections.verdict_text(claim, row, "3 seeds and 150,000 steps")
     # 3 runs a side: the IQM trims nothing, so the difference is named the mean's
     assert "difference in mean -50.0 [-70.0, -30.0]" in text and text.startswith("**Supported**")
     # The claim's test is the comparison's: one test in the family, however often it is named.
@@ -116,14 +117,14 @@ def test_each_arm_is_compared_on_four_scores_with_censored_steps():
 
 
 def test_studies_without_claims_get_no_section():
-    section = claims.claims_section("components", _scores({"td3": []}), pd.DataFrame(),
+    section = claim_sections.claims_section("components", _scores({"td3": []}), pd.DataFrame(),
                                     pd.DataFrame(), "td3", 300)
     assert section == ""
     assert {c.study for c in claims.CLAIMS} == {"init", "warmup", "hidden", "shaping"}
 
 
 def test_a_report_of_a_study_with_claims_has_the_sections_and_tables(tmp_path):
-    from analysis.report import ReportOptions, write_report
+    from analysis.writing.report import ReportOptions, write_report
     from tests.test_ablations_merge import make_part
 
     part = make_part(tmp_path / "a", ["warmup=10000", "warmup=5000", "warmup=20000"],

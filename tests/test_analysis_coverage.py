@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis import coverage, intervals, stats
+from analysis.numbers import coverage, intervals, stats
 
 REPLICATIONS = 3000  # Monte Carlo error of a 95% rate: 0.004
 NOMINAL_FLOOR = 0.92

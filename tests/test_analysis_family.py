@@ -12,8 +12,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import claims, family, stats
-from analysis.setup_section import cpu_models, cpu_notes, run_cpus
+from analysis.numbers import claims, family, stats
+from analysis.writing.setup_section import cpu_models, cpu_notes, run_cpus
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = "BipedalWalker-v3"

@@ -8,7 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis import figures, tables
+from analysis.numbers import tables
+from analysis.writing import figures
 
 
 @pytest.fixture
@@ -77,7 +78,7 @@ def test_episode_curves_reach_the_longest_run_and_count_the_runs_behind_each_poi
 
 
 def test_the_report_captions_say_the_runs_are_drawn_and_the_band_is_cut(tmp_path):
-    from analysis.report import ReportOptions, write_report
+    from analysis.writing.report import ReportOptions, write_report
     from tests.conftest_analysis import write_study
 
     folder = write_study(tmp_path / "results", three_seed_tidy())

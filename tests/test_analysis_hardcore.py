@@ -10,13 +10,13 @@ import pandas as pd
 import pytest
 
 from analysis.__main__ import main
-from analysis.errors import AnalysisError
-from analysis.hardcore import check_hardcore_report, write_hardcore_report
-from analysis.hardcore_analysis import analyse_hardcore
-from analysis.hardcore_falls import load_falls
-from analysis.markdown import display_path
-from analysis.regenerate import regenerate_args
-from analysis.reports_index import _hardcore_lines
+from analysis.numbers.errors import AnalysisError
+from analysis.numbers.formats import display_path
+from analysis.numbers.hardcore_analysis import analyse_hardcore
+from analysis.numbers.hardcore_falls import load_falls
+from analysis.writing.hardcore import check_hardcore_report, write_hardcore_report
+from analysis.writing.regenerate import regenerate_args
+from analysis.writing.reports_index import _hardcore_lines
 
 ENV = "BipedalWalkerHardcore-v3"
 

@@ -12,9 +12,9 @@ import pytest
 
 from analysis import AnalysisError
 from analysis.__main__ import main
-from analysis.export import rliable_scores
-from analysis.importers import read_sb3
-from analysis.markdown import display_path
+from analysis.numbers.export import rliable_scores
+from analysis.numbers.formats import display_path
+from analysis.numbers.importers import read_sb3
 
 from .conftest_analysis import components_meta, components_tables, write_study
 
@@ -203,9 +203,9 @@ def test_an_imported_baseline_must_not_reuse_a_variant_name(tmp_path, capsys):
 
 
 def test_the_study_s_claims_stay_against_its_own_baseline(tmp_path):
-    from analysis.baseline import join_external
-    from analysis.report_sections import study_claims
-    from analysis.study_analysis import ReportOptions, analyse
+    from analysis.numbers.baseline import join_external
+    from analysis.numbers.study_analysis import ReportOptions, analyse
+    from analysis.writing.report_sections import study_claims
 
     rows = [{"study": "hidden", "variant": v, "env": ENV, "seed": seed, "step": step,
              "eval_return_mean": base + seed + step / 100, "hidden": v.split("=")[1]}

@@ -1,4 +1,4 @@
-"""The small-sample intervals of analysis.intervals against hand-worked numbers and scipy."""
+"""The small-sample intervals of analysis.numbers.intervals against hand-worked numbers and scipy."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from analysis import intervals
-from analysis.stats import mann_whitney_min_p
+from analysis.numbers import intervals
+from analysis.numbers.stats import mann_whitney_min_p
 
 
 def test_mean_interval_is_students_t():

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 
 from analysis import AnalysisError, import_results, load_reference_curves, load_results, load_study
-from analysis.fork_authors import read_fork_authors
+from analysis.numbers.fork_authors import read_fork_authors
 
 from .conftest_analysis import components_meta, components_tables, fork_authors_dir, write_study
 

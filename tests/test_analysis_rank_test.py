@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
-from analysis import claims, stats, tables
+from analysis.numbers import claims, stats, tables
 
 INF = math.inf
 

@@ -16,8 +16,8 @@ from scipy import stats as sps
 
 from analysis import compare, load_results, score_runs
 from analysis.__main__ import main
-from analysis.markdown import display_path
-from analysis.report import ReportOptions, check_report, write_report
+from analysis.numbers.formats import display_path
+from analysis.writing.report import ReportOptions, check_report, write_report
 
 from .conftest_analysis import (
     REPO_ROOT,
@@ -249,7 +249,7 @@ def test_regeneration_is_byte_identical_and_check_spots_a_change(
 
 
 def test_figures_are_deterministic(components_report, tmp_path):
-    from analysis import figures
+    from analysis.writing import figures
 
     out = components_report[1]
     table = pd.read_csv(out / "comparisons.csv")
@@ -345,8 +345,8 @@ def test_regenerate_names_the_reports_it_knows_when_given_another_folder(tmp_pat
 
 
 def test_verdicts_say_when_the_evidence_is_insufficient():
-    from analysis import family
-    from analysis.verdicts import verdict
+    from analysis.numbers import family
+    from analysis.writing.verdicts import verdict
 
     from .conftest_analysis import scores_frame
 
@@ -365,7 +365,7 @@ def test_verdicts_say_when_the_evidence_is_insufficient():
 
 
 def test_budget_values_per_env_are_shown_per_env():
-    from analysis.markdown import per_env, steps
+    from analysis.writing.markdown import per_env, steps
 
     by_env = {"BipedalWalkerHardcore-v3": 3_000_000, "BipedalWalker-v3": 1_000_000}
     assert per_env(steps)(by_env) == "BipedalWalker-v3: 1,000,000; BipedalWalkerHardcore-v3: 3,000,000"
@@ -379,7 +379,7 @@ def test_reference_curves_use_colours_and_styles_no_variant_uses(n_variants):
     their number, so no reference curve can be taken for a variant."""
     from matplotlib.colors import to_rgb
 
-    from analysis import figures
+    from analysis.writing import figures
 
     colors = figures.variant_colors(["td3", "td3-fork"] + [f"v{i}" for i in range(n_variants - 2)])
     references = [figures.reference_style(i) for i in range(2)]
@@ -401,7 +401,7 @@ def test_an_unwritable_or_full_out_is_one_line_and_changes_nothing(tmp_path, com
                     ["import", fork_authors_dir(), "--out", "/sys/walkbench/imported"]):
         assert_one_line_error(run_cli(*command), "cannot write to --out /sys/walkbench/")
 
-    import analysis.markdown
+    import analysis.numbers.formats
 
     written = []
 
@@ -411,7 +411,7 @@ def test_an_unwritable_or_full_out_is_one_line_and_changes_nothing(tmp_path, com
             raise OSError(28, "No space left on device", str(path))
         df.to_csv(path, index=False)
 
-    monkeypatch.setattr(analysis.markdown, "write_csv", full_disk)
+    monkeypatch.setattr(analysis.numbers.formats, "write_csv", full_disk)
     before = {p.relative_to(report): p.read_bytes() for p in report.rglob("*") if p.is_file()}
     assert main(["report", str(results), "--out", str(report), "--reference", "none",
                  "--threshold", "300"]) == 1

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from analysis import AnalysisError, score_runs
-from analysis.load import validate_tidy
+from analysis.numbers.load import validate_tidy
 
 THRESHOLD = 300.0
 

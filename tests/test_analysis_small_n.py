@@ -11,9 +11,9 @@ import pandas as pd
 import pytest
 
 from analysis import compare, import_results, load_results, score_runs
-from analysis.fork_authors import read_fork_authors
-from analysis.report import ReportOptions, write_report
-from analysis.stats import seeds_needed
+from analysis.numbers.fork_authors import read_fork_authors
+from analysis.numbers.stats import seeds_needed
+from analysis.writing.report import ReportOptions, write_report
 
 from .conftest_analysis import components_meta, components_tables, fork_authors_dir, write_study
 

@@ -12,9 +12,9 @@ import pytest
 
 from analysis import AnalysisError
 from analysis.__main__ import main
-from analysis.scores import censored_median, streaks
-from analysis.walker import check_walker_report, write_walker_report
-from analysis.walker_analysis import analyse_walker
+from analysis.numbers.scores import censored_median, streaks
+from analysis.numbers.walker_analysis import analyse_walker
+from analysis.writing.walker import check_walker_report, write_walker_report
 
 from .conftest_analysis import write_study
 from .test_analysis_report import assert_one_line_error, run_cli

@@ -13,7 +13,7 @@ import pytest
 from algos.config import make_config
 from algos.protocol import compare, run_protocol, study_protocols
 from analysis.__main__ import main
-from analysis.importers import sb3_protocol
+from analysis.numbers.importers import sb3_protocol
 
 from .conftest_analysis import components_meta, components_tables, write_study
 

@@ -14,8 +14,8 @@ from ablations.budgets import BUDGETS
 from ablations.studies import plan
 from algos.loop import train
 from algos.rollout import make_env
-from analysis.load import Study
-from analysis.setup_section import study_setup
+from analysis.numbers.load import Study
+from analysis.writing.setup_section import study_setup
 
 ROOT = Path(__file__).resolve().parents[1]
 ENVS = ["BipedalWalker-v3", "BipedalWalkerHardcore-v3", "Pendulum-v1"]

@@ -17,7 +17,7 @@ MAX_LINES = 80
 ALLOWED = {
     "ablations/trainable.py: _trainable",
     "ablations/tune.py: run",
-    "analysis/figure_plan.py: figure_plan",
+    "analysis/writing/figure_plan.py: figure_plan",
 }
 
 

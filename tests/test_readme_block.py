@@ -9,11 +9,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from analysis.claims import claims_for
-from analysis.readme_block import BEGIN, CPU_MARK, HEADER, render_block
-from analysis.report import ReportOptions, write_report
-from analysis.reports_index import _claim_lines, render_reports_index
-from analysis.setup_section import cpu_notes
+from analysis.numbers.claims import claims_for
+from analysis.writing.readme_block import BEGIN, CPU_MARK, HEADER, render_block
+from analysis.writing.report import ReportOptions, write_report
+from analysis.writing.reports_index import _claim_lines, render_reports_index
+from analysis.writing.setup_section import cpu_notes
 
 from .conftest_analysis import components_meta, components_tables, write_study
 

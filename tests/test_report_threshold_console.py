@@ -7,8 +7,8 @@ from __future__ import annotations
 import pytest
 
 from analysis.__main__ import main
-from analysis.markdown import display_path
-from analysis.study_analysis import ReportOptions, default_threshold
+from analysis.numbers.formats import display_path
+from analysis.numbers.study_analysis import ReportOptions, default_threshold
 
 from .conftest_analysis import components_meta, components_tables, write_study
 
@@ -61,7 +61,7 @@ def test_a_walker_report_keeps_300_and_its_regenerate_line(tmp_path, capsys):
 
 def test_the_report_says_its_stages_and_warnings_on_stderr_and_writes_the_same_files(
         tmp_path, capsys):
-    from analysis.report import write_report
+    from analysis.writing.report import write_report
 
     tidy, episodes = components_tables(seeds=2, envs=("BipedalWalker-v3",), steps=20_000)
     tidy.loc[(tidy["variant"] == "td3") & (tidy["seed"] == 1) & (tidy["step"] == 5000),

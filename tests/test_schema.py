@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 
 from algos import schema
-from analysis.errors import AnalysisError
-from analysis.load import read_meta, validate_tidy
+from analysis.numbers.errors import AnalysisError
+from analysis.numbers.load import read_meta, validate_tidy
 
 ROOT = Path(__file__).resolve().parents[1]
 

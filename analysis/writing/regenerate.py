@@ -15,7 +15,7 @@ import re
 import shlex
 from pathlib import Path
 
-from .errors import AnalysisError
+from ..numbers.errors import AnalysisError
 
 COMMAND = re.compile(r"^python -m analysis (report|walker|hardcore) (.+)$", re.MULTILINE)
 # the check command of each kind

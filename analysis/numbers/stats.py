@@ -5,9 +5,9 @@ interquartile mean (IQM) as the robust aggregate (from 4 runs on; below that it 
 mean) and the probability of improvement. Following Colas et al. 2019 ("A hitchhiker's
 guide to statistical comparisons of RL algorithms"): Welch's t-test, which does not assume
 equal variances, and a power analysis for the number of seeds. The confidence intervals of
-the reports are in :mod:`analysis.intervals`; the percentile bootstrap here is kept for the
+the reports are in :mod:`analysis.numbers.intervals`; the percentile bootstrap here is kept for the
 probability of improvement (from 10 runs per group, where it keeps its coverage) and for
-the coverage comparison of :mod:`analysis.coverage`.
+the coverage comparison of :mod:`analysis.numbers.coverage`.
 """
 
 from __future__ import annotations

@@ -12,9 +12,9 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from ..numbers.study_analysis import Analysis, ReportOptions, analyse
 from . import markdown as md
 from . import report_files as files
-from . import storage
 from .figure_plan import Figure, figure_plan
 from .report_sections import (
     aggregates_section,
@@ -23,10 +23,10 @@ from .report_sections import (
     efficiency_section,
     runs_section,
     scoring_section,
+    storage_section,
     study_claims,
 )
 from .setup_section import study_setup
-from .study_analysis import Analysis, ReportOptions, analyse
 
 REPORT_FILES = (
     "README.md",
@@ -95,7 +95,7 @@ def render_readme(
         aggregates_section(a),
         effects_section(a),
         efficiency_section(a),
-        storage.section(a.study),
+        storage_section(a.study),
         "## Figures\n\n" + "\n".join(figure_lines).rstrip(),
         runs_section(a),
         "## Files\n\n`scores.csv` (per run), `aggregates.csv` (per variant and env), "

@@ -13,9 +13,9 @@ from pathlib import Path
 import pandas as pd
 
 from . import claims, family, storage, tables
-from . import markdown as md
 from .errors import AnalysisError
 from .fork_authors import DEFAULT_REFERENCE
+from .formats import REPO_ROOT, display_path
 from .load import Study, load_study
 from .scores import score_runs
 
@@ -48,7 +48,7 @@ class ReportOptions:
             parts.append(f"--threshold {self.threshold:g}")
         if self.reference != "auto":
             parts.append(
-                f"--reference {md.display_path(self.reference) if self.reference else 'none'}"
+                f"--reference {display_path(self.reference) if self.reference else 'none'}"
             )
         if self.note:
             parts.append(f"--note {shlex.quote(self.note)}")
@@ -101,7 +101,7 @@ def resolve_reference(reference: str | None) -> str | None:
         if not Path(reference).exists():
             raise AnalysisError(f"reference {reference} does not exist")
         return str(reference)
-    default = md.REPO_ROOT / DEFAULT_REFERENCE
+    default = REPO_ROOT / DEFAULT_REFERENCE
     return str(default) if default.is_file() else None
 
 
@@ -141,7 +141,7 @@ def analyse(results: str | Path, options: ReportOptions,
     runs = study.tidy.groupby(["variant", "env", "seed"]).ngroups
     # The first stage is said once the input is known to be good, so that a refused
     # report prints its one-line error alone.
-    say(f"scoring {runs} runs of {md.display_path(results)}")
+    say(f"scoring {runs} runs of {display_path(results)}")
     scores = score_runs(
         study.tidy,
         k_final=options.k_final,

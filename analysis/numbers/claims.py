@@ -5,7 +5,7 @@ study of that factor quotes the claim, tests it on the score that measures it, a
 verdict in words:
 
 - **supported**: the test is significant (Holm-corrected over the report's one family of
-  tests, :mod:`analysis.family`) in the claimed direction;
+  tests, :mod:`analysis.numbers.family`) in the claimed direction;
 - **contradicted**: significant in the other direction;
 - **not decidable** at this study's seeds and budget otherwise, with the numbers that say
   why (the difference, its p, and the smallest p a rank test can reach at these seeds).
@@ -13,6 +13,9 @@ verdict in words:
 Each arm is also compared with the baseline on the four scores the claims speak of: final
 return, AUC, steps to the threshold (censored at the run's last evaluation when not
 reached) and the fraction of later evaluations still at or above it.
+
+The claims, their tests and verdicts are here; the verdicts' words and the report's claims
+sections are in :mod:`analysis.writing.claim_sections`.
 """
 
 from __future__ import annotations
@@ -24,8 +27,7 @@ import numpy as np
 import pandas as pd
 
 from . import family, stats
-from . import markdown as md
-from .intervals import IQM_MIN_RUNS
+from .formats import num, steps
 
 CENSORED = math.inf  # a run that never reached the threshold ranks after every one that did
 
@@ -104,15 +106,15 @@ def min_rank_p(n1: int, n2: int) -> float:
 def summary(values: np.ndarray, score: str) -> str:
     """A score's per-run values and their median, as a report cell."""
     if score == "steps_to_threshold":
-        cells = ["not reached" if np.isinf(v) else md.steps(v) for v in values]
+        cells = ["not reached" if np.isinf(v) else steps(v) for v in values]
         finite = values[~np.isinf(values)]
         med = float(np.median(values)) if len(values) else math.nan
-        middle = "not reached" if np.isinf(med) else md.steps(med) if len(finite) else "n/a"
+        middle = "not reached" if np.isinf(med) else steps(med) if len(finite) else "n/a"
         return f"median {middle} ({', '.join(cells)})"
-    cells = ["n/a" if np.isnan(v) else md.num(v, 2 if score == "frac_above_after" else 1)
+    cells = ["n/a" if np.isnan(v) else num(v, 2 if score == "frac_above_after" else 1)
              for v in values]
     defined = values[~np.isnan(values)]
-    med = md.num(float(np.median(defined)), 2 if score == "frac_above_after" else 1) \
+    med = num(float(np.median(defined)), 2 if score == "frac_above_after" else 1) \
         if len(defined) else "n/a"
     return f"median {med} ({', '.join(cells)})"
 
@@ -159,7 +161,7 @@ def claim_tests(claims: list[Claim], scores: pd.DataFrame, comparisons: pd.DataF
     """One row per claim and env: the test and its (uncorrected) p. Final return and AUC
     use the report's comparison of the arm with ``baseline`` (its Welch's t-test: the same
     test, so one p and one verdict); steps to the threshold and the fraction after use a
-    Mann-Whitney test (exact at these sizes, :func:`analysis.stats.mann_whitney_p`)."""
+    Mann-Whitney test (exact at these sizes, :func:`analysis.numbers.stats.mann_whitney_p`)."""
     rows = []
     for claim in claims:
         for env in pd.unique(scores["env"]):
@@ -193,110 +195,9 @@ def verdicts(claims: list[Claim], scores: pd.DataFrame, comparisons: pd.DataFram
              baseline: str, alpha: float = stats.ALPHA) -> pd.DataFrame:
     """The claims' tests with their verdicts, Holm-corrected over one family: the
     ``comparisons`` given and the claims' own rank tests (a report adds its 2x2 effects,
-    :func:`analysis.family.correct`)."""
+    :func:`analysis.numbers.family.correct`)."""
     tests = claim_tests(claims, scores, comparisons, baseline)
     if tests.empty:
         return tests
     return family.correct(comparisons if len(comparisons) else None, None, tests,
                           alpha=alpha)[2]
-
-
-def verdict_text(claim: Claim, row: dict, budget: str, alpha: float = stats.ALPHA,
-                 note: str = "") -> str:
-    """The verdict in words, with the numbers that say so; ``note`` (a sentence, e.g. that
-    the arms ran on different CPU models) ends it."""
-    label = {"final_return": "final return", "auc": "AUC",
-             "steps_to_threshold": "steps to the threshold",
-             "frac_above_after": "fraction of later evaluations at or above the threshold"}[
-        claim.score]
-    if row["test"] == family.WELCH:
-        center = "mean" if max(row["n"], row["n_baseline"]) < IQM_MIN_RUNS else "IQM"  # no trim below 4
-        diff = (f"difference in {center} "
-                f"{md.signed_ci(row['diff'], row['diff_ci_low'], row['diff_ci_high'])}")
-    elif claim.score == "steps_to_threshold" and math.isinf(row["diff"]):
-        diff = "difference in median: one median is censored (not reached)"
-    elif claim.score == "steps_to_threshold":
-        diff = f"difference in median {_steps_diff(row['diff'])} steps"
-    else:
-        digits = 2 if claim.score == "frac_above_after" else 0
-        diff = f"difference in median {md.num(row['diff'], digits, sign=True)}"
-    numbers = (f"{claim.variant}: {row['values']}; baseline: {row['baseline_values']}; {diff}; "
-               f"{row['test']} p={md.p_value(row['p'])}, Holm-corrected p={md.p_value(row['p_holm'])}")
-    seeds = f"{row['n']} vs {row['n_baseline']} runs"
-    verdict = row["verdict"]
-    if verdict == family.NOT_DECIDABLE:
-        why = f"not significant at {alpha:g}"
-        if row["min_attainable_p"] >= alpha:
-            why = (f"with {seeds} a rank test cannot reach p < {alpha:g} (its smallest "
-                   f"two-sided p is {md.num(row['min_attainable_p'], 3)})")
-        lean = ""
-        if not math.isnan(row["diff"]) and row["diff"] != 0:
-            lean = (" The numbers point the claimed way." if math.copysign(1, row["diff"])
-                    == claim.direction else " The numbers point the other way.")
-        return (f"**Not decidable at {budget}** ({why}). Tested on the {label}; the claim "
-                f"holds if {claim.reading}. {numbers}.{lean}" + (f" {note}" if note else ""))
-    return (f"**{verdict.capitalize()}** at {budget}. Tested on the {label}; the claim holds "
-            f"if {claim.reading}. {numbers}." + (f" {note}" if note else ""))
-
-
-# ---- the report's sections ----------------------------------------------------------------
-
-SCORE_LABELS = {"final_return": "final return", "auc": "AUC",
-                "steps_to_threshold": "steps to the threshold",
-                "frac_above_after": "fraction of later evals >= the threshold"}
-
-
-def budget_words(scores: pd.DataFrame) -> str:
-    """``3 seeds and 150,000 steps`` (the fewest seeds of any arm, the longest run)."""
-    seeds = int(scores.groupby(["variant", "env"])["seed"].nunique().min())
-    steps = int(scores["last_step"].max())
-    return f"{seeds} seed{'s' if seeds != 1 else ''} and {steps:,} steps"
-
-
-def claims_section(study: str, scores: pd.DataFrame, table: pd.DataFrame, arms: pd.DataFrame,
-                   baseline: str, threshold: float, notes: dict | None = None) -> str:
-    """The report's "The study's claim" and "Each arm against the baseline" sections from
-    the tables behind them (``claims.csv`` with the family's verdicts, ``arms.csv``); empty
-    for a study without claims. ``notes``: a sentence per (env, variant) to end its
-    verdicts with (the arms ran on different CPU models)."""
-    claims = claims_for(study)
-    if not claims or table.empty:
-        return ""
-    notes = notes or {}
-    budget = budget_words(scores)
-    lines = ["## The study's claim" + ("s" if len(claims) > 1 else ""), "",
-             f"Each claim quoted, then tested against the baseline `{baseline}` on the score "
-             f"that measures it (threshold {threshold:g}). Supported or contradicted only when "
-             "the test is significant at 0.05 after Holm's correction over this report's "
-             "family of tests (see How the runs are scored and compared); otherwise not "
-             "decidable with these runs.", ""]
-    for claim in claims:
-        rows = table[(table["variant"] == claim.variant) & (table["score"] == claim.score)]
-        for row in rows.to_dict("records"):
-            where = f" on {row['env']}" if scores["env"].nunique() > 1 else ""
-            note = notes.get((row["env"], claim.variant), "")
-            lines.append(f"- **{claim.variant} vs {baseline}{where}**, {claim.source}: "
-                         f"{claim.quote}. {verdict_text(claim, row, budget, note=note)}")
-    lines += ["", "## Each arm against the baseline", "",
-              "Median over runs (per run in seed order); Mann-Whitney U two-sided (exact), with "
-              "the smallest p these runs allow. These p-values describe; they are not "
-              "corrected and carry no verdict (a claim's own test has its verdict above). "
-              "Steps to the threshold: a run that never reached it ranks last (censored); the "
-              "fraction after is undefined (n/a) for it.", ""]
-    rows = [[r["env"], r["variant"], SCORE_LABELS[r["score"]], r["baseline_values"],
-             r["values"], md.num(r["median_diff"], 2 if r["score"] == "frac_above_after" else 1,
-                                 sign=True) if r["score"] != "steps_to_threshold" else
-             _steps_diff(r["median_diff"]), md.p_value(r["p_mwu"]),
-             md.p_value(r["min_attainable_p"])] for r in arms.to_dict("records")]
-    lines.append(md.table(["env", "variant", "score", f"{baseline}", "arm",
-                           "median difference", "Mann-Whitney p (uncorrected)",
-                           "smallest attainable p"], rows))
-    return "\n".join(lines)
-
-
-def _steps_diff(x: float) -> str:
-    if md.missing(x):
-        return "n/a"
-    if math.isinf(x):
-        return "censored"
-    return f"{int(x):+,}"

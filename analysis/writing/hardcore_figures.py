@@ -11,6 +11,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from ..numbers.hardcore_falls import ACTORS, KINDS, Falls
+from ..numbers.hardcore_references import REFERENCES, STUDY_EPISODES, Reference
+from ..numbers.scores import TRAIN_WINDOW
 from .figures import (
     PANEL,
     episode_axis,
@@ -21,9 +24,6 @@ from .figures import (
     threshold_line,
     variant_colors,
 )
-from .hardcore_falls import ACTORS, KINDS, Falls
-from .hardcore_references import REFERENCES, STUDY_EPISODES, Reference
-from .scores import TRAIN_WINDOW
 
 REFERENCE_COLOR = "0.15"
 AXES = (("episode", "training episode"), ("step", "environment steps"))

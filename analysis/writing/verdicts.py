@@ -7,7 +7,7 @@ import math
 
 import pandas as pd
 
-from . import family, intervals, stats
+from ..numbers import family, intervals, stats
 from . import markdown as md
 
 
@@ -41,7 +41,7 @@ def verdict(row: pd.Series, n_tests: int, scores: pd.DataFrame, alpha: float = s
             *, claim: str = "", note: str = "") -> str:
     """One comparison in plain words, saying when the evidence is insufficient. The verdict
     is the row's (``row["verdict"]``, from the report's one family of ``n_tests`` tests,
-    :mod:`analysis.family`); ``claim`` is the verdict of the study's claim when this is its
+    :mod:`analysis.numbers.family`); ``claim`` is the verdict of the study's claim when this is its
     test, ``note`` a sentence to end with (the two sides ran on different CPU models)."""
     label = short_label(row["metric"], scores)
     name = f"**{row['variant']} vs {row['baseline']} on {row['env']}** ({label})"

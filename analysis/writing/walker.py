@@ -1,12 +1,12 @@
 """The report of long "learn to walk" runs: one variant on BipedalWalker, a few seeds, each
 trained until its 100-episode training mean reaches a target (or a step limit).
 
-The component reports (:mod:`analysis.report`) ask which variant scores higher; this one
+The component reports (:mod:`analysis.writing.report`) ask which variant scores higher; this one
 asks when each seed learned to walk, in the study's own terms (training episodes, the
 100-episode mean, streaks of 300+ episodes), and how that compares with what the study
 ("Learning to walk with TD3-FORK+BC") and the FORK authors report. Every number in the
 README comes from the data; the only typed-in numbers are the study's claims
-(:mod:`analysis.walker_claims`).
+(:mod:`analysis.numbers.walker_claims`).
 
 Like the other reports it is self-contained and deterministic: the folder holds copies of
 its inputs, and README.md and ``milestones.csv`` regenerate byte for byte
@@ -17,18 +17,18 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..numbers.study_analysis import ReportOptions, default_threshold
+from ..numbers.walker_analysis import Walker, analyse_walker
 from . import markdown as md
 from . import report_files as files
-from .same_config import section as same_config_section
 from .setup_section import walker_setup
-from .study_analysis import ReportOptions, default_threshold
-from .walker_analysis import Walker, analyse_walker
 from .walker_sections import (
     comparison_section,
     figures_section,
     gif_section,
     milestones_section,
     read_gif_meta,
+    same_config_section,
 )
 
 WALKER_FILES = ("README.md", "milestones.csv")  # what check compares byte for byte

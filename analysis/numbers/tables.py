@@ -1,6 +1,6 @@
 """Tables per variant x env built from per-run scores: aggregates with CIs, learning curves,
 comparisons against a baseline, 2x2 factorial effects and performance profiles. The
-intervals come from :mod:`analysis.intervals` (they keep their coverage at 3 to 10 seeds)."""
+intervals come from :mod:`analysis.numbers.intervals` (they keep their coverage at 3 to 10 seeds)."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def _check_metric(scores: pd.DataFrame, metric: str) -> None:
 
 def aggregate(scores: pd.DataFrame, metric: str = "final_return") -> pd.DataFrame:
     """Mean, median and IQM of ``metric`` per variant x env, each with a 95% CI over seeds
-    (:mod:`analysis.intervals`: t for the mean, Tukey-McLaughlin for the IQM, which is the
+    (:mod:`analysis.numbers.intervals`: t for the mean, Tukey-McLaughlin for the IQM, which is the
     mean below 4 runs, order statistics for the median, NaN below 6 runs); with several envs
     also a row per variant with env ``"all envs"``: the statistic of all runs pooled, the
     mean's CI stratified over envs (raw returns, so it is only meaningful when the envs'
@@ -80,7 +80,7 @@ def learning_curve(
     grid_points: int = 101,
 ) -> pd.DataFrame:
     """IQM of the evaluation return across seeds (the mean below 4 seeds), with its 95% CI
-    (:func:`analysis.intervals.location_ci`), per variant x env at each evaluation step
+    (:func:`analysis.numbers.intervals.location_ci`), per variant x env at each evaluation step
     (``x="step"``) or on a grid of training-episode counts (``x="episode"``; each run is
     interpolated linearly between its evaluations, up to the last episode the longest run of
     the env reached; ``n`` is the number of runs still going at each point).
@@ -207,14 +207,14 @@ def compare(
     row per (metric, env, variant) with:
 
     - ``iqm`` [``ci_low``, ``ci_high``] of the variant, ``baseline_iqm`` [...] (the IQM is
-      the mean below 4 runs; CIs from :func:`analysis.intervals.location_ci`);
+      the mean below 4 runs; CIs from :func:`analysis.numbers.intervals.location_ci`);
     - ``diff`` = IQM(variant) - IQM(baseline), CI from Yuen's interval for a difference of
       trimmed means (Welch's for means when neither group is trimmed); ``mean_diff``;
     - ``p_welch``, ``p_mwu``: two-sided Welch's t-test and Mann-Whitney U; ``p_mwu_min``:
       the smallest p the Mann-Whitney test can give with these group sizes (the test is exact
       at these sizes, so its p is never smaller); ``p_holm``: Welch's p, Holm-Bonferroni
       corrected over all rows of the table (a report corrects over its whole family of tests
-      instead, :mod:`analysis.family`);
+      instead, :mod:`analysis.numbers.family`);
     - ``hedges_g``; ``prob_improvement`` = P(variant run > baseline run), with a percentile
       bootstrap CI from ``POI_MIN_RUNS`` runs per group on (NaN below: it undercovers);
     - ``seeds_needed``: seeds per group for a two-sample t-test to detect an effect of size

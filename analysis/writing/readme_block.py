@@ -6,7 +6,7 @@ one table with a row per claim a report tests (its ``claims.csv``), the Hardcore
 (``reports/hardcore``'s progress and fall tables) and the headline comparison of the
 studies without claims (their ``comparisons.csv``), then a line on throughput
 (``reports/bench/bench.json``). It writes ``reports/README.md`` too
-(:mod:`analysis.reports_index`: the index and every study's detail). ``--check`` exits 1
+(:mod:`analysis.writing.reports_index`: the index and every study's detail). ``--check`` exits 1
 when either differs (a test runs it), so no number in them is typed by hand.
 """
 
@@ -18,15 +18,15 @@ from pathlib import Path
 
 import pandas as pd
 
-from .claims import CLAIMS, claims_for
-from .errors import AnalysisError
-from .intervals import IQM_MIN_RUNS
+from ..numbers.claims import CLAIMS, claims_for
+from ..numbers.errors import AnalysisError
+from ..numbers.intervals import IQM_MIN_RUNS
 from .reports_index import render_reports_index
 from .setup_section import cpu_models, cpu_notes
 
 BEGIN = "<!-- begin generated: python -m analysis readme -->"
 END = "<!-- end generated -->"
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 HEADER = ["claim or question", "arm vs baseline", "tested on (arm - baseline)", "verdict",
           "seeds per arm", "Holm-corrected p", "report"]
@@ -96,7 +96,7 @@ def _link(name: str) -> str:
 
 def _claim_rows(root: Path, crossing: dict) -> list[list[str]]:
     """A row per row of every committed report's ``claims.csv``: the claim in a few words
-    (:data:`analysis.claims.CLAIMS`), the tested score, the verdict of the report's one
+    (:data:`analysis.numbers.claims.CLAIMS`), the tested score, the verdict of the report's one
     family of tests, its seeds and Holm-corrected p. ``crossing`` collects the CPU models
     of each verdict whose two sides ran on different ones."""
     studies = list(dict.fromkeys(c.study for c in CLAIMS))

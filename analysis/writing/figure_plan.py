@@ -8,10 +8,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import intervals, tables
+from ..numbers import intervals, tables
+from ..numbers.fork_authors import FORK_AUTHORS_STUDY, load_reference_curves
+from ..numbers.study_analysis import PRIMARY_METRIC, Analysis
 from . import markdown as md
-from .fork_authors import FORK_AUTHORS_STUDY, load_reference_curves
-from .study_analysis import PRIMARY_METRIC, Analysis
 from .verdicts import short_label
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import pandas as pd
 
-from . import markdown as md
 from .load import Study
 
 # Factors that act on what is stored; a study varying one of them is about storage.
@@ -55,27 +54,3 @@ def warnings(study: Study) -> list[str]:
                 "study does not measure the effect of discarding episodes"
             )
     return found
-
-
-def section(study: Study) -> str:
-    """The report section: episodes discarded per arm (and per seed), or "" without data."""
-    table = discards(study)
-    if table is None:
-        return ""
-    rows = []
-    for (env, variant), cell in table.groupby(["env", "variant"], sort=False):
-        rows.append(
-            [
-                env,
-                variant,
-                f"{int(cell['episodes'].sum()):,}",
-                f"{int(cell['discarded'].sum()):,}",
-                ", ".join(f"{int(d):,}" for d in cell["discarded"]),
-            ]
-        )
-    header = ["env", "variant", "training episodes", "discarded", "discarded per seed"]
-    return (
-        "## Episodes kept in replay\n\nTraining episodes that failure replay discarded (did not "
-        "store; `stored` = 0 in `episodes.csv`), per arm and, in seed order, per seed. With "
-        "failure replay off every episode is stored.\n\n" + md.table(header, rows)
-    )

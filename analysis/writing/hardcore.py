@@ -15,11 +15,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..numbers.hardcore_analysis import Hardcore, analyse_hardcore
+from ..numbers.hardcore_references import ENV, STUDY_CLAIM, STUDY_EPISODES, STUDY_NAME
 from . import markdown as md
 from . import report_files as files
-from .hardcore_analysis import Hardcore, analyse_hardcore
 from .hardcore_fall_sections import falls_section, gif_section
-from .hardcore_references import ENV, STUDY_CLAIM, STUDY_EPISODES, STUDY_NAME
 from .hardcore_sections import (
     evidence_section,
     figures_section,

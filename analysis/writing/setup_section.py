@@ -10,9 +10,9 @@ import pandas as pd
 
 from algos.schema import run_name
 
+from ..numbers.load import Study
+from ..numbers.scores import TRAIN_WINDOW
 from . import markdown as md
-from .load import Study
-from .scores import TRAIN_WINDOW
 
 
 def _meta_field(meta: dict, key: str, render: Callable = str) -> str:

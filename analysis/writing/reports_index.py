@@ -2,7 +2,7 @@
 detail (the walker's milestones, where each Hardcore run stands, each study's table of
 variants with its claims' verdicts, the benchmark's table), all read from the reports' own
 CSVs and JSON files. ``python -m analysis readme`` writes it along with README.md's
-headline (:mod:`analysis.readme_block`); its links are relative to ``reports/``.
+headline (:mod:`analysis.writing.readme_block`); its links are relative to ``reports/``.
 """
 
 from __future__ import annotations
@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from .claims import claims_for
-from .intervals import IQM_MIN_RUNS
+from ..numbers.claims import claims_for
+from ..numbers.intervals import IQM_MIN_RUNS
 from .setup_section import cpu_models, cpu_notes
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 def _walker_lines(root: Path) -> list[str]:
     folder = root / "reports" / "walker"
@@ -156,7 +156,7 @@ def _sides(scores: pd.DataFrame, notes: dict) -> list[tuple[str, str]]:
 
 def _claim_lines(folder: Path, meta: dict | None = None,
                  scores: pd.DataFrame | None = None) -> list[str]:
-    """The verdict on each of the study's claims (``claims.csv``, :mod:`analysis.claims`),
+    """The verdict on each of the study's claims (``claims.csv``, :mod:`analysis.numbers.claims`),
     from the report's one family of tests, as the report gives it; with the report's
     ``meta.json`` and ``scores``, it says when the two sides ran on different CPU models."""
     path = folder / "claims.csv"

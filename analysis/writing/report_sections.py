@@ -8,10 +8,12 @@ import re
 
 import pandas as pd
 
-from . import claims, family, intervals, stats, tables
+from ..numbers import family, intervals, stats, storage, tables
+from ..numbers.load import Study
+from ..numbers.study_analysis import Analysis, own_runs
+from . import claim_sections
 from . import markdown as md
 from .setup_section import cpu_notes
-from .study_analysis import Analysis, own_runs
 from .verdicts import center_name, comparability_lines, short_label, verdict
 
 
@@ -300,11 +302,35 @@ def runs_section(a: Analysis) -> str:
 
 
 def study_claims(a: Analysis) -> tuple[str, pd.DataFrame, pd.DataFrame]:
-    """The study's claims on its factor (:mod:`analysis.claims`), if the study makes any:
+    """The study's claims on its factor (:mod:`analysis.numbers.claims`), if the study makes any:
     the section's text and the tables behind it (``claims.csv``, ``arms.csv``)."""
     name = str(a.study.tidy["study"].iloc[0])
     own = own_runs(a.study, a.scores)
-    text = claims.claims_section(name, own, a.claims, a.arms, a.claims_baseline,
+    text = claim_sections.claims_section(name, own, a.claims, a.arms, a.claims_baseline,
                                  a.options.threshold,
                                  cpu_notes(a.study.meta, a.scores, a.claims_baseline))
     return text, a.claims, a.arms
+
+
+def storage_section(study: Study) -> str:
+    """The report section: episodes discarded per arm (and per seed), or "" without data."""
+    table = storage.discards(study)
+    if table is None:
+        return ""
+    rows = []
+    for (env, variant), cell in table.groupby(["env", "variant"], sort=False):
+        rows.append(
+            [
+                env,
+                variant,
+                f"{int(cell['episodes'].sum()):,}",
+                f"{int(cell['discarded'].sum()):,}",
+                ", ".join(f"{int(d):,}" for d in cell["discarded"]),
+            ]
+        )
+    header = ["env", "variant", "training episodes", "discarded", "discarded per seed"]
+    return (
+        "## Episodes kept in replay\n\nTraining episodes that failure replay discarded (did not "
+        "store; `stored` = 0 in `episodes.csv`), per arm and, in seed order, per seed. With "
+        "failure replay off every episode is stored.\n\n" + md.table(header, rows)
+    )

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pandas as pd
 
+from ..numbers.hardcore_analysis import Hardcore
+from ..numbers.hardcore_falls import ACTORS, KINDS, OUTCOMES, Falls
+from ..numbers.hardcore_references import STUDY_CLAIM
 from . import markdown as md
-from .hardcore_analysis import Hardcore
-from .hardcore_falls import ACTORS, KINDS, OUTCOMES, Falls
-from .hardcore_references import STUDY_CLAIM
 
 FALLS_COMMAND = "make hardcore-falls"
 MAX_STEPS = 2000  # BipedalWalkerHardcore-v3's time limit

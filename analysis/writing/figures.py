@@ -1,6 +1,6 @@
 """Figures (PNG, headless): learning curves, training-episode returns, interval estimates,
 performance profiles and probability of improvement, and the walker report's training and
-evaluation curves. Each function takes a table from :mod:`analysis.tables` (or the episode
+evaluation curves. Each function takes a table from :mod:`analysis.numbers.tables` (or the episode
 or tidy table) and writes one PNG, returning its path."""
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ import pandas as pd  # noqa: E402
 import seaborn as sns  # noqa: E402
 from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 
-from . import intervals, stats  # noqa: E402
-from .scores import TRAIN_WINDOW  # noqa: E402
-from .walker_claims import STUDY_FIRST_EPISODES, STUDY_SCORE, STUDY_STREAK, STUDY_STREAK_FROM  # noqa: E402
+from ..numbers import intervals, stats  # noqa: E402
+from ..numbers.scores import TRAIN_WINDOW  # noqa: E402
+from ..numbers.walker_claims import STUDY_FIRST_EPISODES, STUDY_SCORE, STUDY_STREAK, STUDY_STREAK_FROM  # noqa: E402
 
 DPI = 110
 PANEL = (5.2, 3.6)  # inches per panel

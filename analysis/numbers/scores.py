@@ -10,8 +10,8 @@ import pandas as pd
 
 from algos.schema import RUN_KEYS, TIDY_OPTIONAL, TIDY_REQUIRED, run_name
 
-from . import markdown as md
 from .errors import AnalysisError
+from .formats import missing
 from .load import Study
 from .walker_claims import STUDY_STREAK
 
@@ -270,13 +270,13 @@ def stop_reason(meta: dict | None, env: str, steps: int, returns: np.ndarray, st
         return "episode_limit", f"episode limit ({int(episode_limit):,} episodes)"
     if not meta:
         return "unknown", "unknown (no meta.json)"
-    status_text = "" if md.missing(status) else f"; trial status {status}"
+    status_text = "" if missing(status) else f"; trial status {status}"
     limit_text = f" of {int(step_limit):,}" if step_limit is not None else ""
     return "early", f"ended at step {steps:,}, before the step limit{limit_text}{status_text}"
 
 
 def _int_or_na(x):
-    return pd.NA if md.missing(x) else int(x)
+    return pd.NA if missing(x) else int(x)
 
 
 def run_milestones(
@@ -304,7 +304,7 @@ def run_milestones(
     steps = int(score["last_step"])
     status = run["status"].iloc[-1] if "status" in run else None
     code, detail = stop_reason(meta, str(score["env"]), steps, returns, status)
-    mean_reached = not md.missing(score["train_mean_reached"]) and bool(score["train_mean_reached"])
+    mean_reached = not missing(score["train_mean_reached"]) and bool(score["train_mean_reached"])
     row = {
         "variant": score["variant"],
         "env": score["env"],
@@ -319,7 +319,7 @@ def run_milestones(
         "best_episode_return": float(returns.max()),
         "train_mean_reached": mean_reached,
         "episodes_to_train_mean": mean_hit,
-        "steps_to_train_mean": pd.NA if md.missing(mean_hit) else _int_or_na(ends[int(mean_hit) - 1]),
+        "steps_to_train_mean": pd.NA if missing(mean_hit) else _int_or_na(ends[int(mean_hit) - 1]),
         "best_train_mean": float(window.max()) if window.notna().any() else np.nan,
         "longest_streak": longest[1],
         "longest_streak_from": pd.NA if longest[0] is None else int(numbers[longest[0]]),

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import markdown as md
 from .errors import AnalysisError
+from .formats import display_path
 from .load import load_study
 from .scores import score_runs
 
@@ -71,7 +71,7 @@ def load_same_config(
             i = int(after["eval_return_mean"].to_numpy(float).argmin())
             lowest[int(seed)] = (int(after["step"].iloc[i]), float(after["eval_return_mean"].iloc[i]))
     return SameConfig(
-        source=md.display_path(Path(path)),
+        source=display_path(Path(path)),
         study=str(tidy["study"].iloc[0]),
         scores=scores,
         lowest_after=lowest,
@@ -83,50 +83,3 @@ def load_same_config(
 def collapsed(row: pd.Series, threshold: float) -> bool:
     """Reached the threshold, then lost more than the threshold's worth from its best."""
     return bool(row["reached_threshold"]) and float(row["max_drop_after"]) > threshold
-
-
-def section(same: SameConfig | None, variant: str, env: str, threshold: float) -> str:
-    """The README section (empty without a same-config study)."""
-    if same is None:
-        return ""
-    thr = f"{threshold:g}"
-    s = same.scores
-    seeds = ", ".join(str(int(x)) for x in s["seed"])
-    steps = ", ".join(sorted({f"{int(x):,}" for x in s["last_step"]}))
-    text = [
-        f"`{same.source}` (study `{same.study}`) ran {variant} on {env} with the same "
-        f"configuration for {steps} steps, seeds {seeds}."
-    ]
-    for seed, (agrees, step) in same.agreement.items():
-        text.append(
-            f"Seed {seed} is in both: its evaluations agree exactly up to step {step:,}."
-            if agrees
-            else f"Seed {seed} is in both, but its evaluations differ from step {step:,}: "
-            "not the same configuration or code."
-        )
-    falls = []
-    for _, r in s.iterrows():
-        seed = int(r["seed"])
-        if collapsed(r, threshold):
-            here = " (also a seed of this report)" if seed in same.agreement else " (not run in this report)"
-            low_step, low = same.lowest_after[seed]
-            last_step, last = same.last_evals[seed]
-            falls.append(
-                f"seed {seed}{here} reached {thr} at step {int(r['steps_to_threshold']):,} "
-                f"(best evaluation {md.num(r['best_return'])}) and then collapsed to "
-                f"{md.num(low)} at step {low_step:,} (a drop of {md.num(r['max_drop_after'])} "
-                f"from its best); its last evaluation was {md.num(last)} at step {last_step:,}"
-            )
-    if falls:
-        text.append(
-            "There, " + "; ".join(falls) + ". This report's runs stopped at their target, so "
-            "they cannot show whether they would have collapsed too."
-        )
-    else:
-        text.append(
-            f"None of its seeds collapsed (lost more than {thr} from its best) after reaching {thr}."
-        )
-    return (
-        "## The same config in another study\n\n" + " ".join(text) + " (Collapsed: after first "
-        f"reaching {thr}, lost more than {thr} from its best evaluation.)"
-    )

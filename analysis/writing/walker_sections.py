@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import markdown as md
-from .load import read_meta
-from .scores import TRAIN_WINDOW, censored_median
-from .walker_analysis import Walker
-from .walker_claims import (
+from ..numbers.load import read_meta
+from ..numbers.same_config import SameConfig, collapsed
+from ..numbers.scores import TRAIN_WINDOW, censored_median
+from ..numbers.walker_analysis import Walker
+from ..numbers.walker_claims import (
     STUDY_ENV,
     STUDY_FIRST_EPISODES,
     STUDY_NAME,
@@ -20,6 +20,7 @@ from .walker_claims import (
     STUDY_STREAK,
     STUDY_STREAK_FROM,
 )
+from . import markdown as md
 
 GIF_META = "gif.json"
 
@@ -300,4 +301,51 @@ def figures_section(w: Walker) -> str:
             f"per seed; dotted: {w.threshold:g}." + fork,
             "![Evaluations](figures/evaluations.png)",
         ]
+    )
+
+
+def same_config_section(same: SameConfig | None, variant: str, env: str, threshold: float) -> str:
+    """The section on the same config in another study (empty without one)."""
+    if same is None:
+        return ""
+    thr = f"{threshold:g}"
+    s = same.scores
+    seeds = ", ".join(str(int(x)) for x in s["seed"])
+    steps = ", ".join(sorted({f"{int(x):,}" for x in s["last_step"]}))
+    text = [
+        f"`{same.source}` (study `{same.study}`) ran {variant} on {env} with the same "
+        f"configuration for {steps} steps, seeds {seeds}."
+    ]
+    for seed, (agrees, step) in same.agreement.items():
+        text.append(
+            f"Seed {seed} is in both: its evaluations agree exactly up to step {step:,}."
+            if agrees
+            else f"Seed {seed} is in both, but its evaluations differ from step {step:,}: "
+            "not the same configuration or code."
+        )
+    falls = []
+    for _, r in s.iterrows():
+        seed = int(r["seed"])
+        if collapsed(r, threshold):
+            here = " (also a seed of this report)" if seed in same.agreement else " (not run in this report)"
+            low_step, low = same.lowest_after[seed]
+            last_step, last = same.last_evals[seed]
+            falls.append(
+                f"seed {seed}{here} reached {thr} at step {int(r['steps_to_threshold']):,} "
+                f"(best evaluation {md.num(r['best_return'])}) and then collapsed to "
+                f"{md.num(low)} at step {low_step:,} (a drop of {md.num(r['max_drop_after'])} "
+                f"from its best); its last evaluation was {md.num(last)} at step {last_step:,}"
+            )
+    if falls:
+        text.append(
+            "There, " + "; ".join(falls) + ". This report's runs stopped at their target, so "
+            "they cannot show whether they would have collapsed too."
+        )
+    else:
+        text.append(
+            f"None of its seeds collapsed (lost more than {thr} from its best) after reaching {thr}."
+        )
+    return (
+        "## The same config in another study\n\n" + " ".join(text) + " (Collapsed: after first "
+        f"reaching {thr}, lost more than {thr} from its best evaluation.)"
     )

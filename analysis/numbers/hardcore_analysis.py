@@ -54,7 +54,7 @@ class Hardcore:
 
 
 def run_extras(episodes: pd.DataFrame, evaluations: pd.DataFrame, threshold: float) -> dict:
-    """The milestones :func:`analysis.scores.milestones` leaves out: where the best
+    """The milestones :func:`analysis.numbers.scores.milestones` leaves out: where the best
     100-episode training mean ended, the mean at the study's 1800 episodes, the fraction of
     the last 100 training episodes at the threshold, the last evaluation's spread."""
     episodes = episodes.sort_values("episode")

@@ -20,9 +20,8 @@ from algos.protocol import compare, refusal, study_protocols
 from algos.schema import TIDY_OPTIONAL, TIDY_REQUIRED, meta_text
 
 from .errors import AnalysisError
+from .formats import display_path, write_csv_exact
 from .load import load_study
-from .markdown import display_path
-from .report_files import write_csv_exact
 
 EPISODE_COLUMNS = ("variant", "env", "seed", "trial_id", "episode", "step", "return", "length")
 

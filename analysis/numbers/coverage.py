@@ -3,7 +3,7 @@
 ``python -m analysis coverage`` prints the table in ``analysis/README.md``: for scores drawn
 from a normal, a skewed and a bimodal distribution (one run in five collapsing, as RL runs
 do), at 3, 5 and 10 seeds per group, the fraction of simulated studies whose interval
-contains the true value, for the intervals of :mod:`analysis.intervals` and, for contrast,
+contains the true value, for the intervals of :mod:`analysis.numbers.intervals` and, for contrast,
 the percentile bootstrap the reports used before. ``tests/test_analysis_coverage.py`` asserts
 the normal rows. Everything is vectorised over the simulated studies and seeded, so the
 table is the same on every machine.

@@ -14,8 +14,8 @@ import pandas as pd
 
 from algos.cli import prepare_folder, remove_created
 
-from . import markdown as md
-from .load import Study
+from ..numbers import formats
+from ..numbers.load import Study
 
 
 def write_folder(
@@ -66,7 +66,7 @@ def _write_files(target: Path, readme: str, tables: Mapping[str, pd.DataFrame | 
             draw(target / "figures" / name)
     for name, table in tables.items():
         if table is not None:
-            md.write_csv(table, target / name)
+            formats.write_csv(table, target / name)
         elif (target / name).is_file():
             (target / name).unlink()
     (target / "README.md").write_text(readme, encoding="utf-8", newline="\n")
@@ -132,7 +132,7 @@ def copy_inputs(study: Study, out: Path) -> None:
         if study.source.suffix == ".csv":
             shutil.copyfile(study.source, target)
         else:
-            write_csv_exact(study.tidy, target)
+            formats.write_csv_exact(study.tidy, target)
     folder = study.source.parent
     if folder.resolve() == out.resolve():
         return
@@ -142,11 +142,7 @@ def copy_inputs(study: Study, out: Path) -> None:
         elif (out / name).is_file():
             (out / name).unlink()  # stale, from another study: it would be read on regeneration
     if study.episodes is not None and not (folder / "episodes.csv").is_file():
-        write_csv_exact(study.episodes, out / "episodes.csv")
-
-
-def write_csv_exact(df: pd.DataFrame, path: Path) -> None:
-    df.to_csv(path, index=False, lineterminator="\n")  # full precision: this is input data
+        formats.write_csv_exact(study.episodes, out / "episodes.csv")
 
 
 def first_difference(old: bytes, new: bytes) -> int:

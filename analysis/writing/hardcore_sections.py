@@ -1,4 +1,4 @@
-"""The Hardcore report's sections, written from :class:`analysis.hardcore_analysis.Hardcore`:
+"""The Hardcore report's sections, written from :class:`analysis.numbers.hardcore_analysis.Hardcore`:
 progress, milestones per run, the references, where each arm fails, the walkers, what two
 runs per arm can tell, and the figures' captions."""
 
@@ -6,17 +6,17 @@ from __future__ import annotations
 
 import pandas as pd
 
-from . import markdown as md
-from .hardcore_analysis import K_FINAL, Hardcore
-from .hardcore_figures import shown_references, x_limit
-from .hardcore_references import (
+from ..numbers.hardcore_analysis import K_FINAL, Hardcore
+from ..numbers.hardcore_references import (
     REFERENCES,
     SOURCES,
     STUDY_EPISODES,
     STUDY_NAME,
     STUDY_RUNS_PER_ARM,
 )
-from .scores import TRAIN_WINDOW
+from ..numbers.scores import TRAIN_WINDOW
+from . import markdown as md
+from .hardcore_figures import shown_references, x_limit
 
 
 def _at(step) -> str:
