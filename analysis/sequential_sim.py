@@ -1,0 +1,191 @@
+"""What the group-sequential design of :mod:`analysis.sequential` does, by simulation with a
+known truth: its family-wise error over all looks under the null, its power, how often it
+stops as equivalent, and the seeds it uses against a fixed 10 per arm.
+
+``python -m analysis.sequential_sim`` prints the tables of ``analysis/README.md`` (a few
+minutes on 2 cores; ``--studies`` fewer for a quick look). Each simulated study runs
+exactly as ``python -m ablations run STUDY --until-decided`` does: the first look at 3
+seeds per arm, then 2 more seeds per look for the arms still open (and the baseline while
+any is), at most 10, through the same :func:`analysis.sequential.step`. Scores are drawn
+from the distributions of :mod:`analysis.coverage`; effects are in units of the baseline's
+standard deviation. Seeded: the tables are the same on every machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .coverage import DISTRIBUTIONS, truths
+from .sequential import (
+    AT_CAP,
+    DECIDED,
+    EQUIVALENT,
+    Comparison,
+    Design,
+    is_final,
+    new_state,
+    next_counts,
+    step,
+    welch_test,
+)
+
+FIRST_SEEDS = 3  # the committed studies' seeds: the first look
+BASELINE = "baseline"
+
+
+@dataclass
+class Outcome:
+    """The simulated studies of one setting, summarised."""
+
+    studies: int
+    any_decided: float  # family-wise: some comparison decided (the error rate under the null)
+    right: float  # per comparison: decided in the true effect's direction
+    wrong: float  # per comparison: decided against it
+    equivalent: float
+    at_cap: float
+    seeds_per_arm: float  # mean seeds an arm ended with
+    fixed_any: float  # the fixed design at max_seeds, Holm over the comparisons: any decided
+    fixed_right: float
+    naive_any: float  # peeking without paying: any look's p <= alpha / m, any comparison
+
+
+def simulate_study(design: Design, rng: np.random.Generator, draw: Callable, effects: Sequence[float],
+                   scale: float, first: int = FIRST_SEEDS):
+    """One study: a baseline and one arm per effect (arm = baseline's law + effect x scale),
+    each compared on one score with Welch's t. Returns the final state, the seeds per
+    variant and the data (for the fixed and naive designs on the same draws)."""
+    arms = [f"arm{i}" for i in range(len(effects))]
+    state = new_state(design, [Comparison(a, a, "final_return", "welch") for a in arms])
+    n = design.max_seeds
+    data = {BASELINE: draw(rng, n), **{a: draw(rng, n) + e * scale for a, e in zip(arms, effects)}}
+    seeds = {v: first for v in data}
+    look = 1
+    while True:
+        tests = {c.name: (welch_test(data[c.arm][:seeds[c.arm]], data[BASELINE][:seeds[BASELINE]]),
+                          is_final(design, seeds[c.arm], seeds[BASELINE]))
+                 for c in state.open()}
+        step(state, look, tests)
+        grow = next_counts(state, seeds, BASELINE)
+        if not grow:
+            return state, seeds, data
+        seeds.update(grow)
+        look += 1
+
+
+def _fixed_and_naive(design: Design, data: dict, first: int) -> tuple[list[bool], list[bool], list[float]]:
+    """On the same draws: the fixed design at max_seeds (Holm), and naive peeking (every look
+    at alpha / m, no spending); the fixed design's estimates."""
+    arms = [a for a in data if a != BASELINE]
+    m, n = len(arms), design.max_seeds
+    fixed = [welch_test(data[a], data[BASELINE]) for a in arms]
+    order = np.argsort([r.p for r in fixed])
+    holm = [False] * m
+    for rank, i in enumerate(order):
+        if not fixed[i].p <= design.alpha / (m - rank):
+            break
+        holm[i] = True
+    looks = sorted({min(n, first + k * design.seeds_per_look) for k in range(n)})
+    naive = [any(welch_test(data[a][:k], data[BASELINE][:k]).p <= design.alpha / m
+                 for k in looks) for a in arms]
+    return holm, naive, [r.estimate for r in fixed]
+
+
+def simulate(design: Design, distribution: str, effects: Sequence[float], studies: int,
+             seed: int = 0, margin_sd: float = math.inf, contrast: bool = True) -> Outcome:
+    """``studies`` simulated studies of one setting; ``margin_sd``: the equivalence margin
+    in baseline standard deviations (inf, the default: no equivalence stop, so every
+    comparison runs until decided or at the cap, the worst case for the error rate).
+    ``contrast``: also the fixed design and naive peeking on the same draws (else NaN)."""
+    _, draw = DISTRIBUTIONS[distribution]
+    scale = truths(distribution)["sd"]
+    margins = {} if math.isinf(margin_sd) else {"final_return": margin_sd * scale}
+    design = replace(design, margins=margins)
+    rng = np.random.default_rng(seed)
+    m = len(effects)
+    counts = dict.fromkeys(("any", "right", "wrong", "equivalent", "cap", "seeds", "fixed_any",
+                            "fixed_right", "naive"), 0.0)
+    for _ in range(studies):
+        state, seeds, data = simulate_study(design, rng, draw, effects, scale)
+        counts["any"] += any(state.status[c.name] == DECIDED for c in state.comparisons)
+        for i, c in enumerate(state.comparisons):
+            status, last = state.status[c.name], state.history[c.name][-1]
+            if status == DECIDED:
+                right = effects[i] != 0 and np.sign(last.estimate) == np.sign(effects[i])
+                counts["right" if right else "wrong"] += 1
+            counts["equivalent"] += status == EQUIVALENT
+            counts["cap"] += status == AT_CAP
+            counts["seeds"] += seeds[c.arm]
+        if contrast:
+            holm, naive, estimates = _fixed_and_naive(design, data, FIRST_SEEDS)
+            counts["fixed_any"] += any(holm)
+            counts["naive"] += any(naive)
+            counts["fixed_right"] += sum(h and e != 0 and np.sign(est) == np.sign(e)
+                                         for h, e, est in zip(holm, effects, estimates))
+    per = studies * m
+    unknown = 1.0 if contrast else math.nan
+    return Outcome(studies, counts["any"] / studies, counts["right"] / per, counts["wrong"] / per,
+                   counts["equivalent"] / per, counts["cap"] / per, counts["seeds"] / per,
+                   unknown * counts["fixed_any"] / studies,
+                   unknown * float(counts["fixed_right"]) / per, unknown * counts["naive"] / studies)
+
+
+# ---- the README's tables ------------------------------------------------------------------------
+
+NULL_ROWS = [(d, m) for d in DISTRIBUTIONS for m in (1, 2)]
+EFFECTS = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0)
+MARGIN_SD = 1.0  # the expected-seeds table's equivalence margin, in baseline sd
+
+
+def mc_error(p: float, n: int) -> float:
+    return float(np.sqrt(max(p, 1e-12) * (1 - p) / n))
+
+
+def null_table(design: Design, studies: int) -> str:
+    lines = ["| scores | comparisons | family-wise error over all looks (MC se) | fixed n = 10, "
+             "Holm | naive peeking (each look at alpha / m) |", "|---|---|---|---|---|"]
+    for k, (dist, m) in enumerate(NULL_ROWS):
+        o = simulate(design, dist, [0.0] * m, studies, seed=100 + k)
+        lines.append(f"| {DISTRIBUTIONS[dist][0]} | {m} | {o.any_decided:.3f} "
+                     f"({mc_error(o.any_decided, studies):.3f}) | {o.fixed_any:.3f} | "
+                     f"{o.naive_any:.3f} |")
+    return "\n".join(lines)
+
+
+def seeds_table(design: Design, studies: int, distribution: str = "normal", m: int = 1) -> str:
+    lines = [f"| true effect (baseline sd) | decided, right way | decided, wrong way | "
+             f"equivalent (margin {MARGIN_SD:g} sd) | at the cap | mean seeds per arm | fixed "
+             f"n = {design.max_seeds}: decided, right way |", "|---|---|---|---|---|---|---|"]
+    for k, effect in enumerate(EFFECTS):
+        o = simulate(design, distribution, [effect] * m, studies, seed=200 + k, margin_sd=MARGIN_SD)
+        lines.append(f"| {effect:g} | {o.right:.3f} | {o.wrong:.3f} | {o.equivalent:.3f} | "
+                     f"{o.at_cap:.3f} | {o.seeds_per_arm:.2f} | {o.fixed_right:.3f} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m analysis.sequential_sim",
+                                description="the simulated tables of the sequential design")
+    p.add_argument("--studies", type=int, default=20000, help="simulated studies per row")
+    p.add_argument("--spending", choices=("obf", "pocock"), default="obf")
+    args = p.parse_args(argv)
+    if args.studies < 1:
+        p.error(f"--studies must be >= 1, got {args.studies}")
+    design = Design(spending=args.spending)
+    print(f"Design: {design.to_dict()}; first look at {FIRST_SEEDS} seeds; {args.studies} "
+          "simulated studies per row, seeded.\n")
+    print(null_table(design, args.studies))
+    for dist in DISTRIBUTIONS:
+        for m in (1, 2):
+            print(f"\n{DISTRIBUTIONS[dist][0]}, {m} comparison(s), each arm with the same effect:\n")
+            print(seeds_table(design, args.studies, dist, m))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
