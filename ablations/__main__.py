@@ -146,6 +146,7 @@ def _parser() -> argparse.ArgumentParser:
                         "meta.json and the report's verdicts then say how")
     r.add_argument("--dry-run", action="store_true",
                    help="validate and print the grid; run nothing")
+    _sequential_arguments(r)
 
     m = sub.add_parser("merge", help="one study folder from parts of a study run separately")
     m.add_argument("parts", nargs="+", metavar="PART_DIR",
@@ -165,6 +166,28 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--out", required=True, metavar="DIR",
                    help="where tidy.csv, tidy.parquet, episodes.csv, trials.csv and meta.json go")
     return p
+
+
+def _sequential_arguments(r) -> None:
+    g = r.add_argument_group(
+        "group-sequential (--until-decided)",
+        "look after each batch of seeds and stop each comparison once it is decided, "
+        "equivalent within its margin, or at --max-seeds (see ablations/README.md)")
+    g.add_argument("--until-decided", action="store_true",
+                   help="run the study in looks: --seeds (reused where they exist) first, "
+                        "then --seeds-per-look more for the arms still open")
+    g.add_argument("--max-seeds", type=_positive_int, metavar="N",
+                   help="at most N seeds per arm (default 10)")
+    g.add_argument("--seeds-per-look", type=_positive_int, metavar="K",
+                   help="seeds added per look to each open arm (default 2)")
+    g.add_argument("--margin", nargs="+", metavar="[SCORE=]M",
+                   help="the difference that does not matter: M return points for final return "
+                        "and AUC (default 50), or per score, e.g. steps_to_threshold=20000, "
+                        "frac_above_after=0.2 (the defaults)")
+    g.add_argument("--alpha", type=_positive_float, metavar="A",
+                   help="family-wise two-sided error over every look and comparison (default 0.05)")
+    g.add_argument("--spending", choices=("obf", "pocock"),
+                   help="Lan-DeMets spending: O'Brien-Fleming (obf, default) or Pocock")
 
 
 def _list(args) -> int:
@@ -245,6 +268,13 @@ def _run(args) -> int:
     if args.max_failures < -1:
         raise PlanError("--max-failures must be >= -1 (-1: retry forever), "
                         f"got {args.max_failures}")
+    if args.until_decided:
+        return _run_sequential(args)
+    given = [f"--{name.replace('_', '-')}" for name in ("max_seeds", "seeds_per_look", "margin",
+                                                       "alpha", "spending")
+             if getattr(args, name) is not None]
+    if given:
+        raise PlanError(f"{given[0]} needs --until-decided")
     seeds = args.seed_list if args.seed_list is not None else args.seeds
     p = plan(args.study, args.budget, envs=args.envs, seeds=seeds, steps=args.steps,
              variants=args.variants, overrides=parse_set(args.settings))
@@ -303,6 +333,14 @@ def _check_folders(args) -> None:
         except UnwritableError:
             remove_created(created)
             raise
+
+
+def _run_sequential(args) -> int:
+    from ablations.sequential import request_from_args, run_until_decided
+
+    command = " ".join(shlex.quote(a) for a in ["python", "-m", "ablations", *sys.argv[1:]])
+    request = request_from_args(args, parse_set(args.settings), command)
+    return run_until_decided(request, dry_run=args.dry_run)
 
 
 def _merge(args, argv: list[str]) -> int:

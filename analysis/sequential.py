@@ -43,7 +43,7 @@ SPENDING_NAMES = {"obf": "Lan-DeMets O'Brien-Fleming", "pocock": "Lan-DeMets Poc
 DEFAULT_MARGINS = {"final_return": 50.0, "auc": 50.0, "steps_to_threshold": 20000.0,
                    "frac_above_after": 0.2}
 OPEN, DECIDED, EQUIVALENT, AT_CAP = "open", "decided", "equivalent", "at the cap"
-_GRID = 801  # points of the numerical integration per look (odd: Simpson's rule)
+_GRID = 401  # points per look of the numerical integration (odd: Simpson's rule; 801 agrees to 1e-9)
 _TAIL = 8.0  # the continuation region is cut at 8 sd where it has no boundary
 
 
@@ -145,8 +145,8 @@ def _bounds(fractions: tuple[float, ...], alpha: float, spending: str,
         bounds.append(c)
         y, w = _simpson(-_half_width(c, t), _half_width(c, t))
         s = math.sqrt(dt)
-        density = sps.norm.pdf((y[:, None] - x[None, :]) / s) @ mass / s
-        x = y
+        kernel = np.exp(-0.5 * ((y[:, None] - x[None, :]) / s) ** 2) / (s * math.sqrt(2 * math.pi))
+        density, x = kernel @ mass, y
     return tuple(bounds)
 
 
@@ -285,6 +285,7 @@ class Comparison:
     score: str
     test: str  # "welch" or "rank"
     direction: int = 0  # +1 / -1: the claim says the arm scores higher / lower; 0: none
+    env: str = ""
 
 
 @dataclass(frozen=True)

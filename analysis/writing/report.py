@@ -15,6 +15,7 @@ from pathlib import Path
 from ..numbers.study_analysis import Analysis, ReportOptions, analyse
 from . import markdown as md
 from . import report_files as files
+from . import sequential_report
 from .figure_plan import Figure, figure_plan
 from .report_sections import (
     aggregates_section,
@@ -90,6 +91,7 @@ def render_readme(
         study_setup(a.study, a.baseline),
         "## Warnings\n\n" + warnings,
         scoring_section(a),
+        sequential_report.section(study_name, a.study.meta, a.scores),
         claim_text,
         comparisons_section(a),
         aggregates_section(a),

@@ -1,0 +1,177 @@
+"""The looks of a group-sequential study in its report, and its claims' lines in the README.
+
+Only for a study whose ``meta.json`` has ``sequential`` (``python -m ablations run STUDY
+--until-decided``); every other report is unchanged. The looks are recomputed from the
+report's scores and the design and seeds meta.json records
+(:func:`analysis.sequential_study.state_from_record`); a decision that differs from the one
+recorded when the study ran is named in a warning.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import pandas as pd
+
+from . import claims
+from . import markdown as md
+from .sequential import Comparison, Look, State
+from .sequential_study import design_words, margin_text, seeds_taken, state_from_record, verdict
+
+LABELS = {"final_return": "final return", "auc": "AUC", "steps_to_threshold": "steps to 300",
+          "frac_above_after": "fraction of later evals >= 300"}
+ESTIMATES = {"welch": "mean difference", "rank": "Hodges-Lehmann shift"}
+
+
+def value(x: float | None, score: str) -> str:
+    """A difference in the score's units."""
+    if x is None or md.missing(x):
+        return "n/a"
+    if math.isinf(x):
+        return "+inf" if x > 0 else "-inf"
+    if score == "steps_to_threshold":
+        return f"{x:+,.0f}"
+    return md.num(x, 2 if score == "frac_above_after" else 1, sign=True)
+
+
+def interval(look: Look, score: str) -> str:
+    return f"[{value(look.interval[0], score)}, {value(look.interval[1], score)}]"
+
+
+def statistic(look: Look, test: str) -> str:
+    if md.missing(look.statistic):
+        return "n/a"
+    if test == "welch":
+        return f"t = {look.statistic:+.2f} (df {look.df:.1f})"
+    return f"U = {look.statistic:g} of {look.n * look.n_baseline}"
+
+
+def p_text(p: float) -> str:
+    return "n/a" if md.missing(p) else f"{p:.3g}"
+
+
+def _looks(seq: Mapping) -> list[Mapping[str, list[int]]]:
+    return [x["seeds"] for x in seq["looks"]]
+
+
+def _mismatches(seq: Mapping, state: State) -> list[str]:
+    """Decisions recomputed from the data that differ from those recorded at run time."""
+    out = []
+    for rec in seq["comparisons"]:
+        recorded = [x["status"] for x in rec["looks"]]
+        now = [x.status for x in state.history.get(rec["name"], [])]
+        if recorded != now:
+            out.append(f"{rec['name']} (recorded {', '.join(recorded) or 'none'}; recomputed "
+                       f"{', '.join(now) or 'none'})")
+    return out
+
+
+def _claim(study: str, c: Comparison) -> claims.Claim | None:
+    return next((x for x in claims.claims_for(study) if (x.variant, x.score) == (c.arm, c.score)),
+                None)
+
+
+def _verdict_line(study: str, state: State, c: Comparison, baseline: str, looks, envs: int) -> str:
+    history = state.history[c.name]
+    last = history[-1]
+    claim = _claim(study, c)
+    where = f" on {c.env}" if envs > 1 else ""
+    words = verdict(state, c)
+    said = (f", {claim.source}: {claim.quote}; the claim holds if {claim.reading}" if claim
+            else "")
+    return (f"- **{c.arm} vs {baseline}**{where} ({LABELS.get(c.score, c.score)}){said}. "
+            f"**{words[0].upper() + words[1:]}** at look {last.look} with "
+            f"{seeds_taken(state, c, looks)} vs {len(looks[last.look - 1][baseline])} seeds "
+            f"({last.n} vs {last.n_baseline} runs scored): {ESTIMATES[c.test]} "
+            f"{value(last.estimate, c.score)}, repeated {coverage(state)} CI "
+            f"{interval(last, c.score)}; {'Welch' if c.test == 'welch' else 'Mann-Whitney'} "
+            f"p={p_text(last.p)} against its boundary p <= {p_text(last.level)}.")
+
+
+def coverage(state: State) -> str:
+    """The repeated intervals' coverage over every look of a comparison: 1 - alpha / m."""
+    return f"{100 * (1 - state.design.alpha / len(state.comparisons)):.4g}%"
+
+
+def _table(state: State, looks, baseline: str) -> str:
+    rows = []
+    for c in state.comparisons:
+        for x in state.history[c.name]:
+            seeds = f"{len(looks[x.look - 1][c.arm])} / {len(looks[x.look - 1][baseline])}"
+            rows.append([c.name, str(x.look), seeds, f"{x.n} / {x.n_baseline}",
+                         f"{x.fraction:.2f}", f"{value(x.estimate, c.score)} {interval(x, c.score)}",
+                         statistic(x, c.test), p_text(x.p), f"{x.alpha:.4g}",
+                         "none (spends nothing)" if math.isinf(x.boundary) else
+                         f"p <= {p_text(x.level)} (\\|z\\| >= {x.boundary:.2f})", x.status])
+    return md.table(["comparison", "look", "seeds (arm / baseline)", "runs scored",
+                     "information", "estimate [repeated CI]", "statistic", "p", "Holm alpha",
+                     "boundary", "decision"], rows)
+
+
+def section(study: str, meta: Mapping | None, scores: pd.DataFrame) -> str:
+    """The report's "Group-sequential design" section; empty for a study without looks."""
+    seq = (meta or {}).get("sequential")
+    if not seq:
+        return ""
+    state, comps = state_from_record(seq, scores)
+    looks, baseline = _looks(seq), seq["baseline"]
+    d = state.design
+    margins = ", ".join(f"{LABELS.get(s, s)} +-{margin_text(d.margin(s), s)}"
+                        for s in dict.fromkeys(c.score for c in comps))
+    envs = len({c.env for c in comps})
+    lines = ["## Group-sequential design: the looks", "",
+             f"This study ran in looks (`python -m ablations run {study} ... --until-decided`): "
+             f"{design_words(d, len(comps), seq['design']['first_seeds'])}. A comparison stops "
+             "when its test's p reaches the nominal level of its efficacy boundary at its Holm "
+             "level (**decided**: supported or contradicted, by the sign of the effect), when its "
+             f"repeated confidence interval ({coverage(state)} over every look; "
+             f"{100 * (1 - d.alpha):.4g}% over every look and comparison together) lies inside "
+             f"the margin (**equivalent**; margins: {margins}), or at "
+             f"{d.max_seeds} seeds (**not decided**, with its interval). Boundaries and intervals "
+             "are computed for the looks each comparison had (`analysis/README.md`, "
+             "Group-sequential designs). The p-values of the sections below treat all runs as "
+             "one fixed sample and ignore the looks: they describe the data; the verdicts here "
+             "are the study's.", ""]
+    wrong = _mismatches(seq, state)
+    if wrong:
+        lines += [f"**Warning**: recomputed from the data, these decisions differ from those "
+                  f"recorded when the study ran: {'; '.join(wrong)}.", ""]
+    lines += [_verdict_line(study, state, c, baseline, looks, envs) for c in comps
+              if state.history[c.name]]
+    lines += ["", _table(state, looks, baseline)]
+    return "\n".join(lines)
+
+
+def seeds_text(meta: Mapping) -> str:
+    """``3 to 7 seeds (group-sequential)`` for a sequential study's headline, else empty."""
+    seq = meta.get("sequential")
+    if not seq:
+        return ""
+    counts = [len(s) for s in seq["looks"][-1]["seeds"].values()]
+    low, high = min(counts), max(counts)
+    return f"{low}{f' to {high}' if high != low else ''} seeds (group-sequential)"
+
+
+def claim_lines(folder_name: str, meta: Mapping) -> list[str]:
+    """The README block's line per claim of a sequential study: verdict and seeds taken."""
+    seq = meta["sequential"]
+    lines = [""]
+    for rec in seq["comparisons"]:
+        claim = next((x for x in claims.claims_for(folder_name)
+                      if (x.variant, x.score) == (rec["arm"], rec["score"])), None)
+        whose = ("This harness's hypothesis" if claim and claim.source != "the study"
+                 else "The study's claim" if claim else "The comparison")
+        last = rec["looks"][-1] if rec["looks"] else None
+        low, high = (_none_inf(x, sign) for x, sign in zip(last["interval"], (-1, 1))) \
+            if last else (-math.inf, math.inf)
+        ci = (f"; repeated CI [{value(low, rec['score'])}, {value(high, rec['score'])}]"
+              if last else "")
+        lines.append(f"- {whose} on {rec['arm']} ({LABELS.get(rec['score'], rec['score'])}): "
+                     f"**{rec['verdict']}** with {rec['seeds']} seeds per arm (group-sequential, "
+                     f"look {last['look'] if last else 0}{ci}; the report gives the looks).")
+    return lines
+
+
+def _none_inf(x: float | None, sign: int) -> float:
+    return sign * math.inf if x is None else x
