@@ -250,12 +250,12 @@ def run_until_decided(req: Request, runner: Callable | None = None,
                       echo: Callable[[str], None] = print, dry_run: bool = False) -> int:
     """Run (or resume, or with ``dry_run`` show) the study look by look until every
     comparison is decided, equivalent or at the cap. Returns the exit status."""
-    p = first_plan(req)
+    p = first = first_plan(req)
     baseline = p.variants[0]
     comps = study_looks.comparisons(p.study.name, p.variants, p.envs, baseline)
     check_design(req, p, write=not dry_run)
     echo(f"group-sequential study {p.study.name}: "
-         f"{study_looks.design_words(req.design, len(comps), len(p.seeds))}")
+         f"{study_looks.design_words(req.design, len(comps), len(first.seeds))}")
     tidies, looks, k = [], [], 1
     while True:
         try:
@@ -272,7 +272,7 @@ def run_until_decided(req: Request, runner: Callable | None = None,
         if not dry_run:
             parts = [f"{LOOKS}/{i}/{p.study.name}" for i in range(1, k + 1)]
             write_study(req, k, study_looks.record(req.design, state, looks, baseline,
-                                                   len(p.seeds), parts))
+                                                   len(first.seeds), parts))
         grow = next_counts(state, {v: len(s) for v, s in looks[-1].items()}, baseline)
         if not grow:
             echo(f"every comparison is closed after look {k}"

@@ -404,10 +404,11 @@ def _close_at_cap(state: State, c: Comparison, look: int, result: TestResult) ->
     state.status[c.name] = AT_CAP
     last = state.history[c.name][-1] if state.history[c.name] else None
     level = last.interval_level if last else 0.0
+    alpha = last.alpha if last else state.design.alpha * state.weights[c.name]
     state.history[c.name].append(Look(
         look, result.n, result.n_baseline, last.fraction if last else 0.0, result.estimate,
-        result.statistic, result.df, result.p, last.alpha if last else 0.0,
-        math.inf, 0.0, result.interval(level), level, AT_CAP, True))
+        result.statistic, result.df, result.p, alpha, math.inf, 0.0, result.interval(level),
+        level, AT_CAP, True))
 
 
 def is_final(design: Design, n_seeds: int, n_baseline_seeds: int) -> bool:

@@ -16,6 +16,7 @@ import pandas as pd
 
 from . import claims
 from . import markdown as md
+from .scores import score_runs
 from .sequential import Comparison, Look, State
 from .sequential_study import design_words, margin_text, seeds_taken, state_from_record, verdict
 
@@ -80,10 +81,13 @@ def _verdict_line(study: str, state: State, c: Comparison, baseline: str, looks,
     words = verdict(state, c)
     said = (f", {claim.source}: {claim.quote}; the claim holds if {claim.reading}" if claim
             else "")
-    return (f"- **{c.arm} vs {baseline}**{where} ({LABELS.get(c.score, c.score)}){said}. "
+    head = (f"- **{c.arm} vs {baseline}**{where} ({LABELS.get(c.score, c.score)}){said}. "
             f"**{words[0].upper() + words[1:]}** at look {last.look} with "
-            f"{seeds_taken(state, c, looks)} vs {len(looks[last.look - 1][baseline])} seeds "
-            f"({last.n} vs {last.n_baseline} runs scored): {ESTIMATES[c.test]} "
+            f"{seeds_taken(state, c, looks)} vs {len(looks[last.look - 1][baseline])} seeds")
+    if md.missing(last.p):
+        return (f"{head}: no test was possible ({last.n} vs {last.n_baseline} runs have a "
+                f"{LABELS.get(c.score, c.score)}).")
+    return (f"{head} ({last.n} vs {last.n_baseline} runs scored): {ESTIMATES[c.test]} "
             f"{value(last.estimate, c.score)}, repeated {coverage(state)} CI "
             f"{interval(last, c.score)}; {'Welch' if c.test == 'welch' else 'Mann-Whitney'} "
             f"p={p_text(last.p)} against its boundary p <= {p_text(last.level)}.")
@@ -103,17 +107,21 @@ def _table(state: State, looks, baseline: str) -> str:
                          f"{x.fraction:.2f}", f"{value(x.estimate, c.score)} {interval(x, c.score)}",
                          statistic(x, c.test), p_text(x.p), f"{x.alpha:.4g}",
                          "none (spends nothing)" if math.isinf(x.boundary) else
-                         f"p <= {p_text(x.level)} (\\|z\\| >= {x.boundary:.2f})", x.status])
+                         f"p <= {p_text(x.level)} (|z| >= {x.boundary:.2f})", x.status])
     return md.table(["comparison", "look", "seeds (arm / baseline)", "runs scored",
                      "information", "estimate [repeated CI]", "statistic", "p", "Holm alpha",
                      "boundary", "decision"], rows)
 
 
-def section(study: str, meta: Mapping | None, scores: pd.DataFrame) -> str:
-    """The report's "Group-sequential design" section; empty for a study without looks."""
+def section(study: str, meta: Mapping | None, tidy: pd.DataFrame) -> str:
+    """The report's "Group-sequential design" section; empty for a study without looks.
+    Runs are scored as the design scored them (its ``k_final`` and threshold), whatever
+    the report's own options."""
     seq = (meta or {}).get("sequential")
     if not seq:
         return ""
+    scores = score_runs(tidy, k_final=int(seq["design"]["k_final"]),
+                        threshold=float(seq["design"]["threshold"]))
     state, comps = state_from_record(seq, scores)
     looks, baseline = _looks(seq), seq["baseline"]
     d = state.design

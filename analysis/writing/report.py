@@ -91,7 +91,7 @@ def render_readme(
         study_setup(a.study, a.baseline),
         "## Warnings\n\n" + warnings,
         scoring_section(a),
-        sequential_report.section(study_name, a.study.meta, a.scores),
+        sequential_report.section(study_name, a.study.meta, a.study.tidy),
         claim_text,
         comparisons_section(a),
         aggregates_section(a),

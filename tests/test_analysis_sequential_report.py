@@ -1,0 +1,96 @@
+"""A sequential study's report and README lines (analysis/sequential_report.py), on a study
+run look by look by the fake runner of tests/sequential_fakes.py: the looks table (n per
+arm, statistic, boundary, decision per look) and the verdict in the study's words,
+recomputed from the data; a report of it regenerates byte for byte; a recorded decision
+the data do not give is named; the README block gives each claim's verdict and seeds."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from ablations.sequential import Request, run_until_decided
+from analysis import readme_block, sequential_report
+from analysis.report import check_report, write_report
+from analysis.sequential import Design
+from tests.sequential_fakes import FakeRunner
+
+ENV = "Pendulum-v1"
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory) -> Path:
+    """The hidden study on synthetic runs: 256-256 ends about 2 sd lower, decided in a few
+    looks; its report in ROOT/reports/hidden, as the README block reads it."""
+    root = tmp_path_factory.mktemp("seq")
+    fake = FakeRunner({"hidden=400-300": (300, 50), "hidden=256-256": (200, 50)})
+    req = Request("hidden", "smoke", (ENV,), 3, 3000, None, {}, Design(), root / "results",
+                  command="python -m ablations run hidden --until-decided")
+    assert run_until_decided(req, runner=fake, echo=lambda _: None) == 0
+    write_report(root / "results" / "hidden", root / "reports" / "hidden", render_figures=False)
+    return root
+
+
+def _readme(root: Path) -> str:
+    return (root / "reports" / "hidden" / "README.md").read_text()
+
+
+def test_the_report_shows_every_look_and_the_verdict(study):
+    meta = json.loads((study / "reports" / "hidden" / "meta.json").read_text())
+    (comparison,) = meta["sequential"]["comparisons"]
+    looks = comparison["looks"]
+    text = _readme(study)
+    section = text.split("## Group-sequential design: the looks", 1)[1].split("\n## ", 1)[0]
+    assert "Lan-DeMets O'Brien-Fleming spending" in section
+    assert (f"**Supported** at look {looks[-1]['look']} with {comparison['seeds']} vs "
+            f"{comparison['seeds']} seeds") in section
+    assert 'FORK\'s)' in section and "the claim holds if 256-256 ends lower" in section
+    rows = [ln for ln in section.splitlines() if ln.startswith("| hidden=256-256: final_return")]
+    assert len(rows) == len(looks) >= 2
+    for row, look in zip(rows, looks):
+        cells = [c.strip() for c in row.strip("|").split(" | ")]
+        assert cells[1] == str(look["look"]) and cells[2] == f"{look['n']} / {look['n_baseline']}"
+        assert cells[6].startswith("t = ") and cells[7] == f"{look['p']:.3g}"
+        assert cells[9].startswith(f"p <= {look['level']:.3g} (\\|z\\| >= ")
+        assert cells[10] == look["status"]
+    assert rows[-1].endswith("| decided |") and all(r.endswith("| open |") for r in rows[:-1])
+    # The fixed-sample sections keep their place, after the looks, said to ignore them.
+    assert text.index("## Group-sequential design") < text.index("## The study's claim")
+    assert "ignore the looks" in section and "**Warning**" not in section
+
+
+def test_the_sequential_report_regenerates_byte_for_byte(study):
+    folder = study / "reports" / "hidden"
+    problems = check_report(folder / "tidy.csv", folder)
+    # README.md and the CSVs compare equal; only the figures, not drawn here, are missing.
+    assert problems and all(p.startswith("figures/") and p.endswith(" missing") for p in problems)
+
+
+def test_a_recorded_decision_the_data_do_not_give_is_named(study, tmp_path):
+    folder = tmp_path / "hidden"
+    folder.mkdir()
+    for name in ("tidy.csv", "episodes.csv", "meta.json"):
+        (folder / name).write_bytes((study / "reports" / "hidden" / name).read_bytes())
+    meta = json.loads((folder / "meta.json").read_text())
+    meta["sequential"]["comparisons"][0]["looks"][0]["status"] = "decided"
+    (folder / "meta.json").write_text(json.dumps(meta))
+    write_report(folder, tmp_path / "report", render_figures=False)
+    text = (tmp_path / "report" / "README.md").read_text()
+    assert "**Warning**: recomputed from the data, these decisions differ" in text
+    assert "hidden=256-256: final_return (recorded decided, open" in text
+
+
+def test_the_readme_block_gives_each_claims_verdict_and_seeds(study):
+    meta = json.loads((study / "reports" / "hidden" / "meta.json").read_text())
+    n = meta["sequential"]["comparisons"][0]["seeds"]
+    lines = readme_block._study_lines(study, "hidden")
+    assert lines[0].startswith(f"Hidden-sizes study, {n} seeds (group-sequential) x 3,000 steps")
+    claim = [ln for ln in lines if ln.startswith("- The study's claim on hidden=256-256")]
+    assert claim == [f"- The study's claim on hidden=256-256 (final return): **supported** with "
+                     f"{n} seeds per arm (group-sequential, look "
+                     f"{meta['sequential']['comparisons'][0]['looks'][-1]['look']}; repeated CI "
+                     f"{claim[0].split('repeated CI ')[1].split(';')[0]}; the report gives the "
+                     "looks)."]
+    assert sequential_report.seeds_text({}) == ""
