@@ -21,6 +21,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .claims import rank_p
 from .coverage import DISTRIBUTIONS, truths
 from .sequential import (
     AT_CAP,
@@ -28,9 +29,11 @@ from .sequential import (
     EQUIVALENT,
     Comparison,
     Design,
+    TestResult,
     is_final,
     new_state,
     next_counts,
+    rank_test,
     step,
     welch_test,
 )
@@ -55,19 +58,29 @@ class Outcome:
     naive_any: float  # peeking without paying: any look's p <= alpha / m, any comparison
 
 
+TESTS = {"welch": "Welch's t", "rank": "Mann-Whitney"}
+
+
+def tester(test: str) -> Callable[[np.ndarray, np.ndarray], TestResult]:
+    """The test a comparison uses, as the study's claims do (the rank test: their p)."""
+    if test == "welch":
+        return welch_test
+    return lambda x, y: rank_test(x, y, rank_p)
+
+
 def simulate_study(design: Design, rng: np.random.Generator, draw: Callable, effects: Sequence[float],
-                   scale: float, first: int = FIRST_SEEDS):
+                   scale: float, first: int = FIRST_SEEDS, test: str = "welch"):
     """One study: a baseline and one arm per effect (arm = baseline's law + effect x scale),
-    each compared on one score with Welch's t. Returns the final state, the seeds per
+    each compared on one score with ``test``. Returns the final state, the seeds per
     variant and the data (for the fixed and naive designs on the same draws)."""
     arms = [f"arm{i}" for i in range(len(effects))]
-    state = new_state(design, [Comparison(a, a, "final_return", "welch") for a in arms])
-    n = design.max_seeds
+    state = new_state(design, [Comparison(a, a, "final_return", test) for a in arms])
+    n, run_test = design.max_seeds, tester(test)
     data = {BASELINE: draw(rng, n), **{a: draw(rng, n) + e * scale for a, e in zip(arms, effects)}}
     seeds = {v: first for v in data}
     look = 1
     while True:
-        tests = {c.name: (welch_test(data[c.arm][:seeds[c.arm]], data[BASELINE][:seeds[BASELINE]]),
+        tests = {c.name: (run_test(data[c.arm][:seeds[c.arm]], data[BASELINE][:seeds[BASELINE]]),
                           is_final(design, seeds[c.arm], seeds[BASELINE]))
                  for c in state.open()}
         step(state, look, tests)
@@ -78,12 +91,13 @@ def simulate_study(design: Design, rng: np.random.Generator, draw: Callable, eff
         look += 1
 
 
-def _fixed_and_naive(design: Design, data: dict, first: int) -> tuple[list[bool], list[bool], list[float]]:
+def _fixed_and_naive(design: Design, data: dict, first: int, test: str = "welch"
+                     ) -> tuple[list[bool], list[bool], list[float]]:
     """On the same draws: the fixed design at max_seeds (Holm), and naive peeking (every look
     at alpha / m, no spending); the fixed design's estimates."""
     arms = [a for a in data if a != BASELINE]
-    m, n = len(arms), design.max_seeds
-    fixed = [welch_test(data[a], data[BASELINE]) for a in arms]
+    m, n, run_test = len(arms), design.max_seeds, tester(test)
+    fixed = [run_test(data[a], data[BASELINE]) for a in arms]
     order = np.argsort([r.p for r in fixed])
     holm = [False] * m
     for rank, i in enumerate(order):
@@ -91,13 +105,14 @@ def _fixed_and_naive(design: Design, data: dict, first: int) -> tuple[list[bool]
             break
         holm[i] = True
     looks = sorted({min(n, first + k * design.seeds_per_look) for k in range(n)})
-    naive = [any(welch_test(data[a][:k], data[BASELINE][:k]).p <= design.alpha / m
+    naive = [any(run_test(data[a][:k], data[BASELINE][:k]).p <= design.alpha / m
                  for k in looks) for a in arms]
     return holm, naive, [r.estimate for r in fixed]
 
 
 def simulate(design: Design, distribution: str, effects: Sequence[float], studies: int,
-             seed: int = 0, margin_sd: float = math.inf, contrast: bool = True) -> Outcome:
+             seed: int = 0, margin_sd: float = math.inf, contrast: bool = True,
+             test: str = "welch") -> Outcome:
     """``studies`` simulated studies of one setting; ``margin_sd``: the equivalence margin
     in baseline standard deviations (inf, the default: no equivalence stop, so every
     comparison runs until decided or at the cap, the worst case for the error rate).
@@ -111,7 +126,7 @@ def simulate(design: Design, distribution: str, effects: Sequence[float], studie
     counts = dict.fromkeys(("any", "right", "wrong", "equivalent", "cap", "seeds", "fixed_any",
                             "fixed_right", "naive"), 0.0)
     for _ in range(studies):
-        state, seeds, data = simulate_study(design, rng, draw, effects, scale)
+        state, seeds, data = simulate_study(design, rng, draw, effects, scale, test=test)
         counts["any"] += any(state.status[c.name] == DECIDED for c in state.comparisons)
         for i, c in enumerate(state.comparisons):
             status, last = state.status[c.name], state.history[c.name][-1]
@@ -122,7 +137,7 @@ def simulate(design: Design, distribution: str, effects: Sequence[float], studie
             counts["cap"] += status == AT_CAP
             counts["seeds"] += seeds[c.arm]
         if contrast:
-            holm, naive, estimates = _fixed_and_naive(design, data, FIRST_SEEDS)
+            holm, naive, estimates = _fixed_and_naive(design, data, FIRST_SEEDS, test)
             counts["fixed_any"] += any(holm)
             counts["naive"] += any(naive)
             counts["fixed_right"] += sum(h and e != 0 and np.sign(est) == np.sign(e)
@@ -137,9 +152,13 @@ def simulate(design: Design, distribution: str, effects: Sequence[float], studie
 
 # ---- the README's tables ------------------------------------------------------------------------
 
-NULL_ROWS = [(d, m) for d in DISTRIBUTIONS for m in (1, 2)]
+NULL_ROWS = [*((d, "welch", m) for d in DISTRIBUTIONS for m in (1, 2)),
+             ("normal", "rank", 1), ("normal", "rank", 2), ("bimodal", "rank", 1)]
+EFFECT_SETTINGS = [("normal", "welch", 1), ("normal", "welch", 2), ("skewed", "welch", 1),
+                   ("bimodal", "welch", 1), ("normal", "rank", 1)]
 EFFECTS = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0)
-MARGIN_SD = 1.0  # the expected-seeds table's equivalence margin, in baseline sd
+SPENDING_EFFECTS = (1.0, 1.5, 2.0, 3.0)
+MARGIN_SD = 1.0  # the effect tables' equivalence margin, in baseline sd
 
 
 def mc_error(p: float, n: int) -> float:
@@ -147,43 +166,66 @@ def mc_error(p: float, n: int) -> float:
 
 
 def null_table(design: Design, studies: int) -> str:
-    lines = ["| scores | comparisons | family-wise error over all looks (MC se) | fixed n = 10, "
-             "Holm | naive peeking (each look at alpha / m) |", "|---|---|---|---|---|"]
-    for k, (dist, m) in enumerate(NULL_ROWS):
-        o = simulate(design, dist, [0.0] * m, studies, seed=100 + k)
-        lines.append(f"| {DISTRIBUTIONS[dist][0]} | {m} | {o.any_decided:.3f} "
+    lines = ["| scores | test | comparisons | family-wise error over all looks (MC se) | fixed "
+             f"n = {design.max_seeds}, Holm | naive peeking (each look at alpha / m) |",
+             "|---|---|---|---|---|---|"]
+    for k, (dist, test, m) in enumerate(NULL_ROWS):
+        o = simulate(design, dist, [0.0] * m, studies, seed=100 + k, test=test)
+        lines.append(f"| {DISTRIBUTIONS[dist][0]} | {TESTS[test]} | {m} | {o.any_decided:.3f} "
                      f"({mc_error(o.any_decided, studies):.3f}) | {o.fixed_any:.3f} | "
                      f"{o.naive_any:.3f} |")
     return "\n".join(lines)
 
 
-def seeds_table(design: Design, studies: int, distribution: str = "normal", m: int = 1) -> str:
-    lines = [f"| true effect (baseline sd) | decided, right way | decided, wrong way | "
-             f"equivalent (margin {MARGIN_SD:g} sd) | at the cap | mean seeds per arm | fixed "
-             f"n = {design.max_seeds}: decided, right way |", "|---|---|---|---|---|---|---|"]
-    for k, effect in enumerate(EFFECTS):
-        o = simulate(design, distribution, [effect] * m, studies, seed=200 + k, margin_sd=MARGIN_SD)
-        lines.append(f"| {effect:g} | {o.right:.3f} | {o.wrong:.3f} | {o.equivalent:.3f} | "
-                     f"{o.at_cap:.3f} | {o.seeds_per_arm:.2f} | {o.fixed_right:.3f} |")
+def effects_table(design: Design, studies: int) -> str:
+    lines = ["| scores | test | comparisons | true effect (baseline sd) | decided, right way | "
+             f"decided, wrong way | equivalent (margin {MARGIN_SD:g} sd) | at the cap | mean "
+             f"seeds per arm | fixed n = {design.max_seeds}: decided, right way |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for j, (dist, test, m) in enumerate(EFFECT_SETTINGS):
+        for k, effect in enumerate(EFFECTS):
+            o = simulate(design, dist, [effect] * m, studies, seed=200 + 10 * j + k,
+                         margin_sd=MARGIN_SD, test=test)
+            lines.append(f"| {DISTRIBUTIONS[dist][0]} | {TESTS[test]} | {m} | {effect:g} | "
+                         f"{o.right:.3f} | {o.wrong:.3f} | {o.equivalent:.3f} | {o.at_cap:.3f} "
+                         f"| {o.seeds_per_arm:.2f} | {o.fixed_right:.3f} |")
+    return "\n".join(lines)
+
+
+def spending_table(design: Design, studies: int) -> str:
+    """O'Brien-Fleming against Pocock spending, normal scores, one comparison."""
+    lines = ["| true effect (baseline sd) | O'Brien-Fleming: decided, right way | mean seeds | "
+             "Pocock: decided, right way | mean seeds |", "|---|---|---|---|---|"]
+    for k, effect in enumerate(SPENDING_EFFECTS):
+        cells = []
+        for spending in ("obf", "pocock"):
+            o = simulate(replace(design, spending=spending), "normal", [effect], studies,
+                         seed=300 + k, contrast=False)
+            cells += [f"{o.right:.3f}", f"{o.seeds_per_arm:.2f}"]
+        lines.append(f"| {effect:g} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m analysis.sequential_sim",
-                                description="the simulated tables of the sequential design")
-    p.add_argument("--studies", type=int, default=20000, help="simulated studies per row")
+                                description="the simulated tables of the sequential design "
+                                            "in analysis/README.md")
+    p.add_argument("--studies", type=int, default=4000,
+                   help="simulated studies per row of the null table; half as many per row of "
+                        "the others (default 4000)")
     p.add_argument("--spending", choices=("obf", "pocock"), default="obf")
     args = p.parse_args(argv)
-    if args.studies < 1:
-        p.error(f"--studies must be >= 1, got {args.studies}")
+    if args.studies < 2:
+        p.error(f"--studies must be >= 2, got {args.studies}")
     design = Design(spending=args.spending)
-    print(f"Design: {design.to_dict()}; first look at {FIRST_SEEDS} seeds; {args.studies} "
-          "simulated studies per row, seeded.\n")
-    print(null_table(design, args.studies))
-    for dist in DISTRIBUTIONS:
-        for m in (1, 2):
-            print(f"\n{DISTRIBUTIONS[dist][0]}, {m} comparison(s), each arm with the same effect:\n")
-            print(seeds_table(design, args.studies, dist, m))
+    half = args.studies // 2
+    print(f"Design: alpha {design.alpha:g}, {design.spending} spending, first look at "
+          f"{FIRST_SEEDS} seeds, {design.seeds_per_look} more per look, at most "
+          f"{design.max_seeds}; {args.studies} simulated studies per null row, {half} per other "
+          "row; seeded.\n")
+    print(null_table(design, args.studies), end="\n\n")
+    print(effects_table(design, half), end="\n\n")
+    print(spending_table(design, half))
     return 0
 
 
