@@ -11,7 +11,8 @@ graphical approach for group-sequential designs, Maurer and Bretz 2013).
 
 How a test with 3 to 10 seeds per arm meets a boundary computed for normal statistics:
 its p-value is compared with the boundary's nominal level, the two-sided normal tail
-beyond the boundary (the significance-level approach of Jennison and Turnbull, sec. 3.8).
+beyond the boundary (the significance-level approach Jennison and Turnbull give for tests
+with an unknown variance).
 ``tests/test_analysis_sequential.py`` checks by simulation that the family-wise error over
 all looks stays at alpha; ``python -m analysis.sequential_sim`` makes the tables of
 ``analysis/README.md``.

@@ -214,3 +214,33 @@ def test_bad_sequential_input_is_refused_before_torch_or_ray_is_imported(tmp_pat
                           text=True, timeout=180)
     assert proc.returncode == 2 and message in proc.stderr
     assert proc.stdout.strip() == "[]"
+
+
+@pytest.mark.slow
+def test_a_tiny_sequential_study_runs_through_ray_tune_and_resumes_without_training(tmp_path):
+    # The real runner, once: tiny Pendulum runs (seconds each), look 1 at 2 seeds, then one
+    # seed per look up to 3. Each look is a Tune part; the second command finds them done.
+    from tests.test_ablations_tune import TINY
+
+    tiny = {k: v for k, v in TINY.items() if k != "steps"}
+    req = Request("shaping", "smoke", (ENV,), 2, TINY["steps"], None, tiny,
+                  Design(max_seeds=3, seeds_per_look=1), tmp_path / "results",
+                  command="pytest", runner_options={"max_concurrent": 2})
+    lines: list[str] = []
+    assert run_until_decided(req, echo=lines.append) == 0, lines
+    meta = sequential_meta(tmp_path / "results", "shaping")
+    looks = meta["sequential"]["looks"]
+    assert 1 <= len(looks) <= 2 and meta["trial_status"]["finished"] == meta["trials"]
+    assert meta["trials"] == 4 + 2 * (len(looks) - 1)
+    for look in looks:
+        part = tmp_path / "results" / "shaping" / look["part"]
+        assert (part / "tuner.pkl").is_file() or json.loads((part / "meta.json").read_text())[
+            "trials_run"] == 0
+    again: list[str] = []
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a finished look was run again")
+
+    assert run_until_decided(req, runner=no_training, echo=again.append) == 0
+    assert all(f"look {k}: finished" in again[k] for k in range(1, len(looks) + 1))
+    assert sequential_meta(tmp_path / "results", "shaping")["sequential"] == meta["sequential"]

@@ -48,8 +48,8 @@ def test_one_look_is_the_fixed_test():
 
 
 def test_pocock_type_boundaries_match_the_published_five_look_values():
-    # Lan-DeMets Pocock-type spending, 5 equally spaced looks, two-sided 0.05 (Jennison and
-    # Turnbull 2000, table 7.6; gsDesign's sfLDPocock gives the same).
+    # Lan-DeMets Pocock-type spending, 5 equally spaced looks, two-sided 0.05: the values
+    # tabulated for it (gsDesign's sfLDPocock gives the same).
     got = sq.boundaries([0.2, 0.4, 0.6, 0.8, 1.0], ALPHA, "pocock", final=True)
     assert got == pytest.approx([2.438, 2.427, 2.410, 2.397, 2.386], abs=2e-3)
 
