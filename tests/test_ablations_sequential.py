@@ -242,5 +242,6 @@ def test_a_tiny_sequential_study_runs_through_ray_tune_and_resumes_without_train
         raise AssertionError("a finished look was run again")
 
     assert run_until_decided(req, runner=no_training, echo=again.append) == 0
-    assert all(f"look {k}: finished" in again[k] for k in range(1, len(looks) + 1))
+    assert [ln.split(" (")[0] for ln in again if ln.startswith("look ")] == [
+        f"look {k}: finished" for k in range(1, len(looks) + 1)]
     assert sequential_meta(tmp_path / "results", "shaping")["sequential"] == meta["sequential"]
