@@ -213,9 +213,13 @@ def run_look(req: Request, k: int, p: Plan, runner: Callable | None, echo: Calla
 
 
 def design_identity(req: Request, p: Plan) -> dict[str, Any]:
+    """What a resumed study must share with the one stored: the grid, the design and the
+    family of comparisons (its size sets every boundary)."""
+    comps = study_looks.comparisons(p.study.name, p.variants, p.envs, p.variants[0])
     return {"study": p.study.name, "budget": p.budget.name, "envs": list(p.envs),
             "steps": p.steps, "first_seeds": list(p.seeds), "variants": list(p.variants),
-            "overrides": p.identity()["overrides"], **req.design.to_dict()}
+            "overrides": p.identity()["overrides"], **req.design.to_dict(),
+            "comparisons": [c.name for c in comps]}
 
 
 def check_design(req: Request, p: Plan, write: bool) -> None:
