@@ -13,6 +13,7 @@ import math
 from collections.abc import Mapping
 
 import pandas as pd
+from scipy import special
 
 from . import claims
 from . import markdown as md
@@ -46,6 +47,15 @@ def statistic(look: Look, test: str) -> str:
     if test == "welch":
         return f"t = {look.statistic:+.2f} (df {look.df:.1f})"
     return f"U = {look.statistic:g} of {look.n * look.n_baseline}"
+
+
+def boundary(look: Look) -> str:
+    """The boundary as the p the test must reach, and as |t| for Welch's (at its df)."""
+    if math.isinf(look.boundary):
+        return "none (spends nothing)"
+    t = "" if md.missing(look.df) else (
+        f"|t| >= {-float(special.stdtrit(look.df, look.level / 2)):.2f}, ")
+    return f"p <= {p_text(look.level)} ({t}|z| >= {look.boundary:.2f})"
 
 
 def p_text(p: float) -> str:
@@ -106,8 +116,7 @@ def _table(state: State, looks, baseline: str) -> str:
             rows.append([c.name, str(x.look), seeds, f"{x.n} / {x.n_baseline}",
                          f"{x.fraction:.2f}", f"{value(x.estimate, c.score)} {interval(x, c.score)}",
                          statistic(x, c.test), p_text(x.p), f"{x.alpha:.4g}",
-                         "none (spends nothing)" if math.isinf(x.boundary) else
-                         f"p <= {p_text(x.level)} (|z| >= {x.boundary:.2f})", x.status])
+                         boundary(x), x.status])
     return md.table(["comparison", "look", "seeds (arm / baseline)", "runs scored",
                      "information", "estimate [repeated CI]", "statistic", "p", "Holm alpha",
                      "boundary", "decision"], rows)
@@ -133,8 +142,9 @@ def section(study: str, meta: Mapping | None, tidy: pd.DataFrame) -> str:
              f"{design_words(d, len(comps), seq['design']['first_seeds'])}. A comparison stops "
              "when its test's p reaches the nominal level of its efficacy boundary at its Holm "
              "level (**decided**: supported or contradicted, by the sign of the effect), when its "
-             f"repeated confidence interval ({coverage(state)} over every look; "
-             f"{100 * (1 - d.alpha):.4g}% over every look and comparison together) lies inside "
+             f"repeated confidence interval ({coverage(state)} over every look"
+             + (f"; {100 * (1 - d.alpha):.4g}% over every look and comparison together"
+                if len(comps) > 1 else "") + ") lies inside "
              f"the margin (**equivalent**; margins: {margins}), or at "
              f"{d.max_seeds} seeds (**not decided**, with its interval). Boundaries and intervals "
              "are computed for the looks each comparison had (`analysis/README.md`, "

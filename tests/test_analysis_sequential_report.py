@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 import pytest
+from scipy import stats
 
 from ablations.sequential import Request, run_until_decided
 from analysis import readme_block, sequential_report
@@ -53,7 +54,9 @@ def test_the_report_shows_every_look_and_the_verdict(study):
         cells = [c.strip() for c in row.strip("|").split(" | ")]
         assert cells[1] == str(look["look"]) and cells[2] == f"{look['n']} / {look['n_baseline']}"
         assert cells[6].startswith("t = ") and cells[7] == f"{look['p']:.3g}"
-        assert cells[9].startswith(f"p <= {look['level']:.3g} (\\|z\\| >= ")
+        assert cells[9].startswith(f"p <= {look['level']:.3g} (\\|t\\| >= ")
+        t_needed = stats.t.isf(look["level"] / 2, look["df"])  # the |t| that gives that p
+        assert f"\\|t\\| >= {t_needed:.2f}, \\|z\\| >= {look['boundary']:.2f})" in cells[9]
         assert cells[10] == look["status"]
     assert rows[-1].endswith("| decided |") and all(r.endswith("| open |") for r in rows[:-1])
     # The fixed-sample sections keep their place, after the looks, said to ignore them.
