@@ -245,3 +245,30 @@ def test_a_tiny_sequential_study_runs_through_ray_tune_and_resumes_without_train
     assert [ln.split(" (")[0] for ln in again if ln.startswith("look ")] == [
         f"look {k}: finished" for k in range(1, len(looks) + 1)]
     assert sequential_meta(tmp_path / "results", "shaping")["sequential"] == meta["sequential"]
+
+
+def test_a_first_look_that_is_all_reused_goes_through_the_real_runner_without_ray(tmp_path):
+    # As for the committed studies: look 1 takes every run from --reuse, so ablations.tune.run
+    # writes its part without starting Ray; the later looks here come from the fake runner.
+    from ablations.tune import run as tune_run
+
+    fake = FakeRunner({"hidden=400-300": (300, 20), "hidden=256-256": (200, 20),
+                       "reward_shaping=on": (300, 20), "reward_shaping=off": (100, 20)})
+    run(request(tmp_path / "earlier", "shaping", max_seeds=3), fake)  # 3 seeds, to reuse
+    calls = []
+
+    def runner(plan, *, reused, **kw):
+        calls.append(len(plan.trials) == len(reused))
+        return (tune_run if calls[-1] else fake)(plan, reused=reused, **kw)
+
+    req = Request("shaping", "smoke", (ENV,), 3, 3000, None, {}, Design(), tmp_path / "new",
+                  reuse=(str(tmp_path / "earlier"),), command="pytest")
+    code, lines = run_until_decided(req, runner=runner, echo=(out := []).append), out
+    assert code == 0, lines
+    assert calls[0] is True
+    look1 = json.loads((tmp_path / "new" / "shaping" / "looks" / "1" / "shaping" /
+                        "meta.json").read_text())
+    assert (look1["trials_run"], look1["trials_reused"]) == (0, 6)
+    assert look1["experiment_path"] is None  # no Tune experiment: nothing ran
+    meta = sequential_meta(tmp_path / "new", "shaping")
+    assert meta["trials_reused"] >= 6 and meta["sequential"]["comparisons"][0]["looks"]
