@@ -188,6 +188,10 @@ def _sequential_arguments(r) -> None:
                    help="family-wise two-sided error over every look and comparison (default 0.05)")
     g.add_argument("--spending", choices=("obf", "pocock"),
                    help="Lan-DeMets spending: O'Brien-Fleming (obf, default) or Pocock")
+    g.add_argument("--threshold", type=float, metavar="R",
+                   help="the return that counts as solved, for steps to it and the fraction "
+                        "after (default: the one the envs register, 300 for the walkers; needed "
+                        "where none is, e.g. Pendulum-v1)")
 
 
 def _list(args) -> int:
@@ -271,7 +275,7 @@ def _run(args) -> int:
     if args.until_decided:
         return _run_sequential(args)
     given = [f"--{name.replace('_', '-')}" for name in ("max_seeds", "seeds_per_look", "margin",
-                                                       "alpha", "spending")
+                                                       "alpha", "spending", "threshold")
              if getattr(args, name) is not None]
     if given:
         raise PlanError(f"{given[0]} needs --until-decided")
@@ -336,10 +340,14 @@ def _check_folders(args) -> None:
 
 
 def _run_sequential(args) -> int:
-    from ablations.sequential import request_from_args, run_until_decided
+    from ablations.sequential import first_plan, request_from_args, run_until_decided, solved_threshold
 
     command = " ".join(shlex.quote(a) for a in ["python", "-m", "ablations", *sys.argv[1:]])
     request = request_from_args(args, parse_set(args.settings), command)
+    solved_threshold(request, first_plan(request))  # bad input fails before any folder or Ray
+    if args.device == "cuda" and not os.environ.get("RAY_ADDRESS"):
+        check_device("cuda")
+    _check_folders(args)
     return run_until_decided(request, dry_run=args.dry_run)
 
 

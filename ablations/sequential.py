@@ -23,6 +23,7 @@ experiment keeps the trials it holds), the looks after it follow from the data.
 from __future__ import annotations
 
 import json
+import math
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -76,6 +77,8 @@ class Request:
     storage: str | None = None
     command: str = ""
     runner_options: dict = field(default_factory=dict)  # cpus_per_trial, device, ...
+    threshold: float | None = None  # the solved return (None: the envs' registered one)
+    allow_mismatch: bool = False  # reuse runs measured differently (see ablations.reuse)
 
     @property
     def study_dir(self) -> Path:
@@ -111,6 +114,21 @@ def first_plan(req: Request) -> Plan:
         raise SequentialError(f"study {p.study.name!r} with variants {', '.join(p.variants)} "
                               "has no arm to compare with its baseline")
     return p
+
+
+def solved_threshold(req: Request, p: Plan) -> float:
+    """The return that counts as solved, for steps to it and the fraction after: ``--threshold``,
+    else the one Gymnasium registers for the study's envs (300 for the walkers)."""
+    if req.threshold is not None:
+        return float(req.threshold)
+    from analysis.study_analysis import default_threshold
+
+    found = default_threshold(list(p.envs))
+    if found is None:
+        raise SequentialError(f"no solved threshold for the threshold scores: Gymnasium "
+                              f"registers none common to {', '.join(p.envs)}; give --threshold, "
+                              "the return that counts as solved")
+    return found
 
 
 def next_plan(req: Request, seeds: dict[str, list[int]], grow: dict[str, int]) -> Plan:
@@ -159,7 +177,7 @@ def _reused(req: Request, k: int, p: Plan) -> list[Reused]:
     """The look's trials found finished elsewhere: in --reuse and below OUT, never in this
     look's own part. A look whose Tune experiment exists keeps running what it holds."""
     dirs = list(req.reuse) + ([str(req.out)] if _has_studies(req.out) else [])
-    found = reuse(p, dirs, exclude=req.part(k)) if dirs else []
+    found = reuse(p, dirs, exclude=req.part(k), allow_mismatch=req.allow_mismatch) if dirs else []
     root = storage_root(req.look_out(k), req.look_storage(k))
     stored = read_identity(f"{root.rstrip('/')}/{req.study}")
     if stored is None:
@@ -219,7 +237,7 @@ def design_identity(req: Request, p: Plan) -> dict[str, Any]:
     return {"study": p.study.name, "budget": p.budget.name, "envs": list(p.envs),
             "steps": p.steps, "first_seeds": list(p.seeds), "variants": list(p.variants),
             "overrides": p.identity()["overrides"], **req.design.to_dict(),
-            "comparisons": [c.name for c in comps]}
+            "comparisons": [c.name for c in comps], "threshold": solved_threshold(req, p)}
 
 
 def check_design(req: Request, p: Plan, write: bool) -> None:
@@ -239,14 +257,15 @@ def check_design(req: Request, p: Plan, write: bool) -> None:
         path.write_text(json.dumps(wanted, indent=2) + "\n")
 
 
-def scores_of(tidies: list[pd.DataFrame]) -> pd.DataFrame:
+def scores_of(tidies: list[pd.DataFrame], threshold: float) -> pd.DataFrame:
     tidy, _ = validate_tidy(pd.concat(tidies, ignore_index=True), source="the looks' runs")
-    return score_runs(tidy, k_final=study_looks.K_FINAL, threshold=study_looks.THRESHOLD)
+    return score_runs(tidy, k_final=study_looks.K_FINAL, threshold=threshold)
 
 
 def write_study(req: Request, k: int, sequential: dict) -> None:
     """Join looks 1..k into OUT/<study> and record the looks in its meta.json."""
-    _, meta, _ = merge([req.part(i) for i in range(1, k + 1)], req.study_dir, req.command)
+    _, meta, _ = merge([req.part(i) for i in range(1, k + 1)], req.study_dir, req.command,
+                       allow_mismatch=req.allow_mismatch)
     export.write_meta(req.study_dir, {**meta, "sequential": sequential})
 
 
@@ -255,6 +274,7 @@ def run_until_decided(req: Request, runner: Callable | None = None,
     """Run (or resume, or with ``dry_run`` show) the study look by look until every
     comparison is decided, equivalent or at the cap. Returns the exit status."""
     p = first = first_plan(req)
+    threshold = solved_threshold(req, p)
     baseline = p.variants[0]
     comps = study_looks.comparisons(p.study.name, p.variants, p.envs, baseline)
     check_design(req, p, write=not dry_run)
@@ -270,13 +290,14 @@ def run_until_decided(req: Request, runner: Callable | None = None,
             return 0
         tidies.append(tidy)
         looks.append(seeds_in(pd.concat(tidies, ignore_index=True)))
-        state = study_looks.replay(req.design, comps, scores_of(tidies), looks, baseline)
+        state = study_looks.replay(req.design, comps, scores_of(tidies, threshold), looks,
+                                   baseline)
         for line in look_lines(state, k):
             echo(line)
         if not dry_run:
             parts = [f"{LOOKS}/{i}/{p.study.name}" for i in range(1, k + 1)]
             write_study(req, k, study_looks.record(req.design, state, looks, baseline,
-                                                   len(first.seeds), parts))
+                                                   len(first.seeds), parts, threshold))
         grow = next_counts(state, {v: len(s) for v, s in looks[-1].items()}, baseline)
         if not grow:
             echo(f"every comparison is closed after look {k}"
@@ -341,7 +362,9 @@ def request_from_args(args, overrides: dict, command: str) -> Request:
     options = {"cpus_per_trial": args.cpus_per_trial, "gpus_per_trial": args.gpus_per_trial,
                "max_concurrent": args.max_concurrent, "device": args.device,
                "max_failures": args.max_failures, "retry_errored": args.retry_errored}
+    if args.threshold is not None and not math.isfinite(args.threshold):
+        raise PlanError(f"--threshold must be a finite return, got {args.threshold:g}")
     return Request(args.study, args.budget, tuple(args.envs) if args.envs else None, args.seeds,
                    args.steps, tuple(args.variants) if args.variants else None, overrides,
                    design, Path(args.out), tuple(args.reuse or ()), args.storage, command,
-                   options)
+                   options, args.threshold, args.allow_mismatch)

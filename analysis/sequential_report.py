@@ -21,8 +21,14 @@ from .scores import score_runs
 from .sequential import Comparison, Look, State
 from .sequential_study import design_words, margin_text, seeds_taken, state_from_record, verdict
 
-LABELS = {"final_return": "final return", "auc": "AUC", "steps_to_threshold": "steps to 300",
-          "frac_above_after": "fraction of later evals >= 300"}
+
+def label(score: str, threshold: float) -> str:
+    """A score's name, with the design's solved threshold where it has one."""
+    return {"final_return": "final return", "auc": "AUC",
+            "steps_to_threshold": f"steps to {threshold:g}",
+            "frac_above_after": f"fraction of later evals >= {threshold:g}"}.get(score, score)
+
+
 ESTIMATES = {"welch": "mean difference", "rank": "Hodges-Lehmann shift"}
 
 
@@ -83,7 +89,8 @@ def _claim(study: str, c: Comparison) -> claims.Claim | None:
                 None)
 
 
-def _verdict_line(study: str, state: State, c: Comparison, baseline: str, looks, envs: int) -> str:
+def _verdict_line(study: str, state: State, c: Comparison, baseline: str, looks, envs: int,
+                  threshold: float) -> str:
     history = state.history[c.name]
     last = history[-1]
     claim = _claim(study, c)
@@ -91,12 +98,12 @@ def _verdict_line(study: str, state: State, c: Comparison, baseline: str, looks,
     words = verdict(state, c)
     said = (f", {claim.source}: {claim.quote}; the claim holds if {claim.reading}" if claim
             else "")
-    head = (f"- **{c.arm} vs {baseline}**{where} ({LABELS.get(c.score, c.score)}){said}. "
+    head = (f"- **{c.arm} vs {baseline}**{where} ({label(c.score, threshold)}){said}. "
             f"**{words[0].upper() + words[1:]}** at look {last.look} with "
             f"{seeds_taken(state, c, looks)} vs {len(looks[last.look - 1][baseline])} seeds")
     if md.missing(last.p):
         return (f"{head}: no test was possible ({last.n} vs {last.n_baseline} runs have a "
-                f"{LABELS.get(c.score, c.score)}).")
+                f"{label(c.score, threshold)}).")
     return (f"{head} ({last.n} vs {last.n_baseline} runs scored): {ESTIMATES[c.test]} "
             f"{value(last.estimate, c.score)}, repeated {coverage(state)} CI "
             f"{interval(last, c.score)}; {'Welch' if c.test == 'welch' else 'Mann-Whitney'} "
@@ -129,12 +136,12 @@ def section(study: str, meta: Mapping | None, tidy: pd.DataFrame) -> str:
     seq = (meta or {}).get("sequential")
     if not seq:
         return ""
-    scores = score_runs(tidy, k_final=int(seq["design"]["k_final"]),
-                        threshold=float(seq["design"]["threshold"]))
+    threshold = float(seq["design"]["threshold"])
+    scores = score_runs(tidy, k_final=int(seq["design"]["k_final"]), threshold=threshold)
     state, comps = state_from_record(seq, scores)
     looks, baseline = _looks(seq), seq["baseline"]
     d = state.design
-    margins = ", ".join(f"{LABELS.get(s, s)} +-{margin_text(d.margin(s), s)}"
+    margins = ", ".join(f"{label(s, threshold)} +-{margin_text(d.margin(s), s)}"
                         for s in dict.fromkeys(c.score for c in comps))
     envs = len({c.env for c in comps})
     lines = ["## Group-sequential design: the looks", "",
@@ -155,7 +162,7 @@ def section(study: str, meta: Mapping | None, tidy: pd.DataFrame) -> str:
     if wrong:
         lines += [f"**Warning**: recomputed from the data, these decisions differ from those "
                   f"recorded when the study ran: {'; '.join(wrong)}.", ""]
-    lines += [_verdict_line(study, state, c, baseline, looks, envs) for c in comps
+    lines += [_verdict_line(study, state, c, baseline, looks, envs, threshold) for c in comps
               if state.history[c.name]]
     lines += ["", _table(state, looks, baseline)]
     return "\n".join(lines)
@@ -174,6 +181,7 @@ def seeds_text(meta: Mapping) -> str:
 def claim_lines(folder_name: str, meta: Mapping) -> list[str]:
     """The README block's line per claim of a sequential study: verdict and seeds taken."""
     seq = meta["sequential"]
+    threshold = float(seq["design"]["threshold"])
     lines = [""]
     for rec in seq["comparisons"]:
         claim = next((x for x in claims.claims_for(folder_name)
@@ -185,7 +193,7 @@ def claim_lines(folder_name: str, meta: Mapping) -> list[str]:
             if last else (-math.inf, math.inf)
         ci = (f"; repeated CI [{value(low, rec['score'])}, {value(high, rec['score'])}]"
               if last else "")
-        lines.append(f"- {whose} on {rec['arm']} ({LABELS.get(rec['score'], rec['score'])}): "
+        lines.append(f"- {whose} on {rec['arm']} ({label(rec['score'], threshold)}): "
                      f"**{rec['verdict']}** with {rec['seeds']} seeds per arm (group-sequential, "
                      f"look {last['look'] if last else 0}{ci}; the report gives the looks).")
     return lines

@@ -21,7 +21,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .claims import rank_p
 from .coverage import DISTRIBUTIONS, truths
 from .sequential import (
     AT_CAP,
@@ -37,6 +36,7 @@ from .sequential import (
     step,
     welch_test,
 )
+from .stats import mann_whitney_p
 
 FIRST_SEEDS = 3  # the committed studies' seeds: the first look
 BASELINE = "baseline"
@@ -65,7 +65,7 @@ def tester(test: str) -> Callable[[np.ndarray, np.ndarray], TestResult]:
     """The test a comparison uses, as the study's claims do (the rank test: their p)."""
     if test == "welch":
         return welch_test
-    return lambda x, y: rank_test(x, y, rank_p)
+    return lambda x, y: rank_test(x, y, mann_whitney_p)
 
 
 def simulate_study(design: Design, rng: np.random.Generator, draw: Callable, effects: Sequence[float],

@@ -18,7 +18,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from . import claims
+from . import claims, stats
 from .sequential import (
     AT_CAP,
     DECIDED,
@@ -36,7 +36,7 @@ from .sequential import (
 )
 
 WELCH_SCORES = ("final_return", "auc")  # the claims' Welch scores; the others: rank test
-K_FINAL, THRESHOLD = 3, 300.0  # how the design scores runs: the report's defaults
+K_FINAL = 3  # final return: the mean of the last 3 evaluations, as the report's default
 
 
 def comparisons(study: str, variants: Sequence[str], envs: Sequence[str],
@@ -78,7 +78,7 @@ def replay(design: Design, comps: Sequence[Comparison], scores: pd.DataFrame,
                 continue
             x = values(scores, c.arm, c.env, c.score, seeds[c.arm])
             y = values(scores, baseline, c.env, c.score, seeds[baseline])
-            result = welch_test(x, y) if c.test == "welch" else rank_test(x, y, claims.rank_p)
+            result = welch_test(x, y) if c.test == "welch" else rank_test(x, y, stats.mann_whitney_p)
             tests[c.name] = (result, is_final(design, len(seeds[c.arm]), len(seeds[baseline])))
         step(state, k, tests)
     return state
@@ -142,12 +142,12 @@ def look_record(look: Look) -> dict:
 
 
 def record(design: Design, state: State, looks: Sequence[Mapping[str, Sequence[int]]],
-           baseline: str, first: int, parts: Sequence[str]) -> dict:
+           baseline: str, first: int, parts: Sequence[str], threshold: float) -> dict:
     """``meta.json``'s ``sequential``: the design, every look's seeds and part, and per
     comparison its looks (n per arm, statistic, boundary, decision) and verdict."""
     return {
         "design": {**design.to_dict(), "first_seeds": first, "k_final": K_FINAL,
-                   "threshold": THRESHOLD},
+                   "threshold": threshold},
         "baseline": baseline,
         "looks": [{"look": k, "part": part, "seeds": {v: sorted(int(s) for s in seeds)
                                                       for v, seeds in look.items()}}

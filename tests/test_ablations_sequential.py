@@ -10,24 +10,28 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from ablations.__main__ import main
-from ablations.sequential import Request, SequentialError, run_until_decided
+from ablations.sequential import Request, SequentialError, run_until_decided, solved_threshold
+from ablations.studies import plan
 from analysis.sequential import Design
 from tests.sequential_fakes import FakeRunner
 
 REPO = Path(__file__).resolve().parents[1]
 ENV = "Pendulum-v1"
 NOISY = (300.0, 100.0)  # (mean, sd) of a variant's runs: the noise of BipedalWalker's returns
+THRESHOLD = 300.0  # the fake runs' returns are about 300; Pendulum-v1 registers no threshold
 
 
 def request(out: Path, study: str, **design) -> Request:
     return Request(study, "smoke", (ENV,), 3, 3000, None, {}, Design(**design), out,
-                   command=f"python -m ablations run {study} --until-decided")
+                   command=f"python -m ablations run {study} --until-decided",
+                   threshold=THRESHOLD)
 
 
 def run(req: Request, fake: FakeRunner, **kw) -> tuple[int, list[str]]:
@@ -161,7 +165,7 @@ def test_a_dry_run_of_a_reused_first_look_analyses_it(tmp_path):
                        "reward_shaping=on": NOISY, "reward_shaping=off": NOISY})
     run(request(tmp_path, "hidden", max_seeds=3), fake)  # a fixed 3-seed study to reuse
     req = Request("shaping", "smoke", (ENV,), 3, 3000, None, {}, Design(), tmp_path / "new",
-                  reuse=(str(tmp_path),))
+                  reuse=(str(tmp_path),), threshold=THRESHOLD)
     code, lines = run(req, fake, dry_run=True)
     assert code == 0
     assert lines[1] == "look 1: 6 runs; 3 reused, 3 to run"
@@ -176,7 +180,8 @@ def test_resuming_with_another_design_is_refused_in_one_line(tmp_path):
 
 
 def test_the_baseline_must_stay_in_the_study(tmp_path):
-    req = Request("hidden", "smoke", (ENV,), 3, 3000, ("hidden=256-256",), {}, Design(), tmp_path)
+    req = Request("hidden", "smoke", (ENV,), 3, 3000, ("hidden=256-256",), {}, Design(), tmp_path,
+                  threshold=THRESHOLD)
     with pytest.raises(SequentialError, match="keep it in --variants"):
         run(req, FakeRunner({}))
 
@@ -190,6 +195,10 @@ BAD_INPUT = [
     (["--until-decided", "--seeds", "12"], "look 1 has 12 seeds, more than --max-seeds 10"),
     (["--until-decided", "--alpha", "2"], "--alpha must be in (0, 1)"),
     (["--until-decided", "--variants", "hidden=256-256"], "keep it in --variants"),
+    (["--threshold", "300"], "--threshold needs --until-decided"),
+    (["--until-decided", "--threshold", "nan"], "--threshold must be a finite return, got nan"),
+    (["--until-decided"], "no solved threshold for the threshold scores: Gymnasium registers "
+                          "none common to Pendulum-v1; give --threshold"),
 ]
 
 
@@ -208,12 +217,29 @@ def test_bad_sequential_input_is_refused_before_torch_or_ray_is_imported(tmp_pat
                "    runpy.run_module('ablations', run_name='__main__', alter_sys=True)\n"
                "finally:\n"
                "    print(sorted(m for m in ('torch', 'ray') if m in sys.modules))\n")
-    flags, message = BAD_INPUT[-1]  # the latest check: after the plan and its comparisons
+    flags, message = BAD_INPUT[-1]  # the latest check: after the plan, the env's threshold
     proc = subprocess.run([sys.executable, "-c", wrapper, "run", "hidden", "--envs", ENV,
                            "--out", str(tmp_path), *flags], cwd=REPO, capture_output=True,
                           text=True, timeout=180)
     assert proc.returncode == 2 and message in proc.stderr
     assert proc.stdout.strip() == "[]"
+
+
+def test_a_dry_run_from_the_command_line_creates_no_folder(tmp_path, capsys):
+    out = tmp_path / "results"
+    code = main(["run", "hidden", "--envs", ENV, "--out", str(out), "--until-decided",
+                 "--threshold", "-200", "--dry-run"])
+    lines = capsys.readouterr().out.splitlines()
+    assert code == 0 and lines[1] == "look 1: 4 runs; 0 reused, 4 to run"  # smoke: 2 seeds
+    assert lines[-1].startswith("(dry run: look 1 trains 4 run(s)") and not out.exists()
+
+
+def test_the_solved_threshold_is_the_envs_registered_one_unless_given():
+    p = plan("hidden", "smoke", envs=["BipedalWalker-v3"])
+    req = Request("hidden", "smoke", ("BipedalWalker-v3",), None, None, None, {}, Design(),
+                  Path("unused"))
+    assert solved_threshold(req, p) == 300.0
+    assert solved_threshold(replace(req, threshold=250.0), p) == 250.0
 
 
 @pytest.mark.slow
@@ -225,7 +251,7 @@ def test_a_tiny_sequential_study_runs_through_ray_tune_and_resumes_without_train
     tiny = {k: v for k, v in TINY.items() if k != "steps"}
     req = Request("shaping", "smoke", (ENV,), 2, TINY["steps"], None, tiny,
                   Design(max_seeds=3, seeds_per_look=1), tmp_path / "results",
-                  command="pytest", runner_options={"max_concurrent": 2})
+                  command="pytest", runner_options={"max_concurrent": 2}, threshold=-200.0)
     lines: list[str] = []
     assert run_until_decided(req, echo=lines.append) == 0, lines
     meta = sequential_meta(tmp_path / "results", "shaping")
@@ -262,7 +288,7 @@ def test_a_first_look_that_is_all_reused_goes_through_the_real_runner_without_ra
         return (tune_run if calls[-1] else fake)(plan, reused=reused, **kw)
 
     req = Request("shaping", "smoke", (ENV,), 3, 3000, None, {}, Design(), tmp_path / "new",
-                  reuse=(str(tmp_path / "earlier"),), command="pytest")
+                  reuse=(str(tmp_path / "earlier"),), command="pytest", threshold=THRESHOLD)
     code, lines = run_until_decided(req, runner=runner, echo=(out := []).append), out
     assert code == 0, lines
     assert calls[0] is True

@@ -16,7 +16,7 @@ from scipy import stats
 
 from analysis import sequential as sq
 from analysis import sequential_sim as sim
-from analysis.claims import rank_p
+from analysis.stats import mann_whitney_p as rank_p
 
 ALPHA = 0.05
 STUDIES = 2500  # Monte Carlo se of a 5% rate: 0.0044

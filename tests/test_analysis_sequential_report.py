@@ -16,9 +16,12 @@ from ablations.sequential import Request, run_until_decided
 from analysis import readme_block, sequential_report
 from analysis.report import check_report, write_report
 from analysis.sequential import Design
+from analysis.study_analysis import ReportOptions
 from tests.sequential_fakes import FakeRunner
 
 ENV = "Pendulum-v1"
+THRESHOLD = 300.0  # the fake runs' returns are about 300; Pendulum-v1 registers no threshold
+OPTIONS = ReportOptions(threshold=THRESHOLD)
 
 
 @pytest.fixture(scope="module")
@@ -28,9 +31,10 @@ def study(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("seq")
     fake = FakeRunner({"hidden=400-300": (300, 50), "hidden=256-256": (200, 50)})
     req = Request("hidden", "smoke", (ENV,), 3, 3000, None, {}, Design(), root / "results",
-                  command="python -m ablations run hidden --until-decided")
+                  command="python -m ablations run hidden --until-decided", threshold=THRESHOLD)
     assert run_until_decided(req, runner=fake, echo=lambda _: None) == 0
-    write_report(root / "results" / "hidden", root / "reports" / "hidden", render_figures=False)
+    write_report(root / "results" / "hidden", root / "reports" / "hidden", OPTIONS,
+                 render_figures=False)
     return root
 
 
@@ -66,7 +70,7 @@ def test_the_report_shows_every_look_and_the_verdict(study):
 
 def test_the_sequential_report_regenerates_byte_for_byte(study):
     folder = study / "reports" / "hidden"
-    problems = check_report(folder / "tidy.csv", folder)
+    problems = check_report(folder / "tidy.csv", folder, OPTIONS)
     # README.md and the CSVs compare equal; only the figures, not drawn here, are missing.
     assert problems and all(p.startswith("figures/") and p.endswith(" missing") for p in problems)
 
@@ -79,7 +83,7 @@ def test_a_recorded_decision_the_data_do_not_give_is_named(study, tmp_path):
     meta = json.loads((folder / "meta.json").read_text())
     meta["sequential"]["comparisons"][0]["looks"][0]["status"] = "decided"
     (folder / "meta.json").write_text(json.dumps(meta))
-    write_report(folder, tmp_path / "report", render_figures=False)
+    write_report(folder, tmp_path / "report", OPTIONS, render_figures=False)
     text = (tmp_path / "report" / "README.md").read_text()
     assert "**Warning**: recomputed from the data, these decisions differ" in text
     assert "hidden=256-256: final_return (recorded decided, open" in text
