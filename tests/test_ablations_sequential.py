@@ -3,7 +3,9 @@ runs (tests/sequential_fakes.py): no training, no Ray. Looks run as parts and jo
 one study whose meta.json records every look; a clear effect stops early, a noisy null
 runs to the cap; two studies on one --out share their baseline runs (each trained once);
 an interrupted look resumes with the trials its experiment holds; a dry run writes
-nothing; bad input fails in one line before torch or Ray is imported."""
+nothing; bad input fails in one line before torch or Ray is imported. Tests that need no
+more than two looks use a design that has two (3, then 5 seeds). One slow test runs the
+real runner: two looks of two tiny Pendulum-v1 runs through Ray Tune, then a resume."""
 
 from __future__ import annotations
 
@@ -26,6 +28,7 @@ REPO = Path(__file__).resolve().parents[1]
 ENV = "Pendulum-v1"
 NOISY = (300.0, 100.0)  # (mean, sd) of a variant's runs: the noise of BipedalWalker's returns
 THRESHOLD = 300.0  # the fake runs' returns are about 300; Pendulum-v1 registers no threshold
+SHORT = {"max_seeds": 5}  # two looks (3, then 5 seeds): for the tests that need no more
 
 
 def request(out: Path, study: str, **design) -> Request:
@@ -96,16 +99,16 @@ def test_a_small_noise_null_stops_as_equivalent_within_the_margin(tmp_path):
 def test_two_studies_on_one_out_train_each_baseline_seed_once(tmp_path):
     fake = FakeRunner({"hidden=400-300": NOISY, "hidden=256-256": NOISY,
                        "reward_shaping=on": NOISY, "reward_shaping=off": (150, 100)})
-    assert run(request(tmp_path, "hidden"), fake)[0] == 0  # to the cap: baseline seeds 0-9
-    code, lines = run(request(tmp_path, "shaping"), fake)
+    assert run(request(tmp_path, "hidden", **SHORT), fake)[0] == 0  # to the cap: seeds 0-4
+    code, lines = run(request(tmp_path, "shaping", **SHORT), fake)
     assert code == 0, lines
     shaping = sequential_meta(tmp_path, "shaping")
     n = len(shaping["sequential"]["looks"][-1]["seeds"]["reward_shaping=on"])
-    assert n >= 5  # it took more than one look, so later looks' baselines were shared too
+    assert n == 5  # it took both looks, so the second look's baseline was shared too
     # The baseline (td3-fork-bc as it is) ran in the hidden study only: every one of its
     # seeds once; the shaping study reused them, as its meta.json says.
     baseline = [t for t in fake.trained if "=400-300/" in t or "=on/" in t]
-    assert sorted(baseline) == sorted(f"hidden:hidden=400-300/{ENV}/s{s}" for s in range(10))
+    assert sorted(baseline) == sorted(f"hidden:hidden=400-300/{ENV}/s{s}" for s in range(5))
     assert shaping["trials_reused"] == n
     assert {r["source_study"] for r in shaping["reused"]} == {"hidden"}
     assert all(r["trial"].startswith("reward_shaping=on/") for r in shaping["reused"])
@@ -114,16 +117,15 @@ def test_two_studies_on_one_out_train_each_baseline_seed_once(tmp_path):
 def test_an_interrupted_look_resumes_and_ends_as_an_uninterrupted_study(tmp_path):
     truth = {"hidden=400-300": NOISY, "hidden=256-256": NOISY}
     whole = FakeRunner(truth)
-    run(request(tmp_path / "whole", "hidden"), whole)
+    run(request(tmp_path / "whole", "hidden", **SHORT), whole)
     cut = FakeRunner(truth, interrupt_at={"looks/2"})
-    code, _ = run(request(tmp_path / "cut", "hidden"), cut)
+    code, _ = run(request(tmp_path / "cut", "hidden", **SHORT), cut)
     assert code == 130
-    assert not (tmp_path / "cut" / "hidden" / "looks" / "3").exists()
-    code, lines = run(request(tmp_path / "cut", "hidden"), cut)
+    assert len(sequential_meta(tmp_path / "cut", "hidden")["sequential"]["looks"]) == 1
+    code, lines = run(request(tmp_path / "cut", "hidden", **SHORT), cut)
     assert code == 0, lines
-    assert "look 1: finished" in lines[1]  # not run again
-    assert [c[0] for c in cut.calls] == ["looks/1", "looks/2", "looks/2", "looks/3", "looks/4",
-                                         "looks/5"]
+    assert lines[1].startswith("look 1: finished")  # not run again
+    assert [c[0] for c in cut.calls] == ["looks/1", "looks/2", "looks/2"]
     assert sorted(cut.trained) == sorted(whole.trained)  # nothing trained twice
     a = sequential_meta(tmp_path / "whole", "hidden")["sequential"]
     b = sequential_meta(tmp_path / "cut", "hidden")["sequential"]
@@ -134,15 +136,16 @@ def test_a_look_in_progress_keeps_its_trials_when_another_study_finishes_them(tm
     fake = FakeRunner({"hidden=400-300": NOISY, "hidden=256-256": NOISY,
                        "reward_shaping=on": NOISY, "reward_shaping=off": (150, 100)},
                       interrupt_at={"looks/2"})
-    assert run(request(tmp_path, "hidden"), fake)[0] == 130  # look 2: baseline s3 finished
+    assert run(request(tmp_path, "hidden", **SHORT), fake)[0] == 130  # look 2: s3 finished
     # The shaping study's look 2 reuses that finished s3 and trains the baseline's s4 ...
-    assert run(request(tmp_path, "shaping"), fake)[0] == 0
+    assert run(request(tmp_path, "shaping", **SHORT), fake)[0] == 0
     assert f"shaping:reward_shaping=on/{ENV}/s4" in fake.trained
     # ... which the resumed hidden look 2 does not take from it: its experiment holds s4
-    # (the fake runner, like Tune, refuses another grid at the same place).
-    code, lines = run(request(tmp_path, "hidden"), fake)
+    # (the fake runner, like Tune, refuses another grid at the same place), so it trains it.
+    code, lines = run(request(tmp_path, "hidden", **SHORT), fake)
     assert code == 0, lines
-    assert fake.calls[-4][0] == "looks/2"
+    assert fake.calls[-1][0] == "looks/2" and fake.calls[-1][2] == []
+    assert f"hidden:hidden=400-300/{ENV}/s4" in fake.trained
 
 
 def test_a_dry_run_shows_the_next_look_and_writes_nothing(tmp_path):
@@ -243,25 +246,44 @@ def test_the_solved_threshold_is_the_envs_registered_one_unless_given():
 
 
 @pytest.mark.slow
-def test_a_tiny_sequential_study_runs_through_ray_tune_and_resumes_without_training(tmp_path):
-    # The real runner, once: tiny Pendulum runs (seconds each), look 1 at 2 seeds, then one
-    # seed per look up to 3. Each look is a Tune part; the second command finds them done.
-    from tests.test_ablations_tune import TINY
+def test_a_tiny_sequential_study_runs_its_looks_through_ray_tune_and_resumes_without_training(
+        tmp_path):
+    # The real runner, as small as a sequential study gets: the shaping study's two arms on
+    # Pendulum-v1, 300 steps a run; look 1 at one seed per arm (no test possible yet), look 2
+    # one more (two per arm: the cap). Two looks of two runs, each a Tune experiment of its
+    # own, on one local Ray instance; then the same command again trains nothing.
+    import ray
 
-    tiny = {k: v for k, v in TINY.items() if k != "steps"}
-    req = Request("shaping", "smoke", (ENV,), 2, TINY["steps"], None, tiny,
-                  Design(max_seeds=3, seeds_per_look=1), tmp_path / "results",
-                  command="pytest", runner_options={"max_concurrent": 2}, threshold=-200.0)
+    tiny = {"eval_every": 100, "checkpoint_every": 300, "warmup": 100, "eval_episodes": 1,
+            "hidden": (32, 32), "system_hidden": (32, 32), "reward_hidden": (32, 32),
+            "batch_size": 32, "max_episode_steps": 100}
+    req = Request("shaping", "smoke", (ENV,), 1, 300, None, tiny,
+                  Design(max_seeds=2, seeds_per_look=1), tmp_path / "results", command="pytest",
+                  runner_options={"max_concurrent": 2}, threshold=-200.0)
     lines: list[str] = []
-    assert run_until_decided(req, echo=lines.append) == 0, lines
+    started = not ray.is_initialized()
+    if started:
+        ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING")
+    try:
+        assert run_until_decided(req, echo=lines.append) == 0, lines
+    finally:
+        if started:
+            ray.shutdown()
+    study = tmp_path / "results" / "shaping"
     meta = sequential_meta(tmp_path / "results", "shaping")
-    looks = meta["sequential"]["looks"]
-    assert 1 <= len(looks) <= 2 and meta["trial_status"]["finished"] == meta["trials"]
-    assert meta["trials"] == 4 + 2 * (len(looks) - 1)
-    for look in looks:
-        part = tmp_path / "results" / "shaping" / look["part"]
-        assert (part / "tuner.pkl").is_file() or json.loads((part / "meta.json").read_text())[
-            "trials_run"] == 0
+    arms = ("reward_shaping=on", "reward_shaping=off")
+    assert meta["sequential"]["looks"] == [
+        {"look": 1, "part": "looks/1/shaping", "seeds": dict.fromkeys(arms, [0])},
+        {"look": 2, "part": "looks/2/shaping", "seeds": dict.fromkeys(arms, [0, 1])}]
+    (comparison,) = meta["sequential"]["comparisons"]
+    assert [(x["look"], x["n"], x["n_baseline"]) for x in comparison["looks"]] == [(2, 2, 2)]
+    assert comparison["status"] in ("decided", "equivalent", "at the cap")
+    assert (meta["trials"], meta["trial_status"]["finished"], meta["trials_reused"]) == (4, 4, 0)
+    for k in (1, 2):  # each look trained its two runs in a Tune experiment of its own
+        part = study / "looks" / str(k) / "shaping"
+        look = json.loads((part / "meta.json").read_text())
+        assert (look["trials_run"], look["trials_reused"]) == (2, 0)
+        assert (part / "tuner.pkl").is_file() and look["experiment_path"] == str(part)
     again: list[str] = []
 
     def no_training(*args, **kwargs):
@@ -269,7 +291,7 @@ def test_a_tiny_sequential_study_runs_through_ray_tune_and_resumes_without_train
 
     assert run_until_decided(req, runner=no_training, echo=again.append) == 0
     assert [ln.split(" (")[0] for ln in again if ln.startswith("look ")] == [
-        f"look {k}: finished" for k in range(1, len(looks) + 1)]
+        "look 1: finished", "look 2: finished"]
     assert sequential_meta(tmp_path / "results", "shaping")["sequential"] == meta["sequential"]
 
 
@@ -287,8 +309,9 @@ def test_a_first_look_that_is_all_reused_goes_through_the_real_runner_without_ra
         calls.append(len(plan.trials) == len(reused))
         return (tune_run if calls[-1] else fake)(plan, reused=reused, **kw)
 
-    req = Request("shaping", "smoke", (ENV,), 3, 3000, None, {}, Design(), tmp_path / "new",
-                  reuse=(str(tmp_path / "earlier"),), command="pytest", threshold=THRESHOLD)
+    req = Request("shaping", "smoke", (ENV,), 3, 3000, None, {}, Design(**SHORT),
+                  tmp_path / "new", reuse=(str(tmp_path / "earlier"),), command="pytest",
+                  threshold=THRESHOLD)
     code, lines = run_until_decided(req, runner=runner, echo=(out := []).append), out
     assert code == 0, lines
     assert calls[0] is True
