@@ -178,8 +178,22 @@ def seeds_text(meta: Mapping) -> str:
     return f"{low}{f' to {high}' if high != low else ''} seeds (group-sequential)"
 
 
+def headline_cells(meta: Mapping, arm: str, score: str, env: str) -> tuple[str, str] | None:
+    """A sequential study's verdict on a claim and the seeds it took (arm vs baseline, at
+    its last look), for README.md's table; None for a fixed-sample study."""
+    seq = meta.get("sequential")
+    rec = next((c for c in (seq or {}).get("comparisons", [])
+                if (c["arm"], c["score"], c["env"]) == (arm, score, env)), None)
+    if rec is None:
+        return None
+    last = rec["looks"][-1]["look"] if rec["looks"] else len(seq["looks"])
+    baseline = len(seq["looks"][last - 1]["seeds"][seq["baseline"]])
+    return (f"{rec['verdict']} (group-sequential, look {last})",
+            f"{rec['seeds']} vs {baseline}")
+
+
 def claim_lines(folder_name: str, meta: Mapping) -> list[str]:
-    """The README block's line per claim of a sequential study: verdict and seeds taken."""
+    """reports/README.md's line per claim of a sequential study: verdict and seeds taken."""
     seq = meta["sequential"]
     threshold = float(seq["design"]["threshold"])
     lines = [""]

@@ -13,7 +13,7 @@ import pytest
 from scipy import stats
 
 from ablations.sequential import Request, run_until_decided
-from analysis import readme_block, sequential_report
+from analysis import readme_block, reports_index, sequential_report
 from analysis.report import check_report, write_report
 from analysis.sequential import Design
 from analysis.study_analysis import ReportOptions
@@ -89,15 +89,20 @@ def test_a_recorded_decision_the_data_do_not_give_is_named(study, tmp_path):
     assert "hidden=256-256: final_return (recorded decided, open" in text
 
 
-def test_the_readme_block_gives_each_claims_verdict_and_seeds(study):
+def test_the_readme_and_the_reports_index_give_each_claims_verdict_and_seeds(study):
     meta = json.loads((study / "reports" / "hidden" / "meta.json").read_text())
-    n = meta["sequential"]["comparisons"][0]["seeds"]
-    lines = readme_block._study_lines(study, "hidden")
+    (comparison,) = meta["sequential"]["comparisons"]
+    n, look = comparison["seeds"], comparison["looks"][-1]["look"]
+    lines = reports_index._study_lines(study, "hidden")
     assert lines[0].startswith(f"Hidden-sizes study, {n} seeds (group-sequential) x 3,000 steps")
     claim = [ln for ln in lines if ln.startswith("- The study's claim on hidden=256-256")]
     assert claim == [f"- The study's claim on hidden=256-256 (final return): **supported** with "
-                     f"{n} seeds per arm (group-sequential, look "
-                     f"{meta['sequential']['comparisons'][0]['looks'][-1]['look']}; repeated CI "
+                     f"{n} seeds per arm (group-sequential, look {look}; repeated CI "
                      f"{claim[0].split('repeated CI ')[1].split(';')[0]}; the report gives the "
                      "looks)."]
+    # README.md's table: the design's verdict and seeds, no fixed-sample p, and a note.
+    (row,) = readme_block._claim_rows(study, {})
+    assert row[3:6] == [f"supported (group-sequential, look {look})", f"{n} vs {n}", "-"]
+    assert readme_block.SEQUENTIAL_NOTE in readme_block.render_block(study)
     assert sequential_report.seeds_text({}) == ""
+    assert sequential_report.headline_cells({}, "hidden=256-256", "final_return", ENV) is None

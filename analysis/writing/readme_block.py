@@ -21,6 +21,7 @@ import pandas as pd
 from ..numbers.claims import CLAIMS, claims_for
 from ..numbers.errors import AnalysisError
 from ..numbers.intervals import IQM_MIN_RUNS
+from . import sequential_report
 from .reports_index import render_reports_index
 from .setup_section import cpu_models, cpu_notes
 
@@ -32,6 +33,9 @@ HEADER = ["claim or question", "arm vs baseline", "tested on (arm - baseline)", 
           "seeds per arm", "Holm-corrected p", "report"]
 SCORE_LABELS = {"final_return": "final return", "auc": "AUC", "steps_to_threshold": "steps to 300",
                 "frac_above_after": "fraction of later evals >= 300"}
+# Said under the table once a row is a group-sequential study's verdict.
+SEQUENTIAL_NOTE = ("; a group-sequential study's verdict is its design's, at the look that "
+                   "closed the comparison (its report gives every look)")
 # Where the two sides of a verdict ran on different CPU models, its verdict cell says so
 # and a line under the table names the models.
 CPU_MARK = " (CPUs differ)"
@@ -119,11 +123,15 @@ def _claim_rows(root: Path, crossing: dict) -> list[list[str]]:
                 words += f" on {r.env}"
             tested = _difference(r.score, r.test, r.diff, r.diff_ci_low, r.diff_ci_high,
                                  max(r.n, r.n_baseline))
+            verdict = r.verdict
+            seeds = _seeds(scores, r.env, r.variant, r.baseline, (r.n, r.n_baseline))
+            p = _p(r.p_holm)
+            sequential = sequential_report.headline_cells(meta, r.variant, r.score, r.env)
+            if sequential:  # its design's verdict and the seeds it took; no fixed-sample p
+                (verdict, seeds), p = sequential, "-"
             rows.append([words, _versus(r.variant, r.baseline), tested,
-                         r.verdict + _crossing(meta, scores, r.env, r.variant, r.baseline,
-                                               name, crossing),
-                         _seeds(scores, r.env, r.variant, r.baseline, (r.n, r.n_baseline)),
-                         _p(r.p_holm), _link(name)])
+                         verdict + _crossing(meta, scores, r.env, r.variant, r.baseline,
+                                             name, crossing), seeds, p, _link(name)])
     return rows
 
 
@@ -263,7 +271,8 @@ def render_block(root: Path = ROOT) -> str:
             *(line for text in _cpu_lines(crossing) for line in (text, "")),
             "Supported or contradicted only where the Holm-corrected p (over each report's "
             "one family of tests) is below 0.05; otherwise not decidable, or not significant, "
-            "at these seeds. Every study's table, curves and the walker's milestones: "
+            "at these seeds" + SEQUENTIAL_NOTE * any("(group-sequential" in r[3] for r in rows)
+            + ". Every study's table, curves and the walker's milestones: "
             "[reports/README.md](reports/README.md).", "", _bench_line(root)]
     return "\n".join([BEGIN, *body, END])
 

@@ -14,6 +14,7 @@ import pandas as pd
 
 from ..numbers.claims import claims_for
 from ..numbers.intervals import IQM_MIN_RUNS
+from . import sequential_report
 from .setup_section import cpu_models, cpu_notes
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -116,7 +117,8 @@ def _study_lines(root: Path, name: str) -> list[str]:
     center = "mean" if (final["n"] < IQM_MIN_RUNS).all() else "IQM"
     over = ("mean over seeds (the IQM of fewer than 4 runs is the mean)" if center == "mean"
             else "IQM over seeds")
-    lines = [f"{STUDY_HEADLINES[name]}, {len(seeds)} seeds x {steps_text} per run "
+    seeds_text = sequential_report.seeds_text(meta) or f"{len(seeds)} seeds"
+    lines = [f"{STUDY_HEADLINES[name]}, {seeds_text} x {steps_text} per run "
              f"([{name}/]({name}/README.md)); final return = "
              f"mean of the last 3 evaluations, {over} [95% CI]:", ""]
     lines += [f"| env | variant | {center} final return | runs reaching 300 | median fraction of "
@@ -143,7 +145,8 @@ def _study_lines(root: Path, name: str) -> list[str]:
                   "only on one): " + "; ".join(
                       f"{variant} on {', '.join(cpu_models(meta, scores, variant, env))}"
                       for variant, env in _sides(scores, notes)) + "."]
-    lines += _claim_lines(folder, meta, scores)
+    lines += (sequential_report.claim_lines(name, meta) if meta.get("sequential")
+              else _claim_lines(folder, meta, scores))
     lines += ["", f"![{name} learning curves]({name}/figures/learning_curves_steps.png)"]
     return lines
 
@@ -342,4 +345,16 @@ GROWING = [
     "`merge` refuses parts of other budgets, step counts or overrides, and a run that two parts "
     "both hold; the report's setup lists each part with its command, commit and machine, and "
     "where each run ran.",
+    "",
+    "Or let the study take the seeds each comparison needs: `--until-decided` runs it in looks "
+    "(the committed seeds first, then two more per look for the comparisons still open, at most "
+    "10), each look a part of its own, and stops each comparison once it is decided, "
+    "equivalent within its margin or at the cap; studies run one after another with one "
+    "`--out` share their baseline runs ([ablations/README.md](../ablations/README.md)):",
+    "",
+    "```",
+    "python -m ablations run init --budget quick --envs BipedalWalker-v3 --steps 150000 \\",
+    "    --cpus-per-trial 0.66 --until-decided --reuse reports --out results/sequential",
+    "python -m analysis report results/sequential/init --out reports/init",
+    "```",
 ]
