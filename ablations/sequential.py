@@ -1,7 +1,7 @@
 """``python -m ablations run STUDY ... --until-decided``: a group-sequential study.
 
 The study runs in looks, each an ordinary part (a Tune experiment, exported like any
-``run``), and stops each comparison as soon as :mod:`analysis.sequential` decides it::
+``run``), and stops each comparison as soon as :mod:`analysis.numbers.sequential` decides it::
 
     OUT/<study>/                     the looks so far, joined (``merge``), with meta.json's
                                      ``sequential``: the design, each look, each decision
@@ -38,10 +38,10 @@ from ablations.reuse import Reused, reuse
 from ablations.storage import read_identity, storage_root
 from ablations.studies import Plan, PlanError, plan
 from algos.schema import run_name
-from analysis import sequential_study as study_looks
-from analysis.load import validate_tidy
-from analysis.scores import score_runs
-from analysis.sequential import Design, next_counts
+from analysis.numbers import sequential_study as study_looks
+from analysis.numbers.load import validate_tidy
+from analysis.numbers.scores import score_runs
+from analysis.numbers.sequential import Design, next_counts
 
 LOOKS = "looks"
 DESIGN_FILE = "design.json"
@@ -121,7 +121,7 @@ def solved_threshold(req: Request, p: Plan) -> float:
     else the one Gymnasium registers for the study's envs (300 for the walkers)."""
     if req.threshold is not None:
         return float(req.threshold)
-    from analysis.study_analysis import default_threshold
+    from analysis.numbers.study_analysis import default_threshold
 
     found = default_threshold(list(p.envs))
     if found is None:
@@ -326,7 +326,7 @@ def look_lines(state, k: int) -> list[str]:
 def parse_margins(items: list[str] | None) -> dict[str, float]:
     """``--margin 50`` (final return and AUC, in return points) or ``--margin SCORE=VALUE``
     per score, onto the defaults."""
-    from analysis.sequential import DEFAULT_MARGINS
+    from analysis.numbers.sequential import DEFAULT_MARGINS
 
     margins = dict(DEFAULT_MARGINS)
     for item in items or []:

@@ -21,7 +21,7 @@ import pytest
 from ablations.__main__ import main
 from ablations.sequential import Request, SequentialError, run_until_decided, solved_threshold
 from ablations.studies import plan
-from analysis.sequential import Design
+from analysis.numbers.sequential import Design
 from tests.sequential_fakes import FakeRunner
 
 REPO = Path(__file__).resolve().parents[1]

@@ -1,4 +1,4 @@
-"""The group-sequential design (analysis/sequential.py): spending, boundaries and the tests
+"""The group-sequential design (analysis/numbers/sequential.py): spending, boundaries and the tests
 against known numbers, Holm over the looks by hand, and, by simulation with a known truth
 on normal scores (no training), that peeking is paid for: the family-wise error over all
 looks stays at alpha, where testing every look at alpha does not; the design has the
@@ -12,11 +12,11 @@ import math
 
 import numpy as np
 import pytest
+from analysis.numbers.stats import mann_whitney_p as rank_p
 from scipy import stats
 
-from analysis import sequential as sq
-from analysis import sequential_sim as sim
-from analysis.stats import mann_whitney_p as rank_p
+from analysis.numbers import sequential as sq
+from analysis.numbers import sequential_sim as sim
 
 ALPHA = 0.05
 STUDIES = 2500  # Monte Carlo se of a 5% rate: 0.0044

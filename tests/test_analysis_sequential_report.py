@@ -1,4 +1,4 @@
-"""A sequential study's report and README lines (analysis/sequential_report.py), on a study
+"""A sequential study's report and README lines (analysis/writing/sequential_report.py), on a study
 run look by look by the fake runner of tests/sequential_fakes.py: the looks table (n per
 arm, statistic, boundary, decision per look) and the verdict in the study's words,
 recomputed from the data; a report of it regenerates byte for byte; a recorded decision
@@ -10,13 +10,13 @@ import json
 from pathlib import Path
 
 import pytest
+from analysis.writing.report import check_report, write_report
 from scipy import stats
 
 from ablations.sequential import Request, run_until_decided
-from analysis import readme_block, reports_index, sequential_report
-from analysis.report import check_report, write_report
-from analysis.sequential import Design
-from analysis.study_analysis import ReportOptions
+from analysis.numbers.sequential import Design
+from analysis.numbers.study_analysis import ReportOptions
+from analysis.writing import readme_block, reports_index, sequential_report
 from tests.sequential_fakes import FakeRunner
 
 ENV = "Pendulum-v1"

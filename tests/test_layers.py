@@ -1,5 +1,7 @@
-"""The tree's layers, read from its imports with ``ast``: algos < ablations < analysis <
-bench, and inside analysis, numbers < writing < the package's face and command line. A
+"""The tree's layers, read from its imports with ``ast``: algos < analysis.numbers <
+ablations < analysis.writing < analysis (the package's face and command line) < bench. The
+runner reads the numbers (a group-sequential study scores its looks to decide whether to
+go on); the writing may read the runner's studies; the numbers read neither. A
 module may import its own layer and those below, never one above; and no modules import
 each other in a circle. Imports inside functions count as well as those at the top."""
 
@@ -11,7 +13,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 # Lowest first; a module's layer is the longest of these its name starts with.
-LAYERS = ("algos", "ablations", "analysis.numbers", "analysis.writing", "analysis", "bench")
+LAYERS = ("algos", "analysis.numbers", "ablations", "analysis.writing", "analysis", "bench")
 
 
 def module_name(path: Path, root: Path) -> str:

@@ -3,7 +3,7 @@
 Only for a study whose ``meta.json`` has ``sequential`` (``python -m ablations run STUDY
 --until-decided``); every other report is unchanged. The looks are recomputed from the
 report's scores and the design and seeds meta.json records
-(:func:`analysis.sequential_study.state_from_record`); a decision that differs from the one
+(:func:`analysis.numbers.sequential_study.state_from_record`); a decision that differs from the one
 recorded when the study ran is named in a warning.
 """
 
@@ -15,11 +15,11 @@ from collections.abc import Mapping
 import pandas as pd
 from scipy import special
 
-from . import claims
+from ..numbers import claims
+from ..numbers.scores import score_runs
+from ..numbers.sequential import Comparison, Look, State
+from ..numbers.sequential_study import design_words, margin_text, seeds_taken, state_from_record, verdict
 from . import markdown as md
-from .scores import score_runs
-from .sequential import Comparison, Look, State
-from .sequential_study import design_words, margin_text, seeds_taken, state_from_record, verdict
 
 
 def label(score: str, threshold: float) -> str:

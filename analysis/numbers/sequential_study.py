@@ -1,10 +1,10 @@
 """A study's group-sequential looks: which comparisons the design decides, their tests at
 each look from the per-run scores, and the record ``meta.json`` keeps (``sequential``).
 
-The comparisons are the study's claims (:mod:`analysis.claims`, each on the score that
+The comparisons are the study's claims (:mod:`analysis.numbers.claims`, each on the score that
 tests it: Welch's t for final return and AUC, the claims' Mann-Whitney test for steps to
 the threshold and the fraction after), or, for a study without claims, each arm against
-the baseline on final return. The numbers come from :mod:`analysis.sequential`; the runs
+the baseline on final return. The numbers come from :mod:`analysis.numbers.sequential`; the runs
 come from ``python -m ablations run STUDY --until-decided`` (``ablations/sequential.py``),
 which calls :func:`replay` after every look, and the report calls it again on the joined
 table, so what the report shows is recomputed from the data, not copied.

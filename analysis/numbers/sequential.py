@@ -14,7 +14,7 @@ its p-value is compared with the boundary's nominal level, the two-sided normal 
 beyond the boundary (the significance-level approach Jennison and Turnbull give for tests
 with an unknown variance).
 ``tests/test_analysis_sequential.py`` checks by simulation that the family-wise error over
-all looks stays at alpha; ``python -m analysis.sequential_sim`` makes the tables of
+all looks stays at alpha; ``python -m analysis.numbers.sequential_sim`` makes the tables of
 ``analysis/README.md``.
 
 Decisions per comparison, at each look:

@@ -1,13 +1,13 @@
-"""What the group-sequential design of :mod:`analysis.sequential` does, by simulation with a
+"""What the group-sequential design of :mod:`analysis.numbers.sequential` does, by simulation with a
 known truth: its family-wise error over all looks under the null, its power, how often it
 stops as equivalent, and the seeds it uses against a fixed 10 per arm.
 
-``python -m analysis.sequential_sim`` prints the tables of ``analysis/README.md`` (a few
+``python -m analysis.numbers.sequential_sim`` prints the tables of ``analysis/README.md`` (a few
 minutes on 2 cores; ``--studies`` fewer for a quick look). Each simulated study runs
 exactly as ``python -m ablations run STUDY --until-decided`` does: the first look at 3
 seeds per arm, then 2 more seeds per look for the arms still open (and the baseline while
-any is), at most 10, through the same :func:`analysis.sequential.step`. Scores are drawn
-from the distributions of :mod:`analysis.coverage`; effects are in units of the baseline's
+any is), at most 10, through the same :func:`analysis.numbers.sequential.step`. Scores are drawn
+from the distributions of :mod:`analysis.numbers.coverage`; effects are in units of the baseline's
 standard deviation. Seeded: the tables are the same on every machine.
 """
 
@@ -207,7 +207,7 @@ def spending_table(design: Design, studies: int) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m analysis.sequential_sim",
+    p = argparse.ArgumentParser(prog="python -m analysis.numbers.sequential_sim",
                                 description="the simulated tables of the sequential design "
                                             "in analysis/README.md")
     p.add_argument("--studies", type=int, default=4000,
