@@ -49,7 +49,6 @@ class Runtime:
 # Tune knows the trainable by this name: a restored experiment must be given the same one.
 def _trainable(config: dict, runtime: Runtime, configs: dict[str, dict]) -> None:
     """One trial: ``configs`` maps :func:`algos.schema.run_name` to the run's TD3Config (as a dict)."""
-    import ray
     from ray import tune
 
     logging.getLogger("ray.train").setLevel(logging.WARNING)  # no line per checkpoint
@@ -65,34 +64,14 @@ def _trainable(config: dict, runtime: Runtime, configs: dict[str, dict]) -> None
                 raise TrialDiverged(json.loads(marker.read_text())["message"])
 
     from algos.config import TD3Config
-    from algos.loop import DivergenceError, restore_checkpoint, train
-    from algos.machine import git_commit
+    from algos.loop import DivergenceError, train
 
     cpus = ctx.get_trial_resources().required_resources.get("CPU", 1)
     cfg = TD3Config.from_dict({**configs[name], "torch_threads": max(1, int(cpus)),
                                "device": runtime.device})
 
-    # Not get_trial_dir(): that is Tune's driver staging folder, which Tune copies to the
-    # storage wholesale at every experiment snapshot.
-    if runtime.runs_root:
-        run_dir = Path(runtime.runs_root) / Path(ctx.get_trial_dir()).name
-    else:
-        run_dir = Path.cwd() / RUN_SUBDIR
-    run_dir.mkdir(parents=True, exist_ok=True)
-    resumed_from = None
-    if checkpoint is not None:
-        with checkpoint.as_directory() as d:
-            restore_checkpoint(d, run_dir)
-            resumed_from = json.loads((Path(d) / "state.json").read_text())["step"]
-    else:  # a fresh start: nothing of an earlier attempt may be picked up
-        for folder in ("checkpoint", "checkpoint.tmp", "checkpoint.old"):
-            shutil.rmtree(run_dir / folder, ignore_errors=True)
-    with (run_dir / ATTEMPTS_FILE).open("a") as f:  # one line per start of this trial
-        f.write(json.dumps({"started": now(), "pid": os.getpid(), "host": socket.gethostname(),
-                            "ray_gcs": ray.get_runtime_context().gcs_address,
-                            # the code this worker imported (may differ from the driver's
-                            # if someone commits while a grid runs)
-                            "commit": git_commit(), "resumed_from_step": resumed_from}) + "\n")
+    run_dir = _run_dir(ctx, runtime)
+    _start_attempt(run_dir, checkpoint)
 
     meta = {"variant": variant, "env": env, "seed": seed}
     crash_path, crash_trial = _crash_hook(runtime.crash_once)
@@ -125,16 +104,59 @@ def _trainable(config: dict, runtime: Runtime, configs: dict[str, dict]) -> None
               show_progress=False)
     except DivergenceError as exc:
         message = f"diverged: {exc}"
-        with tempfile.TemporaryDirectory() as tmp:
-            for log_name in ("progress.csv", "episodes.csv", "config.json"):
-                if (run_dir / log_name).exists():
-                    shutil.copy2(run_dir / log_name, Path(tmp) / log_name)
-            (Path(tmp) / DIVERGED_FILE).write_text(json.dumps({"message": message}) + "\n")
-            tune.report({**meta, **counts, "diverged": True},  # counts: the last evaluation's
-                        checkpoint=tune.Checkpoint.from_directory(tmp))
-        mark_complete(tune.get_checkpoint(), None)
-        prune_checkpoints(ctx)
+        _report_divergence(ctx, run_dir, message, {**meta, **counts})
         raise TrialDiverged(message) from None
+
+
+def _run_dir(ctx, runtime: Runtime) -> Path:
+    """The trial's run folder, created. Not get_trial_dir(): that is Tune's driver staging
+    folder, which Tune copies to the storage wholesale at every experiment snapshot."""
+    if runtime.runs_root:
+        run_dir = Path(runtime.runs_root) / Path(ctx.get_trial_dir()).name
+    else:
+        run_dir = Path.cwd() / RUN_SUBDIR
+    run_dir.mkdir(parents=True, exist_ok=True)
+    return run_dir
+
+
+def _start_attempt(run_dir: Path, checkpoint) -> None:
+    """Restore the run folder from Tune's checkpoint (or clear an earlier attempt's), and
+    log this start of the trial in attempts.jsonl."""
+    import ray
+
+    from algos.loop import restore_checkpoint
+    from algos.machine import git_commit
+
+    resumed_from = None
+    if checkpoint is not None:
+        with checkpoint.as_directory() as d:
+            restore_checkpoint(d, run_dir)
+            resumed_from = json.loads((Path(d) / "state.json").read_text())["step"]
+    else:  # a fresh start: nothing of an earlier attempt may be picked up
+        for folder in ("checkpoint", "checkpoint.tmp", "checkpoint.old"):
+            shutil.rmtree(run_dir / folder, ignore_errors=True)
+    with (run_dir / ATTEMPTS_FILE).open("a") as f:  # one line per start of this trial
+        f.write(json.dumps({"started": now(), "pid": os.getpid(), "host": socket.gethostname(),
+                            "ray_gcs": ray.get_runtime_context().gcs_address,
+                            # the code this worker imported (may differ from the driver's
+                            # if someone commits while a grid runs)
+                            "commit": git_commit(), "resumed_from_step": resumed_from}) + "\n")
+
+
+def _report_divergence(ctx, run_dir: Path, message: str, last: dict) -> None:
+    """Report the diverged trial with a checkpoint holding its logs and the marker that
+    makes its retries fail at once (``last``: its identity and last evaluation's counts)."""
+    from ray import tune
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for log_name in ("progress.csv", "episodes.csv", "config.json"):
+            if (run_dir / log_name).exists():
+                shutil.copy2(run_dir / log_name, Path(tmp) / log_name)
+        (Path(tmp) / DIVERGED_FILE).write_text(json.dumps({"message": message}) + "\n")
+        tune.report({**last, "diverged": True}, checkpoint=tune.Checkpoint.from_directory(tmp))
+    mark_complete(tune.get_checkpoint(), None)
+    prune_checkpoints(ctx)
+
 
 def _crash_hook(spec: str | None) -> tuple[str | None, str | None]:
     """``PATH`` or ``PATH@variant/env/sSEED`` (see CRASH_ONCE_ENV)."""

@@ -125,12 +125,7 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
     Tune runs only the others, and none at all (Ray is not started) when every trial is
     reused. Uses the running Ray instance if ``ray.init`` was already called (tests share
     one), else starts/joins one and shuts it down at the end."""
-    if cpus_per_trial <= 0:
-        raise PlanError(f"--cpus-per-trial must be > 0, got {cpus_per_trial}")
-    if max_concurrent is not None and max_concurrent < 1:
-        raise PlanError(f"--max-concurrent must be >= 1, got {max_concurrent}")
-    if gpus_per_trial is not None and gpus_per_trial < 0:
-        raise PlanError(f"--gpus-per-trial must be >= 0, got {gpus_per_trial}")
+    _check_options(cpus_per_trial, gpus_per_trial, max_concurrent)
     out_dir = Path(out).expanduser().resolve() / plan.study.name
     root = storage_root(Path(out).expanduser(), storage)
     exp_path = f"{root.rstrip('/')}/{plan.study.name}"
@@ -156,20 +151,7 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
     we_started_ray = _init_ray(num_cpus)
     try:
         resources = _cluster_resources()
-        if device == "cuda":
-            gpus = resources.get("GPU", 0)
-            if gpus <= 0:
-                raise PlanError("--device cuda but the Ray cluster has no GPU")
-            if gpus_per_trial is None:  # spread the GPUs over as many trials as CPUs allow
-                slots = max(1, int(resources.get("CPU", 1) // cpus_per_trial))
-                gpus_per_trial = min(1.0, gpus / slots)
-        gpus_per_trial = gpus_per_trial or 0
-        if device != "cuda" and gpus_per_trial:
-            raise PlanError("--gpus-per-trial needs --device cuda")
-        if cpus_per_trial > resources.get("CPU", 0):
-            raise PlanError(f"--cpus-per-trial {cpus_per_trial} is more than the Ray cluster's "
-                            f"{resources.get('CPU', 0):g} CPUs")
-
+        gpus_per_trial = _trial_gpus(resources, device, cpus_per_trial, gpus_per_trial)
         runs_root = None if is_uri(root) else f"{exp_path}/{RUNS_SUBDIR}"
         runtime = Runtime(device=device, runs_root=runs_root, crash_once=crash_once)
         trainable = tune.with_resources(
@@ -186,19 +168,7 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
                                                ", errored ones stay errored (--retry-errored)"))
         else:
             write_identity(exp_path, identity)
-            tuner = tune.Tuner(
-                trainable,
-                param_space=_param_space(to_run),
-                tune_config=tune.TuneConfig(
-                    max_concurrent_trials=max_concurrent, reuse_actors=False,
-                    trial_name_creator=trial_name, trial_dirname_creator=trial_dirname),
-                run_config=tune.RunConfig(
-                    name=plan.study.name, storage_path=root, verbose=verbose,
-                    progress_reporter=_reporter(plan),
-                    failure_config=tune.FailureConfig(max_failures=max_failures),
-                    # num_to_keep=None: the trials prune their own (see _prune_checkpoints)
-                    checkpoint_config=tune.CheckpointConfig(num_to_keep=None)),
-            )
+            tuner = _new_tuner(trainable, to_run, plan, root, max_concurrent, max_failures, verbose)
         # A provisional meta.json ("finished": null) so that even a session that gets killed
         # is listed in the final one's "sessions".
         meta = session_meta(plan, command, started, None, [], resources, device, cpus_per_trial,
@@ -220,6 +190,61 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
         if we_started_ray:
             ray.shutdown()
 
+    return _with_exit_status(outcome, records)
+
+
+def _check_options(cpus_per_trial: float, gpus_per_trial: float | None,
+                   max_concurrent: int | None) -> None:
+    if cpus_per_trial <= 0:
+        raise PlanError(f"--cpus-per-trial must be > 0, got {cpus_per_trial}")
+    if max_concurrent is not None and max_concurrent < 1:
+        raise PlanError(f"--max-concurrent must be >= 1, got {max_concurrent}")
+    if gpus_per_trial is not None and gpus_per_trial < 0:
+        raise PlanError(f"--gpus-per-trial must be >= 0, got {gpus_per_trial}")
+
+
+def _trial_gpus(resources: dict[str, float], device: str, cpus_per_trial: float,
+                gpus_per_trial: float | None) -> float:
+    """Each trial's GPUs (by default the cluster's spread over as many trials as its CPUs
+    allow), checked against the cluster (PlanError)."""
+    if device == "cuda":
+        gpus = resources.get("GPU", 0)
+        if gpus <= 0:
+            raise PlanError("--device cuda but the Ray cluster has no GPU")
+        if gpus_per_trial is None:
+            slots = max(1, int(resources.get("CPU", 1) // cpus_per_trial))
+            gpus_per_trial = min(1.0, gpus / slots)
+    gpus_per_trial = gpus_per_trial or 0
+    if device != "cuda" and gpus_per_trial:
+        raise PlanError("--gpus-per-trial needs --device cuda")
+    if cpus_per_trial > resources.get("CPU", 0):
+        raise PlanError(f"--cpus-per-trial {cpus_per_trial} is more than the Ray cluster's "
+                        f"{resources.get('CPU', 0):g} CPUs")
+    return gpus_per_trial
+
+
+def _new_tuner(trainable, to_run: Plan, plan: Plan, root: str, max_concurrent: int | None,
+               max_failures: int, verbose: int):
+    from ray import tune
+
+    return tune.Tuner(
+        trainable,
+        param_space=_param_space(to_run),
+        tune_config=tune.TuneConfig(
+            max_concurrent_trials=max_concurrent, reuse_actors=False,
+            trial_name_creator=trial_name, trial_dirname_creator=trial_dirname),
+        run_config=tune.RunConfig(
+            name=plan.study.name, storage_path=root, verbose=verbose,
+            progress_reporter=_reporter(plan),
+            failure_config=tune.FailureConfig(max_failures=max_failures),
+            # num_to_keep=None: the trials prune their own (see _prune_checkpoints)
+            checkpoint_config=tune.CheckpointConfig(num_to_keep=None)),
+    )
+
+
+def _with_exit_status(outcome: Outcome, records: list) -> Outcome:
+    """The outcome's messages and exit status: 1 if a trial errored, 130 if some are
+    unfinished (an interrupted run), else 0."""
     errored = [r for r in records if r.status == "error"]
     unfinished = [r for r in records if r.status == "unfinished"]
     for r in errored:

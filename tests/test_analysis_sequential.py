@@ -12,11 +12,11 @@ import math
 
 import numpy as np
 import pytest
-from analysis.numbers.stats import mann_whitney_p as rank_p
 from scipy import stats
 
 from analysis.numbers import sequential as sq
 from analysis.numbers import sequential_sim as sim
+from analysis.numbers.stats import mann_whitney_p as rank_p
 
 ALPHA = 0.05
 STUDIES = 2500  # Monte Carlo se of a 5% rate: 0.0044

@@ -10,13 +10,13 @@ import json
 from pathlib import Path
 
 import pytest
-from analysis.writing.report import check_report, write_report
 from scipy import stats
 
 from ablations.sequential import Request, run_until_decided
 from analysis.numbers.sequential import Design
 from analysis.numbers.study_analysis import ReportOptions
 from analysis.writing import readme_block, reports_index, sequential_report
+from analysis.writing.report import check_report, write_report
 from tests.sequential_fakes import FakeRunner
 
 ENV = "Pendulum-v1"

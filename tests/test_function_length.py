@@ -1,4 +1,4 @@
-"""No function over 80 lines in the project's packages, but for a list that may only shrink.
+"""No function over 80 lines in the project's packages.
 
 A function is measured from its ``def`` (decorators aside) to its last line, docstring and
 comments included, as ``ast`` reports them; nested functions count on their own too.
@@ -10,15 +10,6 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("algos", "ablations", "analysis", "bench")
 MAX_LINES = 80
-
-# Today's offenders, to be split: remove an entry once its function is short. A function
-# that is not here and grows over the limit fails the test, and so does an entry whose
-# function got short or was renamed.
-ALLOWED = {
-    "ablations/trainable.py: _trainable",
-    "ablations/tune.py: run",
-    "analysis/writing/figure_plan.py: figure_plan",
-}
 
 
 def long_functions() -> dict[str, int]:
@@ -45,15 +36,10 @@ def _functions(tree: ast.AST, prefix: str = ""):
             yield from _functions(node, prefix)
 
 
-def test_no_new_function_over_80_lines():
-    new = {name: n for name, n in long_functions().items() if name not in ALLOWED}
-    assert not new, "functions over 80 lines; split them: " + ", ".join(
-        f"{name} ({n} lines)" for name, n in sorted(new.items()))
-
-
-def test_the_allowed_list_only_names_functions_still_too_long():
-    fixed = ALLOWED - set(long_functions())
-    assert not fixed, f"now 80 lines or shorter (or gone): remove from ALLOWED: {sorted(fixed)}"
+def test_no_function_over_80_lines():
+    found = long_functions()
+    assert not found, "functions over 80 lines; split them: " + ", ".join(
+        f"{name} ({n} lines)" for name, n in sorted(found.items()))
 
 
 def test_the_measure_counts_methods_and_nested_functions():

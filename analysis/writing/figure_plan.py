@@ -29,6 +29,13 @@ def figure_plan(a: Analysis) -> list[Figure]:
     from . import figures  # matplotlib only when a report is made
 
     label = short_label(PRIMARY_METRIC, a.scores)
+    return [*_curve_figures(a, figures), _episodes_figure(a, figures),
+            _interval_figure(a, figures, label), _profile_figure(a, figures, label),
+            _improvement_figure(a, figures, label)]
+
+
+def _reference(a: Analysis) -> tuple[pd.DataFrame | None, str]:
+    """The FORK authors' curves drawn beside this study's (if any), and the caption's words."""
     study_name = a.study.tidy["study"].iloc[0]
     reference_rows = None
     if a.reference is not None and study_name != FORK_AUTHORS_STUDY:
@@ -48,145 +55,131 @@ def figure_plan(a: Analysis) -> list[Figure]:
         ref_note = " No FORK-authors reference curve matches these envs."
     else:
         ref_note = " No reference curves (none given, default folder absent)."
+    return reference_rows, ref_note
+
+
+def _curve_figures(a: Analysis, figures) -> list[Figure]:
+    """The learning curves against steps and against episodes."""
+    reference_rows, ref_note = _reference(a)
     thr = a.options.threshold
-    c = a.comparisons
-    primary = c[c["metric"] == PRIMARY_METRIC]
     curve_n = int(a.curves["n"].max()) if not a.curves.empty else 0
-    center = "mean" if intervals.iqm_is_mean(curve_n) else "IQM"
     center_text = (
         "Mean evaluation return across seeds (thick; the IQM of fewer than 4 runs is the mean) "
-        if center == "mean"
+        if intervals.iqm_is_mean(curve_n)
         else "IQM evaluation return across seeds (thick; the mean where fewer than 4 runs remain) "
     )
     tidy = a.study.tidy
-    plan = [
-        Figure(
-            "learning_curves_steps.png",
-            "Learning curves against environment steps",
-            center_text + "over each run (thin, in its variant's colour), with the 95% CI band "
-            "of the centre (t interval), one panel per env."
-            + _range_note(a.curves, "step", figures.run_points(tidy, "step"), reference_rows,
-                          figures)
-            + _dropout_note(a.curves, figures) + ref_note,
-            lambda p: figures.plot_learning_curves(
-                a.curves,
-                p,
-                x="step",
-                tidy=tidy,
-                reference=reference_rows,
-                threshold=thr,
-                mark_step=a.options.at_step,
-            ),
+    steps = Figure(
+        "learning_curves_steps.png",
+        "Learning curves against environment steps",
+        center_text + "over each run (thin, in its variant's colour), with the 95% CI band "
+        "of the centre (t interval), one panel per env."
+        + _range_note(a.curves, "step", figures.run_points(tidy, "step"), reference_rows,
+                      figures)
+        + _dropout_note(a.curves, figures) + ref_note,
+        lambda p: figures.plot_learning_curves(
+            a.curves,
+            p,
+            x="step",
+            tidy=tidy,
+            reference=reference_rows,
+            threshold=thr,
+            mark_step=a.options.at_step,
         ),
-    ]
+    )
     if a.curves_by_episode.empty:
-        plan.append(
-            Figure(
-                "learning_curves_episodes.png",
-                "Learning curves against training episodes",
-                "Not drawn: the tidy table has no episode counts.",
-                None,
-            )
-        )
-    else:
-        plan.append(
-            Figure(
-                "learning_curves_episodes.png",
-                "Learning curves against training episodes",
-                "As above against the number of training episodes finished: each run is drawn "
-                "up to its last evaluation, and the centre is taken over the runs interpolated "
-                "between their evaluations, up to the longest run's last episode."
-                + _range_note(a.curves_by_episode, "episode",
-                              figures.run_points(tidy, "episode"), None, figures)
-                + _dropout_note(a.curves_by_episode, figures),
-                lambda p: figures.plot_learning_curves(
-                    a.curves_by_episode, p, x="episode", tidy=tidy, threshold=thr
-                ),
-            )
-        )
-    if a.study.episodes is None or a.study.episodes.empty:
-        plan.append(
-            Figure(
-                "training_episodes.png",
-                "Training-episode returns",
-                "Not drawn: no training episodes (episodes.csv) for this study.",
-                None,
-            )
-        )
-    else:
-        plan.append(
-            Figure(
-                "training_episodes.png",
-                "Training-episode returns",
-                "Each training episode's return (faint) and the 100-episode moving average "
-                "(solid; full windows only, so it starts at episode 100 and a run of fewer "
-                "episodes has none), per seed, against episode number; one panel per variant "
-                "and env.",
-                lambda p: figures.plot_training_episodes(a.study.episodes, p, threshold=thr),
-            )
-        )
-    final_aggregates = a.aggregates[a.aggregates["metric"] == PRIMARY_METRIC]
-    plan.append(
-        Figure(
-            "final_return_intervals.png",
-            f"Interval estimates of the {label}",
-            (
-                "Median and mean over seeds with 95% CIs; no IQM panel, since with fewer than "
-                "4 runs per variant the IQM is the mean."
-                if all(intervals.iqm_is_mean(n) for n in final_aggregates["n"])
-                else "Median, IQM and mean over seeds with 95% CIs."
-            )
-            + (
-                " The median has no CI below 6 runs (no distribution-free 95% interval exists)."
-                if (final_aggregates["n"] < 6).any()
-                else ""
-            ),
-            lambda p: figures.plot_interval_estimates(final_aggregates, p, label=label),
-        )
+        return [steps, Figure("learning_curves_episodes.png",
+                              "Learning curves against training episodes",
+                              "Not drawn: the tidy table has no episode counts.", None)]
+    episodes = Figure(
+        "learning_curves_episodes.png",
+        "Learning curves against training episodes",
+        "As above against the number of training episodes finished: each run is drawn "
+        "up to its last evaluation, and the centre is taken over the runs interpolated "
+        "between their evaluations, up to the longest run's last episode."
+        + _range_note(a.curves_by_episode, "episode",
+                      figures.run_points(tidy, "episode"), None, figures)
+        + _dropout_note(a.curves_by_episode, figures),
+        lambda p: figures.plot_learning_curves(
+            a.curves_by_episode, p, x="episode", tidy=tidy, threshold=thr
+        ),
     )
-    plan.append(
-        Figure(
-            "performance_profiles.png",
-            f"Performance profiles of the {label}",
-            "Fraction of runs scoring above each threshold τ (Agarwal et al. 2021), from "
-            + _run_counts(a.profiles)
-            + (
-                f"; no bands: with so few runs a 95% band of a fraction spans most of [0, 1] and "
-                f"would hide the curves (bands are drawn from {figures.PROFILE_BAND_MIN_RUNS} "
-                "runs per variant on)."
-                if _fewest_runs(a.profiles) < figures.PROFILE_BAND_MIN_RUNS
-                else "; light exact (Clopper-Pearson) 95% bands."
-            ),
-            lambda p: figures.plot_performance_profiles(a.profiles, p, label=label, threshold=thr),
-        )
-    )
-    if primary.empty:
-        plan.append(
-            Figure(
-                "probability_of_improvement.png",
-                "Probability of improvement",
-                "Not drawn: nothing to compare with the baseline.",
-                None,
-            )
-        )
-    else:
-        plan.append(
-            Figure(
-                "probability_of_improvement.png",
-                "Probability of improvement",
-                f"P(a run of the variant scores a higher {label} than a run of "
-                f"`{a.baseline}`); 0.5 means no improvement. "
-                + (
-                    "95% percentile bootstrap CIs."
-                    if primary["poi_ci_low"].notna().all()
-                    else f"No CI below {tables.POI_MIN_RUNS} seeds per group, where the "
-                    "bootstrap's undercovers (analysis/README.md)."
-                ),
-                lambda p: figures.plot_probability_of_improvement(primary, p, label=label),
-            )
-        )
-    return plan
+    return [steps, episodes]
 
+
+def _episodes_figure(a: Analysis, figures) -> Figure:
+    if a.study.episodes is None or a.study.episodes.empty:
+        return Figure("training_episodes.png", "Training-episode returns",
+                      "Not drawn: no training episodes (episodes.csv) for this study.", None)
+    return Figure(
+        "training_episodes.png",
+        "Training-episode returns",
+        "Each training episode's return (faint) and the 100-episode moving average "
+        "(solid; full windows only, so it starts at episode 100 and a run of fewer "
+        "episodes has none), per seed, against episode number; one panel per variant "
+        "and env.",
+        lambda p: figures.plot_training_episodes(a.study.episodes, p,
+                                                 threshold=a.options.threshold),
+    )
+
+
+def _interval_figure(a: Analysis, figures, label: str) -> Figure:
+    final_aggregates = a.aggregates[a.aggregates["metric"] == PRIMARY_METRIC]
+    return Figure(
+        "final_return_intervals.png",
+        f"Interval estimates of the {label}",
+        (
+            "Median and mean over seeds with 95% CIs; no IQM panel, since with fewer than "
+            "4 runs per variant the IQM is the mean."
+            if all(intervals.iqm_is_mean(n) for n in final_aggregates["n"])
+            else "Median, IQM and mean over seeds with 95% CIs."
+        )
+        + (
+            " The median has no CI below 6 runs (no distribution-free 95% interval exists)."
+            if (final_aggregates["n"] < 6).any()
+            else ""
+        ),
+        lambda p: figures.plot_interval_estimates(final_aggregates, p, label=label),
+    )
+
+
+def _profile_figure(a: Analysis, figures, label: str) -> Figure:
+    return Figure(
+        "performance_profiles.png",
+        f"Performance profiles of the {label}",
+        "Fraction of runs scoring above each threshold τ (Agarwal et al. 2021), from "
+        + _run_counts(a.profiles)
+        + (
+            f"; no bands: with so few runs a 95% band of a fraction spans most of [0, 1] and "
+            f"would hide the curves (bands are drawn from {figures.PROFILE_BAND_MIN_RUNS} "
+            "runs per variant on)."
+            if _fewest_runs(a.profiles) < figures.PROFILE_BAND_MIN_RUNS
+            else "; light exact (Clopper-Pearson) 95% bands."
+        ),
+        lambda p: figures.plot_performance_profiles(a.profiles, p, label=label,
+                                                    threshold=a.options.threshold),
+    )
+
+
+def _improvement_figure(a: Analysis, figures, label: str) -> Figure:
+    c = a.comparisons
+    primary = c[c["metric"] == PRIMARY_METRIC]
+    if primary.empty:
+        return Figure("probability_of_improvement.png", "Probability of improvement",
+                      "Not drawn: nothing to compare with the baseline.", None)
+    return Figure(
+        "probability_of_improvement.png",
+        "Probability of improvement",
+        f"P(a run of the variant scores a higher {label} than a run of "
+        f"`{a.baseline}`); 0.5 means no improvement. "
+        + (
+            "95% percentile bootstrap CIs."
+            if primary["poi_ci_low"].notna().all()
+            else f"No CI below {tables.POI_MIN_RUNS} seeds per group, where the "
+            "bootstrap's undercovers (analysis/README.md)."
+        ),
+        lambda p: figures.plot_probability_of_improvement(primary, p, label=label),
+    )
 
 
 def _range_note(curves: pd.DataFrame, x: str, runs: pd.DataFrame,
