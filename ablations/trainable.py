@@ -124,7 +124,7 @@ def _start_attempt(run_dir: Path, checkpoint) -> None:
     log this start of the trial in attempts.jsonl."""
     import ray
 
-    from algos.loop import restore_checkpoint
+    from algos.checkpoint import restore_checkpoint
     from algos.machine import git_commit
 
     resumed_from = None

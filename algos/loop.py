@@ -21,9 +21,7 @@ other setting may change (``algos.run_folder``). A damaged checkpoint file raise
 from __future__ import annotations
 
 import csv
-import json
 import math
-import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -31,17 +29,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from algos import checkpoint
 from algos.agent import TD3Agent
 from algos.config import TD3Config
 from algos.replay import EpisodeStager, FailureReplay, ReplayBuffer, episode_failed, shape_reward
 from algos.rollout import TRAIN_STREAM, episode_seed, evaluate_policy, make_env
-from algos.run_folder import (
-    RunFolderError,
-    checkpoint_config,
-    find_checkpoint,
-    reading_checkpoint,
-    resume_conflicts,
-)
 from algos.schema import EPISODE_COLUMNS, PROGRESS_COLUMNS
 
 # The FORK authors' Hardcore notebook: after an episode it did not store, 100 updates of the
@@ -59,27 +51,6 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, step: int) -> None:
         super().__init__(f"interrupted at step {step}")
         self.step = step
-
-
-def _save(obj, path: Path) -> None:
-    """``torch.save`` through a Python file, so that a failed write (a full disk) is an
-    OSError naming the file rather than torch's RuntimeError about a zip position."""
-    try:
-        with open(path, "wb") as f:
-            torch.save(obj, f)
-    except OSError as exc:
-        raise OSError(exc.errno, exc.strerror, str(path)) from None
-
-
-def restore_checkpoint(src_dir: str | Path, out_dir: str | Path) -> None:
-    """Copy a checkpoint folder (e.g. one handed back by Ray Tune) to where ``train(...,
-    resume=True)`` looks for it."""
-    dest = Path(out_dir) / "checkpoint"
-    if Path(src_dir).resolve() == dest.resolve():
-        return
-    if dest.exists():
-        shutil.rmtree(dest)
-    shutil.copytree(src_dir, dest)
 
 
 class _CsvLog:
@@ -184,7 +155,7 @@ class Trainer:
                 self._save_checkpoint()
                 if self.on_evaluation is not None:
                     self.on_evaluation(self._last_row, self.out / "checkpoint")
-            _save(self.agent.actor.state_dict(), self.out / "actor.pt")
+            checkpoint.save_torch(self.agent.actor.state_dict(), self.out / "actor.pt")
         finally:
             self.progress.close()
             self.episodes_log.close()
@@ -306,19 +277,44 @@ class Trainer:
     # ---- evaluation and logging -----------------------------------------------------------
     def _evaluate_and_log(self, force_checkpoint: bool = False,
                           defer_checkpoint: bool = False) -> None:
-        """Evaluate and write the progress row; then checkpoint (on the checkpoint interval,
-        or ``force_checkpoint``) and report the row, or with ``defer_checkpoint`` leave both
-        to the end of the episode that ends on this step."""
-        cfg, agent = self.cfg, self.agent
+        """Evaluate, write the progress row and keep the best actor; then checkpoint (on the
+        checkpoint interval, or ``force_checkpoint``) and report the row, or with
+        ``defer_checkpoint`` leave both to the end of the episode that ends on this step."""
+        mean, std = self._evaluate()
+        row = self._progress_row(mean, std, self._finite_stats())
+        self.progress.write(row)
+        self._last_row, self._last_logged_step = row, self.step
+        if mean > self.best_eval:
+            self.best_eval = mean
+            checkpoint.save_torch(self.agent.actor.state_dict(), self.out / "best_actor.pt")
+        if defer_checkpoint:
+            self._deferred_checkpoint = True
+        else:
+            self._checkpoint_and_report(force_checkpoint)
+
+    def _evaluate(self) -> tuple[float, float]:
+        """The policy's mean and std return over the evaluation episodes (timed as run time)."""
         t0 = time.perf_counter()
-        mean, std = evaluate_policy(self.eval_policy, self.eval_env, cfg.eval_episodes, cfg.seed)
+        result = evaluate_policy(self.eval_policy, self.eval_env, self.cfg.eval_episodes,
+                                 self.cfg.seed)
         self.wall_time += time.perf_counter() - t0
+        return result
+
+    def _finite_stats(self) -> dict[str, float]:
+        """The agent's latest losses and gauges; DivergenceError if one is NaN or infinite."""
+        cfg, agent = self.cfg, self.agent
         stats = agent.stats.as_floats()
         for name, value in stats.items():
             if not math.isfinite(value) and getattr(agent.stats, name) is not None:
                 raise DivergenceError(
                     f"{name} became {value} at step {self.step} ({cfg.variant} on {cfg.env}, "
                     f"seed {cfg.seed}); lower lr or check the reward scale")
+        return stats
+
+    def _progress_row(self, mean: float, std: float, stats: dict[str, float]) -> dict:
+        """This evaluation's progress row; starts the next interval's counts (FORK's share
+        of actor updates, steps per second)."""
+        cfg, agent = self.cfg, self.agent
         actor_updates = agent.actor_updates - self._last_fork_count[0]
         fork_updates = agent.fork_actor_updates - self._last_fork_count[1]
         self._last_fork_count = (agent.actor_updates, agent.fork_actor_updates)
@@ -336,15 +332,7 @@ class Trainer:
             "wall_time_s": self.wall_time,
         }
         self._interval_seconds = 0.0
-        self.progress.write(row)
-        self._last_row, self._last_logged_step = row, self.step
-        if mean > self.best_eval:
-            self.best_eval = mean
-            _save(agent.actor.state_dict(), self.out / "best_actor.pt")
-        if defer_checkpoint:
-            self._deferred_checkpoint = True
-        else:
-            self._checkpoint_and_report(force_checkpoint)
+        return row
 
     def _checkpoint_and_report(self, force_checkpoint: bool = False) -> None:
         """After the last evaluation row: the checkpoint when one is due, then
@@ -367,29 +355,21 @@ class Trainer:
                     unit="step" if self.cfg.steps else "ep", dynamic_ncols=True,
                     desc=f"{self.cfg.variant} {self.cfg.env} s{self.cfg.seed}")
 
-    # ---- checkpoints ----------------------------------------------------------------------
+    # ---- checkpoints (written and read by algos.checkpoint) ---------------------------------
     def _save_checkpoint(self) -> None:
-        """Write the full state to ``checkpoint.tmp/`` and swap it in, so a crash while
-        saving never leaves a half-written checkpoint behind."""
-        final, tmp, old = (self.out / n for n in ("checkpoint", "checkpoint.tmp", "checkpoint.old"))
-        shutil.rmtree(tmp, ignore_errors=True)
-        try:
-            self._write_checkpoint(tmp)
-        except BaseException:  # a full disk, Ctrl-C: no half-written checkpoint stays
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        shutil.rmtree(old, ignore_errors=True)
-        if final.exists():
-            final.rename(old)
-        tmp.rename(final)
-        shutil.rmtree(old, ignore_errors=True)
+        checkpoint.save(self.out, self.agent, self.buffer, self.state_dict())
 
-    def _write_checkpoint(self, tmp: Path) -> None:
-        tmp.mkdir()
-        _save({"agent": self.agent.state_dict(), "torch_rng": torch.get_rng_state()},
-              tmp / "agent.pt")
-        _save(self.buffer.state_dict(), tmp / "replay.pt")
-        state = {
+    def _load_checkpoint(self) -> bool:
+        last_row = checkpoint.load(self.out, self.cfg, self.agent, self.buffer,
+                                   self.load_state_dict)
+        if last_row is None:
+            return False
+        self._last_row = last_row
+        return True
+
+    def state_dict(self) -> dict:
+        """The loop's counters and generators (the checkpoint's ``state.json``)."""
+        return {
             "step": self.step, "episode": self.episode, "returns": self.returns,
             "best_eval": self.best_eval, "wall_time": self.wall_time,
             "last_logged_step": self._last_logged_step, "last_fork_count": self._last_fork_count,
@@ -397,52 +377,16 @@ class Trainer:
             "numpy_rng": self.rng.bit_generator.state,
             "action_space_rng": self.env.action_space.np_random.bit_generator.state,
         }
-        (tmp / "state.json").write_text(json.dumps(state))
-        for name in ("progress.csv", "episodes.csv", "config.json"):
-            shutil.copy2(self.out / name, tmp / name)
-        if (self.out / "best_actor.pt").exists():
-            shutil.copy2(self.out / "best_actor.pt", tmp / "best_actor.pt")
 
-    def _load_checkpoint(self) -> bool:
-        ckpt = find_checkpoint(self.out)
-        if ckpt is None:
-            return False
-        saved_cfg = checkpoint_config(ckpt)
-        conflicts = resume_conflicts(saved_cfg, self.cfg)
-        if conflicts:
-            raise RunFolderError(f"cannot resume {self.out}: settings differ from the run's: "
-                                 f"{', '.join(conflicts)}")
-        # Every file is read before anything in the run folder is replaced: a damaged one
-        # stops the resume with the folder as it was.
-        with reading_checkpoint(ckpt / "agent.pt"):
-            blob = torch.load(ckpt / "agent.pt", weights_only=True)
-            self.agent.load_state_dict(blob["agent"])
-            torch.set_rng_state(blob["torch_rng"])
-        with reading_checkpoint(ckpt / "replay.pt"):
-            self.buffer.load_state_dict(torch.load(ckpt / "replay.pt", weights_only=True))
-        with reading_checkpoint(ckpt / "state.json"):
-            state = json.loads((ckpt / "state.json").read_text())
-            self.step, self.episode = state["step"], state["episode"]
-            self.returns, self.best_eval = state["returns"], state["best_eval"]
-            self.wall_time = state["wall_time"]
-            self._last_logged_step = state["last_logged_step"]
-            self._last_fork_count = tuple(state["last_fork_count"])
-            self.failure_replay.load_state_dict(state["failure_replay"])
-            self.rng.bit_generator.state = state["numpy_rng"]
-            self.env.action_space.np_random.bit_generator.state = state["action_space_rng"]
-        with reading_checkpoint(ckpt / "progress.csv"):
-            with (ckpt / "progress.csv").open() as f:
-                rows = list(csv.DictReader(f))
-            self._last_row = {k: float(v) if v not in ("",) else math.nan
-                              for k, v in rows[-1].items()}
-        # The CSVs as of the checkpoint: rows written after it would be duplicated.
-        for name in ("progress.csv", "episodes.csv", "config.json"):
-            shutil.copy2(ckpt / name, self.out / name)
-        if (ckpt / "best_actor.pt").exists():
-            shutil.copy2(ckpt / "best_actor.pt", self.out / "best_actor.pt")
-        if saved_cfg != self.cfg:  # a larger budget (resume_conflicts allows only that)
-            (self.out / "config.json").write_text(self.cfg.to_json() + "\n")
-        return True
+    def load_state_dict(self, state: dict) -> None:
+        self.step, self.episode = state["step"], state["episode"]
+        self.returns, self.best_eval = state["returns"], state["best_eval"]
+        self.wall_time = state["wall_time"]
+        self._last_logged_step = state["last_logged_step"]
+        self._last_fork_count = tuple(state["last_fork_count"])
+        self.failure_replay.load_state_dict(state["failure_replay"])
+        self.rng.bit_generator.state = state["numpy_rng"]
+        self.env.action_space.np_random.bit_generator.state = state["action_space_rng"]
 
 
 def train(cfg: TD3Config, out_dir: str | Path, *, resume: bool = False,

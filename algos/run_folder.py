@@ -130,7 +130,7 @@ def resume_base(out: Path) -> TD3Config:
         if out.is_dir() and run_files(out):
             raise RunFolderError(f"{out} holds a run but no checkpoint to resume from "
                                  f"({', '.join(run_files(out))}); copy one in with "
-                                 "algos.loop.restore_checkpoint, or give another --out")
+                                 "algos.checkpoint.restore_checkpoint, or give another --out")
         raise RunFolderError(f"nothing to resume in {out} (no checkpoint); start the run "
                              "without --resume")
     return checkpoint_config(ckpt)

@@ -195,10 +195,10 @@ def test_device_cuda_without_cuda_is_one_line(tmp_path):
 
 
 def _full_disk_at(monkeypatch, name: str, after: int):
-    """Make algos.loop's saves of ``name`` fail as on a full disk after ``after`` good ones."""
-    import algos.loop
+    """Make the run's torch saves of ``name`` fail as on a full disk after ``after`` good ones."""
+    import algos.checkpoint
 
-    save, calls = algos.loop._save, []
+    save, calls = algos.checkpoint.save_torch, []
 
     def failing(obj, path):
         if Path(path).name == name:
@@ -207,7 +207,7 @@ def _full_disk_at(monkeypatch, name: str, after: int):
                 raise OSError(28, "No space left on device", str(path))
         save(obj, path)
 
-    monkeypatch.setattr(algos.loop, "_save", failing)
+    monkeypatch.setattr(algos.checkpoint, "save_torch", failing)
 
 
 def test_a_full_disk_keeps_the_last_checkpoint_and_no_half_written_one(tmp_path, monkeypatch,
