@@ -29,7 +29,7 @@ export SDL_VIDEODRIVER ?= dummy
 ABLATION_ARGS = --budget $(BUDGET) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(ENVS),--envs $(ENVS)) --out $(RESULTS)
 
 .PHONY: venv constraints test test-fast lint bench report check-reports readme flags walker \
-	walker-report hardcore-report hardcore-falls ablation-smoke
+	walker-report hardcore-report hardcore-falls ablation-smoke design-card
 
 $(VENV)/.installed: pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
@@ -126,6 +126,21 @@ hardcore-report: venv
 hardcore-falls: venv
 	$(PY) -m algos.falls $(HARDCORE_RUNS)/runs/*/ --episodes $(HARDCORE_EPISODES) \
 		--jobs $(HARDCORE_JOBS) --gif --out reports/hardcore
+
+# The design card's studies, group-sequential (ablations/README.md, "Until decided"): each on
+# BipedalWalker-v3 at 150k steps, from its committed 3 seeds (look 1, reused from reports/)
+# to at most 10 seeds per arm, one study after another with one --out, so that each new
+# td3-fork-bc baseline seed trains once and the later studies reuse it. Hours of both
+# cores; re-running the command resumes where it stopped. Then, per study:
+#   python -m analysis report $(SEQUENTIAL_RUNS)/STUDY --out reports/STUDY
+SEQUENTIAL_RUNS ?= ../runs/sequential
+SEQUENTIAL_STUDIES ?= shaping hidden warmup init
+design-card: venv
+	for study in $(SEQUENTIAL_STUDIES); do \
+		$(PY) -m ablations run $$study --budget quick --envs BipedalWalker-v3 --steps 150000 \
+			--until-decided --reuse reports --cpus-per-trial 1 --out $(SEQUENTIAL_RUNS) \
+			$(ABLATION_EXTRA) || exit $$?; \
+	done
 
 ABLATION_EXTRA ?=
 
