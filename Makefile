@@ -54,9 +54,10 @@ constraints: venv
 test: venv
 	$(PY) -m pytest
 
-# The tests not marked slow, for the edit-test loop (under 2 minutes on 2 cores).
+# The tests not marked slow, for the edit-test loop, spread over every core by pytest-xdist
+# (about 100 s on 2 idle cores; one at a time they take about 3 minutes).
 test-fast: venv
-	$(PY) -m pytest -m "not slow"
+	$(PY) -m pytest -m "not slow" -n auto
 
 lint: venv
 	$(PY) -m ruff check algos ablations analysis bench tests
