@@ -29,7 +29,8 @@ export SDL_VIDEODRIVER ?= dummy
 ABLATION_ARGS = --budget $(BUDGET) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(ENVS),--envs $(ENVS)) --out $(RESULTS)
 
 .PHONY: venv constraints test test-fast lint bench report check-reports readme flags walker \
-	walker-report hardcore-report hardcore-falls ablation-smoke design-card
+	walker-report hardcore-report hardcore-falls ablation-smoke design-card \
+	design-card-reports
 
 $(VENV)/.installed: pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
@@ -132,8 +133,8 @@ hardcore-falls: venv
 # BipedalWalker-v3 at 150k steps, from its committed 3 seeds (look 1, reused from reports/)
 # to at most 10 seeds per arm, one study after another with one --out, so that each new
 # td3-fork-bc baseline seed trains once and the later studies reuse it. Hours of both
-# cores; re-running the command resumes where it stopped. Then, per study:
-#   python -m analysis report $(SEQUENTIAL_RUNS)/STUDY --out reports/STUDY
+# cores; re-running the command resumes where it stopped. design-card-reports writes
+# reports/STUDY of each study with a finished look (after each look, its report so far).
 SEQUENTIAL_RUNS ?= ../runs/sequential
 SEQUENTIAL_STUDIES ?= shaping hidden warmup init
 design-card: venv
@@ -141,6 +142,13 @@ design-card: venv
 		$(PY) -m ablations run $$study --budget quick --envs BipedalWalker-v3 --steps 150000 \
 			--until-decided --reuse reports --cpus-per-trial 1 --out $(SEQUENTIAL_RUNS) \
 			$(ABLATION_EXTRA) || exit $$?; \
+	done
+
+design-card-reports: venv
+	for study in $(SEQUENTIAL_STUDIES); do \
+		if [ -f $(SEQUENTIAL_RUNS)/$$study/meta.json ]; then \
+			$(PY) -m analysis report $(SEQUENTIAL_RUNS)/$$study --out reports/$$study || exit $$?; \
+		fi; \
 	done
 
 ABLATION_EXTRA ?=

@@ -106,3 +106,25 @@ def test_the_readme_and_the_reports_index_give_each_claims_verdict_and_seeds(stu
     assert readme_block.SEQUENTIAL_NOTE in readme_block.render_block(study)
     assert sequential_report.seeds_text({}) == ""
     assert sequential_report.headline_cells({}, "hidden=256-256", "final_return", ENV) is None
+
+
+def test_a_study_stopped_between_looks_reports_its_open_comparison_once(tmp_path):
+    """Look 2 interrupted: the report of look 1, the README's row and the reports index say
+    the comparison is open after look 1, with its seeds, and name that look once."""
+    fake = FakeRunner({"hidden=400-300": (300, 50), "hidden=256-256": (200, 50)},
+                      interrupt_at={"looks/2"})
+    req = Request("hidden", "smoke", (ENV,), 3, 3000, None, {}, Design(), tmp_path / "results",
+                  command="python -m ablations run hidden --until-decided", threshold=THRESHOLD)
+    assert run_until_decided(req, runner=fake, echo=lambda _: None) == 130
+    write_report(tmp_path / "results" / "hidden", tmp_path / "reports" / "hidden", OPTIONS,
+                 render_figures=False)
+    text = (tmp_path / "reports" / "hidden" / "README.md").read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("- **hidden=256-256 vs"))
+    assert "**Open after look 1** with 3 vs 3 seeds (3 vs 3 runs scored)" in line
+    assert " at look " not in line
+    (row,) = readme_block._claim_rows(tmp_path, {})
+    assert row[3:5] == ["open after look 1 (group-sequential)", "3 vs 3"]
+    claim = [ln for ln in reports_index._study_lines(tmp_path, "hidden")
+             if ln.startswith("- The study's claim on hidden=256-256")]
+    assert len(claim) == 1 and "**open after look 1** with 3 seeds per arm (group-sequential; " \
+        "repeated CI [" in claim[0]

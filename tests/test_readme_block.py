@@ -13,6 +13,7 @@ from analysis.numbers.claims import claims_for
 from analysis.writing.readme_block import BEGIN, CPU_MARK, HEADER, render_block
 from analysis.writing.report import ReportOptions, write_report
 from analysis.writing.reports_index import _claim_lines, render_reports_index
+from analysis.writing.sequential_report import headline_cells
 from analysis.writing.setup_section import cpu_notes
 
 from .conftest_analysis import components_meta, components_tables, write_study
@@ -64,8 +65,11 @@ def test_every_committed_claim_has_its_row_with_its_verdict_and_p():
         for r in pd.read_csv(path).itertuples():
             crosses = (r.env, r.variant) in cpu_notes(meta, scores, r.baseline)
             claim = claims[(r.variant, r.score)]
+            # A group-sequential study's row gives its design's verdict and no fixed-sample p.
+            sequential = headline_cells(meta, r.variant, r.score, r.env)
+            verdict, p = (sequential[0], "-") if sequential else (r.verdict, f"{r.p_holm:.2f}")
             expected = [claim.headline, f"`{r.variant}` vs `{r.baseline}`",
-                        r.verdict + (CPU_MARK if crosses else ""), f"{r.p_holm:.2f}",
+                        verdict + (CPU_MARK if crosses else ""), p,
                         f"[{study}](reports/{study}/README.md)"]
             matches = [row for row in rows if row[0].startswith(expected[0])
                        and [row[1], row[3], row[5], row[6]] == expected[1:]]

@@ -99,7 +99,7 @@ def _verdict_line(study: str, state: State, c: Comparison, baseline: str, looks,
     said = (f", {claim.source}: {claim.quote}; the claim holds if {claim.reading}" if claim
             else "")
     head = (f"- **{c.arm} vs {baseline}**{where} ({label(c.score, threshold)}){said}. "
-            f"**{words[0].upper() + words[1:]}** at look {last.look} with "
+            f"**{words[0].upper() + words[1:]}**{_at_look(words, last.look)} with "
             f"{seeds_taken(state, c, looks)} vs {len(looks[last.look - 1][baseline])} seeds")
     if md.missing(last.p):
         return (f"{head}: no test was possible ({last.n} vs {last.n_baseline} runs have a "
@@ -108,6 +108,12 @@ def _verdict_line(study: str, state: State, c: Comparison, baseline: str, looks,
             f"{value(last.estimate, c.score)}, repeated {coverage(state)} CI "
             f"{interval(last, c.score)}; {'Welch' if c.test == 'welch' else 'Mann-Whitney'} "
             f"p={p_text(last.p)} against its boundary p <= {p_text(last.level)}.")
+
+
+def _at_look(words: str, look: int, prefix: str = " at look") -> str:
+    """`` at look k`` after a closing verdict; an open one (``open after look k``) names its
+    look already."""
+    return "" if words.startswith("open after look") else f"{prefix} {look}"
 
 
 def coverage(state: State) -> str:
@@ -188,7 +194,7 @@ def headline_cells(meta: Mapping, arm: str, score: str, env: str) -> tuple[str, 
         return None
     last = rec["looks"][-1]["look"] if rec["looks"] else len(seq["looks"])
     baseline = len(seq["looks"][last - 1]["seeds"][seq["baseline"]])
-    return (f"{rec['verdict']} (group-sequential, look {last})",
+    return (f"{rec['verdict']} (group-sequential{_at_look(rec['verdict'], last, ', look')})",
             f"{rec['seeds']} vs {baseline}")
 
 
@@ -208,8 +214,9 @@ def claim_lines(folder_name: str, meta: Mapping) -> list[str]:
         ci = (f"; repeated CI [{value(low, rec['score'])}, {value(high, rec['score'])}]"
               if last else "")
         lines.append(f"- {whose} on {rec['arm']} ({label(rec['score'], threshold)}): "
-                     f"**{rec['verdict']}** with {rec['seeds']} seeds per arm (group-sequential, "
-                     f"look {last['look'] if last else 0}{ci}; the report gives the looks).")
+                     f"**{rec['verdict']}** with {rec['seeds']} seeds per arm (group-sequential"
+                     f"{_at_look(rec['verdict'], last['look'] if last else 0, ', look')}{ci}; "
+                     "the report gives the looks).")
     return lines
 
 
