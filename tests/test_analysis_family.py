@@ -128,7 +128,7 @@ def test_each_run_s_cpu_comes_from_its_part_or_its_reused_source():
     cpus = run_cpus(meta)
     assert cpus[f"reward_shaping=off/{ENV}/s0"] == "Intel(R) Xeon(R) Processor"
     assert cpus[f"reward_shaping=on/{ENV}/s2"] == "AMD EPYC"  # reused from components
-    assert "*" not in cpus  # two models: no single one for unlisted runs
+    assert "*" not in cpus  # its one part trained nothing: no model for unlisted runs
     scores = pd.DataFrame({"variant": ["reward_shaping=on"] * 3 + ["reward_shaping=off"] * 3,
                            "env": ENV, "seed": [0, 1, 2] * 2})
     assert cpu_models(meta, scores, "reward_shaping=on", ENV) == ["AMD EPYC"]
@@ -136,6 +136,22 @@ def test_each_run_s_cpu_comes_from_its_part_or_its_reused_source():
     assert note == ("The two sides ran on different CPU models (reward_shaping=off: Intel(R) "
                     "Xeon(R) Processor; reward_shaping=on: AMD EPYC), so the machine changes "
                     "along with the arm.")
+
+
+def test_a_part_that_trained_nothing_names_no_cpu_model_of_its_own():
+    """An all-reused part's machine describes its sources; only parts that trained runs give
+    the model of runs no part or reused source lists."""
+    sources = "AMD EPYC (reused from a); Intel(R) Xeon(R) Processor (reused from b)"
+    reused = [{"trial": f"td3/{ENV}/s0", "machine": {"cpu": "AMD EPYC"}}]
+    all_reused = {"machine": {"cpu": sources}, "trials": 2, "trials_reused": 2,
+                  "runs": [f"td3/{ENV}/s0", f"td3/{ENV}/s1"]}
+    ran = {"machine": {"cpu": "Zen 9"}, "trials": 2, "trials_reused": 0, "runs": [f"bc/{ENV}/s0"]}
+    # s1 is in no reused list: its model is unknown, not the sources' description.
+    assert run_cpus({"parts": [all_reused], "reused": reused}) == {f"td3/{ENV}/s0": "AMD EPYC"}
+    cpus = run_cpus({"parts": [all_reused, ran], "reused": reused})
+    assert cpus["*"] == "Zen 9" and cpus[f"bc/{ENV}/s0"] == "Zen 9"
+    assert "*" not in run_cpus({"machine": {"cpu": sources}, "trials": 2, "trials_reused": 2})
+    assert run_cpus({"machine": {"cpu": "Zen 9"}, "trials": 2, "trials_reused": 1})["*"] == "Zen 9"
 
 
 def test_runs_on_one_cpu_model_or_of_unknown_machines_get_no_note():

@@ -228,14 +228,19 @@ def _run_list(keys: list[str]) -> str:
 def run_cpus(meta: dict | None) -> dict[str, str]:
     """The CPU model each run ran on, by run name (``td3/BipedalWalker-v3/s0``), as far as
     meta.json records it: a reused run's own machine, else the machine of the part that ran
-    it. ``"*"`` holds the model of every other run when the study names only one."""
+    it. ``"*"`` holds the model of every other run when the study names only one. A part (or
+    study) that trained none of its runs names no model of its own: its machine describes
+    the sources it reused."""
     meta = meta or {}
     parts = meta.get("parts") or []
-    models = {(p.get("machine") or {}).get("cpu") for p in parts}
+    models = {(p.get("machine") or {}).get("cpu") for p in parts if _trained_runs(p)}
     machine = meta.get("machine") if isinstance(meta.get("machine"), dict) else {}
-    single = machine.get("cpu") if not parts else (models.pop() if len(models) == 1 else None)
+    if not parts:
+        single = machine.get("cpu") if _trained_runs(meta) else None
+    else:
+        single = models.pop() if len(models) == 1 else None
     cpus = {"*": single} if single else {}
-    for p in parts:
+    for p in filter(_trained_runs, parts):
         cpu = (p.get("machine") or {}).get("cpu")
         cpus.update({run: cpu for run in p.get("runs") or [] if cpu})
     for r in meta.get("reused") or []:
@@ -243,6 +248,12 @@ def run_cpus(meta: dict | None) -> dict[str, str]:
         if cpu:
             cpus[r["trial"]] = cpu
     return cpus
+
+
+def _trained_runs(meta: dict) -> bool:
+    """Whether a study or part trained any run itself (``trials`` beyond ``trials_reused``)."""
+    reused = meta.get("trials_reused") or 0
+    return not reused or (meta.get("trials") or 0) > reused
 
 
 def cpu_models(meta: dict | None, scores: pd.DataFrame, variant: str, env: str) -> list[str]:
