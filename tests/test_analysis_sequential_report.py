@@ -63,6 +63,10 @@ def test_the_report_shows_every_look_and_the_verdict(study):
         assert f"\\|t\\| >= {t_needed:.2f}, \\|z\\| >= {look['boundary']:.2f})" in cells[9]
         assert cells[10] == look["status"]
     assert rows[-1].endswith("| decided |") and all(r.endswith("| open |") for r in rows[:-1])
+    n = comparison["seeds"]
+    assert (f"Runs after look {len(looks)}: {2 * n} (seeds per arm: hidden=256-256 {n}, "
+            f"hidden=400-300 {n}, 6 of them from look 1), against 20 for a fixed design at 10 "
+            "seeds per arm.") in section
     # The fixed-sample sections keep their place, after the looks, said to ignore them.
     assert text.index("## Group-sequential design") < text.index("## The study's claim")
     assert "ignore the looks" in section and "**Warning**" not in section

@@ -170,8 +170,21 @@ def section(study: str, meta: Mapping | None, tidy: pd.DataFrame) -> str:
                   f"recorded when the study ran: {'; '.join(wrong)}.", ""]
     lines += [_verdict_line(study, state, c, baseline, looks, envs, threshold) for c in comps
               if state.history[c.name]]
-    lines += ["", _table(state, looks, baseline)]
+    lines += ["", _runs_line(looks, d.max_seeds), "", _table(state, looks, baseline)]
     return "\n".join(lines)
+
+
+def _runs_line(looks, max_seeds: int) -> str:
+    """The runs the looks have so far against a fixed design at the cap: what the looks
+    save (or, while comparisons are open, have spent so far)."""
+    last, first = looks[-1], looks[0]
+    runs = sum(len(s) for s in last.values())
+    fixed = max_seeds * len(last)
+    per_arm = ", ".join(f"{arm} {len(s)}" for arm, s in last.items())
+    earlier = (f", {sum(map(len, first.values()))} of them from look 1" if len(looks) > 1
+               else "")
+    return (f"Runs after look {len(looks)}: {runs} (seeds per arm: {per_arm}{earlier}), "
+            f"against {fixed} for a fixed design at {max_seeds} seeds per arm.")
 
 
 def seeds_text(meta: Mapping) -> str:

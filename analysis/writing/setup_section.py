@@ -70,6 +70,7 @@ def study_setup(study: Study, baseline: str) -> str:
         ["Machine", _meta_field(meta, "machine", machine)],
         ["Command (that made the data)", _meta_field(meta, "command", _command)],
         *_timing_rows(meta, "Wall time" + (" (sum over the parts)" if meta.get("parts") else "")),
+        *_run_time_rows(study),
         [
             "Data",
             f"{tidy.groupby(['variant', 'env', 'seed']).ngroups} runs, {len(tidy):,} "
@@ -88,6 +89,48 @@ def study_setup(study: Study, baseline: str) -> str:
                      f"{', '.join(entry['envs'])}, from `{entry['source']}`"
                      + (f" ({made})" if made else "")])
     return _section(study, rows, _parts_table(meta))
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:,.0f} s"
+    return f"{seconds / 60:,.0f} min" if seconds < 3600 else f"{seconds / 3600:,.1f} h"
+
+
+def _runs(n: int) -> str:
+    return f"{n} run" + ("" if n == 1 else "s")
+
+
+def _run_time_rows(study: Study) -> list[list[str]]:
+    """Each run's own training and evaluation time (its last ``wall_time_s``), summed: the
+    compute behind the data, which the wall time of the parts misses for reused runs (a
+    look or part that only reused runs took 0 s). Split into the runs this study's parts
+    trained, those reused from earlier results and those imported, where it has either."""
+    tidy, meta = study.tidy, study.meta or {}
+    if "wall_time_s" not in tidy:
+        return []
+    per_run = tidy.groupby(["variant", "env", "seed"], sort=False)["wall_time_s"].max()
+    known = {run_name(v, e, int(s)): t for (v, e, s), t in per_run.items() if not md.missing(t)}
+    if not known:
+        return []
+    reused = {r["trial"] for r in meta.get("reused") or []}
+    imported = {run for run in known for entry in meta.get("external") or []
+                if run.split("/")[0] in entry.get("variants", [])
+                and run.split("/")[1] in entry.get("envs", [])}
+    groups = {"trained by this study": [t for r, t in known.items()
+                                        if r not in reused | imported],
+              "reused from earlier results": [t for r, t in known.items() if r in reused],
+              "imported": [t for r, t in known.items() if r in imported and r not in reused]}
+    total = sum(known.values())
+    text = (f"{_duration(total)} over {_runs(len(known))} ({_duration(total / len(known))} per "
+            "run; each run's own training and evaluation time, `wall_time_s`)")
+    if len([g for g in groups.values() if g]) > 1 or not groups["trained by this study"]:
+        text += "; " + "; ".join(f"{name}: {_runs(len(times))}, {_duration(sum(times))}"
+                                 for name, times in groups.items() if times)
+    unknown = len(per_run) - len(known)
+    if unknown:
+        text += f"; unknown for {_runs(unknown)}"
+    return [["Run time (summed over runs)", text]]
 
 
 def _time_limit_rows(meta: dict, envs: list[str]) -> list[list[str]]:
