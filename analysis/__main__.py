@@ -1,5 +1,6 @@
 """Command line: ``python -m analysis {import,report,check,export,walker,walker-check,hardcore,
-hardcore-check,readme,regenerate,coverage} ...`` (see analysis/README.md).
+hardcore-check,readme,regenerate,coverage,sequential-sim} ...``
+(see analysis/README.md).
 
 Bad input prints one line, ``error: <message>``, to stderr and exits with status 2.
 """
@@ -237,6 +238,13 @@ def build_parser() -> argparse.ArgumentParser:
     commands.add_parser(
         "coverage", help="print the simulated coverage of the report's 95%% intervals (a minute)"
     )
+    sim = commands.add_parser(
+        "sequential-sim",
+        help="print the simulated tables of the group-sequential design (minutes)")
+    sim.add_argument("--studies", type=int, default=4000,
+                     help="simulated studies per row of the null table; half as many per row "
+                          "of the others (default 4000)")
+    sim.add_argument("--spending", choices=("obf", "pocock"), default="obf")
     return parser
 
 
@@ -310,6 +318,13 @@ def _command(args: argparse.Namespace, argv: list[str]) -> int:
         from .numbers.coverage import main as coverage_main
 
         return coverage_main()
+    if args.command == "sequential-sim":
+        from .numbers.sequential_sim import main as sequential_sim_main
+
+        if args.studies < 2:
+            raise AnalysisError(f"--studies must be >= 2 (simulated studies per row), got "
+                                f"{args.studies}")
+        return sequential_sim_main(["--studies", str(args.studies), "--spending", args.spending])
     if args.command == "readme":
         from .writing.readme_block import update_all
 

@@ -2,8 +2,9 @@
 known truth: its family-wise error over all looks under the null, its power, how often it
 stops as equivalent, and the seeds it uses against a fixed 10 per arm.
 
-``python -m analysis.numbers.sequential_sim`` prints the tables of ``analysis/README.md`` (a few
-minutes on 2 cores; ``--studies`` fewer for a quick look). Each simulated study runs
+``python -m analysis sequential-sim`` (or ``python -m analysis.numbers.sequential_sim``)
+prints the tables of ``analysis/README.md`` (a few minutes on 2 cores; ``--studies`` fewer
+for a quick look). Each simulated study runs
 exactly as ``python -m ablations run STUDY --until-decided`` does: the first look at 3
 seeds per arm, then 2 more seeds per look for the arms still open (and the baseline while
 any is), at most 10, through the same :func:`analysis.numbers.sequential.step`. Scores are drawn
