@@ -159,6 +159,7 @@ def test_the_report_regenerates_and_its_check_sees_a_change(tmp_path):
     readme = (out / "README.md").read_text()
     assert "(in progress)" in readme and "**In progress.**" in readme
     assert "**Two runs per arm is an anecdote**" in readme
+    assert "this report has 2 runs of td3-fork and 2 runs of td3-fork-bc so far." in readme
     assert "at pits, td3-fork 1 of 2 (0.50)" in readme
     for name in ("training", "evaluations", "distance", "obstacles"):
         assert (out / "figures" / f"{name}.png").is_file()

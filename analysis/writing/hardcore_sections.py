@@ -163,11 +163,11 @@ def _evidence_line(r: pd.Series) -> str:
 def evidence_section(h: Hardcore) -> str:
     """The plain statement the report owes: two runs per arm are an anecdote."""
     runs = h.milestones.groupby("variant", sort=False)["seed"].nunique()
-    per_arm = " and ".join(f"{n} of {v}" for v, n in runs.items())
+    per_arm = " and ".join(f"{n} run{'' if n == 1 else 's'} of {v}" for v, n in runs.items())
     text = (
         f"**Two runs per arm is an anecdote**, at the study's own level of evidence: "
         f'"{STUDY_NAME}" ran {STUDY_RUNS_PER_ARM} run per variant on Hardcore for its '
-        f"{STUDY_EPISODES:,} episodes (its Figures 2 and 3); this report has runs {per_arm}"
+        f"{STUDY_EPISODES:,} episodes (its Figures 2 and 3); this report has {per_arm}"
         f"{' so far' if h.in_progress else ''}. Whatever the figures and tables show, they "
         "cannot tell a difference between the arms from the difference between two "
         "training seeds: no test is made here. What a test would need, planned from the "
