@@ -211,3 +211,17 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):
     assert not (falls / "README.md").exists()
     with pytest.raises(AnalysisError):
         analyse_hardcore(normal, out)
+
+
+@pytest.mark.parametrize("variant, baseline, says", [
+    ([0.0, 0.0], [0.0, 0.0], "every run scored the same value, so there is no spread"),
+    ([0.0, 0.0], [0.1, 0.1], "the same value within each arm, so there is no spread"),
+])
+def test_an_evidence_line_without_spread_plans_nothing(variant, baseline, says):
+    from analysis.numbers.hardcore_analysis import _evidence_row
+    from analysis.writing.hardcore_sections import _evidence_line
+
+    row = _evidence_row("finish_rate_best", "fraction finished", {"b": variant, "a": baseline},
+                        "b", "a")
+    line = _evidence_line(pd.Series(row))
+    assert says in line and "n/a" not in line and "would need" not in line

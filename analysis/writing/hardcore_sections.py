@@ -4,6 +4,8 @@ runs per arm can tell, and the figures' captions."""
 
 from __future__ import annotations
 
+import math
+
 import pandas as pd
 
 from ..numbers.hardcore_analysis import K_FINAL, Hardcore
@@ -154,6 +156,10 @@ def _evidence_line(r: pd.Series) -> str:
         return (f"- {r['label']}: {values}; with fewer than 2 runs in an arm there is no "
                 "spread to plan from.")
     g = r["hedges_g"]
+    if md.missing(g) or math.isinf(g):  # every run of both arms scored the same
+        same = "the same value" if md.missing(g) else "the same value within each arm"
+        return (f"- {r['label']}: {values}; every run scored {same}, so there is no spread "
+                "to plan from.")
     needed = md.seeds_needed(r["seeds_needed"])
     return (f"- {r['label']}: {values}; difference of means {md.num(r['mean_diff'], sign=True)}, "
             f"Hedges' g {md.num(g, 2, sign=True)}: a two-sided t-test at {r['alpha']:g} would "
