@@ -115,9 +115,10 @@ walker-report: venv
 #       --seeds 2 --variants td3-fork td3-fork-bc --out ../runs/hardcore
 # hardcore-report exports its tables as they stand (finished or still running: the report
 # then says it is in progress) and writes reports/hardcore from them and the fall
-# evaluation committed there. hardcore-falls runs that evaluation once: every run's best and
+# evaluation committed there. hardcore-falls runs that evaluation: every run's best and
 # final actors on HARDCORE_EPISODES fixed courses, and a GIF per arm (about 16 minutes of one
-# free core at 100 courses; HARDCORE_JOBS actors at once).
+# free core at 100 courses; HARDCORE_JOBS actors at once). An actor whose file it already
+# evaluated there on the same courses is not run again (--reuse): run it as runs finish.
 HARDCORE_RUNS ?= ../runs/hardcore/components
 HARDCORE_EPISODES ?= 100
 HARDCORE_JOBS ?= 1
@@ -127,7 +128,7 @@ hardcore-report: venv
 
 hardcore-falls: venv
 	$(PY) -m algos.falls $(HARDCORE_RUNS)/runs/*/ --episodes $(HARDCORE_EPISODES) \
-		--jobs $(HARDCORE_JOBS) --gif --out reports/hardcore
+		--jobs $(HARDCORE_JOBS) --reuse --gif --out reports/hardcore
 
 # The design card's studies, group-sequential (ablations/README.md, "Until decided"): each on
 # BipedalWalker-v3 at 150k steps, from its committed 3 seeds (look 1, reused from reports/)

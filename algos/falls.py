@@ -20,6 +20,7 @@ as ``<variant>.gif``, and writes that actor as a policy file ``actor_<variant>.p
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import os
 import shlex
@@ -121,6 +122,10 @@ def _parser() -> OneLineParser:
                         help="which actors of each run: best, final or both (default both)")
     parser.add_argument("--jobs", type=int, default=1,
                         help="actors evaluated at once, one process and core each (1)")
+    parser.add_argument("--reuse", action="store_true",
+                        help="take the episodes of actors --out already evaluated (the same "
+                             "actor file, courses, torch and gymnasium) instead of running "
+                             "them again")
     parser.add_argument("--gif", action="store_true",
                         help="render each variant's highest-scoring best actor on course 0")
     parser.add_argument("--gif-every", type=int, default=3, help="keep every Nth frame (3)")
@@ -181,9 +186,12 @@ def evaluate_actor(run: Path, config: dict, actor: str, seeds: list[int]) -> dic
             "seconds": time.perf_counter() - wall, "cpu_seconds": time.process_time() - cpu}
 
 
-def evaluate_runs(runs, actors, seeds, jobs: int = 1) -> tuple[list[dict], list[str], dict]:
-    """Every present actor of every run on every course, ``jobs`` actors at a time: (rows in
-    the runs' and actors' order, the actors skipped, the totals of steps and seconds)."""
+def file_hash(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def actor_tasks(runs, actors, seeds) -> tuple[list[tuple], list[str]]:
+    """Every present actor of every run, in the runs' and actors' order, and the absent ones."""
     tasks, skipped = [], []
     for run, config in runs:
         for actor in actors:
@@ -193,17 +201,91 @@ def evaluate_runs(runs, actors, seeds, jobs: int = 1) -> tuple[list[dict], list[
                 skipped.append(f"{config['variant']} seed {config['seed']} {actor} (no "
                                f"{ACTOR_FILES[actor]}: the run has not "
                                f"{'finished' if actor == 'final' else 'evaluated'})")
-    if jobs > 1 and len(tasks) > 1:
+    return tasks, skipped
+
+
+def _typed(text: str):
+    """A falls.csv cell as the value it was written from: int, float or text (an int's text
+    has no point, a float's always has one, so the round trip is exact)."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _actor_key(variant, seed, actor) -> tuple[str, str, str]:
+    return str(variant), str(seed), str(actor)
+
+
+def earlier_episodes(out: Path, setting: dict) -> tuple[dict, str]:
+    """The rows of every actor an earlier evaluation in ``out`` ran under the same
+    ``setting`` (courses, env, torch, gymnasium), by (variant, seed, actor, file hash), with
+    its entry of falls.json's ``evaluated`` (which has the time its episodes took); and why
+    nothing can be reused, when nothing can."""
+    meta_path, rows_path = out / FALLS_META, out / FALLS_FILE
+    if not meta_path.is_file() or not rows_path.is_file():
+        return {}, f"no {FALLS_FILE} and {FALLS_META} in {out} yet"
+    meta = json.loads(meta_path.read_text())
+    if not meta.get("evaluated"):
+        return {}, f"{meta_path} records no actor files (an evaluation before --reuse existed)"
+    earlier = {k: meta.get("setting", {}).get(k) for k in setting}
+    if earlier != setting:
+        changed = [f"{k} {earlier[k]!r} -> {setting[k]!r}" for k in setting if earlier[k] != setting[k]]
+        return {}, f"the earlier evaluation in {out} differs: {'; '.join(changed)}"
+    with rows_path.open() as f:
+        by_actor: dict[tuple, list[dict]] = {}
+        for row in csv.DictReader(f):
+            typed = {k: (v if k in ("variant", "env", "actor") else _typed(v)) for k, v in row.items()}
+            by_actor.setdefault(_actor_key(row["variant"], row["seed"], row["actor"]), []).append(typed)
+    found = {}
+    for e in meta["evaluated"]:
+        key = _actor_key(e["variant"], e["seed"], e["actor"])
+        if len(by_actor.get(key, [])) == setting["episodes"]:
+            found[(*key, e["sha256"])] = (by_actor[key], e)
+    return found, "" if found else f"no actor of {rows_path} is complete"
+
+
+COST = ("steps", "seconds", "cpu_seconds")  # of an actor's episodes, loading excluded
+
+
+def evaluate_runs(runs, actors, seeds, jobs: int = 1,
+                  earlier: dict | None = None) -> tuple[list[dict], list[str], dict, list[dict]]:
+    """Every present actor of every run on every course, ``jobs`` actors at a time: (rows in
+    the runs' and actors' order, the actors skipped, the totals of steps and seconds of
+    their episodes, and per actor its file hash, its steps and seconds, and whether its rows
+    were reused from ``earlier`` (:func:`earlier_episodes`) instead of run here)."""
+    tasks, skipped = actor_tasks(runs, actors, seeds)
+    hashes = [file_hash(run / ACTOR_FILES[actor]) for run, _, actor, _ in tasks]
+    keys = [(*_actor_key(c["variant"], c["seed"], a), h)
+            for (_, c, a, _), h in zip(tasks, hashes, strict=True)]
+    todo = [t for t, k in zip(tasks, keys, strict=True) if k not in (earlier or {})]
+    if jobs > 1 and len(todo) > 1:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
         context = multiprocessing.get_context("spawn")  # no torch state forked into workers
-        with ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=context) as pool:
-            results = list(pool.map(evaluate_actor, *zip(*tasks, strict=True)))
+        with ProcessPoolExecutor(min(jobs, len(todo)), mp_context=context) as pool:
+            results = list(pool.map(evaluate_actor, *zip(*todo, strict=True)))
     else:
-        results = [evaluate_actor(*task) for task in tasks]
-    totals = {k: sum(r[k] for r in results) for k in ("steps", "seconds", "cpu_seconds")}
-    return [row for r in results for row in r["rows"]], skipped, totals
+        results = [evaluate_actor(*task) for task in todo]
+    fresh = iter(results)
+    rows, evaluated = [], []
+    for (_, config, actor, _), key in zip(tasks, keys, strict=True):
+        reused = key in (earlier or {})
+        if reused:
+            got, entry = earlier[key]
+            cost = {k: entry.get(k, 0.0) for k in COST}
+        else:
+            result = next(fresh)
+            got, cost = result["rows"], {k: result[k] for k in COST}
+        rows += got
+        evaluated.append({"variant": config["variant"], "seed": config["seed"], "actor": actor,
+                          "sha256": key[3], "reused": reused, **cost})
+    # Over every actor in the rows, reused ones with the time they took when they ran.
+    totals = {k: sum(e[k] for e in evaluated) for k in COST}
+    return rows, skipped, totals, evaluated
 
 
 def render_gifs(runs, rows, seeds, args) -> list[dict]:
@@ -268,8 +350,14 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     seeds = course_seeds(args.course_seed, args.episodes)
+    setting = {"episodes": args.episodes, "course_seed": args.course_seed,
+               "course_stream": COURSE_STREAM, "env": runs[0][1]["env"],
+               "torch": torch.__version__, "gymnasium": gymnasium.__version__}
+    earlier, why_not = earlier_episodes(args.out, setting) if args.reuse else ({}, "")
+    if why_not:
+        print(f"reusing nothing: {why_not}", file=sys.stderr)
     started = time.perf_counter()
-    rows, skipped, totals = evaluate_runs(runs, args.actors, seeds, args.jobs)
+    rows, skipped, totals, evaluated = evaluate_runs(runs, args.actors, seeds, args.jobs, earlier)
     wall = time.perf_counter() - started
     if not rows:
         parser.error("no actor to evaluate: " + "; ".join(skipped))
@@ -278,13 +366,16 @@ def main(argv: list[str] | None = None) -> int:
     hardcore = "Hardcore" in runs[0][1]["env"]
     write_rows(course_rows(seeds, hardcore), args.out / COURSES_FILE, COURSE_COLUMNS)
     steps, cpu = totals["steps"], totals["cpu_seconds"]
+    reused = [f"{e['variant']} seed {e['seed']} {e['actor']}" for e in evaluated if e["reused"]]
     meta = {
         "command": "python -m algos.falls " + shlex.join(argv),
         "episodes": args.episodes, "course_seed": args.course_seed,
         "course_stream": COURSE_STREAM, "actors": args.actors, "skipped": skipped,
+        "setting": setting, "evaluated": evaluated, "reused": reused,
         "jobs": args.jobs, "env_steps": steps, "wall_time_s": round(wall, 1),
         # Per process: the wall seconds of its episodes (slower when the cores are shared)
         # and the CPU seconds it used; steps per CPU second is the speed of one free core.
+        # Over every episode in falls.csv: reused ones count the time they took when run.
         "episode_seconds": round(totals["seconds"], 1), "episode_cpu_seconds": round(cpu, 1),
         "steps_per_sec": round(steps / totals["seconds"], 1) if totals["seconds"] > 0 else None,
         "steps_per_cpu_sec": round(steps / cpu, 1) if cpu > 0 else None,
@@ -294,7 +385,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     (args.out / FALLS_META).write_text(json.dumps(meta, indent=2) + "\n")
     print(f"wrote {args.out / FALLS_FILE} ({len(rows)} episodes, {steps:,} env steps at "
-          f"{meta['steps_per_sec']} steps/s), {COURSES_FILE} and {FALLS_META}"
+          f"{meta['steps_per_sec']} steps/s; {len(reused)} of {len(evaluated)} actors reused), "
+          f"{COURSES_FILE} and {FALLS_META}"
           + "".join(f"; {g['gif']}" for g in meta["gifs"]))
     for line in skipped:
         print(f"skipped: {line}", file=sys.stderr)

@@ -225,3 +225,13 @@ def test_an_evidence_line_without_spread_plans_nothing(variant, baseline, says):
                         "b", "a")
     line = _evidence_line(pd.Series(row))
     assert says in line and "n/a" not in line and "would need" not in line
+
+
+def test_the_run_time_says_which_actors_an_earlier_command_ran():
+    from analysis.writing.hardcore_fall_sections import _last_command
+
+    assert _last_command({"wall_time_s": 812.5}) == "the whole evaluation 812.5 s"
+    meta = {"wall_time_s": 240.0, "reused": ["a seed 0 best"] * 6, "evaluated": [{}] * 8}
+    assert _last_command(meta) == (
+        "the last command 240.0 s: it ran 2 of the 8 actors and reused the episodes of 6 from "
+        "an earlier one on the same actor files, counted here with the time they took then")

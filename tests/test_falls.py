@@ -184,3 +184,44 @@ def _refused(tmp_path, args, message, out=None):
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0], proc.stderr
     assert proc.stdout.strip() == "[]"
     assert not (tmp_path / "out").exists()
+
+
+def _save_actor(run: Path, name: str, seed: int) -> None:
+    import torch
+
+    from algos.config import TD3Config
+    from algos.networks import build_actor
+
+    cfg = TD3Config.from_dict(json.loads((run / "config.json").read_text()))
+    torch.manual_seed(seed)
+    torch.save(build_actor(cfg, 24, 4, [-1.0] * 4, [1.0] * 4).state_dict(), run / name)
+
+
+def test_reuse_runs_only_the_actors_not_evaluated_before(tmp_path):
+    fork = _run_folder(tmp_path / "runs", "td3-fork", 0, final=True)
+    bc = _run_folder(tmp_path / "runs", "td3-fork-bc", 0, final=False)
+    out = tmp_path / "out"
+    assert _falls(fork, bc, "--episodes", 3, "--out", out, "--reuse").returncode == 0
+    _save_actor(bc, "actor.pt", seed=7)  # the td3-fork-bc run has finished since
+    proc = _falls(fork, bc, "--episodes", 3, "--out", out, "--reuse", "--gif")
+    assert proc.returncode == 0, proc.stderr
+    meta = json.loads((out / "falls.json").read_text())
+    assert meta["reused"] == ["td3-fork seed 0 best", "td3-fork seed 0 final",
+                              "td3-fork-bc seed 0 best"]
+    rows = list(csv.DictReader((out / "falls.csv").open()))
+    assert meta["env_steps"] == sum(int(r["length"]) for r in rows)  # reused ones included
+    assert [e["reused"] for e in meta["evaluated"]] == [True, True, True, False]
+    assert meta["evaluated"][3]["steps"] == sum(int(r["length"]) for r in rows
+                                               if r["variant"] == "td3-fork-bc" and r["actor"] == "final")
+    # The same files as one evaluation of every actor from nothing, GIFs included.
+    assert _falls(fork, bc, "--episodes", 3, "--out", tmp_path / "fresh", "--gif").returncode == 0
+    for name in ("falls.csv", "courses.csv", "td3-fork.gif", "td3-fork-bc.gif"):
+        assert (out / name).read_bytes() == (tmp_path / "fresh" / name).read_bytes(), name
+    # A changed actor file is evaluated again; other courses reuse nothing, and say why.
+    _save_actor(fork, "best_actor.pt", seed=8)
+    assert _falls(fork, bc, "--episodes", 3, "--out", out, "--reuse").returncode == 0
+    assert json.loads((out / "falls.json").read_text())["reused"] == [
+        "td3-fork seed 0 final", "td3-fork-bc seed 0 best", "td3-fork-bc seed 0 final"]
+    proc = _falls(fork, bc, "--episodes", 2, "--out", out, "--reuse")
+    assert proc.returncode == 0 and json.loads((out / "falls.json").read_text())["reused"] == []
+    assert f"reusing nothing: the earlier evaluation in {out} differs: episodes 3 -> 2" in proc.stderr

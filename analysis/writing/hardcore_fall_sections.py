@@ -111,13 +111,25 @@ def _run_time(meta: dict) -> str:
     worst = 8 * 100 * MAX_STEPS  # 4 runs x 2 actors x 100 courses, every one time-limited
     return (f"Run time: {meta['env_steps']:,} env steps in {meta['episode_seconds']:,.0f} s of "
             f"episodes ({rate:,.0f} steps/s per process, {meta.get('jobs', 1)} at once; "
-            f"{cpu_rate:,.0f} steps per CPU second; the whole evaluation "
-            f"{meta.get('wall_time_s', 'n/a')} s) on {machine.get('cpu', 'unknown')} "
+            f"{cpu_rate:,.0f} steps per CPU second; {_last_command(meta)}) on "
+            f"{machine.get('cpu', 'unknown')} "
             f"({machine.get('cores', '?')} cores; torch {machine.get('torch', '?')}, one thread; "
             f"gymnasium {machine.get('gymnasium', '?')}; commit {machine.get('commit', '?')}). "
             f"The full evaluation, 4 runs x 2 actors x 100 courses of at most {MAX_STEPS:,} "
             f"steps, is at most {worst:,} steps: about {worst / cpu_rate / 60:,.0f} minutes "
             "of one free core at that speed.")
+
+
+def _last_command(meta: dict) -> str:
+    """The wall time of the command that wrote falls.csv, and the actors it took from an
+    earlier command's episodes of the same actor files (``python -m algos.falls --reuse``)."""
+    wall = f"{meta.get('wall_time_s', 'n/a')} s"
+    reused, evaluated = meta.get("reused") or [], meta.get("evaluated") or []
+    if not reused:
+        return f"the whole evaluation {wall}"
+    return (f"the last command {wall}: it ran {len(evaluated) - len(reused)} of the "
+            f"{len(evaluated)} actors and reused the episodes of {len(reused)} from an earlier "
+            "one on the same actor files, counted here with the time they took then")
 
 
 def falls_section(h: Hardcore) -> str:
