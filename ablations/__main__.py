@@ -188,6 +188,9 @@ def _sequential_arguments(r) -> None:
                    help="family-wise two-sided error over every look and comparison (default 0.05)")
     g.add_argument("--spending", choices=("obf", "pocock"),
                    help="Lan-DeMets spending: O'Brien-Fleming (obf, default) or Pocock")
+    g.add_argument("--until-look", type=int, metavar="K",
+                   help="stop this command once look K is finished (its study and meta.json "
+                        "written); the same command without it goes on from there")
     g.add_argument("--threshold", type=float, metavar="R",
                    help="the return that counts as solved, for steps to it and the fraction "
                         "after (default: the one the envs register, 300 for the walkers; needed "
@@ -275,7 +278,8 @@ def _run(args) -> int:
     if args.until_decided:
         return _run_sequential(args)
     given = [f"--{name.replace('_', '-')}" for name in ("max_seeds", "seeds_per_look", "margin",
-                                                       "alpha", "spending", "threshold")
+                                                       "alpha", "spending", "threshold",
+                                                       "until_look")
              if getattr(args, name) is not None]
     if given:
         raise PlanError(f"{given[0]} needs --until-decided")

@@ -79,6 +79,7 @@ class Request:
     runner_options: dict = field(default_factory=dict)  # cpus_per_trial, device, ...
     threshold: float | None = None  # the solved return (None: the envs' registered one)
     allow_mismatch: bool = False  # reuse runs measured differently (see ablations.reuse)
+    until_look: int | None = None  # stop this command after that look (the study goes on)
 
     @property
     def study_dir(self) -> Path:
@@ -303,6 +304,11 @@ def run_until_decided(req: Request, runner: Callable | None = None,
             echo(f"every comparison is closed after look {k}"
                  + ("" if dry_run else f"; the study is in {req.study_dir}"))
             return 0
+        if req.until_look is not None and k >= req.until_look:
+            echo(f"stopped after look {k}, as --until-look {req.until_look} asks: look {k + 1} "
+                 f"would add seeds to {', '.join(grow)}; the same command without "
+                 "--until-look goes on from here")
+            return 0
         p, k = next_plan(req, looks[-1], grow), k + 1
 
 
@@ -362,9 +368,11 @@ def request_from_args(args, overrides: dict, command: str) -> Request:
     options = {"cpus_per_trial": args.cpus_per_trial, "gpus_per_trial": args.gpus_per_trial,
                "max_concurrent": args.max_concurrent, "device": args.device,
                "max_failures": args.max_failures, "retry_errored": args.retry_errored}
+    if args.until_look is not None and args.until_look < 1:
+        raise PlanError(f"--until-look must be >= 1 (look 1 is the first), got {args.until_look}")
     if args.threshold is not None and not math.isfinite(args.threshold):
         raise PlanError(f"--threshold must be a finite return, got {args.threshold:g}")
     return Request(args.study, args.budget, tuple(args.envs) if args.envs else None, args.seeds,
                    args.steps, tuple(args.variants) if args.variants else None, overrides,
                    design, Path(args.out), tuple(args.reuse or ()), args.storage, command,
-                   options, args.threshold, args.allow_mismatch)
+                   options, args.threshold, args.allow_mismatch, args.until_look)

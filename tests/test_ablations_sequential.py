@@ -132,6 +132,26 @@ def test_an_interrupted_look_resumes_and_ends_as_an_uninterrupted_study(tmp_path
     assert a["comparisons"] == b["comparisons"]
 
 
+def test_until_look_stops_the_command_and_the_same_command_without_it_goes_on(tmp_path):
+    truth = {"hidden=400-300": NOISY, "hidden=256-256": NOISY}
+    whole = FakeRunner(truth)
+    run(request(tmp_path / "whole", "hidden", **SHORT), whole)
+    fake = FakeRunner(truth)
+    code, lines = run(replace(request(tmp_path / "cut", "hidden", **SHORT), until_look=1), fake)
+    assert code == 0 and lines[-1] == (
+        "stopped after look 1, as --until-look 1 asks: look 2 would add seeds to "
+        "hidden=256-256, hidden=400-300; the same command without --until-look goes on from here")
+    assert len(sequential_meta(tmp_path / "cut", "hidden")["sequential"]["looks"]) == 1
+    code, lines = run(replace(request(tmp_path / "cut", "hidden", **SHORT), until_look=1), fake)
+    assert code == 0 and lines[1].startswith("look 1: finished") and len(fake.calls) == 1
+    code, lines = run(request(tmp_path / "cut", "hidden", **SHORT), fake)
+    assert code == 0 and lines[1].startswith("look 1: finished")
+    assert sorted(fake.trained) == sorted(whole.trained)  # as one command, nothing twice
+    a = sequential_meta(tmp_path / "whole", "hidden")["sequential"]
+    b = sequential_meta(tmp_path / "cut", "hidden")["sequential"]
+    assert a["comparisons"] == b["comparisons"]
+
+
 def test_a_look_in_progress_keeps_its_trials_when_another_study_finishes_them(tmp_path):
     fake = FakeRunner({"hidden=400-300": NOISY, "hidden=256-256": NOISY,
                        "reward_shaping=on": NOISY, "reward_shaping=off": (150, 100)},
@@ -199,6 +219,8 @@ BAD_INPUT = [
     (["--until-decided", "--alpha", "2"], "--alpha must be in (0, 1)"),
     (["--until-decided", "--variants", "hidden=256-256"], "keep it in --variants"),
     (["--threshold", "300"], "--threshold needs --until-decided"),
+    (["--until-look", "1"], "--until-look needs --until-decided"),
+    (["--until-decided", "--until-look", "0"], "--until-look must be >= 1 (look 1 is the first), got 0"),
     (["--until-decided", "--threshold", "nan"], "--threshold must be a finite return, got nan"),
     (["--until-decided"], "no solved threshold for the threshold scores: Gymnasium registers "
                           "none common to Pendulum-v1; give --threshold"),
