@@ -107,6 +107,10 @@ def test_the_readme_and_the_reports_index_give_each_claims_verdict_and_seeds(stu
     # README.md's table: the design's verdict and seeds, no fixed-sample p, and a note.
     (row,) = readme_block._claim_rows(study, {})
     assert row[3:6] == [f"supported (group-sequential, look {look})", f"{n} vs {n}", "-"]
+    last = comparison["looks"][-1]  # the estimate and repeated interval of that look
+    low, high = last["interval"]
+    assert row[2] == (f"final return, mean {last['estimate']:+.1f}, repeated CI [{low:+.1f}, "
+                      f"{high:+.1f}]")
     assert readme_block.SEQUENTIAL_NOTE in readme_block.render_block(study)
     assert sequential_report.seeds_text({}) == ""
     assert sequential_report.headline_cells({}, "hidden=256-256", "final_return", ENV) is None
@@ -132,3 +136,16 @@ def test_a_study_stopped_between_looks_reports_its_open_comparison_once(tmp_path
              if ln.startswith("- The study's claim on hidden=256-256")]
     assert len(claim) == 1 and "**open after look 1** with 3 seeds per arm (group-sequential; " \
         "repeated CI [" in claim[0]
+
+
+def test_the_readme_cells_count_the_runs_with_a_score_where_fewer():
+    meta = {"sequential": {
+        "design": {"threshold": 300.0}, "baseline": "warmup=10000",
+        "looks": [{"seeds": {"warmup=10000": [0, 1, 2], "warmup=5000": [0, 1, 2]}}],
+        "comparisons": [{"arm": "warmup=5000", "score": "frac_above_after", "env": ENV,
+                         "test": "rank", "verdict": "open after look 1", "seeds": 3,
+                         "looks": [{"look": 1, "n": 1, "n_baseline": 3, "estimate": -0.24,
+                                    "interval": [None, None]}]}]}}
+    assert sequential_report.headline_cells(meta, "warmup=5000", "frac_above_after", ENV) == (
+        "open after look 1 (group-sequential)", "3 vs 3 (1 vs 3 with a score)",
+        "fraction of later evals >= 300, Hodges-Lehmann shift -0.24, repeated CI [-inf, +inf]")

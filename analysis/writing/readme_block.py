@@ -127,8 +127,8 @@ def _claim_rows(root: Path, crossing: dict) -> list[list[str]]:
             seeds = _seeds(scores, r.env, r.variant, r.baseline, (r.n, r.n_baseline))
             p = _p(r.p_holm)
             sequential = sequential_report.headline_cells(meta, r.variant, r.score, r.env)
-            if sequential:  # its design's verdict and the seeds it took; no fixed-sample p
-                (verdict, seeds), p = sequential, "-"
+            if sequential:  # its design's verdict, seeds and interval; no fixed-sample p
+                (verdict, seeds, tested), p = sequential, "-"
             rows.append([words, _versus(r.variant, r.baseline), tested,
                          verdict + _crossing(meta, scores, r.env, r.variant, r.baseline,
                                              name, crossing), seeds, p, _link(name)])

@@ -197,9 +197,10 @@ def seeds_text(meta: Mapping) -> str:
     return f"{low}{f' to {high}' if high != low else ''} seeds (group-sequential)"
 
 
-def headline_cells(meta: Mapping, arm: str, score: str, env: str) -> tuple[str, str] | None:
-    """A sequential study's verdict on a claim and the seeds it took (arm vs baseline, at
-    its last look), for README.md's table; None for a fixed-sample study."""
+def headline_cells(meta: Mapping, arm: str, score: str, env: str) -> tuple[str, str, str] | None:
+    """A sequential study's verdict on a claim, the seeds it took (arm vs baseline, at its
+    last look) and its estimate with the repeated interval the verdict rests on, for
+    README.md's table; None for a fixed-sample study."""
     seq = meta.get("sequential")
     rec = next((c for c in (seq or {}).get("comparisons", [])
                 if (c["arm"], c["score"], c["env"]) == (arm, score, env)), None)
@@ -207,8 +208,21 @@ def headline_cells(meta: Mapping, arm: str, score: str, env: str) -> tuple[str, 
         return None
     last = rec["looks"][-1]["look"] if rec["looks"] else len(seq["looks"])
     baseline = len(seq["looks"][last - 1]["seeds"][seq["baseline"]])
+    tested = label(score, float(seq["design"]["threshold"]))
+    if rec["looks"]:
+        x = rec["looks"][-1]
+        low, high = (_none_inf(v, sign) for v, sign in zip(x["interval"], (-1, 1)))
+        tested += (f", {SHORT_ESTIMATES[rec['test']]} {value(x['estimate'], score)}, repeated "
+                   f"CI [{value(low, score)}, {value(high, score)}]")
+    seeds = f"{rec['seeds']} vs {baseline}"
+    if rec["looks"] and (rec["looks"][-1]["n"], rec["looks"][-1]["n_baseline"]) != (
+            rec["seeds"], baseline):  # runs that never reached the threshold have no score
+        seeds += f" ({rec['looks'][-1]['n']} vs {rec['looks'][-1]['n_baseline']} with a score)"
     return (f"{rec['verdict']} (group-sequential{_at_look(rec['verdict'], last, ', look')})",
-            f"{rec['seeds']} vs {baseline}")
+            seeds, tested)
+
+
+SHORT_ESTIMATES = {"welch": "mean", "rank": "Hodges-Lehmann shift"}
 
 
 def claim_lines(folder_name: str, meta: Mapping) -> list[str]:
