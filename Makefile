@@ -30,7 +30,7 @@ ABLATION_ARGS = --budget $(BUDGET) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(ENVS),
 
 .PHONY: venv constraints test test-fast lint bench report check-reports readme flags walker \
 	walker-report hardcore-report hardcore-falls ablation-smoke design-card \
-	design-card-reports
+	design-card-reports design-card-baseline
 
 $(VENV)/.installed: pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
@@ -150,6 +150,20 @@ design-card-reports: venv
 		if [ -f $(SEQUENTIAL_RUNS)/$$study/meta.json ]; then \
 			$(PY) -m analysis report $(SEQUENTIAL_RUNS)/$$study --out reports/$$study || exit $$?; \
 		fi; \
+	done
+
+# The baseline's later seeds, trained ahead of the looks that need them: td3-fork-bc at
+# 150k steps, one command and folder per seed under SEQUENTIAL_RUNS, so each can be reused
+# as soon as it ends. Every study reuses them (the baseline runs while any comparison is
+# open), so this fills a core the looks leave idle: run it beside
+# `make design-card ABLATION_EXTRA="--max-concurrent 1"`, on seeds the looks have not
+# reached (a look that needs a seed still training here trains it too).
+BASELINE_SEEDS ?= 5 6 7 8 9
+design-card-baseline: venv
+	for seed in $(BASELINE_SEEDS); do \
+		$(PY) -m ablations run components --budget quick --envs BipedalWalker-v3 --steps 150000 \
+			--variants td3-fork-bc --seed-list $$seed --cpus-per-trial 1 --max-concurrent 1 \
+			--out $(SEQUENTIAL_RUNS)/baseline/s$$seed || exit $$?; \
 	done
 
 ABLATION_EXTRA ?=
