@@ -67,6 +67,7 @@ def test_the_report_shows_every_look_and_the_verdict(study):
     assert (f"Runs after look {len(looks)}: {2 * n} (seeds per arm: hidden=256-256 {n}, "
             f"hidden=400-300 {n}, 6 of them from look 1), against 20 for a fixed design at 10 "
             "seeds per arm.") in section
+    assert "adds" not in section.split("Runs after look", 1)[1].split("\n", 1)[0]  # all closed
     # The fixed-sample sections keep their place, after the looks, said to ignore them.
     assert text.index("## Group-sequential design") < text.index("## The study's claim")
     assert "ignore the looks" in section and "**Warning**" not in section
@@ -130,6 +131,8 @@ def test_a_study_stopped_between_looks_reports_its_open_comparison_once(tmp_path
     line = next(ln for ln in text.splitlines() if ln.startswith("- **hidden=256-256 vs"))
     assert "**Open after look 1** with 3 vs 3 seeds (3 vs 3 runs scored)" in line
     assert " at look " not in line
+    assert ("Look 2 adds 4 runs (hidden=256-256 to 5 seeds, hidden=400-300 to 5 seeds; fewer to "
+            "train where another study on the same `--out` has them)") in text
     (row,) = readme_block._claim_rows(tmp_path, {})
     assert row[3:5] == ["open after look 1 (group-sequential)", "3 vs 3"]
     claim = [ln for ln in reports_index._study_lines(tmp_path, "hidden")

@@ -17,7 +17,7 @@ from scipy import special
 
 from ..numbers import claims
 from ..numbers.scores import score_runs
-from ..numbers.sequential import Comparison, Look, State
+from ..numbers.sequential import Comparison, Look, State, next_counts
 from ..numbers.sequential_study import design_words, margin_text, seeds_taken, state_from_record, verdict
 from . import markdown as md
 
@@ -170,8 +170,29 @@ def section(study: str, meta: Mapping | None, tidy: pd.DataFrame) -> str:
                   f"recorded when the study ran: {'; '.join(wrong)}.", ""]
     lines += [_verdict_line(study, state, c, baseline, looks, envs, threshold) for c in comps
               if state.history[c.name]]
-    lines += ["", _runs_line(looks, d.max_seeds), "", _table(state, looks, baseline)]
+    lines += ["", _runs_line(looks, d.max_seeds) + _next_look(state, looks, baseline, tidy), "",
+              _table(state, looks, baseline)]
     return "\n".join(lines)
+
+
+def _next_look(state: State, looks, baseline: str, tidy: pd.DataFrame) -> str:
+    """While a comparison is open: the runs the next look adds and what they would take at
+    the mean run time so far (each run's own ``wall_time_s``)."""
+    have = {v: len(s) for v, s in looks[-1].items()}
+    grow = next_counts(state, have, baseline)
+    if not grow:
+        return ""
+    runs = sum(n - have[v] for v, n in grow.items())
+    text = (f" Look {len(looks) + 1} adds {runs} runs ("
+            + ", ".join(f"{v} to {n} seeds" for v, n in grow.items())
+            + "; fewer to train where another study on the same `--out` has them)")
+    if "wall_time_s" in tidy:
+        per_run = tidy.groupby(["variant", "env", "seed"])["wall_time_s"].max().dropna()
+        if len(per_run):
+            text += (f": about {runs * per_run.mean() / 3600:.1f} hours of training at the "
+                     f"{per_run.mean() / 60:.0f} minutes a run has taken so far (runs at once "
+                     "divide the wall time)")
+    return text + "."
 
 
 def _runs_line(looks, max_seeds: int) -> str:
