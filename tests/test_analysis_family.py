@@ -124,18 +124,23 @@ def test_the_family_holds_the_chance_of_any_false_verdict_under_alpha():
 
 
 def test_each_run_s_cpu_comes_from_its_part_or_its_reused_source():
+    """The committed shaping study: look 1 reused seeds 0-2 (the arm's from a part run on an
+    Intel Xeon, the baseline's from components on an AMD EPYC), look 2 trained seeds 3-4 on
+    an AMD EPYC."""
     meta = json.loads((ROOT / "reports" / "shaping" / "meta.json").read_text())
     cpus = run_cpus(meta)
     assert cpus[f"reward_shaping=off/{ENV}/s0"] == "Intel(R) Xeon(R) Processor"
     assert cpus[f"reward_shaping=on/{ENV}/s2"] == "AMD EPYC"  # reused from components
-    assert "*" not in cpus  # its one part trained nothing: no model for unlisted runs
-    scores = pd.DataFrame({"variant": ["reward_shaping=on"] * 3 + ["reward_shaping=off"] * 3,
-                           "env": ENV, "seed": [0, 1, 2] * 2})
+    assert cpus[f"reward_shaping=off/{ENV}/s3"] == "AMD EPYC"  # trained by look 2
+    scores = pd.DataFrame({"variant": ["reward_shaping=on"] * 5 + ["reward_shaping=off"] * 5,
+                           "env": ENV, "seed": [0, 1, 2, 3, 4] * 2})
     assert cpu_models(meta, scores, "reward_shaping=on", ENV) == ["AMD EPYC"]
+    assert cpu_models(meta, scores, "reward_shaping=off", ENV) == [
+        "AMD EPYC", "Intel(R) Xeon(R) Processor"]
     [note] = cpu_notes(meta, scores, "reward_shaping=on").values()
-    assert note == ("The two sides ran on different CPU models (reward_shaping=off: Intel(R) "
-                    "Xeon(R) Processor; reward_shaping=on: AMD EPYC), so the machine changes "
-                    "along with the arm.")
+    assert note == ("The two sides ran on different CPU models (reward_shaping=off: AMD EPYC, "
+                    "Intel(R) Xeon(R) Processor; reward_shaping=on: AMD EPYC), so the machine "
+                    "changes along with the arm.")
 
 
 def test_a_part_that_trained_nothing_names_no_cpu_model_of_its_own():

@@ -84,11 +84,13 @@ def test_the_cpu_models_of_a_crossing_verdict_are_named_under_the_table():
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     crossing = [row for row in _rows(text) if row[3].endswith(CPU_MARK)]
     assert crossing  # the committed one-factor studies reuse components' runs on AMD EPYC
-    [line] = [x for x in text.splitlines() if x.startswith("CPUs differ: in ")]
-    assert "Intel(R) Xeon(R) Processor" in line and "AMD EPYC" in line
-    for row in crossing:
+    lines = [x for x in text.splitlines() if x.startswith("CPUs differ: in ")]
+    assert all("Intel(R) Xeon(R) Processor" in x and "AMD EPYC" in x for x in lines)
+    for row in crossing:  # each crossing study is named under exactly one pair of models
         study = row[6].split("]")[0].lstrip("[")
-        assert study in line.split(", the arm ran")[0]
+        named = [x.removeprefix("CPUs differ: in ").split(", the arm ran")[0].split(", ")
+                 for x in lines]
+        assert sum(study in studies for studies in named) == 1
 
 
 def test_the_hardcore_row_says_where_its_runs_stand(tmp_path):
