@@ -123,16 +123,19 @@ def records_from_grid(grid, plan: Plan, runs_root: str | None) -> list[TrialReco
         path = result.path
         trial_id = metrics.get("trial_id") or "_".join(Path(path).name.rsplit("_", 2)[-2:])
         state = tune_status.get(str(trial_id))
+        run_dir = f"{runs_root}/{Path(path).name}" if runs_root else None
+        # The run folder's actor.pt is written when the run ends: a trial finished before a
+        # resume has it, while its restored last result (result.json) never says done.
+        ended = run_dir is not None and Path(f"{run_dir}/actor.pt").is_file()
         if result.error is not None or state == "ERROR":
             status = "error"
-        elif metrics.get("done") and state in ("TERMINATED", None):
+        elif (metrics.get("done") or ended) and state in ("TERMINATED", None):
             # not TERMINATED alone: Tune also marks the trials it stopped on Ctrl-C so
             status = "finished"
         else:
             status = "unfinished"
         progress = episodes = attempts_text = None
-        if runs_root:
-            run_dir = f"{runs_root}/{Path(path).name}"
+        if run_dir is not None:
             progress = _read_csv(local, f"{run_dir}/progress.csv")
             episodes = _read_csv(local, f"{run_dir}/episodes.csv")
             attempts_text = _read_text(local, f"{run_dir}/attempts.jsonl")
