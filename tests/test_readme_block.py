@@ -117,7 +117,9 @@ def test_the_hardcore_row_says_where_its_runs_stand(tmp_path):
     assert row[3] == "finished; two runs per arm: no test"
     best = pd.read_csv(folder / "fall_outcomes.csv").query("actor == 'best'").set_index("variant")
     assert row[2].endswith(f"{best.loc['td3-fork-bc', 'finished_rate']:.2f} vs "
-                           f"{best.loc['td3-fork', 'finished_rate']:.2f} (of 5)")
+                           f"{best.loc['td3-fork', 'finished_rate']:.2f} (of "
+                           f"{best.loc['td3-fork-bc', 'episodes']} episodes each: "
+                           f"{best.loc['td3-fork-bc', 'runs']} runs x 100 courses)")
     assert row[4:] == ["2 vs 2", "-", "[hardcore](reports/hardcore/README.md)"]
 
     progress.assign(status="finished").to_csv(folder / "progress.csv", index=False)

@@ -205,7 +205,7 @@ def _hardcore_row(root: Path) -> list[list[str]]:
         if {arm, baseline} <= set(best.index):
             tested = (f"{tested} by the best actors, {best.loc[arm, 'finished_rate']:.2f} vs "
                       f"{best.loc[baseline, 'finished_rate']:.2f} "
-                      f"(of {int(best.loc[arm, 'episodes'])})")
+                      f"{_episodes_of(best.loc[arm])}")
     seeds = progress.groupby("variant")["seed"].nunique()
     return [["BC helps TD3-FORK on Hardcore", _versus(arm, baseline), tested, status,
              f"{seeds[arm]} vs {seeds[baseline]}", "-", _link("hardcore")]]
@@ -311,3 +311,11 @@ def update_all(root: Path = ROOT, check: bool = False) -> list[str]:
     else:
         index.write_text(text, encoding="utf-8")
     return stale
+
+
+def _episodes_of(row: pd.Series) -> str:
+    """``(of 200 episodes each: 2 runs x 100 courses)``: what a finished rate is out of."""
+    episodes, runs = int(row["episodes"]), int(row["runs"])
+    if runs > 0 and episodes % runs == 0:
+        return f"(of {episodes} episodes each: {runs} runs x {episodes // runs} courses)"
+    return f"(of {episodes} episodes each)"
