@@ -161,7 +161,8 @@ def _evidence_line(r: pd.Series) -> str:
         return (f"- {r['label']}: {values}; every run scored {same}, so there is no spread "
                 "to plan from.")
     needed = md.seeds_needed(r["seeds_needed"])
-    return (f"- {r['label']}: {values}; difference of means {md.num(r['mean_diff'], sign=True)}, "
+    diff = md.num(r["mean_diff"], digits, sign=True)
+    return (f"- {r['label']}: {values}; difference of means {diff}, "
             f"Hedges' g {md.num(g, 2, sign=True)}: a two-sided t-test at {r['alpha']:g} would "
             f"need {needed} seeds per arm for 80% power against an effect that size.")
 
