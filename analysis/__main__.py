@@ -241,10 +241,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim = commands.add_parser(
         "sequential-sim",
         help="print the simulated tables of the group-sequential design (minutes)")
-    sim.add_argument("--studies", type=int, default=4000,
-                     help="simulated studies per row of the null table; half as many per row "
-                          "of the others (default 4000)")
-    sim.add_argument("--spending", choices=("obf", "pocock"), default="obf")
+    from .numbers.sequential_sim import add_arguments
+
+    add_arguments(sim)
     return parser
 
 

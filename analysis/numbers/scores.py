@@ -366,3 +366,11 @@ def censored_median(steps: pd.Series) -> float:
     any that did: inf when the median falls on such a seed."""
     return float(np.median(pd.to_numeric(steps, errors="coerce").astype(float).fillna(np.inf)))
 
+
+def run_times(tidy: pd.DataFrame) -> pd.Series:
+    """Each run's own training and evaluation seconds (its last ``wall_time_s``, summed over
+    resumes by the loop), by (variant, env, seed) in the table's order; NaN where unknown,
+    empty when the table has no timings."""
+    if "wall_time_s" not in tidy:
+        return pd.Series(dtype=float)
+    return tidy.groupby(["variant", "env", "seed"], sort=False)["wall_time_s"].max()

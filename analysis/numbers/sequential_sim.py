@@ -207,14 +207,19 @@ def spending_table(design: Design, studies: int) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m analysis.numbers.sequential_sim",
-                                description="the simulated tables of the sequential design "
-                                            "in analysis/README.md")
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of the simulation (here and in ``python -m analysis sequential-sim``)."""
     p.add_argument("--studies", type=int, default=4000,
                    help="simulated studies per row of the null table; half as many per row of "
                         "the others (default 4000)")
     p.add_argument("--spending", choices=("obf", "pocock"), default="obf")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m analysis.numbers.sequential_sim",
+                                description="the simulated tables of the sequential design "
+                                            "in analysis/README.md")
+    add_arguments(p)
     args = p.parse_args(argv)
     if args.studies < 2:
         p.error(f"--studies must be >= 2, got {args.studies}")

@@ -16,7 +16,7 @@ import pandas as pd
 from scipy import special
 
 from ..numbers import claims
-from ..numbers.scores import score_runs
+from ..numbers.scores import run_times, score_runs
 from ..numbers.sequential import Comparison, Look, State, next_counts
 from ..numbers.sequential_study import design_words, margin_text, seeds_taken, state_from_record, verdict
 from . import markdown as md
@@ -186,12 +186,11 @@ def _next_look(state: State, looks, baseline: str, tidy: pd.DataFrame) -> str:
     text = (f" Look {len(looks) + 1} adds {runs} runs ("
             + ", ".join(f"{v} to {n} seeds" for v, n in grow.items())
             + "; fewer to train where another study on the same `--out` has them)")
-    if "wall_time_s" in tidy:
-        per_run = tidy.groupby(["variant", "env", "seed"])["wall_time_s"].max().dropna()
-        if len(per_run):
-            text += (f": about {runs * per_run.mean() / 3600:.1f} hours of training at the "
-                     f"{per_run.mean() / 60:.0f} minutes a run has taken so far (runs at once "
-                     "divide the wall time)")
+    per_run = run_times(tidy).dropna()
+    if len(per_run):
+        text += (f": about {runs * per_run.mean() / 3600:.1f} hours of training at the "
+                 f"{per_run.mean() / 60:.0f} minutes a run has taken so far (runs at once "
+                 "divide the wall time)")
     return text + "."
 
 

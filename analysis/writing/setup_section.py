@@ -11,7 +11,7 @@ import pandas as pd
 from algos.schema import run_name
 
 from ..numbers.load import Study
-from ..numbers.scores import TRAIN_WINDOW
+from ..numbers.scores import TRAIN_WINDOW, run_times
 from . import markdown as md
 
 
@@ -106,10 +106,8 @@ def _run_time_rows(study: Study) -> list[list[str]]:
     compute behind the data, which the wall time of the parts misses for reused runs (a
     look or part that only reused runs took 0 s). Split into the runs this study's parts
     trained, those reused from earlier results and those imported, where it has either."""
-    tidy, meta = study.tidy, study.meta or {}
-    if "wall_time_s" not in tidy:
-        return []
-    per_run = tidy.groupby(["variant", "env", "seed"], sort=False)["wall_time_s"].max()
+    meta = study.meta or {}
+    per_run = run_times(study.tidy)
     known = {run_name(v, e, int(s)): t for (v, e, s), t in per_run.items() if not md.missing(t)}
     if not known:
         return []
