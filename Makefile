@@ -30,7 +30,7 @@ ABLATION_ARGS = --budget $(BUDGET) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(ENVS),
 
 .PHONY: venv constraints test test-fast lint bench report check-reports readme flags walker \
 	walker-report hardcore-report hardcore-falls ablation-smoke design-card \
-	design-card-reports design-card-baseline
+	design-card-reports design-card-baseline design-card-keep
 
 $(VENV)/.installed: pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
@@ -151,6 +151,13 @@ design-card-reports: venv
 			$(PY) -m analysis report $(SEQUENTIAL_RUNS)/$$study --out reports/$$study || exit $$?; \
 		fi; \
 	done
+
+# The design card's finished runs that no report holds yet (a look still running, baseline
+# seeds trained ahead), exported to reports/pending-runs: committed, `--reuse reports` finds
+# them, so a new machine does not train them again (ablations/README.md, "Finished runs kept
+# in the repository"). Run it after design-card-reports, which may have reported some.
+design-card-keep: venv
+	$(PY) -m ablations keep $(SEQUENTIAL_RUNS) --out reports/pending-runs
 
 # The baseline's later seeds, trained ahead of the looks that need them: td3-fork-bc at
 # 150k steps, one command and folder per seed under SEQUENTIAL_RUNS, so each can be reused

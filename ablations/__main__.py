@@ -1,6 +1,8 @@
 """``python -m ablations list``, ``python -m ablations run STUDY --budget B ...``,
 ``python -m ablations merge PART_DIR ... --out DIR`` (one study from parts run separately) and
-``python -m ablations export EXPERIMENT --out DIR`` (the tables of a study still running).
+``python -m ablations export EXPERIMENT --out DIR`` (the tables of a study still running) and
+``python -m ablations keep RUNS --out DIR`` (finished runs no report holds yet, kept in the
+repository).
 
 Every input is validated (studies, budgets, envs, variants, settings: each config through
 ``TD3Config`` and each env through ``check_env``) before Ray is imported, so a mistake fails
@@ -46,6 +48,7 @@ examples:
   RAY_ADDRESS=head-node:6379 python -m ablations run all --budget paper --storage /shared/results
   python -m ablations merge results/part1/components results/part2/components --out results/components
   python -m ablations export results/components --out results/components-so-far
+  python -m ablations keep ../runs/sequential --out reports/pending-runs
 
 Re-running the same command resumes an interrupted experiment (finished trials are kept).
 Exit status: 0 all trials finished, 1 some trial errored (tables still written) or an OS
@@ -91,7 +94,7 @@ def _positive_float(text: str) -> float:
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog=command_name("ablations"), description="TD3-FORK+BC ablation grids on Ray Tune.",
                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", metavar="{list,run,merge,export}", parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", metavar="{list,run,merge,export,keep}", parser_class=_Parser)
 
     ls = sub.add_parser("list", help="studies, their factors and run counts per budget")
     ls.add_argument("--envs", nargs="+", metavar="ENV",
@@ -165,6 +168,15 @@ def _parser() -> argparse.ArgumentParser:
                    help="a run's experiment folder, OUT/<study>/ (it holds ablation.json)")
     e.add_argument("--out", required=True, metavar="DIR",
                    help="where tidy.csv, tidy.parquet, episodes.csv, trials.csv and meta.json go")
+
+    k = sub.add_parser("keep", help="export every experiment below RUNS that has a finished run "
+                                    "no report holds yet (no Ray; nothing in RUNS is changed)")
+    k.add_argument("runs", metavar="RUNS", help="a folder of experiments (the --out of runs)")
+    k.add_argument("--out", required=True, metavar="DIR",
+                   help="where the exports go, one folder per experiment, with a README.md")
+    k.add_argument("--reports", default="reports", metavar="DIR",
+                   help="the committed reports: a run in a tidy.csv below it is not kept "
+                        "(default: reports)")
     return p
 
 
@@ -384,6 +396,19 @@ def _export(args, argv: list[str]) -> int:
     return 0
 
 
+def _keep(args, argv: list[str]) -> int:
+    from ablations.keep import check_folders, keep
+
+    command = " ".join(shlex.quote(a) for a in ["python", "-m", "ablations", *argv])
+    check_folders(Path(args.runs), Path(args.reports))
+    prepare_folder(Path(args.out), "--out")
+    kept = keep(Path(args.runs), Path(args.out), Path(args.reports), command, echo=print)
+    runs = sum(len(k.unreported) for k in kept)
+    print(f"kept {runs} finished run(s) not yet in a report, in {len(kept)} folder(s) of "
+          f"{args.out} (listed in {Path(args.out) / 'README.md'})")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
@@ -397,6 +422,8 @@ def main(argv: list[str] | None = None) -> int:
             return _merge(args, argv)
         if args.command == "export":
             return _export(args, argv)
+        if args.command == "keep":
+            return _keep(args, argv)
         return _run(args)
     except (PlanError, ConfigError, UnwritableError) as exc:
         return fail(str(exc), 2)

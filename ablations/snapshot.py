@@ -53,6 +53,10 @@ def experiment_plan(experiment: Path) -> Plan:
         raise PlanError(f"{experiment} is not an experiment of python -m ablations run (no "
                         f"{IDENTITY_FILE}); give OUT/<study> of a run")
     identity = _read_json(path, "the experiment's identity")
+    missing = [k for k in ("study", "budget", "envs", "seeds", "variants") if k not in identity]
+    if missing:
+        raise PlanError(f"{path} lacks {', '.join(missing)}: not an identity that python -m "
+                        "ablations run wrote")
     return plan(identity["study"], identity["budget"], envs=identity["envs"],
                 seeds=identity["seeds"], steps=identity.get("steps"),
                 variants=identity["variants"], overrides=identity.get("overrides") or {},
@@ -138,7 +142,8 @@ def export_experiment(experiment: str | Path, out: str | Path, command: str) -> 
                                                    "status": "pending"} for k in pending])],
                            ignore_index=True)
         for column in ("last_step", "evaluations", "attempts"):
-            trials[column] = trials[column].astype("Int64")  # whole numbers, empty if pending
+            if column in trials:  # absent when no trial has a run folder yet
+                trials[column] = trials[column].astype("Int64")  # whole numbers, empty if pending
     export.write_tables(out, tidy, export.episodes_table(p, records), trials, meta,
                         export.plan_configs(p))
     return out, meta

@@ -2,6 +2,7 @@
 Ray), on a synthetic experiment folder laid out as ``ablations run`` lays it out."""
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -79,12 +80,26 @@ def test_the_tables_of_a_study_still_running(tmp_path):
     assert len(study.tidy) == 6 and study.episodes is not None
 
 
+def test_an_experiment_with_no_run_folder_yet(tmp_path):
+    """A look whose every run was reused, or a run that has not started a trial: all pending."""
+    exp = _experiment(tmp_path)
+    shutil.rmtree(exp / "runs")
+    out, meta = export_experiment(exp, tmp_path / "out", "")
+    assert meta["trial_status"] == {"finished": 0, "error": 0, "unfinished": 0, "pending": 4}
+    assert pd.read_csv(out / "trials.csv")["status"].tolist() == ["pending"] * 4
+    assert pd.read_csv(out / "tidy.csv").empty
+
+
 def test_refusals(tmp_path):
     with pytest.raises(PlanError, match="no experiment folder"):
         export_experiment(tmp_path / "nothing", tmp_path / "out", "")
     (tmp_path / "plain").mkdir()
     with pytest.raises(PlanError, match="no ablation.json"):
         export_experiment(tmp_path / "plain", tmp_path / "out", "")
+    (tmp_path / "bare").mkdir()
+    (tmp_path / "bare" / "ablation.json").write_text('{"study": "components"}')
+    with pytest.raises(PlanError, match="ablation.json lacks budget, envs, seeds, variants: not an"):
+        export_experiment(tmp_path / "bare", tmp_path / "out", "")
     exp = _experiment(tmp_path)
     with pytest.raises(PlanError, match="is the experiment itself"):
         export_experiment(exp, exp, "")
