@@ -26,9 +26,9 @@ import pandas as pd
 from ablations import export
 from ablations.meta import now
 from ablations.storage import IDENTITY_FILE
-from ablations.studies import Plan, PlanError, plan
+from ablations.studies import Plan, PlanError, Trial, plan
 from ablations.trainable import ATTEMPTS_FILE, DIVERGED_FILE
-from algos.schema import run_name
+from algos.schema import run_dirname, run_name
 
 RUNS_SUBDIR = "runs"  # as ablations.tune.RUNS_SUBDIR (not imported: that module is slow)
 
@@ -80,7 +80,7 @@ def _status(run_dir: Path, trial_dir: Path) -> str:
     return "finished" if (run_dir / "actor.pt").is_file() else "unfinished"
 
 
-def _record(run_dir: Path, config: dict, experiment: Path) -> export.TrialRecord:
+def _record(run_dir: Path, trial: Trial, experiment: Path) -> export.TrialRecord:
     """A run folder as :mod:`ablations.export` takes it (trial id: the folder's last two
     ``_`` fields, as ``run``'s export reads it)."""
     attempts_path = run_dir / ATTEMPTS_FILE
@@ -88,8 +88,8 @@ def _record(run_dir: Path, config: dict, experiment: Path) -> export.TrialRecord
              if attempts_path.is_file() else [])
     status = _status(run_dir, experiment / run_dir.name)
     return export.TrialRecord(
-        trial_id="_".join(run_dir.name.rsplit("_", 2)[-2:]), variant=str(config["variant"]),
-        env=str(config["env"]), seed=int(config["seed"]), status=status,
+        trial_id="_".join(run_dir.name.rsplit("_", 2)[-2:]), variant=trial.variant,
+        env=trial.env, seed=trial.seed, status=status,
         error_line="diverged (see the trial's diverged.json)" if status == "error" else "",
         path=str(experiment / run_dir.name), progress=_csv(run_dir / "progress.csv"),
         episodes=_csv(run_dir / "episodes.csv"), attempts=len(lines) or None,
@@ -98,18 +98,23 @@ def _record(run_dir: Path, config: dict, experiment: Path) -> export.TrialRecord
 
 def experiment_records(experiment: Path, p: Plan) -> tuple[list[export.TrialRecord], list[str]]:
     """The plan's trials that have a run folder, in the plan's order, and the names of
-    those that have none yet."""
-    found = {}
+    those that have none yet. A run folder is the plan trial whose folder name it starts
+    with (``algos.schema.run_dirname``: the study's variant, which the run's config.json,
+    holding only the preset, does not name)."""
+    by_dirname = {run_dirname(t.variant, t.env, t.seed): t for t in p.trials}
+    found: dict[str, tuple[Path, Trial]] = {}
     for config_path in sorted((experiment / RUNS_SUBDIR).glob("*/config.json")):
-        config = _read_json(config_path, "run config")
-        key = run_name(config["variant"], config["env"], int(config["seed"]))
+        trial = by_dirname.get(config_path.parent.name.rsplit("_", 2)[0])
+        if trial is None:
+            raise PlanError(f"run folder {config_path.parent.name} is no trial of the "
+                            f"experiment's grid ({experiment / IDENTITY_FILE})")
+        key = run_name(trial.variant, trial.env, trial.seed)
         if key in found:
-            raise PlanError(f"two run folders hold {key}: {found[key].parent.name} and "
+            raise PlanError(f"two run folders hold {key}: {found[key][0].name} and "
                             f"{config_path.parent.name}")
-        found[key] = config_path
+        found[key] = (config_path.parent, trial)
     planned = [run_name(t.variant, t.env, t.seed) for t in p.trials]
-    records = [_record(found[k].parent, _read_json(found[k], "run config"), experiment)
-               for k in planned if k in found]
+    records = [_record(*found[k], experiment) for k in planned if k in found]
     return export.sort_records(records, p), [k for k in planned if k not in found]
 
 

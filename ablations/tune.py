@@ -43,7 +43,7 @@ from ablations.reuse import Reused
 from ablations.storage import check_identity, is_uri, read_identity, storage_root, write_identity
 from ablations.studies import Plan, PlanError
 from ablations.trainable import CONSOLE_METRICS, CRASH_ONCE_ENV, Runtime, _trainable
-from algos.schema import run_name
+from algos.schema import run_dirname, run_name
 
 RUNS_SUBDIR = "runs"  # <experiment>/runs/<trial folder>/: the run folders (local storage)
 
@@ -76,9 +76,7 @@ def trial_name(trial) -> str:
 
 def trial_dirname(trial) -> str:
     c = trial.config["run"]
-    safe = "".join(ch if ch.isalnum() or ch in "-." else "_"
-                   for ch in f"{c['variant']}_{c['env']}_s{c['seed']}")
-    return f"{safe}_{trial.trial_id}"
+    return f"{run_dirname(c['variant'], c['env'], c['seed'])}_{trial.trial_id}"
 
 
 # ---- Ray ----------------------------------------------------------------------------------

@@ -43,6 +43,14 @@ def run_name(variant: str, env: str, seed: int) -> str:
     return f"{variant}/{env}/s{seed}"
 
 
+def run_dirname(variant: str, env: str, seed: int) -> str:
+    """The start of a trial's folder name (Tune's trial folder, and the run folder below
+    ``runs/``), before Tune's trial id: ``hidden_256-256_BipedalWalker-v3_s0`` for
+    ``hidden=256-256``. The study's variant, not the config's preset: two variants of a
+    one-factor study share their preset."""
+    return "".join(ch if ch.isalnum() or ch in "-." else "_" for ch in f"{variant}_{env}_s{seed}")
+
+
 # ---- a study's meta.json (ablations.meta, ablations.merge, analysis.numbers.importers) ----
 
 # Version 1: the meta.json below. Files written before the version was recorded have none

@@ -12,6 +12,7 @@ import pytest
 
 from ablations.snapshot import export_experiment
 from ablations.studies import PlanError, plan
+from algos.schema import run_dirname
 from analysis.numbers.load import load_study
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,6 +89,35 @@ def test_an_experiment_with_no_run_folder_yet(tmp_path):
     assert meta["trial_status"] == {"finished": 0, "error": 0, "unfinished": 0, "pending": 4}
     assert pd.read_csv(out / "trials.csv")["status"].tolist() == ["pending"] * 4
     assert pd.read_csv(out / "tidy.csv").empty
+
+
+def test_the_variants_of_a_one_factor_study_are_told_apart(tmp_path):
+    """hidden=400-300 and hidden=256-256 share the preset td3-fork-bc, the only variant a
+    run's config.json names: the run folder's name (the study's variant) tells them apart."""
+    p = plan("hidden", "smoke", envs=["Pendulum-v1"], seeds=1)
+    exp = tmp_path / "hidden"
+    exp.mkdir()
+    (exp / "ablation.json").write_text(json.dumps(p.identity()))
+    (exp / "meta.json").write_text(json.dumps({"schema_version": 1, "study": "hidden",
+                                               "finished": None}))
+    for i, t in enumerate(p.trials):
+        run = exp / "runs" / f"{run_dirname(t.variant, t.env, t.seed)}_ab123_{i:05d}"
+        run.mkdir(parents=True)
+        (run / "config.json").write_text(t.config.to_json())
+        (run / "progress.csv").write_text(PROGRESS)
+    assert [t.variant for t in p.trials] == ["hidden=400-300", "hidden=256-256"]
+    assert {json.loads(c.read_text())["variant"] for c in exp.rglob("config.json")} == {
+        "td3-fork-bc"}
+    out, _ = export_experiment(exp, tmp_path / "out", "")
+    tidy = pd.read_csv(out / "tidy.csv")
+    assert tidy.groupby("variant")["hidden"].first().to_dict() == {
+        "hidden=256-256": "256-256", "hidden=400-300": "400-300"}
+    stray = exp / "runs" / "hidden_64-64_Pendulum-v1_s0_ab123_00002"
+    stray.mkdir()
+    (stray / "config.json").write_text(p.trials[0].config.to_json())
+    with pytest.raises(PlanError, match="run folder hidden_64-64_Pendulum-v1_s0_ab123_00002 is "
+                                        "no trial of the experiment's grid"):
+        export_experiment(exp, tmp_path / "again", "")
 
 
 def test_refusals(tmp_path):
