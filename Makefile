@@ -77,9 +77,10 @@ report: venv
 		$(PY) -m analysis regenerate reports/$(STUDY); \
 	fi
 
-# Every committed report must equal a fresh regeneration from its committed tidy table.
+# Every committed report must equal a fresh regeneration from its committed tidy table, and
+# the studies that share the td3-fork-bc baseline hold one run of it per seed.
 check-reports: venv
-	$(PY) -m pytest -q tests/test_reports_current.py
+	$(PY) -m pytest -q tests/test_reports_current.py tests/test_reports_shared_baseline.py
 
 # README.md's generated headline and reports/README.md, from the committed reports;
 # algos/README.md's flags table, from TD3Config.
