@@ -165,14 +165,15 @@ design-card-keep: venv
 # as soon as it ends. Every study reuses them (the baseline runs while any comparison is
 # open), so this fills a core the looks leave idle: run it beside
 # `make design-card ABLATION_EXTRA="--max-concurrent 1"`. The furthest seed first, where
-# the looks arrive last; a seed a study has already trained is reused from it, not run.
+# the looks arrive last; a seed a study has already trained, or that reports/ holds (a report,
+# or reports/pending-runs: see design-card-keep), is reused from it, not run.
 BASELINE_SEEDS ?= 9 8 7 6 5
 BASELINE_REUSE = $(if $(wildcard $(SEQUENTIAL_RUNS)/*/meta.json),$(SEQUENTIAL_RUNS))
 design-card-baseline: venv
 	for seed in $(BASELINE_SEEDS); do \
 		$(PY) -m ablations run components --budget quick --envs BipedalWalker-v3 --steps 150000 \
 			--variants td3-fork-bc --seed-list $$seed --cpus-per-trial 1 --max-concurrent 1 \
-			$(if $(BASELINE_REUSE),--reuse $(BASELINE_REUSE)) \
+			--reuse reports $(BASELINE_REUSE) \
 			--out $(SEQUENTIAL_RUNS)/baseline/s$$seed || exit $$?; \
 	done
 
