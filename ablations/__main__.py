@@ -151,6 +151,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="validate and print the grid; run nothing")
     _sequential_arguments(r)
 
+    _table_commands(sub)
+    return p
+
+
+def _table_commands(sub) -> None:
+    """merge, export and keep: study tables from parts, from a running experiment, and the
+    finished runs no report holds yet."""
     m = sub.add_parser("merge", help="one study folder from parts of a study run separately")
     m.add_argument("parts", nargs="+", metavar="PART_DIR",
                    help="exported study folders (OUT/<study>/ of each part's run)")
@@ -177,7 +184,6 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("--reports", default="reports", metavar="DIR",
                    help="the committed reports: a run in a tidy.csv below it is not kept "
                         "(default: reports)")
-    return p
 
 
 def _sequential_arguments(r) -> None:
