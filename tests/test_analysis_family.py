@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from analysis.numbers import claims, family, stats
-from analysis.writing.setup_section import cpu_models, cpu_notes, run_cpus
+from analysis.writing.setup_section import cpu_model_names, cpu_models, cpu_notes, run_cpus
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = "BipedalWalker-v3"
@@ -177,3 +177,26 @@ def test_runs_on_one_cpu_model_or_of_unknown_machines_get_no_note():
     assert cpu_notes(mixed, scores, "a") == {
         (ENV, "b"): "The two sides ran on different CPU models (b: X, Y; a: X), so the machine "
                     "changes along with the arm."}
+
+
+def test_a_joined_folders_cpu_entry_names_each_model_once():
+    joined = ("AMD EPYC (reused from reports/components/parts/fork-and-bc, ../sequential/hidden/"
+              "looks/2/hidden); Intel(R) Xeon(R) Processor (reused from reports/hidden/parts/arms) "
+              "(reused from reports/hidden); AMD EPYC (reused from ../sequential/shaping)")
+    assert cpu_model_names(joined) == ["AMD EPYC", "Intel(R) Xeon(R) Processor"]
+    assert cpu_model_names("Intel(R) Xeon(R) Processor") == ["Intel(R) Xeon(R) Processor"]
+    assert cpu_model_names("AMD EPYC") == ["AMD EPYC"]
+
+
+def test_the_cpu_note_counts_runs_of_a_joined_folder_under_each_model():
+    joined = "AMD EPYC (reused from a); Intel(R) Xeon(R) Processor (reused from b)"
+    meta = {"trials": 3, "trials_reused": 3, "reused": [
+        {"trial": "x=1/E/s0", "machine": {"cpu": "AMD EPYC"}},
+        {"trial": "x=2/E/s0", "machine": {"cpu": "AMD EPYC"}},
+        {"trial": "x=2/E/s1", "machine": {"cpu": joined}}]}
+    scores = pd.DataFrame({"variant": ["x=1", "x=2", "x=2"], "env": "E", "seed": [0, 0, 1]})
+    assert cpu_models(meta, scores, "x=2", "E") == ["AMD EPYC", "Intel(R) Xeon(R) Processor"]
+    assert cpu_notes(meta, scores, "x=1") == {("E", "x=2"): (
+        "The two sides ran on different CPU models (x=2: AMD EPYC, Intel(R) Xeon(R) Processor; "
+        "x=1: AMD EPYC), so the machine changes along with the arm. (1 of these runs came from "
+        "folders that joined runs of several CPU models; each is counted under all of them.)")}

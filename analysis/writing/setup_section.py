@@ -4,6 +4,7 @@ its parts and, when it reused earlier runs, where each run ran."""
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 
 import pandas as pd
@@ -297,12 +298,43 @@ def _trained_runs(meta: dict) -> bool:
     return not reused or (meta.get("trials") or 0) > reused
 
 
-def cpu_models(meta: dict | None, scores: pd.DataFrame, variant: str, env: str) -> list[str]:
-    """The CPU models the runs of ``variant`` on ``env`` ran on (empty when any is unknown)."""
+def cpu_model_names(value: str) -> list[str]:
+    """The CPU models one meta.json ``cpu`` entry names, each once. A folder that joined
+    runs of several machines records ``MODEL (its sources); MODEL (its sources)``, and a
+    study that reused from such a folder keeps that whole entry for each run it took, so
+    the run is one of those models. A model's own parentheses (``Intel(R)``) follow no space
+    and stay."""
+    pieces, depth, start = [], 0, 0
+    for i, ch in enumerate(value):
+        depth += (ch == "(") - (ch == ")")
+        if ch == ";" and depth == 0:
+            pieces.append(value[start:i])
+            start = i + 1
+    pieces.append(value[start:])
+    names = []
+    for piece in pieces:
+        name = piece.strip()
+        while (m := re.search(r"\s\([^()]*\)$", name)):  # a trailing " (sources)" group
+            name = name[: m.start()].rstrip()
+        if name and name not in names:
+            names.append(name)
+    return names
+
+
+def _run_models(meta: dict | None, scores: pd.DataFrame, variant: str, env: str) -> list | None:
+    """Per run of ``variant`` on ``env``, the CPU models its entry names (None when any
+    run's is unknown)."""
     cpus = run_cpus(meta)
     seeds = scores.loc[(scores["variant"] == variant) & (scores["env"] == env), "seed"]
     found = [cpus.get(run_name(variant, env, int(s)), cpus.get("*")) for s in seeds]
-    return [] if not found or None in found else sorted(set(found))
+    return None if not found or None in found else [cpu_model_names(c) for c in found]
+
+
+def cpu_models(meta: dict | None, scores: pd.DataFrame, variant: str, env: str) -> list[str]:
+    """The CPU models the runs of ``variant`` on ``env`` ran on (empty when any is unknown);
+    a run whose entry names several (see :func:`cpu_model_names`) counts under each."""
+    runs = _run_models(meta, scores, variant, env)
+    return sorted({name for names in runs for name in names}) if runs else []
 
 
 def cpu_notes(meta: dict | None, scores: pd.DataFrame, baseline: str) -> dict:
@@ -315,7 +347,11 @@ def cpu_notes(meta: dict | None, scores: pd.DataFrame, baseline: str) -> dict:
             continue
         arm, base = (cpu_models(meta, scores, v, env) for v in (variant, baseline))
         if arm and base and (arm != base or len(arm) > 1):
+            several = sum(len(names) > 1 for v in (variant, baseline)
+                          for names in _run_models(meta, scores, v, env))
             notes[(env, variant)] = (
                 f"The two sides ran on different CPU models ({variant}: {', '.join(arm)}; "
-                f"{baseline}: {', '.join(base)}), so the machine changes along with the arm.")
+                f"{baseline}: {', '.join(base)}), so the machine changes along with the arm."
+                + (f" ({several} of these runs came from folders that joined runs of several "
+                   "CPU models; each is counted under all of them.)" if several else ""))
     return notes
