@@ -90,7 +90,7 @@ class Reused:
 
     def provenance(self) -> dict[str, Any]:
         c = self.candidate
-        machine = c.source.meta.get("machine") or {}
+        machine = run_machine(c.source.meta, c.trial_id, run_name(c.variant, c.env, c.seed))
         extra = {"measured_differently": self.mismatches} if self.mismatches else {}
         return {**extra,
             "trial": self.key,
@@ -103,6 +103,21 @@ class Reused:
             "commit": machine.get("commit"),
             "machine": {k: v for k, v in machine.items() if k != "commit"},
         }
+
+
+def run_machine(meta: dict, trial_id: str, run: str) -> dict:
+    """The machine (with its commit) that trained one run of a study folder: the run's own
+    entry where the folder reused it, else the part that trained it, else the folder's own.
+    A folder joined from parts, or one that only reused, records its ``machine`` as one text
+    per key over every source (``MODEL (sources); ...``), which names no single run's."""
+    for r in meta.get("reused") or []:
+        if r.get("trial_id") == trial_id:
+            return {**(r.get("machine") or {}), "commit": r.get("commit")}
+    for p in meta.get("parts") or []:
+        trained = (p.get("trials") or 0) > (p.get("trials_reused") or 0)
+        if trained and run in (p.get("runs") or []) and p.get("machine"):
+            return p["machine"]
+    return meta.get("machine") or {}
 
 
 def normalise(config: dict) -> dict:

@@ -220,3 +220,22 @@ def test_the_report_says_which_runs_ran_where(tmp_path):
     part_row = next(line for line in readme.splitlines() if line.startswith(f"| `{baseline}` |"))
     session_commit = json.loads((baseline / "meta.json").read_text())["sessions"][0]["commit"]
     assert part_row.split(" | ")[2] == session_commit != "1111111"
+
+
+def test_a_reused_run_keeps_the_machine_that_trained_it_not_its_folders_joined_one():
+    from ablations.reuse import run_machine
+
+    intel = {"cpu": "Intel(R) Xeon(R) Processor", "commit": "aaa1111"}
+    amd = {"cpu": "AMD EPYC", "commit": "bbb2222"}
+    joined = {"cpu": "AMD EPYC (reused from x); Intel(R) Xeon(R) Processor (part 2)",
+              "commit": "aaa1111 (part 2); bbb2222 (reused from x)"}
+    meta = {"machine": joined,
+            "parts": [{"trials": 2, "trials_reused": 2, "runs": ["v/E/s0", "v/E/s1"],
+                       "machine": joined},
+                      {"trials": 2, "trials_reused": 0, "runs": ["v/E/s2", "v/E/s3"],
+                       "machine": intel}],
+            "reused": [{"trial": "v/E/s0", "trial_id": "ab_00000", "commit": "bbb2222",
+                        "machine": {"cpu": "AMD EPYC"}}]}
+    assert run_machine(meta, "ab_00000", "v/E/s0") == amd  # its own reused entry
+    assert run_machine(meta, "cd_00001", "v/E/s3") == intel  # the part that trained it
+    assert run_machine({"machine": amd}, "ef_00000", "v/E/s0") == amd  # a plain run's folder
