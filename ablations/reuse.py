@@ -235,10 +235,20 @@ def covers(c: Candidate, needed: TD3Config) -> bool:
     return c.last_step >= needed.steps
 
 
-def match(p: Plan, sources: list[Source]) -> dict[str, Candidate]:
+def own_trial_ids(experiment: Path) -> set[str]:
+    """The trial ids of an experiment's run folders (``runs/<name>_<id>_<index>``; none
+    before it starts)."""
+    runs = experiment / "runs"  # ablations.tune.RUNS_SUBDIR (not imported: a slow module)
+    if not runs.is_dir():
+        return set()
+    return {"_".join(d.name.rsplit("_", 2)[-2:]) for d in runs.iterdir() if d.is_dir()}
+
+
+def match(p: Plan, sources: list[Source], skip: set[str] = frozenset()) -> dict[str, Candidate]:
     """Plan trial key -> the source trial it reuses: the same config; the exact budget
-    first, then a trial of the plan's own study, then the shortest longer run."""
-    pool = candidates(sources)
+    first, then a trial of the plan's own study, then the shortest longer run. Trial ids in
+    ``skip`` are never reused."""
+    pool = [c for c in candidates(sources) if c.trial_id not in skip]
     chosen: dict[str, Candidate] = {}
     for t in p.trials:
         wanted = normalise(t.config.to_dict())
@@ -265,15 +275,18 @@ def reuse(p: Plan, dirs: list[str | Path] | None, exclude: str | Path | None = N
           allow_mismatch: bool = False) -> list[Reused]:
     """The plan's trials found finished in ``dirs``, with their rows as this plan's.
     ``exclude``: the run's own study folder, never a source (a resumed run would else
-    take its own finished trials for earlier results). A trial measured differently from
-    the plan's (:func:`measured_differently`) is refused in one line unless
-    ``allow_mismatch``; then it is reused and meta.json says so."""
+    take its own finished trials for earlier results), nor are its trials anywhere else
+    (a copy kept by ``python -m ablations keep``): the resumed experiment has them. A trial
+    measured differently from the plan's (:func:`measured_differently`) is refused in one
+    line unless ``allow_mismatch``; then it is reused and meta.json says so."""
     if not dirs:
         return []
     sources = find_sources(list(dirs))
+    own: set[str] = set()
     if exclude is not None:
         sources = [s for s in sources if s.path.resolve() != Path(exclude).resolve()]
-    chosen = match(p, sources)
+        own = own_trial_ids(Path(exclude))
+    chosen = match(p, sources, skip=own)
     out = []
     for t in p.trials:
         key = run_name(t.variant, t.env, t.seed)

@@ -9,7 +9,7 @@ from pathlib import Path
 import pandas as pd
 
 from ablations.keep import keep
-from ablations.reuse import find_sources, match
+from ablations.reuse import find_sources, match, reuse
 from ablations.studies import plan
 from tests.test_ablations_snapshot import _experiment
 
@@ -48,6 +48,9 @@ def test_a_finished_run_is_kept_until_a_report_holds_it(tmp_path):
     assert not [d for d in out.rglob("*") if d.name.startswith("tmp")]  # no export left over
     assert {k: c.trial_id for k, c in match(p, find_sources([reports])).items()} == {
         "td3/Pendulum-v1/s0": "ab123_00000"}
+    # ... but the experiment itself, resumed on this machine, has its run: it never takes
+    # the kept copy of its own trial for an earlier result
+    assert reuse(p, [reports], exclude=runs / "look" / "components") == []
 
     # the machine is lost: the kept folder stays while its run is in no report, and a new
     # experiment that has not started its first session yet (no meta.json) adds nothing
