@@ -113,6 +113,8 @@ def keep(runs: Path, out: Path, reports: Path, command: str,
                 continue
             target = out / experiment.relative_to(runs) / experiment_id(Path(tmp))
             (Path(tmp) / "tidy.parquet").unlink(missing_ok=True)  # the CSV is the record
+            if _same_runs(target, Path(tmp)):
+                continue  # nothing new: keep the folder as it is (and its export's time)
             if target.exists():
                 shutil.rmtree(target)
             shutil.copytree(tmp, target)
@@ -130,6 +132,13 @@ def keep(runs: Path, out: Path, reports: Path, command: str,
     _remove_empty_folders(out)
     (out / README).write_text(readme_text(kept, command))
     return kept
+
+
+def _same_runs(kept: Path, exported: Path) -> bool:
+    """Whether a kept folder already holds every row of a new export of its experiment."""
+    return all((kept / name).is_file()
+               and (kept / name).read_bytes() == (exported / name).read_bytes()
+               for name in ("tidy.csv", "episodes.csv", "trials.csv"))
 
 
 def _remove_empty_folders(out: Path) -> None:

@@ -80,6 +80,10 @@ def test_a_resumed_experiment_replaces_its_folder_and_a_new_one_adds_one(tmp_pat
     reports.mkdir()
     out = tmp_path / "kept"
     keep(runs, out, reports, "")
+    meta = out / "look" / "components" / "ab123" / "meta.json"
+    before = meta.read_bytes()
+    keep(runs, out, reports, "again")
+    assert meta.read_bytes() == before  # nothing new: the folder is left as it was
     run = runs / "look" / "components" / "runs" / "td3_Pendulum-v1_s1_ab123_00001"
     (run / "actor.pt").write_bytes(b"")  # the resumed experiment finished td3 s1 too
     kept = keep(runs, out, reports, "")
