@@ -193,15 +193,22 @@ def rebuilt_config(meta: dict, variant: str, env: str, seed: int) -> dict | None
 
 
 def candidates(sources: list[Source]) -> list[Candidate]:
-    """The finished trials of ``sources`` whose config is known, each trial id once (a
-    trial in a merged folder and in one of its parts: the part, which names its commit)."""
+    """The finished trials of ``sources`` whose config is known, each trial id once, from
+    the folder that best knows where it ran: one that trained it before one that reused
+    it (whose machine may be a text joined over its sources), then a part before a merged
+    folder (the part names its commit)."""
     out: dict[str, Candidate] = {}
-    for src in sorted(sources, key=lambda s: s.is_merged):
+    rank: dict[str, tuple[bool, bool]] = {}
+    for src in sources:
         if src.tidy.empty or "trial_id" not in src.tidy.columns:
             continue
+        reused_here = {str(r.get("trial_id")) for r in src.meta.get("reused") or []}
         for trial_id, rows in src.tidy.groupby("trial_id", sort=False):
             trial_id = str(trial_id)
-            if trial_id in out or "status" not in rows or set(rows["status"]) != {"finished"}:
+            here = (trial_id in reused_here, src.is_merged)
+            if trial_id in rank and rank[trial_id] <= here:
+                continue
+            if "status" not in rows or set(rows["status"]) != {"finished"}:
                 continue
             variant, env, seed = (rows[c].iloc[0] for c in ("variant", "env", "seed"))
             key = run_name(variant, env, int(seed))
@@ -216,6 +223,7 @@ def candidates(sources: list[Source]) -> list[Candidate]:
             out[trial_id] = Candidate(src, trial_id, str(variant), str(env), int(seed), compared,
                                       config.get("steps"), config.get("episodes"),
                                       int(rows["step"].max()))
+            rank[trial_id] = here
     return list(out.values())
 
 

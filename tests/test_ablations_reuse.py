@@ -239,3 +239,12 @@ def test_a_reused_run_keeps_the_machine_that_trained_it_not_its_folders_joined_o
     assert run_machine(meta, "ab_00000", "v/E/s0") == amd  # its own reused entry
     assert run_machine(meta, "cd_00001", "v/E/s3") == intel  # the part that trained it
     assert run_machine({"machine": amd}, "ef_00000", "v/E/s0") == amd  # a plain run's folder
+
+
+def test_a_trial_is_taken_from_the_folder_that_trained_it_not_one_that_reused_it(tmp_path):
+    trained = make_part(tmp_path / "a", ["td3"], steps=10000)
+    p = _plan(variants=["td3"], steps=10000)
+    second_hand = _write(tmp_path / "b", p, reuse.reuse(p, [trained]))  # reused every trial
+    for order in ([second_hand, trained], [trained, second_hand]):
+        found = reuse.reuse(p, order)
+        assert {str(r.candidate.source.path) for r in found} == {str(trained)}, order
