@@ -34,6 +34,7 @@ from algos.schema import (
     TIDY_LEADING,
     StudyMeta,
     run_name,
+    split_trial_dirname,
     versioned,
 )
 
@@ -121,7 +122,7 @@ def records_from_grid(grid, plan: Plan, runs_root: str | None) -> list[TrialReco
         cfg = (result.config or {}).get("run") or {}
         metrics = result.metrics or {}
         path = result.path
-        trial_id = metrics.get("trial_id") or "_".join(Path(path).name.rsplit("_", 2)[-2:])
+        trial_id = metrics.get("trial_id") or split_trial_dirname(Path(path).name)[1]
         state = tune_status.get(str(trial_id))
         run_dir = f"{runs_root}/{Path(path).name}" if runs_root else None
         # The run folder's actor.pt is written when the run ends: a trial finished before a

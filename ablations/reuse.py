@@ -36,7 +36,7 @@ from ablations import export
 from ablations.studies import RUNTIME_FIELDS, Plan, PlanError, Trial, plan
 from algos.config import ConfigError, TD3Config
 from algos.protocol import compare, refusal, run_protocol, study_protocols
-from algos.schema import ID_COLUMNS, newer_schema, run_name
+from algos.schema import ID_COLUMNS, newer_schema, run_name, split_trial_dirname
 
 CONFIGS_FILE = export.CONFIGS_FILE
 BUDGET_FIELDS = ("steps", "episodes")
@@ -249,7 +249,7 @@ def own_trial_ids(experiment: Path) -> set[str]:
     runs = experiment / "runs"  # ablations.tune.RUNS_SUBDIR (not imported: a slow module)
     if not runs.is_dir():
         return set()
-    return {"_".join(d.name.rsplit("_", 2)[-2:]) for d in runs.iterdir() if d.is_dir()}
+    return {split_trial_dirname(d.name)[1] for d in runs.iterdir() if d.is_dir()}
 
 
 def match(p: Plan, sources: list[Source], skip: set[str] = frozenset()) -> dict[str, Candidate]:

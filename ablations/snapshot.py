@@ -28,7 +28,7 @@ from ablations.meta import now
 from ablations.storage import IDENTITY_FILE
 from ablations.studies import Plan, PlanError, Trial, plan
 from ablations.trainable import ATTEMPTS_FILE, DIVERGED_FILE
-from algos.schema import run_dirname, run_name
+from algos.schema import run_dirname, run_name, split_trial_dirname
 
 RUNS_SUBDIR = "runs"  # as ablations.tune.RUNS_SUBDIR (not imported: that module is slow)
 
@@ -88,7 +88,7 @@ def _record(run_dir: Path, trial: Trial, experiment: Path) -> export.TrialRecord
              if attempts_path.is_file() else [])
     status = _status(run_dir, experiment / run_dir.name)
     return export.TrialRecord(
-        trial_id="_".join(run_dir.name.rsplit("_", 2)[-2:]), variant=trial.variant,
+        trial_id=split_trial_dirname(run_dir.name)[1], variant=trial.variant,
         env=trial.env, seed=trial.seed, status=status,
         error_line="diverged (see the trial's diverged.json)" if status == "error" else "",
         path=str(experiment / run_dir.name), progress=_csv(run_dir / "progress.csv"),
@@ -104,7 +104,7 @@ def experiment_records(experiment: Path, p: Plan) -> tuple[list[export.TrialReco
     by_dirname = {run_dirname(t.variant, t.env, t.seed): t for t in p.trials}
     found: dict[str, tuple[Path, Trial]] = {}
     for config_path in sorted((experiment / RUNS_SUBDIR).glob("*/config.json")):
-        trial = by_dirname.get(config_path.parent.name.rsplit("_", 2)[0])
+        trial = by_dirname.get(split_trial_dirname(config_path.parent.name)[0])
         if trial is None:
             raise PlanError(f"run folder {config_path.parent.name} is no trial of the "
                             f"experiment's grid ({experiment / IDENTITY_FILE})")

@@ -51,6 +51,13 @@ def run_dirname(variant: str, env: str, seed: int) -> str:
     return "".join(ch if ch.isalnum() or ch in "-." else "_" for ch in f"{variant}_{env}_s{seed}")
 
 
+def split_trial_dirname(name: str) -> tuple[str, str]:
+    """A trial folder's name, ``<run_dirname>_<id>_<index>``, as (its run_dirname, Tune's
+    trial id ``<id>_<index>``)."""
+    parts = name.rsplit("_", 2)
+    return (parts[0] if len(parts) == 3 else name), "_".join(parts[-2:])
+
+
 # ---- a study's meta.json (ablations.meta, ablations.merge, analysis.numbers.importers) ----
 
 # Version 1: the meta.json below. Files written before the version was recorded have none
