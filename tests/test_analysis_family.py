@@ -13,7 +13,15 @@ import pandas as pd
 import pytest
 
 from analysis.numbers import claims, family, stats
-from analysis.writing.setup_section import cpu_model_names, cpu_models, cpu_notes, run_cpus
+from analysis.numbers.load import Study
+from analysis.writing.setup_section import (
+    cpu_models,
+    cpu_notes,
+    machine_text,
+    machine_values,
+    run_cpus,
+    study_setup,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = "BipedalWalker-v3"
@@ -183,9 +191,32 @@ def test_a_joined_folders_cpu_entry_names_each_model_once():
     joined = ("AMD EPYC (reused from reports/components/parts/fork-and-bc, ../sequential/hidden/"
               "looks/2/hidden); Intel(R) Xeon(R) Processor (reused from reports/hidden/parts/arms) "
               "(reused from reports/hidden); AMD EPYC (reused from ../sequential/shaping)")
-    assert cpu_model_names(joined) == ["AMD EPYC", "Intel(R) Xeon(R) Processor"]
-    assert cpu_model_names("Intel(R) Xeon(R) Processor") == ["Intel(R) Xeon(R) Processor"]
-    assert cpu_model_names("AMD EPYC") == ["AMD EPYC"]
+    assert machine_values(joined) == ["AMD EPYC", "Intel(R) Xeon(R) Processor"]
+    assert machine_values("Intel(R) Xeon(R) Processor") == ["Intel(R) Xeon(R) Processor"]
+    assert machine_values("AMD EPYC") == ["AMD EPYC"]
+    # a value with a semicolon of its own is one value
+    source = "Wei & Ying, FORK, commit 12e002d; their machine is not recorded"
+    assert machine_values(source) == [source]
+
+
+def test_a_joined_machine_prints_each_value_once():
+    # What a study joined from parts, some of which reused runs, records: each value with
+    # the folders it came from, nested a level deeper at each reuse.
+    joined = {"cpu": "AMD EPYC (reused from a, p/looks/3); Intel(R) Xeon(R) Processor (reused "
+                     "from b) (reused from c); AMD EPYC (reused from d)",
+              "cores": 2, "commit": "a30bd6a (reused from a); 02ac6ec (session 1); e07e62b "
+                                    "(session 2) (p/looks/4)"}
+    assert machine_text(joined) == ("cpu: AMD EPYC, Intel(R) Xeon(R) Processor; cores: 2; "
+                                    "commit: a30bd6a, 02ac6ec, e07e62b")
+    assert machine_text(joined, ("commit", "cores"), sep=" ") == ("commit a30bd6a, 02ac6ec, "
+                                                                  "e07e62b; cores 2")
+    one = {"cpu": "AMD EPYC", "torch": "2.13.0+cpu"}
+    assert machine_text(one) == "cpu: AMD EPYC; torch: 2.13.0+cpu"
+    rows = [{"study": "s", "variant": "a", "env": ENV, "seed": 0, "step": 0,
+             "eval_return_mean": 0.0}]
+    setup = study_setup(Study(pd.DataFrame(rows), None, {"machine": joined}, Path("t")), "a")
+    assert ("| Machine | cpu: AMD EPYC, Intel(R) Xeon(R) Processor; cores: 2; commit: a30bd6a, "
+            "02ac6ec, e07e62b |") in setup
 
 
 def test_the_cpu_note_counts_runs_of_a_joined_folder_under_each_model():

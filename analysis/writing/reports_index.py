@@ -15,7 +15,7 @@ import pandas as pd
 from ..numbers.claims import claims_for
 from ..numbers.intervals import IQM_MIN_RUNS
 from . import sequential_report
-from .setup_section import cpu_models, cpu_notes
+from .setup_section import cpu_models, cpu_notes, machine_text
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -280,8 +280,7 @@ def _index_row(folder: Path) -> list[str] | None:
     if "source" in machine:
         where = machine["source"]
     else:
-        where = ", ".join(f"{k} {machine[k]}" for k in ("cpu", "cores", "torch", "commit")
-                          if k in machine)
+        where = machine_text(machine, ("cpu", "cores", "torch", "commit"), sep=" ")
     seeds = meta.get("seeds")
     seeds_text = f"{len(seeds)} ({', '.join(map(str, seeds))})" if seeds else "-"
     wall = meta.get("wall_time_s")

@@ -51,9 +51,7 @@ def study_setup(study: Study, baseline: str) -> str:
     tidy = study.tidy
 
     def machine(value) -> str:
-        if isinstance(value, dict):
-            return "; ".join(f"{k}: {v}" for k, v in value.items()) or "unknown"
-        return str(value)
+        return (machine_text(value) or "unknown") if isinstance(value, dict) else str(value)
 
     variants = [f"{v} (baseline)" if v == baseline else v for v in pd.unique(tidy["variant"])]
     seeds_in_data = sorted(int(s) for s in tidy["seed"].unique())
@@ -246,7 +244,8 @@ def _where_runs_ran(meta: dict) -> str:
                   and min(used) < min(steps) else "")
         rows.append([_run_list([r["trial"] for r in items]),
                      f"reused from `{source}` (study {study}, variant {variant}, trials "
-                     f"{ids}{prefix})", commit or "unknown", cpu or "unknown"])
+                     f"{ids}{prefix})", ", ".join(machine_values(commit or "unknown")),
+                     ", ".join(machine_values(cpu or "unknown"))])
     return ("\n\nWhere each run ran (a run repeats exactly on one machine, not across CPU "
             "models; `meta.json` `reused` has each reused run's source in full):\n\n"
             + md.table(["runs", "how", "commit", "CPU"], rows))
@@ -298,12 +297,13 @@ def _trained_runs(meta: dict) -> bool:
     return not reused or (meta.get("trials") or 0) > reused
 
 
-def cpu_model_names(value: str) -> list[str]:
-    """The CPU models one meta.json ``cpu`` entry names, each once. A folder that joined
-    runs of several machines records ``MODEL (its sources); MODEL (its sources)``, and a
-    study that reused from such a folder keeps that whole entry for each run it took, so
-    the run is one of those models. A model's own parentheses (``Intel(R)``) follow no space
-    and stay."""
+def machine_values(value) -> list[str]:
+    """The values one meta.json ``machine`` entry names, each once. A folder that joined
+    runs of several machines records ``VALUE (its sources); VALUE (its sources)``, and a
+    study that reused from such a folder keeps that whole entry (nested a level deeper) for
+    each run it took, so the run is one of those values. A value's own parentheses
+    (``Intel(R)``) follow no space and stay."""
+    value = str(value)
     pieces, depth, start = [], 0, 0
     for i, ch in enumerate(value):
         depth += (ch == "(") - (ch == ")")
@@ -311,14 +311,25 @@ def cpu_model_names(value: str) -> list[str]:
             pieces.append(value[start:i])
             start = i + 1
     pieces.append(value[start:])
+    group = r"\s\([^()]*\)$"  # a trailing " (sources)" group
+    if len(pieces) > 1 and not all(re.search(group, p.strip()) for p in pieces):
+        return [value.strip()]  # a text with a semicolon of its own, not a joined entry
     names = []
     for piece in pieces:
         name = piece.strip()
-        while (m := re.search(r"\s\([^()]*\)$", name)):  # a trailing " (sources)" group
+        while (m := re.search(group, name)):
             name = name[: m.start()].rstrip()
         if name and name not in names:
             names.append(name)
     return names
+
+
+def machine_text(machine: dict, keys=None, sep: str = ": ", between: str = "; ") -> str:
+    """A meta.json ``machine`` in one line, each field's values once (see
+    :func:`machine_values`): a study joined from many parts and reused runs would otherwise
+    print every source of every value; the table of where each run ran has those."""
+    keys = [k for k in (keys or machine) if k in machine]
+    return between.join(f"{k}{sep}{', '.join(machine_values(machine[k]))}" for k in keys)
 
 
 def _run_models(meta: dict | None, scores: pd.DataFrame, variant: str, env: str) -> list | None:
@@ -327,12 +338,12 @@ def _run_models(meta: dict | None, scores: pd.DataFrame, variant: str, env: str)
     cpus = run_cpus(meta)
     seeds = scores.loc[(scores["variant"] == variant) & (scores["env"] == env), "seed"]
     found = [cpus.get(run_name(variant, env, int(s)), cpus.get("*")) for s in seeds]
-    return None if not found or None in found else [cpu_model_names(c) for c in found]
+    return None if not found or None in found else [machine_values(c) for c in found]
 
 
 def cpu_models(meta: dict | None, scores: pd.DataFrame, variant: str, env: str) -> list[str]:
     """The CPU models the runs of ``variant`` on ``env`` ran on (empty when any is unknown);
-    a run whose entry names several (see :func:`cpu_model_names`) counts under each."""
+    a run whose entry names several (see :func:`machine_values`) counts under each."""
     runs = _run_models(meta, scores, variant, env)
     return sorted({name for names in runs for name in names}) if runs else []
 
