@@ -349,16 +349,21 @@ def _run(args) -> int:
 
 def _check_folders(args) -> None:
     """--out and a local --storage must be writable, checked before Ray starts; a dry run
-    creates neither."""
+    creates neither. A real run then holds its study's lock in --out (one run per study
+    folder at a time)."""
     from ablations.storage import is_uri
 
     created = prepare_folder(Path(args.out), "--out", create=not args.dry_run)
-    if args.storage and not is_uri(args.storage):
-        try:
+    try:
+        if args.storage and not is_uri(args.storage):
             prepare_folder(Path(args.storage).expanduser(), "--storage", create=not args.dry_run)
-        except UnwritableError:
-            remove_created(created)
-            raise
+        if not args.dry_run:  # a dry run writes nothing, so it may look beside a running one
+            from ablations.run_lock import hold_study_lock
+
+            hold_study_lock(Path(args.out), args.study)
+    except BaseException:
+        remove_created(created)
+        raise
 
 
 def _run_sequential(args) -> int:
