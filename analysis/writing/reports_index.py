@@ -204,6 +204,13 @@ def _bench_lines(root: Path) -> list[str]:
     return lines
 
 
+# The design-card studies' common scope (``make design-card``); each one's verdicts are in
+# its report and in the README's results block.
+SEQUENTIAL_SCOPE = ("run group-sequentially (`--until-decided`) at 150k steps: from 3 seeds "
+                    "per arm, 2 more per look while a comparison is open, at most 10; the "
+                    "verdict says whether it was decided, equivalent within the margin or not "
+                    "decided at the cap. 150k steps is early in training")
+
 # What a report of each kind can and cannot tell, keyed by the report folder's name.
 CONCLUSIONS = {
     "smoke": "A pipeline check: every variant on both envs runs end to end through Ray Tune, "
@@ -237,31 +244,22 @@ CONCLUSIONS = {
                       "3 seeds and 100k steps. Late collapse after a long run is not measured "
                       "at this length; three seeds detect only large effects.",
     "hidden": "Whether FORK's 256-256 hidden sizes instead of TD3's 400-300 change "
-              "td3-fork-bc's return, time to 300 and stability on BipedalWalker-v3, and whether "
-              "the study's claim that 400-300 converges better holds, at 3 seeds and 150k "
-              "steps. Three seeds detect only large effects (the report gives the seeds each "
-              "comparison would need); 150k steps is early in training. The baseline is the "
-              "components study's td3-fork-bc, reused, run on another CPU model than the arm.",
-    "init": "Whether orthogonal or PyTorch's default init instead of Xavier uniform (bias "
-            "0.001) changes td3-fork-bc's return, time to 300 and stability on "
-            "BipedalWalker-v3, and whether the study's claim that Xavier gives greater "
-            "stability and faster convergence holds, at 3 seeds and 150k steps. The claim was "
-            "made on Hardcore; this tests it on the easier env. Rank tests on 3 vs 3 runs "
-            "cannot reach p < 0.05; the baseline is the components study's td3-fork-bc, "
-            "reused, run on another CPU model than the arms.",
+              "td3-fork-bc's final return on BipedalWalker-v3, as the study claims 400-300 "
+              "converges better, " + SEQUENTIAL_SCOPE + ".",
+    "init": "Whether orthogonal init instead of Xavier uniform (bias 0.001) changes how soon "
+            "td3-fork-bc reaches 300 and how well it stays there on BipedalWalker-v3, as the "
+            "study claims Xavier gives greater stability and faster convergence, "
+            + SEQUENTIAL_SCOPE + "; the claim was made on Hardcore, this tests it on the "
+            "easier env. PyTorch's default init is reported beside them, with no claim of "
+            "its own.",
     "shaping": "Whether td3-fork-bc without reward shaping (rewards x5, a fall's -100 stored "
-               "as -5) learns more slowly on BipedalWalker-v3, at 3 seeds and 150k steps: this "
-               "harness's hypothesis for the recipe's speed, not a claim of the study. It does "
-               "not tell whether the unshaped agent catches up later (150k steps is early). "
-               "The baseline is the components study's td3-fork-bc, reused, run on another "
-               "CPU model than the arm.",
+               "as -5) learns more slowly on BipedalWalker-v3 (this harness's hypothesis for "
+               "the recipe's speed, not a claim of the study), " + SEQUENTIAL_SCOPE + "; it "
+               "does not tell whether the unshaped agent catches up later.",
     "warmup": "Whether 5,000 or 20,000 random warm-up steps instead of 10,000 change "
-              "td3-fork-bc's return, time to 300 and stability on BipedalWalker-v3, and whether "
-              "the study's claims hold (5k less stable, 20k reaching 300 much later), at 3 "
-              "seeds and 150k steps. Rank tests on 3 vs 3 runs cannot reach p < 0.05, and a "
-              "stability score exists only for runs that reached 300 before their last "
-              "evaluation; the baseline is the components study's td3-fork-bc, reused, run on "
-              "another CPU model than the arms.",
+              "td3-fork-bc on BipedalWalker-v3 as the study claims (5k less stable, 20k "
+              "reaching 300 much later), " + SEQUENTIAL_SCOPE + "; a stability score exists "
+              "only for runs that reached 300 before their last evaluation.",
     "schedule": "Whether td3-fork-bc updating once per env step or in a burst at the end of "
                 "each episode changes its return, time to 300 and stability on "
                 "BipedalWalker-v3, at 3 seeds and 100k steps. Late collapse after a long run "
