@@ -7,13 +7,16 @@ the data do not give is named; the README block gives each claim's verdict and s
 from __future__ import annotations
 
 import json
+import math
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from scipy import stats
+from scipy import special, stats
 
 from ablations.sequential import Request, run_until_decided
-from analysis.numbers.sequential import Design
+from analysis.numbers.sequential import Design, Look, boundaries, information_fraction, nominal_level
+from analysis.numbers.stats import mann_whitney_min_p
 from analysis.numbers.study_analysis import ReportOptions
 from analysis.writing import readme_block, reports_index, sequential_report
 from analysis.writing.report import check_report, write_report
@@ -152,3 +155,34 @@ def test_the_readme_cells_count_the_runs_with_a_score_where_fewer():
     assert sequential_report.headline_cells(meta, "warmup=5000", "frac_above_after", ENV) == (
         "open after look 1 (group-sequential)", "3 vs 3 (1 vs 3 with a score)",
         "fraction of later evals >= 300, Hodges-Lehmann shift -0.24, repeated CI [-inf, +inf]")
+
+
+def _look(n: int, n_baseline: int, level: float) -> Look:
+    c = float(-special.ndtri(level / 2))  # the |z| boundary whose nominal level is ``level``
+    return Look(look=1, n=n, n_baseline=n_baseline, fraction=0.5, estimate=0.0, statistic=0.0,
+                df=math.nan, p=1.0, alpha=0.025, boundary=c, level=level,
+                interval=(-math.inf, math.inf), interval_level=level, status="open", final=False)
+
+
+def test_a_rank_look_whose_boundary_no_outcome_can_reach_is_marked():
+    # 5 vs 5 runs: the exact Mann-Whitney p is never below 2 / C(10, 5) = 2 / 252.
+    look = _look(5, 5, 0.00151)
+    assert sequential_report.smallest_p(look, "rank") == pytest.approx(2 / 252)
+    assert sequential_report._decision(look, "rank") == "open (out of reach: p >= 0.00794)"
+    assert sequential_report.smallest_p(_look(5, 5, 0.0081), "rank") is None  # floor 0.0079
+    assert sequential_report.smallest_p(_look(7, 7, 0.00682), "rank") is None
+    assert sequential_report.smallest_p(look, "welch") is None  # Welch's p has no floor
+    spends_nothing = replace(look, boundary=math.inf, level=0.0)
+    assert sequential_report.smallest_p(spends_nothing, "rank") is None
+    assert sequential_report._decision(spends_nothing, "rank") == "open"
+
+
+@pytest.mark.parametrize("alpha", [0.05, 0.025])  # one comparison; two under Holm
+def test_with_every_run_scored_a_rank_comparison_can_first_stop_at_7_seeds(alpha):
+    """analysis/README.md's "When a rank comparison can stop": at the default design (3 seeds,
+    2 more per look, at most 10, O'Brien-Fleming), the boundaries at 3 and 5 seeds per arm
+    are below the exact Mann-Whitney floor, the one at 7 above it."""
+    seeds = [3, 5, 7, 9, 10]
+    bounds = boundaries([information_fraction(n, n, 10) for n in seeds], alpha, "obf")
+    reachable = [mann_whitney_min_p(n, n) <= nominal_level(c) for n, c in zip(seeds, bounds)]
+    assert reachable == [False, False, True, True, True]

@@ -15,7 +15,7 @@ from collections.abc import Mapping
 import pandas as pd
 from scipy import special
 
-from ..numbers import claims
+from ..numbers import claims, stats
 from ..numbers.scores import run_times, score_runs
 from ..numbers.sequential import Comparison, Look, State, next_counts
 from ..numbers.sequential_study import design_words, margin_text, seeds_taken, state_from_record, verdict
@@ -64,6 +64,20 @@ def boundary(look: Look) -> str:
     return f"p <= {p_text(look.level)} ({t}|z| >= {look.boundary:.2f})"
 
 
+def smallest_p(look: Look, test: str) -> float | None:
+    """The smallest p a rank test on this look's runs could give (the exact Mann-Whitney
+    test's floor, whatever the runs did) when even that misses the look's boundary: the look
+    could not decide the comparison. None for Welch's t, whose p has no floor, for a look that
+    spends nothing, and where the floor is below the boundary."""
+    if test != "rank" or math.isinf(look.boundary) or min(look.n, look.n_baseline) < 1:
+        return None
+    if (min(look.n, look.n_baseline) > stats.NORMAL_MIN_RUNS
+            and look.n + look.n_baseline > stats.EXACT_MAX_RUNS):
+        return None  # the normal approximation: no floor that matters at these sizes
+    floor = stats.mann_whitney_min_p(look.n, look.n_baseline)
+    return floor if floor > look.level else None
+
+
 def p_text(p: float) -> str:
     return "n/a" if md.missing(p) else f"{p:.3g}"
 
@@ -104,10 +118,14 @@ def _verdict_line(study: str, state: State, c: Comparison, baseline: str, looks,
     if md.missing(last.p):
         return (f"{head}: no test was possible ({last.n} vs {last.n_baseline} runs have a "
                 f"{label(c.score, threshold)}).")
+    floor = smallest_p(last, c.test)
+    unreachable = (f" No outcome of {last.n} vs {last.n_baseline} runs could reach that "
+                   f"boundary: the smallest Mann-Whitney p they can give is {p_text(floor)}."
+                   if floor is not None else "")
     return (f"{head} ({last.n} vs {last.n_baseline} runs scored): {ESTIMATES[c.test]} "
             f"{value(last.estimate, c.score)}, repeated {coverage(state)} CI "
             f"{interval(last, c.score)}; {'Welch' if c.test == 'welch' else 'Mann-Whitney'} "
-            f"p={p_text(last.p)} against its boundary p <= {p_text(last.level)}.")
+            f"p={p_text(last.p)} against its boundary p <= {p_text(last.level)}.{unreachable}")
 
 
 def _at_look(words: str, look: int, prefix: str = " at look") -> str:
@@ -129,10 +147,15 @@ def _table(state: State, looks, baseline: str) -> str:
             rows.append([c.name, str(x.look), seeds, f"{x.n} / {x.n_baseline}",
                          f"{x.fraction:.2f}", f"{value(x.estimate, c.score)} {interval(x, c.score)}",
                          statistic(x, c.test), p_text(x.p), f"{x.alpha:.4g}",
-                         boundary(x), x.status])
+                         boundary(x), _decision(x, c.test)])
     return md.table(["comparison", "look", "seeds (arm / baseline)", "runs scored",
                      "information", "estimate [repeated CI]", "statistic", "p", "Holm alpha",
                      "boundary", "decision"], rows)
+
+
+def _decision(look: Look, test: str) -> str:
+    floor = smallest_p(look, test)
+    return look.status + (f" (out of reach: p >= {p_text(floor)})" if floor is not None else "")
 
 
 def section(study: str, meta: Mapping | None, tidy: pd.DataFrame) -> str:
