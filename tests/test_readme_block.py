@@ -169,6 +169,18 @@ def test_a_study_without_claims_gives_its_headline_comparison(tmp_path):
     assert row[3] == c["verdict"] + CPU_MARK
     assert ("CPUs differ: in components, the arm ran on synthetic and the baseline on Other "
             "CPU; a run repeats exactly only on its own CPU model") in block
+    assert "joined runs of several CPU models" not in block
+
+    # Two of them from a folder that joined runs of two machines: counted under both, and said.
+    joined = "Other CPU (reused from a); synthetic (reused from b)"
+    for r in meta["reused"][:2]:
+        r["machine"] = {"cpu": joined}
+    (out / "meta.json").write_text(json.dumps(meta))
+    block = render_block(tmp_path)
+    assert ("CPUs differ: in components, the arm ran on synthetic and the baseline on Other "
+            "CPU, synthetic; a run repeats exactly only on its own CPU model, so the machine "
+            "changes along with the arm. (2 runs of components came from folders that joined "
+            "runs of several CPU models; each is counted under all of them.)") in block
 
 
 def test_without_any_report_the_block_says_so(tmp_path):

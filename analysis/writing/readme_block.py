@@ -23,7 +23,7 @@ from ..numbers.errors import AnalysisError
 from ..numbers.intervals import IQM_MIN_RUNS
 from . import sequential_report
 from .reports_index import render_reports_index
-from .setup_section import cpu_models, cpu_notes
+from .setup_section import cpu_models, cpu_notes, joined_runs
 
 BEGIN = "<!-- begin generated: python -m analysis readme -->"
 END = "<!-- end generated -->"
@@ -143,7 +143,8 @@ def _crossing(meta: dict, scores: pd.DataFrame, env: str, arm: str, baseline: st
     if (env, arm) not in cpu_notes(meta, scores, baseline):
         return ""
     models = tuple(", ".join(cpu_models(meta, scores, v, env)) for v in (arm, baseline))
-    crossing.setdefault(models, []).append(study)
+    joined = crossing.setdefault(models, {})
+    joined[study] = max(joined.get(study, 0), joined_runs(meta, scores, (arm, baseline), env))
     return CPU_MARK
 
 
@@ -258,9 +259,17 @@ def _bench_line(root: Path) -> str:
 
 
 def _cpu_lines(crossing: dict) -> list[str]:
-    return [f"CPUs differ: in {', '.join(dict.fromkeys(studies))}, the arm ran on {arm} and "
-            f"the baseline on {base}; a run repeats exactly only on its own CPU model, so the "
-            "machine changes along with the arm." for (arm, base), studies in crossing.items()]
+    """One line per pair of CPU-model lists, naming its studies; where some runs' entries
+    name several models (joined folders), how many, as the reports' verdicts say."""
+    lines = []
+    for (arm, base), studies in crossing.items():
+        joined = "; ".join(f"{n} runs of {study}" for study, n in studies.items() if n)
+        lines.append(f"CPUs differ: in {', '.join(studies)}, the arm ran on {arm} and the "
+                     f"baseline on {base}; a run repeats exactly only on its own CPU model, so "
+                     "the machine changes along with the arm."
+                     + (f" ({joined} came from folders that joined runs of several CPU models; "
+                        "each is counted under all of them.)" if joined else ""))
+    return lines
 
 
 def render_block(root: Path = ROOT) -> str:

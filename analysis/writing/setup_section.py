@@ -348,6 +348,14 @@ def cpu_models(meta: dict | None, scores: pd.DataFrame, variant: str, env: str) 
     return sorted({name for names in runs for name in names}) if runs else []
 
 
+def joined_runs(meta: dict | None, scores: pd.DataFrame, variants: tuple[str, ...],
+                env: str) -> int:
+    """How many runs of ``variants`` on ``env`` have an entry naming several CPU models (from a
+    folder that joined runs of several machines), so are counted under each."""
+    return sum(len(names) > 1 for v in variants
+               for names in _run_models(meta, scores, v, env) or [])
+
+
 def cpu_notes(meta: dict | None, scores: pd.DataFrame, baseline: str) -> dict:
     """For each (env, variant) whose runs and the baseline's did not all run on one CPU
     model, the sentence its verdicts end with. A run repeats exactly only on its own CPU
@@ -358,8 +366,7 @@ def cpu_notes(meta: dict | None, scores: pd.DataFrame, baseline: str) -> dict:
             continue
         arm, base = (cpu_models(meta, scores, v, env) for v in (variant, baseline))
         if arm and base and (arm != base or len(arm) > 1):
-            several = sum(len(names) > 1 for v in (variant, baseline)
-                          for names in _run_models(meta, scores, v, env))
+            several = joined_runs(meta, scores, (variant, baseline), env)
             notes[(env, variant)] = (
                 f"The two sides ran on different CPU models ({variant}: {', '.join(arm)}; "
                 f"{baseline}: {', '.join(base)}), so the machine changes along with the arm."
