@@ -10,13 +10,17 @@ process ends, however it ends, so no stale lock outlives a crash. Different stud
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import os
+import sys
 from pathlib import Path
 
 from ablations.studies import PlanError
 
 _held: dict[Path, int] = {}  # lock files this process holds, open until it exits
+# What a file system without locks (some network mounts) answers: run unguarded, and say so.
+NO_LOCKS = {errno.ENOLCK, errno.ENOSYS, errno.EOPNOTSUPP, errno.EINVAL}
 
 
 def lock_path(out: Path, study: str) -> Path:
@@ -38,6 +42,13 @@ def hold_study_lock(out: Path, study: str) -> Path:
         raise PlanError(f"{Path(out) / study} is being written by another `python -m ablations "
                         f"run` (pid {holder}); wait for it to end, or stop it (kill -INT "
                         f"{holder}) and run this again") from None
+    except OSError as exc:
+        os.close(fd)
+        if exc.errno not in NO_LOCKS:
+            raise
+        print(f"warning: {path.parent} cannot be locked ({exc.strerror}); nothing stops a "
+              f"second run of {study} there", file=sys.stderr)
+        return path
     os.ftruncate(fd, 0)
     os.write(fd, str(os.getpid()).encode())
     _held[path] = fd

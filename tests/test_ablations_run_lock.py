@@ -79,3 +79,23 @@ def test_the_lock_ends_with_its_process_however_it_ends(tmp_path):
     release_study_lock(tmp_path, "init")
     holder = _holder(tmp_path, "init")  # given back: another process takes it
     holder.communicate("")
+
+
+def test_a_file_system_without_locks_runs_unguarded_and_says_so(tmp_path, monkeypatch, capsys):
+    import errno
+    import fcntl
+
+    def no_locks(fd, operation):
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    assert hold_study_lock(tmp_path, "shaping") == lock_path(tmp_path, "shaping")
+    assert capsys.readouterr().err == (f"warning: {tmp_path} cannot be locked (No locks "
+                                       "available); nothing stops a second run of shaping there\n")
+
+    def broken(fd, operation):
+        raise OSError(errno.EIO, "Input/output error")
+
+    monkeypatch.setattr(fcntl, "flock", broken)
+    with pytest.raises(OSError, match="Input/output error"):
+        hold_study_lock(tmp_path, "hidden")  # any other error is the command's one-line error
