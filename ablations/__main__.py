@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from ablations.budgets import BUDGETS
+from ablations.run_lock import hold_study_lock
 from ablations.studies import (
     PAPER_ENVS,
     STUDIES,
@@ -358,8 +359,6 @@ def _check_folders(args) -> None:
         if args.storage and not is_uri(args.storage):
             prepare_folder(Path(args.storage).expanduser(), "--storage", create=not args.dry_run)
         if not args.dry_run:  # a dry run writes nothing, so it may look beside a running one
-            from ablations.run_lock import hold_study_lock
-
             hold_study_lock(Path(args.out), args.study)
     except BaseException:
         remove_created(created)
