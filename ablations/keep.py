@@ -9,7 +9,9 @@ trial is in no tidy table under REPORTS, into ``OUT/<its path below RUNS>/<exper
 and writes ``OUT/README.md`` listing them. ``--reuse reports`` then finds those runs, so a
 new machine trains only what never finished. A kept folder whose finished runs are all in
 a report (its look has been reported) is removed; one whose experiment is gone from RUNS
-stays while any of its runs is unreported.
+stays while any of its runs is unreported. A kept folder is rewritten only when its
+experiment has finished another run: the rows of runs still training are those of the
+export that wrote it.
 """
 
 from __future__ import annotations
@@ -135,10 +137,23 @@ def keep(runs: Path, out: Path, reports: Path, command: str,
 
 
 def _same_runs(kept: Path, exported: Path) -> bool:
-    """Whether a kept folder already holds every row of a new export of its experiment."""
-    return all((kept / name).is_file()
-               and (kept / name).read_bytes() == (exported / name).read_bytes()
-               for name in ("tidy.csv", "episodes.csv", "trials.csv"))
+    """Whether a kept folder already holds the finished runs of a new export of its
+    experiment, row for row. Runs still training are left out of the comparison: their rows
+    grow at every evaluation, and rewriting the folder for them would churn a committed copy
+    whose only use is its finished runs."""
+    if not all((kept / name).is_file() for name in ("tidy.csv", "episodes.csv", "trials.csv")):
+        return False
+    return all(_finished_rows(kept, name).equals(_finished_rows(exported, name))
+               for name in ("tidy.csv", "episodes.csv"))
+
+
+def _finished_rows(folder: Path, name: str) -> pd.DataFrame:
+    """The rows of ``folder/name`` that belong to its finished runs, as written (text)."""
+    tidy = pd.read_csv(folder / "tidy.csv", dtype=str, keep_default_na=False)
+    finished = set(tidy.loc[tidy["status"] == "finished", "trial_id"])
+    table = tidy if name == "tidy.csv" else pd.read_csv(folder / name, dtype=str,
+                                                        keep_default_na=False)
+    return table[table["trial_id"].isin(finished)].reset_index(drop=True)
 
 
 def _remove_empty_folders(out: Path) -> None:

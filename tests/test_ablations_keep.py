@@ -85,6 +85,16 @@ def test_a_resumed_experiment_replaces_its_folder_and_a_new_one_adds_one(tmp_pat
     keep(runs, out, reports, "again")
     assert meta.read_bytes() == before  # nothing new: the folder is left as it was
     run = runs / "look" / "components" / "runs" / "td3_Pendulum-v1_s1_ab123_00001"
+    # td3 s1 trains on (its half-written line completes, an episode ends): its rows grow,
+    # but no run finished, so the kept copy is not rewritten
+    with open(run / "progress.csv", "a") as f:
+        f.write(",7.0,-700.0,20.0\n")
+    with open(run / "episodes.csv", "a") as f:
+        f.write(".5,200,0,1\n4,800,-10.0,200,0,1\n")
+    keep(runs, out, reports, "later")
+    assert meta.read_bytes() == before
+    tidy = pd.read_csv(out / "look" / "components" / "ab123" / "tidy.csv")
+    assert (tidy["trial_id"] == "ab123_00001").sum() == 2  # as the first export wrote it
     (run / "actor.pt").write_bytes(b"")  # the resumed experiment finished td3 s1 too
     kept = keep(runs, out, reports, "")
     assert [k.unreported for k in kept] == [("td3/Pendulum-v1/s0", "td3/Pendulum-v1/s1")]
