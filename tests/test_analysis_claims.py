@@ -62,6 +62,27 @@ def test_three_seeds_cannot_decide_a_rank_claim_and_say_why():
     assert "difference in median +40,001 steps" in text
 
 
+def test_a_claims_budget_counts_its_own_two_arms():
+    """init's claim compares orthogonal with xavier at 10 seeds each, while init=default
+    stayed at 3: the claim's verdict says 10, not the study's fewest."""
+    run = (300, 100, 80000, 0.9)
+    scores = _scores({"init=xavier": [run] * 10, "init=orthogonal": [run] * 10,
+                      "init=default": [run] * 3})
+    assert claim_sections.budget_words(scores, ("init=orthogonal", "init=xavier"),
+                                       "BipedalWalker-v3") == "10 seeds and 150,000 steps"
+    assert claim_sections.budget_words(scores, ("init=default", "init=xavier"),
+                                       "BipedalWalker-v3") == "3 vs 10 seeds and 150,000 steps"
+    one = _scores({"init=xavier": [run], "init=orthogonal": [run]})
+    assert claim_sections.budget_words(one, ("init=orthogonal", "init=xavier"),
+                                       "BipedalWalker-v3") == "1 seed and 150,000 steps"
+    claim_rows = claims.verdicts(claims.claims_for("init"), scores, pd.DataFrame(), "init=xavier")
+    section = claim_sections.claims_section("init", scores, claim_rows,
+                                            claims.arm_rows(scores, "init=xavier"),
+                                            "init=xavier", 300)
+    assert section.count("**Not decidable at 10 seeds and 150,000 steps**") == len(claim_rows)
+    assert "3 seeds" not in section
+
+
 def test_ten_seeds_decide_for_and_against():
     fast = [(300, 100, 50000 + 1000 * i, 0.9) for i in range(10)]
     slow = [(300, 90, 120000 + 1000 * i, 0.8) for i in range(10)]

@@ -59,11 +59,16 @@ SCORE_LABELS = {"final_return": "final return", "auc": "AUC",
                 "frac_above_after": "fraction of later evals >= the threshold"}
 
 
-def budget_words(scores: pd.DataFrame) -> str:
-    """``3 seeds and 150,000 steps`` (the fewest seeds of any arm, the longest run)."""
-    seeds = int(scores.groupby(["variant", "env"])["seed"].nunique().min())
-    steps = int(scores["last_step"].max())
-    return f"{seeds} seed{'s' if seeds != 1 else ''} and {steps:,} steps"
+def budget_words(scores: pd.DataFrame, arms: tuple[str, str], env: str) -> str:
+    """``10 seeds and 150,000 steps``: the seeds of ``arms`` (a claim's arm and its
+    baseline; ``9 vs 10 seeds`` when they differ) on ``env``, and the longest run. A
+    study's other arms (one left at 3 seeds while the claim's arms went on to 10) do not
+    change the budget of a claim."""
+    counts = scores[scores["env"] == env].groupby("variant")["seed"].nunique()
+    n = [int(counts.get(arm, 0)) for arm in arms]
+    seeds = f"{n[0]}" if n[0] == n[1] else f"{n[0]} vs {n[1]}"
+    return (f"{seeds} seed{'s' if seeds != '1' else ''} and "
+            f"{int(scores['last_step'].max()):,} steps")
 
 
 def claims_section(study: str, scores: pd.DataFrame, table: pd.DataFrame, arms: pd.DataFrame,
@@ -76,7 +81,6 @@ def claims_section(study: str, scores: pd.DataFrame, table: pd.DataFrame, arms: 
     if not claims or table.empty:
         return ""
     notes = notes or {}
-    budget = budget_words(scores)
     lines = ["## The study's claim" + ("s" if len(claims) > 1 else ""), "",
              f"Each claim quoted, then tested against the baseline `{baseline}` on the score "
              f"that measures it (threshold {threshold:g}). Supported or contradicted only when "
@@ -88,6 +92,7 @@ def claims_section(study: str, scores: pd.DataFrame, table: pd.DataFrame, arms: 
         for row in rows.to_dict("records"):
             where = f" on {row['env']}" if scores["env"].nunique() > 1 else ""
             note = notes.get((row["env"], claim.variant), "")
+            budget = budget_words(scores, (claim.variant, baseline), row["env"])
             lines.append(f"- **{claim.variant} vs {baseline}{where}**, {claim.source}: "
                          f"{claim.quote}. {verdict_text(claim, row, budget, note=note)}")
     lines += ["", "## Each arm against the baseline", "",

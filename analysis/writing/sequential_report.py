@@ -283,8 +283,11 @@ def claim_lines(folder_name: str, meta: Mapping) -> list[str]:
             if last else (-math.inf, math.inf)
         ci = (f"; repeated CI [{value(low, rec['score'])}, {value(high, rec['score'])}]"
               if last else "")
+        # "not decided at 10 seeds" names its seeds already
+        seeds = ("" if f"at {rec['seeds']} seeds" in rec["verdict"]
+                 else f" with {rec['seeds']} seeds per arm")
         lines.append(f"- {whose} on {rec['arm']} ({label(rec['score'], threshold)}): "
-                     f"**{rec['verdict']}** with {rec['seeds']} seeds per arm (group-sequential"
+                     f"**{rec['verdict']}**{seeds} (group-sequential"
                      f"{_at_look(rec['verdict'], last['look'] if last else 0, ', look')}{ci}; "
                      "the report gives the looks).")
     return lines
