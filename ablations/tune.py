@@ -225,11 +225,13 @@ def _new_tuner(trainable, to_run: Plan, plan: Plan, root: str, max_concurrent: i
                max_failures: int, verbose: int):
     from ray import tune
 
+    from ablations.concurrency import trial_generator
+
     return tune.Tuner(
         trainable,
         param_space=_param_space(to_run),
         tune_config=tune.TuneConfig(
-            max_concurrent_trials=max_concurrent, reuse_actors=False,
+            search_alg=trial_generator(max_concurrent), reuse_actors=False,
             trial_name_creator=trial_name, trial_dirname_creator=trial_dirname),
         run_config=tune.RunConfig(
             name=plan.study.name, storage_path=root, verbose=verbose,
@@ -282,8 +284,12 @@ def _reporter(plan: Plan):
 def _apply_runtime_settings(tuner, max_concurrent, verbose) -> None:
     """On restore Tune reuses the stored Tune/Run configs; carry over the settings that
     may change between a run and its resume (internal attributes, hence guarded, and
-    pinned by tests/test_ray_internals.py). Restored trials keep the max_failures they were
+    pinned by tests/test_ray_internals.py). The trial limit lives in the trial generator,
+    whose restored state would otherwise bring back the first session's
+    (:mod:`ablations.concurrency`). Restored trials keep the max_failures they were
     created with."""
+    from ablations.concurrency import trial_generator
+
     internal = getattr(tuner, "_local_tuner", None)
     tune_config = getattr(internal, "_tune_config", None)
     run_config = getattr(internal, "_run_config", None)
@@ -291,10 +297,10 @@ def _apply_runtime_settings(tuner, max_concurrent, verbose) -> None:
         log.warning("this Ray version hides the restored Tuner's configs: --max-concurrent and "
                     "the console verbosity of the first session apply to this resume")
     if tune_config is not None:
-        tune_config.max_concurrent_trials = max_concurrent
+        tune_config.search_alg = trial_generator(max_concurrent)
+        tune_config.max_concurrent_trials = None  # the generator's limit is the one used
     if run_config is not None:
         run_config.verbose = verbose
-
 
 
 def _only_reused(plan: Plan, reused: list[Reused], out_dir: Path, command, cpus_per_trial,
