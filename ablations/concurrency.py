@@ -14,7 +14,9 @@ from ray.tune.search.basic_variant import BasicVariantGenerator
 
 
 class SessionConcurrency(BasicVariantGenerator):
-    """``BasicVariantGenerator(max_concurrent=...)`` that keeps its own limit on restore."""
+    """``BasicVariantGenerator(max_concurrent=...)`` that keeps its own limit on restore.
+    An experiment's tuner.pkl names this class: moving or renaming it would leave the
+    experiments started before unable to resume."""
 
     def set_state(self, state: dict) -> None:
         super().set_state({**state, "max_concurrent": self.max_concurrent})
