@@ -145,16 +145,18 @@ def test_a_study_stopped_between_looks_reports_its_open_comparison_once(tmp_path
 
 
 def test_the_reports_index_names_the_seeds_once_at_the_cap():
-    def line(verdict: str, seeds: int) -> str:
+    def line(status: str, verdict: str, seeds: int) -> str:
         meta = {"sequential": {"design": {"threshold": 300.0}, "comparisons": [{
-            "arm": "init=orthogonal", "score": "steps_to_threshold", "verdict": verdict,
-            "seeds": seeds, "looks": [{"look": 5, "interval": [-20000.0, None]}]}]}}
+            "arm": "init=orthogonal", "score": "steps_to_threshold", "status": status,
+            "verdict": verdict, "seeds": seeds,
+            "looks": [{"look": 5, "interval": [-20000.0, None]}]}]}}
         return sequential_report.claim_lines("init", meta)[1]
 
-    assert line("not decided at 10 seeds", 10) == (
+    assert line("at the cap", "not decided at 10 seeds", 10) == (
         "- The study's claim on init=orthogonal (steps to 300): **not decided at 10 seeds** "
         "(group-sequential, look 5; repeated CI [-20,000, +inf]; the report gives the looks).")
-    assert "**supported** with 7 seeds per arm (group-sequential, look 5;" in line("supported", 7)
+    assert "**supported** with 7 seeds per arm (group-sequential, look 5;" in line(
+        "decided", "supported", 7)
 
 
 def test_the_readme_cells_count_the_runs_with_a_score_where_fewer():

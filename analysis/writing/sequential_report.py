@@ -17,7 +17,7 @@ from scipy import special
 
 from ..numbers import claims, stats
 from ..numbers.scores import run_times, score_runs
-from ..numbers.sequential import Comparison, Look, State, next_counts
+from ..numbers.sequential import AT_CAP, Comparison, Look, State, next_counts
 from ..numbers.sequential_study import design_words, margin_text, seeds_taken, state_from_record, verdict
 from . import markdown as md
 
@@ -283,9 +283,8 @@ def claim_lines(folder_name: str, meta: Mapping) -> list[str]:
             if last else (-math.inf, math.inf)
         ci = (f"; repeated CI [{value(low, rec['score'])}, {value(high, rec['score'])}]"
               if last else "")
-        # "not decided at 10 seeds" names its seeds already
-        seeds = ("" if f"at {rec['seeds']} seeds" in rec["verdict"]
-                 else f" with {rec['seeds']} seeds per arm")
+        # at the cap the verdict ("not decided at 10 seeds") names the seeds already
+        seeds = "" if rec.get("status") == AT_CAP else f" with {rec['seeds']} seeds per arm"
         lines.append(f"- {whose} on {rec['arm']} ({label(rec['score'], threshold)}): "
                      f"**{rec['verdict']}**{seeds} (group-sequential"
                      f"{_at_look(rec['verdict'], last['look'] if last else 0, ', look')}{ci}; "
