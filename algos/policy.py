@@ -87,6 +87,10 @@ class Policy:
         blob = _read(path)
         if isinstance(blob, dict) and blob.get("format") == FORMAT:
             return cls._from_blob(blob, path, device)
+        if not _is_weights(blob):
+            raise PolicyFileError(f"{path} is not a policy file: it holds a "
+                                  f"{type(blob).__name__}, not a policy file's dict nor an "
+                                  "actor's weights")
         if (path.parent / "config.json").is_file() and path.name in RUN_ACTORS.values():
             return cls._from_run_folder(path.parent, device,
                                         "final" if path.name == "actor.pt" else "best")
@@ -192,7 +196,7 @@ class Policy:
         if state is not None:
             raise ValueError("predict keeps the policy's recurrent state itself; pass state=None "
                              "(and episode_start=True at an episode's first observation)")
-        obs = np.asarray(observation, dtype=np.float32)
+        obs = _finite(observation)
         if obs.shape == (self.obs_dim,):
             if self.uses_memory and episode_start is not None and np.any(episode_start):
                 self.reset()
@@ -212,7 +216,7 @@ class Policy:
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The action pi(s) for one observation of shape ``(obs_dim,)``; with memory it
         reads, then extends, the episode's history. ``policy(obs)`` is the same."""
-        obs = np.asarray(obs, dtype=np.float32)
+        obs = _finite(obs)  # before the history: a NaN in it would stay until reset()
         if obs.shape != (self.obs_dim,):
             raise ValueError(f"act takes one observation of shape ({self.obs_dim},), "
                              f"got shape {obs.shape}")
@@ -225,11 +229,34 @@ class Policy:
     __call__ = act
 
 
+def _finite(observation) -> np.ndarray:
+    """The observation as float32, refused (ValueError) when a value is NaN or infinite: the
+    actor would answer with NaN actions, and a memory policy would keep the NaN in its
+    history until reset()."""
+    obs = np.asarray(observation, dtype=np.float32)
+    if not np.isfinite(obs).all():
+        bad = obs[~np.isfinite(obs)]
+        raise ValueError(f"the observation is not finite ({bad.size} of its {obs.size} values "
+                         f"are NaN or inf, e.g. {bad.flat[0]}); a policy acts on finite "
+                         "observations only")
+    return obs
+
+
+def _is_weights(blob) -> bool:
+    """Whether ``blob`` is a state dict: names of tensors."""
+    return isinstance(blob, dict) and bool(blob) and all(
+        isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in blob.items())
+
+
 def _read(path: Path):
-    """``torch.load(weights_only=True)`` with a one-line error for a damaged file."""
+    """``torch.load(weights_only=True)`` with a one-line error for a damaged file, or for one
+    that is no file of torch's at all (text, a CSV: torch's unpickler then fails in any of
+    several ways)."""
     try:
         return torch.load(path, weights_only=True, map_location="cpu")
-    except (RuntimeError, EOFError, OSError, ValueError, pickle.UnpicklingError,
-            zipfile.BadZipFile) as exc:
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise PolicyFileError(f"cannot read {path}: {reason}") from None
+    except (RuntimeError, EOFError, OSError, ValueError, KeyError, IndexError, TypeError,
+            AttributeError, pickle.UnpicklingError, zipfile.BadZipFile) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        reason = f"{type(exc).__name__}: {first}" if first else type(exc).__name__
+        raise PolicyFileError(f"cannot read {path}: it is not a policy file nor an actor's "
+                              f"weights written by torch.save ({reason[:120]})") from None

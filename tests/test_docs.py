@@ -76,3 +76,20 @@ def test_the_simulation_command_prints_the_three_tables(capsys):
     assert main(["sequential-sim", "--studies", "1"]) == 2
     assert capsys.readouterr().err == ("error: --studies must be >= 2 (simulated studies per "
                                        "row), got 1\n")
+
+
+def _python_block(path: Path, heading: str) -> str:
+    """The first ```python block after ``heading`` in ``path``."""
+    text = path.read_text().split(heading, 1)[1]
+    return text.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+@pytest.mark.parametrize("path, heading", [
+    (ROOT / "README.md", "## Use a trained actor"),
+    (ROOT / "algos" / "README.md", "## Using a trained actor"),
+])
+def test_the_policy_snippet_runs_as_pasted(path, heading, monkeypatch):
+    monkeypatch.chdir(ROOT)  # its paths are the repository's, as the README is read
+    namespace: dict = {}
+    exec(compile(_python_block(path, heading), str(path), "exec"), namespace)
+    assert namespace["action"].shape == namespace["env"].action_space.shape

@@ -122,6 +122,17 @@ def test_evaluate_names_a_file_that_is_no_policy(tmp_path):
     assert len(lines) == 1 and lines[0].startswith("error: cannot read ") and "weights.pt" in lines[0]
 
 
+@pytest.mark.parametrize("name, content", [("notes.pt", "hello world\n"),
+                                           ("scores.csv", "variant,seed\ntd3,0\n")])
+def test_evaluate_refuses_a_text_file_in_one_line(tmp_path, name, content):
+    (tmp_path / name).write_text(content)
+    proc = subprocess.run([sys.executable, "-m", "algos.evaluate", str(tmp_path / name)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and name in lines[0] and "not a policy file" in lines[0], lines
+
+
 def test_files_it_cannot_write_or_read_are_one_line_and_leave_nothing(tmp_path, monkeypatch,
                                                                       capsys):
     from algos.evaluate import main

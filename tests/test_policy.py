@@ -168,3 +168,46 @@ def test_committed_walker_actor_walks(path):
         done = terminated or truncated
     env.close()
     assert total >= 250, f"{path.name}: return {total:.1f}"
+
+
+@pytest.mark.parametrize("name, content", [
+    ("notes.pt", b"hello world\n"),  # a text file named like a policy
+    ("scores.csv", b"variant,seed,return\ntd3,0,301.5\n"),
+    ("empty.pt", b""),
+])
+def test_a_file_that_is_not_a_policy_is_refused_in_one_line(tmp_path, name, content):
+    path = tmp_path / name
+    path.write_bytes(content)
+    with pytest.raises(PolicyFileError) as err:
+        Policy.load(path)
+    message = str(err.value)
+    assert "\n" not in message and str(path) in message and "not a policy file" in message
+
+
+def test_a_torch_file_of_something_else_is_refused_in_one_line(tmp_path):
+    torch.save(torch.zeros(3), tmp_path / "tensor.pt")
+    with pytest.raises(PolicyFileError, match=r"tensor.pt is not a policy file: it holds a Tensor"):
+        Policy.load(tmp_path / "tensor.pt")
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("variant", ["td3", "lstm-td3"])
+def test_predict_refuses_a_non_finite_observation_and_keeps_its_history(tmp_path, variant, bad):
+    agent = _agent(variant)
+    agent.policy().save(tmp_path / "p.pt")
+    policy, fresh = Policy.load(tmp_path / "p.pt"), Policy.load(tmp_path / "p.pt")
+    rng = np.random.default_rng(3)
+    episode = _episode(rng, 4)
+    broken = episode[1].copy()
+    broken[0] = bad
+    for obs in episode[:1]:
+        policy.predict(obs)
+        fresh.predict(obs)
+    for call in (policy.predict, policy.act):
+        with pytest.raises(ValueError, match="not finite") as err:
+            call(broken)
+        assert "\n" not in str(err.value)
+    with pytest.raises(ValueError, match="not finite"):
+        policy.predict(np.stack([episode[0], broken])) if variant == "td3" else policy.predict(broken)
+    for obs in episode[1:]:  # the refused observation never entered the history
+        np.testing.assert_array_equal(policy.predict(obs)[0], fresh.predict(obs)[0])
