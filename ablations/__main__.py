@@ -19,6 +19,7 @@ from pathlib import Path
 
 from ablations.budgets import BUDGETS
 from ablations.run_lock import hold_study_lock
+from ablations.setting_words import in_set_words
 from ablations.studies import (
     PAPER_ENVS,
     STUDIES,
@@ -419,6 +420,12 @@ def _keep(args, argv: list[str]) -> int:
     return 0
 
 
+def _run_flags() -> set[str]:
+    """The options of ``ablations run`` (a settings error names these as they are)."""
+    run = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return {o for a in run.choices["run"]._actions for o in a.option_strings}
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
@@ -436,7 +443,7 @@ def main(argv: list[str] | None = None) -> int:
             return _keep(args, argv)
         return _run(args)
     except (PlanError, ConfigError, UnwritableError) as exc:
-        return fail(str(exc), 2)
+        return fail(in_set_words(str(exc), _run_flags()), 2)
     except OSError as exc:  # e.g. a full disk while writing the tables
         return fail(f"cannot write or read a file: {os_error_text(exc)}", 1)
 

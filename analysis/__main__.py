@@ -20,6 +20,13 @@ from algos.cli import OneLineParser, UnwritableError, command_name, os_error_tex
 from .numbers.errors import AnalysisError
 
 
+def _command_parser(commands, name: str, help: str) -> argparse.ArgumentParser:
+    """A subcommand whose --help opens with the line ``python -m analysis --help`` lists it by."""
+    description = help.replace("%%", "%")  # a description is not %-formatted, a help is
+    return commands.add_parser(name, help=help,
+                               description=description[0].upper() + description[1:] + ".")
+
+
 def _reference(value: str) -> str | None:
     return None if value.lower() == "none" else value
 
@@ -146,7 +153,7 @@ def _hardcore(args: argparse.Namespace) -> int:
 
 
 def _add_import_command(commands) -> None:
-    importer = commands.add_parser("import", help="turn external results into the tidy schema")
+    importer = _command_parser(commands, "import", "turn external results into the tidy schema")
     importer.add_argument(
         "src",
         help="folder of FORK-authors progress CSVs (one per seed), or of Stable-Baselines3 / "
@@ -166,11 +173,8 @@ def _add_import_command(commands) -> None:
     )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(prog=command_name("analysis"), description="Analyse walkbench results.")
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
-    _add_import_command(commands)
-    report = commands.add_parser("report", help="write README.md, CSVs and figures")
+def _add_report_command(commands) -> None:
+    report = _command_parser(commands, "report", "write README.md, CSVs and figures")
     _add_report_options(report)
     report.add_argument(
         "--baseline-from",
@@ -186,13 +190,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --baseline-from: join runs measured differently anyway; the report's "
         "verdicts then say how they differ",
     )
-    export = commands.add_parser(
-        "export", help="per-run scores in rliable's {algorithm: scores[runs, tasks]} layout"
-    )
+
+
+def _add_export_command(commands) -> None:
+    export = _command_parser(
+        commands, "export", "per-run scores in rliable's {algorithm: scores[runs, tasks]} layout")
     _add_results(export, "the .npz file; OUT.json is written beside it")
     export.add_argument(
-        "--rliable", action="store_true", required=True,
-        help="write OUT.npz (one runs x envs array per variant) and OUT.json",
+        "--rliable", action="store_true",
+        help="rliable's layout, the only one written (so the default; the flag is accepted): "
+        "OUT.npz (one runs x envs array per variant) and OUT.json",
     )
     export.add_argument(
         "--metric", default="final_return", choices=("final_return", "auc", "best_return"),
@@ -200,56 +207,72 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_final_return(export)
     export.add_argument("--envs", nargs="+", metavar="ENV", help="only these envs (tasks)")
-    _add_report_options(
-        commands.add_parser(
-            "check", help="exit 1 when a report folder differs from a fresh regeneration"
-        )
-    )
-    _add_walker_options(
-        commands.add_parser(
-            "walker", help="report of long learn-to-walk runs: milestones per seed, figures"
-        )
-    )
-    _add_walker_options(
-        commands.add_parser(
-            "walker-check", help="exit 1 when a walker report differs from a fresh regeneration"
-        )
-    )
-    _add_hardcore_options(
-        commands.add_parser(
-            "hardcore", help="report of the Hardcore runs: progress, milestones, falls, GIFs"
-        )
-    )
-    _add_hardcore_options(
-        commands.add_parser(
-            "hardcore-check", help="exit 1 when a hardcore report differs from a fresh regeneration"
-        )
-    )
-    readme = commands.add_parser(
-        "readme", help="rewrite README.md's generated headline and reports/README.md from the reports"
-    )
+
+
+def _add_check_and_walker_commands(commands) -> None:
+    _add_report_options(_command_parser(
+        commands, "check", "exit 1 when a report folder differs from a fresh regeneration"))
+    _add_walker_options(_command_parser(
+        commands, "walker", "report of long learn-to-walk runs: milestones per seed, figures"))
+    _add_walker_options(_command_parser(
+        commands, "walker-check", "exit 1 when a walker report differs from a fresh regeneration"))
+    _add_hardcore_options(_command_parser(
+        commands, "hardcore", "report of the Hardcore runs: progress, milestones, falls, GIFs"))
+    _add_hardcore_options(_command_parser(
+        commands, "hardcore-check",
+        "exit 1 when a hardcore report differs from a fresh regeneration"))
+
+
+def _add_repository_commands(commands) -> None:
+    """readme, regenerate and the simulations: what the repository's documents print."""
+    readme = _command_parser(
+        commands, "readme",
+        "rewrite README.md's generated headline and reports/README.md from the reports")
     readme.add_argument("--check", action="store_true", help="exit 1 if the block is out of date")
-    regenerate = commands.add_parser(
-        "regenerate", help="rerun the command a committed report's README names (reports/<name>)"
-    )
-    regenerate.add_argument("report", help="a report folder, e.g. reports/components")
+    regenerate = _command_parser(
+        commands, "regenerate",
+        "rerun the command a committed report's README names (reports/<name>)")
+    regenerate.add_argument("report", help="a report folder, e.g. reports/components (a relative "
+                            "one not found from here: this repository's)")
     regenerate.add_argument("--check", action="store_true",
                             help="only check that the folder equals a fresh regeneration")
-    commands.add_parser(
-        "coverage", help="print the simulated coverage of the report's 95%% intervals (a minute)"
-    )
-    sim = commands.add_parser(
-        "sequential-sim",
-        help="print the simulated tables of the group-sequential design (minutes)")
+    _command_parser(commands, "coverage",
+                    "print the simulated coverage of the report's 95%% intervals (a minute)")
+    sim = _command_parser(commands, "sequential-sim",
+                          "print the simulated tables of the group-sequential design")
     from .numbers.sequential_sim import add_arguments
 
     add_arguments(sim)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(prog=command_name("analysis"), description="Analyse walkbench results.")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
+    _add_import_command(commands)
+    _add_report_command(commands)
+    _add_export_command(commands)
+    _add_check_and_walker_commands(commands)
+    _add_repository_commands(commands)
     return parser
 
 
 def _stderr(line: str) -> None:
     """Progress and warnings: on stderr, so that stdout keeps only what was written."""
     print(line, file=sys.stderr, flush=True)
+
+
+def _report_folder(text: str) -> str:
+    """The report folder ``regenerate`` was given or, where a relative one is not found from
+    here, the folder of that name in this repository: the documents name reports as
+    ``reports/<study>``, relative to the repository root, so the command they print runs
+    from anywhere."""
+    from .numbers.formats import REPO_ROOT
+
+    path = Path(text)
+    if path.is_absolute() or (path / "README.md").is_file():
+        return text
+    in_repository = REPO_ROOT / path
+    return str(in_repository) if (in_repository / "README.md").is_file() else text
 
 
 def _check_out(args: argparse.Namespace) -> None:
@@ -300,9 +323,10 @@ def _command(args: argparse.Namespace, argv: list[str]) -> int:
     if args.command == "regenerate":
         from .writing.regenerate import report_args, report_root
 
-        rerun = report_args(args.report, check=args.check)
+        folder = _report_folder(args.report)
+        rerun = report_args(folder, check=args.check)
         print("python -m analysis " + shlex.join(rerun))
-        root = report_root(args.report, rerun)
+        root = report_root(folder, rerun)
         here = os.getcwd()
         os.chdir(root or here)  # the README's paths are relative to that root, not to here
         try:
