@@ -3,13 +3,22 @@ known truth: its family-wise error over all looks under the null, its power, how
 stops as equivalent, and the seeds it uses against a fixed 10 per arm.
 
 ``python -m analysis sequential-sim`` (or ``python -m analysis.numbers.sequential_sim``)
-prints the tables of ``analysis/README.md`` (a few minutes on 2 cores; ``--studies`` fewer
-for a quick look). Each simulated study runs
-exactly as ``python -m ablations run STUDY --until-decided`` does: the first look at 3
-seeds per arm, then 2 more seeds per look for the arms still open (and the baseline while
-any is), at most 10, through the same :func:`analysis.numbers.sequential.step`. Scores are drawn
-from the distributions of :mod:`analysis.numbers.coverage`; effects are in units of the baseline's
-standard deviation. Seeded: the tables are the same on every machine.
+prints the tables of ``analysis/README.md``; ``--studies`` fewer for a quick look. Each
+simulated study runs exactly as ``python -m ablations run STUDY --until-decided`` does: the
+first look at 3 seeds per arm, then 2 more seeds per look for the arms still open (and the
+baseline while any is), at most 10. :func:`simulate` runs each study through the same
+:func:`analysis.numbers.sequential.step`; the tables come from
+:func:`analysis.numbers.sequential_vector.simulate`, which decides every study as it does
+(a test checks it, value for value), vectorised over the studies. Scores are drawn from the
+distributions of :mod:`analysis.numbers.coverage`; effects are in units of the baseline's
+standard deviation.
+
+Every row of one setting (scores, test, comparisons) draws from the same seed: its null row,
+its effect rows (the same draws shifted by the effect) and, for normal scores, Welch's t and
+one comparison, the spending table's rows, so that the tables agree where they show the
+same design, and differ only where the design differs (the effects table stops at
+equivalence within a margin of 1 sd; the null table does not). Seeded: the tables are the
+same on every machine.
 """
 
 from __future__ import annotations
@@ -18,7 +27,7 @@ import argparse
 import math
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
@@ -37,26 +46,12 @@ from .sequential import (
     step,
     welch_test,
 )
+from .sequential_vector import Outcome
+from .sequential_vector import simulate as vectorised
 from .stats import mann_whitney_p
 
 FIRST_SEEDS = 3  # the committed studies' seeds: the first look
 BASELINE = "baseline"
-
-
-@dataclass
-class Outcome:
-    """The simulated studies of one setting, summarised."""
-
-    studies: int
-    any_decided: float  # family-wise: some comparison decided (the error rate under the null)
-    right: float  # per comparison: decided in the true effect's direction
-    wrong: float  # per comparison: decided against it
-    equivalent: float
-    at_cap: float
-    seeds_per_arm: float  # mean seeds an arm ended with
-    fixed_any: float  # the fixed design at max_seeds, Holm over the comparisons: any decided
-    fixed_right: float
-    naive_any: float  # peeking without paying: any look's p <= alpha / m, any comparison
 
 
 TESTS = {"welch": "Welch's t", "rank": "Mann-Whitney"}
@@ -155,6 +150,9 @@ def simulate(design: Design, distribution: str, effects: Sequence[float], studie
 
 NULL_ROWS = [*((d, "welch", m) for d in DISTRIBUTIONS for m in (1, 2)),
              ("normal", "rank", 1), ("normal", "rank", 2), ("bimodal", "rank", 1)]
+STUDIES = 50_000  # per row: a standard error of at most 0.001 for an error rate up to 0.0527
+# One seed per setting, shared by every table's rows of that setting (the module docstring).
+SETTING_SEEDS = {setting: 100 + k for k, setting in enumerate(NULL_ROWS)}
 EFFECT_SETTINGS = [("normal", "welch", 1), ("normal", "welch", 2), ("skewed", "welch", 1),
                    ("bimodal", "welch", 1), ("normal", "rank", 1)]
 EFFECTS = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0)
@@ -166,14 +164,24 @@ def mc_error(p: float, n: int) -> float:
     return float(np.sqrt(max(p, 1e-12) * (1 - p) / n))
 
 
+def _simulate(design: Design, setting: tuple[str, str, int], effect: float, studies: int,
+              **kwargs) -> Outcome:
+    """A row of the tables: ``setting``'s draws (its seed), ``effect`` on every arm."""
+    dist, test, m = setting
+    return vectorised(design, dist, [effect] * m, studies, seed=SETTING_SEEDS[setting],
+                      test=test, **kwargs)
+
+
 def null_table(design: Design, studies: int) -> str:
     lines = ["| scores | test | comparisons | family-wise error over all looks (MC se) | fixed "
              f"n = {design.max_seeds}, Holm | naive peeking (each look at alpha / m) |",
              "|---|---|---|---|---|---|"]
-    for k, (dist, test, m) in enumerate(NULL_ROWS):
-        o = simulate(design, dist, [0.0] * m, studies, seed=100 + k, test=test)
-        lines.append(f"| {DISTRIBUTIONS[dist][0]} | {TESTS[test]} | {m} | {o.any_decided:.3f} "
-                     f"({mc_error(o.any_decided, studies):.3f}) | {o.fixed_any:.3f} | "
+    for dist, test, m in NULL_ROWS:
+        o = _simulate(design, (dist, test, m), 0.0, studies)
+        # four decimals: at 50,000 studies the error is known to 0.001, enough to tell
+        # "at alpha" from "below it"
+        lines.append(f"| {DISTRIBUTIONS[dist][0]} | {TESTS[test]} | {m} | {o.any_decided:.4f} "
+                     f"({mc_error(o.any_decided, studies):.4f}) | {o.fixed_any:.3f} | "
                      f"{o.naive_any:.3f} |")
     return "\n".join(lines)
 
@@ -183,10 +191,9 @@ def effects_table(design: Design, studies: int) -> str:
              f"decided, wrong way | equivalent (margin {MARGIN_SD:g} sd) | at the cap | mean "
              f"seeds per arm | fixed n = {design.max_seeds}: decided, right way |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    for j, (dist, test, m) in enumerate(EFFECT_SETTINGS):
-        for k, effect in enumerate(EFFECTS):
-            o = simulate(design, dist, [effect] * m, studies, seed=200 + 10 * j + k,
-                         margin_sd=MARGIN_SD, test=test)
+    for dist, test, m in EFFECT_SETTINGS:
+        for effect in EFFECTS:
+            o = _simulate(design, (dist, test, m), effect, studies, margin_sd=MARGIN_SD)
             lines.append(f"| {DISTRIBUTIONS[dist][0]} | {TESTS[test]} | {m} | {effect:g} | "
                          f"{o.right:.3f} | {o.wrong:.3f} | {o.equivalent:.3f} | {o.at_cap:.3f} "
                          f"| {o.seeds_per_arm:.2f} | {o.fixed_right:.3f} |")
@@ -194,14 +201,15 @@ def effects_table(design: Design, studies: int) -> str:
 
 
 def spending_table(design: Design, studies: int) -> str:
-    """O'Brien-Fleming against Pocock spending, normal scores, one comparison."""
+    """O'Brien-Fleming against Pocock spending, normal scores, one comparison, with the
+    effects table's margin and draws (its O'Brien-Fleming cells are that table's)."""
     lines = ["| true effect (baseline sd) | O'Brien-Fleming: decided, right way | mean seeds | "
              "Pocock: decided, right way | mean seeds |", "|---|---|---|---|---|"]
-    for k, effect in enumerate(SPENDING_EFFECTS):
+    for effect in SPENDING_EFFECTS:
         cells = []
         for spending in ("obf", "pocock"):
-            o = simulate(replace(design, spending=spending), "normal", [effect], studies,
-                         seed=300 + k, contrast=False)
+            o = _simulate(replace(design, spending=spending), ("normal", "welch", 1), effect,
+                          studies, margin_sd=MARGIN_SD, contrast=False)
             cells += [f"{o.right:.3f}", f"{o.seeds_per_arm:.2f}"]
         lines.append(f"| {effect:g} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -209,10 +217,13 @@ def spending_table(design: Design, studies: int) -> str:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of the simulation (here and in ``python -m analysis sequential-sim``)."""
-    p.add_argument("--studies", type=int, default=4000,
-                   help="simulated studies per row of the null table; half as many per row of "
-                        "the others (default 4000)")
-    p.add_argument("--spending", choices=("obf", "pocock"), default="obf")
+    p.add_argument("--studies", type=int, default=STUDIES,
+                   help=f"simulated studies per row of every table (default {STUDIES:,}: a "
+                        "standard error of at most 0.001 on the null rows)")
+    p.add_argument("--spending", choices=("obf", "pocock"), default="obf",
+                   help="the alpha spending of the simulated design, as --until-decided's "
+                        "--spending: obf, O'Brien-Fleming (the default), or pocock; the last "
+                        "table sets both either way")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -224,14 +235,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.studies < 2:
         p.error(f"--studies must be >= 2, got {args.studies}")
     design = Design(spending=args.spending)
-    half = args.studies // 2
     print(f"Design: alpha {design.alpha:g}, {design.spending} spending, first look at "
           f"{FIRST_SEEDS} seeds, {design.seeds_per_look} more per look, at most "
-          f"{design.max_seeds}; {args.studies} simulated studies per null row, {half} per other "
-          "row; seeded.\n")
+          f"{design.max_seeds}; {args.studies:,} simulated studies per row; seeded.\n")
     print(null_table(design, args.studies), end="\n\n")
-    print(effects_table(design, half), end="\n\n")
-    print(spending_table(design, half))
+    print(effects_table(design, args.studies), end="\n\n")
+    print(spending_table(design, args.studies))
     return 0
 
 
