@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import re
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -93,3 +94,36 @@ def test_the_policy_snippet_runs_as_pasted(path, heading, monkeypatch):
     namespace: dict = {}
     exec(compile(_python_block(path, heading), str(path), "exec"), namespace)
     assert namespace["action"].shape == namespace["env"].action_space.shape
+
+
+def _readme_table(header_start: str) -> list[list[str]]:
+    """The rows (cells) of analysis/README.md's table whose header begins so."""
+    readme = (ROOT / "analysis" / "README.md").read_text()
+    block = readme[readme.index(header_start):].split("\n\n", 1)[0].splitlines()
+    return [[c.strip() for c in line.strip().strip("|").split(" | ")] for line in block[2:]]
+
+
+def test_the_null_rows_are_precise_and_the_tables_agree_where_they_show_one_design():
+    null = {tuple(r[:3]): r for r in _readme_table("| scores | test | comparisons | family-wise")}
+    for row in null.values():
+        error, se = re.match(r"([\d.]+) \(([\d.]+)\)", row[3]).groups()
+        assert float(se) <= 0.001, row
+    effects = _readme_table("| scores | test | comparisons | true effect")
+    for row in effects:  # effect 0, one comparison: the null design plus an equivalence stop
+        if row[3] == "0" and row[2] == "1":
+            null_error = float(null[tuple(row[:3])][3].split()[0])
+            assert float(row[5]) <= round(null_error, 3), (row, null_error)
+    spending = {r[0]: r for r in _readme_table("| true effect (baseline sd) | O'Brien-Fleming")}
+    for row in effects:
+        if tuple(row[:3]) == ("normal N(0, 1)", "Welch's t", "1") and row[3] in spending:
+            assert spending[row[3]][1:3] == [row[4], row[8]], (row, spending[row[3]])
+
+
+@pytest.mark.slow  # the whole simulation: about a minute
+def test_the_readme_holds_the_tables_the_simulation_prints():
+    out = subprocess.run([sys.executable, "-m", "analysis", "sequential-sim"], cwd=ROOT,
+                         capture_output=True, text=True, timeout=900)
+    assert out.returncode == 0, out.stderr[-2000:]
+    readme = (ROOT / "analysis" / "README.md").read_text()
+    for table in out.stdout.split("\n\n")[1:]:
+        assert table.strip() in readme, table.strip().splitlines()[0]
