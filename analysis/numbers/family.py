@@ -76,11 +76,14 @@ class Family:
     def describe(self) -> str:
         """The family in words, e.g. ``6 tests: the comparisons with the baseline (4) and
         the claims' own tests (2)``, and how many comparisons are also a claim's test."""
-        counts = self.tests[self.tests["p"].notna()].groupby("kind", sort=False).size()
-        parts = [f"the {KIND_NAMES[k]} ({n})" for k, n in counts.items()]
-        listed = parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
+        counts = (self.tests[self.tests["p"].notna()].groupby("kind", sort=False).size()
+                  if len(self.tests) else {})
+        parts = [f"the {KIND_NAMES[k]} ({n})" for k, n in dict(counts).items()]
         size = self.size
-        text = f"{size} test{'s' if size != 1 else ''}" + (f": {listed}" if parts else "")
+        if not parts:
+            return "no test"
+        listed = parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " and " + parts[-1]
+        text = f"{size} test{'s' if size != 1 else ''}: {listed}"
         if self.shared:
             text += (f"; {self.shared} of the comparisons {'is' if self.shared == 1 else 'are'} "
                      f"also the test of a claim")

@@ -17,6 +17,7 @@ from . import markdown as md
 from . import report_files as files
 from . import sequential_report
 from .figure_plan import Figure, figure_plan
+from .no_test import no_test_reason, no_test_section
 from .report_sections import (
     aggregates_section,
     comparisons_section,
@@ -75,6 +76,8 @@ def render_readme(
         if a.options.pipeline_check
         else ""
     )
+    untested = no_test_reason(a)  # None: the report has tests, and their sections
+    tested = untested is None
     sections = [
         title,
         pipeline,
@@ -92,10 +95,10 @@ def render_readme(
         "## Warnings\n\n" + warnings,
         scoring_section(a),
         sequential_report.section(study_name, a.study.meta, a.study.tidy),
-        claim_text,
-        comparisons_section(a),
+        claim_text if tested else no_test_section(untested),
+        comparisons_section(a) if tested else "",
         aggregates_section(a),
-        effects_section(a),
+        effects_section(a) if tested else "",
         efficiency_section(a),
         storage_section(a.study),
         "## Figures\n\n" + "\n".join(figure_lines).rstrip(),

@@ -61,20 +61,22 @@ def scoring_section(a: Analysis) -> str:
             "distribution-free interval between two order statistics, which needs at least 6 "
             "runs (n/a below). Differences from the baseline: Welch's interval for means, Yuen's "
             "for IQMs. All-envs rows pool the runs (the mean's CI stratified over envs).",
-            f"- **Comparisons** against the baseline `{a.baseline}`: two-sided Welch's t-test "
-            "(Colas et al. 2019); Mann-Whitney U, exact (every split of the runs, ties at their "
-            "midranks), where its group sizes let it reach 0.05 (else its smallest possible p "
-            "is given); Hedges' g; "
-            "probability of improvement P(variant run > baseline run), ties 1/2, with a "
-            f"percentile bootstrap CI from {tables.POI_MIN_RUNS} seeds per group (n/a below, "
-            "where it undercovers); seeds needed: the smallest number of seeds per group for a "
-            "two-sample t-test to have 80% power against an effect of size |g| (noncentral t) "
-            f"at {stats.ALPHA:g} / {max(n_tests, 1)}, the level Holm's correction asks of the "
-            "smallest p.",
-            f"- **One family of tests**: every verdict in this report ({where}) comes from one "
-            f"Holm-Bonferroni correction over {a.family.describe()}. A test that appears in "
-            "two places is one test, with one corrected p and one verdict. The Mann-Whitney "
-            "p-values describe: they are not corrected and carry no verdict.",
+            *([  # with no test (analysis.writing.no_test) there is nothing to compare
+                f"- **Comparisons** against the baseline `{a.baseline}`: two-sided Welch's t-test "
+                "(Colas et al. 2019); Mann-Whitney U, exact (every split of the runs, ties at their "
+                "midranks), where its group sizes let it reach 0.05 (else its smallest possible p "
+                "is given); Hedges' g; "
+                "probability of improvement P(variant run > baseline run), ties 1/2, with a "
+                f"percentile bootstrap CI from {tables.POI_MIN_RUNS} seeds per group (n/a below, "
+                "where it undercovers); seeds needed: the smallest number of seeds per group for a "
+                "two-sample t-test to have 80% power against an effect of size |g| (noncentral t) "
+                f"at {stats.ALPHA:g} / {max(n_tests, 1)}, the level Holm's correction asks of the "
+                "smallest p.",
+                f"- **One family of tests**: every verdict in this report ({where}) comes from one "
+                f"Holm-Bonferroni correction over {a.family.describe()}. A test that appears in "
+                "two places is one test, with one corrected p and one verdict. The Mann-Whitney "
+                "p-values describe: they are not corrected and carry no verdict.",
+            ] if n_tests else []),
         ]
     )
 
