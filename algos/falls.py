@@ -350,9 +350,12 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     seeds = course_seeds(args.course_seed, args.episodes)
+    # box2d_world: each course in a new Box2D world (algos.rollout.FreshBox2DWorld); an
+    # earlier evaluation without it ran each actor's courses in one world, one after another
     setting = {"episodes": args.episodes, "course_seed": args.course_seed,
                "course_stream": COURSE_STREAM, "env": runs[0][1]["env"],
-               "torch": torch.__version__, "gymnasium": gymnasium.__version__}
+               "torch": torch.__version__, "gymnasium": gymnasium.__version__,
+               "box2d_world": "new each episode"}
     earlier, why_not = earlier_episodes(args.out, setting) if args.reuse else ({}, "")
     if why_not:
         print(f"reusing nothing: {why_not}", file=sys.stderr)

@@ -9,13 +9,22 @@
   and copies of the CSVs as of that moment) that ``resume=True`` continues from;
 - ``best_actor.pt`` (the actor of the best evaluation so far) and ``actor.pt`` (the last).
 
-A resumed run restarts the episode that was in progress when the checkpoint was written;
-every row written before the checkpoint is kept exactly once. An episode that ends on a
-checkpoint step is logged before that checkpoint is written, so it is never in progress.
+A checkpoint falls due every ``checkpoint_every`` steps and is written at the first
+episode end at or after that step (with the run's evaluation rows up to then), so that no
+episode is ever cut: a run resumed from its last checkpoint, whatever stopped it (Ctrl-C,
+SIGTERM, kill -9, a Ray worker lost), goes on exactly as the uninterrupted run, row for
+row. ``on_evaluation`` hears of the rows in order: those after a due checkpoint wait for it.
+A checkpoint written by older code, at its step inside an episode, still resumes: that
+episode then starts again (same number and reset seed), and every row written before the
+checkpoint is kept exactly once. The one checkpoint not at an episode end is the last, where
+the step budget cuts the episode in progress.
+
 A resume may raise the budget (``steps``, ``episodes``) and so continue a finished run; no
 other setting may change (``algos.run_folder``). A damaged checkpoint file raises
 ``CheckpointError`` before anything in the run folder changes; Ctrl-C raises
-:class:`Interrupted` with the step reached.
+:class:`Interrupted` with the step reached; ``stop_requested`` (a SIGTERM:
+:mod:`algos.preemption`) ends the run at the next episode end with a checkpoint there,
+raising :class:`~algos.preemption.Preempted`.
 """
 
 from __future__ import annotations
@@ -32,6 +41,7 @@ import torch
 from algos import checkpoint
 from algos.agent import TD3Agent
 from algos.config import TD3Config
+from algos.preemption import Preempted
 from algos.replay import EpisodeStager, FailureReplay, ReplayBuffer, episode_failed, shape_reward
 from algos.rollout import TRAIN_STREAM, episode_seed, evaluate_policy, make_env
 from algos.schema import EPISODE_COLUMNS, PROGRESS_COLUMNS
@@ -102,10 +112,12 @@ class Trainer:
 
     def __init__(self, cfg: TD3Config, out_dir: Path,
                  on_evaluation: Callable[[dict, Path | None], None] | None = None,
-                 show_progress: bool = True) -> None:
+                 show_progress: bool = True,
+                 stop_requested: Callable[[], bool] | None = None) -> None:
         self.cfg, self.out = cfg, out_dir
         self.on_evaluation = on_evaluation
         self.show_progress = show_progress
+        self.stop_requested = stop_requested or (lambda: False)
         torch.set_num_threads(cfg.torch_threads)
         torch.manual_seed(cfg.seed)
         self.rng = np.random.default_rng(cfg.seed)
@@ -130,7 +142,9 @@ class Trainer:
         self._last_fork_count = (0, 0)
         self._last_logged_step = -1
         self._last_row: dict = {}
-        self._deferred_checkpoint = False  # the last evaluation's checkpoint waits for its episode's end
+        self._pending: list[dict] = []  # rows written, not yet handed to on_evaluation
+        self._checkpoint_due = False  # a checkpoint step passed; it waits for the episode's end
+        self._checkpoint_step = -1  # the step of the checkpoint in the run folder
         self.progress = self.episodes_log = _NoLog()
 
     # ---- the loop -----------------------------------------------------------------------
@@ -147,14 +161,16 @@ class Trainer:
         try:
             if not resumed:
                 self._evaluate_and_log()
+                self._at_episode_boundary()  # step 0: no episode is in progress yet
             while not self._finished():
+                if self.stop_requested():  # here, between episodes: resumable exactly
+                    self._preempt()
                 self._run_episode(bar)
             if self._last_logged_step != self.step:
-                self._evaluate_and_log(force_checkpoint=True)
-            else:  # the last evaluation fell on the last step: save what came after it
-                self._save_checkpoint()
-                if self.on_evaluation is not None:
-                    self.on_evaluation(self._last_row, self.out / "checkpoint")
+                self._evaluate_and_log()
+            # The last checkpoint, with what came after the last one (and, if the last
+            # evaluation fell on the last step and was handed on, that row again).
+            self._checkpoint_and_report()
             checkpoint.save_torch(self.agent.actor.state_dict(), self.out / "actor.pt")
         finally:
             self.progress.close()
@@ -226,10 +242,9 @@ class Trainer:
                 bar.update(200 if cfg.steps else 0)
             if self.step % cfg.eval_every == 0:
                 self._add_interval(time.perf_counter() - t0)
-                # An episode that ends on this step is logged before the checkpoint is
-                # written, so that the checkpoint holds its row and a resume never runs it
-                # again; the evaluation itself comes first either way.
-                self._evaluate_and_log(defer_checkpoint=terminated or truncated)
+                self._evaluate_and_log()
+                if not (terminated or truncated):  # else the episode's end reports it
+                    self._report()
                 t0 = time.perf_counter()
             if terminated or truncated:
                 break
@@ -237,8 +252,15 @@ class Trainer:
                 self._add_interval(time.perf_counter() - t0)
                 self.stager.take()
                 return
+        self._end_episode(raw_return, length, fell, t0)
+        if bar is not None and cfg.steps is None:
+            bar.update(1)
 
-        # The episode's end: what enters replay, the episode schedule's updates, the weight.
+    def _end_episode(self, raw_return: float, length: int, fell: bool, t0: float) -> None:
+        """What enters replay, the episode schedule's updates, the weight, the episode's row;
+        then a checkpoint that fell due during the episode."""
+        cfg, agent = self.cfg, self.agent
+        staged = cfg.failure_replay
         stored = True
         if staged:
             rows = self.stager.take()
@@ -257,10 +279,7 @@ class Trainer:
                                  "return": raw_return, "length": length, "fell": fell,
                                  "stored": stored})
         self._add_interval(time.perf_counter() - t0)
-        if self._deferred_checkpoint:
-            self._checkpoint_and_report()
-        if bar is not None and cfg.steps is None:
-            bar.update(1)
+        self._at_episode_boundary()
 
     def update(self, critic_only: bool = False) -> None:
         """One update of the agent on a replay batch (with memory, and its histories)."""
@@ -275,11 +294,10 @@ class Trainer:
         self.wall_time += seconds
 
     # ---- evaluation and logging -----------------------------------------------------------
-    def _evaluate_and_log(self, force_checkpoint: bool = False,
-                          defer_checkpoint: bool = False) -> None:
-        """Evaluate, write the progress row and keep the best actor; then checkpoint (on the
-        checkpoint interval, or ``force_checkpoint``) and report the row, or with
-        ``defer_checkpoint`` leave both to the end of the episode that ends on this step."""
+    def _evaluate_and_log(self) -> None:
+        """Evaluate, write the progress row and keep the best actor; on a checkpoint step the
+        checkpoint falls due. The row is handed to ``on_evaluation`` by :meth:`_report` or
+        with the checkpoint."""
         mean, std = self._evaluate()
         row = self._progress_row(mean, std, self._finite_stats())
         self.progress.write(row)
@@ -287,10 +305,9 @@ class Trainer:
         if mean > self.best_eval:
             self.best_eval = mean
             checkpoint.save_torch(self.agent.actor.state_dict(), self.out / "best_actor.pt")
-        if defer_checkpoint:
-            self._deferred_checkpoint = True
-        else:
-            self._checkpoint_and_report(force_checkpoint)
+        self._pending.append(row)
+        if self.step % self.cfg.checkpoint_every == 0:
+            self._checkpoint_due = True
 
     def _evaluate(self) -> tuple[float, float]:
         """The policy's mean and std return over the evaluation episodes (timed as run time)."""
@@ -334,16 +351,43 @@ class Trainer:
         self._interval_seconds = 0.0
         return row
 
-    def _checkpoint_and_report(self, force_checkpoint: bool = False) -> None:
-        """After the last evaluation row: the checkpoint when one is due, then
-        ``on_evaluation`` with the row."""
-        self._deferred_checkpoint = False
-        checkpoint_dir = None
-        if force_checkpoint or self._last_logged_step % self.cfg.checkpoint_every == 0:
-            self._save_checkpoint()
-            checkpoint_dir = self.out / "checkpoint"
+    def _report(self) -> None:
+        """Hand the rows written so far to ``on_evaluation``, unless a checkpoint is due:
+        then they wait for it, so that every row reaches it in order."""
+        if self._checkpoint_due:
+            return
+        rows, self._pending = self._pending, []
+        for row in rows:
+            self._hand_on(row, None)
+
+    def _at_episode_boundary(self) -> None:
+        """No episode in progress: the checkpoint if one is due, else the rows alone."""
+        if self._checkpoint_due:
+            self._checkpoint_and_report()
+        else:
+            self._report()
+
+    def _checkpoint_and_report(self) -> None:
+        """Write the checkpoint, then hand on the rows that waited, the last with it (with
+        none waiting, the last row again: the caller of ``on_evaluation`` gets the
+        checkpoint)."""
+        self._save_checkpoint()
+        rows, self._pending = self._pending or [self._last_row], []
+        self._checkpoint_due = False
+        for row in rows[:-1]:
+            self._hand_on(row, None)
+        self._hand_on(rows[-1], self.out / "checkpoint")
+
+    def _hand_on(self, row: dict, checkpoint_dir: Path | None) -> None:
         if self.on_evaluation is not None:
-            self.on_evaluation(self._last_row, checkpoint_dir)
+            self.on_evaluation(row, checkpoint_dir)
+
+    def _preempt(self) -> None:
+        """A stop was asked for: a checkpoint here, between two episodes (unless the last
+        one is already here), then :class:`Preempted`."""
+        if self._checkpoint_step != self.step or self._pending:
+            self._checkpoint_and_report()
+        raise Preempted(self.step)
 
     def _progress_bar(self):
         if not self.show_progress:
@@ -358,13 +402,14 @@ class Trainer:
     # ---- checkpoints (written and read by algos.checkpoint) ---------------------------------
     def _save_checkpoint(self) -> None:
         checkpoint.save(self.out, self.agent, self.buffer, self.state_dict())
+        self._checkpoint_step = self.step
 
     def _load_checkpoint(self) -> bool:
         last_row = checkpoint.load(self.out, self.cfg, self.agent, self.buffer,
                                    self.load_state_dict)
         if last_row is None:
             return False
-        self._last_row = last_row
+        self._last_row, self._checkpoint_step = last_row, self.step
         return True
 
     def state_dict(self) -> dict:
@@ -391,13 +436,15 @@ class Trainer:
 
 def train(cfg: TD3Config, out_dir: str | Path, *, resume: bool = False,
           on_evaluation: Callable[[dict, Path | None], None] | None = None,
-          show_progress: bool = True) -> dict:
+          show_progress: bool = True, stop_requested: Callable[[], bool] | None = None) -> dict:
     """Run one training run of ``cfg`` into ``out_dir`` (see the module docstring).
 
-    ``on_evaluation(row, checkpoint_dir)`` is called after each evaluation row is written;
-    ``checkpoint_dir`` is ``out_dir/checkpoint`` when a checkpoint was written with it.
+    ``on_evaluation(row, checkpoint_dir)`` is called with each evaluation row once it is
+    written (and, while a checkpoint is due, once that is); ``checkpoint_dir`` is
+    ``out_dir/checkpoint`` when a checkpoint was written with it. ``stop_requested()``,
+    asked between episodes: True ends the run there (:class:`~algos.preemption.Preempted`).
     """
-    trainer = Trainer(cfg, Path(out_dir), on_evaluation, show_progress)
+    trainer = Trainer(cfg, Path(out_dir), on_evaluation, show_progress, stop_requested)
     try:
         return trainer.run(resume)
     except KeyboardInterrupt:

@@ -17,11 +17,37 @@ EVAL_STREAM = 1
 
 
 def make_env(cfg: TD3Config, render_mode: str | None = None) -> gym.Env:
-    """The env ``cfg`` names, with its time limit."""
+    """The env ``cfg`` names, with its time limit; a BipedalWalker gets a fresh Box2D world
+    at every reset (:class:`FreshBox2DWorld`)."""
     kwargs = {"render_mode": render_mode} if render_mode else {}
     if cfg.max_episode_steps is not None:
         kwargs["max_episode_steps"] = cfg.max_episode_steps
-    return gym.make(cfg.env, **kwargs)
+    env = gym.make(cfg.env, **kwargs)
+    return FreshBox2DWorld(env) if FreshBox2DWorld.applies(env) else env
+
+
+class FreshBox2DWorld(gym.Wrapper):
+    """Gymnasium's BipedalWalker (Hardcore too) keeps one Box2D world for all its episodes,
+    and a world that has simulated earlier episodes orders its contacts otherwise than a new
+    one (its broad-phase tree reuses their nodes), so an episode's trajectory drifts with
+    the episodes before it: a resumed run's new env, the same seed and actions, walks
+    another path. With a new world at every reset, as LunarLander already makes one, an
+    episode depends on its reset seed and its actions alone. The first episode of an env is
+    unchanged (its world is new anyway)."""
+
+    @staticmethod
+    def applies(env: gym.Env) -> bool:
+        from gymnasium.envs.box2d.bipedal_walker import BipedalWalker
+
+        return isinstance(env.unwrapped, BipedalWalker)
+
+    def reset(self, **kwargs):
+        import Box2D
+
+        walker = self.env.unwrapped
+        walker._destroy()  # the bodies of the last episode, from the world that holds them
+        walker.world = Box2D.b2World()  # as BipedalWalker.__init__ makes it
+        return self.env.reset(**kwargs)
 
 
 def episode_seed(run_seed: int, stream: int, index: int) -> int:

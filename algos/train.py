@@ -8,12 +8,15 @@ torch is imported, so a bad value fails at once with one line.
 Nothing is lost: a folder that holds a run is refused without ``--resume``. With
 ``--resume`` the run's own settings apply unless given; a given one that differs is refused
 (naming it), except a larger ``--steps``/``--episodes``, which continues the run to it.
-Ctrl-C ends with one line (the step reached and the command that resumes), exit 130.
+Ctrl-C ends with one line (the step reached and the command that resumes), exit 130. SIGTERM
+(a preemption: Slurm, Kubernetes and Ray send it first) ends the run at the end of the
+episode in progress, with a checkpoint there from which it resumes exactly, and the same
+line, exit 143; a second SIGTERM stops at once, as Ctrl-C does.
 An --out that cannot be written and --device cuda without CUDA are refused before any work;
 an OS error during the run (a full disk) ends it with one line, keeping the last complete
 checkpoint for a resume (a run without one leaves nothing behind).
 Exit status: 0 done, 1 a damaged checkpoint or an OS error during the run, 2 bad input or a
-refused folder, 130 Ctrl-C.
+refused folder, 130 Ctrl-C, 143 SIGTERM.
 """
 
 from __future__ import annotations
@@ -46,6 +49,13 @@ from algos.config import (
     check_env,
     make_config,
     parse_setting,
+)
+from algos.preemption import (
+    EXIT_STATUS,
+    Preempted,
+    StopRequest,
+    sigterm_stops_at_episode_end,
+    stderr_line,
 )
 from algos.run_folder import (
     BUDGET_FIELDS,
@@ -170,23 +180,30 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(e))
     except CheckpointError as e:
         return fail(str(e), 1)
+    lead = "" if args.no_progress else "\n"  # after a progress bar, a line of its own
+    request = StopRequest()
     try:
-        summary = _run(cfg, out, args)
+        with sigterm_stops_at_episode_end(request, say=stderr_line):
+            summary = _run(cfg, out, args, request)
     except (CheckpointError, RunFolderError) as e:
         return fail(str(e), 1)
     except OSError as e:
         return _write_failed(out, cfg, e, created, args.resume)
+    except Preempted as e:
+        return _interrupted(out, cfg, f"stopped by SIGTERM at step {e.step}, the end of an "
+                            "episode", lead, EXIT_STATUS)
     except KeyboardInterrupt as e:
         remove_created(created)  # the folders this command made, if it wrote nothing in them
-        # after a progress bar, start a line of its own
-        return _interrupted(out, cfg, getattr(e, "step", None), "" if args.no_progress else "\n")
+        step = getattr(e, "step", None)
+        return _interrupted(out, cfg, f"interrupted at step {step}" if step is not None
+                            else "interrupted", lead, 130)
     print(f"done: {cfg.variant} on {cfg.env}, seed {cfg.seed}: {summary['step']} steps, "
           f"{summary['episode']} episodes, final eval {summary['final_eval']:.1f}, "
           f"best {summary['best_eval']:.1f}; results in {out}")
     return 0
 
 
-def _run(cfg: TD3Config, out: Path, args: argparse.Namespace) -> dict:
+def _run(cfg: TD3Config, out: Path, args: argparse.Namespace, request: StopRequest) -> dict:
     from algos.loop import train  # torch is imported only once the settings are valid
 
     tensorboard = None
@@ -196,7 +213,7 @@ def _run(cfg: TD3Config, out: Path, args: argparse.Namespace) -> dict:
         tensorboard = TensorBoardLog(out)
     try:
         return train(cfg, out, resume=args.resume, on_evaluation=tensorboard,
-                     show_progress=not args.no_progress)
+                     show_progress=not args.no_progress, stop_requested=request)
     finally:
         if tensorboard is not None:
             tensorboard.close()
@@ -226,9 +243,9 @@ def _write_failed(out: Path, cfg: TD3Config, exc: OSError, created: list[Path],
                 f"with: {resume_command(out, cfg, saved)}", 1)
 
 
-def _interrupted(out: Path, cfg: TD3Config, step: int | None, lead: str) -> int:
-    """Ctrl-C: one line with the step reached and the command that resumes; exit 130."""
-    reached = f"interrupted at step {step}" if step is not None else "interrupted"
+def _interrupted(out: Path, cfg: TD3Config, reached: str, lead: str, status: int) -> int:
+    """Ctrl-C or SIGTERM: one line with where it stopped (``reached``) and the command that
+    resumes; exit ``status``."""
     ckpt = find_checkpoint(out)
     resumes_at = checkpoint_step(out)
     if ckpt is None or resumes_at is None:
@@ -245,7 +262,7 @@ def _interrupted(out: Path, cfg: TD3Config, step: int | None, lead: str) -> int:
         line = (f"{reached}; resume from its checkpoint at step {resumes_at} with: "
                 f"{resume_command(out, cfg, saved)}")
     sys.stderr.write(f"{lead}{line}\n")
-    return 130
+    return status
 
 
 if __name__ == "__main__":

@@ -277,45 +277,31 @@ def test_target_return_needs_a_full_window(tmp_path):
     assert len(episodes) == 3 and trainer.step == 11
 
 
-@pytest.mark.slow  # BipedalWalkerHardcore-v3 runs, stopped and resumed
-def test_hardcore_resume_mid_episode_restarts_that_episode_and_keeps_every_row(tmp_path):
-    """On BipedalWalkerHardcore-v3 (2000-step episodes) a checkpoint falls inside an episode.
-    A run stopped right after it and resumed keeps every row written before the checkpoint
-    exactly once, equal to an uninterrupted run's, restarts the episode that was in progress
-    (same episode number and reset seed) and runs on to the budget. The stop comes during the
-    random warm-up, so the trajectory is the same on every machine."""
+OLD_CHECKPOINT = ROOT / "tests" / "data" / "checkpoint-mid-episode"
 
-    class Stop(Exception):
-        pass
 
-    def stop_at_2000(row, checkpoint_dir):
-        if row["step"] == 2000:
-            assert checkpoint_dir is not None  # a checkpoint was written at this step
-            raise Stop
+def test_a_checkpoint_written_inside_an_episode_by_older_code_still_resumes(tmp_path):
+    """Older code wrote a checkpoint at its step, inside an episode. Such a run folder
+    resumes: every row written before the checkpoint is kept once, the episode in progress
+    starts again (same episode number and reset seed) and the run goes on to its budget."""
+    import shutil
 
-    cfg = make_config("td3-fork-bc", env="BipedalWalkerHardcore-v3", steps=3000, warmup=2500,
-                      eval_every=1000, checkpoint_every=1000, eval_episodes=1, batch_size=16,
-                      hidden=(16, 16), system_hidden=(16,), reward_hidden=(16,))
-    train(cfg, tmp_path / "whole", show_progress=False)
-    with pytest.raises(Stop):
-        train(cfg, tmp_path / "cut", on_evaluation=stop_at_2000, show_progress=False)
-    train(cfg, tmp_path / "cut", resume=True, show_progress=False)
-
-    whole = pd.read_csv(tmp_path / "whole/episodes.csv")
-    cut = pd.read_csv(tmp_path / "cut/episodes.csv")
-    before = whole[whole["step"] <= 2000]
-    in_progress = whole[whole["step"] > 2000].iloc[0]
-    assert in_progress["step"] - in_progress["length"] < 2000  # began before the checkpoint
-    pd.testing.assert_frame_equal(cut[cut["step"] <= 2000], before)
-    restarted = cut[cut["step"] > 2000].iloc[0]
-    assert restarted["episode"] == in_progress["episode"]  # the same episode, begun again
-    assert restarted["step"] - restarted["length"] == 2000
-    assert cut["episode"].tolist() == list(range(1, len(cut) + 1))
-
-    whole_rows, cut_rows = (_without_timing(tmp_path / d / "progress.csv") for d in ("whole", "cut"))
-    assert cut_rows["step"].tolist() == [0, 1000, 2000, 3000]
-    pd.testing.assert_frame_equal(cut_rows[cut_rows["step"] <= 2000],
-                                  whole_rows[whole_rows["step"] <= 2000])
+    run = tmp_path / "run"
+    shutil.copytree(OLD_CHECKPOINT, run)
+    (run / "README.md").unlink()
+    cfg = make_config("td3", env="Pendulum-v1", seed=2, steps=600, warmup=250, eval_every=300,
+                      checkpoint_every=300, eval_episodes=1, hidden=(8, 8), batch_size=16,
+                      buffer_size=2000)
+    before = pd.read_csv(OLD_CHECKPOINT / "episodes.csv")
+    train(cfg, run, resume=True, show_progress=False)
+    episodes = pd.read_csv(run / "episodes.csv")
+    pd.testing.assert_frame_equal(episodes.iloc[:len(before)], before)
+    restarted = episodes.iloc[len(before)]
+    assert restarted["episode"] == 2 and restarted["step"] - restarted["length"] == 300
+    assert episodes["episode"].tolist() == list(range(1, len(episodes) + 1))
+    progress = pd.read_csv(run / "progress.csv")
+    assert progress["step"].tolist() == [0, 300, 600]
+    pd.testing.assert_frame_equal(progress.iloc[:2], pd.read_csv(OLD_CHECKPOINT / "progress.csv"))
 
 
 def _first_episode_end(env: str, seed: int, tmp_path, **settings) -> int:
@@ -338,11 +324,8 @@ def _first_episode_end(env: str, seed: int, tmp_path, **settings) -> int:
 def test_an_episode_ending_on_the_checkpoint_step_is_kept_once_by_a_resume(tmp_path, env, cap):
     """The first episode ends exactly on the first checkpoint's step. A run stopped right
     after that checkpoint (the episode's row already written) and resumed keeps that row
-    once and goes on with the next episode instead of running it again: its rows, replay
-    buffer and evaluations up to the checkpoint are an uninterrupted run's. (Later
-    evaluations of the Box2D walkers may differ: the resumed run's fresh evaluation env is
-    not bitwise the one that has run episodes before, and the difference grows over an
-    episode; Pendulum's are exact.)"""
+    once and goes on with the next episode instead of running it again: every row is an
+    uninterrupted run's (the walkers' too, each episode in a fresh Box2D world)."""
 
     class Stop(Exception):
         pass
@@ -379,6 +362,5 @@ def test_an_episode_ending_on_the_checkpoint_step_is_kept_once_by_a_resume(tmp_p
     pd.testing.assert_frame_equal(cut_rows[cut_rows["step"] <= boundary],
                                   whole_rows[whole_rows["step"] <= boundary])
     assert cut_rows["episode"].tolist() == whole_rows["episode"].tolist()
-    if env == "Pendulum-v1":
-        pd.testing.assert_frame_equal(cut_ep, whole_ep)
-        pd.testing.assert_frame_equal(cut_rows, whole_rows)
+    pd.testing.assert_frame_equal(cut_ep, whole_ep)
+    pd.testing.assert_frame_equal(cut_rows, whole_rows)

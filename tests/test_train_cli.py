@@ -213,12 +213,13 @@ def _full_disk_at(monkeypatch, name: str, after: int):
 def test_a_full_disk_keeps_the_last_checkpoint_and_no_half_written_one(tmp_path, monkeypatch,
                                                                        capsys):
     out = tmp_path / "run"
-    _full_disk_at(monkeypatch, "replay.pt", after=2)  # checkpoints at steps 0 and 100, not 200
+    # checkpoints at steps 0 and 120 (the first episode end after 100), not at 240
+    _full_disk_at(monkeypatch, "replay.pt", after=2)
     assert main([*FLAGS, "--out", str(out)]) == 1
     line = _one_error_line(capsys.readouterr().err)
     assert f"cannot write the run folder {out}: No space left on device (" in line
     assert "checkpoint.tmp/replay.pt)" in line
-    assert "keeps its checkpoint at step 100: once that is fixed, resume with: " in line
+    assert "keeps its checkpoint at step 120: once that is fixed, resume with: " in line
     assert line.endswith(f"--out {out} --resume")
     assert not (out / "checkpoint.tmp").exists() and not (out / "checkpoint.old").exists()
     monkeypatch.undo()
