@@ -1,7 +1,8 @@
 """Figures (PNG, headless): learning curves, training-episode returns, interval estimates,
-performance profiles and probability of improvement, and the walker report's training and
-evaluation curves. Each function takes a table from :mod:`analysis.numbers.tables` (or the episode
-or tidy table) and writes one PNG, returning its path."""
+performance profiles and probability of improvement, and the style every figure shares
+(the long-run reports' own figures are in :mod:`analysis.writing.long_run_figures`). Each
+function takes a table from :mod:`analysis.numbers.tables` (or the episode or tidy table)
+and writes one PNG, returning its path."""
 
 from __future__ import annotations
 
@@ -20,7 +21,6 @@ from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 
 from ..numbers import intervals, stats  # noqa: E402
 from ..numbers.scores import TRAIN_WINDOW  # noqa: E402
-from ..numbers.walker_claims import STUDY_FIRST_EPISODES, STUDY_SCORE, STUDY_STREAK, STUDY_STREAK_FROM  # noqa: E402
 
 DPI = 110
 PANEL = (5.2, 3.6)  # inches per panel
@@ -475,74 +475,3 @@ def plot_probability_of_improvement(
             ax.set_xlabel(f"P(a run of the variant beats a {baseline} run)\non {label}", fontsize=9)
         fig.tight_layout()
         return save_figure(fig, path)
-
-
-def _finish_walker_figure(fig, ax, threshold: float, low: float, high: float, path: Path) -> Path:
-    # Always drawn: reaching it is what this report is about, even for a run far below it.
-    threshold_line(ax, threshold, min(low, threshold), max(high, threshold))
-    legend_below(fig, ax)
-    return save_figure(fig, path)
-
-
-def plot_walker_training(episodes: pd.DataFrame, path: Path, threshold: float) -> Path:
-    """Training returns (faint) and their 100-episode moving mean (solid, full windows only,
-    so it crosses the threshold where the milestone says) per seed, with the study's
-    milestones: the episodes where it first scored 300 and where its 100-episode streak began."""
-    colors = seed_colors(episodes["seed"].unique())
-    with figure_style():
-        fig, ax = plt.subplots(figsize=(8.0, 4.4))
-        low, high = STUDY_FIRST_EPISODES
-        ax.axvspan(low, high, color="0.6", alpha=0.18, lw=0, label=f"study: {STUDY_SCORE:g} reached")
-        last = int(episodes.groupby("seed")["episode"].max().max())
-        if STUDY_STREAK_FROM <= last:  # a study mark past our data would compare with nothing
-            ax.axvline(
-                STUDY_STREAK_FROM,
-                color="0.3",
-                lw=1.0,
-                ls="--",
-                label=f"study: {STUDY_STREAK} × {STUDY_SCORE:g}+ from here",
-            )
-        for seed, run in episodes.groupby("seed", sort=True):
-            run = run.sort_values("episode")
-            moving = run["return"].rolling(TRAIN_WINDOW, min_periods=TRAIN_WINDOW).mean()
-            ax.plot(run["episode"], run["return"], color=colors[seed], lw=0.5, alpha=0.25)
-            ax.plot(run["episode"], moving, color=colors[seed], lw=1.6, label=f"seed {seed}")
-        ax.set_xlim(0, 1.02 * last)
-        ax.set_xlabel("training episode")
-        episode_axis(ax)
-        ax.set_ylabel("episode return")
-        return _finish_walker_figure(
-            fig, ax, threshold, episodes["return"].min(), episodes["return"].max(), path
-        )
-
-
-def plot_walker_evaluations(
-    tidy: pd.DataFrame, path: Path, threshold: float, fork_curves: pd.DataFrame | None
-) -> Path:
-    """Evaluation return per seed against env steps; the FORK authors' TD3-FORK dashed
-    (median and min-max band over their seeds) up to our last step, not past it."""
-    colors = seed_colors(tidy["seed"].unique())
-    low, high = tidy["eval_return_mean"].min(), tidy["eval_return_mean"].max()
-    with figure_style():
-        fig, ax = plt.subplots(figsize=(8.0, 4.4))
-        if fork_curves is not None:
-            shown = fork_curves[fork_curves["step"] <= tidy["step"].max()]
-            matrix = shown.pivot(index="step", columns="seed", values="eval_return_mean")
-            lowest, highest = matrix.min(axis=1), matrix.max(axis=1)
-            ax.fill_between(matrix.index, lowest, highest, color="0.5", alpha=0.15, lw=0)
-            ax.plot(
-                matrix.index,
-                matrix.median(axis=1),
-                color="0.3",
-                lw=1.2,
-                ls="--",
-                label=f"{REFERENCE_LABEL}: TD3-FORK (median, min-max of {matrix.shape[1]} seeds)",
-            )
-            low, high = min(low, lowest.min()), max(high, highest.max())
-        for seed, run in tidy.groupby("seed", sort=True):
-            ax.plot(run["step"], run["eval_return_mean"], color=colors[seed], lw=1.6, label=f"seed {seed}")
-        steps_axis(ax)
-        ax.set_xlim(0, tidy["step"].max())
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel("evaluation return")
-        return _finish_walker_figure(fig, ax, threshold, low, high, path)

@@ -88,12 +88,11 @@ def _tables(h: Hardcore) -> dict:
 
 
 def _figures(h: Hardcore) -> dict:
-    from . import hardcore_figures as fig  # matplotlib only when the figures are drawn
+    from . import long_run_figures as fig  # matplotlib only when the figures are drawn
 
     drawn = {
-        "training.png": lambda p: fig.plot_training(h.study.episodes, p, h.variants, h.threshold),
-        "evaluations.png": lambda p: fig.plot_evaluations(h.study.tidy, p, h.variants,
-                                                          h.threshold),
+        "training.png": lambda p: fig.plot_training(h.study.episodes, p, h.threshold),
+        "evaluations.png": lambda p: fig.plot_evaluations(h.study.tidy, p, h.threshold),
     }
     if h.falls is not None:
         drawn["distance.png"] = lambda p: fig.plot_distance(h.falls, p, h.variants)

@@ -18,7 +18,7 @@ from ..numbers.hardcore_references import (
 )
 from ..numbers.scores import TRAIN_WINDOW
 from . import markdown as md
-from .hardcore_figures import shown_references, x_limit
+from .long_run_figures import shown_references, x_limit
 
 
 def _at(step) -> str:

@@ -82,7 +82,7 @@ def write_walker_report(
     readme = render_walker_readme(w, out)  # a broken gif.json is bad input too: before writing
     drawn = None
     if render_figures:
-        from . import figures  # matplotlib only when the figures are drawn
+        from . import long_run_figures as figures  # matplotlib only when drawn
 
         drawn = {
             "training_episodes.png": lambda p: figures.plot_walker_training(
