@@ -31,6 +31,7 @@ from ablations.studies import RUNTIME_FIELDS, Plan
 from algos.schema import (
     EPISODE_COLUMNS,
     ID_COLUMNS,
+    MACHINE_COLUMNS,
     TIDY_LEADING,
     StudyMeta,
     run_name,
@@ -56,6 +57,7 @@ class TrialRecord:
     episodes: pd.DataFrame | None
     attempts: int | None = None  # how often the trainable started (local storage only)
     restored_from: list | None = None  # the step each restart resumed from
+    machine: dict | None = None  # where it ran, when not where this session runs (reused)
 
     @property
     def name(self) -> str:
@@ -189,12 +191,17 @@ def _identity(plan: Plan, r: TrialRecord) -> dict[str, Any]:
     return cols
 
 
-def tidy_table(plan: Plan, records: list[TrialRecord]) -> pd.DataFrame:
+def tidy_table(plan: Plan, records: list[TrialRecord], machine: dict | None = None) -> pd.DataFrame:
+    """One row per evaluation of every record; each run's machine (:data:`MACHINE_COLUMNS`)
+    last: the record's own rows carry it (a reused run), else its ``machine``, else
+    ``machine`` (this session's)."""
     frames = []
     for r in records:
         if r.progress is None or r.progress.empty:
             continue
         df = r.progress.drop_duplicates("step", keep="last").sort_values("step", kind="stable")
+        where = r.machine or machine or {}
+        df = df.assign(**{k: where.get(k) for k in MACHINE_COLUMNS if k not in df})
         ident = _identity(plan, r)
         head = {k: ident[k] for k in ID_COLUMNS}
         rest = {k: v for k, v in ident.items() if k not in ID_COLUMNS}
@@ -275,7 +282,7 @@ def _jsonable(value: Any) -> Any:
 def write_all(out_dir: Path, plan: Plan, records: list[TrialRecord], meta: dict) -> int:
     """Write tidy.csv/.parquet, episodes.csv, trials.csv and meta.json; return the number
     of tidy rows. Files are written to a temporary name and renamed (never half-written)."""
-    tidy = tidy_table(plan, records)
+    tidy = tidy_table(plan, records, meta.get("machine"))
     write_tables(out_dir, tidy, episodes_table(plan, records), trials_table(records), meta,
                  plan_configs(plan))
     return len(tidy)

@@ -324,4 +324,5 @@ def _record(c: Candidate, variant: str, limit: int | None) -> export.TrialRecord
     return export.TrialRecord(
         trial_id=c.trial_id, variant=variant, env=c.env, seed=c.seed, status="finished",
         error_line="", path=f"reused from {c.source.path}", progress=rows(c.source.tidy),
-        episodes=rows(c.source.episodes))
+        episodes=rows(c.source.episodes),
+        machine=run_machine(c.source.meta, c.trial_id, run_name(c.variant, c.env, c.seed)))

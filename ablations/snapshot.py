@@ -138,7 +138,7 @@ def export_experiment(experiment: str | Path, out: str | Path, command: str) -> 
     meta["exported"] = {"at": now(), "from": given, "command": command}
     if meta.get("finished") is None:  # the running session's time is known when it ends
         meta["wall_time_s"] = None
-    tidy = export.tidy_table(p, records)
+    tidy = export.tidy_table(p, records, meta.get("machine"))
     trials = export.trials_table(records)
     if pending:
         trials = pd.concat([trials, pd.DataFrame([{"variant": k.split("/")[0],

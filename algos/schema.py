@@ -35,6 +35,9 @@ TIDY_LEADING = ["step", "episode", "eval_return_mean", "eval_return_std"]  # aft
 TIDY_REQUIRED = (*ID_COLUMNS, "step", "eval_return_mean")
 TIDY_OPTIONAL = ("trial_id", "episode", "eval_return_std")
 EPISODES_REQUIRED = (*RUN_KEYS, "episode", "return")
+# Where each run ran, one value per run in the tidy table: a run repeats exactly only on
+# its own CPU model and code, so a comparison names them per run, not per study.
+MACHINE_COLUMNS = ("cpu", "torch", "commit")
 
 
 def run_name(variant: str, env: str, seed: int) -> str:

@@ -4,7 +4,6 @@ that say when the two sides ran on different CPU models."""
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -12,16 +11,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.numbers import claims, family, stats
+from analysis.numbers import claims, family, machines, stats
 from analysis.numbers.load import Study
-from analysis.writing.setup_section import (
-    cpu_models,
-    cpu_notes,
-    machine_text,
-    machine_values,
-    run_cpus,
-    study_setup,
-)
+from analysis.writing.setup_section import cpu_notes, study_setup
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = "BipedalWalker-v3"
@@ -131,103 +123,46 @@ def test_the_family_holds_the_chance_of_any_false_verdict_under_alpha():
 # ---- where the runs ran ----------------------------------------------------------------------
 
 
-def test_each_run_s_cpu_comes_from_its_part_or_its_reused_source():
+def test_each_run_s_cpu_is_its_own_column_of_the_tidy_table():
     """The committed shaping study: look 1 reused seeds 0-2 (the arm's from a part run on an
     Intel Xeon, the baseline's from components on an AMD EPYC), look 2 trained seeds 3-4 on
     an AMD EPYC."""
-    meta = json.loads((ROOT / "reports" / "shaping" / "meta.json").read_text())
-    cpus = run_cpus(meta)
-    assert cpus[f"reward_shaping=off/{ENV}/s0"] == "Intel(R) Xeon(R) Processor"
-    assert cpus[f"reward_shaping=on/{ENV}/s2"] == "AMD EPYC"  # reused from components
-    assert cpus[f"reward_shaping=off/{ENV}/s3"] == "AMD EPYC"  # trained by look 2
-    scores = pd.DataFrame({"variant": ["reward_shaping=on"] * 5 + ["reward_shaping=off"] * 5,
-                           "env": ENV, "seed": [0, 1, 2, 3, 4] * 2})
-    assert cpu_models(meta, scores, "reward_shaping=on", ENV) == ["AMD EPYC"]
-    assert cpu_models(meta, scores, "reward_shaping=off", ENV) == [
+    scores = pd.read_csv(ROOT / "reports" / "shaping" / "scores.csv")
+    cpu = scores.set_index(["variant", "seed"])["cpu"]
+    assert cpu[("reward_shaping=off", 0)] == "Intel(R) Xeon(R) Processor"
+    assert cpu[("reward_shaping=on", 2)] == "AMD EPYC"  # reused from components
+    assert cpu[("reward_shaping=off", 3)] == "AMD EPYC"  # trained by look 2
+    assert machines.cpu_models(scores, "reward_shaping=on", ENV) == ["AMD EPYC"]
+    assert machines.cpu_models(scores, "reward_shaping=off", ENV) == [
         "AMD EPYC", "Intel(R) Xeon(R) Processor"]
-    [note] = cpu_notes(meta, scores, "reward_shaping=on").values()
+    [note] = cpu_notes(scores, "reward_shaping=on").values()
     assert note == ("The two sides ran on different CPU models (reward_shaping=off: AMD EPYC, "
                     "Intel(R) Xeon(R) Processor; reward_shaping=on: AMD EPYC), so the machine "
                     "changes along with the arm.")
 
 
-def test_a_part_that_trained_nothing_names_no_cpu_model_of_its_own():
-    """An all-reused part's machine describes its sources; only parts that trained runs give
-    the model of runs no part or reused source lists."""
-    sources = "AMD EPYC (reused from a); Intel(R) Xeon(R) Processor (reused from b)"
-    reused = [{"trial": f"td3/{ENV}/s0", "machine": {"cpu": "AMD EPYC"}}]
-    all_reused = {"machine": {"cpu": sources}, "trials": 2, "trials_reused": 2,
-                  "runs": [f"td3/{ENV}/s0", f"td3/{ENV}/s1"]}
-    ran = {"machine": {"cpu": "Zen 9"}, "trials": 2, "trials_reused": 0, "runs": [f"bc/{ENV}/s0"]}
-    # s1 is in no reused list: its model is unknown, not the sources' description.
-    assert run_cpus({"parts": [all_reused], "reused": reused}) == {f"td3/{ENV}/s0": "AMD EPYC"}
-    cpus = run_cpus({"parts": [all_reused, ran], "reused": reused})
-    assert cpus["*"] == "Zen 9" and cpus[f"bc/{ENV}/s0"] == "Zen 9"
-    assert "*" not in run_cpus({"machine": {"cpu": sources}, "trials": 2, "trials_reused": 2})
-    assert run_cpus({"machine": {"cpu": "Zen 9"}, "trials": 2, "trials_reused": 1})["*"] == "Zen 9"
+def _scores(cpus: list) -> pd.DataFrame:
+    return pd.DataFrame({"variant": ["a", "a", "b", "b"], "env": ENV, "seed": [0, 1] * 2,
+                         "cpu": cpus})
 
 
 def test_runs_on_one_cpu_model_or_of_unknown_machines_get_no_note():
-    scores = pd.DataFrame({"variant": ["a", "a", "b", "b"], "env": ENV, "seed": [0, 1] * 2})
-    one = {"machine": {"cpu": "AMD EPYC"}}
-    assert run_cpus(one) == {"*": "AMD EPYC"} and cpu_notes(one, scores, "a") == {}
-    parts = {"machine": {"cpu": "AMD EPYC"}, "parts": [{"machine": {"cpu": "AMD EPYC"}}] * 2}
-    assert cpu_notes(parts, scores, "a") == {}
-    assert cpu_notes(None, scores, "a") == {} and cpu_notes({}, scores, "a") == {}
-    # one side unknown: nothing can be said
-    half = {"parts": [{"machine": {"cpu": "X"}, "runs": [f"a/{ENV}/s0", f"a/{ENV}/s1"]},
-                      {"machine": {}, "runs": [f"b/{ENV}/s0", f"b/{ENV}/s1"]}]}
-    assert cpu_notes(half, scores, "a") == {}
+    assert cpu_notes(_scores(["AMD EPYC"] * 4), "a") == {}
+    assert cpu_notes(_scores(["X", "X", None, None]), "a") == {}  # one side unknown
+    assert cpu_notes(_scores(["X"] * 4).drop(columns="cpu"), "a") == {}  # not recorded
     # mixed within one side counts as different
-    mixed = {"parts": [{"machine": {"cpu": "X"}, "runs": [f"a/{ENV}/s0", f"a/{ENV}/s1",
-                                                           f"b/{ENV}/s0"]},
-                       {"machine": {"cpu": "Y"}, "runs": [f"b/{ENV}/s1"]}]}
-    assert cpu_notes(mixed, scores, "a") == {
+    assert cpu_notes(_scores(["X", "X", "X", "Y"]), "a") == {
         (ENV, "b"): "The two sides ran on different CPU models (b: X, Y; a: X), so the machine "
                     "changes along with the arm."}
 
 
-def test_a_joined_folders_cpu_entry_names_each_model_once():
-    joined = ("AMD EPYC (reused from reports/components/parts/fork-and-bc, ../sequential/hidden/"
-              "looks/2/hidden); Intel(R) Xeon(R) Processor (reused from reports/hidden/parts/arms) "
-              "(reused from reports/hidden); AMD EPYC (reused from ../sequential/shaping)")
-    assert machine_values(joined) == ["AMD EPYC", "Intel(R) Xeon(R) Processor"]
-    assert machine_values("Intel(R) Xeon(R) Processor") == ["Intel(R) Xeon(R) Processor"]
-    assert machine_values("AMD EPYC") == ["AMD EPYC"]
-    # a value with a semicolon of its own is one value
-    source = "Wei & Ying, FORK, commit 12e002d; their machine is not recorded"
-    assert machine_values(source) == [source]
-
-
-def test_a_joined_machine_prints_each_value_once():
-    # What a study joined from parts, some of which reused runs, records: each value with
-    # the folders it came from, nested a level deeper at each reuse.
-    joined = {"cpu": "AMD EPYC (reused from a, p/looks/3); Intel(R) Xeon(R) Processor (reused "
-                     "from b) (reused from c); AMD EPYC (reused from d)",
-              "cores": 2, "commit": "a30bd6a (reused from a); 02ac6ec (session 1); e07e62b "
-                                    "(session 2) (p/looks/4)"}
-    assert machine_text(joined) == ("cpu: AMD EPYC, Intel(R) Xeon(R) Processor; cores: 2; "
-                                    "commit: a30bd6a, 02ac6ec, e07e62b")
-    assert machine_text(joined, ("commit", "cores"), sep=" ") == ("commit a30bd6a, 02ac6ec, "
-                                                                  "e07e62b; cores 2")
-    one = {"cpu": "AMD EPYC", "torch": "2.13.0+cpu"}
-    assert machine_text(one) == "cpu: AMD EPYC; torch: 2.13.0+cpu"
-    rows = [{"study": "s", "variant": "a", "env": ENV, "seed": 0, "step": 0,
-             "eval_return_mean": 0.0}]
-    setup = study_setup(Study(pd.DataFrame(rows), None, {"machine": joined}, Path("t")), "a")
-    assert ("| Machine | cpu: AMD EPYC, Intel(R) Xeon(R) Processor; cores: 2; commit: a30bd6a, "
-            "02ac6ec, e07e62b |") in setup
-
-
-def test_the_cpu_note_counts_runs_of_a_joined_folder_under_each_model():
-    joined = "AMD EPYC (reused from a); Intel(R) Xeon(R) Processor (reused from b)"
-    meta = {"trials": 3, "trials_reused": 3, "reused": [
-        {"trial": "x=1/E/s0", "machine": {"cpu": "AMD EPYC"}},
-        {"trial": "x=2/E/s0", "machine": {"cpu": "AMD EPYC"}},
-        {"trial": "x=2/E/s1", "machine": {"cpu": joined}}]}
-    scores = pd.DataFrame({"variant": ["x=1", "x=2", "x=2"], "env": "E", "seed": [0, 0, 1]})
-    assert cpu_models(meta, scores, "x=2", "E") == ["AMD EPYC", "Intel(R) Xeon(R) Processor"]
-    assert cpu_notes(meta, scores, "x=1") == {("E", "x=2"): (
-        "The two sides ran on different CPU models (x=2: AMD EPYC, Intel(R) Xeon(R) Processor; "
-        "x=1: AMD EPYC), so the machine changes along with the arm. (1 of these runs came from "
-        "folders that joined runs of several CPU models; each is counted under all of them.)")}
+def test_the_setup_counts_each_machine_value_over_the_runs():
+    rows = [{"study": "s", "variant": "a", "env": ENV, "seed": seed, "step": 0,
+             "eval_return_mean": 0.0, "cpu": cpu, "commit": "a30bd6a"}
+            for seed, cpu in enumerate(["AMD EPYC", "AMD EPYC", "Intel(R) Xeon(R) Processor"])]
+    # joined over parts, a field is left to meta.json; one value is shown
+    meta = {"machine": {"cpu": "AMD EPYC (reused from a); Intel(R) Xeon(R) Processor (b)",
+                        "cores": 2, "ray": "2.60.0 (a); 2.61.0 (b)"}}
+    setup = study_setup(Study(pd.DataFrame(rows), None, meta, Path("t")), "a")
+    assert ("| Machine | cpu: AMD EPYC (2 runs), Intel(R) Xeon(R) Processor (1 run); "
+            "commit: a30bd6a; cores: 2 |") in setup

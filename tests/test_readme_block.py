@@ -63,7 +63,7 @@ def test_every_committed_claim_has_its_row_with_its_verdict_and_p():
         scores = pd.read_csv(path.parent / "scores.csv")
         claims = {(c.variant, c.score): c for c in claims_for(study)}
         for r in pd.read_csv(path).itertuples():
-            crosses = (r.env, r.variant) in cpu_notes(meta, scores, r.baseline)
+            crosses = (r.env, r.variant) in cpu_notes(scores, r.baseline)
             claim = claims[(r.variant, r.score)]
             # A group-sequential study's row gives its design's verdict and no fixed-sample p.
             sequential = headline_cells(meta, r.variant, r.score, r.env)
@@ -159,28 +159,15 @@ def test_a_study_without_claims_gives_its_headline_comparison(tmp_path):
                        "[components](reports/components/README.md)"]
     assert "CPUs differ" not in block  # one machine made every run
 
-    # td3's runs reused from another machine: the verdict says so, the line names both.
-    meta = json.loads((out / "meta.json").read_text())
-    meta["reused"] = [{"trial": f"td3/BipedalWalker-v3/s{s}", "machine": {"cpu": "Other CPU"}}
-                      for s in range(3)]
-    (out / "meta.json").write_text(json.dumps(meta))
+    # td3's runs from another machine: the verdict says so, the line names both.
+    scores = pd.read_csv(out / "scores.csv")
+    scores["cpu"] = scores["variant"].map(lambda v: "Other CPU" if v == "td3" else "synthetic")
+    scores.to_csv(out / "scores.csv", index=False)
     block = render_block(tmp_path)
     [row] = _rows(block)
     assert row[3] == c["verdict"] + CPU_MARK
     assert ("CPUs differ: in components, the arm ran on synthetic and the baseline on Other "
             "CPU; a run repeats exactly only on its own CPU model") in block
-    assert "joined runs of several CPU models" not in block
-
-    # Two of them from a folder that joined runs of two machines: counted under both, and said.
-    joined = "Other CPU (reused from a); synthetic (reused from b)"
-    for r in meta["reused"][:2]:
-        r["machine"] = {"cpu": joined}
-    (out / "meta.json").write_text(json.dumps(meta))
-    block = render_block(tmp_path)
-    assert ("CPUs differ: in components, the arm ran on synthetic and the baseline on Other "
-            "CPU, synthetic; a run repeats exactly only on its own CPU model, so the machine "
-            "changes along with the arm. (2 runs of components came from folders that joined "
-            "runs of several CPU models; each is counted under all of them.)") in block
 
 
 def test_without_any_report_the_block_says_so(tmp_path):

@@ -20,7 +20,6 @@ import seaborn as sns  # noqa: E402
 from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 
 from ..numbers import intervals, stats  # noqa: E402
-from ..numbers.scores import TRAIN_WINDOW  # noqa: E402
 
 DPI = 110
 PANEL = (5.2, 3.6)  # inches per panel

@@ -18,12 +18,12 @@ from pathlib import Path
 
 import pandas as pd
 
+from ..numbers import machines
 from ..numbers.claims import CLAIMS, claims_for
 from ..numbers.errors import AnalysisError
 from ..numbers.intervals import IQM_MIN_RUNS
 from . import sequential_report
 from .reports_index import render_reports_index
-from .setup_section import cpu_models, cpu_notes, joined_runs
 
 BEGIN = "<!-- begin generated: python -m analysis readme -->"
 END = "<!-- end generated -->"
@@ -140,11 +140,10 @@ def _crossing(meta: dict, scores: pd.DataFrame, env: str, arm: str, baseline: st
     """:data:`CPU_MARK` when the arm's runs and the baseline's ran on different CPU models
     (a run repeats exactly only on its own: the machine changes along with the arm); the
     models go into ``crossing``, with the study."""
-    if (env, arm) not in cpu_notes(meta, scores, baseline):
+    found = machines.crossing(scores, baseline).get((env, arm))
+    if found is None:
         return ""
-    models = tuple(", ".join(cpu_models(meta, scores, v, env)) for v in (arm, baseline))
-    joined = crossing.setdefault(models, {})
-    joined[study] = max(joined.get(study, 0), joined_runs(meta, scores, (arm, baseline), env))
+    crossing.setdefault(tuple(", ".join(m) for m in found), {})[study] = 0
     return CPU_MARK
 
 

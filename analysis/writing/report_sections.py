@@ -8,7 +8,7 @@ import re
 
 import pandas as pd
 
-from ..numbers import family, intervals, stats, storage, tables
+from ..numbers import family, intervals, machines, stats, storage, tables
 from ..numbers.load import Study
 from ..numbers.study_analysis import Analysis, own_runs
 from . import claim_sections
@@ -160,7 +160,7 @@ def comparisons_section(a: Analysis) -> str:
         "P(improvement) [95% CI]",
         f"seeds needed (80% power at {c['seeds_needed_alpha'].iloc[0]:.3g})",
     ]
-    notes = cpu_notes(a.study.meta, a.scores, a.baseline)
+    notes = cpu_notes(a.scores, a.baseline)
     lines = [*comparability_lines(a.study.meta),
              *(verdict(r, a.family.size, a.scores, claim=_claim_of(a, r),
                        note=notes.get((r["env"], r["variant"]), "")) for _, r in c.iterrows())]
@@ -270,6 +270,7 @@ def efficiency_section(a: Analysis) -> str:
 
 
 def runs_section(a: Analysis) -> str:
+    where = machines.recorded(a.scores)
     rows = []
     for _, r in a.scores.iterrows():
         rows.append(
@@ -285,6 +286,7 @@ def runs_section(a: Analysis) -> str:
                 else f"not reached (> {r['last_step']:,})",
                 md.num(r["frac_above_after"], 2),
                 md.num(r["max_drop_after"]),
+                *([", ".join(str(r[k]) for k in where)] if where else []),
             ]
         )
     header = [
@@ -297,6 +299,7 @@ def runs_section(a: Analysis) -> str:
         f"steps to {a.options.threshold:g}",
         "later evals above",
         "largest drop after",
+        *([f"where it ran ({', '.join(where)})"] if where else []),
     ]
     return "## Per-run scores\n\nAlso in `scores.csv`.\n\n" + md.table(header, rows)
 
@@ -308,7 +311,7 @@ def study_claims(a: Analysis) -> tuple[str, pd.DataFrame, pd.DataFrame]:
     own = own_runs(a.study, a.scores)
     text = claim_sections.claims_section(name, own, a.claims, a.arms, a.claims_baseline,
                                  a.options.threshold,
-                                 cpu_notes(a.study.meta, a.scores, a.claims_baseline))
+                                 cpu_notes(a.scores, a.claims_baseline))
     return text, a.claims, a.arms
 
 

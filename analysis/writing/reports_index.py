@@ -12,10 +12,11 @@ from pathlib import Path
 
 import pandas as pd
 
+from ..numbers import machines
 from ..numbers.claims import claims_for
 from ..numbers.intervals import IQM_MIN_RUNS
 from . import sequential_report
-from .setup_section import cpu_models, cpu_notes, machine_text
+from .setup_section import cpu_notes
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -139,11 +140,11 @@ def _study_lines(root: Path, name: str) -> list[str]:
             diff, p = "baseline", "-"
         lines.append(f"| {r.env} | {r.variant} | {r.iqm:.1f} [{r.iqm_ci_low:.1f}, "
                      f"{r.iqm_ci_high:.1f}] | {reached} | {stayed_text} | {diff} | {p} |")
-    notes = cpu_notes(meta, scores, str(comparisons["baseline"].iloc[0])) if len(comparisons) else {}
+    notes = cpu_notes(scores, str(comparisons["baseline"].iloc[0])) if len(comparisons) else {}
     if notes:
         lines += ["", "The baseline and the arms ran on different CPU models (a run repeats exactly "
                   "only on one): " + "; ".join(
-                      f"{variant} on {', '.join(cpu_models(meta, scores, variant, env))}"
+                      f"{variant} on {', '.join(machines.cpu_models(scores, variant, env))}"
                       for variant, env in _sides(scores, notes)) + "."]
     lines += (sequential_report.claim_lines(name, meta) if meta.get("sequential")
               else _claim_lines(folder, meta, scores))
@@ -175,7 +176,7 @@ def _claim_lines(folder: Path, meta: dict | None = None,
     for r in table.itertuples():
         p = "n/a" if pd.isna(r.p_holm) else f"{r.p_holm:.2f}"
         whose = "This harness's hypothesis" if (r.variant, r.score) in ours else "The study's claim"
-        crosses = scores is not None and (r.env, r.variant) in cpu_notes(meta, scores, r.baseline)
+        crosses = scores is not None and (r.env, r.variant) in cpu_notes(scores, r.baseline)
         lines.append(f"- {whose} on {r.variant} ({labels.get(r.score, r.score)}): "
                      f"**{r.verdict}** (Holm-corrected p {p}"
                      + ("; its two sides ran on different CPU models" if crosses else "")
@@ -278,7 +279,10 @@ def _index_row(folder: Path) -> list[str] | None:
     if "source" in machine:
         where = machine["source"]
     else:
-        where = machine_text(machine, ("cpu", "cores", "torch", "commit"), sep=" ")
+        tidy = pd.read_csv(folder / "tidy.csv") if (folder / "tidy.csv").is_file() else None
+        where = "; ".join(
+            f"{k} {machines.counted(tidy, k)}" if tidy is not None and k in tidy
+            else f"{k} {machine[k]}" for k in ("cpu", "cores", "torch", "commit") if k in machine)
     seeds = meta.get("seeds")
     seeds_text = f"{len(seeds)} ({', '.join(map(str, seeds))})" if seeds else "-"
     wall = meta.get("wall_time_s")

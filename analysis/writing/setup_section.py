@@ -9,8 +9,9 @@ from collections.abc import Callable
 
 import pandas as pd
 
-from algos.schema import run_name
+from algos.schema import RUN_KEYS, run_name
 
+from ..numbers import machines
 from ..numbers.load import Study
 from ..numbers.scores import TRAIN_WINDOW, run_times
 from . import markdown as md
@@ -50,9 +51,6 @@ def study_setup(study: Study, baseline: str) -> str:
     meta = study.meta or {}
     tidy = study.tidy
 
-    def machine(value) -> str:
-        return (machine_text(value) or "unknown") if isinstance(value, dict) else str(value)
-
     variants = [f"{v} (baseline)" if v == baseline else v for v in pd.unique(tidy["variant"])]
     seeds_in_data = sorted(int(s) for s in tidy["seed"].unique())
     rows = [
@@ -66,7 +64,7 @@ def study_setup(study: Study, baseline: str) -> str:
         ["Envs", ", ".join(pd.unique(tidy["env"]))],
         ["Variants", ", ".join(variants)],
         ["Factors", _meta_field(meta, "factors", lambda f: ", ".join(f) if f else "none")],
-        ["Machine", _meta_field(meta, "machine", machine)],
+        ["Machine", machine_text(meta, tidy)],
         ["Command (that made the data)", _meta_field(meta, "command", _command)],
         *_timing_rows(meta, "Wall time" + (" (sum over the parts)" if meta.get("parts") else "")),
         *_run_time_rows(study),
@@ -87,7 +85,7 @@ def study_setup(study: Study, baseline: str) -> str:
         rows.append(["Imported runs", f"{', '.join(entry['variants'])} on "
                      f"{', '.join(entry['envs'])}, from `{entry['source']}`"
                      + (f" ({made})" if made else "")])
-    return _section(study, rows, _parts_table(meta))
+    return _section(study, rows, _parts_table(meta, tidy))
 
 
 def _duration(seconds: float) -> str:
@@ -158,7 +156,6 @@ def walker_setup(study: Study, variant: str, env: str, runs: int) -> str:
     """The walker report's Setup: the one variant and env, the step limit, the target that
     stops a run and how often it was evaluated."""
     meta = study.meta or {}
-    machine = meta.get("machine") if isinstance(meta.get("machine"), dict) else {}
     overrides = meta.get("overrides") or {}
     evaluation = meta.get("eval") if isinstance(meta.get("eval"), dict) else {}
     target = overrides.get("target_return")
@@ -184,19 +181,26 @@ def walker_setup(study: Study, variant: str, env: str, runs: int) -> str:
             ", ".join(f"{k}={v}" for k, v in overrides.items()) or ("none" if meta else "unknown"),
         ],
         ["Evaluation", cadence],
-        [
-            "Machine",
-            "; ".join(f"{k}: {machine.get(k, 'unknown')}" for k in ("cpu", "cores", "torch", "commit"))
-            if machine
-            else "unknown",
-        ],
+        ["Machine", machine_text(meta, tidy)],
         *_timing_rows(meta),
         ["Data", f"{runs} run(s), {len(tidy):,} evaluations, {len(episodes):,} training episodes"],
     ]
     return _section(study, rows)
 
 
-def _parts_table(meta: dict) -> str:
+def machine_text(meta: dict, tidy: pd.DataFrame) -> str:
+    """Where the runs ran: each per-run machine column, its values counted over the runs,
+    then meta.json's other machine fields that hold one value (a folder joined from parts
+    records some as ``VALUE (sources); ...``: those are left to meta.json)."""
+    machine = meta.get("machine") if isinstance(meta.get("machine"), dict) else {}
+    own = machines.recorded(tidy)
+    fields = [f"{k}: {machines.counted(tidy, k)}" for k in own]
+    fields += [f"{k}: {v}" for k, v in machine.items() if k not in own
+               and not re.search(r" \([^()]*\)(;|$)", str(v))]
+    return "; ".join(fields) or "unknown"
+
+
+def _parts_table(meta: dict, tidy: pd.DataFrame) -> str:
     """A study merged from parts (``python -m ablations merge``): the command, commit and
     timings of each part, so every run can be traced to the command that made it."""
     parts = meta.get("parts") or []
@@ -213,10 +217,10 @@ def _parts_table(meta: dict) -> str:
              trials(p)] for p in parts]
     return ("\n\nThe data were run in parts and joined by the command above; each part:\n\n"
             + md.table(["part", "command", "commit", "started", "wall time", "trials"], rows)
-            + _where_runs_ran(meta))
+            + _where_runs_ran(meta, tidy))
 
 
-def _where_runs_ran(meta: dict) -> str:
+def _where_runs_ran(meta: dict, tidy: pd.DataFrame) -> str:
     """For a study that reused earlier runs (``ablations run --reuse``): which runs its
     parts ran and which came from earlier results, with the commit and CPU of each. Runs
     repeat exactly on one machine, not across CPU models."""
@@ -228,15 +232,14 @@ def _where_runs_ran(meta: dict) -> str:
     for p in meta.get("parts") or []:
         ran = [t for t in p.get("runs") or [] if t not in taken]
         if ran:
-            machine = p.get("machine") or {}
             rows.append([_run_list(ran), f"run by part `{p.get('path')}`",
-                         machine.get("commit", "unknown"), machine.get("cpu", "unknown")])
+                         *_ran_on(tidy, ran)])
     groups: dict[tuple, list[dict]] = {}
     for r in reused:
-        key = (r.get("source"), r.get("source_study"), r.get("source_variant"), r.get("commit"),
-               (r.get("machine") or {}).get("cpu"))
+        key = (r.get("source"), r.get("source_study"), r.get("source_variant"),
+               *_ran_on(tidy, [r["trial"]]))
         groups.setdefault(key, []).append(r)
-    for (source, study, variant, commit, cpu), items in groups.items():
+    for (source, study, variant, *_), items in groups.items():
         ids = ", ".join(r["trial_id"] for r in items)
         steps = {r.get("source_steps") for r in items} - {None}
         used = {r.get("steps_used") for r in items} - {None}
@@ -244,11 +247,19 @@ def _where_runs_ran(meta: dict) -> str:
                   and min(used) < min(steps) else "")
         rows.append([_run_list([r["trial"] for r in items]),
                      f"reused from `{source}` (study {study}, variant {variant}, trials "
-                     f"{ids}{prefix})", ", ".join(machine_values(commit or "unknown")),
-                     ", ".join(machine_values(cpu or "unknown"))])
+                     f"{ids}{prefix})", *_ran_on(tidy, [r["trial"] for r in items])])
     return ("\n\nWhere each run ran (a run repeats exactly on one machine, not across CPU "
             "models; `meta.json` `reused` has each reused run's source in full):\n\n"
             + md.table(["runs", "how", "commit", "CPU"], rows))
+
+
+def _ran_on(tidy: pd.DataFrame, runs: list[str]) -> tuple[str, str]:
+    """The commits and CPU models of ``runs`` (run names), from the tidy table's columns."""
+    names = tidy[RUN_KEYS].apply(lambda r: run_name(r["variant"], r["env"], int(r["seed"])),
+                                 axis=1)
+    mine = tidy[names.isin(runs)]
+    return tuple(", ".join(dict.fromkeys(machines.per_run(mine, k))) or "unknown"
+                 for k in ("commit", "cpu"))
 
 
 def _run_list(keys: list[str]) -> str:
@@ -266,110 +277,9 @@ def _run_list(keys: list[str]) -> str:
 # ---- the CPU model of each run: verdicts say when the two sides of a test differ ----------
 
 
-def run_cpus(meta: dict | None) -> dict[str, str]:
-    """The CPU model each run ran on, by run name (``td3/BipedalWalker-v3/s0``), as far as
-    meta.json records it: a reused run's own machine, else the machine of the part that ran
-    it. ``"*"`` holds the model of every other run when the study names only one. A part (or
-    study) that trained none of its runs names no model of its own: its machine describes
-    the sources it reused."""
-    meta = meta or {}
-    parts = meta.get("parts") or []
-    models = {(p.get("machine") or {}).get("cpu") for p in parts if _trained_runs(p)}
-    machine = meta.get("machine") if isinstance(meta.get("machine"), dict) else {}
-    if not parts:
-        single = machine.get("cpu") if _trained_runs(meta) else None
-    else:
-        single = models.pop() if len(models) == 1 else None
-    cpus = {"*": single} if single else {}
-    for p in filter(_trained_runs, parts):
-        cpu = (p.get("machine") or {}).get("cpu")
-        cpus.update({run: cpu for run in p.get("runs") or [] if cpu})
-    for r in meta.get("reused") or []:
-        cpu = (r.get("machine") or {}).get("cpu")
-        if cpu:
-            cpus[r["trial"]] = cpu
-    return cpus
-
-
-def _trained_runs(meta: dict) -> bool:
-    """Whether a study or part trained any run itself (``trials`` beyond ``trials_reused``)."""
-    reused = meta.get("trials_reused") or 0
-    return not reused or (meta.get("trials") or 0) > reused
-
-
-def machine_values(value) -> list[str]:
-    """The values one meta.json ``machine`` entry names, each once. A folder that joined
-    runs of several machines records ``VALUE (its sources); VALUE (its sources)``, and a
-    study that reused from such a folder keeps that whole entry (nested a level deeper) for
-    each run it took, so the run is one of those values. A value's own parentheses
-    (``Intel(R)``) follow no space and stay."""
-    value = str(value)
-    pieces, depth, start = [], 0, 0
-    for i, ch in enumerate(value):
-        depth += (ch == "(") - (ch == ")")
-        if ch == ";" and depth == 0:
-            pieces.append(value[start:i])
-            start = i + 1
-    pieces.append(value[start:])
-    group = r"\s\([^()]*\)$"  # a trailing " (sources)" group
-    if len(pieces) > 1 and not all(re.search(group, p.strip()) for p in pieces):
-        return [value.strip()]  # a text with a semicolon of its own, not a joined entry
-    names = []
-    for piece in pieces:
-        name = piece.strip()
-        while (m := re.search(group, name)):
-            name = name[: m.start()].rstrip()
-        if name and name not in names:
-            names.append(name)
-    return names
-
-
-def machine_text(machine: dict, keys=None, sep: str = ": ", between: str = "; ") -> str:
-    """A meta.json ``machine`` in one line, each field's values once (see
-    :func:`machine_values`): a study joined from many parts and reused runs would otherwise
-    print every source of every value; the table of where each run ran has those."""
-    keys = [k for k in (keys or machine) if k in machine]
-    return between.join(f"{k}{sep}{', '.join(machine_values(machine[k]))}" for k in keys)
-
-
-def _run_models(meta: dict | None, scores: pd.DataFrame, variant: str, env: str) -> list | None:
-    """Per run of ``variant`` on ``env``, the CPU models its entry names (None when any
-    run's is unknown)."""
-    cpus = run_cpus(meta)
-    seeds = scores.loc[(scores["variant"] == variant) & (scores["env"] == env), "seed"]
-    found = [cpus.get(run_name(variant, env, int(s)), cpus.get("*")) for s in seeds]
-    return None if not found or None in found else [machine_values(c) for c in found]
-
-
-def cpu_models(meta: dict | None, scores: pd.DataFrame, variant: str, env: str) -> list[str]:
-    """The CPU models the runs of ``variant`` on ``env`` ran on (empty when any is unknown);
-    a run whose entry names several (see :func:`machine_values`) counts under each."""
-    runs = _run_models(meta, scores, variant, env)
-    return sorted({name for names in runs for name in names}) if runs else []
-
-
-def joined_runs(meta: dict | None, scores: pd.DataFrame, variants: tuple[str, ...],
-                env: str) -> int:
-    """How many runs of ``variants`` on ``env`` have an entry naming several CPU models (from a
-    folder that joined runs of several machines), so are counted under each."""
-    return sum(len(names) > 1 for v in variants
-               for names in _run_models(meta, scores, v, env) or [])
-
-
-def cpu_notes(meta: dict | None, scores: pd.DataFrame, baseline: str) -> dict:
+def cpu_notes(scores: pd.DataFrame, baseline: str) -> dict:
     """For each (env, variant) whose runs and the baseline's did not all run on one CPU
-    model, the sentence its verdicts end with. A run repeats exactly only on its own CPU
-    model (``ablations --reuse``), so there the machine changes along with the arm."""
-    notes = {}
-    for (env, variant), _ in scores.groupby(["env", "variant"], sort=False):
-        if variant == baseline:
-            continue
-        arm, base = (cpu_models(meta, scores, v, env) for v in (variant, baseline))
-        if arm and base and (arm != base or len(arm) > 1):
-            several = joined_runs(meta, scores, (variant, baseline), env)
-            notes[(env, variant)] = (
-                f"The two sides ran on different CPU models ({variant}: {', '.join(arm)}; "
-                f"{baseline}: {', '.join(base)}), so the machine changes along with the arm."
-                + (f" ({several} of these runs came from folders that joined runs of several "
-                   "CPU models; each is counted under all of them.)" if several else ""))
-    return notes
+    model (:func:`analysis.numbers.machines.crossing`), the sentence its verdicts end with."""
+    return {key: f"The two sides ran on different CPU models ({key[1]}: {', '.join(arm)}; "
+                 f"{baseline}: {', '.join(base)}), so the machine changes along with the arm."
+            for key, (arm, base) in machines.crossing(scores, baseline).items()}
