@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ablations.budgets import BUDGETS, Budget, scaled_warmup
+from algos import components
 from algos.cli import unknown_name
 from algos.config import (
     FEED_FORWARD_VARIANTS,
@@ -39,8 +40,9 @@ BASE_PRESET = "td3-fork-bc"  # the study's final agent: every one-factor study v
 # and its resume (another machine, more CPUs) and are not part of the experiment's identity.
 RUNTIME_FIELDS = ("device", "torch_threads")
 # Settings added after experiments had been stored: while at these defaults they are left out
-# of an experiment's identity, so an experiment stored before they existed still resumes.
-LATER_DEFAULTS = {"failure_rule": "bank", "bc_normalise": "q"}
+# of an experiment's identity, so an experiment stored before they existed still resumes. A
+# component's own (algos.components) say so in their declaration.
+LATER_DEFAULTS = {"failure_rule": "bank", **components.later_defaults()}
 
 
 class PlanError(ValueError):
@@ -123,6 +125,9 @@ ONE_FACTOR: dict[str, tuple[str, tuple[Any, ...], str]] = {
     "schedule": ("update_schedule", ("step", "episode"),
                  "one update per env step vs all updates at the end of each episode"),
 }
+
+# Each declared component's own studies (algos.components), by the same rule.
+ONE_FACTOR.update({s.name: (s.setting, s.levels, s.description) for s in components.studies()})
 
 
 # Further arms of a one-factor study: each flips one other setting of the base agent, and

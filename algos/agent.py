@@ -13,19 +13,21 @@ reads; the tests check that both agree.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 from torch import nn
 
-from algos import losses
+from algos import components, losses
 from algos.config import TD3Config
 from algos.fast_update import NoWeightGrad, fused_adam, in_one_call, minimise, parameters_of
 from algos.memory import History, HistoryWindow
 from algos.networks import MLP, build_actor, init_weights, make_mlp, memory_branch
 from algos.policy import Policy
 from algos.replay import Layout
+
+LOGGED_COLUMNS = components.logged_columns()
 
 
 @dataclass
@@ -34,7 +36,8 @@ class UpdateStats:
 
     The actor's terms are logged apart, each before its weight or lambda: ``td3_term``
     -mean Q1(s, pi(s)), ``fork_term`` eq. 8's look-ahead (None when FORK's terms did not
-    apply in the last actor step), ``bc_term`` ||pi(s) - a||^2."""
+    apply in the last actor step), and ``declared``, each declared component's logged
+    columns (``algos.components``: ``bc_term`` ||pi(s) - a||^2, ``bc_lambda``, ...)."""
 
     critic_loss: torch.Tensor | None = None
     actor_loss: torch.Tensor | None = None
@@ -42,17 +45,24 @@ class UpdateStats:
     reward_loss: torch.Tensor | None = None
     td3_term: torch.Tensor | None = None
     fork_term: torch.Tensor | None = None
-    bc_term: torch.Tensor | None = None
-    bc_lambda: torch.Tensor | None = None
+    declared: dict[str, torch.Tensor] = field(default_factory=dict)
 
     def record_actor_step(self, terms: losses.ActorTerms, loss: torch.Tensor) -> None:
         self.actor_loss, self.td3_term = loss.detach(), terms.td3.detach()
         self.fork_term = None if terms.fork is None else terms.fork.detach()
-        if terms.bc is not None:
-            self.bc_term, self.bc_lambda = terms.bc.detach(), terms.bc_lambda
+        for value in terms.declared.values():
+            self.declared.update(value.logged)
+
+    def recorded(self, name: str) -> bool:
+        """Whether ``name`` holds a value of this run (not just a column it never fills)."""
+        value = self.declared.get(name) if name in LOGGED_COLUMNS else getattr(self, name)
+        return value is not None
 
     def as_floats(self) -> dict[str, float]:
-        return {k: (float("nan") if v is None else float(v)) for k, v in vars(self).items()}
+        """Every logged value by its progress column; NaN where none was recorded."""
+        values = {k: v for k, v in vars(self).items() if k != "declared"}
+        values.update({c: self.declared.get(c) for c in LOGGED_COLUMNS})
+        return {k: (float("nan") if v is None else float(v)) for k, v in values.items()}
 
 
 class TD3Agent:
@@ -229,11 +239,12 @@ class TD3Agent:
 
     def actor_objective(self, obs: torch.Tensor, action: torch.Tensor, fork_ready: bool,
                         memory: History | None = None) -> losses.ActorTerms:
-        """The actor's loss term by term (eqs. 8 and 9); ``.total()`` sums them:
+        """The actor's loss term by term; ``.total()`` sums them:
 
             td3  = -mean Q1(s, pi(s))
             fork = eq. 8's look-ahead along pi, while the system model is accurate enough
-            bc   = ||pi(s) - a||^2, with lambda = alpha / mean|Q1(s, pi(s))|
+            each enabled declared component's term (``algos.components``), e.g. eq. 9's
+            bc = ||pi(s) - a||^2 with lambda = alpha / mean|Q1(s, pi(s))|
         """
         cfg = self.cfg
         pi = self.actor(obs, memory)
@@ -241,10 +252,10 @@ class TD3Agent:
             q_pi, fork = self._q_and_fork_term(obs, pi, memory)
         else:
             q_pi, fork = self.q1(torch.cat([obs, pi], 1), memory), None
-        lam = losses.bc_lambda(q_pi, cfg.bc_alpha) if cfg.bc else None
-        bc = losses.bc_term(pi, action) if cfg.bc else None
-        return losses.ActorTerms(losses.td3_actor_term(q_pi), fork, self.fork_weight, bc, lam,
-                                 cfg.bc_normalise)
+        batch = components.ActorBatch(obs, action, pi, q_pi,
+                                      lambda o, a: self.q1(torch.cat([o, a], 1), memory), cfg)
+        return losses.ActorTerms(losses.td3_actor_term(q_pi), fork, self.fork_weight,
+                                 components.actor_terms(batch))
 
     def _q_and_fork_term(self, obs: torch.Tensor, pi: torch.Tensor,
                          memory: History | None = None) -> tuple[torch.Tensor, torch.Tensor]:

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from algos import components
 from algos.cli import one_of, similar_names, unknown_name
 
 INIT_SCHEMES = ("xavier", "orthogonal", "default")
@@ -20,7 +21,6 @@ UPDATE_SCHEDULES = ("step", "episode")
 DEVICES = ("cpu", "cuda")
 MEMORIES = ("none", "lstm")
 FAILURE_RULES = ("bank", "notebook")
-BC_NORMALISATIONS = ("q", "all")
 PRESET_FLAGS = ("fork", "bc", "memory")  # what a variant preset fixes
 CHECKPOINT_EVERY = 5000  # the default checkpoint interval is its eval interval's first multiple >= this
 MAX_SEED = 2**32 - 1  # numpy's and most libraries' seed range; the tidy tables store it as int64
@@ -59,9 +59,8 @@ def _setting(default: Any, help: str, *, default_text: str | None = None,
 
 
 @dataclass(frozen=True)
-class TD3Config:
-    """Every setting of one training run. Field names are the CLI flags (``_`` -> ``-``);
-    each field's type is how its value is written as text (see :func:`parse_setting`)."""
+class _CoreConfig:
+    """The settings of the agent's core; :class:`TD3Config` adds the components' own."""
 
     # What to run
     env: str = _setting("BipedalWalker-v3", "any Gymnasium id with a Box action space")
@@ -120,14 +119,8 @@ class TD3Config:
     adaptive_target: float = _setting(
         300.0, "r0 of eq. 7; the FORK authors' BipedalWalker script used 320")
 
-    # Behaviour cloning (TD3+BC, Fujimoto & Gu 2021)
-    bc: bool = _setting(True, "behaviour-cloning term of TD3+BC, eq. 9",
-                        default_text="the variant's")
-    bc_alpha: float = _setting(2.5, "alpha of TD3+BC's lambda = alpha / mean|Q|")
-    # all keeps BC's relative strength with FORK on (eq. 9's FORK terms scale with Q's)
-    bc_normalise: str = _setting(
-        "q", "q: lambda scales the Q term alone (TD3+BC); all: every Q and reward term, "
-        "FORK's included")
+    # Behaviour cloning (TD3+BC) and every other actor-loss component: declared in
+    # algos/components, their fields added below (TD3Config).
 
     # Memory (LSTM-TD3, Meng et al. 2021)
     memory: str = _setting(
@@ -178,6 +171,21 @@ class TD3Config:
         if unknown:
             raise ConfigError(unknown_name("setting", unknown[0], field_names()))
         return cls(**d)
+
+
+def _component_field(s: components.Setting) -> tuple[str, type, Any]:
+    return (s.name, s.kind, _setting(s.default, s.help, default_text=s.default_text))
+
+
+# The core's fields, then each declared component's (algos/components), in declaration order.
+TD3Config = dataclasses.make_dataclass(
+    "TD3Config", [_component_field(s) for s in components.settings()], bases=(_CoreConfig,),
+    frozen=True)
+TD3Config.__module__ = __name__  # so that pickle (Ray, checkpoints) finds it here
+TD3Config.__doc__ = """Every setting of one training run. Field names are the CLI flags
+(``_`` -> ``-``); each field's type is how its value is written as text (see
+:func:`parse_setting`). The actor-loss components' fields (``bc``, ``bc_alpha``, ...) come
+from their declarations in ``algos/components``."""
 
 
 def default_checkpoint_every(eval_every: int) -> int:
@@ -353,7 +361,9 @@ def _validate_choices(cfg: TD3Config) -> None:
     _one_of("update schedule", cfg.update_schedule, UPDATE_SCHEDULES)
     _one_of("memory", cfg.memory, MEMORIES)
     _one_of("failure rule", cfg.failure_rule, FAILURE_RULES)
-    _one_of("bc normalise", cfg.bc_normalise, BC_NORMALISATIONS)
+    for s in components.settings():
+        if s.choices is not None:
+            _one_of(s.name.replace("_", " "), getattr(cfg, s.name), s.choices)
     _one_of("device", cfg.device, DEVICES)
     for name, kind in SETTING_KINDS.items():
         if kind.scalar is bool:
@@ -393,8 +403,11 @@ def _validate_fields(cfg: TD3Config) -> None:
     _finite("tau", cfg.tau, 0.0, "in (0, 1]", low_open=True)
     _check(cfg.tau <= 1.0, f"tau must be in (0, 1], got {cfg.tau!r}")
     _finite("lr", cfg.lr, 0.0, "a finite number > 0", low_open=True)
-    for name in ("exploration_noise", "policy_noise", "noise_clip", "fork_weight", "bc_alpha"):
+    for name in ("exploration_noise", "policy_noise", "noise_clip", "fork_weight"):
         _finite(name, getattr(cfg, name), 0.0, "a finite number >= 0")
+    for s in components.settings():
+        if s.low is not None:
+            _finite(s.name, getattr(cfg, s.name), s.low, f"a finite number >= {s.low:g}")
     _finite("fork_threshold", cfg.fork_threshold, 0.0, "a number >= 0 (inf: always)",
             allow_inf=True)
     _finite("adaptive_target", cfg.adaptive_target, 0.0, "a finite number > 0", low_open=True)
@@ -417,10 +430,9 @@ def _validate_combinations(cfg: TD3Config) -> None:
         _check(cfg.fork_weight > 0,
                f"fork_weight must be > 0 with FORK on, got {cfg.fork_weight!r}: 0 removes "
                "FORK's actor terms (use a variant without fork)")
-    if cfg.bc:
-        _check(cfg.bc_alpha > 0,
-               f"bc_alpha must be > 0 with BC on, got {cfg.bc_alpha!r}: 0 removes the Q term, "
-               "so the actor would only imitate its replay (use a variant without bc)")
+    for component in components.COMPONENTS:
+        reason = component.check(cfg)
+        _check(reason is None, reason or "")
     if cfg.steps is not None:
         _validate_step_budget(cfg, cfg.steps)
     _check(cfg.checkpoint_every % cfg.eval_every == 0,

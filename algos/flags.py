@@ -1,10 +1,11 @@
-"""The flags table of ``algos/README.md``, generated: ``python -m algos.flags`` (``make flags``).
+"""The generated tables of ``algos/README.md``: ``python -m algos.flags`` (``make flags``).
 
-One row per flag of ``python -m algos.train``: every ``TD3Config`` field (its help text and
-default from the field's metadata, as ``--help`` shows them), then the flags of the run
-itself (``--out``, ``--resume``, ...). The table sits between the two markers below;
-``--check`` exits 1 when it is out of date, and ``tests/test_flags.py`` runs that check, so
-the table cannot drift from the config.
+The flags table: one row per flag of ``python -m algos.train``, every ``TD3Config`` field
+(its help text and default from the field's metadata, as ``--help`` shows them), then the
+flags of the run itself (``--out``, ``--resume``, ...). The components table: one row per
+declared actor-loss component (``algos.components``), its formula, settings, logged columns
+and code. Each table sits between its two markers below; ``--check`` exits 1 when one is
+out of date, and ``tests/test_flags.py`` runs that check, so neither can drift from the code.
 """
 
 from __future__ import annotations
@@ -14,12 +15,15 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from algos import components
 from algos.cli import OneLineParser
 from algos.config import SETTING_KINDS, TD3Config
 
 README = Path(__file__).resolve().parent / "README.md"
 BEGIN = "<!-- begin generated: python -m algos.flags -->"
 END = "<!-- end generated -->"
+COMPONENTS_BEGIN = "<!-- begin generated components: python -m algos.flags -->"
+COMPONENTS_END = "<!-- end generated components -->"
 
 
 def shown_default(value) -> str:
@@ -65,23 +69,43 @@ def run_rows() -> list[tuple[str, str, str]]:
     return rows
 
 
-def render_table() -> str:
-    def cell(text: str) -> str:
-        return text.replace("|", "\\|")
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
 
+
+def render_table() -> str:
     lines = ["| flag | default | meaning |", "|---|---|---|"]
-    lines += [f"| {flag} | {cell(default)} | {cell(meaning)} |"
+    lines += [f"| {flag} | {_cell(default)} | {_cell(meaning)} |"
               for flag, default, meaning in config_rows() + run_rows()]
     return "\n".join([BEGIN, *lines, END])
 
 
+def render_components() -> str:
+    """One row per declared component: what it adds, its formula, flags, logged columns."""
+    lines = ["| component | formula | flags | logged (`progress.csv`) | code |",
+             "|---|---|---|---|---|"]
+    for c in components.COMPONENTS:
+        flag_names = ", ".join(f"`--{s.name.replace('_', '-')}`" for s in c.settings)
+        logged = ", ".join(f"`{col.column}`" for col in c.logged)
+        lines.append(f"| {_cell(c.summary)} | `{_cell(c.formula)}` | {flag_names} | {logged} "
+                     f"| `{c.code}` |")
+    return "\n".join([COMPONENTS_BEGIN, *lines, COMPONENTS_END])
+
+
+def _between(text: str, begin: str, end: str, block: str, what: str) -> str:
+    if begin not in text or end not in text:
+        raise ValueError(f"no {what} markers in the README; add {begin!r} and {end!r}")
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return head + block + tail
+
+
 def with_table(text: str) -> str:
-    """``text`` (a README) with the generated table between its markers."""
-    if BEGIN not in text or END not in text:
-        raise ValueError(f"no flags table markers in the README; add {BEGIN!r} and {END!r}")
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    return head + render_table() + tail
+    """``text`` (a README) with the generated flags and components tables between their
+    markers."""
+    text = _between(text, BEGIN, END, render_table(), "flags table")
+    return _between(text, COMPONENTS_BEGIN, COMPONENTS_END, render_components(),
+                    "components table")
 
 
 def main(argv: list[str] | None = None) -> int:

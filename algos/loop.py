@@ -305,7 +305,7 @@ class Trainer:
         cfg, agent = self.cfg, self.agent
         stats = agent.stats.as_floats()
         for name, value in stats.items():
-            if not math.isfinite(value) and getattr(agent.stats, name) is not None:
+            if not math.isfinite(value) and agent.stats.recorded(name):
                 raise DivergenceError(
                     f"{name} became {value} at step {self.step} ({cfg.variant} on {cfg.env}, "
                     f"seed {cfg.seed}); lower lr or check the reward scale")

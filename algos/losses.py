@@ -2,16 +2,20 @@
 
 Equation numbers refer to the study ("Learning to walk with TD3-FORK+BC"); the same
 formulas appear in Fujimoto et al. 2018 (TD3), Wei & Ying 2021 (FORK) and Fujimoto & Gu
-2021 (TD3+BC). ``algos.agent`` only wires these together.
+2021 (TD3+BC). The declared actor-loss components (behaviour cloning, eq. 9, and any other)
+keep their terms in ``algos.components``; :class:`ActorTerms` sums them with TD3's and
+FORK's. ``algos.agent`` only wires these together.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
+
+from algos.components import TermValue
 
 
 def smoothed_target_action(target_action: torch.Tensor, noise: torch.Tensor,
@@ -67,56 +71,45 @@ def fork_actor_term(reward_now: torch.Tensor, reward_next: torch.Tensor,
     return -(reward_now + gamma * reward_next + gamma**2 * q1_two_ahead).mean()
 
 
-def bc_lambda(q1_of_policy: torch.Tensor, alpha: float) -> torch.Tensor:
-    """Eq. 9's normaliser (TD3+BC): lambda = alpha / mean|Q1(s, pi(s))|, not differentiated."""
-    return alpha / q1_of_policy.abs().mean().detach()
-
-
-def bc_term(policy_action: torch.Tensor, replay_action: torch.Tensor) -> torch.Tensor:
-    """Eq. 9's behaviour-cloning penalty ||pi(s) - a||^2, as the TD3+BC reference code
-    computes it: ``F.mse_loss(pi, a)``, the mean over batch *and* action dimensions.
-
-    The study prints eq. 9 with "- ||pi(s) - a||^2" inside an objective that is maximised;
-    as a loss to minimise the distance enters with a plus sign, so that behaviour cloning
-    penalises (never rewards) moving away from the replayed actions.
-    """
-    return F.mse_loss(policy_action, replay_action)
-
-
 @dataclass
 class ActorTerms:
-    """The terms of the actor's loss, each before its weight; a disabled component's is
-    None. ``td3`` -mean Q1(s, pi(s)); ``fork`` eq. 8's look-ahead, weighted by w
-    (``fork_weight``); ``bc`` eq. 9's ||pi(s) - a||^2 and ``bc_lambda`` its lambda."""
+    """The terms of the actor's loss, each before its weight: ``td3`` -mean Q1(s, pi(s));
+    ``fork`` eq. 8's look-ahead, weighted by w (``fork_weight``), None while it does not
+    apply; ``declared`` the declared components' terms (``algos.components``), by name."""
 
     td3: torch.Tensor
     fork: torch.Tensor | None = None
     fork_weight: float = 0.0
-    bc: torch.Tensor | None = None
-    bc_lambda: torch.Tensor | None = None
-    bc_normalise: str = "q"
+    declared: Mapping[str, TermValue] = field(default_factory=dict)
 
     def total(self) -> torch.Tensor:
         """The actor's loss, the sum of the enabled terms:
 
         TD3:           L = td3
         FORK (eq. 8):  L = td3 + w * fork
-        BC (eq. 9), ``bc_normalise="q"``:    L = lambda * td3 [+ w * fork] + bc
-        BC (eq. 9), ``bc_normalise="all"``:  L = lambda * (td3 [+ w * fork]) + bc
+        a declared term with a Q scale (BC's lambda, eq. 9):
+                       L = lambda * td3 [+ w * fork] + its loss
+                       or, with ``scale_all``, L = lambda * (td3 [+ w * fork]) + its loss
+        any other declared term adds its loss.
 
-        With ``q`` lambda normalises the Q term exactly as in TD3+BC (it replaces
-        -Q1(s, pi(s)) by -lambda Q1(s, pi(s))) and the FORK terms keep their own weight w;
-        with ``all`` lambda scales every Q and reward term of eq. 9, so that the BC term
-        keeps its relative strength when FORK is on.
+        With BC's ``bc_normalise="q"`` lambda normalises the Q term exactly as in TD3+BC (it
+        replaces -Q1(s, pi(s)) by -lambda Q1(s, pi(s))) and the FORK terms keep their own
+        weight w; with ``all`` lambda scales every Q and reward term of eq. 9, so that the
+        BC term keeps its relative strength when FORK is on.
         """
-        td3, fork, w, lam = self.td3, self.fork, self.fork_weight, self.bc_lambda
-        rl = td3 if lam is None else lam * td3
+        td3, fork, w = self.td3, self.fork, self.fork_weight
+        scale, scale_all = None, False
+        for value in self.declared.values():
+            if value.q_scale is not None:
+                scale = value.q_scale if scale is None else scale * value.q_scale
+                scale_all = scale_all or value.scale_all
+        rl = td3 if scale is None else scale * td3
         if fork is not None:
-            if lam is not None and self.bc_normalise == "all":
-                rl = lam * (td3 + w * fork)
-            else:
-                rl = rl + w * fork
-        return rl if self.bc is None else rl + self.bc
+            rl = scale * (td3 + w * fork) if scale is not None and scale_all else rl + w * fork
+        for value in self.declared.values():
+            if value.loss is not None:
+                rl = rl + value.loss
+        return rl
 
 
 def adaptive_fork_weight(recent_returns: Sequence[float], base_weight: float,

@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING
 import torch
 import torch.nn.functional as F
 
+from algos import components
+
 if TYPE_CHECKING:
     from algos.agent import TD3Agent
 
@@ -120,7 +122,8 @@ class ReferenceTD3:
 
     def actor_loss(self, state: torch.Tensor, action: torch.Tensor, fork_ready: bool) -> torch.Tensor:
         """TD3's -mean Q1(s, pi(s)), plus FORK's look-ahead (eq. 8) while the system network
-        is accurate enough, with TD3+BC's lambda and penalty (eq. 9)."""
+        is accurate enough, plus each enabled declared component (TD3+BC's lambda and
+        penalty, eq. 9, ...)."""
         cfg = self.cfg
         pi = self.actor(state)
         Q = self.critic1(torch.cat([state, pi], 1))
@@ -138,13 +141,19 @@ class ReferenceTD3:
                           + cfg.gamma**2 * self.critic1(torch.cat([s2, pi2], 1)))
             fork_loss = -self.fork_weight * look_ahead.mean()
 
-        # TD3+BC: lambda normalises the Q term (bc_normalise "q") or every Q and reward
-        # term ("all"); the penalty pulls pi(s) towards the replayed action
-        if cfg.bc:
-            lmbda = cfg.bc_alpha / Q.abs().mean().detach()
-            if cfg.bc_normalise == "all":
-                return lmbda * (actor_loss + fork_loss) + F.mse_loss(pi, action)
-            return lmbda * actor_loss + fork_loss + F.mse_loss(pi, action)
+        # The declared components (algos.components; TD3+BC's behaviour cloning, ...): each
+        # adds its loss, and a Q scale (TD3+BC's lambda) normalises the Q term, or with
+        # scale_all every Q and reward term (bc_normalise "all")
+        declared = components.actor_terms(components.ActorBatch(
+            state, action, pi, Q, lambda s, a: self.critic1(torch.cat([s, a], 1)), cfg))
+        for term in declared.values():
+            if term.q_scale is not None:
+                actor_loss = term.q_scale * actor_loss
+                if term.scale_all:
+                    fork_loss = term.q_scale * fork_loss
+        for term in declared.values():
+            if term.loss is not None:
+                actor_loss = actor_loss + term.loss
         return actor_loss + fork_loss
 
     def predict(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:

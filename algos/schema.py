@@ -12,13 +12,16 @@ from __future__ import annotations
 import json
 from typing import Any, TypedDict
 
+from algos import components
+
 # ---- one run (algos.loop) -----------------------------------------------------------------
 
-# progress.csv: one row per evaluation.
+# progress.csv: one row per evaluation; the declared components' columns (algos.components,
+# e.g. bc_term and bc_lambda) after FORK's term.
 PROGRESS_COLUMNS = [
     "step", "episode", "eval_return_mean", "eval_return_std", "train_return_mean_100",
     "critic_loss", "actor_loss", "system_loss", "reward_loss", "td3_term", "fork_term",
-    "bc_term", "bc_lambda", "fork_weight", "fork_active_frac", "replay_size",
+    *components.logged_columns(), "fork_weight", "fork_active_frac", "replay_size",
     "episodes_discarded", "steps_per_sec", "wall_time_s",
 ]
 # The columns of progress.csv that measure the machine rather than the run: they differ

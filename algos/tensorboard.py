@@ -8,9 +8,10 @@ against the env step:
 
 - ``progress.csv`` (one row per evaluation): ``eval/return_mean``, ``eval/return_std``,
   ``train/return_mean_100``, ``train/episodes``, ``loss/critic``, ``loss/actor``,
-  ``loss/system``, ``loss/reward``, ``agent/bc_lambda``, ``agent/fork_weight``,
-  ``agent/fork_active_frac``, ``agent/replay_size``, ``time/steps_per_sec``,
-  ``time/wall_time_s`` (empty values, e.g. losses before the first update, are skipped);
+  ``loss/system``, ``loss/reward``, ``agent/fork_weight``, ``agent/fork_active_frac``,
+  ``agent/replay_size``, ``time/steps_per_sec``, ``time/wall_time_s``, and each declared
+  component's columns under the tag it declares (``loss/bc_term``, ``agent/bc_lambda``, ...;
+  ``algos.components``) (empty values, e.g. losses before the first update, are skipped);
 - ``episodes.csv`` (one row per training episode, at the step it ended):
   ``train/episode_return``, ``train/episode_length``.
 
@@ -28,6 +29,8 @@ import math
 import time
 from pathlib import Path
 
+from algos import components
+
 TENSORBOARD_DIR = "tensorboard"
 PROGRESS_TAGS = {
     "eval_return_mean": "eval/return_mean",
@@ -38,12 +41,12 @@ PROGRESS_TAGS = {
     "actor_loss": "loss/actor",
     "system_loss": "loss/system",
     "reward_loss": "loss/reward",
-    "bc_lambda": "agent/bc_lambda",
     "fork_weight": "agent/fork_weight",
     "fork_active_frac": "agent/fork_active_frac",
     "replay_size": "agent/replay_size",
     "steps_per_sec": "time/steps_per_sec",
     "wall_time_s": "time/wall_time_s",
+    **components.tensorboard_tags(),  # each declared component's columns (algos.components)
 }
 EPISODE_TAGS = {"return": "train/episode_return", "length": "train/episode_length"}
 

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from algos import losses
+from algos.components import TermValue, bc
 
 
 def t(*values):
@@ -59,20 +60,23 @@ def test_fork_actor_term_eq8():
 
 def test_bc_lambda_and_term():
     q = torch.tensor([[2.0], [-6.0]], requires_grad=True)
-    lam = losses.bc_lambda(q, alpha=2.5)
+    lam = bc.bc_lambda(q, alpha=2.5)
     assert lam.item() == pytest.approx(2.5 / 4.0)
     assert not lam.requires_grad  # lambda is a constant for the gradient
     pi = torch.tensor([[0.5, -0.5]])
     a = torch.tensor([[0.0, 0.5]])
     # mean over batch and action dims: (0.25 + 1.0) / 2
-    assert losses.bc_term(pi, a).item() == pytest.approx(0.625)
+    assert bc.bc_term(pi, a).item() == pytest.approx(0.625)
 
 
 TD3, FORK, LAMBDA, BC = torch.tensor(-3.0), torch.tensor(-10.0), torch.tensor(0.5), torch.tensor(2.0)
 
 
-def actor_loss(**terms) -> float:
-    return losses.ActorTerms(TD3, **terms).total().item()
+def actor_loss(bc_normalise="q", declared=None, **terms) -> float:
+    if "bc" in terms:
+        bc_value = TermValue(terms.pop("bc"), terms.pop("bc_lambda"), bc_normalise == "all")
+        declared = {"bc": bc_value, **(declared or {})}
+    return losses.ActorTerms(TD3, declared=declared or {}, **terms).total().item()
 
 
 def test_actor_loss_sums_only_enabled_terms():
@@ -90,6 +94,14 @@ def test_actor_loss_with_lambda_over_every_term():
     # without FORK's term, or without BC's lambda, "all" is "q"
     assert actor_loss(bc=BC, bc_lambda=LAMBDA, bc_normalise="all") == pytest.approx(-1.5 + 2.0)
     assert actor_loss(fork=FORK, fork_weight=0.3, bc_normalise="all") == pytest.approx(-6.0)
+
+
+def test_a_declared_term_without_a_scale_adds_its_loss_alone():
+    penalty = {"extra": TermValue(loss=torch.tensor(0.25))}
+    assert actor_loss(declared=penalty) == pytest.approx(-3.0 + 0.25)
+    # with BC: lambda scales the Q term once, and both losses add
+    assert actor_loss(bc=BC, bc_lambda=LAMBDA, declared=penalty) == pytest.approx(
+        -1.5 + 2.0 + 0.25)
 
 
 @pytest.mark.parametrize("returns, expected", [

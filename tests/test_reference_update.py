@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from algos import components
 from algos.agent import TD3Agent
 from algos.config import make_config
 from algos.reference import ReferenceTD3
@@ -32,8 +33,21 @@ def _agent_and_batch(variant, **overrides):
     return agent, batch
 
 
+def _declared_cases():
+    """Each declared component's other choices and switches on the study's agent, read from
+    its declaration: a new component is checked against the reference without a new case."""
+    cases = []
+    for component in components.COMPONENTS:
+        for s in component.settings:
+            others = ([c for c in s.choices if c != s.default] if s.choices
+                      else [True] if s.kind is bool and s.default is False else [])
+            cases += [pytest.param("td3-fork-bc", {s.name: value}, id=f"{s.name}={value}")
+                      for value in others]
+    return cases
+
+
 CASES = [pytest.param(v, {}, id=v) for v in ("td3", "td3-fork", "td3-bc", "td3-fork-bc")] + [
-    pytest.param("td3-fork-bc", {"bc_normalise": "all"}, id="td3-fork-bc-normalise-all")]
+    *_declared_cases()]
 
 
 def _pairs(agent, ref):
@@ -71,6 +85,8 @@ def _train_both(agent, ref, batch, updates, critic_only=False):
 @pytest.mark.parametrize("variant, overrides", CASES)
 def test_update_matches_reference(variant, overrides):
     agent, batch = _agent_and_batch(variant, **overrides)
+    assert all(c.enabled(agent.cfg) for c in components.COMPONENTS if set(overrides) &
+               {s.name for s in c.settings}), "the case leaves its component off"
     ref = ReferenceTD3(agent)
     _train_both(agent, ref, batch, updates=4)  # two critic-only updates and two with the actor
     assert agent.actor_updates == 2

@@ -19,10 +19,12 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_the_schema_loads_without_torch_pandas_or_another_module_of_the_project():
+    # The components' declarations name the progress columns; they are torch-free too.
     code = ("import sys, algos.schema; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in "
             "('torch', 'pandas', 'numpy', 'ray', 'ablations', 'analysis') "
-            "or (m.startswith('algos.') and m != 'algos.schema')))")
+            "or (m.startswith('algos.') and m != 'algos.schema' "
+            "and not m.startswith('algos.components'))))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                          check=True).stdout
     assert out.strip() == "[]"

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pandas as pd
 
+from algos.components import logged_columns
 from algos.schema import RUN_KEYS, TIDY_OPTIONAL, TIDY_REQUIRED, run_name
 
 from .errors import AnalysisError
@@ -17,9 +18,10 @@ from .walker_claims import STUDY_STREAK
 
 TRAIN_WINDOW = 100  # BipedalWalker counts as solved at a 100-episode mean of 300
 # Columns that vary within a run, so they are never carried to the per-run table: the
-# evaluation's keys, and the training logs' actor terms and discard count (constant in a run
-# that never used them, e.g. no episode discarded, yet no factor of it).
-LOGGED_PER_EVALUATION = ("td3_term", "fork_term", "bc_term", "episodes_discarded")
+# evaluation's keys, and the training logs' actor terms (the declared components' columns
+# too) and discard count (constant in a run that never used them, e.g. no episode
+# discarded, yet no factor of it).
+LOGGED_PER_EVALUATION = ("td3_term", "fork_term", *logged_columns(), "episodes_discarded")
 PER_EVALUATION = set(TIDY_REQUIRED) | set(TIDY_OPTIONAL) | set(LOGGED_PER_EVALUATION)
 SCORE_METRICS = ("final_return", "auc", "best_return")
 
