@@ -15,8 +15,8 @@ from analysis.numbers.formats import display_path
 from analysis.numbers.hardcore_analysis import analyse_hardcore
 from analysis.numbers.hardcore_falls import load_falls
 from analysis.writing.hardcore import check_hardcore_report, write_hardcore_report
+from analysis.writing.readme_block import render_reports_index
 from analysis.writing.regenerate import regenerate_args
-from analysis.writing.reports_index import _hardcore_lines
 
 ENV = "BipedalWalkerHardcore-v3"
 
@@ -177,12 +177,14 @@ def test_the_report_regenerates_and_its_check_sees_a_change(tmp_path):
 def test_the_readme_block_names_the_runs_and_what_they_cannot_tell(tmp_path):
     write_hardcore_report(_study(tmp_path / "study"), tmp_path / "reports" / "hardcore",
                           render_figures=False)
-    lines = _hardcore_lines(tmp_path)
+    index = render_reports_index(tmp_path)
+    part = index.split("### Does BC help TD3-FORK on Hardcore?\n", 1)[1].split("\n### ", 1)[0]
+    lines = [x for x in part.splitlines() if x]
     assert "**in progress**" in lines[0]
     assert "- td3-fork seed 2: not started yet." in lines
     assert any(x.startswith("- td3-fork seed 0 (unfinished): 2,500 steps, 250 of 1,800 episodes; "
                             "best 100-episode training mean 300.0") for x in lines)
-    assert "anecdote" in lines[-1]
+    assert any("anecdote" in x for x in lines)
 
 
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):

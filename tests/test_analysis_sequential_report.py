@@ -18,7 +18,7 @@ from ablations.sequential import Request, run_until_decided
 from analysis.numbers.sequential import Design, Look, boundaries, information_fraction, nominal_level
 from analysis.numbers.stats import mann_whitney_min_p
 from analysis.numbers.study_analysis import ReportOptions
-from analysis.writing import readme_block, reports_index, sequential_report
+from analysis.writing import headline, readme_block, sequential_report
 from analysis.writing.report import check_report, write_report
 from tests.sequential_fakes import FakeRunner
 
@@ -101,23 +101,22 @@ def test_the_readme_and_the_reports_index_give_each_claims_verdict_and_seeds(stu
     meta = json.loads((study / "reports" / "hidden" / "meta.json").read_text())
     (comparison,) = meta["sequential"]["comparisons"]
     n, look = comparison["seeds"], comparison["looks"][-1]["look"]
-    lines = reports_index._study_lines(study, "hidden")
-    assert lines[0].startswith(f"Hidden-sizes study, {n} seeds (group-sequential) x 3,000 steps")
+    lines = _section(study, "Hidden-sizes study")
+    assert lines[0].startswith(f"{n} seeds (group-sequential) x 3,000 steps")
     claim = [ln for ln in lines if ln.startswith("- The study's claim on hidden=256-256")]
     assert claim == [f"- The study's claim on hidden=256-256 (final return): **supported** with "
                      f"{n} seeds per arm (group-sequential, look {look}; repeated CI "
                      f"{claim[0].split('repeated CI ')[1].split(';')[0]}; the report gives the "
                      "looks)."]
     # README.md's table: the design's verdict and seeds, no fixed-sample p, and a note.
-    (row,) = readme_block._claim_rows(study, {})
+    (row,) = _rows(readme_block.render_block(study))
     assert row[3:6] == [f"supported (group-sequential, look {look})", f"{n} vs {n}", "-"]
     last = comparison["looks"][-1]  # the estimate and repeated interval of that look
     low, high = last["interval"]
     assert row[2] == (f"final return, mean {last['estimate']:+.1f}, repeated CI [{low:+.1f}, "
                       f"{high:+.1f}]")
-    assert readme_block.SEQUENTIAL_NOTE in readme_block.render_block(study)
-    assert sequential_report.seeds_text({}) == ""
-    assert sequential_report.headline_cells({}, "hidden=256-256", "final_return", ENV) is None
+    assert "a group-sequential study's verdict is its design's" in readme_block.render_block(study)
+    assert headline._sequential({}, "hidden=256-256", "final_return", ENV) is None
 
 
 def test_a_study_stopped_between_looks_reports_its_open_comparison_once(tmp_path):
@@ -136,9 +135,9 @@ def test_a_study_stopped_between_looks_reports_its_open_comparison_once(tmp_path
     assert " at look " not in line
     assert ("Look 2 adds 4 runs (hidden=256-256 to 5 seeds, hidden=400-300 to 5 seeds; fewer to "
             "train where another study on the same `--out` has them)") in text
-    (row,) = readme_block._claim_rows(tmp_path, {})
+    (row,) = _rows(readme_block.render_block(tmp_path))
     assert row[3:5] == ["open after look 1 (group-sequential)", "3 vs 3"]
-    claim = [ln for ln in reports_index._study_lines(tmp_path, "hidden")
+    claim = [ln for ln in _section(tmp_path, "Hidden-sizes study")
              if ln.startswith("- The study's claim on hidden=256-256")]
     assert len(claim) == 1 and "**open after look 1** with 3 seeds per arm (group-sequential; " \
         "repeated CI [" in claim[0]
@@ -146,11 +145,10 @@ def test_a_study_stopped_between_looks_reports_its_open_comparison_once(tmp_path
 
 def test_the_reports_index_names_the_seeds_once_at_the_cap():
     def line(status: str, verdict: str, seeds: int) -> str:
-        meta = {"sequential": {"design": {"threshold": 300.0}, "comparisons": [{
-            "arm": "init=orthogonal", "score": "steps_to_threshold", "status": status,
-            "verdict": verdict, "seeds": seeds,
-            "looks": [{"look": 5, "interval": [-20000.0, None]}]}]}}
-        return sequential_report.claim_lines("init", meta)[1]
+        return readme_block.verdict_sentence(_record(
+            whose="the study's claim", arm="init=orthogonal", score="steps_to_threshold",
+            threshold=300.0, status=status, verdict=verdict, seeds_arm=seeds, look=5,
+            design="group-sequential", ci_low=-20000.0, ci_high=math.inf))
 
     assert line("at the cap", "not decided at 10 seeds", 10) == (
         "- The study's claim on init=orthogonal (steps to 300): **not decided at 10 seeds** "
@@ -167,9 +165,31 @@ def test_the_readme_cells_count_the_runs_with_a_score_where_fewer():
                          "test": "rank", "verdict": "open after look 1", "seeds": 3,
                          "looks": [{"look": 1, "n": 1, "n_baseline": 3, "estimate": -0.24,
                                     "interval": [None, None]}]}]}}
-    assert sequential_report.headline_cells(meta, "warmup=5000", "frac_above_after", ENV) == (
-        "open after look 1 (group-sequential)", "3 vs 3 (1 vs 3 with a score)",
-        "fraction of later evals >= 300, Hodges-Lehmann shift -0.24, repeated CI [-inf, +inf]")
+    found = headline._sequential(meta, "warmup=5000", "frac_above_after", ENV)
+    cells = readme_block.verdict_cells(_record(
+        question="q", arm="warmup=5000", baseline="warmup=10000", score="frac_above_after",
+        threshold=300.0, **found), "warmup")
+    assert cells[2:5] == [
+        "fraction of later evals >= 300, Hodges-Lehmann shift -0.24, repeated CI [-inf, +inf]",
+        "open after look 1 (group-sequential)", "3 vs 3 (1 vs 3 with a score)"]
+
+
+def _record(**fields):
+    """One verdict record, as ``headline.csv`` holds it."""
+    return next(headline.table([{"kind": "verdict", **fields}]).itertuples())
+
+
+def _rows(block: str) -> list[list[str]]:
+    lines = block.splitlines()
+    start = lines.index("| " + " | ".join(readme_block.HEADER) + " |") + 2
+    return [[c.strip() for c in x.strip("|").split(" | ")] for x in lines[start:]
+            if x.startswith("| ")]
+
+
+def _section(root: Path, title: str) -> list[str]:
+    """The lines of a report's detail in reports/README.md."""
+    index = readme_block.render_reports_index(root)
+    return [x for x in index.split(f"### {title}\n", 1)[1].split("\n### ", 1)[0].splitlines() if x]
 
 
 def _look(n: int, n_baseline: int, level: float) -> Look:

@@ -4,17 +4,22 @@ the committed reports' CSV and JSON files."""
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import pandas as pd
 
-from analysis.numbers.claims import claims_for
-from analysis.writing.readme_block import BEGIN, CPU_MARK, HEADER, render_block
+from analysis.writing import headline
+from analysis.writing.readme_block import (
+    BEGIN,
+    CPU_MARK,
+    HEADER,
+    headlines,
+    render_block,
+    render_reports_index,
+    verdict_cells,
+    verdict_sentence,
+)
 from analysis.writing.report import ReportOptions, write_report
-from analysis.writing.reports_index import _claim_lines, render_reports_index
-from analysis.writing.sequential_report import headline_cells
-from analysis.writing.setup_section import cpu_notes
 
 from .conftest_analysis import components_meta, components_tables, write_study
 
@@ -53,31 +58,20 @@ def test_the_readme_is_short_with_the_headline_table_on_its_first_screen():
     assert _rows(text)  # the table's rows follow its header
 
 
-def test_every_committed_claim_has_its_row_with_its_verdict_and_p():
-    text = (ROOT / "README.md").read_text(encoding="utf-8")
-    rows = _rows(text)
+def test_every_committed_verdict_record_has_its_row():
+    rows = _rows((ROOT / "README.md").read_text(encoding="utf-8"))
     found = 0
-    for path in sorted((ROOT / "reports").glob("*/claims.csv")):
-        study = path.parent.name
-        meta = json.loads((path.parent / "meta.json").read_text())
-        scores = pd.read_csv(path.parent / "scores.csv")
-        claims = {(c.variant, c.score): c for c in claims_for(study)}
-        for r in pd.read_csv(path).itertuples():
-            crosses = (r.env, r.variant) in cpu_notes(scores, r.baseline)
-            claim = claims[(r.variant, r.score)]
-            # A group-sequential study's row gives its design's verdict and no fixed-sample p.
-            sequential = headline_cells(meta, r.variant, r.score, r.env)
-            verdict, p = (sequential[0], "-") if sequential else (r.verdict, f"{r.p_holm:.2f}")
-            expected = [claim.headline, f"`{r.variant}` vs `{r.baseline}`",
-                        verdict + (CPU_MARK if crosses else ""), p,
-                        f"[{study}](reports/{study}/README.md)"]
-            matches = [row for row in rows if row[0].startswith(expected[0])
-                       and [row[1], row[3], row[5], row[6]] == expected[1:]]
-            assert len(matches) == 1, (study, r.variant, r.score, expected)
-            ours = claim.source != "the study"
-            assert matches[0][0].endswith("(this harness's hypothesis)") == ours
+    for name, h in headlines(ROOT).items():
+        verdicts = h[h["kind"] == "verdict"]
+        for r in verdicts.itertuples():
+            assert verdict_cells(r, name) in rows, (name, r.arm, r.score)
             found += 1
-    assert found >= 6  # init (2), warmup (2), hidden, shaping
+        claims = ROOT / "reports" / name / "claims.csv"
+        if claims.is_file():  # a row per claim the report tests
+            assert len(verdicts) == len(pd.read_csv(claims))
+    assert found >= 10  # init (2), warmup (2), hidden, shaping, hardcore, three comparisons
+    [shaping] = [r for r in rows if r[1] == "`reward_shaping=off` vs `reward_shaping=on`"]
+    assert shaping[0].endswith("(this harness's hypothesis)")
 
 
 def test_the_cpu_models_of_a_crossing_verdict_are_named_under_the_table():
@@ -93,38 +87,27 @@ def test_the_cpu_models_of_a_crossing_verdict_are_named_under_the_table():
         assert sum(study in studies for studies in named) == 1
 
 
-def test_the_hardcore_row_says_where_its_runs_stand(tmp_path):
-    folder = tmp_path / "reports" / "hardcore"
-    folder.mkdir(parents=True)
-    for name in ("progress.csv", "meta.json", "fall_outcomes.csv"):
-        shutil.copyfile(ROOT / "reports" / "hardcore" / name, folder / name)
-    progress = pd.read_csv(folder / "progress.csv")
+def test_the_hardcore_row_says_where_its_runs_stand():
+    progress = pd.read_csv(ROOT / "reports" / "hardcore" / "progress.csv")
     progress["status"] = ["unfinished", "unfinished", "finished", "pending"]
     progress["episodes"] = [1632, 29, 1800, float("nan")]
-    progress.to_csv(folder / "progress.csv", index=False)
-    [row] = _rows(render_block(tmp_path))
-    assert row[0] == "BC helps TD3-FORK on Hardcore" and row[1] == "`td3-fork-bc` vs `td3-fork`"
-    assert row[3] == ("in progress: 1 of 4 runs finished; 2 running, at 1,632 and 29 of "
-                      "1,800 episodes; 1 pending")
+    assert headline._in_progress(progress) == (
+        "in progress: 1 of 4 runs finished; 2 running, at 1,632 and 29 of 1,800 episodes; "
+        "1 pending")
     progress["status"] = ["finished", "unfinished", "finished", "unfinished"]
     progress["episodes"] = [1800, 900, 1800, 10]
-    progress.to_csv(folder / "progress.csv", index=False)
-    [row] = _rows(render_block(tmp_path))
-    assert row[3] == "in progress: 2 of 4 runs finished; 2 running, at 900 and 10 of 1,800 episodes"
-    progress["status"] = "finished"
-    progress.to_csv(folder / "progress.csv", index=False)
-    [row] = _rows(render_block(tmp_path))
+    assert headline._in_progress(progress) == (
+        "in progress: 2 of 4 runs finished; 2 running, at 900 and 10 of 1,800 episodes")
+    [row] = [r for r in _rows(render_block(ROOT)) if r[0] == "BC helps TD3-FORK on Hardcore"]
+    assert row[1] == "`td3-fork-bc` vs `td3-fork`"
     assert row[3] == "finished; two runs per arm: no test"
-    best = pd.read_csv(folder / "fall_outcomes.csv").query("actor == 'best'").set_index("variant")
+    best = pd.read_csv(ROOT / "reports" / "hardcore" / "fall_outcomes.csv").query(
+        "actor == 'best'").set_index("variant")
     assert row[2].endswith(f"{best.loc['td3-fork-bc', 'finished_rate']:.2f} vs "
                            f"{best.loc['td3-fork', 'finished_rate']:.2f} (of "
                            f"{best.loc['td3-fork-bc', 'episodes']} episodes each: "
                            f"{best.loc['td3-fork-bc', 'runs']} runs x 100 courses)")
     assert row[4:] == ["2 vs 2", "-", "[hardcore](reports/hardcore/README.md)"]
-
-    progress.assign(status="finished").to_csv(folder / "progress.csv", index=False)
-    [row] = _rows(render_block(tmp_path))
-    assert row[3] == "finished; two runs per arm: no test"
 
 
 def test_the_walker_caption_and_the_throughput_line_quote_their_files():
@@ -160,9 +143,9 @@ def test_a_study_without_claims_gives_its_headline_comparison(tmp_path):
     assert "CPUs differ" not in block  # one machine made every run
 
     # td3's runs from another machine: the verdict says so, the line names both.
-    scores = pd.read_csv(out / "scores.csv")
-    scores["cpu"] = scores["variant"].map(lambda v: "Other CPU" if v == "td3" else "synthetic")
-    scores.to_csv(out / "scores.csv", index=False)
+    h = pd.read_csv(out / "headline.csv", dtype={"cpu_arm": object, "cpu_baseline": object})
+    h.loc[h["kind"] == "verdict", ["cpu_arm", "cpu_baseline"]] = ["synthetic", "Other CPU"]
+    h.to_csv(out / "headline.csv", index=False)
     block = render_block(tmp_path)
     [row] = _rows(block)
     assert row[3] == c["verdict"] + CPU_MARK
@@ -185,7 +168,8 @@ def test_the_index_holds_each_study_s_table_from_its_csvs(tmp_path):
     out = _components(tmp_path)
     index = render_reports_index(tmp_path).splitlines()
 
-    assert "Components study, 3 seeds x 60,000 steps per run ([components/](components/README.md)); " \
+    assert "### Components study" in index
+    assert "3 seeds x 60,000 steps per run ([components/](components/README.md)); " \
            "final return = mean of the last 3 evaluations, mean over seeds (the IQM of fewer than " \
            "4 runs is the mean) [95% CI]:" in index
     rows = [line for line in index if line.startswith("| BipedalWalker-v3 |")]
@@ -225,27 +209,31 @@ def test_one_factor_studies_appear_only_once_reported(tmp_path):
     write_report(tmp_path / "results", tmp_path / "reports" / "failure-replay",
                  ReportOptions(reference=None), render_figures=False)
     index = render_reports_index(tmp_path)
-    assert "Failure-replay study, 3 seeds x 60,000 steps per run" in index
+    assert "### Failure-replay study" in index
+    assert "3 seeds x 60,000 steps per run ([failure-replay/]" in index
     assert "![failure-replay learning curves](failure-replay/figures/" in index
     assert "Update-schedule study" not in index
     # Its headline comparison is failure_replay=off's, which these runs do not have.
     assert "without 5:1 failure replay" not in render_block(tmp_path)
 
 
-def test_a_claim_of_the_harness_is_not_called_the_study_s(tmp_path):
-    row = {"p_holm": 0.04, "verdict": "supported"}
+def test_a_claim_of_the_harness_is_not_called_the_study_s():
+    scores = pd.DataFrame({"variant": ["a", "b"], "env": "E", "seed": [0, 0]})
+    lines = []
     for study, variant, score in [("shaping", "reward_shaping=off", "auc"),
                                   ("hidden", "hidden=256-256", "final_return")]:
-        (tmp_path / study).mkdir()
-        pd.DataFrame([{**row, "variant": variant, "score": score}]).to_csv(
-            tmp_path / study / "claims.csv", index=False)
-    [shaping] = [line for line in _claim_lines(tmp_path / "shaping") if line]
-    [hidden] = [line for line in _claim_lines(tmp_path / "hidden") if line]
+        claims = pd.DataFrame([{"env": "E", "variant": variant, "baseline": "a", "score": score,
+                                "test": "Welch's t-test", "n": 5, "n_baseline": 5, "diff": 1.0,
+                                "diff_ci_low": 0.5, "diff_ci_high": 1.5, "p_holm": 0.04,
+                                "verdict": "supported"}])
+        [record] = headline._claim_rows(study, {}, scores, claims, 300.0)
+        lines.append(verdict_sentence(next(headline.table([record]).itertuples())))
+    shaping, hidden = lines
     assert shaping.startswith("- This harness's hypothesis on reward_shaping=off (AUC): **supported**")
     assert hidden.startswith("- The study's claim on hidden=256-256 (final return): **supported**")
 
 
-def test_the_headline_labels_a_claim_of_the_harness_and_quotes_claims_csv(tmp_path):
+def test_the_headline_cells_quote_the_claims_tests(tmp_path):
     out = _components(tmp_path, name="shaping")
     scores = pd.read_csv(out / "scores.csv")
     claim = {"env": "BipedalWalker-v3", "variant": "td3-bc", "baseline": "td3", "score": "auc",
@@ -254,10 +242,9 @@ def test_the_headline_labels_a_claim_of_the_harness_and_quotes_claims_csv(tmp_pa
     rank = {**claim, "variant": "td3-fork", "score": "steps_to_threshold", "n": 2,
             "test": "Mann-Whitney U", "diff": 5000.0, "p_holm": float("nan"),
             "verdict": "not decidable"}
-    pd.DataFrame([claim, rank]).to_csv(out / "claims.csv", index=False)
-    rows = _rows(render_block(tmp_path))
+    records = headline._claim_rows("shaping", {}, scores, pd.DataFrame([claim, rank]), 300.0)
+    rows = [verdict_cells(r, "shaping") for r in headline.table(records).itertuples()]
     assert rows[0] == ["td3-bc vs td3", "`td3-bc` vs `td3`", "AUC, mean -12.3 [-30.5, +6.0]",
                        "supported", "3 vs 3", "0.03", "[shaping](reports/shaping/README.md)"]
     assert rows[1][2:6] == ["steps to 300, median +5,000", "not decidable",
                             "3 vs 3 (2 vs 3 with a score)", "n/a"]
-    assert scores["variant"].nunique() == 4

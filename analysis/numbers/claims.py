@@ -77,6 +77,15 @@ CLAIMS: tuple[Claim, ...] = (
           source="this harness's hypothesis (shaping is not on the design card)"),
 )
 
+# The studies without claims, by the one comparison their report exists for: report folder
+# -> (arm, score, the question in a few words); the arm is compared with the baseline.
+HEADLINE_COMPARISONS = {
+    "components": ("td3-fork-bc", "final_return", "FORK+BC together vs plain TD3"),
+    "failure-replay": ("failure_replay=off", "final_return", "without 5:1 failure replay"),
+    "schedule": ("update_schedule=episode", "final_return",
+                 "updates in a burst per episode, not per step"),
+}
+
 ARM_SCORES = ("final_return", "auc", "steps_to_threshold", "frac_above_after")
 
 

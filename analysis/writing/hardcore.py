@@ -17,6 +17,7 @@ from pathlib import Path
 
 from ..numbers.hardcore_analysis import Hardcore, analyse_hardcore
 from ..numbers.hardcore_references import ENV, STUDY_CLAIM, STUDY_EPISODES, STUDY_NAME
+from . import headline
 from . import markdown as md
 from . import report_files as files
 from .hardcore_fall_sections import falls_section, gif_section
@@ -30,8 +31,8 @@ from .hardcore_sections import (
 from .setup_section import study_setup
 
 # What check compares byte for byte (a table the report has no data for is absent).
-HARDCORE_TABLES = ("milestones.csv", "progress.csv", "evidence.csv", "fall_outcomes.csv",
-                   "fall_obstacles.csv", "falls_by_run.csv")
+HARDCORE_TABLES = ("milestones.csv", "progress.csv", "evidence.csv", "headline.csv",
+                   "fall_outcomes.csv", "fall_obstacles.csv", "falls_by_run.csv")
 HARDCORE_FILES = ("README.md", *HARDCORE_TABLES)
 
 
@@ -67,8 +68,8 @@ def render_hardcore_readme(h: Hardcore, out: str | Path) -> str:
         gif_section(h, Path(out)),
         evidence_section(h),
         figures_section(h),
-        "## Files\n\n" + ", ".join(f"`{t}`" for t in HARDCORE_TABLES[:3])
-        + (", " + ", ".join(f"`{t}`" for t in HARDCORE_TABLES[3:]) if h.falls is not None else "")
+        "## Files\n\n" + ", ".join(f"`{t}`" for t in HARDCORE_TABLES[:4])
+        + (", " + ", ".join(f"`{t}`" for t in HARDCORE_TABLES[4:]) if h.falls is not None else "")
         + " (floats to 6 significant digits; columns in `analysis/README.md`), the inputs "
         "`tidy.csv`, `episodes.csv`, `meta.json`"
         + (", `falls.csv`, `courses.csv`, `falls.json`, the GIFs and their actors"
@@ -77,10 +78,11 @@ def render_hardcore_readme(h: Hardcore, out: str | Path) -> str:
     return "\n\n".join(s for s in sections if s) + "\n"
 
 
-def _tables(h: Hardcore) -> dict:
+def _tables(h: Hardcore, out: str | Path) -> dict:
     falls = h.falls
     return {
         "milestones.csv": h.milestones, "progress.csv": h.progress, "evidence.csv": h.evidence,
+        "headline.csv": headline.hardcore_rows(h, out),
         "fall_outcomes.csv": None if falls is None else falls.outcomes,
         "fall_obstacles.csv": None if falls is None else falls.obstacles,
         "falls_by_run.csv": None if falls is None else falls.by_run,
@@ -107,7 +109,7 @@ def write_hardcore_report(results: str | Path, out: str | Path, threshold: float
     README.md still describes ``out`` (:func:`check_hardcore_report`)."""
     h = analyse_hardcore(results, out, threshold)
     readme = render_hardcore_readme(h, out)
-    return files.write_folder(out, readme, _tables(h), inputs=h.study,
+    return files.write_folder(out, readme, _tables(h, out), inputs=h.study,
                               figures=_figures(h) if render_figures else None,
                               prune_figures=True, write_to=write_to)
 

@@ -32,6 +32,11 @@ def p_value(p) -> str:
     return "<0.001" if p < 0.001 else f"{p:.3f}"
 
 
+def p2(p) -> str:
+    """A p in a headline: two digits."""
+    return "n/a" if missing(p) else f"{p:.2f}"
+
+
 def per_env(fmt):
     """A budget value that is one number, or one per env (e.g. 1M steps on BipedalWalker-v3
     and 3M on Hardcore at the paper budget)."""
@@ -53,3 +58,29 @@ def table(header: list[str], rows: list[list[str]]) -> str:
     lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in row) + " |" for row in rows]
     return "\n".join(lines)
 
+
+
+# The one name of each per-run score, in every report, table cell and sentence.
+SCORE_LABELS = {"final_return": "final return", "auc": "AUC", "best_return": "best return",
+                "steps_to_threshold": "steps to {threshold}",
+                "frac_above_after": "fraction of later evals >= {threshold}"}
+
+
+def score_label(score: str, threshold: float | None = None, final_definition: str = "") -> str:
+    """``steps to 300`` (``to the threshold`` without one); the final return taken at a
+    step (``--at-step``) is ``return at step N``."""
+    if score == "final_return" and final_definition.startswith("evaluation at step"):
+        return "return at step " + final_definition.removeprefix("evaluation at step ")
+    shown = "the threshold" if threshold is None or missing(threshold) else f"{threshold:g}"
+    return SCORE_LABELS.get(score, score).format(threshold=shown)
+
+
+def diff_value(x, score: str) -> str:
+    """A difference in the score's units: steps whole, fractions to 2 digits, returns to 1."""
+    if missing(x):
+        return "n/a"
+    if math.isinf(x):
+        return "+inf" if x > 0 else "-inf"
+    if score == "steps_to_threshold":
+        return f"{x:+,.0f}"
+    return num(x, 2 if score == "frac_above_after" else 1, sign=True)

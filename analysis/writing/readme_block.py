@@ -1,288 +1,219 @@
-"""README.md's headline, generated from the committed reports.
+"""README.md's headline and reports/README.md, made from the committed reports'
+``headline.csv`` files alone (:mod:`analysis.writing.headline`; the benchmark's
+``bench.json``) and the index's text, ``reports_index.md`` beside this module.
 
-``python -m analysis readme`` rewrites the block between the two markers below in README.md:
-the walker GIF with a one-line caption (``reports/walker/gif.json``, ``milestones.csv``),
-one table with a row per claim a report tests (its ``claims.csv``), the Hardcore question
-(``reports/hardcore``'s progress and fall tables) and the headline comparison of the
-studies without claims (their ``comparisons.csv``), then a line on throughput
-(``reports/bench/bench.json``). It writes ``reports/README.md`` too
-(:mod:`analysis.writing.reports_index`: the index and every study's detail). ``--check`` exits 1
-when either differs (a test runs it), so no number in them is typed by hand.
+``python -m analysis readme`` rewrites the block between the two markers below in README.md
+(the walker GIF and its caption, one table with a row per verdict record, the CPU models of
+the verdicts whose sides differ, the throughput line) and writes reports/README.md (the
+index of every report, then each one's detail). ``--check`` exits 1 when either differs (a
+test runs it), so no number in them is typed by hand. Each verdict is rendered by one
+function for its table cells and one for its sentence.
 """
 
 from __future__ import annotations
 
 import json
-import math
+import re
 from pathlib import Path
 
 import pandas as pd
 
-from ..numbers import machines
-from ..numbers.claims import CLAIMS, claims_for
 from ..numbers.errors import AnalysisError
-from ..numbers.intervals import IQM_MIN_RUNS
-from . import sequential_report
-from .reports_index import render_reports_index
+from . import markdown as md
 
 BEGIN = "<!-- begin generated: python -m analysis readme -->"
 END = "<!-- end generated -->"
 ROOT = Path(__file__).resolve().parents[2]
-
+TEMPLATE = Path(__file__).with_name("reports_index.md")
 HEADER = ["claim or question", "arm vs baseline", "tested on (arm - baseline)", "verdict",
           "seeds per arm", "Holm-corrected p", "report"]
-SCORE_LABELS = {"final_return": "final return", "auc": "AUC", "steps_to_threshold": "steps to 300",
-                "frac_above_after": "fraction of later evals >= 300"}
-# Said under the table once a row is a group-sequential study's verdict.
-SEQUENTIAL_NOTE = ("; a group-sequential study's verdict is its design's, at the look that "
-                   "closed the comparison (its report gives every look)")
+INDEX_HEADER = ["report", "command (that made the data)", "budget", "steps per run", "seeds",
+                "wall time", "machine", "what it can and cannot tell"]
+FACTS = ("command", "budget", "steps", "seeds", "wall time", "machine")
 # Where the two sides of a verdict ran on different CPU models, its verdict cell says so
 # and a line under the table names the models.
 CPU_MARK = " (CPUs differ)"
-
-# The studies without claims, by the one comparison their report exists for: report
-# folder -> (arm, score, the question in a few words); the arm is compared with the
-# report's baseline.
-COMPARISONS = {
-    "components": ("td3-fork-bc", "final_return", "FORK+BC together vs plain TD3"),
-    "failure-replay": ("failure_replay=off", "final_return", "without 5:1 failure replay"),
-    "schedule": ("update_schedule=episode", "final_return",
-                 "updates in a burst per episode, not per step"),
-}
+WHOSE = {"the study's claim": 0, "this harness's hypothesis": 0, "question": 1, "comparison": 2}
 
 
-def _report(root: Path, name: str) -> tuple[dict, pd.DataFrame] | None:
-    """A study report's ``meta.json`` and ``scores.csv``; None when it is not committed."""
-    folder = root / "reports" / name
-    if not (folder / "scores.csv").is_file():
-        return None
-    meta = json.loads((folder / "meta.json").read_text()) if (folder / "meta.json").is_file() else {}
-    return meta, pd.read_csv(folder / "scores.csv")
+def template() -> tuple[str, dict[str, tuple[str, str]], str]:
+    """The index's opening, each report's (title, what it can tell) and its closing."""
+    text = TEMPLATE.read_text(encoding="utf-8")
+    head, rest = text.split("<!-- reports:", 1)
+    body, tail = rest.split("<!-- after the results -->", 1)
+    reports = {}
+    for section in re.split(r"^## ", body.split("-->", 1)[1], flags=re.MULTILINE)[1:]:
+        heading, _, words = section.partition("\n")
+        name, _, title = heading.partition(": ")
+        reports[name.strip()] = (title.strip(), " ".join(words.split()))
+    return head.strip(), reports, tail.strip()
 
 
-def _seeds(scores: pd.DataFrame, env: str, arm: str, baseline: str, tested=None) -> str:
-    """``3 vs 3``; with ``tested`` (runs with a score, e.g. those that reached 300), also
-    ``(1 vs 3 with a score)`` where fewer."""
-    def count(variant):
-        return scores[(scores["env"] == env) & (scores["variant"] == variant)]["seed"].nunique()
+def headlines(root: Path) -> dict[str, pd.DataFrame]:
+    """Every committed report's ``headline.csv``, in the index's order, then by name."""
+    found = {p.parent.name: pd.read_csv(p, keep_default_na=False, na_values=[""])
+             for p in sorted((root / "reports").glob("*/headline.csv"))}
+    order = list(template()[1])
+    return dict(sorted(found.items(), key=lambda kv: (kv[0] not in order,
+                                                     order.index(kv[0]) if kv[0] in order else 0,
+                                                     kv[0])))
 
-    text = f"{count(arm)} vs {count(baseline)}"
-    if tested is not None and tested != (count(arm), count(baseline)):
-        text += f" ({tested[0]} vs {tested[1]} with a score)"
+
+def _of(h: pd.DataFrame, kind: str) -> pd.DataFrame:
+    return h[h["kind"] == kind]
+
+
+def _crosses(r) -> bool:
+    return bool(isinstance(r.cpu_arm, str) and isinstance(r.cpu_baseline, str) and r.cpu_arm
+                and r.cpu_baseline and (r.cpu_arm != r.cpu_baseline or ", " in r.cpu_arm))
+
+
+def _at_look(r) -> str:
+    """``, look k`` after a group-sequential verdict; an open one names its look already."""
+    return "" if str(r.verdict).startswith("open after look") else f", look {int(r.look)}"
+
+
+def tested_cell(r) -> str:
+    """What the verdict was tested on, and the arm's difference from the baseline."""
+    if isinstance(r.text, str) and r.text:
+        return r.text
+    label = md.score_label(r.score, r.threshold)
+    if md.missing(r.estimate):
+        return f"{label}: n/a"
+    text = f"{label}, {r.estimate_name} {md.diff_value(r.estimate, r.score)}"
+    if r.interval == "95% CI":
+        return text + f" [{md.diff_value(r.ci_low, r.score)}, {md.diff_value(r.ci_high, r.score)}]"
+    if r.interval:
+        return (text + f", {r.interval} [{md.diff_value(r.ci_low, r.score)}, "
+                f"{md.diff_value(r.ci_high, r.score)}]")
     return text
 
 
-def _difference(score: str, test: str, diff: float, low: float, high: float, n: int) -> str:
-    """The tested score and the arm's difference from the baseline: the mean (or IQM) with
-    its 95% CI for a Welch test, the median for a rank test."""
-    label = SCORE_LABELS.get(score, score)
-    if math.isnan(diff):
-        return f"{label}: n/a"
-    if test.startswith("Welch"):
-        center = "mean" if n < IQM_MIN_RUNS else "IQM"
-        return f"{label}, {center} {diff:+.1f} [{low:+.1f}, {high:+.1f}]"
-    if score == "steps_to_threshold":
-        return f"{label}, median " + ("censored" if math.isinf(diff) else f"{int(diff):+,}")
-    return f"{label}, median {diff:+.{2 if score == 'frac_above_after' else 1}f}"
+def verdict_cells(r, name: str) -> list[str]:
+    """The headline table's row of one verdict record."""
+    verdict = r.verdict + (f" (group-sequential{_at_look(r)})" if r.design == "group-sequential"
+                           else "") + (CPU_MARK if _crosses(r) else "")
+    seeds = f"{int(r.seeds_arm)} vs {int(r.seeds_baseline)}"
+    if not md.missing(r.scored_arm) and (int(r.scored_arm), int(r.scored_baseline)) != (
+            int(r.seeds_arm), int(r.seeds_baseline)):  # runs that never reached it: no score
+        seeds += f" ({int(r.scored_arm)} vs {int(r.scored_baseline)} with a score)"
+    words = r.question + (" (this harness's hypothesis)" if r.whose == "this harness's hypothesis"
+                          else "")
+    p = md.p2(r.p) if r.design == "fixed" else "-"
+    return [words, f"`{r.arm}` vs `{r.baseline}`", tested_cell(r), verdict, seeds, p,
+            f"[{name}](reports/{name}/README.md)"]
 
 
-def _p(p: float) -> str:
-    return "n/a" if pd.isna(p) else f"{p:.2f}"
+def verdict_sentence(r) -> str:
+    """The index's line of one verdict record."""
+    head = f"- {r.whose[0].upper()}{r.whose[1:]} on {r.arm} ({md.score_label(r.score, r.threshold)}): "
+    if r.design == "group-sequential":
+        # at the cap the verdict ("not decided at 10 seeds") names the seeds already
+        seeds = "" if r.status == "at the cap" else f" with {int(r.seeds_arm)} seeds per arm"
+        return (f"{head}**{r.verdict}**{seeds} (group-sequential{_at_look(r)}; repeated CI "
+                f"[{md.diff_value(r.ci_low, r.score)}, {md.diff_value(r.ci_high, r.score)}]; "
+                "the report gives the looks).")
+    cpus = "; its two sides ran on different CPU models" if _crosses(r) else ""
+    return (f"{head}**{r.verdict}** (Holm-corrected p {md.p2(r.p)}{cpus}; the report quotes the "
+            "claim and gives the numbers).")
 
 
-def _versus(arm: str, baseline: str) -> str:
-    return f"`{arm}` vs `{baseline}`"
-
-
-def _link(name: str) -> str:
-    return f"[{name}](reports/{name}/README.md)"
-
-
-def _claim_rows(root: Path, crossing: dict) -> list[list[str]]:
-    """A row per row of every committed report's ``claims.csv``: the claim in a few words
-    (:data:`analysis.numbers.claims.CLAIMS`), the tested score, the verdict of the report's one
-    family of tests, its seeds and Holm-corrected p. ``crossing`` collects the CPU models
-    of each verdict whose two sides ran on different ones."""
-    studies = list(dict.fromkeys(c.study for c in CLAIMS))
-    studies += sorted(f.parent.name for f in (root / "reports").glob("*/claims.csv")
-                      if f.parent.name not in studies)
-    rows = []
-    for name in studies:
-        path, report = root / "reports" / name / "claims.csv", _report(root, name)
-        if not path.is_file() or report is None:
-            continue
-        meta, scores = report
-        claims = {(c.variant, c.score): c for c in claims_for(name)}
-        table = pd.read_csv(path)
-        for r in table.itertuples():
-            claim = claims.get((r.variant, r.score))
-            words = claim.headline if claim else f"{r.variant} vs {r.baseline}"
-            if claim and claim.source != "the study":
-                words += " (this harness's hypothesis)"
-            if table["env"].nunique() > 1:
-                words += f" on {r.env}"
-            tested = _difference(r.score, r.test, r.diff, r.diff_ci_low, r.diff_ci_high,
-                                 max(r.n, r.n_baseline))
-            verdict = r.verdict
-            seeds = _seeds(scores, r.env, r.variant, r.baseline, (r.n, r.n_baseline))
-            p = _p(r.p_holm)
-            sequential = sequential_report.headline_cells(meta, r.variant, r.score, r.env)
-            if sequential:  # its design's verdict, seeds and interval; no fixed-sample p
-                (verdict, seeds, tested), p = sequential, "-"
-            rows.append([words, _versus(r.variant, r.baseline), tested,
-                         verdict + _crossing(meta, scores, r.env, r.variant, r.baseline,
-                                             name, crossing), seeds, p, _link(name)])
-    return rows
-
-
-def _crossing(meta: dict, scores: pd.DataFrame, env: str, arm: str, baseline: str, study: str,
-              crossing: dict) -> str:
-    """:data:`CPU_MARK` when the arm's runs and the baseline's ran on different CPU models
-    (a run repeats exactly only on its own: the machine changes along with the arm); the
-    models go into ``crossing``, with the study."""
-    found = machines.crossing(scores, baseline).get((env, arm))
-    if found is None:
-        return ""
-    crossing.setdefault(tuple(", ".join(m) for m in found), {})[study] = 0
-    return CPU_MARK
-
-
-def _comparison_rows(root: Path, crossing: dict) -> list[list[str]]:
-    """The one headline comparison of each committed study of :data:`COMPARISONS`, from its
-    ``comparisons.csv``."""
-    rows = []
-    for name, (arm, score, words) in COMPARISONS.items():
-        report, path = _report(root, name), root / "reports" / name / "comparisons.csv"
-        if report is None or not path.is_file():
-            continue
-        meta, scores = report
-        found = pd.read_csv(path).query("variant == @arm and metric == @score")
-        for c in found.itertuples():
-            rows.append([words + (f" on {c.env}" if len(found) > 1 else ""),
-                         _versus(arm, c.baseline),
-                         _difference(score, "Welch", c.diff, c.diff_ci_low, c.diff_ci_high,
-                                     max(c.n, c.n_baseline)),
-                         c.verdict + _crossing(meta, scores, c.env, arm, c.baseline, name,
-                                               crossing),
-                         _seeds(scores, c.env, arm, c.baseline), _p(c.p_holm), _link(name)])
-    return rows
-
-
-def _hardcore_status(progress: pd.DataFrame, limit: int) -> str:
-    """E.g. ``in progress: 1 of 4 runs finished; 2 running, at 1,632 and 29 of 1,800
-    episodes; 1 pending``, each part where it applies."""
-    status = progress["status"]
-    running = progress[~status.isin(["finished", "pending"])]
-    parts = [f"{int((status == 'finished').sum())} of {len(progress)} runs finished"]
-    if len(running):
-        at = " and ".join(f"{int(e):,}" for e in running["episodes"])
-        parts.append(f"{len(running)} running, at {at} of {limit:,} episodes")
-    if (status == "pending").any():
-        parts.append(f"{int((status == 'pending').sum())} pending")
-    return "in progress: " + "; ".join(parts)
-
-
-def _hardcore_row(root: Path) -> list[list[str]]:
-    """Does BC help TD3-FORK on BipedalWalkerHardcore-v3: where its runs stand (in progress
-    until every run finished) and the share of fixed courses each arm's best actors
-    finish. Two runs per arm: no test, so no p."""
-    folder = root / "reports" / "hardcore"
-    if not (folder / "progress.csv").is_file():
-        return []
-    progress = pd.read_csv(folder / "progress.csv")
-    meta = json.loads((folder / "meta.json").read_text())
-    baseline = meta["baseline"]
-    arm = next(v for v in pd.unique(progress["variant"]) if v != baseline)
-    limit = int(progress["episode_limit"].max())
-    if (progress["status"] == "finished").all():
-        status = "finished; two runs per arm: no test"
-    else:
-        status = _hardcore_status(progress, limit)
-    tested = "fixed courses finished"
-    outcomes = folder / "fall_outcomes.csv"
-    if outcomes.is_file():
-        best = pd.read_csv(outcomes).query("actor == 'best'").set_index("variant")
-        if {arm, baseline} <= set(best.index):
-            tested = (f"{tested} by the best actors, {best.loc[arm, 'finished_rate']:.2f} vs "
-                      f"{best.loc[baseline, 'finished_rate']:.2f} "
-                      f"{_episodes_of(best.loc[arm])}")
-    seeds = progress.groupby("variant")["seed"].nunique()
-    return [["BC helps TD3-FORK on Hardcore", _versus(arm, baseline), tested, status,
-             f"{seeds[arm]} vs {seeds[baseline]}", "-", _link("hardcore")]]
-
-
-def _table(rows: list[list[str]]) -> list[str]:
-    return ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER),
-            *("| " + " | ".join(r) + " |" for r in rows)]
-
-
-def _walker_caption(root: Path) -> list[str]:
-    """The walker GIF and its caption: the episode shown and when each seed's 100-episode
-    training mean reached the threshold (``reports/walker``)."""
-    folder = root / "reports" / "walker"
-    if not (folder / "gif.json").is_file() or not (folder / "milestones.csv").is_file():
-        return ["No walker report yet (`reports/walker/`)."]
-    gif = json.loads((folder / "gif.json").read_text())
-    rows = pd.read_csv(folder / "milestones.csv")
-    reached = rows[rows["train_mean_reached"].astype(bool)]
-    threshold = f"{rows['threshold'].iloc[0]:g}"
-    if len(reached):
-        after = " and ".join(f"{int(e):,}" for e in reached["episodes_to_train_mean"])
-        which = (f"{len(reached)} of {len(rows)} seeds" if len(reached) < len(rows)
-                 else "both seeds" if len(rows) == 2 else f"all {len(rows)} seeds")
-        learned = (f"the 100-episode training mean of {which} reached {threshold}, after "
-                   f"{after} episodes")
-    else:
-        learned = f"no seed's 100-episode training mean reached {threshold}"
-    return [f"![the trained walker](reports/walker/{gif['gif']})", "",
-            f"*`{rows['variant'].iloc[0]}` on {rows['env'].iloc[0]}, seed {gif['seed']}'s final "
-            f"actor, one evaluation episode: return {gif['return']:.1f} in {gif['length']:,} "
-            f"steps; {learned} ([reports/walker/](reports/walker/README.md)).*"]
-
-
-def _bench_line(root: Path) -> str:
+def _bench(root: Path) -> dict | None:
     path = root / "reports" / "bench" / "bench.json"
-    if not path.is_file():
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _bench_line(bench: dict | None) -> str:
+    if bench is None:
         return "No benchmark yet (`make bench`)."
-    bench = json.loads(path.read_text())
     m, variants = bench["machine"], bench["variants"]
     floor = sorted(round(v["pct_of_floor"]) for v in variants)
     line = (f"Throughput, `{bench['command'].strip()}` on {m['cores']} cores ({m['cpu']}, torch "
             f"{m['torch']}), env steps/s: "
             + ", ".join(f"{v['variant']} {v['steps_per_sec']:.1f}" for v in variants)
             + f" ({floor[0]}-{floor[-1]}% of the compute floor")
-    c = bench.get("concurrency")
-    if c:
+    if c := bench.get("concurrency"):
         line += f"; {c['n_trials']} concurrent Ray Tune trials: {c['speedup']:.2f}x the steps/s of one"
     return line + "; [reports/bench/](reports/bench/README.md))."
 
 
-def _cpu_lines(crossing: dict) -> list[str]:
-    """One line per pair of CPU-model lists, naming its studies; where some runs' entries
-    name several models (joined folders), how many, as the reports' verdicts say."""
-    lines = []
-    for (arm, base), studies in crossing.items():
-        joined = "; ".join(f"{n} runs of {study}" for study, n in studies.items() if n)
-        lines.append(f"CPUs differ: in {', '.join(studies)}, the arm ran on {arm} and the "
-                     f"baseline on {base}; a run repeats exactly only on its own CPU model, so "
-                     "the machine changes along with the arm."
-                     + (f" ({joined} came from folders that joined runs of several CPU models; "
-                        "each is counted under all of them.)" if joined else ""))
+def _bench_lines(bench: dict | None) -> list[str]:
+    if bench is None:
+        return ["No benchmark yet (`make bench`)."]
+    m = bench["machine"]
+    lines = [f"`{bench['command'].strip()}` on {m['cores']} cores ({m['cpu']}, torch {m['torch']}, "
+             f"commit {m['commit']}; [bench/](bench/README.md)):", "",
+             "| variant | env steps/s | ms per update | floor ms per step | % of floor |",
+             "|---|---|---|---|---|"]
+    lines += [f"| {v['variant']} | {v['steps_per_sec']:.1f} | {v['ms_per_update']:.2f} | "
+              f"{v['floor_ms']:.2f} | {v['pct_of_floor']:.0f}% |" for v in bench["variants"]]
+    if c := bench.get("concurrency"):
+        lines += ["", f"{c['n_trials']} concurrent Ray Tune trials of {c['variant']}: "
+                  f"{c['concurrent_steps_per_sec']:.1f} env steps/s against "
+                  f"{c['alone_steps_per_sec']:.1f} alone ({c['speedup']:.2f}x)."]
     return lines
 
 
+def _cpu_lines(records: list[tuple[str, object]]) -> list[str]:
+    """One line per pair of CPU-model lists, naming its studies."""
+    pairs: dict[tuple, list[str]] = {}
+    for name, r in records:
+        if _crosses(r) and name not in pairs.setdefault((r.cpu_arm, r.cpu_baseline), []):
+            pairs[(r.cpu_arm, r.cpu_baseline)].append(name)
+    return [f"CPUs differ: in {', '.join(names)}, the arm ran on {arm} and the baseline on "
+            f"{base}; a run repeats exactly only on its own CPU model, so the machine changes "
+            "along with the arm." for (arm, base), names in pairs.items()]
+
+
 def render_block(root: Path = ROOT) -> str:
-    crossing: dict = {}
-    rows = _claim_rows(root, crossing) + _hardcore_row(root) + _comparison_rows(root, crossing)
-    table = _table(rows) if rows else ["No study report yet (`reports/`)."]
-    body = [*_walker_caption(root), "", *table, "",
-            *(line for text in _cpu_lines(crossing) for line in (text, "")),
+    found = headlines(root)
+    records = sorted(((name, r) for name, h in found.items() for r in _of(h, "verdict")
+                      .itertuples()), key=lambda x: WHOSE.get(x[1].whose, 3))
+    rows = [verdict_cells(r, name) for name, r in records]
+    table = (md.table(HEADER, rows).splitlines() if rows
+             else ["No study report yet (`reports/`)."])
+    caption = list(_of(found["walker"], "caption")["text"].fillna("")) if "walker" in found \
+        else ["No walker report yet (`reports/walker/`)."]
+    sequential = any(r.design == "group-sequential" for _, r in records)
+    body = [*caption, "", *table, "", *(x for line in _cpu_lines(records) for x in (line, "")),
             "Supported or contradicted only where the Holm-corrected p (over each report's "
             "one family of tests) is below 0.05; otherwise not decidable, or not significant, "
-            "at these seeds" + SEQUENTIAL_NOTE * any("(group-sequential" in r[3] for r in rows)
+            "at these seeds" + ("; a group-sequential study's verdict is its design's, at the "
+                                "look that closed the comparison (its report gives every look)"
+                                if sequential else "")
             + ". Every study's table, curves and the walker's milestones: "
-            "[reports/README.md](reports/README.md).", "", _bench_line(root)]
+            "[reports/README.md](reports/README.md).", "", _bench_line(_bench(root))]
     return "\n".join([BEGIN, *body, END])
+
+
+def render_reports_index(root: Path = ROOT) -> str:
+    head, reports, tail = template()
+    found, bench = headlines(root), _bench(root)
+    rows = []
+    for name, h in found.items():
+        facts = dict(zip(_of(h, "fact")["question"], _of(h, "fact")["text"], strict=True))
+        rows.append([f"[{name}]({name}/README.md)", *(str(facts.get(k, "-")) for k in FACTS),
+                     reports.get(name, ("", "See the report's verdicts."))[1]])
+    if bench is not None:
+        m = bench["machine"]
+        rows.append(["[bench](bench/README.md)", f"`{bench['command'].strip()}`", "-", "-", "-",
+                     "-", "; ".join(f"{k} {m[k]}" for k in ("cpu", "cores", "torch", "commit")
+                                    if k in m), reports.get("bench", ("", ""))[1]])
+    rows.sort(key=lambda r: r[0])
+    lines = [head, "", *md.table(INDEX_HEADER, rows).splitlines(), "", "## Results", ""]
+    for name, h in found.items():
+        title = reports.get(name, ("", ""))[0]
+        if not title or not len(_of(h, "line")):
+            continue
+        lines += [f"### {title}", "", *_of(h, "line")["text"].fillna(""),
+                  *([""] + [verdict_sentence(r) for r in _of(h, "verdict").itertuples()
+                            if r.whose in ("the study's claim", "this harness's hypothesis")]),
+                  *(x for r in _of(h, "figure").itertuples()
+                    for x in ("", f"![{r.question}]({r.text})")), ""]
+    if "components" not in found:
+        lines += ["No components report yet (`components/`).", ""]
+    lines += ["### Throughput", "", *_bench_lines(bench), "", tail]
+    return "\n".join(re.sub(r"\n{3,}", "\n\n", "\n".join(lines)).splitlines()) + "\n"
 
 
 def _split(text: str) -> tuple[str, str]:
@@ -293,37 +224,17 @@ def _split(text: str) -> tuple[str, str]:
     return head, tail
 
 
-def update_readme(root: Path = ROOT, check: bool = False) -> bool:
-    """Rewrite (or with ``check``, compare) README.md's generated block; True if current."""
-    readme = root / "README.md"
-    text = readme.read_text(encoding="utf-8")
-    head, tail = _split(text)
-    new = head + render_block(root) + tail
-    if check:
-        return new == text
-    readme.write_text(new, encoding="utf-8")
-    return True
-
-
 def update_all(root: Path = ROOT, check: bool = False) -> list[str]:
     """README.md's block and reports/README.md; the names of those out of date (check) or
     written."""
     stale = []
-    if not update_readme(root, check):
-        stale.append("README.md")
-    index = root / "reports" / "README.md"
-    text = render_reports_index(root)
-    if check:
-        if not index.is_file() or index.read_text(encoding="utf-8") != text:
-            stale.append("reports/README.md")
-    else:
-        index.write_text(text, encoding="utf-8")
+    for path, new in ((root / "README.md", lambda old: "".join(
+            [_split(old)[0], render_block(root), _split(old)[1]])),
+                      (root / "reports" / "README.md", lambda _old: render_reports_index(root))):
+        old = path.read_text(encoding="utf-8") if path.is_file() else ""
+        text = new(old)
+        if check and text != old:
+            stale.append(path.relative_to(root).as_posix())
+        elif not check:
+            path.write_text(text, encoding="utf-8")
     return stale
-
-
-def _episodes_of(row: pd.Series) -> str:
-    """``(of 200 episodes each: 2 runs x 100 courses)``: what a finished rate is out of."""
-    episodes, runs = int(row["episodes"]), int(row["runs"])
-    if runs > 0 and episodes % runs == 0:
-        return f"(of {episodes} episodes each: {runs} runs x {episodes // runs} courses)"
-    return f"(of {episodes} episodes each)"

@@ -13,9 +13,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ..numbers.study_analysis import Analysis, ReportOptions, analyse
+from . import headline, sequential_report
 from . import markdown as md
 from . import report_files as files
-from . import sequential_report
 from .figure_plan import Figure, figure_plan
 from .report_sections import (
     aggregates_section,
@@ -38,6 +38,7 @@ REPORT_FILES = (
     "learning_curves.csv",
     "claims.csv",
     "arms.csv",
+    "headline.csv",
 )
 
 
@@ -105,8 +106,8 @@ def render_readme(
         + (", `effects.csv` (2x2 effects)" if not a.effects.empty else "")
         + (", `claims.csv` (the study's claims, tests and verdicts), `arms.csv` (each arm "
            "against the baseline on four scores)" if claim_text else "")
-        + ", `learning_curves.csv` (IQM and CI per evaluation step); floats to 6 significant "
-        "digits.",
+        + ", `learning_curves.csv` (IQM and CI per evaluation step), `headline.csv` (what "
+        "README.md's headline and the reports' index quote); floats to 6 significant digits.",
     ]
     return "\n\n".join(s for s in sections if s) + "\n"
 
@@ -150,6 +151,7 @@ def write_report(
             "learning_curves.csv": a.curves,
             "claims.csv": None if claim_table.empty else claim_table,
             "arms.csv": None if arm_table.empty else arm_table,
+            "headline.csv": headline.study_rows(a, out),
         },
         inputs=a.study if self_contained else None,
         figures={f.file: _announced(f.file, f.draw, i, len(drawn), say)

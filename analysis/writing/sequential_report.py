@@ -17,7 +17,7 @@ from scipy import special
 
 from ..numbers import claims, stats
 from ..numbers.scores import run_times, score_runs
-from ..numbers.sequential import AT_CAP, Comparison, Look, State, next_counts
+from ..numbers.sequential import Comparison, Look, State, next_counts
 from ..numbers.sequential_study import design_words, margin_text, seeds_taken, state_from_record, verdict
 from . import markdown as md
 
@@ -228,69 +228,3 @@ def _runs_line(looks, max_seeds: int) -> str:
                else "")
     return (f"Runs after look {len(looks)}: {runs} (seeds per arm: {per_arm}{earlier}), "
             f"against {fixed} for a fixed design at {max_seeds} seeds per arm.")
-
-
-def seeds_text(meta: Mapping) -> str:
-    """``3 to 7 seeds (group-sequential)`` for a sequential study's headline, else empty."""
-    seq = meta.get("sequential")
-    if not seq:
-        return ""
-    counts = [len(s) for s in seq["looks"][-1]["seeds"].values()]
-    low, high = min(counts), max(counts)
-    return f"{low}{f' to {high}' if high != low else ''} seeds (group-sequential)"
-
-
-def headline_cells(meta: Mapping, arm: str, score: str, env: str) -> tuple[str, str, str] | None:
-    """A sequential study's verdict on a claim, the seeds it took (arm vs baseline, at its
-    last look) and its estimate with the repeated interval the verdict rests on, for
-    README.md's table; None for a fixed-sample study."""
-    seq = meta.get("sequential")
-    rec = next((c for c in (seq or {}).get("comparisons", [])
-                if (c["arm"], c["score"], c["env"]) == (arm, score, env)), None)
-    if rec is None:
-        return None
-    last = rec["looks"][-1]["look"] if rec["looks"] else len(seq["looks"])
-    baseline = len(seq["looks"][last - 1]["seeds"][seq["baseline"]])
-    tested = label(score, float(seq["design"]["threshold"]))
-    if rec["looks"]:
-        x = rec["looks"][-1]
-        low, high = (_none_inf(v, sign) for v, sign in zip(x["interval"], (-1, 1)))
-        tested += (f", {SHORT_ESTIMATES[rec['test']]} {value(x['estimate'], score)}, repeated "
-                   f"CI [{value(low, score)}, {value(high, score)}]")
-    seeds = f"{rec['seeds']} vs {baseline}"
-    if rec["looks"] and (rec["looks"][-1]["n"], rec["looks"][-1]["n_baseline"]) != (
-            rec["seeds"], baseline):  # runs that never reached the threshold have no score
-        seeds += f" ({rec['looks'][-1]['n']} vs {rec['looks'][-1]['n_baseline']} with a score)"
-    return (f"{rec['verdict']} (group-sequential{_at_look(rec['verdict'], last, ', look')})",
-            seeds, tested)
-
-
-SHORT_ESTIMATES = {"welch": "mean", "rank": "Hodges-Lehmann shift"}
-
-
-def claim_lines(folder_name: str, meta: Mapping) -> list[str]:
-    """reports/README.md's line per claim of a sequential study: verdict and seeds taken."""
-    seq = meta["sequential"]
-    threshold = float(seq["design"]["threshold"])
-    lines = [""]
-    for rec in seq["comparisons"]:
-        claim = next((x for x in claims.claims_for(folder_name)
-                      if (x.variant, x.score) == (rec["arm"], rec["score"])), None)
-        whose = ("This harness's hypothesis" if claim and claim.source != "the study"
-                 else "The study's claim" if claim else "The comparison")
-        last = rec["looks"][-1] if rec["looks"] else None
-        low, high = (_none_inf(x, sign) for x, sign in zip(last["interval"], (-1, 1))) \
-            if last else (-math.inf, math.inf)
-        ci = (f"; repeated CI [{value(low, rec['score'])}, {value(high, rec['score'])}]"
-              if last else "")
-        # at the cap the verdict ("not decided at 10 seeds") names the seeds already
-        seeds = "" if rec.get("status") == AT_CAP else f" with {rec['seeds']} seeds per arm"
-        lines.append(f"- {whose} on {rec['arm']} ({label(rec['score'], threshold)}): "
-                     f"**{rec['verdict']}**{seeds} (group-sequential"
-                     f"{_at_look(rec['verdict'], last['look'] if last else 0, ', look')}{ci}; "
-                     "the report gives the looks).")
-    return lines
-
-
-def _none_inf(x: float | None, sign: int) -> float:
-    return sign * math.inf if x is None else x

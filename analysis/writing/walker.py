@@ -19,6 +19,7 @@ from pathlib import Path
 
 from ..numbers.study_analysis import ReportOptions, default_threshold
 from ..numbers.walker_analysis import Walker, analyse_walker
+from . import headline
 from . import markdown as md
 from . import report_files as files
 from .setup_section import walker_setup
@@ -31,7 +32,7 @@ from .walker_sections import (
     same_config_section,
 )
 
-WALKER_FILES = ("README.md", "milestones.csv")  # what check compares byte for byte
+WALKER_FILES = ("README.md", "milestones.csv", "headline.csv")  # what check compares byte for byte
 
 
 def render_walker_readme(w: Walker, out: str | Path) -> str:
@@ -56,7 +57,8 @@ def render_walker_readme(w: Walker, out: str | Path) -> str:
         same_config_section(w.same_config, w.variant, w.env, w.threshold),
         gif_section(Path(out), read_gif_meta(Path(out))),
         figures_section(w),
-        "## Files\n\n`milestones.csv` (one row per seed; floats to 6 significant digits), the "
+        "## Files\n\n`milestones.csv` (one row per seed; floats to 6 significant digits), "
+        "`headline.csv` (what README.md's headline and the reports' index quote), the "
         "inputs `tidy.csv`, `episodes.csv`, `meta.json`, and `figures/`.",
     ]
     return "\n\n".join(s for s in sections if s) + "\n"
@@ -93,8 +95,8 @@ def write_walker_report(
             ),
         }
     return files.write_folder(
-        out, readme, {"milestones.csv": w.milestones}, inputs=w.study, figures=drawn,
-        write_to=write_to,
+        out, readme, {"milestones.csv": w.milestones, "headline.csv": headline.walker_rows(w, out)},
+        inputs=w.study, figures=drawn, write_to=write_to,
     )
 
 

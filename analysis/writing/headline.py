@@ -1,0 +1,289 @@
+"""``headline.csv``: what a report says in one place, written with the report, from which
+README.md's headline and reports/README.md are made alone (:mod:`analysis.writing.readme_block`).
+
+One row per record, by ``kind``:
+
+- ``fact``: a line of the reports' index (``question``: command, budget, steps, seeds,
+  wall time, machine; ``text``: its value);
+- ``verdict``: one test's verdict as data: the question (``whose``: the study's claim, this
+  harness's hypothesis, a comparison or a question), arm and baseline, the score and its
+  threshold, the claim's ``direction``, the estimate with its interval, the Holm-corrected
+  ``p`` or the sequential design's ``boundary`` and look, the verdict and its status, the
+  seeds (and runs with a score) per side and the CPU models each side ran on; a question
+  without a test says what was measured in ``text``;
+- ``caption``: a line of README.md's headline (the walker's GIF);
+- ``line`` and ``figure``: the index's detail of the report (its table in Markdown, a
+  figure's path).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+
+from ..numbers import machines
+from ..numbers.claims import HEADLINE_COMPARISONS, claims_for
+from ..numbers.intervals import IQM_MIN_RUNS
+from . import markdown as md
+
+COLUMNS = ["kind", "question", "text", "whose", "arm", "baseline", "env", "score", "threshold",
+           "direction", "test", "estimate_name", "estimate", "ci_low", "ci_high", "interval",
+           "p", "boundary", "design", "look", "status", "verdict", "seeds_arm",
+           "seeds_baseline", "scored_arm", "scored_baseline", "cpu_arm", "cpu_baseline"]
+ESTIMATES = {"welch": "mean", "rank": "Hodges-Lehmann shift"}
+
+
+def table(rows: list[dict]) -> pd.DataFrame:
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def facts(meta: dict, tidy: pd.DataFrame | None) -> list[dict]:
+    """The reports' index's line: command, budget, steps, seeds, wall time and machine."""
+    machine = meta.get("machine") or {}
+    if "source" in machine:
+        where = machine["source"]
+    else:
+        where = "; ".join(f"{k} {machines.counted(tidy, k)}" if tidy is not None and k in tidy
+                          else f"{k} {machine[k]}" for k in ("cpu", "cores", "torch", "commit")
+                          if k in machine or (tidy is not None and k in tidy))
+    steps, seeds, wall = meta.get("steps"), meta.get("seeds"), meta.get("wall_time_s")
+    values = {
+        "command": f"`{meta.get('command', '-').strip()}`",
+        "budget": str(meta.get("budget", "-")),
+        "steps": md.per_env(md.steps)(steps) if steps is not None else "-",
+        "seeds": f"{len(seeds)} ({', '.join(map(str, seeds))})" if seeds else "-",
+        "wall time": f"{wall:,.0f} s" if isinstance(wall, (int, float)) else "-",
+        "machine": where or "-"}
+    return [{"kind": "fact", "question": k, "text": v} for k, v in values.items()]
+
+
+def _sides(scores: pd.DataFrame, env: str, arm: str, baseline: str) -> dict:
+    def count(v):
+        return int(scores[(scores["env"] == env) & (scores["variant"] == v)]["seed"].nunique())
+
+    cpus = [", ".join(machines.cpu_models(scores, v, env)) for v in (arm, baseline)]
+    return {"arm": arm, "baseline": baseline, "env": env, "seeds_arm": count(arm),
+            "seeds_baseline": count(baseline), "cpu_arm": cpus[0], "cpu_baseline": cpus[1]}
+
+
+def _sequential(meta: dict, arm: str, score: str, env: str) -> dict | None:
+    """A group-sequential study's verdict on a comparison, at the look that closed it (or
+    its last), with the repeated interval it rests on; None for a fixed-sample study."""
+    seq = meta.get("sequential") or {}
+    rec = next((c for c in seq.get("comparisons", [])
+                if (c["arm"], c["score"], c["env"]) == (arm, score, env)), None)
+    if rec is None:
+        return None
+    last = rec["looks"][-1] if rec["looks"] else {}
+    look = last.get("look", len(seq["looks"]))
+    low, high = last.get("interval") or (None, None)
+    return {"design": "group-sequential", "look": look, "status": rec.get("status"),
+            "verdict": rec["verdict"], "test": rec["test"], "direction": rec.get("direction"),
+            "estimate_name": ESTIMATES[rec["test"]], "estimate": last.get("estimate"),
+            "ci_low": -float("inf") if low is None else low,
+            "ci_high": float("inf") if high is None else high, "interval": "repeated CI",
+            "boundary": last.get("level"), "seeds_arm": rec["seeds"],
+            "seeds_baseline": len(seq["looks"][look - 1]["seeds"][seq["baseline"]]),
+            "scored_arm": last.get("n"), "scored_baseline": last.get("n_baseline")}
+
+
+def _claim_rows(name: str, meta: dict, scores: pd.DataFrame, claims: pd.DataFrame,
+                threshold: float) -> list[dict]:
+    known = {(c.variant, c.score): c for c in claims_for(name)}
+    rows = []
+    for r in claims.to_dict("records") if not claims.empty else []:
+        claim = known.get((r["variant"], r["score"]))
+        welch = str(r["test"]).startswith("Welch")
+        center = "mean" if max(r["n"], r["n_baseline"]) < IQM_MIN_RUNS else "IQM"
+        row = {"kind": "verdict", "question": claim.headline if claim else
+               f"{r['variant']} vs {r['baseline']}", "whose": "the study's claim"
+               if claim is None or claim.source == "the study" else "this harness's hypothesis",
+               **_sides(scores, r["env"], r["variant"], r["baseline"]), "score": r["score"],
+               "threshold": threshold, "direction": claim.direction if claim else None,
+               "test": r["test"], "estimate_name": center if welch else "median",
+               "estimate": r["diff"], "ci_low": r["diff_ci_low"] if welch else None,
+               "ci_high": r["diff_ci_high"] if welch else None,
+               "interval": "95% CI" if welch else "", "p": r["p_holm"], "design": "fixed",
+               "status": r["verdict"], "verdict": r["verdict"], "scored_arm": r["n"],
+               "scored_baseline": r["n_baseline"]}
+        rows.append({**row, **(_sequential(meta, r["variant"], r["score"], r["env"]) or {})})
+    return rows
+
+
+def _comparison_rows(name: str, scores: pd.DataFrame, comparisons: pd.DataFrame,
+                     threshold: float) -> list[dict]:
+    """The one comparison a study without claims exists for (:data:`HEADLINE_COMPARISONS`)."""
+    if name not in HEADLINE_COMPARISONS or comparisons.empty:
+        return []
+    arm, score, question = HEADLINE_COMPARISONS[name]
+    found = comparisons[(comparisons["variant"] == arm) & (comparisons["metric"] == score)]
+    return [{"kind": "verdict", "whose": "comparison", "question": question
+             + (f" on {c['env']}" if len(found) > 1 else ""),
+             **_sides(scores, c["env"], arm, c["baseline"]), "score": score,
+             "threshold": threshold, "test": "Welch's t-test",
+             "estimate_name": "mean" if max(c["n"], c["n_baseline"]) < IQM_MIN_RUNS else "IQM",
+             "estimate": c["diff"], "ci_low": c["diff_ci_low"], "ci_high": c["diff_ci_high"],
+             "interval": "95% CI", "p": c["p_holm"], "design": "fixed", "status": c["verdict"],
+             "verdict": c["verdict"]} for c in found.to_dict("records")]
+
+
+def study_rows(a, out: str | Path) -> pd.DataFrame:
+    """A study report's records: its facts, verdicts and the index's table of its variants."""
+    name, meta = str(a.study.tidy["study"].iloc[0]), a.study.meta or {}
+    thr = a.options.threshold
+    own = a.scores[~a.scores["variant"].isin({v for e in meta.get("external") or []
+                                                for v in e["variants"]})]
+    verdicts = (_claim_rows(name, meta, own, a.claims, thr) if not a.claims.empty
+                else _comparison_rows(Path(out).name, a.scores, a.comparisons, thr))
+    return table([*facts(meta, a.study.tidy), *verdicts, *_study_lines(a, out)])
+
+
+def _study_lines(a, out: str | Path) -> list[dict]:
+    folder = Path(out).name
+    final = a.aggregates[a.aggregates["metric"] == "final_return"]
+    center = "mean" if (final["n"] < IQM_MIN_RUNS).all() else "IQM"
+    seq = (a.study.meta or {}).get("sequential")
+    counts = [len(s) for s in seq["looks"][-1]["seeds"].values()] if seq else []
+    seeds = (f"{min(counts)}{f' to {max(counts)}' if max(counts) != min(counts) else ''} "
+             "seeds (group-sequential)" if seq else f"{a.scores['seed'].nunique()} seeds")
+    over = ("mean over seeds (the IQM of fewer than 4 runs is the mean)" if center == "mean"
+            else "IQM over seeds")
+    thr = f"{a.options.threshold:g}"
+    lines = [f"{seeds} x {int(a.scores['last_step'].max()):,} steps per run ([{folder}/]"
+             f"({folder}/README.md)); final return = {a.scores.attrs['final_definition']}, "
+             f"{over} [95% CI]:", "",
+             f"| env | variant | {center} final return | runs reaching {thr} | median fraction "
+             f"of later evals >= {thr} | vs baseline: {center} difference | Holm-corrected p "
+             "(Welch) |", "|---|---|---|---|---|---|---|"]
+    versus = a.comparisons[a.comparisons["metric"] == "final_return"].set_index(["env", "variant"])
+    for r in final.itertuples():
+        runs = a.scores[(a.scores["env"] == r.env) & (a.scores["variant"] == r.variant)]
+        stayed = runs["frac_above_after"].median()
+        diff, p = "baseline", "-"
+        if (r.env, r.variant) in versus.index:
+            c = versus.loc[(r.env, r.variant)]
+            diff, p = md.signed_ci(c["diff"], c["diff_ci_low"], c["diff_ci_high"]), md.p2(c["p_holm"])
+        lines.append(f"| {r.env} | {r.variant} | {md.num(r.iqm)} {md.ci(r.iqm_ci_low, r.iqm_ci_high)}"
+                     f" | {int(runs['reached_threshold'].sum())}/{len(runs)} | "
+                     f"{'-' if pd.isna(stayed) else f'{stayed:.2f}'} | {diff} | {p} |")
+    crossing = machines.crossing(a.scores, a.baseline)
+    if crossing:
+        envs = {env for env, _ in crossing}
+        sides = [(v, e) for e, v in a.scores[["env", "variant"]].drop_duplicates()
+                 .itertuples(index=False) if e in envs]
+        lines += ["", "The baseline and the arms ran on different CPU models (a run repeats "
+                  "exactly only on one): " + "; ".join(
+                      f"{v} on {', '.join(machines.cpu_models(a.scores, v, e))}"
+                      for v, e in sides) + "."]
+    rows = [{"kind": "line", "text": x} for x in lines]
+    return rows + [{"kind": "figure", "question": f"{folder} learning curves",
+                    "text": f"{folder}/figures/learning_curves_steps.png"}]
+
+
+def walker_rows(w, out: str | Path) -> pd.DataFrame:
+    """The walker report's records: its facts, README's GIF caption, the index's seeds."""
+    folder, thr = Path(out).name, f"{w.threshold:g}"
+    m = w.milestones
+    gif = json.loads((Path(out) / "gif.json").read_text()) if (Path(out) / "gif.json").is_file() else None
+    reached = m[m["train_mean_reached"].astype(bool)]
+    which = (f"{len(reached)} of {len(m)} seeds" if len(reached) < len(m)
+             else "both seeds" if len(m) == 2 else f"all {len(m)} seeds")
+    learned = (f"the 100-episode training mean of {which} reached {thr}, after "
+               + " and ".join(f"{int(e):,}" for e in reached["episodes_to_train_mean"])
+               + " episodes" if len(reached) else
+               f"no seed's 100-episode training mean reached {thr}")
+    caption = [] if gif is None else [
+        f"![the trained walker](reports/{folder}/{gif['gif']})", "",
+        f"*`{w.variant}` on {w.env}, seed {gif['seed']}'s final actor, one evaluation episode: "
+        f"return {gif['return']:.1f} in {gif['length']:,} steps; {learned} "
+        f"([reports/{folder}/](reports/{folder}/README.md)).*"]
+    lines = [f"`{w.variant}` on {w.env}, {len(m)} seeds, each run until the mean return of its "
+             f"last 100 training episodes reached {thr} ([{folder}/]({folder}/README.md)):", ""]
+    for r in m.itertuples():
+        mean = (f"100-episode training mean >= {thr} after {int(r.episodes_to_train_mean):,} "
+                f"episodes ({int(r.steps_to_train_mean):,} steps)" if bool(r.train_mean_reached)
+                else f"100-episode training mean never reached {thr} ({int(r.episodes):,} "
+                f"episodes, {int(r.steps):,} steps)")
+        episode = ("no training episode reached it" if pd.isna(r.first_episode_at_threshold)
+                   else f"first training episode >= {thr}: episode "
+                   f"{int(r.first_episode_at_threshold):,}")
+        first = ("no evaluation reached it" if pd.isna(r.first_eval_at_threshold_step) else
+                 f"first evaluation >= {thr} at step {int(r.first_eval_at_threshold_step):,}")
+        lines.append(f"- seed {r.seed}: {mean}; {episode}; {first}; best evaluation "
+                     f"{r.best_eval:.1f}.")
+    lines += ["", "The study reports 300 first reached between training episodes 300 and 400; "
+              "the report compares each seed with it and with the FORK authors' TD3-FORK."]
+    return table([*facts(w.study.meta or {}, w.study.tidy),
+                  *({"kind": "caption", "text": x} for x in caption),
+                  *({"kind": "line", "text": x} for x in lines),
+                  {"kind": "figure", "question": "evaluation curves",
+                   "text": f"{folder}/figures/evaluations.png"}])
+
+
+def hardcore_rows(h, out: str | Path) -> pd.DataFrame:
+    """The Hardcore report's records: its facts, its question (two runs per arm: no test)
+    and the index's runs."""
+    folder, progress = Path(out).name, h.progress
+    baseline, arm = h.variants[0], next(v for v in h.variants if v != h.variants[0])
+    tested = "fixed courses finished"
+    if h.falls is not None:
+        best = h.falls.outcomes.query("actor == 'best'").set_index("variant")
+        if {arm, baseline} <= set(best.index):
+            b = best.loc[arm]
+            each = (f"{int(b['runs'])} runs x {int(b['episodes']) // int(b['runs'])} courses"
+                    if b["runs"] and b["episodes"] % b["runs"] == 0 else "")
+            tested += (f" by the best actors, {b['finished_rate']:.2f} vs "
+                       f"{best.loc[baseline, 'finished_rate']:.2f} (of {int(b['episodes'])} "
+                       f"episodes each{': ' + each if each else ''})")
+    status = ("finished; two runs per arm: no test" if (progress["status"] == "finished").all()
+              else _in_progress(progress))
+    seeds = progress.groupby("variant")["seed"].nunique()
+    verdict = {"kind": "verdict", "whose": "question", "question": "BC helps TD3-FORK on Hardcore",
+               "arm": arm, "baseline": baseline, "env": h.study.tidy["env"].iloc[0],
+               "text": tested, "design": "no test", "status": status, "verdict": status,
+               "seeds_arm": seeds[arm], "seeds_baseline": seeds[baseline]}
+    return table([*facts(h.study.meta or {}, h.study.tidy), verdict,
+                  *({"kind": "line", "text": x} for x in _hardcore_lines(h, folder))])
+
+
+def _in_progress(progress: pd.DataFrame) -> str:
+    """E.g. ``in progress: 1 of 4 runs finished; 2 running, at 1,632 and 29 of 1,800
+    episodes; 1 pending``, each part where it applies."""
+    status = progress["status"]
+    running = progress[~status.isin(["finished", "pending"])]
+    parts = [f"{int((status == 'finished').sum())} of {len(progress)} runs finished"]
+    if len(running):
+        parts.append(f"{len(running)} running, at "
+                     + " and ".join(f"{int(e):,}" for e in running["episodes"])
+                     + f" of {int(progress['episode_limit'].max()):,} episodes")
+    if (status == "pending").any():
+        parts.append(f"{int((status == 'pending').sum())} pending")
+    return "in progress: " + "; ".join(parts)
+
+
+def _hardcore_lines(h, folder: str) -> list[str]:
+    progress, m = h.progress, h.milestones.set_index(["variant", "seed"])
+    arms = " and ".join(f"`{v}`" for v in h.variants)
+    lines = [f"{arms} on {h.study.tidy['env'].iloc[0]}, "
+             f"{progress['seed'].nunique()} seeds each, at the study's 1,800 episodes "
+             f"([{folder}/]({folder}/README.md)"
+             + ("; **in progress**, as exported" if h.in_progress else "") + "):", ""]
+    for r in progress.itertuples():
+        if r.status == "pending":
+            lines.append(f"- {r.variant} seed {r.seed}: not started yet.")
+            continue
+        x = m.loc[(r.variant, r.seed)]
+        mean = ("no 100-episode training mean yet" if pd.isna(x["best_train_mean"])
+                else f"best 100-episode training mean {x['best_train_mean']:.1f}")
+        lines.append(f"- {r.variant} seed {r.seed} ({r.status}): {int(r.steps):,} steps, "
+                     f"{int(r.episodes):,} of {int(r.episode_limit):,} episodes; {mean}; last "
+                     f"evaluation {x['last_eval']:.1f}.")
+    for o in (h.falls.outcomes.itertuples() if h.falls is not None else []):
+        lines.append(f"- {o.variant}, {o.actor} actors on {o.episodes} fixed courses: finished "
+                     f"{o.finished_rate:.2f}, fell {o.fell_rate:.2f}, median "
+                     f"{o.distance_median:.2f} of the course reached.")
+    return lines + ["", "Two runs per arm is an anecdote, as the study's one run per variant; "
+                    "the report says where each arm's walkers fall (stumps, stairs, pits) and "
+                    "how many seeds a test would need."]
