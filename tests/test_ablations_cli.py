@@ -24,6 +24,7 @@ from ablations.studies import (
     parse_set,
     plan,
 )
+from algos import components
 from algos.config import ConfigError, make_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -38,9 +39,10 @@ def cli(*args: str, timeout: float = 60, **kwargs) -> subprocess.CompletedProces
 
 
 def test_every_study_is_listed_with_its_factors():
+    declared = [s.name for s in components.studies()]  # each component's own (algos.components)
     assert list(STUDIES) == ["components", "init", "warmup", "hidden", "shaping",
-                             "failure-replay", "adaptive-weight", "bc-alpha", "schedule", "memory",
-                             "all"]
+                             "failure-replay", "adaptive-weight", "bc-alpha", "schedule",
+                             *declared, "memory", "all"]
     assert STUDIES["components"].variant_names == ["td3", "td3-fork", "td3-bc", "td3-fork-bc"]
     assert STUDIES["components"].factors == ("fork", "bc")
     assert STUDIES["init"].variant_names == ["init=xavier", "init=orthogonal", "init=default"]
@@ -91,14 +93,16 @@ def test_all_runs_each_distinct_config_once():
                   for v in s.variants]
     distinct = {json.dumps(c.to_dict(), sort_keys=True) for c in everything}
     union = STUDIES["all"]
-    assert len(union.variants) == len(distinct) == 19  # 17 + lstm-td3, lstm-td3-fork-bc
+    declared_arms = sum(len(s.levels) - 1 for s in components.studies())
+    # 17 + lstm-td3, lstm-td3-fork-bc, and each declared component study's other levels
+    assert len(union.variants) == len(distinct) == 19 + declared_arms
     assert union.variant_names[0] == BASE_PRESET
     assert set(union.factors) >= {"fork", "bc", "init", "warmup", "hidden", "reward_shaping",
                                   "failure_replay", "failure_rule", "adaptive_weight",
                                   "bc_alpha", "bc_normalise", "update_schedule", "memory"}
     assert set(union.member_of[BASE_PRESET]) == set(STUDIES) - {"all"}
     p = plan("all", "paper", check_envs=False)
-    assert len(p.trials) == 19 * 2 * 5
+    assert len(p.trials) == (19 + declared_arms) * 2 * 5
     assert len({json.dumps(t.config.to_dict(), sort_keys=True) for t in p.trials}) == len(p.trials)
 
 

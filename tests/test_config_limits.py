@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from algos import components
 from algos.config import MAX_SEED, VARIANTS, ConfigError, TD3Config, field_names, make_config
 
 # Room on every side, so that each field can be pushed to its own limits alone.
@@ -61,6 +62,22 @@ LIMITS = {
     "device": (["gpu", "cuda:0", ""], ["cpu", "cuda"]),
     "torch_threads": ([0, -1], [1, 64]),
 }
+
+
+
+
+def _declared_limits(s):
+    """A declared component setting's limits, read from its declaration (algos.components)."""
+    if s.choices:
+        return ([f"not-{s.choices[0]}", ""], list(s.choices))
+    if s.kind is bool:
+        return (["on", 1], [True, False])
+    if s.low is not None:
+        return ([s.low - 1, INF, NAN], [s.low, s.low + 1])
+    return ([], [s.default])
+
+
+LIMITS.update({s.name: _declared_limits(s) for s in components.settings() if s.name not in LIMITS})
 
 
 def _with(name, value):
