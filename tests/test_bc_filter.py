@@ -86,3 +86,15 @@ def test_the_declaration_gives_its_study_flag_and_column():
     assert STUDIES["bc-filter"].variant_names == ["bc_filter=none", "bc_filter=q"]
     assert "bc_filter_frac" in PROGRESS_COLUMNS
     assert make_config("td3-fork-bc").bc_filter == "none"
+
+
+def test_at_its_default_the_filter_is_no_part_of_an_experiment_s_identity():
+    """So an experiment stored before the filter existed still resumes, and its runs are
+    still reused; a run that uses the filter is told apart."""
+    from ablations.studies import plan
+
+    before = plan("components", "smoke", envs=["Pendulum-v1"], variants=["td3-fork-bc"],
+                  check_envs=False).identity()
+    assert all("bc_filter" not in c for c in before["configs"].values())
+    filtered = plan("bc-filter", "smoke", envs=["Pendulum-v1"], check_envs=False).identity()
+    assert [c.get("bc_filter") for c in filtered["configs"].values()] == [None, None, "q", "q"]
