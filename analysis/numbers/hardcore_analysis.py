@@ -17,8 +17,7 @@ from .errors import AnalysisError
 from .hardcore_falls import Falls, load_falls
 from .hardcore_references import ENV, STUDY_EPISODES
 from .load import Study, load_study
-from .scores import TRAIN_WINDOW, milestones
-from .walker_analysis import _check_threshold
+from .scores import TRAIN_WINDOW, check_threshold, milestones
 
 K_FINAL = 3  # final return: the mean of the last 3 evaluations, as in the study reports
 EVIDENCE_ALPHA = 0.05  # one comparison per score: no correction
@@ -198,7 +197,7 @@ def _check_study(study: Study) -> list[str]:
 def analyse_hardcore(results: str | Path, out: str | Path, threshold: float = 300.0) -> Hardcore:
     """Load and check the study and the fall evaluation in ``out``; compute every table.
     Raises :class:`AnalysisError` for input the report cannot use (before writing)."""
-    threshold = _check_threshold(threshold)
+    threshold = check_threshold(threshold)
     study = load_study(results)
     warnings = _check_study(study)
     variants = list(pd.unique(study.tidy["variant"]))

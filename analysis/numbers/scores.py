@@ -14,7 +14,7 @@ from algos.schema import RUN_KEYS, TIDY_OPTIONAL, TIDY_REQUIRED, run_name
 from .errors import AnalysisError
 from .formats import missing
 from .load import Study
-from .walker_claims import STUDY_STREAK
+from .walker_claims import STUDY_SCORE, STUDY_STREAK
 
 TRAIN_WINDOW = 100  # BipedalWalker counts as solved at a 100-episode mean of 300
 # Columns that vary within a run, so they are never carried to the per-run table: the
@@ -35,6 +35,20 @@ def _check_options(k_final: int, at_step: int | None, threshold: float) -> None:
         raise AnalysisError(f"at_step must be a non-negative integer step, got {at_step!r}")
     if not isinstance(threshold, (int, float, np.number)) or not math.isfinite(threshold):
         raise AnalysisError(f"threshold must be a finite number, got {threshold!r}")
+
+
+def check_threshold(threshold) -> float:
+    """The long-run reports' threshold, checked: a non-negative finite return."""
+    if (
+        isinstance(threshold, bool)
+        or not isinstance(threshold, (int, float, np.number))
+        or not math.isfinite(threshold)
+        or threshold < 0
+    ):
+        raise AnalysisError(
+            f"threshold must be a non-negative finite return (e.g. {STUDY_SCORE:g}), got {threshold!r}"
+        )
+    return float(threshold)
 
 
 def run_constant_columns(df: pd.DataFrame) -> list[str]:

@@ -4,11 +4,9 @@ config in another study."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
 from algos.schema import RUN_KEYS
@@ -17,9 +15,8 @@ from .errors import AnalysisError
 from .fork_authors import FORK_AUTHORS_STUDY, load_reference_curves
 from .load import Study, load_study, validate_tidy
 from .same_config import SameConfig, load_same_config
-from .scores import milestones, score_runs
+from .scores import check_threshold, milestones, score_runs
 from .study_analysis import resolve_reference
-from .walker_claims import STUDY_SCORE
 
 REFERENCE_VARIANT = "td3-fork"  # the FORK authors' curves we compare with
 
@@ -49,19 +46,6 @@ class Walker:
         return str(self.milestones["env"].iloc[0])
 
 
-def _check_threshold(threshold) -> float:
-    if (
-        isinstance(threshold, bool)
-        or not isinstance(threshold, (int, float, np.number))
-        or not math.isfinite(threshold)
-        or threshold < 0
-    ):
-        raise AnalysisError(
-            f"threshold must be a non-negative finite return (e.g. {STUDY_SCORE:g}), got {threshold!r}"
-        )
-    return float(threshold)
-
-
 def fork_reference(reference: str | None, env: str, threshold: float):
     """The FORK authors' TD3-FORK curves on ``env`` and, per seed, their first evaluation
     >= ``threshold`` (scored by :func:`analysis.score_runs`, as ours are); (None, None)
@@ -88,7 +72,7 @@ def analyse_walker(
 ) -> Walker:
     """Load and check a walker study and compute its milestones. Raises
     :class:`AnalysisError` for input this report cannot use (before anything is written)."""
-    threshold = _check_threshold(threshold)
+    threshold = check_threshold(threshold)
     resolved = resolve_reference(reference)
     study = load_study(results)
     tidy = study.tidy

@@ -21,10 +21,6 @@ from . import markdown as md
 from .long_run_figures import shown_references, x_limit
 
 
-def _at(step) -> str:
-    return "" if md.missing(step) else f" (step {md.steps(step)})"
-
-
 def _of(value, limit) -> str:
     if md.missing(value):
         return "-"
@@ -55,7 +51,7 @@ def progress_section(h: Hardcore) -> str:
 
 def _first_episode(r: pd.Series, thr: str) -> str:
     if not md.missing(r["first_episode_at_threshold"]):
-        return f"episode {r['first_episode_at_threshold']:,}{_at(r['first_episode_step'])}"
+        return f"episode {r['first_episode_at_threshold']:,}{md.at_step(r['first_episode_step'])}"
     best = f"best episode {md.num(r['best_episode_return'])}"
     return f"{'not yet' if r['stop_reason'] == 'running' else 'never'} ({best})"
 
@@ -65,9 +61,9 @@ def _milestone_cells(r: pd.Series, h: Hardcore) -> list[str]:
     short = f"n/a: fewer than {TRAIN_WINDOW} episodes"
     best_mean = (short if md.missing(r["best_train_mean"]) else
                  f"{md.num(r['best_train_mean'])} at episode {r['best_train_mean_episode']:,}"
-                 f"{_at(r['best_train_mean_step'])}")
+                 f"{md.at_step(r['best_train_mean_step'])}")
     at_study = ("not reached" if md.missing(r["train_mean_at_study_episodes"]) else
-                f"{md.num(r['train_mean_at_study_episodes'])}{_at(r['step_at_study_episodes'])}")
+                f"{md.num(r['train_mean_at_study_episodes'])}{md.at_step(r['step_at_study_episodes'])}")
     frac = r["frac_last_100_at_threshold"]
     return [
         r["stop_detail"],
@@ -97,7 +93,6 @@ def milestones_section(h: Hardcore) -> str:
         "Env steps/s (wall time of the run)",
     ]
     columns = [_milestone_cells(r, h) for _, r in h.milestones.iterrows()]
-    rows = [[label] + [c[i] for c in columns] for i, label in enumerate(labels)]
     header = ["milestone"] + [run_label(v, s) for v, s in
                               zip(h.milestones["variant"], h.milestones["seed"], strict=True)]
     return (
@@ -105,7 +100,7 @@ def milestones_section(h: Hardcore) -> str:
         f"episode's step is the env step at its end. {TRAIN_WINDOW}-episode means count full "
         "windows only. An evaluation is the mean return of its deterministic episodes (the "
         "± is their std); evaluations run every "
-        + _cadence(h) + ". Also in `milestones.csv`.\n\n" + md.table(header, rows))
+        + _cadence(h) + ". Also in `milestones.csv`.\n\n" + md.transposed(labels, columns, header))
 
 
 def _cadence(h: Hardcore) -> str:

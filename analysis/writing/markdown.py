@@ -53,6 +53,17 @@ def seeds_needed(x) -> str:
     return f"> {stats.MAX_SEEDS}" if math.isinf(x) else str(int(x))
 
 
+def at_step(step) -> str:
+    """`` (step 12,345)`` after a milestone, nothing for a missing step."""
+    return "" if missing(step) else f" (step {steps(step)})"
+
+
+def transposed(labels: list[str], columns: list[list[str]], header: list[str]) -> str:
+    """A table with a row per label and a column per run (each of ``columns``: one run's
+    cells in the labels' order), as the long-run reports give their milestones."""
+    return table(header, [[label] + [c[i] for c in columns] for i, label in enumerate(labels)])
+
+
 def table(header: list[str], rows: list[list[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in row) + " |" for row in rows]

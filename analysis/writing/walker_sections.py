@@ -25,18 +25,14 @@ from . import markdown as md
 GIF_META = "gif.json"
 
 
-def _at(step) -> str:
-    return "" if md.missing(step) else f" (step {md.steps(step)})"
-
-
 def _milestone_cells(r: pd.Series, w: Walker) -> list[str]:
     first = (
-        f"episode {r['first_episode_at_threshold']}{_at(r['first_episode_step'])}"
+        f"episode {r['first_episode_at_threshold']}{md.at_step(r['first_episode_step'])}"
         if not md.missing(r["first_episode_at_threshold"])
         else f"never (best episode {md.num(r['best_episode_return'])})"
     )
     mean = (
-        f"after {md.steps(r['episodes_to_train_mean'])} episodes{_at(r['steps_to_train_mean'])}"
+        f"after {md.steps(r['episodes_to_train_mean'])} episodes{md.at_step(r['steps_to_train_mean'])}"
         if r["train_mean_reached"]
         else f"not reached (censored at {r['episodes']:,} episodes; best {md.num(r['best_train_mean'])})"
     )
@@ -89,13 +85,12 @@ def milestones_section(w: Walker) -> str:
     if w.has_wall_time:
         labels.append("Env steps/s (wall time of the run)")
     columns = [_milestone_cells(r, w) for _, r in w.milestones.iterrows()]
-    rows = [[label] + [c[i] for c in columns] for i, label in enumerate(labels)]
     header = ["milestone"] + [f"seed {s}" for s in w.milestones["seed"]]
     return (
         f"## Milestones per seed\n\nTraining episodes: raw env returns, numbered from 1; an "
         f"episode's step is the env step at its end. The {TRAIN_WINDOW}-episode mean counts full "
         "windows only; a run that never gets there is censored at its last episode (or step). "
-        "Also in `milestones.csv`." + _stop_text(w) + "\n\n" + md.table(header, rows)
+        "Also in `milestones.csv`." + _stop_text(w) + "\n\n" + md.transposed(labels, columns, header)
     )
 
 
@@ -175,7 +170,7 @@ def seed_comparison(r: pd.Series, w: Walker) -> str:
     if r["train_mean_reached"]:
         text += (
             f". Its {TRAIN_WINDOW}-episode training mean reached {thr} after "
-            f"{int(r['episodes_to_train_mean']):,} episodes{_at(r['steps_to_train_mean'])}"
+            f"{int(r['episodes_to_train_mean']):,} episodes{md.at_step(r['steps_to_train_mean'])}"
         )
     else:
         text += (
