@@ -18,10 +18,7 @@ def verdict_text(claim: Claim, row: dict, budget: str, alpha: float = stats.ALPH
                  note: str = "") -> str:
     """The verdict in words, with the numbers that say so; ``note`` (a sentence, e.g. that
     the arms ran on different CPU models) ends it."""
-    label = {"final_return": "final return", "auc": "AUC",
-             "steps_to_threshold": "steps to the threshold",
-             "frac_above_after": "fraction of later evaluations at or above the threshold"}[
-        claim.score]
+    label = md.score_label(claim.score)
     if row["test"] == family.WELCH:
         center = "mean" if max(row["n"], row["n_baseline"]) < IQM_MIN_RUNS else "IQM"  # no trim below 4
         diff = (f"difference in {center} "
@@ -53,11 +50,6 @@ def verdict_text(claim: Claim, row: dict, budget: str, alpha: float = stats.ALPH
 
 
 # ---- the report's sections ----------------------------------------------------------------
-
-SCORE_LABELS = {"final_return": "final return", "auc": "AUC",
-                "steps_to_threshold": "steps to the threshold",
-                "frac_above_after": "fraction of later evals >= the threshold"}
-
 
 def budget_words(scores: pd.DataFrame, arms: tuple[str, str], env: str) -> str:
     """``10 seeds and 150,000 steps``: the seeds of ``arms`` (a claim's arm and its
@@ -101,7 +93,7 @@ def claims_section(study: str, scores: pd.DataFrame, table: pd.DataFrame, arms: 
               "corrected and carry no verdict (a claim's own test has its verdict above). "
               "Steps to the threshold: a run that never reached it ranks last (censored); the "
               "fraction after is undefined (n/a) for it.", ""]
-    rows = [[r["env"], r["variant"], SCORE_LABELS[r["score"]], r["baseline_values"],
+    rows = [[r["env"], r["variant"], md.score_label(r["score"]), r["baseline_values"],
              r["values"], md.num(r["median_diff"], 2 if r["score"] == "frac_above_after" else 1,
                                  sign=True) if r["score"] != "steps_to_threshold" else
              _steps_diff(r["median_diff"]), md.p_value(r["p_mwu"]),

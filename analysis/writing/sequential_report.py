@@ -21,30 +21,11 @@ from ..numbers.sequential import Comparison, Look, State, next_counts
 from ..numbers.sequential_study import design_words, margin_text, seeds_taken, state_from_record, verdict
 from . import markdown as md
 
-
-def label(score: str, threshold: float) -> str:
-    """A score's name, with the design's solved threshold where it has one."""
-    return {"final_return": "final return", "auc": "AUC",
-            "steps_to_threshold": f"steps to {threshold:g}",
-            "frac_above_after": f"fraction of later evals >= {threshold:g}"}.get(score, score)
-
-
 ESTIMATES = {"welch": "mean difference", "rank": "Hodges-Lehmann shift"}
 
 
-def value(x: float | None, score: str) -> str:
-    """A difference in the score's units."""
-    if x is None or md.missing(x):
-        return "n/a"
-    if math.isinf(x):
-        return "+inf" if x > 0 else "-inf"
-    if score == "steps_to_threshold":
-        return f"{x:+,.0f}"
-    return md.num(x, 2 if score == "frac_above_after" else 1, sign=True)
-
-
 def interval(look: Look, score: str) -> str:
-    return f"[{value(look.interval[0], score)}, {value(look.interval[1], score)}]"
+    return f"[{md.diff_value(look.interval[0], score)}, {md.diff_value(look.interval[1], score)}]"
 
 
 def statistic(look: Look, test: str) -> str:
@@ -112,18 +93,18 @@ def _verdict_line(study: str, state: State, c: Comparison, baseline: str, looks,
     words = verdict(state, c)
     said = (f", {claim.source}: {claim.quote}; the claim holds if {claim.reading}" if claim
             else "")
-    head = (f"- **{c.arm} vs {baseline}**{where} ({label(c.score, threshold)}){said}. "
+    head = (f"- **{c.arm} vs {baseline}**{where} ({md.score_label(c.score, threshold)}){said}. "
             f"**{words[0].upper() + words[1:]}**{_at_look(words, last.look)} with "
             f"{seeds_taken(state, c, looks)} vs {len(looks[last.look - 1][baseline])} seeds")
     if md.missing(last.p):
         return (f"{head}: no test was possible ({last.n} vs {last.n_baseline} runs have a "
-                f"{label(c.score, threshold)}).")
+                f"{md.score_label(c.score, threshold)}).")
     floor = smallest_p(last, c.test)
     unreachable = (f" No outcome of {last.n} vs {last.n_baseline} runs could reach that "
                    f"boundary: the smallest Mann-Whitney p they can give is {p_text(floor)}."
                    if floor is not None else "")
     return (f"{head} ({last.n} vs {last.n_baseline} runs scored): {ESTIMATES[c.test]} "
-            f"{value(last.estimate, c.score)}, repeated {coverage(state)} CI "
+            f"{md.diff_value(last.estimate, c.score)}, repeated {coverage(state)} CI "
             f"{interval(last, c.score)}; {'Welch' if c.test == 'welch' else 'Mann-Whitney'} "
             f"p={p_text(last.p)} against its boundary p <= {p_text(last.level)}.{unreachable}")
 
@@ -145,7 +126,7 @@ def _table(state: State, looks, baseline: str) -> str:
         for x in state.history[c.name]:
             seeds = f"{len(looks[x.look - 1][c.arm])} / {len(looks[x.look - 1][baseline])}"
             rows.append([c.name, str(x.look), seeds, f"{x.n} / {x.n_baseline}",
-                         f"{x.fraction:.2f}", f"{value(x.estimate, c.score)} {interval(x, c.score)}",
+                         f"{x.fraction:.2f}", f"{md.diff_value(x.estimate, c.score)} {interval(x, c.score)}",
                          statistic(x, c.test), p_text(x.p), f"{x.alpha:.4g}",
                          boundary(x), _decision(x, c.test)])
     return md.table(["comparison", "look", "seeds (arm / baseline)", "runs scored",
@@ -170,7 +151,7 @@ def section(study: str, meta: Mapping | None, tidy: pd.DataFrame) -> str:
     state, comps = state_from_record(seq, scores)
     looks, baseline = _looks(seq), seq["baseline"]
     d = state.design
-    margins = ", ".join(f"{label(s, threshold)} +-{margin_text(d.margin(s), s)}"
+    margins = ", ".join(f"{md.score_label(s, threshold)} +-{margin_text(d.margin(s), s)}"
                         for s in dict.fromkeys(c.score for c in comps))
     envs = len({c.env for c in comps})
     lines = ["## Group-sequential design: the looks", "",

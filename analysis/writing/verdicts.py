@@ -12,12 +12,9 @@ from . import markdown as md
 
 
 def short_label(metric: str, scores: pd.DataFrame) -> str:
-    if metric == "final_return":
-        definition = scores.attrs.get("final_definition", "")
-        if definition.startswith("evaluation at step"):
-            return "return at step " + definition.removeprefix("evaluation at step ")
-        return "final return"
-    return "AUC" if metric == "auc" else metric
+    """The score's name in a study report (:func:`analysis.writing.markdown.score_label`)."""
+    return md.score_label(metric, scores.attrs.get("threshold"),
+                          scores.attrs.get("final_definition", ""))
 
 
 def center_name(*ns: int) -> str:
