@@ -18,7 +18,7 @@ CLAIM_LINE = re.compile(
     r"^- \*\*(?P<variant>\S+) vs (?P<baseline>\S+?)(?: on (?P<env>\S+))?\*\*, .*?"
     r"\*\*(?P<word>Supported|Contradicted|Not decidable)\b.*?"
     r"Tested on the (?P<label>final return|AUC|steps to the threshold|fraction of later "
-    r"evaluations at or above the threshold); .*?"
+    r"evals >= the threshold); .*?"
     r"(?P<test>Welch's t-test|Mann-Whitney U) p=(?P<p>\S+), "
     r"Holm-corrected p=(?P<holm><0\.001|\d\.\d{3}|n/a)")
 VERDICT_LINE = re.compile(
