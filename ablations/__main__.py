@@ -55,7 +55,7 @@ examples:
 Re-running the same command resumes an interrupted experiment (finished trials are kept).
 Exit status: 0 all trials finished, 1 some trial errored (tables still written) or an OS
 error (a full disk), 2 bad input (an unwritable --out, --device cuda without CUDA included),
-130 interrupted (re-run to resume).
+130 interrupted or preempted (Ctrl-C, SIGTERM; re-run to resume).
 """
 
 

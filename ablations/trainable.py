@@ -1,7 +1,8 @@
 """The trainable: one trial of a study, run in a Ray worker through ``algos.loop.train``.
 
 Each evaluation is reported to Tune, with a checkpoint when the loop wrote one; a diverged
-trial leaves a marker so that its retries fail at once instead of training again.
+trial leaves a marker so that its retries fail at once instead of training again; a
+preempted experiment (:mod:`ablations.preempt`) stops each trial at an episode's end.
 """
 
 from __future__ import annotations
@@ -63,8 +64,10 @@ def _trainable(config: dict, runtime: Runtime, configs: dict[str, dict]) -> None
             if marker.exists():  # a retry of a diverged trial: fail again without training
                 raise TrialDiverged(json.loads(marker.read_text())["message"])
 
+    from ablations import preempt
     from algos.config import TD3Config
     from algos.loop import DivergenceError, train
+    from algos.preemption import Preempted
 
     cpus = ctx.get_trial_resources().required_resources.get("CPU", 1)
     cfg = TD3Config.from_dict({**configs[name], "torch_threads": max(1, int(cpus)),
@@ -99,13 +102,19 @@ def _trainable(config: dict, runtime: Runtime, configs: dict[str, dict]) -> None
             Path(crash_path).write_text(f"{name} {row['step']}\n")
             os._exit(1)  # test hook: the worker dies as if killed
 
+    stop = preempt.TrialStop(ctx)  # a SIGTERM to the driver: stop at an episode's end
     try:
+        if stop():  # started after it: nothing to save
+            raise Preempted(counts["timesteps_total"])
         train(cfg, run_dir, resume=checkpoint is not None, on_evaluation=on_evaluation,
-              show_progress=False)
+              show_progress=False, stop_requested=stop)
     except DivergenceError as exc:
         message = f"diverged: {exc}"
         _report_divergence(ctx, run_dir, message, {**meta, **counts})
         raise TrialDiverged(message) from None
+    except Preempted:  # its checkpoint went to Tune with its last evaluation
+        tune.report({**meta, **counts, preempt.PREEMPTED: True})
+        preempt.wait_to_be_stopped()
 
 
 def _run_dir(ctx, runtime: Runtime) -> Path:

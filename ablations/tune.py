@@ -143,6 +143,8 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
     import ray
     from ray import tune
 
+    from ablations import preempt
+
     started_at = time.time()
     started = now()
     machine = machine_info()  # once: the code that runs is the code checked out now
@@ -156,11 +158,10 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
             tune.with_parameters(_trainable, runtime=runtime, configs=export.plan_configs(to_run)),
             {"cpu": cpus_per_trial, "gpu": gpus_per_trial},
         )
+        echo(_ray_line(we_started_ray, resources))
         resumed = tune.Tuner.can_restore(exp_path)
         if resumed:
-            tuner = tune.Tuner.restore(exp_path, trainable=trainable, resume_unfinished=True,
-                                       resume_errored=retry_errored)
-            _apply_runtime_settings(tuner, max_concurrent, verbose)
+            tuner = _restored_tuner(trainable, exp_path, max_concurrent, verbose, retry_errored)
             echo(f"resuming {exp_path}: finished trials are kept, unfinished ones continue "
                  f"from their checkpoints" + ("" if retry_errored else
                                                ", errored ones stay errored (--retry-errored)"))
@@ -174,7 +175,8 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
         meta["finished"] = None
         carry_sessions(meta, out_dir / "meta.json", resumed)
         export.write_meta(out_dir, meta)
-        grid = tuner.fit()
+        with preempt.sigterm_preempts(exp_path, echo) as preemption:
+            grid = tuner.fit()
         records = export.sort_records(
             export.records_from_grid(grid, to_run, runs_root) + [r.record for r in reused], plan)
         outcome = Outcome(out_dir=out_dir, experiment_path=exp_path, resumed=resumed,
@@ -188,7 +190,38 @@ def run(plan: Plan, *, out: str | os.PathLike = "results", storage: str | None =
         if we_started_ray:
             ray.shutdown()
 
-    return _with_exit_status(outcome, records)
+    return _with_exit_status(outcome, records, preemption)
+
+
+def _ray_line(started_here: bool, resources: dict[str, float]) -> str:
+    import ray
+
+    nodes = sum(1 for n in ray.nodes() if n.get("Alive"))
+    return cluster_line(ray.get_runtime_context().gcs_address, started_here, resources, nodes)
+
+
+def cluster_line(address: str, started_here: bool, resources: dict[str, float],
+                 nodes: int) -> str:
+    """Which Ray the trials run on, in one line: its address, nodes, CPUs and GPUs."""
+    joined = os.environ.get("RAY_ADDRESS")
+    where = (f"joined the cluster at {joined} (RAY_ADDRESS; its GCS at {address})" if joined
+             else f"started a local instance at {address}" if started_here
+             else f"the instance this process already runs, at {address}")
+    gpus = resources.get("GPU", 0)
+    return (f"Ray: {where}: {nodes} node{'s' if nodes != 1 else ''}, "
+            f"{resources.get('CPU', 0):g} CPUs" + (f", {gpus:g} GPUs" if gpus else ""))
+
+
+def _restored_tuner(trainable, exp_path: str, max_concurrent: int | None, verbose: int,
+                    retry_errored: bool):
+    from ray import tune
+
+    from ablations import preempt
+
+    tuner = tune.Tuner.restore(exp_path, trainable=trainable, resume_unfinished=True,
+                               resume_errored=retry_errored)
+    _apply_runtime_settings(tuner, max_concurrent, verbose, [preempt.StopOncePreempted()])
+    return tuner
 
 
 def _check_options(cpus_per_trial: float, gpus_per_trial: float | None,
@@ -225,6 +258,7 @@ def _new_tuner(trainable, to_run: Plan, plan: Plan, root: str, max_concurrent: i
                max_failures: int, verbose: int):
     from ray import tune
 
+    from ablations import preempt
     from ablations.concurrency import trial_generator
 
     return tune.Tuner(
@@ -238,13 +272,18 @@ def _new_tuner(trainable, to_run: Plan, plan: Plan, root: str, max_concurrent: i
             progress_reporter=_reporter(plan),
             failure_config=tune.FailureConfig(max_failures=max_failures),
             # num_to_keep=None: the trials prune their own (see _prune_checkpoints)
-            checkpoint_config=tune.CheckpointConfig(num_to_keep=None)),
+            checkpoint_config=tune.CheckpointConfig(num_to_keep=None),
+            callbacks=[preempt.StopOncePreempted()]),
     )
 
 
-def _with_exit_status(outcome: Outcome, records: list) -> Outcome:
+def _with_exit_status(outcome: Outcome, records: list, preemption=None) -> Outcome:
     """The outcome's messages and exit status: 1 if a trial errored, 130 if some are
-    unfinished (an interrupted run), else 0."""
+    unfinished (an interrupted or preempted run), else 0."""
+    if preemption is not None and preemption.requested:  # before the line saying how to resume
+        outcome.messages.append(f"preempted by SIGTERM: {len(preemption.preempted)} running "
+                                "trial(s) stopped at the end of an episode, with a checkpoint "
+                                "there")
     errored = [r for r in records if r.status == "error"]
     unfinished = [r for r in records if r.status == "unfinished"]
     for r in errored:
@@ -281,7 +320,7 @@ def _reporter(plan: Plan):
         print_intermediate_tables=True)
 
 
-def _apply_runtime_settings(tuner, max_concurrent, verbose) -> None:
+def _apply_runtime_settings(tuner, max_concurrent, verbose, callbacks=None) -> None:
     """On restore Tune reuses the stored Tune/Run configs; carry over the settings that
     may change between a run and its resume (internal attributes, hence guarded, and
     pinned by tests/test_ray_internals.py). The trial limit lives in the trial generator,
@@ -301,6 +340,8 @@ def _apply_runtime_settings(tuner, max_concurrent, verbose) -> None:
         tune_config.max_concurrent_trials = None  # the generator's limit is the one used
     if run_config is not None:
         run_config.verbose = verbose
+        if callbacks is not None:  # this session's (the stored ones were the first session's)
+            run_config.callbacks = callbacks
 
 
 def _only_reused(plan: Plan, reused: list[Reused], out_dir: Path, command, cpus_per_trial,

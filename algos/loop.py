@@ -298,8 +298,9 @@ class Trainer:
         """Evaluate, write the progress row and keep the best actor; on a checkpoint step the
         checkpoint falls due. The row is handed to ``on_evaluation`` by :meth:`_report` or
         with the checkpoint."""
-        mean, std = self._evaluate()
-        row = self._progress_row(mean, std, self._finite_stats())
+        stats = self._finite_stats()  # first: a diverged actor's NaN actions make NaN states,
+        mean, std = self._evaluate()  # which the evaluation's policy refuses
+        row = self._progress_row(mean, std, stats)
         self.progress.write(row)
         self._last_row, self._last_logged_step = row, self.step
         if mean > self.best_eval:

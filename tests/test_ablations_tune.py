@@ -38,7 +38,7 @@ TINY_CLI = [f"--set={k}={'-'.join(map(str, v)) if isinstance(v, tuple) else v}"
             for k, v in TINY.items() if k != "steps"]
 PROGRESS = ["step", "episode", "eval_return_mean", "eval_return_std", "train_return_mean_100",
             "critic_loss", "actor_loss", "system_loss", "reward_loss", "td3_term", "fork_term",
-            "bc_term", "bc_lambda", "fork_weight", "fork_active_frac", "replay_size",
+            "bc_term", "bc_lambda", "bc_filter_frac", "fork_weight", "fork_active_frac", "replay_size",
             "episodes_discarded", "steps_per_sec", "wall_time_s"]
 
 
@@ -77,7 +77,7 @@ def test_smoke_grid_end_to_end(ray_local, tmp_path):
     assert list(tidy.columns) == [
         "study", "variant", "env", "seed", "step", "episode", "eval_return_mean",
         "eval_return_std", "fork", "bc", "warmup_steps", "trial_id", "status",
-        *PROGRESS[4:]]
+        *PROGRESS[4:], "cpu", "torch", "commit"]
     assert len(tidy) == 2 * 1 * 2 * 4  # variants x envs x seeds x evaluations (0..600 by 200)
     runs = tidy.groupby(["variant", "env", "seed"])["step"].apply(list).to_dict()
     assert runs == {(v, ENV, s): [0, 200, 400, 600] for v in ("td3", "td3-bc") for s in (0, 1)}
@@ -144,6 +144,32 @@ def test_killed_worker_resumes_from_its_checkpoint_and_a_diverging_trial_errors(
     tidy = pd.read_csv(tmp_path / "results" / "components" / "tidy.csv")
     assert tidy[tidy["seed"] == 0]["step"].tolist() == [0, 200, 400, 600]
     assert set(tidy[tidy["seed"] == 1]["status"]) == {"error"}  # what it logged before
+
+
+def test_a_worker_killed_after_a_checkpoint_due_inside_an_episode_resumes_exactly(
+        ray_local, tmp_path):
+    """150-step episodes, checkpoints due every 200 steps: each is written at the next
+    episode end (300, 450, 600, ...). The worker killed right after the first one after
+    step 0, its retry goes on as the uninterrupted run, row for row."""
+    from algos.config import TD3Config
+    from algos.loop import train
+
+    p = _tiny_plan(["td3"], seeds=1, max_episode_steps=150, steps=900)
+    sentinel = tmp_path / "crashed"
+    outcome = _run(tmp_path, p, crash_once=f"{sentinel}@td3/{ENV}/s0")
+    # the row of step 200 went to Tune with the checkpoint due then, written at step 300
+    assert outcome.exit_code == 0 and sentinel.read_text().split()[1] == "200"
+    (trial,) = outcome.trials
+    assert trial.attempts == 2 and trial.restored_from == [300]
+    whole = tmp_path / "whole"
+    train(TD3Config.from_dict({**p.trials[0].config.to_dict(), "torch_threads": 1}), whole,
+          show_progress=False)
+    (run_dir,) = (tmp_path / "results" / "components" / "runs").iterdir()
+    pd.testing.assert_frame_equal(pd.read_csv(run_dir / "episodes.csv"),
+                                  pd.read_csv(whole / "episodes.csv"))
+    timing = ["steps_per_sec", "wall_time_s"]
+    pd.testing.assert_frame_equal(pd.read_csv(run_dir / "progress.csv").drop(columns=timing),
+                                  pd.read_csv(whole / "progress.csv").drop(columns=timing))
 
 
 # ---- the CLI in a subprocess -------------------------------------------------------------
@@ -269,6 +295,8 @@ def test_cli_runs_on_an_existing_cluster(tmp_path):
              "--out", str(out)],
             cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
         assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+        assert f"Ray: joined the cluster at {address} (RAY_ADDRESS; its GCS at " in res.stdout
+        assert "): 1 node, 2 CPUs\n" in res.stdout, res.stdout[-3000:]
         meta = json.loads((out / "components" / "meta.json").read_text())
         assert meta["ray_address"] == address and meta["cluster"]["CPU"] == 2
         (run_dir,) = (out / "components" / "runs").iterdir()
