@@ -40,6 +40,7 @@ from algos.cli import (
     remove_created,
 )
 from algos.config import check_device
+from algos.env_settings import plan_lines
 from algos.schema import run_name
 
 EPILOG = """\
@@ -262,6 +263,7 @@ def _header(p) -> list[str]:
         f"runs: {'; '.join(limits)}; evaluation every {cfg.eval_every:,} steps over "
         f"{cfg.eval_episodes} episode(s); checkpoint every {cfg.checkpoint_every:,} steps{cap}",
         p.warmup_note,
+        *plan_lines([t.config for t in p.trials]),  # the walkers' replay settings, per env
     ] + ([f"overrides: {', '.join(f'{k}={column_value(v)}' for k, v in p.overrides.items())}"]
          if p.overrides else [])
 

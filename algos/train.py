@@ -50,6 +50,7 @@ from algos.config import (
     make_config,
     parse_setting,
 )
+from algos.env_settings import run_line
 from algos.preemption import (
     EXIT_STATUS,
     Preempted,
@@ -181,6 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     except CheckpointError as e:
         return fail(str(e), 1)
     lead = "" if args.no_progress else "\n"  # after a progress bar, a line of its own
+    print(run_line(cfg), flush=True)  # the walkers' replay settings apply on every env
     request = StopRequest()
     try:
         with sigterm_stops_at_episode_end(request, say=stderr_line):

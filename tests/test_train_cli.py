@@ -153,7 +153,8 @@ def test_ctrl_c_ends_with_one_line_and_the_command_that_resumes(tmp_path):
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
-    assert "Traceback" not in stderr and stderr.count("\n") == 1 and stdout == ""
+    assert "Traceback" not in stderr and stderr.count("\n") == 1
+    assert stdout.startswith("replay on Pendulum-v1: ") and stdout.count("\n") == 1  # at its start
     resumes_at = json.loads((out / "checkpoint" / "state.json").read_text())["step"]
     command = f"python -m algos.train --out {out} --resume"
     assert stderr.startswith("interrupted at step ")

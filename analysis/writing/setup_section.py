@@ -15,6 +15,7 @@ from ..numbers import machines
 from ..numbers.load import Study
 from ..numbers.scores import TRAIN_WINDOW, run_times
 from . import markdown as md
+from .replay_setup import episodes_cell, replay_row
 
 
 def _meta_field(meta: dict, key: str, render: Callable = str) -> str:
@@ -59,8 +60,9 @@ def study_setup(study: Study, baseline: str) -> str:
         ["Seeds (meta.json)", _meta_field(meta, "seeds", _seed_list)],
         ["Seeds (in the data)", _seed_list(seeds_in_data)],
         ["Steps", _meta_field(meta, "steps", md.per_env(md.steps))],
-        ["Episodes", _meta_field(meta, "episodes", md.per_env(md.steps))],
+        ["Episodes", episodes_cell(meta)],
         *_time_limit_rows(meta, list(pd.unique(tidy["env"]))),
+        *replay_row(meta, list(pd.unique(tidy["env"]))),
         ["Envs", ", ".join(pd.unique(tidy["env"]))],
         ["Variants", ", ".join(variants)],
         ["Factors", _meta_field(meta, "factors", lambda f: ", ".join(f) if f else "none")],
