@@ -29,7 +29,7 @@ WALKER = ["--env", "BipedalWalker-v3", "--variant", "td3", "--seed", "1", "--ste
           "--max-episode-steps", "120", "--buffer-size", "5000", *TINY]
 
 
-def _train(out: Path, args: list[str], *, signal_at: tuple[int, str] | None = None,
+def _train(out: Path, args: list[str], *, signal_at: tuple[int | str, str] | None = None,
            resume: bool = False) -> subprocess.CompletedProcess:
     launcher = (["-m", "tests.signal_at_step", str(signal_at[0]), signal_at[1]] if signal_at
                 else ["-m", "algos.train"])
@@ -90,7 +90,7 @@ def _episode_ends(whole: Path) -> list[int]:
 
 @pytest.mark.parametrize("at, signal_name", [
     (350, "TERM"),  # inside episode 2 (steps 201-400), after the checkpoint due at 300
-    (600, "TERM"),  # the last step of episode 3, a checkpoint step
+    pytest.param(600, "TERM", marks=pytest.mark.slow),  # episode 3's last step, a checkpoint step
     pytest.param(600, "KILL", marks=pytest.mark.slow),  # at an episode's end, before its row
     pytest.param(950, "KILL", marks=pytest.mark.slow),  # inside episode 5, after step 900
 ])
@@ -117,4 +117,19 @@ def test_a_walker_run_killed_and_resumed_is_the_uninterrupted_run(
     at = due + 1 if where == "inside" else ends[spanning]
     assert ends[spanning - 1] < at <= ends[spanning]
     out, _ = _kill_and_resume(tmp_path, WALKER, at, signal_name, ends)
+    _assert_same_run(out, whole)
+
+
+def test_a_second_sigterm_stops_at_once_and_the_resume_is_still_exact(tmp_path, uninterrupted):
+    """The first SIGTERM at step 350 asks for the end of the episode (step 400); the second,
+    at 351, stops the run there, as Ctrl-C does, from the last checkpoint written (step 0:
+    the one due at 300 waits for the episode's end)."""
+    whole = uninterrupted("pendulum", PENDULUM)
+    out = tmp_path / "cut"
+    killed = _train(out, PENDULUM, signal_at=("350,351", "TERM"))
+    assert killed.returncode == 130, killed.stderr[-2000:]
+    last = killed.stderr.strip().splitlines()[-1]
+    assert last.startswith("interrupted at step 350; resume from its checkpoint at step 0 with: ")
+    resumed = _train(out, PENDULUM, resume=True)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
     _assert_same_run(out, whole)
