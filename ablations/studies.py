@@ -1,7 +1,10 @@
-"""The ablation studies, as data, and the plans they make.
+"""The ablation studies and the plans they make.
 
-A study is the base agent (a preset of ``algos.config``) plus the factor(s) it varies; a
-budget (:mod:`ablations.budgets`) says how long each run is and how many seeds there are.
+A study is the base agent (a preset of ``algos.config``) plus the factor(s) it varies, as
+plain data (:mod:`ablations.definitions`): the built-in ones are the table in
+:mod:`ablations.builtin_studies`, a user's come from ``run --vary`` or a study file
+(:mod:`ablations.user_studies`). A budget (:mod:`ablations.budgets`) says how long each run
+is and how many seeds there are.
 :func:`plan` turns (study, budget, envs, seeds, ...) into the validated list of runs that
 the Ray Tune runner (:mod:`ablations.tune`) executes. Nothing here imports Ray or torch,
 so ``python -m ablations list`` and every input error are fast.
@@ -13,16 +16,25 @@ import dataclasses
 import hashlib
 import json
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from ablations.budgets import BUDGETS, Budget, scaled_warmup
+from ablations.builtin_studies import BUILT_IN
+from ablations.definitions import (
+    BASE_PRESET,
+    RUNTIME_FIELDS,
+    PlanError,
+    Study,
+    Variant,
+    build_study,
+    column_value,
+    level_label,
+)
 from algos.cli import unknown_name
 from algos.config import (
-    FEED_FORWARD_VARIANTS,
     SETTING_KINDS,
     SIZE_SETTINGS,
-    VARIANTS,
     ConfigError,
     SettingTextError,
     TD3Config,
@@ -34,140 +46,12 @@ from algos.config import (
 from algos.schema import run_name
 
 PAPER_ENVS = ("BipedalWalker-v3", "BipedalWalkerHardcore-v3")
-BASE_PRESET = "td3-fork-bc"  # the study's final agent: every one-factor study varies it
-# Settings of where a trial runs, not of what it computes: they may change between a run
-# and its resume (another machine, more CPUs) and are not part of the experiment's identity.
-RUNTIME_FIELDS = ("device", "torch_threads")
 # Settings added after experiments had been stored: while at these defaults they are left out
 # of an experiment's identity, so an experiment stored before they existed still resumes.
 LATER_DEFAULTS = {"failure_rule": "bank", "bc_normalise": "q"}
 
 
-class PlanError(ValueError):
-    """Bad input to the ablation CLI; the message is one line naming the valid choices."""
-
-
 # ---- studies -----------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Variant:
-    """One arm of a study: a preset plus overrides; ``levels`` are its factor values as they
-    appear in the tidy table's factor columns."""
-
-    name: str
-    preset: str
-    overrides: Mapping[str, Any]
-    levels: Mapping[str, Any]
-
-    def nominal_config(self, **extra: Any) -> TD3Config:
-        return make_config(self.preset, **{**self.overrides, **extra})
-
-
-@dataclass(frozen=True)
-class Study:
-    name: str
-    description: str
-    factors: tuple[str, ...]  # factor column names (TD3Config field names)
-    variants: tuple[Variant, ...]  # the first is the baseline
-    member_of: Mapping[str, tuple[str, ...]] = field(default_factory=dict)  # only for "all"
-
-    @property
-    def variant_names(self) -> list[str]:
-        return [v.name for v in self.variants]
-
-    def variant(self, name: str) -> Variant:
-        for v in self.variants:
-            if v.name == name:
-                return v
-        raise PlanError(unknown_name("variant", name, self.variant_names)
-                        .replace("; valid:", f" for study {self.name!r}; valid:", 1))
-
-
-def level_label(value: Any) -> str:
-    """How a factor value reads in a variant name: on/off, 400-300, 2.5, 10000."""
-    if isinstance(value, bool):
-        return "on" if value else "off"
-    if isinstance(value, (tuple, list)):
-        return "-".join(str(v) for v in value)
-    if isinstance(value, float) and value.is_integer():
-        return str(int(value))
-    return str(value)
-
-
-def column_value(value: Any) -> Any:
-    """How a factor value is stored in the tidy table (tuples as '400-300', else as is)."""
-    if isinstance(value, (tuple, list)):
-        return "-".join(str(v) for v in value)
-    return value
-
-
-# One-factor studies: study name -> (TD3Config field, levels). The first level must be the
-# base agent's default (checked by tests/test_ablations_cli.py), so it is the baseline.
-ONE_FACTOR: dict[str, tuple[str, tuple[Any, ...], str]] = {
-    "init": ("init", ("xavier", "orthogonal", "default"),
-             "weight initialisation: Xavier (bias 0.001), orthogonal, PyTorch default"),
-    "warmup": ("warmup", (10_000, 5_000, 20_000),
-               "uniform-random steps before the policy acts and updates start"),
-    "hidden": ("hidden", ((400, 300), (256, 256)),
-               "actor and critic hidden sizes: 400-300 vs FORK's 256-256"),
-    "shaping": ("reward_shaping", (True, False),
-                "reward shaping of the stored rewards (5r, fall -100 -> -5)"),
-    "failure-replay": ("failure_replay", (True, False),
-                       "failure replay on (the bank rule: a success kept per 5 failures) and "
-                       "off, and the FORK authors' notebook rule"),
-    "adaptive-weight": ("adaptive_weight", (True, False),
-                        "FORK's adaptive weight (eq. 7) vs a constant 0.6"),
-    "bc-alpha": ("bc_alpha", (2.5, 1.0, 10.0),
-                 "TD3+BC's alpha (2.5 is TD3+BC's default), and lambda over every actor term"),
-    "schedule": ("update_schedule", ("step", "episode"),
-                 "one update per env step vs all updates at the end of each episode"),
-}
-
-
-# Further arms of a one-factor study: each flips one other setting of the base agent, and
-# that setting becomes a factor column of the study too.
-EXTRA_ARMS: dict[str, tuple[tuple[str, Any], ...]] = {
-    "failure-replay": (("failure_rule", "notebook"),),
-    "bc-alpha": (("bc_normalise", "all"),),
-}
-
-
-def _components() -> Study:
-    variants = tuple(
-        Variant(name, name, {}, {"fork": VARIANTS[name]["fork"], "bc": VARIANTS[name]["bc"]})
-        for name in FEED_FORWARD_VARIANTS
-    )
-    return Study("components", "the 2x2 of FORK x BC on TD3", ("fork", "bc"), variants)
-
-
-def _memory() -> Study:
-    """LSTM-TD3's memory branch on the study's agent and on plain TD3 (baseline: the study's
-    agent; compare td3 with lstm-td3 by reporting with ``--baseline td3``)."""
-    names = ("td3-fork-bc", "lstm-td3-fork-bc", "td3", "lstm-td3")
-    variants = tuple(
-        Variant(name, name, {}, {k: VARIANTS[name][k] for k in ("memory", "fork", "bc")})
-        for name in names
-    )
-    return Study("memory", "LSTM memory in actor and critics, with and without FORK+BC",
-                 ("memory", "fork", "bc"), variants)
-
-
-def _one_factor(name: str) -> Study:
-    fld, levels, description = ONE_FACTOR[name]
-    extra = EXTRA_ARMS.get(name, ())
-    factors = (fld, *(f for f, _ in extra))
-    base = make_config(BASE_PRESET)
-    arms = [(fld, level) for level in levels] + list(extra)
-
-    def levels_of(overrides: dict[str, Any]) -> dict[str, Any]:
-        return {f: column_value(overrides.get(f, getattr(base, f))) for f in factors}
-
-    variants = tuple(
-        Variant(f"{f}={level_label(level)}", BASE_PRESET, {f: level}, levels_of({f: level}))
-        for f, level in arms
-    )
-    return Study(name, f"{description} (on {BASE_PRESET})", factors, variants)
 
 
 def _config_key(cfg: TD3Config) -> str:
@@ -207,21 +91,66 @@ def _union(studies: Sequence[Study]) -> Study:
 
 
 def _build_studies() -> dict[str, Study]:
-    studies = {"components": _components()}
-    for name in ONE_FACTOR:
-        studies[name] = _one_factor(name)
-    studies["memory"] = _memory()
+    studies = {entry["name"]: build_study(entry, where=f"built-in study {entry['name']!r}")
+               for entry in BUILT_IN}
     studies["all"] = _union(list(studies.values()))
     return studies
 
 
 STUDIES: dict[str, Study] = _build_studies()
+# The one-factor studies: name -> (TD3Config field, levels, description), from the table.
+ONE_FACTOR: dict[str, tuple[str, tuple[Any, ...], str]] = {}
+
+
+def _one_factor_index() -> None:
+    ONE_FACTOR.clear()
+    for entry in BUILT_IN:
+        if len(entry.get("factors") or []) == 1:
+            (factor,) = entry["factors"]
+            levels = STUDIES[entry["name"]].definition["factors"][0]["levels"]
+            ONE_FACTOR[entry["name"]] = (factor["key"], tuple(levels), entry["description"])
+
+
+_one_factor_index()
+
+
+def register_one_factor(name: str, field: str, levels: Sequence[Any], description: str) -> Study:
+    """Add a built-in one-factor study of ``field`` on the base agent: ``levels`` as a study
+    file writes them (``True``, ``"q"``, ``"400-300"``), the first the base agent's default
+    (so that its baseline is the td3-fork-bc run every one-factor study shares). It joins
+    ``ablations list``, ``all`` (after the arms ``all`` had), ``make ablation-NAME`` and
+    every command that takes a study name. PlanError on a name taken or bad levels."""
+    if name in STUDIES:
+        raise PlanError(f"study {name!r} already exists; choose another name")
+    entry = {"name": name, "description": description,
+             "factors": [{"key": field, "levels": list(levels)}]}
+    study = build_study(entry, where=f"built-in study {name!r}")
+    base = make_config(BASE_PRESET)
+    if study.variants[0].nominal_config() != base:
+        first = study.definition["factors"][0]["levels"][0]
+        raise PlanError(f"study {name!r}: its first level {first!r} must be {BASE_PRESET}'s "
+                        f"default {column_value(getattr(base, study.factors[0]))!r}, the "
+                        "baseline every one-factor study shares")
+    BUILT_IN.append(entry)
+    STUDIES.clear()
+    STUDIES.update(_build_studies())
+    _one_factor_index()
+    return STUDIES[name]
 
 
 def get_study(name: str) -> Study:
     if name not in STUDIES:
         raise PlanError(unknown_name("study", name, STUDIES))
     return STUDIES[name]
+
+
+def study_of(meta: Mapping[str, Any]) -> Study:
+    """The study a ``meta.json`` or experiment identity was made by: a user's study from
+    the definition it records, a built-in one from its name."""
+    definition = meta.get("definition")
+    if definition:
+        return build_study(definition, kind="recorded", where=f"the recorded study {meta.get('study')!r}")
+    return get_study(meta["study"])
 
 
 def get_budget(name: str) -> Budget:
@@ -269,11 +198,15 @@ class Plan:
         digest = hashlib.sha256("\n".join(configs).encode()).hexdigest()[:16]
         by_trial = {run_name(t.variant, t.env, t.seed): _identity_settings(t.config)
                     for t in self.trials}
+        # A user's study records its definition, so that the experiment can be read back
+        # (export, resume by name) without the command or file that defined it.
+        recorded = {"definition": dict(self.study.recorded)} if self.study.recorded else {}
         return {
             "study": self.study.name, "budget": self.budget.name, "envs": list(self.envs),
             "seeds": list(self.seeds), "variants": list(self.variants), "steps": self.steps,
             "overrides": {k: column_value(v) for k, v in sorted(self.overrides.items())},
             "trials": len(self.trials), "configs_sha256": digest, "configs": by_trial,
+            **recorded,
         }
 
     def without(self, keys: set[str]) -> Plan:
@@ -327,15 +260,16 @@ def parse_set(items: Sequence[str] | None) -> dict[str, Any]:
     return out
 
 
-def plan(study: str, budget: str = "smoke", *, envs: Sequence[str] | None = None,
+def plan(study: str | Study, budget: str = "smoke", *, envs: Sequence[str] | None = None,
          seeds: int | Sequence[int] | None = None, steps: int | None = None,
          variants: Sequence[str] | None = None, overrides: Mapping[str, Any] | None = None,
          check_envs: bool = True) -> Plan:
     """Validate everything and build the grid. ``seeds``: a count N (seeds 0..N-1) or the
     seeds themselves, e.g. ``[3, 4]`` to add two seeds to a study run earlier with 3.
     Raises :class:`PlanError` or :class:`algos.config.ConfigError` (both one-line
-    ValueErrors) on bad input."""
-    st = get_study(study)
+    ValueErrors) on bad input. ``study``: a built-in study's name, or any :class:`Study`
+    (a user's, :mod:`ablations.user_studies`)."""
+    st = study if isinstance(study, Study) else get_study(study)
     bd = get_budget(budget)
     env_ids = parse_envs(envs)
     seed_ids = _seed_ids(seeds, bd)
@@ -445,6 +379,8 @@ def run_counts(study: Study, n_envs: int = len(PAPER_ENVS)) -> dict[str, int]:
 
 
 __all__ = [
-    "STUDIES", "PAPER_ENVS", "ConfigError", "Plan", "PlanError", "Study", "Trial", "Variant",
-    "get_budget", "get_study", "parse_envs", "parse_set", "plan",
+    "BASE_PRESET", "LATER_DEFAULTS", "ONE_FACTOR", "PAPER_ENVS", "RUNTIME_FIELDS", "STUDIES",
+    "ConfigError", "Plan", "PlanError", "Study", "Trial", "Variant", "column_value",
+    "get_budget", "get_study", "level_label", "parse_envs", "parse_set", "plan",
+    "register_one_factor", "study_of",
 ]
