@@ -103,7 +103,16 @@ def _parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="run (or resume) a study's grid", epilog=EPILOG,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    r.add_argument("study", help=f"one of: {', '.join(STUDIES)}")
+    r.add_argument("study", nargs="?",
+                   help=f"a built-in study ({', '.join(STUDIES)}), a committed study file's name "
+                        "(studies/NAME.toml), a study file's path, or none with --vary")
+    r.add_argument("--vary", action="append", metavar="KEY=V1,V2",
+                   help="a study of your own: a TD3Config setting and its levels, the first the "
+                        "baseline's (repeatable: every combination), e.g. --vary tau=0.005,0.02")
+    r.add_argument("--name", help="with --vary: the study's name (its folder under --out)")
+    r.add_argument("--base", metavar="PRESET",
+                   help="with --vary: the preset its arms change (default td3-fork-bc)")
+    r.add_argument("--description", metavar="TEXT", help="with --vary: what it asks, one line")
     r.add_argument("--budget", default="smoke",
                    help=f"one of: {', '.join(BUDGETS)} (default smoke)")
     r.add_argument("--envs", nargs="+", metavar="ENV",
@@ -231,16 +240,32 @@ def _list(args) -> int:
           f"({', '.join(f'{b.name}: {b.seeds} seeds' for b in BUDGETS.values())})")
     print(head)
     for st in STUDIES.values():
-        counts = run_counts(st, n_envs)
-        factors = ", ".join(st.factors)
-        if len(factors) > 26:
-            factors = factors[:23] + "..."
-        print(f"{st.name:<16} {factors:<26} " + " ".join(f"{counts[b]:>6}" for b in budgets)
-              + "  " + ", ".join(st.variant_names))
+        print(_list_line(st, n_envs))
+    from ablations.user_studies import STUDY_FOLDER, committed_files, read_study_file, shown
+
+    files = committed_files()
+    print(f"\nstudy files in {shown(STUDY_FOLDER)}/ (run by name; any other: run PATH.toml; "
+          "your own: run --vary KEY=V1,V2 --name NAME):")
+    for name, path in files.items():
+        try:
+            print(_list_line(read_study_file(path), n_envs))
+        except PlanError as exc:  # one bad file is named, the others still listed
+            print(f"{name:<16} error: {exc}")
+    if not files:
+        print("  (none)")
     print("\nbudgets:")
     for b in BUDGETS.values():
         print(f"  {b.name:<6} {b.description}")
     return 0
+
+
+def _list_line(st, n_envs: int) -> str:
+    counts = run_counts(st, n_envs)
+    factors = ", ".join(st.factors)
+    if len(factors) > 26:
+        factors = factors[:23] + "..."
+    return (f"{st.name:<16} {factors:<26} " + " ".join(f"{counts[b]:>6}" for b in BUDGETS)
+            + "  " + ", ".join(st.variant_names))
 
 
 def _header(p) -> list[str]:
@@ -287,6 +312,10 @@ def _cap_note(p) -> str:
 
 
 def _run(args) -> int:
+    from ablations.user_studies import resolve
+
+    args.spec = resolve(args.study, args.vary, args.name, args.base, args.description, args.out)
+    args.study = args.spec.name
     if args.device not in ("cpu", "cuda"):
         raise PlanError(f"unknown device {args.device!r}; valid: cpu, cuda")
     if args.gpus_per_trial and args.device != "cuda":
@@ -303,7 +332,7 @@ def _run(args) -> int:
     if given:
         raise PlanError(f"{given[0]} needs --until-decided")
     seeds = args.seed_list if args.seed_list is not None else args.seeds
-    p = plan(args.study, args.budget, envs=args.envs, seeds=seeds, steps=args.steps,
+    p = plan(args.spec, args.budget, envs=args.envs, seeds=seeds, steps=args.steps,
              variants=args.variants, overrides=parse_set(args.settings))
     if args.device == "cuda" and not os.environ.get("RAY_ADDRESS"):
         check_device("cuda")  # local Ray: this machine's GPUs (a cluster's: Ray's resources)

@@ -229,15 +229,16 @@ def _factors(data: Mapping[str, Any], base: str, where: str) -> list[tuple[str, 
         key = check_key(str(f["key"]), where)
         if key in (k for k, _ in out):
             raise PlanError(f"factor {key!r} is given twice in {where}; give its levels once")
-        levels = [parse_value(key, v, where) for v in _list(f.get("levels"), f"{key}'s levels", where)]
+        given = _list(f.get("levels"), f"{key}'s levels", where)
+        levels = [parse_value(key, v, where) for v in given]
         if len(levels) < 2:
             raise PlanError(f"factor {key!r} in {where} has {len(levels)} level(s); a study "
                             f"compares at least two, the first the baseline's, e.g. {key}=A,B")
         for i, level in enumerate(levels):
-            if level in levels[:i]:
+            if level in levels[:i]:  # after parsing: 0.005 and 5e-3, on and true are one
                 first = levels.index(level)
-                raise PlanError(f"factor {key!r} in {where} gives level {level_label(level)!r} "
-                                f"twice (levels {first + 1} and {i + 1}); give each level once")
+                raise PlanError(f"levels {given[first]!r} and {given[i]!r} of {key!r} in {where} "
+                                f"are the same value, {level_label(level)}; give each level once")
             _config(base, {key: level}, where)
         out.append((key, levels))
     return out

@@ -20,7 +20,7 @@ from typing import Any
 import pandas as pd
 
 from ablations import export
-from ablations.studies import PAPER_ENVS, PlanError, Study, get_study
+from ablations.studies import PAPER_ENVS, PlanError, Study, study_of
 from algos.protocol import compare, refusal, study_protocols
 from algos.schema import RUN_KEYS, StudyMeta, newer_schema, run_name
 
@@ -78,14 +78,14 @@ def check_parts(parts: list[Part]) -> None:
     """Raise :class:`MergeError` unless ``parts`` are parts of one experiment."""
     first = parts[0]
     try:
-        study = get_study(first.meta["study"])
+        study = study_of(first.meta)
     except PlanError as exc:
         raise MergeError(f"part {first.label}: {exc}") from None
     for p in parts:
         if p.meta.get("finished") is None:
             raise MergeError(f"part {p.label} did not finish (meta.json 'finished' is null: its "
                              "last session was killed); run its command again, then merge")
-        for key in ("study", "budget", "overrides"):
+        for key in ("study", "budget", "overrides", "definition"):
             if p.meta.get(key) != first.meta.get(key):
                 raise MergeError(f"part {p.label} has {key} {_show(p.meta.get(key))}, expected "
                                  f"{_show(first.meta.get(key))} (as part {first.label})")
@@ -162,7 +162,7 @@ def merge(paths: list[str | Path], out: str | Path, command: str,
             raise MergeError(f"--out {out} is part {p.label}; merge into another folder")
     check_parts(parts)
     mismatches = check_measured_alike(parts, allow_mismatch)
-    study = get_study(parts[0].meta["study"])
+    study = study_of(parts[0].meta)
     for p in parts:
         add_missing_factors(p, study)
     variants = [v for v in study.variant_names if any(v in p.meta["variants"] for p in parts)]
@@ -213,7 +213,7 @@ def merged_meta(parts: list[Part], variants: list[str], envs: list[str],
         "envs": envs,
         "variants": variants,
         "baseline": variants[0],
-        "factors": list(get_study(first["study"]).factors),
+        "factors": list(study_of(first).factors),
         "command": command,
         # per key: the value every part shares, else each part's, e.g. for the commit
         "machine": {k: export.common_or_each([(label, m.get(k)) for label, m in machines])
@@ -243,6 +243,7 @@ def merged_meta(parts: list[Part], variants: list[str], envs: list[str],
                    or (p.meta.get("machine") or {}).get("commit"),
                    "runs": [run_name(*r) for r in p.trials[RUN_KEYS].itertuples(index=False)]}
                   for p in parts],
+        **({"definition": first["definition"]} if first.get("definition") else {}),
     }
 
 

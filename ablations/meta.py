@@ -109,6 +109,9 @@ def session_meta(plan: Plan, command, started, wall, records, resources, device,
         "trials_reused": len(reused),
         "reused": [r.provenance() for r in reused],
         **_comparability(reused),
+        # a user's study: its definition, so that resume, merge, reuse and the analysis
+        # rebuild it without the command or file that defined it
+        **({"definition": dict(plan.study.recorded)} if plan.study.recorded else {}),
     }
 
 

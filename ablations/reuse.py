@@ -33,7 +33,7 @@ from typing import Any
 import pandas as pd
 
 from ablations import export
-from ablations.studies import RUNTIME_FIELDS, Plan, PlanError, Trial, plan
+from ablations.studies import RUNTIME_FIELDS, Plan, PlanError, Trial, plan, study_of
 from algos.config import ConfigError, TD3Config
 from algos.protocol import compare, refusal, run_protocol, study_protocols
 from algos.schema import ID_COLUMNS, newer_schema, run_name, split_trial_dirname
@@ -175,13 +175,13 @@ def read_source(path: Path) -> Source:
 
 
 def rebuilt_config(meta: dict, variant: str, env: str, seed: int) -> dict | None:
-    """A trial's config from its folder's meta.json and today's study definitions (for
-    folders exported before configs.json); None if today's studies cannot rebuild it."""
+    """A trial's config from its folder's meta.json and today's study definitions, or the
+    one it records (for folders exported before configs.json); None if they cannot rebuild it."""
     steps = (meta.get("steps_by_env") or {}).get(env, meta.get("steps"))
     if isinstance(steps, dict):
         steps = steps.get(env)
     try:
-        p = plan(meta["study"], meta["budget"], envs=[env], seeds=[int(seed)],
+        p = plan(study_of(meta), meta["budget"], envs=[env], seeds=[int(seed)],
                  steps=steps, variants=[variant], overrides=meta.get("overrides") or {},
                  check_envs=False)
     except (PlanError, ConfigError, KeyError, TypeError):

@@ -36,7 +36,7 @@ from ablations import export
 from ablations.merge import merge
 from ablations.reuse import Reused, reuse
 from ablations.storage import read_identity, storage_root
-from ablations.studies import Plan, PlanError, plan
+from ablations.studies import Plan, PlanError, Study, plan
 from algos.schema import run_name
 from analysis.numbers import sequential_study as study_looks
 from analysis.numbers.load import validate_tidy
@@ -80,6 +80,7 @@ class Request:
     threshold: float | None = None  # the solved return (None: the envs' registered one)
     allow_mismatch: bool = False  # reuse runs measured differently (see ablations.reuse)
     until_look: int | None = None  # stop this command after that look (the study goes on)
+    spec: Study | None = None  # a user's study (--vary, a study file); None: built-in ``study``
 
     @property
     def study_dir(self) -> Path:
@@ -102,7 +103,7 @@ class Request:
 
 def first_plan(req: Request) -> Plan:
     """Look 1's plan, validated (PlanError/ConfigError on bad input, before anything runs)."""
-    p = plan(req.study, req.budget, envs=req.envs, seeds=req.seeds, steps=req.steps,
+    p = plan(req.spec or req.study, req.budget, envs=req.envs, seeds=req.seeds, steps=req.steps,
              variants=req.variants, overrides=req.overrides)
     baseline = p.study.variant_names[0]
     if p.variants[0] != baseline:
@@ -111,10 +112,17 @@ def first_plan(req: Request) -> Plan:
     if len(p.seeds) > req.design.max_seeds:
         raise SequentialError(f"look 1 has {len(p.seeds)} seeds, more than --max-seeds "
                               f"{req.design.max_seeds}")
-    if not study_looks.comparisons(p.study.name, p.variants, p.envs, baseline):
+    if not comparisons(p, baseline):
         raise SequentialError(f"study {p.study.name!r} with variants {', '.join(p.variants)} "
                               "has no arm to compare with its baseline")
     return p
+
+
+def comparisons(p: Plan, baseline: str) -> list:
+    """The comparisons the design decides: the study's claims (a built-in study's, or those
+    a user's definition records), else each arm on final return."""
+    return study_looks.comparisons(p.study.name, p.variants, p.envs, baseline,
+                                   p.study.definition)
 
 
 def solved_threshold(req: Request, p: Plan) -> float:
@@ -138,7 +146,7 @@ def next_plan(req: Request, seeds: dict[str, list[int]], grow: dict[str, int]) -
     new = {v: list(range(max(seeds[v]) + 1, max(seeds[v]) + 1 + n - len(seeds[v])))
            for v, n in grow.items()}
     union = sorted({s for ss in new.values() for s in ss})
-    p = plan(req.study, req.budget, envs=req.envs, seeds=union, steps=req.steps,
+    p = plan(req.spec or req.study, req.budget, envs=req.envs, seeds=union, steps=req.steps,
              variants=list(grow), overrides=req.overrides, check_envs=False)
     unwanted = {run_name(t.variant, t.env, t.seed) for t in p.trials if t.seed not in new[t.variant]}
     return p.without(unwanted)
@@ -234,7 +242,7 @@ def run_look(req: Request, k: int, p: Plan, runner: Callable | None, echo: Calla
 def design_identity(req: Request, p: Plan) -> dict[str, Any]:
     """What a resumed study must share with the one stored: the grid, the design and the
     family of comparisons (its size sets every boundary)."""
-    comps = study_looks.comparisons(p.study.name, p.variants, p.envs, p.variants[0])
+    comps = comparisons(p, p.variants[0])
     return {"study": p.study.name, "budget": p.budget.name, "envs": list(p.envs),
             "steps": p.steps, "first_seeds": list(p.seeds), "variants": list(p.variants),
             "overrides": p.identity()["overrides"], **req.design.to_dict(),
@@ -277,7 +285,7 @@ def run_until_decided(req: Request, runner: Callable | None = None,
     p = first = first_plan(req)
     threshold = solved_threshold(req, p)
     baseline = p.variants[0]
-    comps = study_looks.comparisons(p.study.name, p.variants, p.envs, baseline)
+    comps = comparisons(p, baseline)
     check_design(req, p, write=not dry_run)
     echo(f"group-sequential study {p.study.name}: "
          f"{study_looks.design_words(req.design, len(comps), len(first.seeds))}")
@@ -375,4 +383,5 @@ def request_from_args(args, overrides: dict, command: str) -> Request:
     return Request(args.study, args.budget, tuple(args.envs) if args.envs else None, args.seeds,
                    args.steps, tuple(args.variants) if args.variants else None, overrides,
                    design, Path(args.out), tuple(args.reuse or ()), args.storage, command,
-                   options, args.threshold, args.allow_mismatch, args.until_look)
+                   options, args.threshold, args.allow_mismatch, args.until_look,
+                   getattr(args, "spec", None))

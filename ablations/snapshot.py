@@ -26,7 +26,7 @@ import pandas as pd
 from ablations import export
 from ablations.meta import now
 from ablations.storage import IDENTITY_FILE
-from ablations.studies import Plan, PlanError, Trial, plan
+from ablations.studies import Plan, PlanError, Trial, plan, study_of
 from ablations.trainable import ATTEMPTS_FILE, DIVERGED_FILE
 from algos.schema import run_dirname, run_name, split_trial_dirname
 
@@ -45,7 +45,7 @@ def _read_json(path: Path, what: str) -> dict:
 
 def experiment_plan(experiment: Path) -> Plan:
     """The grid an experiment holds, rebuilt from its ``ablation.json`` (what ``run``
-    checks on resume) with today's study definitions."""
+    checks on resume) with today's study definitions, or the one it records (a user's)."""
     if not experiment.is_dir():
         raise PlanError(f"no experiment folder {experiment}")
     path = experiment / IDENTITY_FILE
@@ -57,7 +57,7 @@ def experiment_plan(experiment: Path) -> Plan:
     if missing:
         raise PlanError(f"{path} lacks {', '.join(missing)}: not an identity that python -m "
                         "ablations run wrote")
-    return plan(identity["study"], identity["budget"], envs=identity["envs"],
+    return plan(study_of(identity), identity["budget"], envs=identity["envs"],
                 seeds=identity["seeds"], steps=identity.get("steps"),
                 variants=identity["variants"], overrides=identity.get("overrides") or {},
                 check_envs=False)

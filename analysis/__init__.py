@@ -30,7 +30,8 @@ from .numbers.stats import (
     t_test_power,
     welch_p,
 )
-from .numbers.tables import aggregate, compare, factorial_effects, learning_curve, performance_profile
+from .numbers.factorial import factorial_effects
+from .numbers.tables import aggregate, compare, learning_curve, performance_profile
 
 __all__ = [
     "AnalysisError",

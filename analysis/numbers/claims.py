@@ -21,6 +21,7 @@ sections are in :mod:`analysis.writing.claim_sections`.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,8 +81,21 @@ CLAIMS: tuple[Claim, ...] = (
 ARM_SCORES = ("final_return", "auc", "steps_to_threshold", "frac_above_after")
 
 
-def claims_for(study: str) -> list[Claim]:
-    return [c for c in CLAIMS if c.study == study]
+def claims_for(study: str, definition: Mapping | None = None) -> list[Claim]:
+    """The claims a report of ``study`` tests: the design card's (:data:`CLAIMS`), then
+    those a user's study definition holds (``meta.json``'s ``definition``: each claim's
+    arm, score, direction +1/-1 and optionally its words, ``says``)."""
+    defined = [defined_claim(study, c) for c in (definition or {}).get("claims") or []]
+    return [c for c in CLAIMS if c.study == study] + defined
+
+
+def defined_claim(study: str, record: Mapping) -> Claim:
+    """A claim of a user's study definition, in the words a report quotes."""
+    arm, score, direction = record["arm"], record["score"], int(record["direction"])
+    word = "higher" if direction > 0 else "lower"
+    says = record.get("says") or f"{arm} scores {word} than the baseline on {score}"
+    return Claim(study, arm, says, score, direction, f"{arm} scores {word} on {score}", says,
+                 source="the study's definition")
 
 
 # ---- per-score comparisons ---------------------------------------------------------------

@@ -40,9 +40,11 @@ K_FINAL = 3  # final return: the mean of the last 3 evaluations, as the report's
 
 
 def comparisons(study: str, variants: Sequence[str], envs: Sequence[str],
-                baseline: str) -> list[Comparison]:
-    """The study's claims on arms it runs, per env, else each arm on final return."""
-    chosen = [c for c in claims.claims_for(study) if c.variant in variants and c.variant != baseline]
+                baseline: str, definition: Mapping | None = None) -> list[Comparison]:
+    """The study's claims on arms it runs, per env, else each arm on final return;
+    ``definition``: a user's study's, whose claims count too (``claims.claims_for``)."""
+    chosen = [c for c in claims.claims_for(study, definition)
+              if c.variant in variants and c.variant != baseline]
     several = len(envs) > 1
     out = []
     for env in envs:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import claims, family, storage, tables
+from . import claims, factorial, family, storage, tables
 from .errors import AnalysisError
 from .fork_authors import DEFAULT_REFERENCE
 from .formats import REPO_ROOT, display_path
@@ -155,7 +155,7 @@ def analyse(results: str | Path, options: ReportOptions,
     comparisons = tables.compare(scores, baseline, metrics)
     claim_tests, arms, claims_baseline = _claim_tables(study, scores, comparisons, baseline)
     comparisons, effects, claim_table, tests = family.correct(
-        comparisons, tables.factorial_effects(scores, metrics), claim_tests,
+        comparisons, _effects(study, scores, metrics), claim_tests,
         power=comparisons.attrs["power"])
     say("aggregates, 2x2 effects, learning curves and performance profiles")
     return Analysis(
@@ -181,6 +181,16 @@ def analyse(results: str | Path, options: ReportOptions,
     )
 
 
+def _effects(study: Study, scores: pd.DataFrame, metrics: list[str]) -> pd.DataFrame:
+    """The main effects and interactions of a factorial study, over the factors its meta.json
+    names (the levels' order from a user's study definition); a table without meta.json is
+    read as the components study's 2x2."""
+    meta = study.meta or {}
+    return factorial.factorial_effects(
+        scores, metrics, factors=meta.get("factors") or factorial.COMPONENT_FACTORS,
+        definition=meta.get("definition"))
+
+
 def _claim_tables(study: Study, scores: pd.DataFrame, comparisons: pd.DataFrame,
                   baseline: str) -> tuple[pd.DataFrame, pd.DataFrame, str]:
     """The study's claims' tests (uncorrected) and the arms table, against the baseline the
@@ -188,7 +198,7 @@ def _claim_tables(study: Study, scores: pd.DataFrame, comparisons: pd.DataFrame,
     --baseline-from`` adds (their comparisons are then computed among the study's own runs,
     and join the family as tests of their own)."""
     name = str(study.tidy["study"].iloc[0])
-    listed = claims.claims_for(name)
+    listed = claims.claims_for(name, (study.meta or {}).get("definition"))
     if not listed:
         return pd.DataFrame(), pd.DataFrame(), baseline
     imported = imported_variants(study)

@@ -1,5 +1,6 @@
 """Tables per variant x env built from per-run scores: aggregates with CIs, learning curves,
-comparisons against a baseline, 2x2 factorial effects and performance profiles. The
+comparisons against a baseline and performance profiles (a factorial study's effects are in
+:mod:`analysis.numbers.factorial`). The
 intervals come from :mod:`analysis.numbers.intervals` (they keep their coverage at 3 to 10 seeds)."""
 
 from __future__ import annotations
@@ -299,105 +300,6 @@ def _comparison_row(x, y, metric, env, variant, baseline, n_resamples, seed):
         "poi_ci_low": float(poi_low),
         "poi_ci_high": float(poi_high),
     }
-
-
-def _as_bool(values: pd.Series) -> pd.Series | None:
-    mapping = {
-        True: True,
-        False: False,
-        "true": True,
-        "false": False,
-        "1": True,
-        "0": False,  # (1 and 0 are covered by True and False: equal keys)
-        "yes": True,
-        "no": False,
-    }
-    converted = values.map(lambda v: mapping.get(v.strip().lower() if isinstance(v, str) else v))
-    return None if converted.isna().any() else converted.astype(bool)
-
-
-def factorial_cells(scores: pd.DataFrame, env: str) -> dict[tuple[bool, bool], str] | None:
-    """For the 2x2 components study: the variant of each (fork, bc) cell on ``env``, or
-    None when the scores do not hold both levels of both factors, one variant per cell."""
-    if "fork" not in scores or "bc" not in scores:
-        return None
-    in_env = scores[scores["env"] == env]
-    # Variants without the factors (an imported baseline, report --baseline-from) sit outside
-    # the 2x2.
-    in_env = in_env[in_env["fork"].notna() & in_env["bc"].notna()]
-    fork, bc = _as_bool(in_env["fork"]), _as_bool(in_env["bc"])
-    if fork is None or bc is None:
-        return None
-    cells: dict[tuple[bool, bool], set] = {}
-    for f, b, v in zip(fork, bc, in_env["variant"], strict=True):
-        cells.setdefault((f, b), set()).add(v)
-    if len(cells) != 4 or any(len(v) != 1 for v in cells.values()):
-        return None
-    return {key: next(iter(v)) for key, v in cells.items()}
-
-
-# Weights on the cell IQMs (td3, fork, bc, fork-bc). The interaction is on the main effects'
-# scale: half the difference between FORK's gain with BC on and with BC off, so that FORK's
-# gain is (main effect + interaction) with BC on and (main effect - interaction) with BC off.
-EFFECT_WEIGHTS = {
-    "FORK main effect": (-0.5, 0.5, -0.5, 0.5),
-    "BC main effect": (-0.5, -0.5, 0.5, 0.5),
-    "FORK x BC interaction": (0.5, -0.5, -0.5, 0.5),
-}
-EFFECT_NAMES = tuple(EFFECT_WEIGHTS)
-
-
-def factorial_effects(
-    scores: pd.DataFrame, metrics: str | Sequence[str] | None = None, *, alpha: float = stats.ALPHA
-) -> pd.DataFrame:
-    """Main effects of FORK and BC and their interaction in the 2x2 components study, on
-    the cell IQMs (means below 4 runs) of each metric (default: those of ``final_return``
-    and ``auc`` the scores have), per env. Each effect is a contrast of the four cells
-    (``EFFECT_WEIGHTS``): main effect = the factor's gain averaged over the other factor off
-    and on; interaction = half of (fork-bc - bc) - (fork - td3), on the main effects' scale.
-    95% CIs and a two-sided t test from each cell's own standard error (Welch-Satterthwaite
-    degrees of freedom); ``p_holm``: Holm-Bonferroni over every row of the table, the
-    control the comparisons use. Empty when the scores are not a full 2x2 over the ``fork``
-    and ``bc`` columns."""
-    if metrics is None:
-        metrics = [m for m in COMPARED_METRICS if m in scores.columns] or [COMPARED_METRICS[0]]
-    elif isinstance(metrics, str):
-        metrics = [metrics]
-    for metric in metrics:
-        _check_metric(scores, metric)
-    rows = []
-    keys = [(False, False), (True, False), (False, True), (True, True)]
-    for metric in metrics:
-        for env in _order(scores["env"]):
-            cells = factorial_cells(scores, env)
-            if cells is None:
-                continue
-            samples = [_values(scores, metric, cells[k], env) for k in keys]
-            if any(len(s) == 0 for s in samples):
-                continue
-            parts = [intervals.estimate_and_se(s, "iqm") for s in samples]
-            for name, weights in EFFECT_WEIGHTS.items():
-                estimate, se, df = intervals.contrast(parts, weights)
-                low, high = intervals.t_interval(estimate, se, df)
-                rows.append(
-                    {
-                        "env": env,
-                        "metric": metric,
-                        "effect": name,
-                        "estimate": float(estimate),
-                        "ci_low": float(low),
-                        "ci_high": float(high),
-                        "p": float(intervals.contrast_p(estimate, se, df)),
-                        "cells": ", ".join(
-                            f"{cells[key]} n={len(s)}" for key, s in zip(keys, samples, strict=True)
-                        ),
-                    }
-                )
-    columns = ["env", "metric", "effect", "estimate", "ci_low", "ci_high", "p", "p_holm", "cells"]
-    table = pd.DataFrame(rows, columns=[c for c in columns if c != "p_holm"])
-    table["p_holm"] = stats.holm_bonferroni(table["p"].to_numpy(float))
-    table.attrs["alpha"] = alpha
-    return table[columns]
 
 
 def performance_profile(

@@ -72,12 +72,14 @@ def budget_words(scores: pd.DataFrame, arms: tuple[str, str], env: str) -> str:
 
 
 def claims_section(study: str, scores: pd.DataFrame, table: pd.DataFrame, arms: pd.DataFrame,
-                   baseline: str, threshold: float, notes: dict | None = None) -> str:
+                   baseline: str, threshold: float, notes: dict | None = None,
+                   definition: dict | None = None) -> str:
     """The report's "The study's claim" and "Each arm against the baseline" sections from
     the tables behind them (``claims.csv`` with the family's verdicts, ``arms.csv``); empty
     for a study without claims. ``notes``: a sentence per (env, variant) to end its
-    verdicts with (the arms ran on different CPU models)."""
-    claims = claims_for(study)
+    verdicts with (the arms ran on different CPU models); ``definition``: a user's study's,
+    with claims of its own."""
+    claims = claims_for(study, definition)
     if not claims or table.empty:
         return ""
     notes = notes or {}

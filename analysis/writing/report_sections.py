@@ -200,12 +200,23 @@ def effects_section(a: Analysis) -> str:
     ]
     sizes = [int(x) for cells in a.effects["cells"] for x in re.findall(r"n=(\d+)", cells)]
     center = center_name(*sizes)
+    factors = a.effects.attrs.get("factors") or ["fork", "bc"]
+    if factors == ["fork", "bc"]:
+        title, words = "FORK x BC (2x2)", (
+            "Main effect: the factor's gain averaged over the other factor off and on. "
+            "Interaction, on the same scale: half of (fork-bc - bc) - (fork - td3), so FORK's "
+            "gain is the main effect plus the interaction with BC on and minus it with BC off.")
+    else:  # any other factorial (analysis.numbers.factorial)
+        title, words = f"{' x '.join(factors)} ({a.effects.attrs.get('design', '')})", (
+            "Main effect: a level's gain over its factor's first level (a switch's: off), "
+            "averaged over the other factors' levels. Interaction, on the same scale: half the "
+            "difference between one factor's gain at the other's level and at its first level, "
+            "so on a 2x2 the first factor's gain is the main effect plus the interaction at the "
+            "other's level and minus it at its first.")
     return (
-        f"## FORK x BC (2x2) effects\n\nOn the {center} of each cell"
+        f"## {title} effects\n\nOn the {center} of each cell"
         + (" (the IQM of fewer than 4 runs is the mean)" if center == "mean" else "")
-        + ". Main effect: the factor's gain averaged over the other factor off and on. "
-        "Interaction, on the same scale: half of (fork-bc - bc) - (fork - td3), so FORK's gain "
-        "is the main effect plus the interaction with BC on and minus it with BC off. 95% CIs "
+        + f". {words} 95% CIs "
         "and t tests from each cell's own spread (Welch-Satterthwaite degrees of freedom); "
         "the flag is Holm-Bonferroni corrected over the report's one family of tests (above)."
         "\n\n"
@@ -308,7 +319,8 @@ def study_claims(a: Analysis) -> tuple[str, pd.DataFrame, pd.DataFrame]:
     own = own_runs(a.study, a.scores)
     text = claim_sections.claims_section(name, own, a.claims, a.arms, a.claims_baseline,
                                  a.options.threshold,
-                                 cpu_notes(a.study.meta, a.scores, a.claims_baseline))
+                                 cpu_notes(a.study.meta, a.scores, a.claims_baseline),
+                                 (a.study.meta or {}).get("definition"))
     return text, a.claims, a.arms
 
 
