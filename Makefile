@@ -179,8 +179,9 @@ design-card-baseline: venv
 
 ABLATION_EXTRA ?=
 
-# make ablation-STUDY runs that study (`python -m ablations list` names them); an unknown
-# name gets the CLI's one-line error. Not in .PHONY: make skips pattern rules for those.
+# make ablation-STUDY runs that study (`python -m ablations list` names them): a built-in one
+# or a study file committed as studies/STUDY.toml; an unknown name gets the CLI's one-line
+# error. Not in .PHONY: make skips pattern rules for those.
 ablation-%: venv
 	$(PY) -m ablations run $* $(ABLATION_ARGS) $(ABLATION_EXTRA)
 

@@ -259,7 +259,11 @@ def _arms(data: Mapping[str, Any], base: str, where: str) -> list[Variant]:
         keys = [check_key(str(k), where) for k in sets]
         overrides = {k: parse_value(k, v, where) for k, v in zip(keys, sets.values())}
         if "name" in a:
-            name = check_name(a["name"], where)
+            name = a["name"]
+            # a run is named variant/env/sSEED: no '/' in it, nor spaces (one word on the CLI)
+            if not isinstance(name, str) or not name or "/" in name or len(name.split()) != 1:
+                raise PlanError(f"bad arm name {name!r} in {where}: expected one word without '/', "
+                                "e.g. lr=0.001")
         elif overrides:
             name = "+".join(f"{k}={level_label(v)}" for k, v in overrides.items())
         else:

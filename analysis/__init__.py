@@ -16,6 +16,7 @@ matplotlib; this package alone does not.
 """
 
 from .numbers.errors import AnalysisError
+from .numbers.factorial import factorial_effects
 from .numbers.fork_authors import import_results, load_reference_curves, read_fork_authors
 from .numbers.load import Study, load_episodes, load_results, load_study
 from .numbers.scores import score_runs
@@ -30,7 +31,6 @@ from .numbers.stats import (
     t_test_power,
     welch_p,
 )
-from .numbers.factorial import factorial_effects
 from .numbers.tables import aggregate, compare, learning_curve, performance_profile
 
 __all__ = [

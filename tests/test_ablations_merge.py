@@ -36,17 +36,19 @@ def _record(trial, trial_id: str) -> export.TrialRecord:
 def make_part(root: Path, variants: list[str], envs=("BipedalWalker-v3",), *, budget="quick",
               steps=None, overrides=None, commit="aaaaaaa", started="2026-12-01T10:00:00+00:00",
               wall=100.0, study="components", seeds=2) -> Path:
-    """An exported study folder as ``python -m ablations run`` writes it: root/<study>/."""
+    """An exported study folder as ``python -m ablations run`` writes it: root/<study>/;
+    ``study``: a built-in study's name or a user's :class:`ablations.studies.Study`."""
     p = plan(study, budget, envs=list(envs), seeds=seeds, steps=steps, variants=variants,
              overrides=overrides, check_envs=False)
+    name = p.study.name
     records = [_record(t, f"{root.name}_{i:05d}") for i, t in enumerate(p.trials)]
     machine = {"cpu": "AMD EPYC", "cores": 2, "commit": commit, "hostname": "vm"}
-    command = f"python -m ablations run {study} --variants {' '.join(variants)} --out {root}"
+    command = f"python -m ablations run {name} --variants {' '.join(p.variants)} --out {root}"
     meta = meta_module.session_meta(p, command, started, wall, records, {"CPU": 2.0}, "cpu", 1, 0,
-                      str(root / study), machine)
-    meta_module.carry_sessions(meta, root / study / "meta.json", resumed=False)
-    export.write_all(root / study, p, records, meta)
-    return root / study
+                      str(root / name), machine)
+    meta_module.carry_sessions(meta, root / name / "meta.json", resumed=False)
+    export.write_all(root / name, p, records, meta)
+    return root / name
 
 
 def run_merge(capsys, *args) -> tuple[int, str, str]:
