@@ -1,4 +1,5 @@
-"""``python -m ablations list``, ``python -m ablations run STUDY --budget B ...``,
+"""``python -m ablations list``, ``python -m ablations run STUDY --budget B ...`` (STUDY: a
+built-in study, a study file, or none with ``--vary KEY=V1,V2 --name NAME``),
 ``python -m ablations merge PART_DIR ... --out DIR`` (one study from parts run separately) and
 ``python -m ablations export EXPERIMENT --out DIR`` (the tables of a study still running) and
 ``python -m ablations keep RUNS --out DIR`` (finished runs no report holds yet, kept in the
@@ -46,6 +47,9 @@ examples:
   python -m ablations list
   python -m ablations run components --budget smoke
   python -m ablations run init --budget quick --envs BipedalWalker-v3 --seeds 2
+  python -m ablations run --vary tau=0.005,0.02 --name tau --budget smoke --envs Pendulum-v1
+  python -m ablations run --vary init=xavier,orthogonal --vary hidden=400-300,256-256 --name ih
+  python -m ablations run studies/init-hidden.toml     (a committed file also by name: init-hidden)
   RAY_ADDRESS=head-node:6379 python -m ablations run all --budget paper --storage /shared/results
   python -m ablations merge results/part1/components results/part2/components --out results/components
   python -m ablations export results/components --out results/components-so-far

@@ -10,9 +10,18 @@ the identity of stored experiments, which then no longer resume.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 FEED_FORWARD = ("td3", "td3-fork", "td3-bc", "td3-fork-bc")
+
+
+def one_factor(name: str, field: str, levels: Sequence[Any], description: str) -> dict[str, Any]:
+    """The entry of a one-factor study of ``field`` on the base agent: ``levels`` as a study
+    file writes them (``True``, ``"q"``, ``"400-300"``), the first the base agent's default."""
+    return {"name": name, "description": description,
+            "factors": [{"key": field, "levels": list(levels)}]}
+
 
 BUILT_IN: list[dict[str, Any]] = [
     {"name": "components", "description": "the 2x2 of FORK x BC on TD3",

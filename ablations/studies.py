@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ablations.budgets import BUDGETS, Budget, scaled_warmup
-from ablations.builtin_studies import BUILT_IN
+from ablations.builtin_studies import BUILT_IN, one_factor
 from ablations.definitions import (
     BASE_PRESET,
     RUNTIME_FIELDS,
@@ -122,8 +122,7 @@ def register_one_factor(name: str, field: str, levels: Sequence[Any], descriptio
     every command that takes a study name. PlanError on a name taken or bad levels."""
     if name in STUDIES:
         raise PlanError(f"study {name!r} already exists; choose another name")
-    entry = {"name": name, "description": description,
-             "factors": [{"key": field, "levels": list(levels)}]}
+    entry = one_factor(name, field, levels, description)
     study = build_study(entry, where=f"built-in study {name!r}")
     base = make_config(BASE_PRESET)
     if study.variants[0].nominal_config() != base:

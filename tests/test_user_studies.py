@@ -316,3 +316,54 @@ def test_register_one_factor_adds_a_built_in_study_after_the_others(restored_tab
         register_one_factor("tau2", "tau", (0.01, 0.005), "not the default first")
     with pytest.raises(PlanError, match="unknown setting 'tua'"):
         register_one_factor("tua", "tua", (1, 2), "a typo")
+
+
+def test_a_users_study_runs_until_decided_and_resumes_by_its_name(tmp_path):
+    from ablations.sequential import Request, run_until_decided
+    from analysis.numbers.sequential import Design
+    from tests.sequential_fakes import FakeRunner
+
+    st = read_study_file(write(tmp_path, TAU_FILE))
+    fake = FakeRunner({"tau=0.005": (300, 20), "tau=0.02": (200, 20), "lr=0.001": (300, 20)})
+    req = Request(st.name, "smoke", (ENV,), 3, 3000, None, {}, Design(max_seeds=5), tmp_path / "out",
+                  command="python -m ablations run mine.toml --until-decided", threshold=300.0,
+                  spec=st)
+    assert run_until_decided(req, runner=fake, echo=lambda _: None) == 0
+    meta = json.loads((tmp_path / "out" / st.name / "meta.json").read_text())
+    assert meta["definition"] == st.definition
+    (c,) = meta["sequential"]["comparisons"]  # the file's one claim, not each arm
+    assert (c["arm"], c["score"], c["verdict"]) == ("tau=0.02", "final_return", "supported")
+    again = resolve(st.name, None, None, None, None, tmp_path / "out")
+    assert same_arms(again, st)
+    trained = len(fake.trained)
+    resumed = Request(**{**req.__dict__, "spec": again})
+    assert run_until_decided(resumed, runner=fake, echo=lambda _: None) == 0
+    assert len(fake.trained) == trained  # every look read back, nothing trained again
+
+
+@pytest.mark.slow  # two tiny training runs through Ray Tune, a resume and a report
+def test_a_vary_study_trains_resumes_by_name_and_reports(tmp_path):
+    import subprocess
+    import sys
+
+    from tests.test_ablations_tune import TINY_CLI
+
+    repo = Path(__file__).resolve().parents[1]
+    common = ["--budget", "smoke", "--envs", ENV, "--seeds", "1", "--steps", "600", *TINY_CLI,
+              "--out", str(tmp_path / "out")]
+
+    def cli(*args):
+        return subprocess.run([sys.executable, "-m", *args], cwd=repo, capture_output=True,
+                              text=True, timeout=600)
+
+    first = cli("ablations", "run", "--vary", "tau=0.005,0.02", "--name", "tau", *common)
+    assert first.returncode == 0, first.stderr[-2000:]
+    again = cli("ablations", "run", "tau", *common)  # the recorded study, the same experiment
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert "study tau (tau 0.005 vs 0.02 (on td3-fork-bc))" in again.stdout
+    assert "2 of 2 trials finished" in again.stdout
+    report = cli("analysis", "report", str(tmp_path / "out" / "tau"), "--out", str(tmp_path / "r"),
+                 "--threshold", "-200")
+    assert report.returncode == 0, report.stderr[-2000:]
+    readme = (tmp_path / "r" / "README.md").read_text()
+    assert "# Study `tau`" in readme and "tau=0.02" in readme
