@@ -1,6 +1,8 @@
 """The built-in studies, as data: one entry per study, with the keys of a study file
 (:mod:`ablations.definitions`). :mod:`ablations.studies` builds them in this order, then
-``all``, the union of them; ``register_one_factor`` there appends further one-factor studies.
+``all``, the union of them. A component declared in :mod:`algos.components` brings its own
+one-factor study here (before ``memory``); ``register_one_factor`` in
+:mod:`ablations.studies` appends further ones at run time.
 
 The first level of every factor is the base agent's default, so that the baseline of each
 one-factor study is the same td3-fork-bc run (checked by tests/test_ablations_cli.py), and
@@ -12,6 +14,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from typing import Any
+
+from algos import components
 
 FEED_FORWARD = ("td3", "td3-fork", "td3-bc", "td3-fork-bc")
 
@@ -51,6 +55,8 @@ BUILT_IN: list[dict[str, Any]] = [
     {"name": "schedule",
      "description": "one update per env step vs all updates at the end of each episode",
      "factors": [{"key": "update_schedule", "levels": ["step", "episode"]}]},
+    # Each declared component's own study (algos.components), from its declaration.
+    *(one_factor(s.name, s.setting, s.levels, s.description) for s in components.studies()),
     # Baseline: the study's agent; compare td3 with lstm-td3 by reporting with --baseline td3.
     {"name": "memory", "description": "LSTM memory in actor and critics, with and without FORK+BC",
      "columns": ["memory", "fork", "bc"],

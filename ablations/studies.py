@@ -31,6 +31,7 @@ from ablations.definitions import (
     column_value,
     level_label,
 )
+from algos import components
 from algos.cli import unknown_name
 from algos.config import (
     SETTING_KINDS,
@@ -47,8 +48,9 @@ from algos.schema import run_name
 
 PAPER_ENVS = ("BipedalWalker-v3", "BipedalWalkerHardcore-v3")
 # Settings added after experiments had been stored: while at these defaults they are left out
-# of an experiment's identity, so an experiment stored before they existed still resumes.
-LATER_DEFAULTS = {"failure_rule": "bank", "bc_normalise": "q"}
+# of an experiment's identity, so an experiment stored before they existed still resumes. A
+# component's own (algos.components) say so in their declaration.
+LATER_DEFAULTS = {"failure_rule": "bank", **components.later_defaults()}
 
 
 # ---- studies -----------------------------------------------------------------------------

@@ -31,10 +31,15 @@ def describe(name: str) -> dict:
             "member_of": {k: list(x) for k, x in st.member_of.items()}}
 
 
-def test_the_built_in_studies_come_first_in_their_order():
-    order = [n for n in PINNED["order"] if n != "all"]
-    assert list(STUDIES)[: len(order)] == order
-    assert "all" in STUDIES
+def in_order(old: list, now: list) -> bool:
+    """Whether ``now`` holds every item of ``old``, in its order (others may come between)."""
+    kept = [x for x in now if x in old]
+    return kept == old
+
+
+def test_the_built_in_studies_keep_their_order():
+    """Studies added later (a declared component's) may come between; 'all' comes last."""
+    assert in_order(PINNED["order"], list(STUDIES)) and list(STUDIES)[-1] == "all"
 
 
 @pytest.mark.parametrize("name", [n for n in PINNED["order"] if n != "all"])
@@ -48,20 +53,19 @@ def test_a_built_in_study_keeps_its_arms_and_identities(name):
 
 
 def test_the_union_keeps_the_arms_it_had():
-    """Studies added later add arms to 'all' after its own; the arms it had keep their
-    names, order, configs and memberships."""
+    """Studies added later add arms to 'all'; the arms it had keep their names, order,
+    configs and memberships, so that 'all' with those variants plans what it planned."""
     pinned = PINNED["studies"]["all"]
     old = [v["name"] for v in pinned["variants"]]
     now = describe("all")
-    assert [v["name"] for v in now["variants"]][: len(old)] == old
-    assert now["factors"][: len(pinned["factors"])] == pinned["factors"]
+    assert in_order(old, [v["name"] for v in now["variants"]])
+    assert in_order(pinned["factors"], now["factors"])
     kept = {v["name"]: v for v in now["variants"]}
     for v in pinned["variants"]:
         assert {k: kept[v["name"]][k] for k in ("preset", "overrides")} == \
             {k: v[k] for k in ("preset", "overrides")}
         assert {f: kept[v["name"]]["levels"][f] for f in pinned["factors"]} == v["levels"]
-        assert now["member_of"][v["name"]][: len(pinned["member_of"][v["name"]])] == \
-            pinned["member_of"][v["name"]]
+        assert in_order(pinned["member_of"][v["name"]], now["member_of"][v["name"]])
     for budget in BUDGETS:
         for label, envs in ENVS.items():
             got = plan("all", budget, envs=envs, variants=old).identity()["configs_sha256"]
