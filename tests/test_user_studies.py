@@ -339,6 +339,13 @@ def test_a_users_study_runs_until_decided_and_resumes_by_its_name(tmp_path):
     resumed = Request(**{**req.__dict__, "spec": again})
     assert run_until_decided(resumed, runner=fake, echo=lambda _: None) == 0
     assert len(fake.trained) == trained  # every look read back, nothing trained again
+    from analysis.writing.report import ReportOptions, write_report
+
+    report = write_report(tmp_path / "out" / st.name, tmp_path / "r",
+                          ReportOptions(reference=None, threshold=300.0), render_figures=False)
+    readme = (report / "README.md").read_text()
+    said = "the study's definition: tau=0.02 scores lower than the baseline on final_return"
+    assert readme.count(said) == 2  # the sequential verdict and the claims section quote it
 
 
 @pytest.mark.slow  # two tiny training runs through Ray Tune, a resume and a report

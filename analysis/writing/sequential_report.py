@@ -98,16 +98,16 @@ def _mismatches(seq: Mapping, state: State) -> list[str]:
     return out
 
 
-def _claim(study: str, c: Comparison) -> claims.Claim | None:
-    return next((x for x in claims.claims_for(study) if (x.variant, x.score) == (c.arm, c.score)),
-                None)
+def _claim(study: str, c: Comparison, definition: Mapping | None = None) -> claims.Claim | None:
+    return next((x for x in claims.claims_for(study, definition)
+                 if (x.variant, x.score) == (c.arm, c.score)), None)
 
 
 def _verdict_line(study: str, state: State, c: Comparison, baseline: str, looks, envs: int,
-                  threshold: float) -> str:
+                  threshold: float, definition: Mapping | None = None) -> str:
     history = state.history[c.name]
     last = history[-1]
-    claim = _claim(study, c)
+    claim = _claim(study, c, definition)
     where = f" on {c.env}" if envs > 1 else ""
     words = verdict(state, c)
     said = (f", {claim.source}: {claim.quote}; the claim holds if {claim.reading}" if claim
@@ -191,8 +191,9 @@ def section(study: str, meta: Mapping | None, tidy: pd.DataFrame) -> str:
     if wrong:
         lines += [f"**Warning**: recomputed from the data, these decisions differ from those "
                   f"recorded when the study ran: {'; '.join(wrong)}.", ""]
-    lines += [_verdict_line(study, state, c, baseline, looks, envs, threshold) for c in comps
-              if state.history[c.name]]
+    lines += [_verdict_line(study, state, c, baseline, looks, envs, threshold,
+                            (meta or {}).get("definition"))
+              for c in comps if state.history[c.name]]
     lines += ["", _runs_line(looks, d.max_seeds) + _next_look(state, looks, baseline, tidy), "",
               _table(state, looks, baseline)]
     return "\n".join(lines)
@@ -274,7 +275,7 @@ def claim_lines(folder_name: str, meta: Mapping) -> list[str]:
     threshold = float(seq["design"]["threshold"])
     lines = [""]
     for rec in seq["comparisons"]:
-        claim = next((x for x in claims.claims_for(folder_name)
+        claim = next((x for x in claims.claims_for(folder_name, meta.get("definition"))
                       if (x.variant, x.score) == (rec["arm"], rec["score"])), None)
         whose = ("This harness's hypothesis" if claim and claim.source != "the study"
                  else "The study's claim" if claim else "The comparison")
