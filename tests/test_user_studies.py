@@ -348,7 +348,7 @@ def test_a_users_study_runs_until_decided_and_resumes_by_its_name(tmp_path):
     assert readme.count(said) == 2  # the sequential verdict and the claims section quote it
 
 
-@pytest.mark.slow  # two tiny training runs through Ray Tune, a resume and a report
+@pytest.mark.slow  # four tiny training runs through Ray Tune, a resume and a report
 def test_a_vary_study_trains_resumes_by_name_and_reports(tmp_path):
     import subprocess
     import sys
@@ -356,7 +356,7 @@ def test_a_vary_study_trains_resumes_by_name_and_reports(tmp_path):
     from tests.test_ablations_tune import TINY_CLI
 
     repo = Path(__file__).resolve().parents[1]
-    common = ["--budget", "smoke", "--envs", ENV, "--seeds", "1", "--steps", "600", *TINY_CLI,
+    common = ["--budget", "smoke", "--envs", ENV, "--seeds", "2", "--steps", "600", *TINY_CLI,
               "--out", str(tmp_path / "out")]
 
     def cli(*args):
@@ -368,7 +368,7 @@ def test_a_vary_study_trains_resumes_by_name_and_reports(tmp_path):
     again = cli("ablations", "run", "tau", *common)  # the recorded study, the same experiment
     assert again.returncode == 0, again.stderr[-2000:]
     assert "study tau (tau 0.005 vs 0.02 (on td3-fork-bc))" in again.stdout
-    assert "2 of 2 trials finished" in again.stdout
+    assert "4 of 4 trials finished" in again.stdout
     report = cli("analysis", "report", str(tmp_path / "out" / "tau"), "--out", str(tmp_path / "r"),
                  "--threshold", "-200")
     assert report.returncode == 0, report.stderr[-2000:]
