@@ -146,3 +146,24 @@ def test_a_users_2x2_report_has_its_interaction_row_in_the_one_family(tmp_path):
     assert len(effects) == 6  # 3 effects x (final return, AUC)
     assert "the 2x2 effects (6)" in readme  # in the report's one Holm family
     assert effects["p_holm"].notna().all()
+
+
+def test_a_users_2x2_keeps_its_effects_beside_an_imported_baseline(tmp_path):
+    """report --baseline-from: the imported runs have no factor columns and sit outside."""
+    from analysis.__main__ import main
+    from tests.test_analysis_importers import ENV, write_run
+
+    st = parse_vary(["init=xavier,orthogonal", "hidden=400-300,256-256"], "ih", None)
+    p = plan(st, "smoke", envs=[ENV], seeds=2, steps=20_000, check_envs=False)
+    FakeRunner({v: (100.0 + 30 * i, 20.0) for i, v in enumerate(p.variants)})(p, out=tmp_path)
+    for i in (1, 2):
+        write_run(tmp_path / "logs" / "td3" / f"{ENV}_{i}", [5000, 10000, 15000, 20000],
+                  [[-100.0], [0.0], [100.0], [200.0 + i]])
+    assert main(["import", str(tmp_path / "logs"), "--out", str(tmp_path / "sb3")]) == 0
+    out = tmp_path / "report"
+    assert main(["report", str(tmp_path / "ih"), "--out", str(out), "--reference", "none",
+                 "--baseline-from", str(tmp_path / "sb3"), "--allow-mismatch"]) == 0
+    assert set(pd.read_csv(out / "comparisons.csv")["baseline"]) == {"sb3-td3"}
+    effects = pd.read_csv(out / "effects.csv")
+    assert "init=orthogonal x hidden=256-256 interaction" in set(effects["effect"])
+    assert "sb3-td3" not in effects["cells"].iloc[0]
