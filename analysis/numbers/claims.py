@@ -78,6 +78,15 @@ CLAIMS: tuple[Claim, ...] = (
           source="this harness's hypothesis (shaping is not on the design card)"),
 )
 
+# The studies without claims, by the one comparison their report exists for: report folder
+# -> (arm, score, the question in a few words); the arm is compared with the baseline.
+HEADLINE_COMPARISONS = {
+    "components": ("td3-fork-bc", "final_return", "FORK+BC together vs plain TD3"),
+    "failure-replay": ("failure_replay=off", "final_return", "without 5:1 failure replay"),
+    "schedule": ("update_schedule=episode", "final_return",
+                 "updates in a burst per episode, not per step"),
+}
+
 ARM_SCORES = ("final_return", "auc", "steps_to_threshold", "frac_above_after")
 
 
@@ -95,7 +104,7 @@ def defined_claim(study: str, record: Mapping) -> Claim:
     word = "higher" if direction > 0 else "lower"
     says = record.get("says") or f"{arm} scores {word} than the baseline on {score}"
     return Claim(study, arm, says, score, direction, f"{arm} scores {word} on {score}", says,
-                 source="the study's definition")
+                 source="the study")
 
 
 # ---- per-score comparisons ---------------------------------------------------------------
