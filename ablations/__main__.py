@@ -166,6 +166,7 @@ def _parser() -> argparse.ArgumentParser:
     _sequential_arguments(r)
 
     _table_commands(sub)
+    p.set_defaults(run_parser=r)
     return p
 
 
@@ -458,6 +459,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         _parser().print_help()
         return 2
+    if args.command == "run" and args.study is None and not args.vary:
+        args.run_parser.error("the following arguments are required: study (or --vary "
+                              "KEY=V1,V2 --name NAME)")
     try:
         if args.command == "list":
             return _list(args)

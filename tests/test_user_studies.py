@@ -25,7 +25,10 @@ INIT_HIDDEN = ["init=xavier,orthogonal", "hidden=400-300,256-256"]
 
 
 def run_cli(capsys, *args) -> tuple[int, str, str]:
-    code = main(["run", *map(str, args)])
+    try:
+        code = main(["run", *map(str, args)])
+    except SystemExit as exc:  # a usage error, from argparse
+        code = exc.code
     captured = capsys.readouterr()
     return code, captured.out, captured.err
 
@@ -98,7 +101,7 @@ OUT = "--out"
      "unknown base preset 'td4' in --vary; valid: td3, "),
     (["components", "--vary", "tau=0.005,0.02", "--name", "t"], "give a study ('components') or --vary"),
     (["components", "--base", "td3"], "--base goes with --vary"),
-    ([], "give a study to run"),
+    ([], "the following arguments are required: study (or --vary KEY=V1,V2 --name NAME)"),
 ])
 def test_bad_vary_input_is_one_line_exit_2_and_nothing_runs(capsys, tmp_path, args, message):
     out = tmp_path / "out"
