@@ -20,10 +20,13 @@ from ablations.definitions import BASE_PRESET, PlanError, Study, build_study, ch
 from ablations.studies import STUDIES
 from algos.cli import unknown_name
 
-try:  # the standard library's from Python 3.11; tomli, its original, before
+try:  # the standard library's from Python 3.11; tomli, its original, before (if installed)
     import tomllib
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
+    try:
+        import tomli as tomllib
+    except ModuleNotFoundError:
+        tomllib = None  # --vary and the built-in studies need no TOML; a study file does
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 STUDY_FOLDER = REPO_ROOT / "studies"  # committed study files: run by name, listed by list
@@ -92,6 +95,9 @@ def read_study_file(path: str | Path) -> Study:
     """The study a TOML file defines (PlanError naming the file on any bad value)."""
     path = Path(path)
     where = shown(path)
+    if tomllib is None:  # pragma: no cover - Python 3.10 without tomli
+        raise PlanError(f"reading study file {where} needs Python 3.11 or later (tomllib), or "
+                        "tomli installed (pip install tomli)")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
