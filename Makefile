@@ -29,7 +29,7 @@ export SDL_VIDEODRIVER ?= dummy
 ABLATION_ARGS = --budget $(BUDGET) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(ENVS),--envs $(ENVS)) --out $(RESULTS)
 
 .PHONY: venv constraints test test-fast lint bench report check-reports readme flags walker \
-	walker-report hardcore-report hardcore-falls ablation-smoke design-card \
+	walker-report hardcore-report hardcore-falls hardcore-bc ablation-smoke design-card \
 	design-card-reports design-card-baseline design-card-keep
 
 $(VENV)/.installed: pyproject.toml $(CONSTRAINTS)
@@ -130,6 +130,20 @@ hardcore-report: venv
 hardcore-falls: venv
 	$(PY) -m algos.falls $(HARDCORE_RUNS)/runs/*/ --episodes $(HARDCORE_EPISODES) \
 		--jobs $(HARDCORE_JOBS) --reuse --gif --out reports/hardcore
+
+# The Hardcore BC study (studies/hardcore-bc.toml): td3-fork against td3-fork-bc, against
+# td3-fork-bc with a clone term four times weaker (alpha 10) and with the Q-filtered clone
+# term, group-sequential from 2 to at most 6 seeds per arm at the paper budget, outside the
+# repository (about 2.5 hours of a core per run; re-running the command resumes). Look 1
+# reuses the committed reports/hardcore runs of the first two arms, and the finished runs of
+# the same configs in the exported study folders below HARDCORE_BC_RUNS (the new arms' look
+# 1 run there as bc-alpha and bc-filter studies: let those commands end first).
+HARDCORE_BC_RUNS ?= ../runs/hardcore-bc
+HARDCORE_BC_REUSE ?= $(patsubst %/meta.json,%,$(wildcard $(HARDCORE_BC_RUNS)/*/meta.json))
+hardcore-bc: venv
+	$(PY) -m ablations run hardcore-bc --budget paper --envs BipedalWalkerHardcore-v3 \
+		--seeds 2 --until-decided --max-seeds 6 --cpus-per-trial 1 \
+		--reuse reports $(HARDCORE_BC_REUSE) --out $(HARDCORE_BC_RUNS) $(ABLATION_EXTRA)
 
 # The design card's studies, group-sequential (ablations/README.md, "Until decided"): each on
 # BipedalWalker-v3 at 150k steps, from its committed 3 seeds (look 1, reused from reports/)
