@@ -1,0 +1,96 @@
+"""Where each run of long experiments stands, on one Markdown page, without Ray:
+``python -m ablations.progress EXPERIMENT [EXPERIMENT ...] --out FILE.md``.
+
+For a study that takes days: its runs so far (read from the run folders as ``ablations
+export`` reads them, so nothing in the experiments changes), one row per planned run with its
+status, steps, episodes and returns so far, and the commands that resume each experiment.
+Committed beside a study's report while it runs, it keeps a record of where the runs were.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+from ablations.meta import now
+from ablations.snapshot import _read_json, experiment_plan, experiment_records
+from ablations.studies import PlanError
+from algos.cli import OneLineParser, fail
+from algos.schema import run_name
+
+COLUMNS = ("run", "status", "env steps", "episodes", "last eval return", "best eval return",
+           "mean of the last 100 episodes")
+
+
+def _number(value: float) -> str:
+    return "" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.1f}"
+
+
+def run_rows(experiment: Path) -> list[tuple[str, ...]]:
+    """One row per planned run of ``experiment``, in its plan's order (pending: no folder)."""
+    p = experiment_plan(experiment)
+    records, pending = experiment_records(experiment, p)
+    by_name = {r.name: r for r in records}
+    rows = []
+    for t in p.trials:
+        name = run_name(t.variant, t.env, t.seed)
+        r = by_name.get(name)
+        if r is None:
+            rows.append((name, "pending", "", "", "", "", ""))
+            continue
+        evals = r.progress["eval_return_mean"] if r.progress is not None else None
+        returns = r.episodes["return"] if r.episodes is not None else None
+        rows.append((name, r.status, f"{r.last_step or 0:,}",
+                     f"{0 if returns is None else len(returns):,}",
+                     _number(None if evals is None or evals.empty else float(evals.iloc[-1])),
+                     _number(None if evals is None or evals.empty else float(evals.max())),
+                     _number(None if returns is None or returns.empty
+                             else float(returns.tail(100).mean()))))
+    return rows
+
+
+def page(experiments: list[Path], title: str) -> str:
+    lines = [f"# {title}", "", f"In progress: the runs as they stood at {now()}, read from "
+             "their run folders by `python -m ablations.progress`. Nothing here is a result yet.",
+             ""]
+    for experiment in experiments:
+        meta = _read_json(experiment / "meta.json", "the experiment's meta.json")
+        machine = meta.get("machine") or {}
+        lines += [f"## {meta.get('study')} ({experiment.name})", "",
+                  f"- experiment: `{meta.get('experiment_path') or experiment}`",
+                  f"- command (re-run it from where it ran to resume): `{meta.get('command')}`",
+                  f"- budget {meta.get('budget')}, seeds {meta.get('seeds')}, started "
+                  f"{meta.get('started')}",
+                  f"- machine: {machine.get('cpu')}, {machine.get('cores')} cores, torch "
+                  f"{machine.get('torch')}, commit {machine.get('commit')}", "",
+                  "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+        lines += ["| " + " | ".join(row) + " |" for row in run_rows(experiment)]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = OneLineParser(prog="python -m ablations.progress",
+                           description="where each run of long experiments stands, as Markdown")
+    parser.add_argument("experiments", nargs="+", metavar="EXPERIMENT",
+                        help="experiment folders, OUT/<study>/ (each holds ablation.json)")
+    parser.add_argument("--out", required=True, metavar="FILE", help="the Markdown page")
+    parser.add_argument("--title", default="Runs in progress", help="the page's title")
+    args = parser.parse_args(argv)
+    try:
+        text = page([Path(e).resolve() for e in args.experiments], args.title)
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n", encoding="utf-8")
+    except (PlanError, json.JSONDecodeError) as exc:
+        return fail(str(exc), 2)
+    except OSError as exc:
+        return fail(f"cannot write or read a file: {exc}", 1)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""python -m ablations.progress: one row per planned run of an experiment still running."""
+
+import subprocess
+import sys
+
+from ablations.progress import run_rows
+from tests.test_ablations_snapshot import ROOT, _experiment
+
+
+def test_each_planned_run_has_its_status_and_numbers_so_far(tmp_path):
+    rows = {row[0]: row for row in run_rows(_experiment(tmp_path))}
+    assert list(rows) == ["td3/Pendulum-v1/s0", "td3/Pendulum-v1/s1", "td3-bc/Pendulum-v1/s0",
+                          "td3-bc/Pendulum-v1/s1"]
+    # finished: its actor.pt; its logs: evaluations -1200.5 and -900.25, episodes -1300, -1250
+    assert rows["td3/Pendulum-v1/s0"] == ("td3/Pendulum-v1/s0", "finished", "1,000", "2",
+                                          "-900.2", "-900.2", "-1275.0")
+    # still training: its half-written last lines are not read
+    assert rows["td3/Pendulum-v1/s1"][1:4] == ("unfinished", "1,000", "2")
+    assert rows["td3-bc/Pendulum-v1/s0"][1] == "error"
+    assert rows["td3-bc/Pendulum-v1/s1"] == ("td3-bc/Pendulum-v1/s1", "pending", "", "", "", "", "")
+
+
+def test_the_page_and_its_one_line_errors(tmp_path):
+    exp = _experiment(tmp_path)
+    before = sorted(p.relative_to(exp) for p in exp.rglob("*"))
+    out = tmp_path / "page" / "README.md"
+    done = subprocess.run([sys.executable, "-m", "ablations.progress", str(exp), "--out", str(out),
+                           "--title", "Pendulum in progress"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    text = out.read_text()
+    assert text.startswith("# Pendulum in progress\n") and "Nothing here is a result yet" in text
+    assert "| td3-bc/Pendulum-v1/s1 | pending |" in text
+    assert sorted(p.relative_to(exp) for p in exp.rglob("*")) == before  # nothing changed
+    bad = subprocess.run([sys.executable, "-m", "ablations.progress", str(tmp_path / "nope"),
+                          "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
