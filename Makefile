@@ -83,10 +83,12 @@ check-reports: venv
 	$(PY) -m pytest -q tests/test_reports_current.py tests/test_reports_shared_baseline.py
 
 # README.md's generated headline and reports/README.md, from the committed reports;
-# algos/README.md's flags table, from TD3Config.
+# algos/README.md's flags and components tables, from TD3Config and algos/components;
+# ablations/README.md's studies table, from the studies.
 readme: venv
 	$(PY) -m analysis readme
 	$(PY) -m algos.flags
+	$(PY) -m ablations.study_table
 
 flags: venv
 	$(PY) -m algos.flags
