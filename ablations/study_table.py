@@ -40,7 +40,7 @@ def render_table() -> str:
     declared = {s.name: c.name for c in components.COMPONENTS for s in c.studies}
     lines += [_row(st, f"`algos/components/{declared[st.name]}.py`" if st.name in declared
                    else "built in") for st in STUDIES.values()]
-    for name, path in committed_files().items():
+    for path in committed_files().values():
         try:
             lines.append(_row(read_study_file(path), f"`{STUDY_FOLDER.name}/{path.name}`"))
         except PlanError as exc:
