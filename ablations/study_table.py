@@ -15,7 +15,7 @@ from pathlib import Path
 from ablations.budgets import BUDGETS
 from ablations.studies import STUDIES, PlanError, run_counts
 from algos import components
-from algos.cli import OneLineParser
+from algos.cli import OneLineParser, write_generated
 
 README = Path(__file__).resolve().parent / "README.md"
 BEGIN = "<!-- begin generated: python -m ablations.study_table -->"
@@ -61,18 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true",
                         help="exit 1 if ablations/README.md's studies table is out of date")
     args = parser.parse_args(argv)
-    text = README.read_text(encoding="utf-8")
-    new = with_table(text)
-    if args.check:
-        if new != text:
-            sys.stderr.write("error: ablations/README.md's studies table is out of date; "
-                             "run python -m ablations.study_table\n")
-            return 1
-        print("ablations/README.md's studies table is up to date")
-        return 0
-    README.write_text(new, encoding="utf-8")
-    print("wrote ablations/README.md's studies table")
-    return 0
+    return write_generated(README, with_table, "ablations/README.md's studies table",
+                           "python -m ablations.study_table", args.check)
 
 
 if __name__ == "__main__":

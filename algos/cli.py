@@ -119,3 +119,20 @@ def write_atomically(path: Path, write: Callable[[Path], object]) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def write_generated(path: Path, rewrite: Callable[[str], str], what: str, command: str,
+                    check: bool) -> int:
+    """Rewrite the generated part of the text file ``path`` (``rewrite(text)``), or with
+    ``check`` exit 1 with one line when it is out of date; ``what`` names the part, e.g.
+    "algos/README.md's flags table", and ``command`` what writes it."""
+    text = path.read_text(encoding="utf-8")
+    new = rewrite(text)
+    if check:
+        if new != text:
+            return fail(f"{what} is out of date; run {command}", 1)
+        print(f"{what} is up to date")
+        return 0
+    path.write_text(new, encoding="utf-8")
+    print(f"wrote {what}")
+    return 0

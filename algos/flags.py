@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from algos import components
-from algos.cli import OneLineParser
+from algos.cli import OneLineParser, write_generated
 from algos.config import SETTING_KINDS, TD3Config
 
 README = Path(__file__).resolve().parent / "README.md"
@@ -114,18 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true",
                         help="exit 1 if algos/README.md's flags table is out of date")
     args = parser.parse_args(argv)
-    text = README.read_text(encoding="utf-8")
-    new = with_table(text)
-    if args.check:
-        if new != text:
-            sys.stderr.write("error: algos/README.md's flags table is out of date; "
-                             "run python -m algos.flags\n")
-            return 1
-        print("algos/README.md's flags table is up to date")
-        return 0
-    README.write_text(new, encoding="utf-8")
-    print("wrote algos/README.md's flags table")
-    return 0
+    return write_generated(README, with_table, "algos/README.md's flags table",
+                           "python -m algos.flags", args.check)
 
 
 if __name__ == "__main__":
