@@ -91,7 +91,7 @@ def _sequential(meta: dict, arm: str, score: str, env: str) -> dict | None:
 
 def _claim_rows(name: str, meta: dict, scores: pd.DataFrame, claims: pd.DataFrame,
                 threshold: float) -> list[dict]:
-    known = {(c.variant, c.score): c for c in claims_for(name)}
+    known = {(c.variant, c.score): c for c in claims_for(name, meta.get("definition"))}
     rows = []
     for r in claims.to_dict("records") if not claims.empty else []:
         claim = known.get((r["variant"], r["score"]))
