@@ -20,6 +20,7 @@ from pathlib import Path
 
 from ablations.budgets import BUDGETS
 from ablations.run_lock import hold_study_lock
+from ablations.setting_words import in_set_words
 from ablations.studies import (
     PAPER_ENVS,
     STUDIES,
@@ -40,6 +41,7 @@ from algos.cli import (
     remove_created,
 )
 from algos.config import check_device
+from algos.env_settings import plan_lines
 from algos.schema import run_name
 
 EPILOG = """\
@@ -58,7 +60,7 @@ examples:
 Re-running the same command resumes an interrupted experiment (finished trials are kept).
 Exit status: 0 all trials finished, 1 some trial errored (tables still written) or an OS
 error (a full disk), 2 bad input (an unwritable --out, --device cuda without CUDA included),
-130 interrupted (re-run to resume).
+130 interrupted or preempted (Ctrl-C, SIGTERM; re-run to resume).
 """
 
 
@@ -291,6 +293,7 @@ def _header(p) -> list[str]:
         f"runs: {'; '.join(limits)}; evaluation every {cfg.eval_every:,} steps over "
         f"{cfg.eval_episodes} episode(s); checkpoint every {cfg.checkpoint_every:,} steps{cap}",
         p.warmup_note,
+        *plan_lines([t.config for t in p.trials]),  # the walkers' replay settings, per env
     ] + ([f"overrides: {', '.join(f'{k}={column_value(v)}' for k, v in p.overrides.items())}"]
          if p.overrides else [])
 
@@ -453,6 +456,12 @@ def _keep(args, argv: list[str]) -> int:
     return 0
 
 
+def _run_flags() -> set[str]:
+    """The options of ``ablations run`` (a settings error names these as they are)."""
+    run = next(a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction))
+    return {o for a in run.choices["run"]._actions for o in a.option_strings}
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     args = _parser().parse_args(argv)
@@ -473,7 +482,7 @@ def main(argv: list[str] | None = None) -> int:
             return _keep(args, argv)
         return _run(args)
     except (PlanError, ConfigError, UnwritableError) as exc:
-        return fail(str(exc), 2)
+        return fail(in_set_words(str(exc), _run_flags()), 2)
     except OSError as exc:  # e.g. a full disk while writing the tables
         return fail(f"cannot write or read a file: {os_error_text(exc)}", 1)
 

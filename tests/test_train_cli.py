@@ -153,7 +153,8 @@ def test_ctrl_c_ends_with_one_line_and_the_command_that_resumes(tmp_path):
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
-    assert "Traceback" not in stderr and stderr.count("\n") == 1 and stdout == ""
+    assert "Traceback" not in stderr and stderr.count("\n") == 1
+    assert stdout.startswith("replay on Pendulum-v1: ") and stdout.count("\n") == 1  # at its start
     resumes_at = json.loads((out / "checkpoint" / "state.json").read_text())["step"]
     command = f"python -m algos.train --out {out} --resume"
     assert stderr.startswith("interrupted at step ")
@@ -213,12 +214,13 @@ def _full_disk_at(monkeypatch, name: str, after: int):
 def test_a_full_disk_keeps_the_last_checkpoint_and_no_half_written_one(tmp_path, monkeypatch,
                                                                        capsys):
     out = tmp_path / "run"
-    _full_disk_at(monkeypatch, "replay.pt", after=2)  # checkpoints at steps 0 and 100, not 200
+    # checkpoints at steps 0 and 120 (the first episode end after 100), not at 240
+    _full_disk_at(monkeypatch, "replay.pt", after=2)
     assert main([*FLAGS, "--out", str(out)]) == 1
     line = _one_error_line(capsys.readouterr().err)
     assert f"cannot write the run folder {out}: No space left on device (" in line
     assert "checkpoint.tmp/replay.pt)" in line
-    assert "keeps its checkpoint at step 100: once that is fixed, resume with: " in line
+    assert "keeps its checkpoint at step 120: once that is fixed, resume with: " in line
     assert line.endswith(f"--out {out} --resume")
     assert not (out / "checkpoint.tmp").exists() and not (out / "checkpoint.old").exists()
     monkeypatch.undo()
