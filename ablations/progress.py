@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
+import subprocess
 import sys
 from pathlib import Path
 
@@ -51,10 +53,23 @@ def run_rows(experiment: Path) -> list[tuple[str, ...]]:
     return rows
 
 
-def page(experiments: list[Path], title: str) -> str:
+def plan_block(run_args: str) -> list[str]:
+    """What ``python -m ablations run RUN_ARGS --dry-run`` prints: a study's plan as it stands
+    (for ``--until-decided``: its looks so far, what the next one reuses and runs)."""
+    command = [sys.executable, "-m", "ablations", "run", *shlex.split(run_args), "--dry-run"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    if done.returncode != 0:
+        raise PlanError(f"the plan's dry run failed: {done.stderr.strip() or done.stdout.strip()}")
+    return ["## The study's plan", "", f"`python -m ablations run {run_args} --dry-run`:", "",
+            "```", *done.stdout.rstrip().splitlines(), "```", ""]
+
+
+def page(experiments: list[Path], title: str, run_args: str | None = None,
+         command: str = "python -m ablations.progress") -> str:
     lines = [f"# {title}", "", f"In progress: the runs as they stood at {now()}, read from "
-             "their run folders by `python -m ablations.progress`. Nothing here is a result yet.",
-             ""]
+             f"their run folders by `{command}`. Nothing here is a result yet.", ""]
+    if run_args:
+        lines += plan_block(run_args)
     for experiment in experiments:
         meta = _read_json(experiment / "meta.json", "the experiment's meta.json")
         machine = meta.get("machine") or {}
@@ -78,9 +93,14 @@ def main(argv: list[str] | None = None) -> int:
                         help="experiment folders, OUT/<study>/ (each holds ablation.json)")
     parser.add_argument("--out", required=True, metavar="FILE", help="the Markdown page")
     parser.add_argument("--title", default="Runs in progress", help="the page's title")
+    parser.add_argument("--plan", metavar="RUN_ARGS",
+                        help="also show the dry run of `python -m ablations run RUN_ARGS`, "
+                             "e.g. the study these runs belong to, as one quoted string")
     args = parser.parse_args(argv)
     try:
-        text = page([Path(e).resolve() for e in args.experiments], args.title)
+        given = sys.argv[1:] if argv is None else argv
+        command = "python -m ablations.progress " + shlex.join(given)
+        text = page([Path(e).resolve() for e in args.experiments], args.title, args.plan, command)
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(text + "\n", encoding="utf-8")

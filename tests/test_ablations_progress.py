@@ -35,3 +35,12 @@ def test_the_page_and_its_one_line_errors(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "ablations.progress", str(tmp_path / "nope"),
                           "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+
+
+def test_the_page_can_show_a_study_s_plan(tmp_path):
+    from ablations.progress import page
+
+    text = page([_experiment(tmp_path)], "with its plan",
+                "components --budget smoke --envs Pendulum-v1 --variants td3")
+    assert "`python -m ablations run components --budget smoke --envs Pendulum-v1 " in text
+    assert "td3/Pendulum-v1/s1: steps=3000" in text
