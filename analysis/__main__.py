@@ -113,7 +113,7 @@ def _up_to_date(out: str, problems: list[str]) -> int:
 
 
 def _walker(args: argparse.Namespace) -> int:
-    from .writing.walker import check_walker_report, write_walker_report
+    from .writing.long_run import check_walker_report, write_walker_report
 
     if args.command == "walker":
         out = write_walker_report(
@@ -136,7 +136,7 @@ def _add_hardcore_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _hardcore(args: argparse.Namespace) -> int:
-    from .writing.hardcore import check_hardcore_report, write_hardcore_report
+    from .writing.long_run import check_hardcore_report, write_hardcore_report
 
     if args.command == "hardcore":
         out = write_hardcore_report(args.results, args.out, args.threshold)

@@ -13,7 +13,7 @@ import pytest
 
 from analysis.numbers import claims, family, machines, stats
 from analysis.numbers.load import Study
-from analysis.writing.setup_section import cpu_notes, study_setup
+from analysis.writing.setup_section import cpu_notes, setup_section
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = "BipedalWalker-v3"
@@ -163,6 +163,6 @@ def test_the_setup_counts_each_machine_value_over_the_runs():
     # joined over parts, a field is left to meta.json; one value is shown
     meta = {"machine": {"cpu": "AMD EPYC (reused from a); Intel(R) Xeon(R) Processor (b)",
                         "cores": 2, "ray": "2.60.0 (a); 2.61.0 (b)"}}
-    setup = study_setup(Study(pd.DataFrame(rows), None, meta, Path("t")), "a")
+    setup = setup_section(Study(pd.DataFrame(rows), None, meta, Path("t")), "a")
     assert ("| Machine | cpu: AMD EPYC (2 runs), Intel(R) Xeon(R) Processor (1 run); "
             "commit: a30bd6a; cores: 2 |") in setup

@@ -14,7 +14,7 @@ from analysis.numbers.errors import AnalysisError
 from analysis.numbers.formats import display_path
 from analysis.numbers.hardcore_analysis import analyse_hardcore
 from analysis.numbers.hardcore_falls import load_falls
-from analysis.writing.hardcore import check_hardcore_report, write_hardcore_report
+from analysis.writing.long_run import check_hardcore_report, write_hardcore_report
 from analysis.writing.readme_block import render_reports_index
 from analysis.writing.regenerate import regenerate_args
 
@@ -230,7 +230,7 @@ def test_an_evidence_line_without_spread_plans_nothing(variant, baseline, says):
 
 
 def test_the_run_time_says_which_actors_an_earlier_command_ran():
-    from analysis.writing.hardcore_fall_sections import _last_command
+    from analysis.writing.hardcore_sections import _last_command
 
     assert _last_command({"wall_time_s": 812.5}) == "the whole evaluation 812.5 s"
     meta = {"wall_time_s": 240.0, "reused": ["a seed 0 best"] * 6, "evaluated": [{}] * 8}

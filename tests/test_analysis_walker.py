@@ -14,7 +14,7 @@ from analysis import AnalysisError
 from analysis.__main__ import main
 from analysis.numbers.scores import censored_median, streaks
 from analysis.numbers.walker_analysis import analyse_walker
-from analysis.writing.walker import check_walker_report, write_walker_report
+from analysis.writing.long_run import check_walker_report, write_walker_report
 
 from .conftest_analysis import write_study
 from .test_analysis_report import assert_one_line_error, run_cli
@@ -194,7 +194,7 @@ def test_readme_says_per_seed_whether_300_was_reached(report):
     ) in readme
     assert "## Warnings\n\nNone." in readme  # seed 0 stopping early is by design
     assert (
-        "| Why it stopped | target: the 100-episode training mean reached 300 | "
+        "| Status | target: the 100-episode training mean reached 300 | "
         "step limit (400,000 steps) |"
     ) in readme
     assert "| 100-episode training mean >= 300 | after 200 episodes (step 200,000) | not reached " \
@@ -326,7 +326,7 @@ def test_without_meta_or_wall_time_the_report_says_unknown(tmp_path):
     out = write_walker_report(results, tmp_path / "report", reference=None)
     readme = (out / "README.md").read_text()
     assert "| meta.json | absent: setup fields are unknown |" in readme
-    assert "| Why it stopped | unknown (no meta.json) |" in readme
+    assert "| Status | unknown (no meta.json) |" in readme
     assert "Env steps/s" not in readme
     assert "steps_per_sec" not in (out / "milestones.csv").read_text()
     assert check_walker_report(out / "tidy.csv", out, reference=None) == []

@@ -15,7 +15,7 @@ from ablations.studies import plan
 from algos.loop import train
 from algos.rollout import make_env
 from analysis.numbers.load import Study
-from analysis.writing.setup_section import study_setup
+from analysis.writing.setup_section import setup_section
 
 ROOT = Path(__file__).resolve().parents[1]
 ENVS = ["BipedalWalker-v3", "BipedalWalkerHardcore-v3", "Pendulum-v1"]
@@ -71,10 +71,10 @@ def _study(meta: dict, envs: list[str]) -> Study:
     (500, ["Pendulum-v1"], "Pendulum-v1: 500 steps (longer than its own 200)"),  # made before
 ])
 def test_the_report_setup_says_what_the_cap_did(limit, envs, row):
-    text = study_setup(_study({"eval": {"max_episode_steps": limit}}, envs), "td3")
+    text = setup_section(_study({"eval": {"max_episode_steps": limit}}, envs), "td3")
     assert f"| Episode time limit (training and evaluation) | {row} |" in text
 
 
 def test_a_report_without_a_cap_has_no_time_limit_row():
-    text = study_setup(_study({"eval": {"max_episode_steps": None}}, ["BipedalWalker-v3"]), "td3")
+    text = setup_section(_study({"eval": {"max_episode_steps": None}}, ["BipedalWalker-v3"]), "td3")
     assert "time limit" not in text

@@ -8,7 +8,7 @@ from pathlib import Path
 import pandas as pd
 
 from analysis.numbers.load import Study
-from analysis.writing.setup_section import study_setup
+from analysis.writing.setup_section import setup_section
 
 ENV = "BipedalWalker-v3"
 
@@ -22,7 +22,7 @@ def _study(wall: dict[tuple[str, int], list[float | None]], meta: dict) -> Study
 
 
 def _row(study: Study) -> str | None:
-    lines = [ln for ln in study_setup(study, "a").splitlines() if ln.startswith("| Run time")]
+    lines = [ln for ln in setup_section(study, "a").splitlines() if ln.startswith("| Run time")]
     return lines[0].split(" | ")[1].removesuffix(" |") if lines else None
 
 

@@ -2,25 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
-
 import pandas as pd
 
 from ..numbers import intervals, tables
 from ..numbers.fork_authors import FORK_AUTHORS_STUDY, load_reference_curves
 from ..numbers.study_analysis import PRIMARY_METRIC, Analysis
 from . import markdown as md
+from .report_kind import Figure
 from .verdicts import short_label
-
-
-@dataclass
-class Figure:
-    file: str
-    title: str
-    caption: str
-    draw: Callable[[Path], Path] | None  # None: not drawn, caption says why
 
 
 def figure_plan(a: Analysis) -> list[Figure]:

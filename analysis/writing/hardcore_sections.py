@@ -1,17 +1,22 @@
-"""The Hardcore report's sections, written from :class:`analysis.numbers.hardcore_analysis.Hardcore`:
-progress, milestones per run, the references, where each arm fails, the walkers, what two
-runs per arm can tell, and the figures' captions."""
+"""The Hardcore report's own sections, written from
+:class:`analysis.numbers.hardcore_analysis.Hardcore`: progress, the references, where each
+arm fails on the fall evaluation (``python -m algos.falls``: how the episodes ended per arm,
+the falls per obstacle reached, per run, the run time), the walkers, what two runs per arm
+can tell, and the figures."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pandas as pd
 
-from ..numbers.hardcore_analysis import K_FINAL, Hardcore
+from ..numbers.hardcore_analysis import Hardcore
+from ..numbers.hardcore_falls import ACTORS, KINDS, OUTCOMES, Falls
 from ..numbers.hardcore_references import (
     REFERENCES,
     SOURCES,
+    STUDY_CLAIM,
     STUDY_EPISODES,
     STUDY_NAME,
     STUDY_RUNS_PER_ARM,
@@ -19,6 +24,12 @@ from ..numbers.hardcore_references import (
 from ..numbers.scores import TRAIN_WINDOW
 from . import markdown as md
 from .long_run_figures import shown_references, x_limit
+from .report_kind import Figure
+
+FALLS_COMMAND = "make hardcore-falls"
+MAX_STEPS = 2000  # BipedalWalkerHardcore-v3's time limit
+PLURAL = {"stump": "stumps", "stairs": "stairs", "pit": "pits"}
+STANDING = 0.05  # an actor time-limited on every course short of this fraction stands still
 
 
 def _of(value, limit) -> str:
@@ -47,68 +58,6 @@ def progress_section(h: Hardcore) -> str:
         intro = "Every planned run has finished."
     return "## Progress\n\n" + intro + "\n\n" + md.table(
         ["run", "status", "env steps", "training episodes", "last evaluation"], rows)
-
-
-def _first_episode(r: pd.Series, thr: str) -> str:
-    if not md.missing(r["first_episode_at_threshold"]):
-        return f"episode {r['first_episode_at_threshold']:,}{md.at_step(r['first_episode_step'])}"
-    best = f"best episode {md.num(r['best_episode_return'])}"
-    return f"{'not yet' if r['stop_reason'] == 'running' else 'never'} ({best})"
-
-
-def _milestone_cells(r: pd.Series, h: Hardcore) -> list[str]:
-    thr = f"{h.threshold:g}"
-    short = f"n/a: fewer than {TRAIN_WINDOW} episodes"
-    best_mean = (short if md.missing(r["best_train_mean"]) else
-                 f"{md.num(r['best_train_mean'])} at episode {r['best_train_mean_episode']:,}"
-                 f"{md.at_step(r['best_train_mean_step'])}")
-    at_study = ("not reached" if md.missing(r["train_mean_at_study_episodes"]) else
-                f"{md.num(r['train_mean_at_study_episodes'])}{md.at_step(r['step_at_study_episodes'])}")
-    frac = r["frac_last_100_at_threshold"]
-    return [
-        r["stop_detail"],
-        md.steps(r["steps"]),
-        md.steps(r["episodes"]),
-        _first_episode(r, thr),
-        best_mean,
-        at_study,
-        short if md.missing(frac) else f"{frac:.2f} ({round(frac * TRAIN_WINDOW)} of {TRAIN_WINDOW})",
-        f"{md.num(r['last_eval'])} ± {md.num(r['last_eval_std'])} at step {r['last_eval_step']:,}",
-        f"{md.num(r['best_eval'])} at step {r['best_eval_step']:,}",
-        md.num(r["final_return"]),
-        "n/a" if md.missing(r["steps_per_sec"]) else
-        f"{md.num(r['steps_per_sec'])} ({r['wall_time_s']:,.0f} s)",
-    ]
-
-
-def milestones_section(h: Hardcore) -> str:
-    thr = f"{h.threshold:g}"
-    labels = [
-        "Status", "Env steps reached", "Training episodes reached",
-        f"First training episode >= {thr}", f"Best {TRAIN_WINDOW}-episode training mean",
-        f"{TRAIN_WINDOW}-episode training mean at episode {STUDY_EPISODES:,}",
-        f"Fraction of the last {TRAIN_WINDOW} training episodes >= {thr}",
-        "Last evaluation (mean ± std over its episodes)", "Best evaluation",
-        f"Final return (mean of the last {K_FINAL} evaluations)",
-        "Env steps/s (wall time of the run)",
-    ]
-    columns = [_milestone_cells(r, h) for _, r in h.milestones.iterrows()]
-    header = ["milestone"] + [run_label(v, s) for v, s in
-                              zip(h.milestones["variant"], h.milestones["seed"], strict=True)]
-    return (
-        "## Milestones per run\n\nTraining episodes: raw env returns, numbered from 1; an "
-        f"episode's step is the env step at its end. {TRAIN_WINDOW}-episode means count full "
-        "windows only. An evaluation is the mean return of its deterministic episodes (the "
-        "± is their std); evaluations run every "
-        + _cadence(h) + ". Also in `milestones.csv`.\n\n" + md.transposed(labels, columns, header))
-
-
-def _cadence(h: Hardcore) -> str:
-    evaluation = (h.study.meta or {}).get("eval") or {}
-    if not evaluation.get("every"):
-        return "(cadence unknown)"
-    return (f"{int(evaluation['every']):,} steps"
-            + (f", {int(evaluation['episodes'])} episodes each" if evaluation.get("episodes") else ""))
 
 
 def references_section(h: Hardcore) -> str:
@@ -195,7 +144,9 @@ def _not_shown(measure: str, data_max: dict) -> str:
     return (" Beyond the plotted range: " + "; ".join(rest) + ".") if rest else ""
 
 
-def figures_section(h: Hardcore) -> str:
+def figures(h: Hardcore) -> list[Figure]:
+    from . import long_run_figures as plot  # matplotlib only when a report is made
+
     episodes, tidy = h.study.episodes, h.study.tidy
     train_max = {"episode": episodes["episode"].max(), "step": episodes["step"].max()}
     eval_max = {"episode": tidy["episode"].max(), "step": tidy["step"].max()}
@@ -204,23 +155,204 @@ def figures_section(h: Hardcore) -> str:
              "diamonds with bars: RL Zoo's mean ± std; dotted: "
              f"{h.threshold:g}. Each axis reaches at least the study's {STUDY_EPISODES:,} "
              "episodes (the steps axis: the notebook's 749,683 steps for them).")
-    parts = [
-        "## Figures", "### Training episodes",
-        f"Each training episode's return (faint) and its {TRAIN_WINDOW}-episode mean (solid), "
-        "per run, against episodes (left) and the env step at the episode's end (right); one "
-        "colour per arm, lighter for seed 1. " + marks + _not_shown("training", train_max),
-        "![Training episodes](figures/training.png)", "### Evaluations",
-        "Evaluation return per run against the training episodes run by then (left) and env "
-        "steps (right). " + marks + _not_shown("evaluation", eval_max),
-        "![Evaluations](figures/evaluations.png)",
+    found = [
+        Figure("training.png", "Training episodes",
+               f"Each training episode's return (faint) and its {TRAIN_WINDOW}-episode mean "
+               "(solid), per run, against episodes (left) and the env step at the episode's "
+               "end (right); one colour per arm, lighter for seed 1. " + marks
+               + _not_shown("training", train_max),
+               lambda p: plot.plot_training(h.study.episodes, p, h.threshold)),
+        Figure("evaluations.png", "Evaluations",
+               "Evaluation return per run against the training episodes run by then (left) "
+               "and env steps (right). " + marks + _not_shown("evaluation", eval_max),
+               lambda p: plot.plot_evaluations(h.study.tidy, p, h.threshold)),
     ]
     if h.falls is not None:
-        parts += [
-            "### Where the fall courses end",
-            "Per arm (its runs pooled) and actor: the share of episodes that reached at least "
-            "each fraction of the course.", "![Course reached](figures/distance.png)",
-            "Falls per obstacle reached, by kind, with 95% Clopper-Pearson intervals (over "
-            "the obstacles reached, for these actors).",
-            "![Falls per obstacle](figures/obstacles.png)",
+        found += [
+            Figure("distance.png", "Where the fall courses end",
+                   "Per arm (its runs pooled) and actor: the share of episodes that reached at "
+                   "least each fraction of the course.",
+                   lambda p: plot.plot_distance(h.falls, p, h.variants)),
+            Figure("obstacles.png", "Falls per obstacle reached",
+                   "By kind, with 95% Clopper-Pearson intervals (over the obstacles reached, "
+                   "for these actors).", lambda p: plot.plot_obstacles(h.falls, p, h.variants)),
         ]
-    return "\n\n".join(parts)
+    return found
+
+
+
+def _rate(k, n, low, high) -> str:
+    if not n:
+        return "-"
+    return f"{int(k)}/{int(n)} = {k / n:.2f} {md.ci(low, high, digits=2)}"
+
+
+def _outcome_table(rows: pd.DataFrame) -> str:
+    body = []
+    for r in rows.itertuples():
+        cells = [r.variant, r.actor, f"{r.episodes} ({r.runs} run{'s' if r.runs != 1 else ''})"]
+        for outcome in OUTCOMES:
+            key = outcome.replace("-", "_")
+            cells.append(_rate(getattr(r, key), r.episodes, getattr(r, f"{key}_ci_low"),
+                               getattr(r, f"{key}_ci_high")))
+        cells += [f"{r.distance_median:.2f} [{r.distance_q25:.2f}, {r.distance_q75:.2f}]",
+                  md.num(r.return_mean)]
+        body.append(cells)
+    return md.table(["arm", "actor", "episodes", "fell [95% CI]", "time-limited [95% CI]",
+                     "finished [95% CI]", "course reached: median [quartiles]", "mean return"],
+                    body)
+
+
+def _obstacle_table(falls: Falls) -> str:
+    table = falls.obstacles
+    arms = list(dict.fromkeys(zip(table["variant"], table["actor"], strict=True)))
+    header = ["obstacle"] + [f"{v}, {a} actors" for v, a in arms]
+    rows = []
+    for kind, size in dict.fromkeys(zip(table["kind"], table["size"], strict=True)):
+        label = ("open ground (share of falls)" if kind == "none"
+                 else f"{kind}" if not size else f"&nbsp;&nbsp;{kind}, {size}")
+        cells = []
+        for variant, actor in arms:
+            r = table[(table["variant"] == variant) & (table["actor"] == actor)
+                      & (table["kind"] == kind) & (table["size"] == size)].iloc[0]
+            if kind == "none":
+                cells.append(f"{int(r['falls'])} ({md.num(r['share_of_falls'], 2)})")
+            else:
+                cells.append(_rate(r["falls"], r["reached"], r["ci_low"], r["ci_high"]))
+        rows.append([label] + cells)
+    return md.table(header, rows)
+
+
+def _by_run_table(falls: Falls) -> str:
+    rows = [[r.variant, str(r.seed), r.actor, md.steps(r.actor_step), str(r.episodes),
+             f"{r.fell_rate:.2f}", f"{r.time_limited_rate:.2f}", f"{r.finished_rate:.2f}",
+             f"{r.distance_median:.2f}", md.num(r.return_mean)]
+            for r in falls.by_run.itertuples()]
+    return md.table(["arm", "seed", "actor", "actor from step", "episodes", "fell", "time-limited",
+                     "finished", "median course reached", "mean return"], rows)
+
+
+def _kind_sentence(falls: Falls, actor: str, variants: list[str]) -> str:
+    table = falls.obstacles[(falls.obstacles["actor"] == actor) & (falls.obstacles["size"] == "")]
+    parts = []
+    for kind in KINDS:
+        per_arm = []
+        for v in variants:
+            r = table[(table["variant"] == v) & (table["kind"] == kind)]
+            if len(r) and r["reached"].iloc[0]:
+                r = r.iloc[0]
+                per_arm.append(f"{v} {int(r['falls'])} of {int(r['reached'])} "
+                               f"({r['falls_per_reached']:.2f})")
+        if per_arm:
+            parts.append(f"at {PLURAL[kind]}, {' and '.join(per_arm)}")
+    if not parts:
+        return ""
+    return f"With the {actor} actors, falls per obstacle reached: " + "; ".join(parts) + "."
+
+
+def _standing_sentences(falls: Falls) -> list[str]:
+    """Actors that stood still: on Hardcore standing (a small cost for the motors) scores
+    above any walk that falls (-100 at the fall), so the best evaluation can pick one."""
+    lines = []
+    for (variant, seed, actor), g in falls.episodes.groupby(["variant", "seed", "actor"],
+                                                            sort=False):
+        if (g["outcome"] == "time-limited").all() and g["course_fraction"].max() < STANDING:
+            lines.append(
+                f"{variant} seed {seed}'s {actor} actor (from step {md.steps(g['actor_step'].iloc[0])}) "
+                f"stood still: every course time-limited within the first {STANDING:.0%} of it, "
+                f"mean return {md.num(g['return'].mean())}. Standing scores above a walk "
+                "that falls (-100 at the fall), so the best evaluation can pick an actor that "
+                "does not walk.")
+    return lines
+
+
+def _run_time(meta: dict) -> str:
+    rate, cpu_rate = meta.get("steps_per_sec"), meta.get("steps_per_cpu_sec")
+    if not rate or not cpu_rate:
+        return "Run time: not recorded."
+    machine = meta.get("machine") or {}
+    worst = 8 * 100 * MAX_STEPS  # 4 runs x 2 actors x 100 courses, every one time-limited
+    return (f"Run time: {meta['env_steps']:,} env steps in {meta['episode_seconds']:,.0f} s of "
+            f"episodes ({rate:,.0f} steps/s per process, {meta.get('jobs', 1)} at once; "
+            f"{cpu_rate:,.0f} steps per CPU second; {_last_command(meta)}) on "
+            f"{machine.get('cpu', 'unknown')} "
+            f"({machine.get('cores', '?')} cores; torch {machine.get('torch', '?')}, one thread; "
+            f"gymnasium {machine.get('gymnasium', '?')}; commit {machine.get('commit', '?')}). "
+            f"The full evaluation, 4 runs x 2 actors x 100 courses of at most {MAX_STEPS:,} "
+            f"steps, is at most {worst:,} steps: about {worst / cpu_rate / 60:,.0f} minutes "
+            "of one free core at that speed.")
+
+
+def _last_command(meta: dict) -> str:
+    """The wall time of the command that wrote falls.csv, and the actors it took from an
+    earlier command's episodes of the same actor files (``python -m algos.falls --reuse``)."""
+    wall = f"{meta.get('wall_time_s', 'n/a')} s"
+    reused, evaluated = meta.get("reused") or [], meta.get("evaluated") or []
+    if not reused:
+        return f"the whole evaluation {wall}"
+    return (f"the last command {wall}: it ran {len(evaluated) - len(reused)} of the "
+            f"{len(evaluated)} actors and reused the episodes of {len(reused)} from an earlier "
+            "one on the same actor files, counted here with the time they took then")
+
+
+def falls_section(h: Hardcore) -> str:
+    head = "## Where each arm fails\n\n"
+    if h.falls is None:
+        return (head + "Not evaluated yet. The fall table comes from 100 episodes of each run's "
+                f"final and best actors on fixed courses: `{FALLS_COMMAND}` writes "
+                "`falls.csv`, `courses.csv`, `falls.json` and the GIFs into this folder, and "
+                "this report is then made again.")
+    f, meta = h.falls, h.falls.meta
+    skipped = meta.get("skipped") or []
+    intro = (
+        f"The direct test of the study's claim that {STUDY_CLAIM}. Each actor walked "
+        f"{meta.get('episodes', '?')} courses, the same for every actor: course k is reset with "
+        f"seed `episode_seed({meta.get('course_seed', '?')}, {meta.get('course_stream', '?')}, "
+        "k)`, a stream neither training nor its evaluations used (`courses.csv` lists every "
+        "course's obstacles). An episode **fell** (the hull touched the ground: -100), was "
+        f"**time-limited** ({MAX_STEPS:,} steps) or **finished**; *course reached* is the "
+        "hull's final x as a fraction of the way from the start to the finish line. The "
+        "obstacle an episode ended at is the first one not yet behind the hull's rear, if it "
+        "begins within the walker's reach ahead (`algos/terrain.py`, which rebuilds each "
+        "course's obstacles from the env's own terrain draws and checks them against the env's "
+        "polygons at every reset); a fall with none there is on open ground. Made with "
+        f"`{meta.get('command', 'unknown')}`."
+    )
+    if skipped:
+        intro += " Not evaluated: " + "; ".join(skipped) + "."
+    caveat = (
+        "The intervals (Clopper-Pearson, 95%) treat the episodes, and the obstacles reached, "
+        "as independent for these actors on these courses: they say how precisely the courses "
+        "measure these actors, not how another training seed would do. An arm's row pools its "
+        "runs; the per-run rows below show how far apart its runs are."
+    )
+    sentences = [s for s in (_kind_sentence(f, a, h.variants) for a in ACTORS) if s]
+    return "\n\n".join([
+        head + intro, "### How the episodes ended", _outcome_table(f.outcomes),
+        "### Falls per obstacle reached",
+        "An obstacle counts as reached when the walker passed it or ended at it; each cell is "
+        "falls / reached = rate [95% CI]. Indented rows split each kind by size (stumps 1 or 2 "
+        "terrain steps high, stairs up or down, pits 3 or 4 steps wide).",
+        _obstacle_table(f), *sentences, caveat, "### Per run", _by_run_table(f),
+        *_standing_sentences(f), _run_time(meta),
+    ])
+
+
+def gif_section(h: Hardcore, folder: Path) -> str:
+    gifs = (h.falls.meta.get("gifs") if h.falls is not None else None) or []
+    if not gifs:
+        return ""
+    lines = ["## The walkers", "",
+             "Per arm, the best actor with the highest mean return over the fall courses, on "
+             "course 0 (the same course for both)."]
+    order = {v: i for i, v in enumerate(h.variants)}
+    for g in sorted(gifs, key=lambda g: order.get(g["variant"], len(order))):
+        shown = (f"![{g['variant']}]({g['gif']})" if (folder / g["gif"]).is_file()
+                 else f"(`{g['gif']}` is not in this folder)")
+        lines += ["", f"### {g['variant']}", "", shown, "",
+                  f"Seed {g['seed']}'s {g['actor']} actor (`{g.get('policy', 'not saved')}`), "
+                  f"course seed {g['course_seed']}: return {float(g['return']):.1f} in "
+                  f"{int(g['length']):,} steps, {g['outcome']} at {g['course_fraction']:.2f} of "
+                  "the course" + (f" ({g['obstacle']}, {g['obstacle_size']})"
+                                  if g.get("obstacle") not in (None, "none") else "") + "."]
+    return "\n".join(lines)

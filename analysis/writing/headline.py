@@ -18,7 +18,6 @@ One row per record, by ``kind``:
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pandas as pd
@@ -26,6 +25,7 @@ import pandas as pd
 from ..numbers import machines
 from ..numbers.claims import HEADLINE_COMPARISONS, claims_for
 from ..numbers.intervals import IQM_MIN_RUNS
+from ..numbers.load import read_meta
 from . import markdown as md
 
 COLUMNS = ["kind", "question", "text", "whose", "arm", "baseline", "env", "score", "threshold",
@@ -186,7 +186,7 @@ def walker_rows(w, out: str | Path) -> pd.DataFrame:
     """The walker report's records: its facts, README's GIF caption, the index's seeds."""
     folder, thr = Path(out).name, f"{w.threshold:g}"
     m = w.milestones
-    gif = json.loads((Path(out) / "gif.json").read_text()) if (Path(out) / "gif.json").is_file() else None
+    gif = read_meta(out, "gif.json")
     reached = m[m["train_mean_reached"].astype(bool)]
     which = (f"{len(reached)} of {len(m)} seeds" if len(reached) < len(m)
              else "both seeds" if len(m) == 2 else f"all {len(m)} seeds")

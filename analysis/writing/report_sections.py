@@ -304,15 +304,12 @@ def runs_section(a: Analysis) -> str:
     return "## Per-run scores\n\nAlso in `scores.csv`.\n\n" + md.table(header, rows)
 
 
-def study_claims(a: Analysis) -> tuple[str, pd.DataFrame, pd.DataFrame]:
-    """The study's claims on its factor (:mod:`analysis.numbers.claims`), if the study makes any:
-    the section's text and the tables behind it (``claims.csv``, ``arms.csv``)."""
+def claims_section(a: Analysis) -> str:
+    """The study's claims on its factor (:mod:`analysis.numbers.claims`), if it makes any."""
     name = str(a.study.tidy["study"].iloc[0])
-    own = own_runs(a.study, a.scores)
-    text = claim_sections.claims_section(name, own, a.claims, a.arms, a.claims_baseline,
-                                 a.options.threshold,
-                                 cpu_notes(a.scores, a.claims_baseline))
-    return text, a.claims, a.arms
+    return claim_sections.claims_section(name, own_runs(a.study, a.scores), a.claims, a.arms,
+                                         a.claims_baseline, a.options.threshold,
+                                         cpu_notes(a.scores, a.claims_baseline))
 
 
 def storage_section(study: Study) -> str:

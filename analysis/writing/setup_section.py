@@ -1,4 +1,4 @@
-"""The Setup section of both reports: what made the data (meta.json's command, budget,
+"""The Setup section of every report: what made the data (meta.json's command, budget,
 machine and timings) and what the data hold. A study merged from parts adds a table of
 its parts and, when it reused earlier runs, where each run ran."""
 
@@ -39,45 +39,45 @@ def _timing_rows(meta: dict, wall_time: str = "Wall time") -> list[list[str]]:
     ]
 
 
-def _section(study: Study, rows: list[list[str]], after: str = "") -> str:
-    """``## Setup``: the field/value table, saying first when meta.json is absent."""
-    if study.meta is None:
-        rows = [["meta.json", "absent: setup fields are unknown"], *rows]
-    return "## Setup\n\n" + md.table(["field", "value"], rows) + after
-
-
-def study_setup(study: Study, baseline: str) -> str:
-    """The study report's Setup: every variant, env and seed, and the parts it was run in."""
+def setup_section(study: Study, baseline: str) -> str:
+    """Every report's Setup: its variants, envs and seeds, the budget and command that made
+    them, the target that stops a run and the evaluations (where meta.json has them), the
+    machine, the timings, the data and the parts it was run in."""
     meta = study.meta or {}
     tidy = study.tidy
-
-    variants = [f"{v} (baseline)" if v == baseline else v for v in pd.unique(tidy["variant"])]
-    seeds_in_data = sorted(int(s) for s in tidy["seed"].unique())
+    overrides = meta.get("overrides") or {}
+    evaluation = meta.get("eval") if isinstance(meta.get("eval"), dict) else {}
+    target = overrides.get("target_return")
+    variants = [f"{v} (baseline)" if v == baseline and tidy["variant"].nunique() > 1 else v
+                for v in pd.unique(tidy["variant"])]
+    episodes = ("none (no episodes.csv)" if study.episodes is None
+                else f"{len(study.episodes):,}")
     rows = [
         ["Study", f"`{tidy['study'].iloc[0]}`"],
         ["Budget", _meta_field(meta, "budget")],
         ["Seeds (meta.json)", _meta_field(meta, "seeds", _seed_list)],
-        ["Seeds (in the data)", _seed_list(seeds_in_data)],
+        ["Seeds (in the data)", _seed_list(sorted(int(s) for s in tidy["seed"].unique()))],
         ["Steps", _meta_field(meta, "steps", md.per_env(md.steps))],
         ["Episodes", _meta_field(meta, "episodes", md.per_env(md.steps))],
         *_time_limit_rows(meta, list(pd.unique(tidy["env"]))),
         ["Envs", ", ".join(pd.unique(tidy["env"]))],
         ["Variants", ", ".join(variants)],
         ["Factors", _meta_field(meta, "factors", lambda f: ", ".join(f) if f else "none")],
+        *([["Target return (stops a run)", f"{float(target):g}, the mean of the last "
+            f"{int(overrides.get('target_window') or TRAIN_WINDOW)} training episodes"]]
+          if target is not None else []),
+        *([["Overrides", ", ".join(f"{k}={v}" for k, v in overrides.items())]]
+          if overrides else []),
+        *([["Evaluation", f"every {int(evaluation['every']):,} steps" + (
+            f", {int(evaluation['episodes'])} episodes each" if evaluation.get("episodes")
+            else "")]] if evaluation.get("every") else []),
         ["Machine", machine_text(meta, tidy)],
         ["Command (that made the data)", _meta_field(meta, "command", _command)],
         *_timing_rows(meta, "Wall time" + (" (sum over the parts)" if meta.get("parts") else "")),
         *_run_time_rows(study),
-        [
-            "Data",
-            f"{tidy.groupby(['variant', 'env', 'seed']).ngroups} runs, {len(tidy):,} "
-            f"evaluations, steps {tidy['step'].min():,} to {tidy['step'].max():,}; "
-            + (
-                "training episodes: yes"
-                if study.episodes is not None
-                else "training episodes: none (no episodes.csv)"
-            ),
-        ],
+        ["Data", f"{tidy.groupby(['variant', 'env', 'seed']).ngroups} runs, {len(tidy):,} "
+         f"evaluations, steps {tidy['step'].min():,} to {tidy['step'].max():,}; training "
+         f"episodes: {episodes}"],
     ]
     for entry in meta.get("external") or []:  # python -m analysis report --baseline-from
         made = "; ".join(f"`{x}`" if x == entry.get("command") else str(x)
@@ -85,7 +85,9 @@ def study_setup(study: Study, baseline: str) -> str:
         rows.append(["Imported runs", f"{', '.join(entry['variants'])} on "
                      f"{', '.join(entry['envs'])}, from `{entry['source']}`"
                      + (f" ({made})" if made else "")])
-    return _section(study, rows, _parts_table(meta, tidy))
+    if study.meta is None:
+        rows = [["meta.json", "absent: setup fields are unknown"], *rows]
+    return "## Setup\n\n" + md.table(["field", "value"], rows) + _parts_table(meta, tidy)
 
 
 def _duration(seconds: float) -> str:
@@ -150,42 +152,6 @@ def _time_limit_rows(meta: dict, envs: list[str]) -> list[list[str]]:
             how = "capped from" if used < own else "longer than"
             parts.append(f"{env}: {used:,} steps ({how} its own {own:,})")
     return [["Episode time limit (training and evaluation)", "; ".join(parts)]]
-
-
-def walker_setup(study: Study, variant: str, env: str, runs: int) -> str:
-    """The walker report's Setup: the one variant and env, the step limit, the target that
-    stops a run and how often it was evaluated."""
-    meta = study.meta or {}
-    overrides = meta.get("overrides") or {}
-    evaluation = meta.get("eval") if isinstance(meta.get("eval"), dict) else {}
-    target = overrides.get("target_return")
-    cadence = "unknown"
-    if evaluation.get("every"):
-        cadence = f"every {int(evaluation['every']):,} steps"
-        if evaluation.get("episodes"):
-            cadence += f", {int(evaluation['episodes'])} episodes each"
-    tidy, episodes = study.tidy, study.episodes
-    rows = [
-        ["Study", f"`{tidy['study'].iloc[0]}`: {variant} on {env}"],
-        ["Command (that made the data)", _meta_field(meta, "command", _command)],
-        ["Budget", _meta_field(meta, "budget")],
-        ["Seeds", _meta_field(meta, "seeds", _seed_list)],
-        ["Step limit", _meta_field(meta, "steps", md.per_env(md.steps))],
-        [
-            "Target return (stops a run)",
-            "none" if target is None else f"{float(target):g}, the mean of the last "
-            f"{int(overrides.get('target_window') or TRAIN_WINDOW)} training episodes",
-        ],
-        [
-            "Overrides",
-            ", ".join(f"{k}={v}" for k, v in overrides.items()) or ("none" if meta else "unknown"),
-        ],
-        ["Evaluation", cadence],
-        ["Machine", machine_text(meta, tidy)],
-        *_timing_rows(meta),
-        ["Data", f"{runs} run(s), {len(tidy):,} evaluations, {len(episodes):,} training episodes"],
-    ]
-    return _section(study, rows)
 
 
 def machine_text(meta: dict, tidy: pd.DataFrame) -> str:

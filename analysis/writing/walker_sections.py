@@ -1,5 +1,5 @@
-"""The walker report's sections: the milestones per seed, each seed against the study and the
-FORK authors, the walker's GIF and the figures' captions."""
+"""The walker report's own sections: each seed against the study and the FORK authors, the
+same config in another study, the walker's GIF and the figures."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 import pandas as pd
 
 from ..numbers.load import read_meta
-from ..numbers.same_config import SameConfig, collapsed
+from ..numbers.same_config import collapsed
 from ..numbers.scores import TRAIN_WINDOW, censored_median
 from ..numbers.walker_analysis import Walker
 from ..numbers.walker_claims import (
@@ -21,97 +21,9 @@ from ..numbers.walker_claims import (
     STUDY_STREAK_FROM,
 )
 from . import markdown as md
+from .report_kind import Figure
 
 GIF_META = "gif.json"
-
-
-def _milestone_cells(r: pd.Series, w: Walker) -> list[str]:
-    first = (
-        f"episode {r['first_episode_at_threshold']}{md.at_step(r['first_episode_step'])}"
-        if not md.missing(r["first_episode_at_threshold"])
-        else f"never (best episode {md.num(r['best_episode_return'])})"
-    )
-    mean = (
-        f"after {md.steps(r['episodes_to_train_mean'])} episodes{md.at_step(r['steps_to_train_mean'])}"
-        if r["train_mean_reached"]
-        else f"not reached (censored at {r['episodes']:,} episodes; best {md.num(r['best_train_mean'])})"
-    )
-    streak100 = r[f"streak_{STUDY_STREAK}_from"]
-    stopped = r["stop_reason"] == "target"
-    if not md.missing(streak100):
-        streak100_text = f"from episode {streak100}"
-    elif stopped:
-        streak100_text = f"censored: stopped at episode {r['episodes']:,}"
-    else:
-        streak100_text = "none"
-    cells = [
-        md.steps(r["steps"]),
-        md.steps(r["episodes"]),
-        r["stop_detail"],
-        first,
-        mean,
-        f"{r['longest_streak']} episode{'s' if r['longest_streak'] != 1 else ''}"
-        + ("" if md.missing(r["longest_streak_from"]) else f", from episode {r['longest_streak_from']}"),
-        streak100_text,
-        f"step {md.steps(r['first_eval_at_threshold_step'])}"
-        if not md.missing(r["first_eval_at_threshold_step"])
-        else f"not reached (censored at step {r['last_eval_step']:,})",
-        f"{md.num(r['best_eval'])} at step {r['best_eval_step']:,}",
-        f"{md.num(r['last_eval'])} at step {r['last_eval_step']:,}",
-    ]
-    if w.has_wall_time:
-        cells.append(
-            "n/a"
-            if md.missing(r["steps_per_sec"])
-            else f"{md.num(r['steps_per_sec'])} ({r['wall_time_s']:,.0f} s)"
-        )
-    return cells
-
-
-def milestones_section(w: Walker) -> str:
-    thr = f"{w.threshold:g}"
-    labels = [
-        "Env steps run",
-        "Training episodes run",
-        "Why it stopped",
-        f"First training episode >= {thr}",
-        f"{TRAIN_WINDOW}-episode training mean >= {thr}",
-        f"Longest streak of training episodes >= {thr}",
-        f"First {STUDY_STREAK} consecutive training episodes >= {thr}",
-        f"First evaluation >= {thr}",
-        "Best evaluation",
-        "Last evaluation",
-    ]
-    if w.has_wall_time:
-        labels.append("Env steps/s (wall time of the run)")
-    columns = [_milestone_cells(r, w) for _, r in w.milestones.iterrows()]
-    header = ["milestone"] + [f"seed {s}" for s in w.milestones["seed"]]
-    return (
-        f"## Milestones per seed\n\nTraining episodes: raw env returns, numbered from 1; an "
-        f"episode's step is the env step at its end. The {TRAIN_WINDOW}-episode mean counts full "
-        "windows only; a run that never gets there is censored at its last episode (or step). "
-        "Also in `milestones.csv`." + _stop_text(w) + "\n\n" + md.transposed(labels, columns, header)
-    )
-
-
-def _stop_text(w: Walker) -> str:
-    """Which runs the target rule stopped, and what that leaves unobserved."""
-    stopped = w.milestones[w.milestones["stop_reason"] == "target"]
-    if stopped.empty:
-        return ""
-    seeds = " and ".join(", ".join(f"{s}" for s in stopped["seed"]).rsplit(", ", 1))
-    overrides = (w.study.meta or {}).get("overrides") or {}
-    window = int(overrides.get("target_window") or TRAIN_WINDOW)
-    target = float(overrides.get("target_return"))
-    return (
-        f"\n\n**Seed{'s' if len(stopped) > 1 else ''} {seeds} "
-        f"{'were' if len(stopped) > 1 else 'was'} stopped by the target rule**: a run ends at "
-        f"the first training episode at which its {window}-episode training mean reaches "
-        f"{target:g}. Nothing after the stop was observed, so every milestone that needs later "
-        f"episodes is censored at the stop: a streak still running then, {STUDY_STREAK} "
-        f"consecutive episodes of {w.threshold:g}+ (the study reports them from episode "
-        f"{STUDY_STREAK_FROM}), and any collapse after solving."
-    )
 
 
 def _compare_episode(episode) -> str:
@@ -261,46 +173,40 @@ def gif_section(folder: Path, gif: dict | None) -> str:
     )
 
 
-def figures_section(w: Walker) -> str:
+def figures(w: Walker) -> list[Figure]:
+    """The training episodes against the study's milestones, the evaluations against the
+    FORK authors' TD3-FORK."""
+    from . import long_run_figures as plot  # matplotlib only when drawn
+
     low, high = STUDY_FIRST_EPISODES
-    if w.fork_curves is not None:
-        reach = w.milestones["last_eval_step"].max()
-        fork = (
-            f" Dashed, with a band: the FORK authors' TD3-FORK ({w.fork_curves['seed'].nunique()} "
-            f"seeds), median and min-max, up to step {reach:,}, the last step of these runs."
-        )
-    else:
-        fork = ""
+    fork = "" if w.fork_curves is None else (
+        f" Dashed, with a band: the FORK authors' TD3-FORK ({w.fork_curves['seed'].nunique()} "
+        "seeds), median and min-max, up to step "
+        f"{w.milestones['last_eval_step'].max():,}, the last step of these runs.")
     last_episode = int(w.milestones["episodes"].max())
-    if STUDY_STREAK_FROM <= last_episode:
-        streak_mark = (
-            f"; dashed: episode {STUDY_STREAK_FROM}, from which the study has {STUDY_STREAK} "
-            "consecutive 300+ episodes"
-        )
-    else:
-        streak_mark = (
-            f". The study's {STUDY_STREAK} consecutive 300+ episodes from episode "
-            f"{STUDY_STREAK_FROM} lie past these runs' last episode ({last_episode:,}), so "
-            "that mark is not drawn"
-        )
-    return "\n\n".join(
-        [
-            "## Figures",
-            "### Training episodes",
-            f"Each training episode's return (faint) and the {TRAIN_WINDOW}-episode moving mean "
-            f"(solid, full windows only), one colour per seed; dotted: {w.threshold:g}. Shaded: "
-            f"the study's episodes {low}-{high} (300 first reached){streak_mark}.",
-            "![Training episodes](figures/training_episodes.png)",
-            "### Evaluations",
-            "Evaluation return (mean over the evaluation episodes) against env steps, one colour "
-            f"per seed; dotted: {w.threshold:g}." + fork,
-            "![Evaluations](figures/evaluations.png)",
-        ]
-    )
+    streak_mark = (f"; dashed: episode {STUDY_STREAK_FROM}, from which the study has "
+                   f"{STUDY_STREAK} consecutive 300+ episodes" if STUDY_STREAK_FROM <= last_episode
+                   else f". The study's {STUDY_STREAK} consecutive 300+ episodes from episode "
+                   f"{STUDY_STREAK_FROM} lie past these runs' last episode ({last_episode:,}), "
+                   "so that mark is not drawn")
+    return [
+        Figure("training_episodes.png", "Training episodes",
+               f"Each training episode's return (faint) and the {TRAIN_WINDOW}-episode moving "
+               f"mean (solid, full windows only), one colour per seed; dotted: "
+               f"{w.threshold:g}. Shaded: the study's episodes {low}-{high} (300 first "
+               f"reached){streak_mark}.",
+               lambda p: plot.plot_walker_training(w.study.episodes, p, w.threshold)),
+        Figure("evaluations.png", "Evaluations",
+               "Evaluation return (mean over the evaluation episodes) against env steps, one "
+               f"colour per seed; dotted: {w.threshold:g}." + fork,
+               lambda p: plot.plot_walker_evaluations(w.study.tidy, p, w.threshold,
+                                                      w.fork_curves)),
+    ]
 
 
-def same_config_section(same: SameConfig | None, variant: str, env: str, threshold: float) -> str:
+def same_config_section(w: Walker) -> str:
     """The section on the same config in another study (empty without one)."""
+    same, variant, env, threshold = w.same_config, w.variant, w.env, w.threshold
     if same is None:
         return ""
     thr = f"{threshold:g}"

@@ -1,0 +1,242 @@
+"""The long-run reports, one kind of :mod:`analysis.writing.report_kind` for two reports:
+a few long runs, their milestones per run and what they compare with.
+
+- ``python -m analysis walker``: one variant on BipedalWalker, a few seeds, each trained
+  until its 100-episode training mean reaches a target (or a step limit): when each seed
+  learned to walk, against the study ("Learning to walk with TD3-FORK+BC") and the FORK
+  authors' TD3-FORK.
+- ``python -m analysis hardcore``: does BC help TD3-FORK on BipedalWalkerHardcore-v3? Two
+  arms at the study's budget, made from an exported study folder (in progress while the
+  runs still train) and, when present in the report folder, the fall evaluation of
+  ``python -m algos.falls`` (run once and committed, never rerun by a check).
+
+Every number comes from the data; the only typed-in numbers are the studies' claims and
+the published references (:mod:`analysis.numbers.walker_claims`,
+:mod:`analysis.numbers.hardcore_references`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import pandas as pd
+
+from ..numbers.hardcore_analysis import K_FINAL, Hardcore, analyse_hardcore
+from ..numbers.hardcore_references import ENV, STUDY_CLAIM, STUDY_EPISODES, STUDY_NAME
+from ..numbers.scores import TRAIN_WINDOW
+from ..numbers.study_analysis import ReportOptions, default_threshold
+from ..numbers.walker_analysis import Walker, analyse_walker
+from ..numbers.walker_claims import STUDY_STREAK, STUDY_STREAK_FROM
+from . import hardcore_sections as hardcore
+from . import headline
+from . import markdown as md
+from . import report_kind as kind
+from . import walker_sections as walker
+from .setup_section import setup_section
+
+W = TRAIN_WINDOW
+
+
+def _first_episode(r) -> str:
+    if not md.missing(r["first_episode_at_threshold"]):
+        return f"episode {r['first_episode_at_threshold']:,}{md.at_step(r['first_episode_step'])}"
+    return (f"{'not yet' if r['stop_reason'] == 'running' else 'never'} (best episode "
+            f"{md.num(r['best_episode_return'])})")
+
+
+def _reached(r) -> bool:
+    return bool(pd.notna(r["train_mean_reached"]) and r["train_mean_reached"])
+
+
+def _streak(r) -> str:
+    if not md.missing(r[f"streak_{STUDY_STREAK}_from"]):
+        return f"from episode {r[f'streak_{STUDY_STREAK}_from']}"
+    return f"censored: stopped at episode {r['episodes']:,}" if r["stop_reason"] == "target" \
+        else "none"
+
+
+def _rows(x, thr: str) -> list[tuple[str, str, Callable]]:
+    """The milestone table's rows: (label, the column it needs, its cell of a run)."""
+    return [
+        ("Status", "stop_detail", lambda r: r["stop_detail"]),
+        ("Env steps run", "steps", lambda r: md.steps(r["steps"])),
+        ("Training episodes run", "episodes", lambda r: md.steps(r["episodes"])),
+        (f"First training episode >= {thr}", "first_episode_at_threshold", _first_episode),
+        (f"{W}-episode training mean >= {thr}", "train_mean_reached", lambda r: (
+            f"after {md.steps(r['episodes_to_train_mean'])} episodes"
+            f"{md.at_step(r['steps_to_train_mean'])}" if _reached(r) else
+            f"not reached (censored at {r['episodes']:,} episodes; best "
+            f"{md.num(r['best_train_mean'])})")),
+        (f"Best {W}-episode training mean", "best_train_mean_episode", lambda r: (
+            f"n/a: fewer than {W} episodes" if md.missing(r["best_train_mean"]) else
+            f"{md.num(r['best_train_mean'])} at episode {r['best_train_mean_episode']:,}"
+            f"{md.at_step(r['best_train_mean_step'])}")),
+        (f"{W}-episode training mean at episode {STUDY_EPISODES:,}",
+         "train_mean_at_study_episodes", lambda r: "not reached" if md.missing(
+             r["train_mean_at_study_episodes"]) else
+         f"{md.num(r['train_mean_at_study_episodes'])}{md.at_step(r['step_at_study_episodes'])}"),
+        (f"Fraction of the last {W} training episodes >= {thr}", "frac_last_100_at_threshold",
+         lambda r: f"n/a: fewer than {W} episodes" if md.missing(
+             f := r["frac_last_100_at_threshold"]) else f"{f:.2f} ({round(f * W)} of {W})"),
+        (f"Longest streak of training episodes >= {thr}", "longest_streak", lambda r: (
+            f"{r['longest_streak']} episode{'s' if r['longest_streak'] != 1 else ''}" + (
+                "" if md.missing(r["longest_streak_from"])
+                else f", from episode {r['longest_streak_from']}"))),
+        (f"First {STUDY_STREAK} consecutive training episodes >= {thr}",
+         f"streak_{STUDY_STREAK}_from", _streak),
+        (f"First evaluation >= {thr}", "first_eval_at_threshold_step", lambda r: (
+            f"step {md.steps(r['first_eval_at_threshold_step'])}" if not md.missing(
+                r["first_eval_at_threshold_step"]) else
+            f"not reached (censored at step {r['last_eval_step']:,})")),
+        ("Best evaluation", "best_eval",
+         lambda r: f"{md.num(r['best_eval'])} at step {r['best_eval_step']:,}"),
+        ("Last evaluation" + (" (mean ± std over its episodes)" if "last_eval_std" in
+                              x.milestones else ""), "last_eval", lambda r: (
+            md.num(r["last_eval"]) + (f" ± {md.num(r['last_eval_std'])}" if "last_eval_std"
+                                      in r else "") + f" at step {r['last_eval_step']:,}")),
+        (f"Final return (mean of the last {K_FINAL} evaluations)", "final_return",
+         lambda r: md.num(r["final_return"])),
+        ("Env steps/s (wall time of the run)", "steps_per_sec", lambda r: (
+            "n/a" if md.missing(r["steps_per_sec"])
+            else f"{md.num(r['steps_per_sec'])} ({r['wall_time_s']:,.0f} s)")),
+    ]
+
+
+def run_label(x, variant: str, seed) -> str:
+    return f"seed {seed}" if x.milestones["variant"].nunique() == 1 else f"{variant} s{seed}"
+
+
+def milestones_section(x: Walker | Hardcore) -> str:
+    """The milestones of every run, a column each (``milestones.csv``)."""
+    m = x.milestones
+    rows = [(label, cell) for label, column, cell in _rows(x, f"{x.threshold:g}")
+            if column in m and (column != "steps_per_sec" or m[column].notna().any())]
+    columns = [[cell(r) for _, cell in rows] for _, r in m.iterrows()]
+    header = ["milestone"] + [run_label(x, v, s) for v, s in zip(m["variant"], m["seed"],
+                                                                  strict=True)]
+    evaluation = (x.study.meta or {}).get("eval") or {}
+    cadence = ("" if not evaluation.get("every") else
+               f"; evaluations run every {int(evaluation['every']):,} steps"
+               + (f", {int(evaluation['episodes'])} episodes each" if evaluation.get("episodes")
+                  else ""))
+    return (f"## Milestones per run\n\nTraining episodes: raw env returns, numbered from 1; an "
+            f"episode's step is the env step at its end. {W}-episode means count full windows "
+            "only; a run that never gets there is censored at its last episode (or step). An "
+            "evaluation is the mean return of its deterministic episodes" + cadence
+            + ". Also in `milestones.csv`." + _stop_text(x)
+            + "\n\n" + md.transposed([label for label, _ in rows], columns, header))
+
+
+def _stop_text(x) -> str:
+    """Which runs the target rule stopped, and what that leaves unobserved."""
+    stopped = x.milestones[x.milestones["stop_reason"] == "target"]
+    if stopped.empty:
+        return ""
+    seeds = " and ".join(", ".join(f"{s}" for s in stopped["seed"]).rsplit(", ", 1))
+    overrides = (x.study.meta or {}).get("overrides") or {}
+    window = int(overrides.get("target_window") or W)
+    target = float(overrides.get("target_return"))
+    several = len(stopped) > 1
+    return (f"\n\n**Seed{'s' if several else ''} {seeds} {'were' if several else 'was'} "
+            f"stopped by the target rule**: a run ends at the first training episode at which "
+            f"its {window}-episode training mean reaches {target:g}. Nothing after the stop "
+            "was observed, so every milestone that needs later episodes is censored at the "
+            f"stop: a streak still running then, {STUDY_STREAK} consecutive episodes of "
+            f"{x.threshold:g}+ (the study reports them from episode {STUDY_STREAK_FROM}), and "
+            "any collapse after solving.")
+
+
+# ---- the walker report -----------------------------------------------------------------------
+
+
+def _walker_flags(w: Walker) -> str:
+    flags = ReportOptions(threshold=w.threshold, env_threshold=default_threshold([w.env]),
+                          reference=w.reference_option).flags()
+    if w.same_config_option is not None:
+        flags = (flags + " " if flags else "") + f"--same-config {md.display_path(w.same_config_option)}"
+    return flags
+
+
+WALKER = kind.ReportKind(
+    command="walker",
+    flags=_walker_flags,
+    title=lambda w: f"Learning to walk: `{w.variant}` on {w.env}",
+    sections=lambda w, out: [
+        setup_section(w.study, w.variant), kind.WARNINGS, milestones_section(w),
+        walker.comparison_section(w), walker.same_config_section(w),
+        walker.gif_section(out, walker.read_gif_meta(out)), kind.FIGURES],
+    tables=lambda w, out: {"milestones.csv": w.milestones, "headline.csv": headline.walker_rows(w, out)},
+    figures=lambda w, _out: walker.figures(w),
+    files=("milestones.csv", "headline.csv"),
+)
+
+
+def write_walker_report(results: str | Path, out: str | Path, threshold: float = 300.0,
+                        reference: str | None = "auto", *, same_config: str | None = None,
+                        render_figures: bool = True, write_to: str | Path | None = None) -> Path:
+    """Write the walker report of ``results`` (a results folder or tidy file) to ``out``.
+    ``gif.json`` and the ``actor_seed*.pt`` files are read from ``out`` (someone else puts
+    them there); ``write_to`` writes elsewhere while README.md still describes ``out``."""
+    w = analyse_walker(results, threshold, reference, same_config)
+    return kind.write(WALKER, w, out, render_figures=render_figures, write_to=write_to)
+
+
+def check_walker_report(results: str | Path, out: str | Path, threshold: float = 300.0,
+                        reference: str | None = "auto", *,
+                        same_config: str | None = None) -> list[str]:
+    return kind.check(WALKER, out, lambda scratch: write_walker_report(
+        results, out, threshold, reference, same_config=same_config, render_figures=False,
+        write_to=scratch))
+
+
+# ---- the Hardcore report ---------------------------------------------------------------------
+
+
+def _question(_h: Hardcore) -> str:
+    return (f'## The question\n\nThe study ("{STUDY_NAME}") reports on {ENV} that {STUDY_CLAIM}, '
+            f"from one run per variant of {STUDY_EPISODES:,} training episodes. This report runs "
+            "this harness's two arms at the study's budget (paper: "
+            f"{STUDY_EPISODES:,} episodes or 3M steps, whichever comes first) and asks where each "
+            "one's walkers fall.")
+
+
+def _hardcore_tables(h: Hardcore, out: Path) -> dict[str, pd.DataFrame | None]:
+    falls = h.falls
+    return {"milestones.csv": h.milestones, "progress.csv": h.progress, "evidence.csv": h.evidence,
+            "headline.csv": headline.hardcore_rows(h, out),
+            "fall_outcomes.csv": None if falls is None else falls.outcomes,
+            "fall_obstacles.csv": None if falls is None else falls.obstacles,
+            "falls_by_run.csv": None if falls is None else falls.by_run}
+
+
+HARDCORE = kind.ReportKind(
+    command="hardcore",
+    flags=lambda h: "" if h.threshold == 300.0 else f"--threshold {h.threshold:g}",
+    title=lambda h: "Hardcore: does BC help TD3-FORK? " + " vs ".join(
+        f"`{v}`" for v in h.variants) + f" on {ENV}" + (" (in progress)" if h.in_progress else ""),
+    sections=lambda h, out: [
+        _question(h), hardcore.progress_section(h), setup_section(h.study, h.variants[0]),
+        kind.WARNINGS, milestones_section(h), hardcore.references_section(h),
+        hardcore.falls_section(h), hardcore.gif_section(h, out), hardcore.evidence_section(h),
+        kind.FIGURES],
+    tables=_hardcore_tables,
+    figures=lambda h, _out: hardcore.figures(h),
+    files=("milestones.csv", "progress.csv", "evidence.csv", "headline.csv",
+           "fall_outcomes.csv", "fall_obstacles.csv", "falls_by_run.csv"),
+    inputs=lambda h: [] if h.falls is None else ["falls.csv", "courses.csv", "falls.json"],
+)
+
+
+def write_hardcore_report(results: str | Path, out: str | Path, threshold: float = 300.0, *,
+                          render_figures: bool = True, write_to: str | Path | None = None) -> Path:
+    """Write the report of ``results`` (an exported study folder or its tidy file) to
+    ``out``, with the fall evaluation found in ``out``."""
+    h = analyse_hardcore(results, out, threshold)
+    return kind.write(HARDCORE, h, out, render_figures=render_figures, write_to=write_to)
+
+
+def check_hardcore_report(results: str | Path, out: str | Path,
+                          threshold: float = 300.0) -> list[str]:
+    return kind.check(HARDCORE, out, lambda scratch: write_hardcore_report(
+        results, out, threshold, render_figures=False, write_to=scratch))
