@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.numbers import claims, family, stats
-from analysis.writing import claim_sections
+from analysis.numbers import claims, family, stats, verdict_records
+from analysis.writing import verdicts
 
 NAN = math.nan
 
@@ -25,6 +25,12 @@ def _scores(rows: dict[str, list[tuple]]) -> pd.DataFrame:
                         "frac_above_after": NAN if steps is None else frac,
                         "last_step": 150000})
     return pd.DataFrame(out)
+
+
+def _sentences(study: str, scores: pd.DataFrame, table: pd.DataFrame) -> list[str]:
+    """The claims' verdicts in words, as the report prints them."""
+    rows = verdict_records.table(verdict_records.claims(study, scores, table, 300.0))
+    return [verdicts.sentence(r) for r in verdicts.records(rows)]
 
 
 def test_smallest_attainable_rank_p():
@@ -55,11 +61,10 @@ def test_three_seeds_cannot_decide_a_rank_claim_and_say_why():
     assert row["verdict"] == "not decidable"
     assert row["p"] == pytest.approx(stats.mann_whitney_p(np.array([120000.0, 120001, 120002]),
                                                    np.array([80000.0] * 3)))
-    text = claim_sections.verdict_text(claim, row, "3 seeds and 150,000 steps")
-    assert text.startswith("**Not decidable at 3 seeds and 150,000 steps** (with 3 vs 3 runs a "
-                           "rank test cannot reach p < 0.05 (its smallest two-sided p is 0.100))")
-    assert "The numbers point the claimed way." in text
-    assert "difference in median +40,001 steps" in text
+    [text] = _sentences("warmup", scores, table)
+    assert "**Not decidable** with 3 vs 3 seeds; median difference +40,001;" in text
+    assert "the smallest p these runs allow is 0.1." in text  # 2 / C(6, 3): never below 0.05
+    assert "The estimate points the claimed way." in text
 
 
 def test_a_claims_budget_counts_its_own_two_arms():
@@ -68,19 +73,10 @@ def test_a_claims_budget_counts_its_own_two_arms():
     run = (300, 100, 80000, 0.9)
     scores = _scores({"init=xavier": [run] * 10, "init=orthogonal": [run] * 10,
                       "init=default": [run] * 3})
-    assert claim_sections.budget_words(scores, ("init=orthogonal", "init=xavier"),
-                                       "BipedalWalker-v3") == "10 seeds and 150,000 steps"
-    assert claim_sections.budget_words(scores, ("init=default", "init=xavier"),
-                                       "BipedalWalker-v3") == "3 vs 10 seeds and 150,000 steps"
-    one = _scores({"init=xavier": [run], "init=orthogonal": [run]})
-    assert claim_sections.budget_words(one, ("init=orthogonal", "init=xavier"),
-                                       "BipedalWalker-v3") == "1 seed and 150,000 steps"
     claim_rows = claims.verdicts(claims.claims_for("init"), scores, pd.DataFrame(), "init=xavier")
-    section = claim_sections.claims_section("init", scores, claim_rows,
-                                            claims.arm_rows(scores, "init=xavier"),
-                                            "init=xavier", 300)
-    assert section.count("**Not decidable at 10 seeds and 150,000 steps**") == len(claim_rows)
-    assert "3 seeds" not in section
+    lines = _sentences("init", scores, claim_rows)
+    assert len(lines) == len(claim_rows) == 2
+    assert all("**Not decidable** with 10 vs 10 seeds" in x for x in lines)
 
 
 def test_ten_seeds_decide_for_and_against():
@@ -106,9 +102,10 @@ def test_final_return_claims_use_the_reports_welch_comparison_and_its_corrected_
     [claim] = claims.claims_for("hidden")
     row = claims.verdicts([claim], scores, comparisons, "hidden=400-300").iloc[0].to_dict()
     assert (row["test"], row["p"], row["verdict"]) == ("Welch's t-test", 0.004, "supported")
-    text = claim_sections.verdict_text(claim, row, "3 seeds and 150,000 steps")
+    [text] = _sentences("hidden", scores, claims.verdicts([claim], scores, comparisons,
+                                                          "hidden=400-300"))
     # 3 runs a side: the IQM trims nothing, so the difference is named the mean's
-    assert "difference in mean -50.0 [-70.0, -30.0]" in text and text.startswith("**Supported**")
+    assert "**Supported** with 3 vs 3 seeds; mean difference -50.0 [-70.0, -30.0]" in text
     # The claim's test is the comparison's: one test in the family, however often it is named.
     both = claims.verdicts([claim, claim], scores, comparisons, "hidden=400-300")
     assert both["p_holm"].tolist() == pytest.approx([0.004, 0.004])
@@ -138,9 +135,7 @@ def test_each_arm_is_compared_on_four_scores_with_censored_steps():
 
 
 def test_studies_without_claims_get_no_section():
-    section = claim_sections.claims_section("components", _scores({"td3": []}), pd.DataFrame(),
-                                    pd.DataFrame(), "td3", 300)
-    assert section == ""
+    assert verdict_records.claims("components", _scores({"td3": []}), pd.DataFrame(), 300) == []
     assert {c.study for c in claims.CLAIMS} == {"init", "warmup", "hidden", "shaping"}
 
 
@@ -153,6 +148,7 @@ def test_a_report_of_a_study_with_claims_has_the_sections_and_tables(tmp_path):
     out = write_report(part, tmp_path / "r", ReportOptions(reference=None), render_figures=False)
     readme = (out / "README.md").read_text()
     assert "## The study's claims" in readme and "## Each arm against the baseline" in readme
-    assert "- **warmup=5000 vs warmup=10000**, the study: with 5000 random warm-up" in readme
+    assert ("- **warmup=5000 vs warmup=10000 on BipedalWalker-v3** (fraction of later evals >= "
+            "300), the study: with 5000 random warm-up") in readme
     assert len(pd.read_csv(out / "claims.csv")) == 2
     assert len(pd.read_csv(out / "arms.csv")) == 2 * len(claims.ARM_SCORES)

@@ -11,9 +11,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.numbers import claims, family, machines, stats
+from analysis.numbers import claims, family, machines, stats, verdict_records
 from analysis.numbers.load import Study
-from analysis.writing.setup_section import cpu_notes, setup_section
+from analysis.writing import verdicts
+from analysis.writing.setup_section import setup_section
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = "BipedalWalker-v3"
@@ -139,6 +140,16 @@ def test_each_run_s_cpu_is_its_own_column_of_the_tidy_table():
     assert note == ("The two sides ran on different CPU models (reward_shaping=off: AMD EPYC, "
                     "Intel(R) Xeon(R) Processor; reward_shaping=on: AMD EPYC), so the machine "
                     "changes along with the arm.")
+
+
+def cpu_notes(scores: pd.DataFrame, baseline: str) -> dict:
+    """The sentence each arm's verdict records end with, where its two sides' CPUs differ."""
+    found = {}
+    for env, arm in scores[["env", "variant"]].drop_duplicates().itertuples(index=False):
+        r = verdict_records.sides(scores, env, arm, baseline)
+        if arm != baseline and verdicts.crosses(r):
+            found[(env, arm)] = verdicts._cpus(r).strip()
+    return found
 
 
 def _scores(cpus: list) -> pd.DataFrame:

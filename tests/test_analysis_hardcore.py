@@ -160,7 +160,7 @@ def test_the_report_regenerates_and_its_check_sees_a_change(tmp_path):
     assert "(in progress)" in readme and "**In progress.**" in readme
     assert "**Two runs per arm is an anecdote**" in readme
     assert "this report has 2 runs of td3-fork and 2 runs of td3-fork-bc so far." in readme
-    assert "at pits, td3-fork 1 of 2 (0.50)" in readme
+    assert "| pit | " in readme and "1/2 = 0.50 [" in readme
     for name in ("training", "evaluations", "distance", "obstacles"):
         assert (out / "figures" / f"{name}.png").is_file()
     args = regenerate_args(readme, check=True)
@@ -215,18 +215,22 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):
         analyse_hardcore(normal, out)
 
 
-@pytest.mark.parametrize("variant, baseline, says", [
-    ([0.0, 0.0], [0.0, 0.0], "every run scored the same value, so there is no spread"),
-    ([0.0, 0.0], [0.1, 0.1], "the same value within each arm, so there is no spread"),
-])
-def test_an_evidence_line_without_spread_plans_nothing(variant, baseline, says):
+@pytest.mark.parametrize("variant, baseline", [([0.0, 0.0], [0.0, 0.0]),  # all the same
+                                               ([0.0, 0.0], [0.1, 0.1])])  # the same per arm
+def test_an_evidence_line_without_spread_plans_nothing(variant, baseline):
+    from types import SimpleNamespace
+
+    from analysis.numbers import verdict_records
     from analysis.numbers.hardcore_analysis import _evidence_row
-    from analysis.writing.hardcore_sections import _evidence_line
+    from analysis.writing.verdicts import records, sentence
 
     row = _evidence_row("finish_rate_best", "fraction finished", {"b": variant, "a": baseline},
                         "b", "a")
-    line = _evidence_line(pd.Series(row))
-    assert says in line and "n/a" not in line and "would need" not in line
+    h = SimpleNamespace(evidence=pd.DataFrame([row]), threshold=300.0,
+                        study=SimpleNamespace(tidy=pd.DataFrame({"env": ["E"]})))
+    [line] = [sentence(r) for r in records(verdict_records.hardcore(h))]
+    assert "**No test: no spread to plan from** with 2 vs 2 seeds" in line
+    assert "n/a" not in line and "seeds per side" not in line
 
 
 def test_the_run_time_says_which_actors_an_earlier_command_ran():

@@ -205,7 +205,7 @@ def test_an_imported_baseline_must_not_reuse_a_variant_name(tmp_path, capsys):
 def test_the_study_s_claims_stay_against_its_own_baseline(tmp_path):
     from analysis.numbers.baseline import join_external
     from analysis.numbers.study_analysis import ReportOptions, analyse
-    from analysis.writing.report_sections import study_claims
+    from analysis.writing.report_sections import claims_section
 
     rows = [{"study": "hidden", "variant": v, "env": ENV, "seed": seed, "step": step,
              "eval_return_mean": base + seed + step / 100, "hidden": v.split("=")[1]}
@@ -219,6 +219,6 @@ def test_the_study_s_claims_stay_against_its_own_baseline(tmp_path):
     joined, imported = join_external(study, tmp_path / "sb3", tmp_path / "joined")
     a = analyse(joined, ReportOptions(baseline=imported[0], reference=None))
     assert a.baseline == "sb3-td3"
-    text, table, arms = study_claims(a)
-    assert "**hidden=256-256 vs hidden=400-300**" in text and "sb3-td3" not in text
+    text, table, arms = claims_section(a), a.claims, a.arms
+    assert f"**hidden=256-256 vs hidden=400-300 on {ENV}**" in text and "sb3-td3" not in text
     assert set(table["variant"]) == {"hidden=256-256"} and set(arms["baseline"]) == {"hidden=400-300"}

@@ -127,14 +127,12 @@ def test_fork_authors_comparison_matches_scipy_at_300k(fork_report):
     readme = (fork_report / "report" / "README.md").read_text()
     needed = int(row["seeds_needed"])
     assert (
-        f"**td3-fork vs td3 on BipedalWalker-v3** (return at step 300,000): "
-        f"IQM difference +{diff:.1f} [{row['diff_ci_low']:+.1f}, +{row['diff_ci_high']:.1f}]"
+        f"**td3-fork vs td3 on BipedalWalker-v3** (return at step 300,000): **Not significant** "
+        f"with 5 vs 5 seeds; IQM difference +{diff:.1f} [{row['diff_ci_low']:+.1f}, "
+        f"+{row['diff_ci_high']:.1f}]"
     ) in readme
-    assert (
-        f"not significant at 0.05 with 5 seeds per group; planning from the observed effect "
-        f"(Hedges' g = {row['hedges_g']:.2f}, itself uncertain with 5 seeds per group), about "
-        f"{needed} seeds per group would give 80% power at the corrected level 0.025 (0.05 / 2"
-    ) in readme
+    assert (f"Hedges' g {row['hedges_g']:+.2f}: {needed} seeds per side would give 80% power "
+            "at 0.025.") in readme
     assert "probably smaller" not in readme
     assert "python -m analysis report" in readme and "--at-step 300000" in readme
     assert "| Machine | source: Wei & Ying" in readme and "| Started | unknown |" in readme
@@ -345,8 +343,8 @@ def test_regenerate_names_the_reports_it_knows_when_given_another_folder(tmp_pat
 
 
 def test_verdicts_say_when_the_evidence_is_insufficient():
-    from analysis.numbers import family
-    from analysis.writing.verdicts import verdict
+    from analysis.numbers import family, verdict_records
+    from analysis.writing.verdicts import records, sentence
 
     from .conftest_analysis import scores_frame
 
@@ -354,15 +352,14 @@ def test_verdicts_say_when_the_evidence_is_insufficient():
     scores = scores_frame({"base": rng.normal(0, 1, 5), "one": [3.0], "same": rng.normal(0, 1, 5)})
     scores.attrs["final_definition"] = "mean of the last 3 evaluations"
     table, _, _, tests = family.correct(compare(scores, metrics=["final_return"]))
-    table.index = table["variant"]
     assert tests.size == 1  # "one" cannot be tested, so only "same" is in the family
-    single = verdict(table.loc["one"], tests.size, scores)
-    assert "cannot be tested with 1 seed in a group (1 vs 5): insufficient evidence" in single
-    null = verdict(table.loc["same"], tests.size, scores)
-    assert "not significant at 0.05 with 5 seeds per group" in null
-    assert f"Holm-corrected p={table.loc['same', 'p_holm']:.3f}" in null
-    assert table.loc["same", "p_holm"] == table.loc["same", "p_welch"]  # a family of one
-
+    lines = {r["arm"]: sentence(r) for r in records(verdict_records.table(
+        verdict_records.comparisons(scores, table, 300.0)))}
+    assert "**Untestable** with 1 vs 5 seeds" in lines["one"]
+    assert "**Not significant** with 5 vs 5 seeds" in lines["same"]
+    same = table[table["variant"] == "same"].iloc[0]
+    assert f"Holm-corrected p={same['p_holm']:.3f}" in lines["same"]
+    assert same["p_holm"] == same["p_welch"]  # a family of one
 
 def test_budget_values_per_env_are_shown_per_env():
     from analysis.writing.markdown import per_env, steps

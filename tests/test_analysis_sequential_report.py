@@ -15,10 +15,11 @@ import pytest
 from scipy import special, stats
 
 from ablations.sequential import Request, run_until_decided
+from analysis.numbers import verdict_records
 from analysis.numbers.sequential import Design, Look, boundaries, information_fraction, nominal_level
 from analysis.numbers.stats import mann_whitney_min_p
 from analysis.numbers.study_analysis import ReportOptions
-from analysis.writing import headline, readme_block, sequential_report
+from analysis.writing import headline, readme_block, sequential_report, verdicts
 from analysis.writing.report import check_report, write_report
 from tests.sequential_fakes import FakeRunner
 
@@ -103,20 +104,18 @@ def test_the_readme_and_the_reports_index_give_each_claims_verdict_and_seeds(stu
     n, look = comparison["seeds"], comparison["looks"][-1]["look"]
     lines = _section(study, "Hidden-sizes study")
     assert lines[0].startswith(f"{n} seeds (group-sequential) x 3,000 steps")
-    claim = [ln for ln in lines if ln.startswith("- The study's claim on hidden=256-256")]
-    assert claim == [f"- The study's claim on hidden=256-256 (final return): **supported** with "
-                     f"{n} seeds per arm (group-sequential, look {look}; repeated CI "
-                     f"{claim[0].split('repeated CI ')[1].split(';')[0]}; the report gives the "
-                     "looks)."]
+    claim = [ln for ln in lines if ln.startswith("- The study's claim: **hidden=256-256 vs")]
+    assert len(claim) == 1
+    assert f"**Supported** at look {look} with {n} vs {n} seeds; mean difference " in claim[0]
     # README.md's table: the design's verdict and seeds, no fixed-sample p, and a note.
     (row,) = _rows(readme_block.render_block(study))
     assert row[3:6] == [f"supported (group-sequential, look {look})", f"{n} vs {n}", "-"]
     last = comparison["looks"][-1]  # the estimate and repeated interval of that look
     low, high = last["interval"]
-    assert row[2] == (f"final return, mean {last['estimate']:+.1f}, repeated CI [{low:+.1f}, "
+    assert row[2] == (f"final return, mean difference {last['estimate']:+.1f}, repeated CI [{low:+.1f}, "
                       f"{high:+.1f}]")
     assert "a group-sequential study's verdict is its design's" in readme_block.render_block(study)
-    assert headline._sequential({}, "hidden=256-256", "final_return", ENV) is None
+    assert verdict_records.recorded_sequential({}, "hidden=256-256", "final_return", ENV) is None
 
 
 def test_a_study_stopped_between_looks_reports_its_open_comparison_once(tmp_path):
@@ -131,30 +130,31 @@ def test_a_study_stopped_between_looks_reports_its_open_comparison_once(tmp_path
                  render_figures=False)
     text = (tmp_path / "reports" / "hidden" / "README.md").read_text()
     line = next(ln for ln in text.splitlines() if ln.startswith("- **hidden=256-256 vs"))
-    assert "**Open after look 1** with 3 vs 3 seeds (3 vs 3 runs scored)" in line
+    assert "**Open after look 1** with 3 vs 3 seeds; mean difference " in line
     assert " at look " not in line
     assert ("Look 2 adds 4 runs (hidden=256-256 to 5 seeds, hidden=400-300 to 5 seeds; fewer to "
             "train where another study on the same `--out` has them)") in text
     (row,) = _rows(readme_block.render_block(tmp_path))
     assert row[3:5] == ["open after look 1 (group-sequential)", "3 vs 3"]
     claim = [ln for ln in _section(tmp_path, "Hidden-sizes study")
-             if ln.startswith("- The study's claim on hidden=256-256")]
-    assert len(claim) == 1 and "**open after look 1** with 3 seeds per arm (group-sequential; " \
-        "repeated CI [" in claim[0]
+             if ln.startswith("- The study's claim: **hidden=256-256 vs")]
+    assert len(claim) == 1 and "**Open after look 1** with 3 vs 3 seeds; mean difference" in claim[0]
+    assert " at look " not in claim[0]
 
 
-def test_the_reports_index_names_the_seeds_once_at_the_cap():
+def test_a_sequential_verdict_names_the_seeds_once_at_the_cap():
     def line(status: str, verdict: str, seeds: int) -> str:
-        return readme_block.verdict_sentence(_record(
-            whose="the study's claim", arm="init=orthogonal", score="steps_to_threshold",
-            threshold=300.0, status=status, verdict=verdict, seeds_arm=seeds, look=5,
-            design="group-sequential", ci_low=-20000.0, ci_high=math.inf))
+        return verdicts.sentence(_record(
+            whose="the study's claim", arm="init=orthogonal", baseline="init=xavier",
+            score="steps_to_threshold", threshold=300.0, status=status, verdict=verdict,
+            seeds_arm=seeds, seeds_baseline=seeds, look=5, design="group-sequential",
+            estimate_name="Hodges-Lehmann shift", estimate=17500.0, interval="repeated CI",
+            ci_low=-20000.0, ci_high=math.inf))
 
     assert line("at the cap", "not decided at 10 seeds", 10) == (
-        "- The study's claim on init=orthogonal (steps to 300): **not decided at 10 seeds** "
-        "(group-sequential, look 5; repeated CI [-20,000, +inf]; the report gives the looks).")
-    assert "**supported** with 7 seeds per arm (group-sequential, look 5;" in line(
-        "decided", "supported", 7)
+        "**init=orthogonal vs init=xavier** (steps to 300): **Not decided at 10 seeds** at "
+        "look 5; Hodges-Lehmann shift +17,500, repeated CI [-20,000, +inf].")
+    assert "**Supported** at look 5 with 7 vs 7 seeds;" in line("decided", "supported", 7)
 
 
 def test_the_readme_cells_count_the_runs_with_a_score_where_fewer():
@@ -165,7 +165,7 @@ def test_the_readme_cells_count_the_runs_with_a_score_where_fewer():
                          "test": "rank", "verdict": "open after look 1", "seeds": 3,
                          "looks": [{"look": 1, "n": 1, "n_baseline": 3, "estimate": -0.24,
                                     "interval": [None, None]}]}]}}
-    found = headline._sequential(meta, "warmup=5000", "frac_above_after", ENV)
+    found = verdict_records.recorded_sequential(meta, "warmup=5000", "frac_above_after", ENV)
     cells = readme_block.verdict_cells(_record(
         question="q", arm="warmup=5000", baseline="warmup=10000", score="frac_above_after",
         threshold=300.0, **found), "warmup")
@@ -176,7 +176,7 @@ def test_the_readme_cells_count_the_runs_with_a_score_where_fewer():
 
 def _record(**fields):
     """One verdict record, as ``headline.csv`` holds it."""
-    return next(headline.table([{"kind": "verdict", **fields}]).itertuples())
+    return verdicts.records(headline.table([{**fields, "kind": "verdict"}]))[0]
 
 
 def _rows(block: str) -> list[list[str]]:

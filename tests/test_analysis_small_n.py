@@ -34,7 +34,6 @@ def test_three_seeds_call_the_iqm_the_mean_and_mann_whitney_unreachable(three_se
     assert readme.startswith("# Pipeline check: study `components`\n\n> **A pipeline check, not a result.**")
     assert "--pipeline-check" in readme  # kept in the regenerate command
     assert "mean difference " in readme and "IQM difference" not in readme
-    assert "Mann-Whitney cannot reach 0.05 with 3 vs 3 seeds: its smallest possible p is 0.100" in readme
     assert "n/a (min 0.100)" in readme and "| = mean |" in readme
     assert "probably smaller" not in readme and "percentile bootstrap CIs are too narrow" not in readme
     assert "no IQM panel, since with fewer than 4 runs" in readme
@@ -61,7 +60,7 @@ def test_the_2x2_flags_use_holm(three_seed_report):
     effects = pd.read_csv(out / "effects.csv")
     assert len(effects) == 6 and (effects["p_holm"] >= effects["p"]).all()
     readme = (out / "README.md").read_text()
-    assert "| significant at 0.05 (Holm) |" in readme and "CI excludes 0" not in readme
+    assert "| verdict at 0.05 (Holm) |" in readme and "CI excludes 0" not in readme
 
 
 def test_auc_is_scored_to_the_same_step_as_the_final_return():

@@ -171,23 +171,24 @@ def test_readme_says_per_seed_whether_300_was_reached(report):
     readme = (out / "README.md").read_text()
     assert "# Learning to walk: `td3-fork-bc` on BipedalWalker-v3" in readme
     assert "\npython -m analysis walker " in readme and "/tidy.csv --out " in readme
-    assert (
-        "**Seed 0** first had a training episode of 300 or more at episode 81, earlier than the "
-        "study's episodes 300-400. Its 100-episode training mean reached 300 after 200 episodes "
-        "(step 200,000), "
-        "and it had 100 consecutive episodes of 300+ from episode 101, earlier than the study "
-        "(from episode 645). Its first evaluation >= 300 came at step 180,000: fewer steps than "
-        "the FORK authors' TD3-FORK median of 320,000."
-    ) in readme
-    assert (
-        "**Seed 1** never had a training episode of 300 or more in its 400 episodes (400,000 steps). "
-        "Its 100-episode training mean did not reach 300 (censored at 400 episodes; best 250.5), "
-        "and it never had 100 consecutive episodes of 300+ (longest streak 0); the study reports "
-        "them from episode 645. No evaluation reached 300 within its 400,000 steps, longer than the "
-        "FORK authors' TD3-FORK median of 320,000 steps: slower than their median seed."
-    ) in readme
-    assert "**Seed 2** first had a training episode of 300 or more at episode 50, earlier" in readme
-    assert "came at step 300,000: fewer steps than the FORK authors' TD3-FORK median" in readme
+    fork = "the FORK authors' TD3-FORK median (320,000 steps)"
+    for line in (
+        "**seed 0 vs the study** (first training episode >= 300): **Earlier than the study's "
+        "episodes 300-400**; episode 81.",
+        "**seed 0 vs the study** (first of 100 consecutive training episodes >= 300): **Earlier "
+        "than the study (from episode 645)**; from episode 101.",
+        f"**seed 0 vs {fork}** (steps to 300): **Fewer steps**; step 180,000.",
+        "**seed 1 vs the study** (first training episode >= 300): **Never reached**; never in "
+        "400 episodes (400,000 steps).",
+        "**seed 1 vs the study** (first of 100 consecutive training episodes >= 300): **Never**; "
+        "longest streak 0 by episode 400.",
+        f"**seed 1 vs {fork}** (steps to 300): **Slower than their median seed**; not reached "
+        "within 400,000 steps.",
+        f"**seed 2 vs {fork}** (steps to 300): **Fewer steps**; step 300,000.",
+    ):
+        assert f"- {line}\n" in readme, line
+    assert "| 100-episode training mean >= 300 | after 200 episodes (step 200,000) | not reached " \
+           "(censored at 400 episodes; best 250.5) |" in readme
     assert (
         "first evaluated at 300 or more at step 280,000 (seed 0), 590,000 (seed 1), 320,000 (seed 2), "
         "395,000 (seed 3), 215,000 (seed 4); median 320,000."
@@ -214,7 +215,7 @@ def test_a_run_that_stops_before_the_fork_median_is_not_called_slower(tmp_path):
     meta = walker_meta(seeds=(1,)) | {"steps": 300_000}
     results = write_study(tmp_path / "r", tidy, episodes, meta)
     readme = (write_walker_report(results, tmp_path / "o") / "README.md").read_text()
-    assert "median is 320,000, so this run stopped too early to tell whether it is slower" in readme
+    assert "(steps to 300): **Stopped too early to tell**; not reached within 200,000 steps." in readme
     assert "ended at step 200,000, before the step limit of 300,000; trial status finished" in readme
 
 
@@ -351,7 +352,8 @@ def test_a_target_stop_before_a_streak_is_censored_not_none(tmp_path):
     results = write_study(tmp_path / "r", tidy, episodes, walker_meta(seeds=(0,)))
     readme = (write_walker_report(results, tmp_path / "out") / "README.md").read_text()
     assert f"| censored: stopped at episode {stop:,} |" in readme
-    assert f"the target rule stopped it at episode {stop:,}, before 100 consecutive episodes" in readme
+    assert ("(first of 100 consecutive training episodes >= 300): **Censored: the target rule "
+            "stopped it**; longest streak") in readme and f"by episode {stop:,}." in readme
 
 
 def test_same_config_study_is_checked_and_its_collapse_named(results, tmp_path):

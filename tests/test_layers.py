@@ -110,7 +110,7 @@ def test_the_graph_reads_the_tree_s_real_imports():
     edges = graph(ROOT)
     assert "analysis.numbers.scores" in edges["analysis"]
     assert "analysis.numbers.stats" in edges["analysis.numbers.family"]  # from . import stats
-    assert "analysis.numbers.claims" in edges["analysis.writing.claim_sections"]  # from ..numbers
+    assert "analysis.numbers.claims" in edges["analysis.numbers.verdict_records"]  # from .claims
     assert "analysis.writing.long_run_figures" in edges["analysis.writing.walker_sections"]  # in a function
     assert "algos.cli" in edges["analysis.writing.report_kind"]
     assert {layer(m) for m in edges} == set(range(len(LAYERS)))

@@ -8,18 +8,18 @@ from pathlib import Path
 
 import pandas as pd
 
-from analysis.writing import headline
+from analysis.numbers import verdict_records
+from analysis.writing import headline, verdicts
 from analysis.writing.readme_block import (
     BEGIN,
-    CPU_MARK,
     HEADER,
     headlines,
     render_block,
     render_reports_index,
     verdict_cells,
-    verdict_sentence,
 )
 from analysis.writing.report import ReportOptions, write_report
+from analysis.writing.verdicts import CPU_MARK
 
 from .conftest_analysis import components_meta, components_tables, write_study
 
@@ -62,13 +62,13 @@ def test_every_committed_verdict_record_has_its_row():
     rows = _rows((ROOT / "README.md").read_text(encoding="utf-8"))
     found = 0
     for name, h in headlines(ROOT).items():
-        verdicts = h[h["kind"] == "verdict"]
-        for r in verdicts.itertuples():
-            assert verdict_cells(r, name) in rows, (name, r.arm, r.score)
+        records = verdicts.records(h, "verdict")
+        for r in records:
+            assert verdict_cells(r, name) in rows, (name, r["arm"], r["score"])
             found += 1
         claims = ROOT / "reports" / name / "claims.csv"
         if claims.is_file():  # a row per claim the report tests
-            assert len(verdicts) == len(pd.read_csv(claims))
+            assert len(records) == len(pd.read_csv(claims))
     assert found >= 10  # init (2), warmup (2), hidden, shaping, hardcore, three comparisons
     [shaping] = [r for r in rows if r[1] == "`reward_shaping=off` vs `reward_shaping=on`"]
     assert shaping[0].endswith("(this harness's hypothesis)")
@@ -136,7 +136,7 @@ def test_a_study_without_claims_gives_its_headline_comparison(tmp_path):
     c = pd.read_csv(out / "comparisons.csv").query(
         "metric == 'final_return' and variant == 'td3-fork-bc'").iloc[0]
     assert row[:3] == ["FORK+BC together vs plain TD3", "`td3-fork-bc` vs `td3`",
-                       f"final return, mean {c['diff']:+.1f} [{c['diff_ci_low']:+.1f}, "
+                       f"final return, mean difference {c['diff']:+.1f} [{c['diff_ci_low']:+.1f}, "
                        f"{c['diff_ci_high']:+.1f}]"]
     assert row[3:] == [c["verdict"], "3 vs 3", f"{c['p_holm']:.2f}",
                        "[components](reports/components/README.md)"]
@@ -224,13 +224,17 @@ def test_a_claim_of_the_harness_is_not_called_the_study_s():
                                   ("hidden", "hidden=256-256", "final_return")]:
         claims = pd.DataFrame([{"env": "E", "variant": variant, "baseline": "a", "score": score,
                                 "test": "Welch's t-test", "n": 5, "n_baseline": 5, "diff": 1.0,
-                                "diff_ci_low": 0.5, "diff_ci_high": 1.5, "p_holm": 0.04,
-                                "verdict": "supported"}])
-        [record] = headline._claim_rows(study, {}, scores, claims, 300.0)
-        lines.append(verdict_sentence(next(headline.table([record]).itertuples())))
-    shaping, hidden = lines
-    assert shaping.startswith("- This harness's hypothesis on reward_shaping=off (AUC): **supported**")
-    assert hidden.startswith("- The study's claim on hidden=256-256 (final return): **supported**")
+                                "diff_ci_low": 0.5, "diff_ci_high": 1.5, "p": 0.02,
+                                "p_holm": 0.04, "min_attainable_p": 0.0, "direction": 1,
+                                "values": "", "baseline_values": "", "verdict": "supported"}])
+        [record] = verdict_records.claims(study, scores, claims, 300.0)
+        lines.append((record["whose"], verdicts.sentence(record)))
+    (shaping_whose, shaping), (hidden_whose, hidden) = lines
+    assert shaping_whose == "this harness's hypothesis"
+    assert shaping.startswith("**reward_shaping=off vs a on E** (AUC), this harness's hypothesis")
+    assert "**Supported**" in shaping
+    assert hidden_whose == "the study's claim"
+    assert hidden.startswith("**hidden=256-256 vs a on E** (final return), the study: ")
 
 
 def test_the_headline_cells_quote_the_claims_tests(tmp_path):
@@ -238,13 +242,17 @@ def test_the_headline_cells_quote_the_claims_tests(tmp_path):
     scores = pd.read_csv(out / "scores.csv")
     claim = {"env": "BipedalWalker-v3", "variant": "td3-bc", "baseline": "td3", "score": "auc",
              "n": 3, "n_baseline": 3, "test": "Welch's t-test", "diff": -12.26,
-             "diff_ci_low": -30.5, "diff_ci_high": 6.0, "p_holm": 0.0312, "verdict": "supported"}
+             "diff_ci_low": -30.5, "diff_ci_high": 6.0, "p": 0.01, "p_holm": 0.0312,
+             "min_attainable_p": 0.0, "direction": 1, "values": "", "baseline_values": "",
+             "verdict": "supported"}
     rank = {**claim, "variant": "td3-fork", "score": "steps_to_threshold", "n": 2,
             "test": "Mann-Whitney U", "diff": 5000.0, "p_holm": float("nan"),
             "verdict": "not decidable"}
-    records = headline._claim_rows("shaping", {}, scores, pd.DataFrame([claim, rank]), 300.0)
-    rows = [verdict_cells(r, "shaping") for r in headline.table(records).itertuples()]
-    assert rows[0] == ["td3-bc vs td3", "`td3-bc` vs `td3`", "AUC, mean -12.3 [-30.5, +6.0]",
+    records = verdict_records.claims("shaping", scores, pd.DataFrame([claim, rank]), 300.0)
+    rows = [verdict_cells({**r, "question": f"{r['arm']} vs {r['baseline']}"}, "shaping")
+            for r in verdicts.records(verdict_records.table(records))]
+    assert rows[0] == ["td3-bc vs td3", "`td3-bc` vs `td3`",
+                       "AUC, mean difference -12.3 [-30.5, +6.0]",
                        "supported", "3 vs 3", "0.03", "[shaping](reports/shaping/README.md)"]
-    assert rows[1][2:6] == ["steps to 300, median +5,000", "not decidable",
+    assert rows[1][2:6] == ["steps to 300, median difference +5,000", "not decidable",
                             "3 vs 3 (2 vs 3 with a score)", "n/a"]

@@ -14,17 +14,16 @@ ROOT = Path(__file__).resolve().parents[1]
 STUDY_REPORTS = sorted(p.parent for p in (ROOT / "reports").glob("*/comparisons.csv"))
 TOLERANCE = 1e-9  # both sides are written with the same 6 significant digits
 
+LABEL = r"(?P<label>final return|AUC|steps to \S+|fraction of later evals >= \S+|return at step \S+)"
 CLAIM_LINE = re.compile(
-    r"^- \*\*(?P<variant>\S+) vs (?P<baseline>\S+?)(?: on (?P<env>\S+))?\*\*, .*?"
-    r"\*\*(?P<word>Supported|Contradicted|Not decidable)\b.*?"
-    r"Tested on the (?P<label>final return|AUC|steps to the threshold|fraction of later "
-    r"evals >= the threshold); .*?"
+    r"^- \*\*(?P<variant>\S+) vs (?P<baseline>\S+?)(?: on (?P<env>\S+))?\*\* \(" + LABEL
+    + r"\), .*?: \*\*(?P<word>Supported|Contradicted|Not decidable)\*\*.*?"
     r"(?P<test>Welch's t-test|Mann-Whitney U) p=(?P<p>\S+), "
     r"Holm-corrected p=(?P<holm><0\.001|\d\.\d{3}|n/a)")
 VERDICT_LINE = re.compile(
     r"^- \*\*(?P<variant>\S+) vs (?P<baseline>\S+) on (?P<env>\S+)\*\* \((?P<label>[^)]+)\): "
-    r".*?Holm-corrected p=(?P<holm><0\.001|\d\.\d{3}|n/a) .*?: "
-    r"(?P<word>significant|not significant) at")
+    r"\*\*(?P<word>Significant|Not significant)\*\*.*?"
+    r"Holm-corrected p=(?P<holm><0\.001|\d\.\d{3}|n/a)")
 SAME_DECISION = {"Supported": "significant", "Contradicted": "significant",
                  "Not decidable": "not significant"}
 
@@ -72,7 +71,7 @@ def one_verdict_per_test(readme: str) -> list[str]:
         v = verdicts.get((c["variant"], c["baseline"], env, c["label"]))
         if v is None:
             problems.append(f"claim on {c['variant']} ({c['label']}) has no verdict line")
-        elif (v["holm"], v["word"]) != (c["holm"], SAME_DECISION[c["word"]]):
+        elif (v["holm"], v["word"].lower()) != (c["holm"], SAME_DECISION[c["word"]]):
             problems.append(f"{c['variant']} ({c['label']}): claim {c['word']} at Holm p "
                             f"{c['holm']}, verdict {v['word']} at {v['holm']}")
     for row in table_rows(readme, "Comparisons against"):
@@ -81,9 +80,10 @@ def one_verdict_per_test(readme: str) -> list[str]:
             problems.append(f"{row['variant']} ({row['score']}): verdict Holm p {v['holm']}, "
                             f"table {row['Holm p (Welch)']}")
     for row in table_rows(readme, "FORK x BC"):
-        flag = next(v for k, v in row.items() if k.startswith("significant"))
+        flag = next(v for k, v in row.items() if k.startswith("verdict"))
         p = row["Holm p"]
-        expected = "n/a" if p == "n/a" else ("yes" if p == "<0.001" or float(p) < 0.05 else "no")
+        expected = "n/a" if p == "n/a" else (
+            "significant" if p == "<0.001" or float(p) < 0.05 else "not significant")
         if flag != expected:
             problems.append(f"2x2 {row['effect']} ({row['score']}): Holm p {p} flagged {flag}")
     return problems
@@ -175,15 +175,15 @@ def test_the_checker_finds_two_verdicts_for_one_test():
     its AUC comparison not significant at 0.062."""
     readme = "\n".join([
         "## The study's claim", "",
-        "- **off vs on**, this harness's hypothesis: q. **Supported** at 3 seeds. Tested on "
-        "the AUC; the claim holds if x. off: m; baseline: m; difference in mean -1 [-2, -0]; "
+        "- **off vs on on E** (AUC), this harness's hypothesis: q; the claim holds if x: "
+        "**Supported** with 3 vs 3 seeds; mean difference -1 [-2, -0]; off: m; on: m; "
         "Welch's t-test p=0.036, Holm-corrected p=0.036.", "",
         "## Verdicts against `on`", "",
-        "- **off vs on on E** (AUC): mean difference -1 [-2, -0]; Welch p=0.036, "
-        "Holm-corrected p=0.062 over 2 comparisons (m): not significant at 0.05 with 3 seeds.",
+        "- **off vs on on E** (AUC): **Not significant** with 3 vs 3 seeds; mean difference -1 "
+        "[-2, -0]; Welch's t-test p=0.036, Holm-corrected p=0.062.",
         "", "## Comparisons against `on`", "",
         "| env | score | variant | Holm p (Welch) |", "|---|---|---|---|",
         "| E | AUC | off | 0.036 |", ""])
     assert one_verdict_per_test(readme) == [
-        "off (AUC): claim Supported at Holm p 0.036, verdict not significant at 0.062",
+        "off (AUC): claim Supported at Holm p 0.036, verdict Not significant at 0.062",
         "off (AUC): verdict Holm p 0.062, table 0.036"]

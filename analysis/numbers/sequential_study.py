@@ -176,3 +176,17 @@ def state_from_record(meta_sequential: Mapping, scores: pd.DataFrame) -> tuple[S
                         c["env"]) for c in meta_sequential["comparisons"]]
     looks = [x["seeds"] for x in meta_sequential["looks"]]
     return replay(design, comps, scores, looks, meta_sequential["baseline"]), comps
+
+
+def smallest_p(look: Look, test: str) -> float | None:
+    """The smallest p a rank test on this look's runs could give (the exact Mann-Whitney
+    test's floor, whatever the runs did) when even that misses the look's boundary: the look
+    could not decide the comparison. None for Welch's t, whose p has no floor, for a look that
+    spends nothing, and where the floor is below the boundary."""
+    if test != "rank" or math.isinf(look.boundary) or min(look.n, look.n_baseline) < 1:
+        return None
+    if (min(look.n, look.n_baseline) > stats.NORMAL_MIN_RUNS
+            and look.n + look.n_baseline > stats.EXACT_MAX_RUNS):
+        return None  # the normal approximation: no floor that matters at these sizes
+    floor = stats.mann_whitney_min_p(look.n, look.n_baseline)
+    return floor if floor > look.level else None

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from . import claims, family, storage, tables
+from . import claims, family, storage, tables, verdict_records
 from .errors import AnalysisError
 from .fork_authors import DEFAULT_REFERENCE
 from .formats import REPO_ROOT, display_path
@@ -125,6 +125,7 @@ class Analysis:
     arms: pd.DataFrame  # each arm against the claims' baseline on four scores
     claims_baseline: str  # the baseline the claims are tested against
     family: family.Family  # the one family of tests every verdict is corrected over
+    verdicts: pd.DataFrame  # every test's verdict as a record (verdict_records)
 
 
 def analyse(results: str | Path, options: ReportOptions,
@@ -178,6 +179,8 @@ def analyse(results: str | Path, options: ReportOptions,
         arms=arms,
         claims_baseline=claims_baseline,
         family=tests,
+        verdicts=verdict_records.study(study, scores, own_runs(study, scores), comparisons,
+                                       effects, claim_table, options.threshold),
     )
 
 

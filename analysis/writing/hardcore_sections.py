@@ -6,13 +6,13 @@ can tell, and the figures."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import pandas as pd
 
+from ..numbers import verdict_records
 from ..numbers.hardcore_analysis import Hardcore
-from ..numbers.hardcore_falls import ACTORS, KINDS, OUTCOMES, Falls
+from ..numbers.hardcore_falls import OUTCOMES, Falls
 from ..numbers.hardcore_references import (
     REFERENCES,
     SOURCES,
@@ -25,6 +25,7 @@ from ..numbers.scores import TRAIN_WINDOW
 from . import markdown as md
 from .long_run_figures import shown_references, x_limit
 from .report_kind import Figure
+from .verdicts import records, sentence
 
 FALLS_COMMAND = "make hardcore-falls"
 MAX_STEPS = 2000  # BipedalWalkerHardcore-v3's time limit
@@ -85,32 +86,6 @@ def references_section(h: Hardcore) -> str:
             + "\n\n" + sources + "\n\n" + "\n".join(lines))
 
 
-def _values(text, digits: int) -> str:
-    """The runs' values of evidence.csv (space-separated) as the README prints them."""
-    if md.missing(text) or not str(text).strip():
-        return "no run yet"
-    return ", ".join(f"{float(v):.{digits}f}" for v in str(text).split())
-
-
-def _evidence_line(r: pd.Series) -> str:
-    digits = 2 if str(r["metric"]).startswith("finish_rate") else 1
-    values = (f"{r['variant']} {_values(r['values_variant'], digits)} against {r['baseline']} "
-              f"{_values(r['values_baseline'], digits)}")
-    if r["n_variant"] < 2 or r["n_baseline"] < 2:
-        return (f"- {r['label']}: {values}; with fewer than 2 runs in an arm there is no "
-                "spread to plan from.")
-    g = r["hedges_g"]
-    if md.missing(g) or math.isinf(g):  # every run of both arms scored the same
-        same = "the same value" if md.missing(g) else "the same value within each arm"
-        return (f"- {r['label']}: {values}; every run scored {same}, so there is no spread "
-                "to plan from.")
-    needed = md.seeds_needed(r["seeds_needed"])
-    diff = md.num(r["mean_diff"], digits, sign=True)
-    return (f"- {r['label']}: {values}; difference of means {diff}, "
-            f"Hedges' g {md.num(g, 2, sign=True)}: a two-sided t-test at {r['alpha']:g} would "
-            f"need {needed} seeds per arm for 80% power against an effect that size.")
-
-
 def evidence_section(h: Hardcore) -> str:
     """The plain statement the report owes: two runs per arm are an anecdote."""
     runs = h.milestones.groupby("variant", sort=False)["seed"].nunique()
@@ -124,7 +99,7 @@ def evidence_section(h: Hardcore) -> str:
         "training seeds: no test is made here. What a test would need, planned from the "
         "spread these runs show:"
     )
-    lines = [_evidence_line(r) for _, r in h.evidence.iterrows()]
+    lines = [f"- {sentence(r)}" for r in records(verdict_records.hardcore(h))]
     caveat = (
         "The g of two runs per arm is itself very uncertain (its standard error is about 1 "
         "even when the true effect is 0), so these seed counts are a rough order of "
@@ -224,46 +199,21 @@ def _obstacle_table(falls: Falls) -> str:
 
 
 def _by_run_table(falls: Falls) -> str:
+    """The falls per run, and the actors that stood still: on Hardcore standing (a small
+    cost for the motors) scores above any walk that falls (-100 at the fall), so the best
+    evaluation can pick one."""
+    still = {key for key, g in falls.episodes.groupby(["variant", "seed", "actor"], sort=False)
+             if (g["outcome"] == "time-limited").all() and g["course_fraction"].max() < STANDING}
     rows = [[r.variant, str(r.seed), r.actor, md.steps(r.actor_step), str(r.episodes),
              f"{r.fell_rate:.2f}", f"{r.time_limited_rate:.2f}", f"{r.finished_rate:.2f}",
-             f"{r.distance_median:.2f}", md.num(r.return_mean)]
+             f"{r.distance_median:.2f}", md.num(r.return_mean),
+             "yes" if (r.variant, r.seed, r.actor) in still else "no"]
             for r in falls.by_run.itertuples()]
     return md.table(["arm", "seed", "actor", "actor from step", "episodes", "fell", "time-limited",
-                     "finished", "median course reached", "mean return"], rows)
-
-
-def _kind_sentence(falls: Falls, actor: str, variants: list[str]) -> str:
-    table = falls.obstacles[(falls.obstacles["actor"] == actor) & (falls.obstacles["size"] == "")]
-    parts = []
-    for kind in KINDS:
-        per_arm = []
-        for v in variants:
-            r = table[(table["variant"] == v) & (table["kind"] == kind)]
-            if len(r) and r["reached"].iloc[0]:
-                r = r.iloc[0]
-                per_arm.append(f"{v} {int(r['falls'])} of {int(r['reached'])} "
-                               f"({r['falls_per_reached']:.2f})")
-        if per_arm:
-            parts.append(f"at {PLURAL[kind]}, {' and '.join(per_arm)}")
-    if not parts:
-        return ""
-    return f"With the {actor} actors, falls per obstacle reached: " + "; ".join(parts) + "."
-
-
-def _standing_sentences(falls: Falls) -> list[str]:
-    """Actors that stood still: on Hardcore standing (a small cost for the motors) scores
-    above any walk that falls (-100 at the fall), so the best evaluation can pick one."""
-    lines = []
-    for (variant, seed, actor), g in falls.episodes.groupby(["variant", "seed", "actor"],
-                                                            sort=False):
-        if (g["outcome"] == "time-limited").all() and g["course_fraction"].max() < STANDING:
-            lines.append(
-                f"{variant} seed {seed}'s {actor} actor (from step {md.steps(g['actor_step'].iloc[0])}) "
-                f"stood still: every course time-limited within the first {STANDING:.0%} of it, "
-                f"mean return {md.num(g['return'].mean())}. Standing scores above a walk "
-                "that falls (-100 at the fall), so the best evaluation can pick an actor that "
-                "does not walk.")
-    return lines
+                     "finished", "median course reached", "mean return", "stood still"], rows) + (
+        f"\n\nStood still: every course time-limited within the first {STANDING:.0%} of it. "
+        "Standing scores above a walk that falls (-100 at the fall), so the best evaluation "
+        "can pick an actor that does not walk.")
 
 
 def _run_time(meta: dict) -> str:
@@ -326,15 +276,14 @@ def falls_section(h: Hardcore) -> str:
         "measure these actors, not how another training seed would do. An arm's row pools its "
         "runs; the per-run rows below show how far apart its runs are."
     )
-    sentences = [s for s in (_kind_sentence(f, a, h.variants) for a in ACTORS) if s]
     return "\n\n".join([
         head + intro, "### How the episodes ended", _outcome_table(f.outcomes),
         "### Falls per obstacle reached",
         "An obstacle counts as reached when the walker passed it or ended at it; each cell is "
         "falls / reached = rate [95% CI]. Indented rows split each kind by size (stumps 1 or 2 "
         "terrain steps high, stairs up or down, pits 3 or 4 steps wide).",
-        _obstacle_table(f), *sentences, caveat, "### Per run", _by_run_table(f),
-        *_standing_sentences(f), _run_time(meta),
+        _obstacle_table(f), caveat, "### Per run", _by_run_table(f),
+        _run_time(meta),
     ])
 
 

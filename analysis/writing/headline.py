@@ -22,21 +22,14 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..numbers import machines
-from ..numbers.claims import HEADLINE_COMPARISONS, claims_for
+from ..numbers import machines, verdict_records
 from ..numbers.intervals import IQM_MIN_RUNS
 from ..numbers.load import read_meta
 from . import markdown as md
 
-COLUMNS = ["kind", "question", "text", "whose", "arm", "baseline", "env", "score", "threshold",
-           "direction", "test", "estimate_name", "estimate", "ci_low", "ci_high", "interval",
-           "p", "boundary", "design", "look", "status", "verdict", "seeds_arm",
-           "seeds_baseline", "scored_arm", "scored_baseline", "cpu_arm", "cpu_baseline"]
-ESTIMATES = {"welch": "mean", "rank": "Hodges-Lehmann shift"}
-
 
 def table(rows: list[dict]) -> pd.DataFrame:
-    return pd.DataFrame(rows, columns=COLUMNS)
+    return verdict_records.table(rows)
 
 
 def facts(meta: dict, tidy: pd.DataFrame | None) -> list[dict]:
@@ -59,85 +52,10 @@ def facts(meta: dict, tidy: pd.DataFrame | None) -> list[dict]:
     return [{"kind": "fact", "question": k, "text": v} for k, v in values.items()]
 
 
-def _sides(scores: pd.DataFrame, env: str, arm: str, baseline: str) -> dict:
-    def count(v):
-        return int(scores[(scores["env"] == env) & (scores["variant"] == v)]["seed"].nunique())
-
-    cpus = [", ".join(machines.cpu_models(scores, v, env)) for v in (arm, baseline)]
-    return {"arm": arm, "baseline": baseline, "env": env, "seeds_arm": count(arm),
-            "seeds_baseline": count(baseline), "cpu_arm": cpus[0], "cpu_baseline": cpus[1]}
-
-
-def _sequential(meta: dict, arm: str, score: str, env: str) -> dict | None:
-    """A group-sequential study's verdict on a comparison, at the look that closed it (or
-    its last), with the repeated interval it rests on; None for a fixed-sample study."""
-    seq = meta.get("sequential") or {}
-    rec = next((c for c in seq.get("comparisons", [])
-                if (c["arm"], c["score"], c["env"]) == (arm, score, env)), None)
-    if rec is None:
-        return None
-    last = rec["looks"][-1] if rec["looks"] else {}
-    look = last.get("look", len(seq["looks"]))
-    low, high = last.get("interval") or (None, None)
-    return {"design": "group-sequential", "look": look, "status": rec.get("status"),
-            "verdict": rec["verdict"], "test": rec["test"], "direction": rec.get("direction"),
-            "estimate_name": ESTIMATES[rec["test"]], "estimate": last.get("estimate"),
-            "ci_low": -float("inf") if low is None else low,
-            "ci_high": float("inf") if high is None else high, "interval": "repeated CI",
-            "boundary": last.get("level"), "seeds_arm": rec["seeds"],
-            "seeds_baseline": len(seq["looks"][look - 1]["seeds"][seq["baseline"]]),
-            "scored_arm": last.get("n"), "scored_baseline": last.get("n_baseline")}
-
-
-def _claim_rows(name: str, meta: dict, scores: pd.DataFrame, claims: pd.DataFrame,
-                threshold: float) -> list[dict]:
-    known = {(c.variant, c.score): c for c in claims_for(name)}
-    rows = []
-    for r in claims.to_dict("records") if not claims.empty else []:
-        claim = known.get((r["variant"], r["score"]))
-        welch = str(r["test"]).startswith("Welch")
-        center = "mean" if max(r["n"], r["n_baseline"]) < IQM_MIN_RUNS else "IQM"
-        row = {"kind": "verdict", "question": claim.headline if claim else
-               f"{r['variant']} vs {r['baseline']}", "whose": "the study's claim"
-               if claim is None or claim.source == "the study" else "this harness's hypothesis",
-               **_sides(scores, r["env"], r["variant"], r["baseline"]), "score": r["score"],
-               "threshold": threshold, "direction": claim.direction if claim else None,
-               "test": r["test"], "estimate_name": center if welch else "median",
-               "estimate": r["diff"], "ci_low": r["diff_ci_low"] if welch else None,
-               "ci_high": r["diff_ci_high"] if welch else None,
-               "interval": "95% CI" if welch else "", "p": r["p_holm"], "design": "fixed",
-               "status": r["verdict"], "verdict": r["verdict"], "scored_arm": r["n"],
-               "scored_baseline": r["n_baseline"]}
-        rows.append({**row, **(_sequential(meta, r["variant"], r["score"], r["env"]) or {})})
-    return rows
-
-
-def _comparison_rows(name: str, scores: pd.DataFrame, comparisons: pd.DataFrame,
-                     threshold: float) -> list[dict]:
-    """The one comparison a study without claims exists for (:data:`HEADLINE_COMPARISONS`)."""
-    if name not in HEADLINE_COMPARISONS or comparisons.empty:
-        return []
-    arm, score, question = HEADLINE_COMPARISONS[name]
-    found = comparisons[(comparisons["variant"] == arm) & (comparisons["metric"] == score)]
-    return [{"kind": "verdict", "whose": "comparison", "question": question
-             + (f" on {c['env']}" if len(found) > 1 else ""),
-             **_sides(scores, c["env"], arm, c["baseline"]), "score": score,
-             "threshold": threshold, "test": "Welch's t-test",
-             "estimate_name": "mean" if max(c["n"], c["n_baseline"]) < IQM_MIN_RUNS else "IQM",
-             "estimate": c["diff"], "ci_low": c["diff_ci_low"], "ci_high": c["diff_ci_high"],
-             "interval": "95% CI", "p": c["p_holm"], "design": "fixed", "status": c["verdict"],
-             "verdict": c["verdict"]} for c in found.to_dict("records")]
-
-
 def study_rows(a, out: str | Path) -> pd.DataFrame:
     """A study report's records: its facts, verdicts and the index's table of its variants."""
-    name, meta = str(a.study.tidy["study"].iloc[0]), a.study.meta or {}
-    thr = a.options.threshold
-    own = a.scores[~a.scores["variant"].isin({v for e in meta.get("external") or []
-                                                for v in e["variants"]})]
-    verdicts = (_claim_rows(name, meta, own, a.claims, thr) if not a.claims.empty
-                else _comparison_rows(Path(out).name, a.scores, a.comparisons, thr))
-    return table([*facts(meta, a.study.tidy), *verdicts, *_study_lines(a, out)])
+    return table([*facts(a.study.meta or {}, a.study.tidy),
+                  *verdict_records.headline(a, Path(out).name), *_study_lines(a, out)])
 
 
 def _study_lines(a, out: str | Path) -> list[dict]:

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from ..numbers import verdict_records
 from ..numbers.hardcore_analysis import K_FINAL, Hardcore, analyse_hardcore
 from ..numbers.hardcore_references import ENV, STUDY_CLAIM, STUDY_EPISODES, STUDY_NAME
 from ..numbers.scores import TRAIN_WINDOW
@@ -166,9 +167,11 @@ WALKER = kind.ReportKind(
         setup_section(w.study, w.variant), kind.WARNINGS, milestones_section(w),
         walker.comparison_section(w), walker.same_config_section(w),
         walker.gif_section(out, walker.read_gif_meta(out)), kind.FIGURES],
-    tables=lambda w, out: {"milestones.csv": w.milestones, "headline.csv": headline.walker_rows(w, out)},
+    tables=lambda w, out: {"milestones.csv": w.milestones,
+                           "verdicts.csv": verdict_records.walker(w),
+                           "headline.csv": headline.walker_rows(w, out)},
     figures=lambda w, _out: walker.figures(w),
-    files=("milestones.csv", "headline.csv"),
+    files=("milestones.csv", "verdicts.csv", "headline.csv"),
 )
 
 
@@ -204,6 +207,7 @@ def _question(_h: Hardcore) -> str:
 def _hardcore_tables(h: Hardcore, out: Path) -> dict[str, pd.DataFrame | None]:
     falls = h.falls
     return {"milestones.csv": h.milestones, "progress.csv": h.progress, "evidence.csv": h.evidence,
+            "verdicts.csv": verdict_records.hardcore(h),
             "headline.csv": headline.hardcore_rows(h, out),
             "fall_outcomes.csv": None if falls is None else falls.outcomes,
             "fall_obstacles.csv": None if falls is None else falls.obstacles,
@@ -222,7 +226,7 @@ HARDCORE = kind.ReportKind(
         kind.FIGURES],
     tables=_hardcore_tables,
     figures=lambda h, _out: hardcore.figures(h),
-    files=("milestones.csv", "progress.csv", "evidence.csv", "headline.csv",
+    files=("milestones.csv", "progress.csv", "evidence.csv", "verdicts.csv", "headline.csv",
            "fall_outcomes.csv", "fall_obstacles.csv", "falls_by_run.csv"),
     inputs=lambda h: [] if h.falls is None else ["falls.csv", "courses.csv", "falls.json"],
 )

@@ -74,7 +74,9 @@ def table(header: list[str], rows: list[list[str]]) -> str:
 # The one name of each per-run score, in every report, table cell and sentence.
 SCORE_LABELS = {"final_return": "final return", "auc": "AUC", "best_return": "best return",
                 "steps_to_threshold": "steps to {threshold}",
-                "frac_above_after": "fraction of later evals >= {threshold}"}
+                "frac_above_after": "fraction of later evals >= {threshold}",
+                "first_episode": "first training episode >= {threshold}",
+                "streak": "first of 100 consecutive training episodes >= {threshold}"}
 
 
 def score_label(score: str, threshold: float | None = None, final_definition: str = "") -> str:
@@ -94,4 +96,5 @@ def diff_value(x, score: str) -> str:
         return "+inf" if x > 0 else "-inf"
     if score == "steps_to_threshold":
         return f"{x:+,.0f}"
-    return num(x, 2 if score == "frac_above_after" else 1, sign=True)
+    fraction = score == "frac_above_after" or str(score).startswith("fraction")
+    return num(x, 2 if fraction else 1, sign=True)

@@ -20,6 +20,7 @@ import pandas as pd
 
 from ..numbers.errors import AnalysisError
 from . import markdown as md
+from . import verdicts
 
 BEGIN = "<!-- begin generated: python -m analysis readme -->"
 END = "<!-- end generated -->"
@@ -30,9 +31,6 @@ HEADER = ["claim or question", "arm vs baseline", "tested on (arm - baseline)", 
 INDEX_HEADER = ["report", "command (that made the data)", "budget", "steps per run", "seeds",
                 "wall time", "machine", "what it can and cannot tell"]
 FACTS = ("command", "budget", "steps", "seeds", "wall time", "machine")
-# Where the two sides of a verdict ran on different CPU models, its verdict cell says so
-# and a line under the table names the models.
-CPU_MARK = " (CPUs differ)"
 WHOSE = {"the study's claim": 0, "this harness's hypothesis": 0, "question": 1, "comparison": 2}
 
 
@@ -63,59 +61,17 @@ def _of(h: pd.DataFrame, kind: str) -> pd.DataFrame:
     return h[h["kind"] == kind]
 
 
-def _crosses(r) -> bool:
-    return bool(isinstance(r.cpu_arm, str) and isinstance(r.cpu_baseline, str) and r.cpu_arm
-                and r.cpu_baseline and (r.cpu_arm != r.cpu_baseline or ", " in r.cpu_arm))
+def _verdicts(h: pd.DataFrame) -> list[dict]:
+    return verdicts.records(h, "verdict")
 
 
-def _at_look(r) -> str:
-    """``, look k`` after a group-sequential verdict; an open one names its look already."""
-    return "" if str(r.verdict).startswith("open after look") else f", look {int(r.look)}"
-
-
-def tested_cell(r) -> str:
-    """What the verdict was tested on, and the arm's difference from the baseline."""
-    if isinstance(r.text, str) and r.text:
-        return r.text
-    label = md.score_label(r.score, r.threshold)
-    if md.missing(r.estimate):
-        return f"{label}: n/a"
-    text = f"{label}, {r.estimate_name} {md.diff_value(r.estimate, r.score)}"
-    if r.interval == "95% CI":
-        return text + f" [{md.diff_value(r.ci_low, r.score)}, {md.diff_value(r.ci_high, r.score)}]"
-    if r.interval:
-        return (text + f", {r.interval} [{md.diff_value(r.ci_low, r.score)}, "
-                f"{md.diff_value(r.ci_high, r.score)}]")
-    return text
-
-
-def verdict_cells(r, name: str) -> list[str]:
+def verdict_cells(r: dict, name: str) -> list[str]:
     """The headline table's row of one verdict record."""
-    verdict = r.verdict + (f" (group-sequential{_at_look(r)})" if r.design == "group-sequential"
-                           else "") + (CPU_MARK if _crosses(r) else "")
-    seeds = f"{int(r.seeds_arm)} vs {int(r.seeds_baseline)}"
-    if not md.missing(r.scored_arm) and (int(r.scored_arm), int(r.scored_baseline)) != (
-            int(r.seeds_arm), int(r.seeds_baseline)):  # runs that never reached it: no score
-        seeds += f" ({int(r.scored_arm)} vs {int(r.scored_baseline)} with a score)"
-    words = r.question + (" (this harness's hypothesis)" if r.whose == "this harness's hypothesis"
-                          else "")
-    p = md.p2(r.p) if r.design == "fixed" else "-"
-    return [words, f"`{r.arm}` vs `{r.baseline}`", tested_cell(r), verdict, seeds, p,
-            f"[{name}](reports/{name}/README.md)"]
-
-
-def verdict_sentence(r) -> str:
-    """The index's line of one verdict record."""
-    head = f"- {r.whose[0].upper()}{r.whose[1:]} on {r.arm} ({md.score_label(r.score, r.threshold)}): "
-    if r.design == "group-sequential":
-        # at the cap the verdict ("not decided at 10 seeds") names the seeds already
-        seeds = "" if r.status == "at the cap" else f" with {int(r.seeds_arm)} seeds per arm"
-        return (f"{head}**{r.verdict}**{seeds} (group-sequential{_at_look(r)}; repeated CI "
-                f"[{md.diff_value(r.ci_low, r.score)}, {md.diff_value(r.ci_high, r.score)}]; "
-                "the report gives the looks).")
-    cpus = "; its two sides ran on different CPU models" if _crosses(r) else ""
-    return (f"{head}**{r.verdict}** (Holm-corrected p {md.p2(r.p)}{cpus}; the report quotes the "
-            "claim and gives the numbers).")
+    c = verdicts.cells(r)
+    words = r["question"] + (" (this harness's hypothesis)"
+                             if r.get("whose") == "this harness's hypothesis" else "")
+    return [words, f"`{r['arm']}` vs `{r['baseline']}`", c["tested"], c["verdict"], c["seeds"],
+            c["p"], f"[{name}](reports/{name}/README.md)"]
 
 
 def _bench(root: Path) -> dict | None:
@@ -158,8 +114,9 @@ def _cpu_lines(records: list[tuple[str, object]]) -> list[str]:
     """One line per pair of CPU-model lists, naming its studies."""
     pairs: dict[tuple, list[str]] = {}
     for name, r in records:
-        if _crosses(r) and name not in pairs.setdefault((r.cpu_arm, r.cpu_baseline), []):
-            pairs[(r.cpu_arm, r.cpu_baseline)].append(name)
+        if verdicts.crosses(r) and name not in pairs.setdefault(
+                (r["cpu_arm"], r["cpu_baseline"]), []):
+            pairs[(r["cpu_arm"], r["cpu_baseline"])].append(name)
     return [f"CPUs differ: in {', '.join(names)}, the arm ran on {arm} and the baseline on "
             f"{base}; a run repeats exactly only on its own CPU model, so the machine changes "
             "along with the arm." for (arm, base), names in pairs.items()]
@@ -167,14 +124,14 @@ def _cpu_lines(records: list[tuple[str, object]]) -> list[str]:
 
 def render_block(root: Path = ROOT) -> str:
     found = headlines(root)
-    records = sorted(((name, r) for name, h in found.items() for r in _of(h, "verdict")
-                      .itertuples()), key=lambda x: WHOSE.get(x[1].whose, 3))
+    records = sorted(((name, r) for name, h in found.items() for r in _verdicts(h)),
+                     key=lambda x: WHOSE.get(x[1]["whose"], 3))
     rows = [verdict_cells(r, name) for name, r in records]
     table = (md.table(HEADER, rows).splitlines() if rows
              else ["No study report yet (`reports/`)."])
     caption = list(_of(found["walker"], "caption")["text"].fillna("")) if "walker" in found \
         else ["No walker report yet (`reports/walker/`)."]
-    sequential = any(r.design == "group-sequential" for _, r in records)
+    sequential = any(r["design"] == "group-sequential" for _, r in records)
     body = [*caption, "", *table, "", *(x for line in _cpu_lines(records) for x in (line, "")),
             "Supported or contradicted only where the Holm-corrected p (over each report's "
             "one family of tests) is below 0.05; otherwise not decidable, or not significant, "
@@ -206,8 +163,9 @@ def render_reports_index(root: Path = ROOT) -> str:
         if not title or not len(_of(h, "line")):
             continue
         lines += [f"### {title}", "", *_of(h, "line")["text"].fillna(""),
-                  *([""] + [verdict_sentence(r) for r in _of(h, "verdict").itertuples()
-                            if r.whose in ("the study's claim", "this harness's hypothesis")]),
+                  *([""] + [f"- {r['whose'][0].upper()}{r['whose'][1:]}: {verdicts.sentence(r)}"
+                            for r in _verdicts(h)
+                            if r["whose"] in ("the study's claim", "this harness's hypothesis")]),
                   *(x for r in _of(h, "figure").itertuples()
                     for x in ("", f"![{r.question}]({r.text})")), ""]
     if "components" not in found:

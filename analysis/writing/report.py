@@ -33,7 +33,7 @@ def _name(a: Analysis) -> str:
 
 def _sections(a: Analysis, _out: Path) -> list[str]:
     return [setup_section(a.study, a.baseline), kind.WARNINGS, scoring_section(a),
-            sequential_report.section(_name(a), a.study.meta, a.study.tidy), claims_section(a),
+            sequential_report.section(a), claims_section(a),
             comparisons_section(a), aggregates_section(a), effects_section(a),
             efficiency_section(a), storage_section(a.study), kind.FIGURES, runs_section(a)]
 
@@ -43,7 +43,7 @@ def _tables(a: Analysis, out: Path) -> dict:
             "comparisons.csv": a.comparisons, "effects.csv": None if a.effects.empty else a.effects,
             "learning_curves.csv": a.curves, "claims.csv": None if a.claims.empty else a.claims,
             "arms.csv": None if a.arms.empty else a.arms,
-            "headline.csv": headline.study_rows(a, out)}
+            "verdicts.csv": a.verdicts, "headline.csv": headline.study_rows(a, out)}
 
 
 STUDY = kind.ReportKind(
@@ -57,7 +57,7 @@ STUDY = kind.ReportKind(
     tables=_tables,
     figures=lambda a, _out: figure_plan(a),
     files=("scores.csv", "aggregates.csv", "comparisons.csv", "effects.csv",
-           "learning_curves.csv", "claims.csv", "arms.csv", "headline.csv"),
+           "learning_curves.csv", "claims.csv", "arms.csv", "verdicts.csv", "headline.csv"),
 )
 
 

@@ -6,15 +6,12 @@ from __future__ import annotations
 
 import re
 
-import pandas as pd
-
-from ..numbers import family, intervals, machines, stats, storage, tables
+from ..numbers import intervals, machines, stats, storage, tables
 from ..numbers.load import Study
-from ..numbers.study_analysis import Analysis, own_runs
-from . import claim_sections
+from ..numbers.study_analysis import Analysis
+from ..numbers.verdict_records import center
 from . import markdown as md
-from .setup_section import cpu_notes
-from .verdicts import center_name, comparability_lines, short_label, verdict
+from .verdicts import cells, comparability_lines, records, sentence, short_label
 
 
 def scoring_section(a: Analysis) -> str:
@@ -133,7 +130,7 @@ def comparisons_section(a: Analysis) -> str:
                 short_label(r["metric"], a.scores),
                 r["variant"],
                 f"{r['n']} / {r['n_baseline']}",
-                f"{center_name(r['n'], r['n_baseline'])} "
+                f"{center(r['n'], r['n_baseline'])} "
                 + md.signed_ci(r["diff"], r["diff_ci_low"], r["diff_ci_high"]),
                 md.p_value(r["p_welch"]),
                 md.p_value(r["p_mwu"])
@@ -160,25 +157,13 @@ def comparisons_section(a: Analysis) -> str:
         "P(improvement) [95% CI]",
         f"seeds needed (80% power at {c['seeds_needed_alpha'].iloc[0]:.3g})",
     ]
-    notes = cpu_notes(a.scores, a.baseline)
     lines = [*comparability_lines(a.study.meta),
-             *(verdict(r, a.family.size, a.scores, claim=_claim_of(a, r),
-                       note=notes.get((r["env"], r["variant"]), "")) for _, r in c.iterrows())]
+             *(sentence(r) for r in records(a.verdicts, "comparison"))]
     verdicts = "\n".join(f"- {line}" for line in lines)
     return (
         f"## Verdicts against `{a.baseline}`\n\n{verdicts}\n\n"
         f"## Comparisons against `{a.baseline}`\n\n" + md.table(header, rows)
     )
-
-
-def _claim_of(a: Analysis, row: pd.Series) -> str:
-    """The verdict of the study's claim whose test this comparison is ("" if none)."""
-    if a.claims.empty:
-        return ""
-    same = a.claims[(a.claims["test"] == family.WELCH) & (a.claims["score"] == row["metric"])
-                    & (a.claims["env"] == row["env"]) & (a.claims["variant"] == row["variant"])
-                    & (a.claims["baseline"] == row["baseline"])]
-    return str(same["verdict"].iloc[0]) if len(same) else ""
 
 
 def effects_section(a: Analysis) -> str:
@@ -193,16 +178,16 @@ def effects_section(a: Analysis) -> str:
             f"{md.num(r['estimate'], sign=True)} {md.ci(r['ci_low'], r['ci_high'], sign=True)}",
             md.p_value(r["p"]),
             md.p_value(r["p_holm"]),
-            {family.SIGNIFICANT: "yes", family.NOT_SIGNIFICANT: "no"}.get(r["verdict"], "n/a"),
+            cells(v)["verdict"],
             r["cells"],
         ]
-        for _, r in a.effects.iterrows()
+        for (_, r), v in zip(a.effects.iterrows(), records(a.verdicts, "effect"), strict=True)
     ]
     sizes = [int(x) for cells in a.effects["cells"] for x in re.findall(r"n=(\d+)", cells)]
-    center = center_name(*sizes)
+    centre = center(*sizes)
     return (
-        f"## FORK x BC (2x2) effects\n\nOn the {center} of each cell"
-        + (" (the IQM of fewer than 4 runs is the mean)" if center == "mean" else "")
+        f"## FORK x BC (2x2) effects\n\nOn the {centre} of each cell"
+        + (" (the IQM of fewer than 4 runs is the mean)" if centre == "mean" else "")
         + ". Main effect: the factor's gain averaged over the other factor off and on. "
         "Interaction, on the same scale: half of (fork-bc - bc) - (fork - td3), so FORK's gain "
         "is the main effect plus the interaction with BC on and minus it with BC off. 95% CIs "
@@ -211,7 +196,7 @@ def effects_section(a: Analysis) -> str:
         "\n\n"
         + md.table(
             ["env", "score", "effect", "estimate [95% CI]", "p", "Holm p",
-             f"significant at {alpha:g} (Holm)", "cells"],
+             f"verdict at {alpha:g} (Holm)", "cells"],
             rows,
         )
     )
@@ -305,11 +290,32 @@ def runs_section(a: Analysis) -> str:
 
 
 def claims_section(a: Analysis) -> str:
-    """The study's claims on its factor (:mod:`analysis.numbers.claims`), if it makes any."""
-    name = str(a.study.tidy["study"].iloc[0])
-    return claim_sections.claims_section(name, own_runs(a.study, a.scores), a.claims, a.arms,
-                                         a.claims_baseline, a.options.threshold,
-                                         cpu_notes(a.scores, a.claims_baseline))
+    """The study's claims (:mod:`analysis.numbers.claims`), each quoted with its verdict, and
+    each arm against the claims' baseline on four scores (``arms.csv``); empty for a study
+    without claims."""
+    claims = records(a.verdicts, "claim")
+    if not claims:
+        return ""
+    lines = ["## The study's claim" + ("s" if len(claims) > 1 else ""), "",
+             f"Each claim quoted, then tested against the baseline `{a.claims_baseline}` on the "
+             f"score that measures it (threshold {a.options.threshold:g}). Supported or "
+             "contradicted only when the test is significant at 0.05 after Holm's correction "
+             "over this report's family of tests (see How the runs are scored and compared); "
+             "otherwise not decidable with these runs.", "",
+             *(f"- {sentence(r)}" for r in claims),
+             "", "## Each arm against the baseline", "",
+             "Median over runs (per run in seed order); Mann-Whitney U two-sided (exact), with "
+             "the smallest p these runs allow. These p-values describe; they are not "
+             "corrected and carry no verdict (a claim's own test has its verdict above). "
+             "Steps to the threshold: a run that never reached it ranks last (censored); the "
+             "fraction after is undefined (n/a) for it.", ""]
+    rows = [[r["env"], r["variant"], md.score_label(r["score"]), r["baseline_values"],
+             r["values"], md.diff_value(r["median_diff"], r["score"]), md.p_value(r["p_mwu"]),
+             md.p_value(r["min_attainable_p"])] for r in a.arms.to_dict("records")]
+    lines.append(md.table(["env", "variant", "score", a.claims_baseline, "arm",
+                           "median difference", "Mann-Whitney p (uncorrected)",
+                           "smallest attainable p"], rows))
+    return "\n".join(lines)
 
 
 def storage_section(study: Study) -> str:

@@ -15,13 +15,11 @@ from collections.abc import Mapping
 import pandas as pd
 from scipy import special
 
-from ..numbers import claims, stats
 from ..numbers.scores import run_times, score_runs
-from ..numbers.sequential import Comparison, Look, State, next_counts
-from ..numbers.sequential_study import design_words, margin_text, seeds_taken, state_from_record, verdict
+from ..numbers.sequential import Look, State, next_counts
+from ..numbers.sequential_study import design_words, margin_text, smallest_p, state_from_record
 from . import markdown as md
-
-ESTIMATES = {"welch": "mean difference", "rank": "Hodges-Lehmann shift"}
+from .verdicts import records, sentence
 
 
 def interval(look: Look, score: str) -> str:
@@ -45,20 +43,6 @@ def boundary(look: Look) -> str:
     return f"p <= {p_text(look.level)} ({t}|z| >= {look.boundary:.2f})"
 
 
-def smallest_p(look: Look, test: str) -> float | None:
-    """The smallest p a rank test on this look's runs could give (the exact Mann-Whitney
-    test's floor, whatever the runs did) when even that misses the look's boundary: the look
-    could not decide the comparison. None for Welch's t, whose p has no floor, for a look that
-    spends nothing, and where the floor is below the boundary."""
-    if test != "rank" or math.isinf(look.boundary) or min(look.n, look.n_baseline) < 1:
-        return None
-    if (min(look.n, look.n_baseline) > stats.NORMAL_MIN_RUNS
-            and look.n + look.n_baseline > stats.EXACT_MAX_RUNS):
-        return None  # the normal approximation: no floor that matters at these sizes
-    floor = stats.mann_whitney_min_p(look.n, look.n_baseline)
-    return floor if floor > look.level else None
-
-
 def p_text(p: float) -> str:
     return "n/a" if md.missing(p) else f"{p:.3g}"
 
@@ -77,42 +61,6 @@ def _mismatches(seq: Mapping, state: State) -> list[str]:
             out.append(f"{rec['name']} (recorded {', '.join(recorded) or 'none'}; recomputed "
                        f"{', '.join(now) or 'none'})")
     return out
-
-
-def _claim(study: str, c: Comparison) -> claims.Claim | None:
-    return next((x for x in claims.claims_for(study) if (x.variant, x.score) == (c.arm, c.score)),
-                None)
-
-
-def _verdict_line(study: str, state: State, c: Comparison, baseline: str, looks, envs: int,
-                  threshold: float) -> str:
-    history = state.history[c.name]
-    last = history[-1]
-    claim = _claim(study, c)
-    where = f" on {c.env}" if envs > 1 else ""
-    words = verdict(state, c)
-    said = (f", {claim.source}: {claim.quote}; the claim holds if {claim.reading}" if claim
-            else "")
-    head = (f"- **{c.arm} vs {baseline}**{where} ({md.score_label(c.score, threshold)}){said}. "
-            f"**{words[0].upper() + words[1:]}**{_at_look(words, last.look)} with "
-            f"{seeds_taken(state, c, looks)} vs {len(looks[last.look - 1][baseline])} seeds")
-    if md.missing(last.p):
-        return (f"{head}: no test was possible ({last.n} vs {last.n_baseline} runs have a "
-                f"{md.score_label(c.score, threshold)}).")
-    floor = smallest_p(last, c.test)
-    unreachable = (f" No outcome of {last.n} vs {last.n_baseline} runs could reach that "
-                   f"boundary: the smallest Mann-Whitney p they can give is {p_text(floor)}."
-                   if floor is not None else "")
-    return (f"{head} ({last.n} vs {last.n_baseline} runs scored): {ESTIMATES[c.test]} "
-            f"{md.diff_value(last.estimate, c.score)}, repeated {coverage(state)} CI "
-            f"{interval(last, c.score)}; {'Welch' if c.test == 'welch' else 'Mann-Whitney'} "
-            f"p={p_text(last.p)} against its boundary p <= {p_text(last.level)}.{unreachable}")
-
-
-def _at_look(words: str, look: int, prefix: str = " at look") -> str:
-    """`` at look k`` after a closing verdict; an open one (``open after look k``) names its
-    look already."""
-    return "" if words.startswith("open after look") else f"{prefix} {look}"
 
 
 def coverage(state: State) -> str:
@@ -139,10 +87,11 @@ def _decision(look: Look, test: str) -> str:
     return look.status + (f" (out of reach: p >= {p_text(floor)})" if floor is not None else "")
 
 
-def section(study: str, meta: Mapping | None, tidy: pd.DataFrame) -> str:
+def section(a) -> str:
     """The report's "Group-sequential design" section; empty for a study without looks.
     Runs are scored as the design scored them (its ``k_final`` and threshold), whatever
     the report's own options."""
+    study, meta, tidy = str(a.study.tidy["study"].iloc[0]), a.study.meta, a.study.tidy
     seq = (meta or {}).get("sequential")
     if not seq:
         return ""
@@ -153,7 +102,6 @@ def section(study: str, meta: Mapping | None, tidy: pd.DataFrame) -> str:
     d = state.design
     margins = ", ".join(f"{md.score_label(s, threshold)} +-{margin_text(d.margin(s), s)}"
                         for s in dict.fromkeys(c.score for c in comps))
-    envs = len({c.env for c in comps})
     lines = ["## Group-sequential design: the looks", "",
              f"This study ran in looks (`python -m ablations run {study} ... --until-decided`): "
              f"{design_words(d, len(comps), seq['design']['first_seeds'])}. A comparison stops "
@@ -172,8 +120,7 @@ def section(study: str, meta: Mapping | None, tidy: pd.DataFrame) -> str:
     if wrong:
         lines += [f"**Warning**: recomputed from the data, these decisions differ from those "
                   f"recorded when the study ran: {'; '.join(wrong)}.", ""]
-    lines += [_verdict_line(study, state, c, baseline, looks, envs, threshold) for c in comps
-              if state.history[c.name]]
+    lines += [f"- {sentence(r)}" for r in records(a.verdicts, "sequential")]
     lines += ["", _runs_line(looks, d.max_seeds) + _next_look(state, looks, baseline, tidy), "",
               _table(state, looks, baseline)]
     return "\n".join(lines)

@@ -237,15 +237,3 @@ def _run_list(keys: list[str]) -> str:
         label = variant if len(envs) <= 1 else f"{variant} on {env}"
         by.setdefault(label, []).append(seed)
     return "; ".join(f"{label} {', '.join(seeds)}" for label, seeds in by.items())
-
-
-
-# ---- the CPU model of each run: verdicts say when the two sides of a test differ ----------
-
-
-def cpu_notes(scores: pd.DataFrame, baseline: str) -> dict:
-    """For each (env, variant) whose runs and the baseline's did not all run on one CPU
-    model (:func:`analysis.numbers.machines.crossing`), the sentence its verdicts end with."""
-    return {key: f"The two sides ran on different CPU models ({key[1]}: {', '.join(arm)}; "
-                 f"{baseline}: {', '.join(base)}), so the machine changes along with the arm."
-            for key, (arm, base) in machines.crossing(scores, baseline).items()}

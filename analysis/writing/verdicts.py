@@ -1,14 +1,24 @@
-"""The comparisons in words: each variant against the baseline, saying when the evidence
-is insufficient and how many seeds would settle it."""
+"""Every verdict in words, from its record (:mod:`analysis.numbers.verdict_records`): one
+function for its table cells, one for its sentence, whatever test made it (a comparison, a
+2x2 effect, a claim, a group-sequential look, a long run's milestone, a planned test)."""
 
 from __future__ import annotations
 
-import math
+from collections.abc import Mapping
 
 import pandas as pd
 
-from ..numbers import family, intervals, stats
 from . import markdown as md
+
+# Where the two sides of a verdict ran on different CPU models, its verdict cell says so.
+CPU_MARK = " (CPUs differ)"
+
+
+def records(table: pd.DataFrame, kind: str | None = None) -> list[dict]:
+    """The records of ``table`` (of one ``kind``), as the functions below take them."""
+    rows = table if kind is None else table[table["kind"] == kind]
+    return [{k: (None if md.missing(v) or v == "" else v) for k, v in r.items()}
+            for r in rows.to_dict("records")]
 
 
 def short_label(metric: str, scores: pd.DataFrame) -> str:
@@ -17,97 +27,97 @@ def short_label(metric: str, scores: pd.DataFrame) -> str:
                           scores.attrs.get("final_definition", ""))
 
 
-def center_name(*ns: int) -> str:
-    """"mean" when every group has fewer than 4 runs (the IQM then trims nothing and is the
-    mean), else "IQM"."""
-    return "mean" if all(intervals.iqm_is_mean(n) for n in ns) else "IQM"
+def _label(r: Mapping) -> str:
+    return md.score_label(r["score"], r.get("threshold"), r.get("definition") or "")
 
 
-def mann_whitney_text(row: pd.Series, alpha: float = stats.ALPHA) -> str:
-    """Mann-Whitney's p, or why it cannot reach ``alpha`` with these group sizes."""
-    n, nb = int(row["n"]), int(row["n_baseline"])
-    if not md.missing(row["p_mwu_min"]) and row["p_mwu_min"] >= alpha:
-        return (
-            f"Mann-Whitney cannot reach {alpha:g} with {n} vs {nb} seeds: its smallest "
-            f"possible p is {md.p_value(row['p_mwu_min'])}"
-        )
-    return f"Mann-Whitney p={md.p_value(row['p_mwu'])}"
+def crosses(r: Mapping) -> bool:
+    arm, base = r.get("cpu_arm"), r.get("cpu_baseline")
+    return bool(isinstance(arm, str) and isinstance(base, str) and arm and base
+                and (arm != base or ", " in arm))
 
 
-def verdict(row: pd.Series, n_tests: int, scores: pd.DataFrame, alpha: float = stats.ALPHA,
-            *, claim: str = "", note: str = "") -> str:
-    """One comparison in plain words, saying when the evidence is insufficient. The verdict
-    is the row's (``row["verdict"]``, from the report's one family of ``n_tests`` tests,
-    :mod:`analysis.numbers.family`); ``claim`` is the verdict of the study's claim when this is its
-    test, ``note`` a sentence to end with (the two sides ran on different CPU models)."""
-    label = short_label(row["metric"], scores)
-    name = f"**{row['variant']} vs {row['baseline']} on {row['env']}** ({label})"
-    n, nb = int(row["n"]), int(row["n_baseline"])
-    center = center_name(n, nb)
-    effect = f"{center} difference {md.signed_ci(row['diff'], row['diff_ci_low'], row['diff_ci_high'])}"
-    seeds = f"{n} seeds per group" if n == nb else f"{n} vs {nb} seeds"
-    ending = "".join(f" {t}" for t in (_claim_words(claim), note) if t)
-    if min(n, nb) < 2:
-        return (
-            f"{name}: {effect}; cannot be tested with {min(n, nb)} seed in a group "
-            f"({n} vs {nb}): insufficient evidence either way; run more seeds.{ending}"
-        )
-    tests = (
-        f"Welch p={md.p_value(row['p_welch'])}, Holm-corrected p={md.p_value(row['p_holm'])} "
-        f"({mann_whitney_text(row, alpha)})"
-    )
-    g, needed = row["hedges_g"], row["seeds_needed"]
-    if row["verdict"] == family.SIGNIFICANT:
-        direction = "higher" if row["mean_diff"] > 0 else "lower"
-        text = (
-            f"{name}: {effect}; {tests}: significant at {alpha:g} with {seeds}; "
-            f"{row['variant']} scores {direction} than {row['baseline']} "
-            f"(Hedges' g = {md.num(g, 2)})."
-        )
-        if row["diff_ci_low"] <= 0 <= row["diff_ci_high"]:
-            text += f" The {center} CI still includes 0, so the size of the gap is uncertain."
-        return text + ending
-    level = _corrected_level(row, n_tests)
-    if md.missing(g):
-        need = "the effect size is undefined (no spread between seeds)"
-    elif math.isinf(needed):
-        need = (
-            f"the observed effect is about zero (Hedges' g = {md.num(g, 2)}): more than "
-            f"{stats.MAX_SEEDS} seeds per group would be needed to detect it at {level}"
-        )
-    else:
-        need = (
-            f"planning from the observed effect (Hedges' g = {md.num(g, 2)}, itself uncertain "
-            f"with {seeds}), about {int(needed)} seeds per group would give 80% power at {level}"
-        )
-    text = f"{name}: {effect}; {tests}: not significant at {alpha:g} with {seeds}; {need}."
-    return text + _uncorrected(row, center, n_tests, alpha) + ending
+def _at_look(r: Mapping) -> str:
+    """``, look k`` after a group-sequential verdict; an open one names its look already."""
+    return "" if str(r["verdict"]).startswith("open after look") else f", look {int(r['look'])}"
 
 
-def _claim_words(claim: str) -> str:
-    return (f"It is the test of the study's claim on this arm, which is therefore {claim} "
-            "(see the claim above)." if claim else "")
-
-
-def _uncorrected(row: pd.Series, center: str, n_tests: int, alpha: float) -> str:
-    """What the numbers say before the correction, without a verdict of their own."""
-    below = not md.missing(row["p_welch"]) and row["p_welch"] < alpha
-    excludes = not md.missing(row["diff_ci_low"]) and (row["diff_ci_low"] > 0 or row["diff_ci_high"] < 0)
-    if not (below or excludes):
+def _seeds(r: Mapping) -> str:
+    if r.get("seeds_arm") is None:
         return ""
-    said = " and ".join(
-        s for s, on in ((f"Welch's p is under {alpha:g}", below),
-                        (f"the 95% CI of the {center} difference excludes 0", excludes)) if on)
-    tests = f"the {n_tests} tests" if n_tests > 1 else "the one test"
-    return f" Before the correction over {tests} of this report's family, {said}."
+    seeds = f"{int(r['seeds_arm'])} vs {int(r['seeds_baseline'])}"
+    if r.get("scored_arm") is not None and (int(r["scored_arm"]), int(r["scored_baseline"])) != (
+            int(r["seeds_arm"]), int(r["seeds_baseline"])):  # runs that never reached it: no score
+        seeds += f" ({int(r['scored_arm'])} vs {int(r['scored_baseline'])} with a score)"
+    return seeds
 
 
-def _corrected_level(row: pd.Series, n_tests: int) -> str:
-    """The level seeds are planned at, in words: alpha / m, Holm's first step."""
-    level = float(row["seeds_needed_alpha"])
-    if n_tests <= 1:
-        return f"the {level:g} level"
-    return f"the corrected level {level:.3g} ({stats.ALPHA:g} / {n_tests}, as Holm asks of the smallest p)"
+def _estimate(r: Mapping) -> str:
+    score = r["score"]
+    if r.get("estimate") is None:
+        return r.get("text") or f"{_label(r)}: n/a"
+    text = f"{r['estimate_name']} {md.diff_value(r['estimate'], score)}"
+    if r.get("interval"):
+        text += (f"{'' if r['interval'] == '95% CI' else ', ' + r['interval']} "
+                 f"[{md.diff_value(r['ci_low'], score)}, {md.diff_value(r['ci_high'], score)}]")
+    return text
+
+
+def cells(r: Mapping) -> dict[str, str]:
+    """A verdict's table cells: what it was tested on (with the estimate), its verdict
+    (the design's look; whether the two sides' CPUs differ), the seeds and the p."""
+    verdict = str(r["verdict"]) + (f" (group-sequential{_at_look(r)})"
+                                   if r.get("design") == "group-sequential" else "")
+    return {"tested": (f"{_label(r)}, " if r.get(
+                "estimate") is not None else "") + _estimate(r),
+            "verdict": verdict + (CPU_MARK if crosses(r) else ""), "seeds": _seeds(r),
+            "p": md.p2(r.get("p")) if r.get("design") == "fixed" else "-"}
+
+
+def sentence(r: Mapping) -> str:
+    """A verdict in a sentence: the question, the verdict with its seeds, the estimate,
+    the test's p against what it had to reach, the values, what seeds a test would need."""
+    label = _label(r)
+    where = f" on {r['env']}" if r.get("env") and r.get("kind") != "milestone" else ""
+    head = f"**{r['arm']} vs {r['baseline']}{where}** ({label})" + (
+        f", {r['question']}" if r.get("question") else "")
+    verdict = str(r["verdict"])
+    at = f" at look {int(r['look'])}" if r.get("design") == "group-sequential" and not \
+        verdict.startswith("open after look") else ""
+    # at the cap the verdict ("not decided at 10 seeds") names the seeds already
+    seeds = f" with {_seeds(r)} seeds" if _seeds(r) and r.get("status") != "at the cap" else ""
+    parts = [_estimate(r)]
+    if r.get("values_arm"):
+        parts.append(f"{r['arm']}: {r['values_arm']}; {r['baseline']}: {r['values_baseline']}")
+    if r.get("p_test") is not None:
+        parts.append(f"{r['test']} p={md.p_value(r['p_test'])}" + (
+            f", Holm-corrected p={md.p_value(r['p'])}" if r.get("p") is not None else "")
+            + (f" against its boundary p <= {r['boundary']:.3g}" if r.get("boundary") is not None
+               else ""))
+    if r.get("p_floor") is not None:
+        parts.append(f"the smallest p these runs allow is {r['p_floor']:.3g}")
+    if r.get("g") is not None:
+        parts.append(f"Hedges' g {md.num(r['g'], 2, sign=True)}" + (
+            f": {md.seeds_needed(r['seeds_needed'])} seeds per side would give 80% power at "
+            f"{r['level']:.3g}" if r.get("seeds_needed") is not None else ""))
+    text = f"{head}: **{verdict[0].upper()}{verdict[1:]}**{at}{seeds}; " + "; ".join(parts) + "."
+    return text + _lean(r) + _cpus(r)
+
+
+def _lean(r: Mapping) -> str:
+    """Where a claim is not decided: which way its estimate points."""
+    if r.get("direction") is None or r.get("status") in ("supported", "contradicted", "decided") \
+            or not r.get("estimate") or str(r.get("verdict")).startswith("equivalent"):
+        return ""
+    same = (r["estimate"] > 0) == (r["direction"] > 0)
+    return " The estimate points the claimed way." if same else " The estimate points the other way."
+
+
+def _cpus(r: Mapping) -> str:
+    if not crosses(r):
+        return ""
+    return (f" The two sides ran on different CPU models ({r['arm']}: {r['cpu_arm']}; "
+            f"{r['baseline']}: {r['cpu_baseline']}), so the machine changes along with the arm.")
 
 
 def comparability_lines(meta: dict | None) -> list[str]:
@@ -121,8 +131,7 @@ def comparability_lines(meta: dict | None) -> list[str]:
         lines.append(
             f"**Measured differently** (joined with --allow-mismatch): "
             f"{'; '.join(entry['mismatches'])}. Every verdict that involves {who} compares "
-            "returns that are not on the same scale: read it as a pipeline check, not a result."
-        )
+            "returns that are not on the same scale: read it as a pipeline check, not a result.")
     if entry.get("unknown"):
         lines.append(f"Not checked, as not recorded: {'; '.join(entry['unknown'])}.")
     return lines

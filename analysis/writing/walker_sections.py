@@ -6,8 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import pandas as pd
-
+from ..numbers import verdict_records
 from ..numbers.load import read_meta
 from ..numbers.same_config import collapsed
 from ..numbers.scores import TRAIN_WINDOW, censored_median
@@ -22,97 +21,9 @@ from ..numbers.walker_claims import (
 )
 from . import markdown as md
 from .report_kind import Figure
+from .verdicts import records, sentence
 
 GIF_META = "gif.json"
-
-
-def _compare_episode(episode) -> str:
-    low, high = STUDY_FIRST_EPISODES
-    if episode < low:
-        return f"earlier than the study's episodes {low}-{high}"
-    if episode > high:
-        return f"later than the study's episodes {low}-{high}"
-    return f"within the study's episodes {low}-{high}"
-
-
-def _fork_sentence(r: pd.Series, w: Walker) -> str:
-    if w.fork_scores is None:
-        return ""
-    median = censored_median(w.fork_scores["steps_to_threshold"])
-    thr = f"{w.threshold:g}"
-    if math.isinf(median):
-        return f" The FORK authors' median TD3-FORK seed never evaluated at {thr} or more."
-    median_text = f"{median:,.0f}"
-    first = r["first_eval_at_threshold_step"]
-    if not md.missing(first):
-        relation = (
-            "fewer steps than" if first < median else "more steps than" if first > median else "as many as"
-        )
-        return (
-            f" Its first evaluation >= {thr} came at step {int(first):,}: {relation} the FORK "
-            f"authors' TD3-FORK median of {median_text}."
-        )
-    last = int(r["last_eval_step"])
-    if last >= median:
-        return (
-            f" No evaluation reached {thr} within its {last:,} steps, longer than the FORK "
-            f"authors' TD3-FORK median of {median_text} steps: slower than their median seed."
-        )
-    return (
-        f" No evaluation reached {thr} within its {last:,} steps; the FORK authors' TD3-FORK "
-        f"median is {median_text}, so this run stopped too early to tell whether it is slower."
-    )
-
-
-def seed_comparison(r: pd.Series, w: Walker) -> str:
-    """One seed against the study's claims and the FORK authors' TD3-FORK, in words that
-    hold whether or not the seed reached the threshold."""
-    thr = f"{w.threshold:g}"
-    name = f"**Seed {r['seed']}**"
-    if md.missing(r["first_episode_at_threshold"]):
-        text = (
-            f"{name} never had a training episode of {thr} or more in its {r['episodes']:,} "
-            f"episodes ({r['steps']:,} steps)"
-        )
-    else:
-        first = int(r["first_episode_at_threshold"])
-        text = f"{name} first had a training episode of {thr} or more at episode {first:,}, " + (
-            _compare_episode(first)
-        )
-    if r["train_mean_reached"]:
-        text += (
-            f". Its {TRAIN_WINDOW}-episode training mean reached {thr} after "
-            f"{int(r['episodes_to_train_mean']):,} episodes{md.at_step(r['steps_to_train_mean'])}"
-        )
-    else:
-        text += (
-            f". Its {TRAIN_WINDOW}-episode training mean did not reach {thr} (censored at "
-            f"{r['episodes']:,} episodes; best {md.num(r['best_train_mean'])})"
-        )
-    streak_from = r[f"streak_{STUDY_STREAK}_from"]
-    if md.missing(streak_from) and r["stop_reason"] == "target":
-        text += (
-            f", and the target rule stopped it at episode {r['episodes']:,}, before "
-            f"{STUDY_STREAK} consecutive episodes of {thr}+ could be seen (longest streak "
-            f"{r['longest_streak']} by then; censored); the study reports them from episode "
-            f"{STUDY_STREAK_FROM}."
-        )
-    elif md.missing(streak_from):
-        text += (
-            f", and it never had {STUDY_STREAK} consecutive episodes of {thr}+ (longest streak "
-            f"{r['longest_streak']}); the study reports them from episode {STUDY_STREAK_FROM}."
-        )
-    else:
-        relation = (
-            "earlier than" if streak_from < STUDY_STREAK_FROM
-            else "later than" if streak_from > STUDY_STREAK_FROM
-            else "as in"
-        )
-        text += (
-            f", and it had {STUDY_STREAK} consecutive episodes of {thr}+ from episode "
-            f"{int(streak_from):,}, {relation} the study (from episode {STUDY_STREAK_FROM})."
-        )
-    return text + _fork_sentence(r, w)
 
 
 def comparison_section(w: Walker) -> str:
@@ -143,7 +54,7 @@ def comparison_section(w: Walker) -> str:
         intro += f" The reference `{md.display_path(w.reference)}` has no TD3-FORK runs on {w.env}."
     else:
         intro += " No FORK-authors reference (none given, or the default file is absent)."
-    lines = [f"- {seed_comparison(r, w)}" for _, r in w.milestones.iterrows()]
+    lines = [f"- {sentence(r)}" for r in records(verdict_records.walker(w))]
     return "## Against the study and the FORK authors\n\n" + intro + "\n\n" + "\n".join(lines)
 
 
