@@ -83,9 +83,11 @@ def effects(table_: pd.DataFrame, threshold: float) -> list[dict]:
              "verdict": e["verdict"], "text": e["cells"]} for e in table_.to_dict("records")]
 
 
-def claims(name: str, scores: pd.DataFrame, table_: pd.DataFrame, threshold: float) -> list[dict]:
-    """The study's claims (``claims.csv``), each with its quote, in the report's family."""
-    known = {(c.variant, c.score): c for c in claims_for(name)}
+def claims(name: str, scores: pd.DataFrame, table_: pd.DataFrame, threshold: float,
+           definition: Mapping | None = None) -> list[dict]:
+    """The study's claims (``claims.csv``), each with its quote, in the report's family;
+    ``definition``: a user's study's, with claims of its own."""
+    known = {(c.variant, c.score): c for c in claims_for(name, definition)}
     rows = []
     for r in table_.to_dict("records") if not table_.empty else []:
         claim = known.get((r["variant"], r["score"]))
@@ -119,7 +121,7 @@ def sequential(name: str, meta: Mapping | None, tidy: pd.DataFrame) -> list[dict
     scores = score_runs(tidy, k_final=int(seq["design"]["k_final"]), threshold=threshold)
     state, comps = state_from_record(seq, scores)
     looks, baseline = [x["seeds"] for x in seq["looks"]], seq["baseline"]
-    known = {(c.variant, c.score): c for c in claims_for(name)}
+    known = {(c.variant, c.score): c for c in claims_for(name, (meta or {}).get("definition"))}
     rows = []
     for c in comps:
         if not state.history[c.name]:
@@ -169,7 +171,7 @@ def study(study_, scores: pd.DataFrame, own: pd.DataFrame, comparisons_: pd.Data
     study's ``own`` runs) and sequential comparisons (``verdicts.csv``)."""
     name = str(study_.tidy["study"].iloc[0])
     fixed = table([*comparisons(scores, comparisons_, threshold), *effects(effects_, threshold),
-                   *claims(name, own, claims_, threshold)])
+                   *claims(name, own, claims_, threshold, (study_.meta or {}).get("definition"))])
     at_step = scores.attrs.get("final_definition", "")  # a final return taken at a step
     fixed["definition"] = at_step if at_step.startswith("evaluation at step") else None
     return table([*fixed.to_dict("records"), *sequential(name, study_.meta, study_.tidy)])
@@ -180,7 +182,7 @@ def headline(a, folder: str) -> list[dict]:
     study's at the look that closed them, as it recorded them), or else the one comparison
     a study without claims exists for (:data:`HEADLINE_COMPARISONS`)."""
     name, meta, records = str(a.study.tidy["study"].iloc[0]), a.study.meta or {}, a.verdicts
-    known = {(c.variant, c.score): c for c in claims_for(name)}
+    known = {(c.variant, c.score): c for c in claims_for(name, meta.get("definition"))}
     rows = []
     for r in records[records["kind"] == "claim"].to_dict("records"):
         claim = known.get((r["arm"], r["score"]))
