@@ -11,9 +11,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.numbers import claims, family, machines, stats
+from analysis.numbers import claims, family, machines, stats, verdict_records
 from analysis.numbers.load import Study
-from analysis.writing.setup_section import cpu_notes, study_setup
+from analysis.writing import verdicts
+from analysis.writing.setup_section import setup_section
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = "BipedalWalker-v3"
@@ -141,6 +142,16 @@ def test_each_run_s_cpu_is_its_own_column_of_the_tidy_table():
                     "changes along with the arm.")
 
 
+def cpu_notes(scores: pd.DataFrame, baseline: str) -> dict:
+    """The sentence each arm's verdict records end with, where its two sides' CPUs differ."""
+    found = {}
+    for env, arm in scores[["env", "variant"]].drop_duplicates().itertuples(index=False):
+        r = verdict_records.sides(scores, env, arm, baseline)
+        if arm != baseline and verdicts.crosses(r):
+            found[(env, arm)] = verdicts._cpus(r).strip()
+    return found
+
+
 def _scores(cpus: list) -> pd.DataFrame:
     return pd.DataFrame({"variant": ["a", "a", "b", "b"], "env": ENV, "seed": [0, 1] * 2,
                          "cpu": cpus})
@@ -163,6 +174,6 @@ def test_the_setup_counts_each_machine_value_over_the_runs():
     # joined over parts, a field is left to meta.json; one value is shown
     meta = {"machine": {"cpu": "AMD EPYC (reused from a); Intel(R) Xeon(R) Processor (b)",
                         "cores": 2, "ray": "2.60.0 (a); 2.61.0 (b)"}}
-    setup = study_setup(Study(pd.DataFrame(rows), None, meta, Path("t")), "a")
+    setup = setup_section(Study(pd.DataFrame(rows), None, meta, Path("t")), "a")
     assert ("| Machine | cpu: AMD EPYC (2 runs), Intel(R) Xeon(R) Processor (1 run); "
             "commit: a30bd6a; cores: 2 |") in setup

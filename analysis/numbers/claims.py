@@ -14,8 +14,8 @@ Each arm is also compared with the baseline on the four scores the claims speak 
 return, AUC, steps to the threshold (censored at the run's last evaluation when not
 reached) and the fraction of later evaluations still at or above it.
 
-The claims, their tests and verdicts are here; the verdicts' words and the report's claims
-sections are in :mod:`analysis.writing.claim_sections`.
+The claims, their tests and verdicts are here; each verdict as a record, whose cells and
+sentence the reports print, is in :mod:`analysis.numbers.verdict_records`.
 """
 
 from __future__ import annotations
