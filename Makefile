@@ -87,11 +87,11 @@ check-reports: venv
 # ablations/README.md's studies table, from the studies.
 readme: venv
 	$(PY) -m analysis readme
-	$(PY) -m algos.flags
+	$(PY) -m algos.tools.flags
 	$(PY) -m ablations.study_table
 
 flags: venv
-	$(PY) -m algos.flags
+	$(PY) -m algos.tools.flags
 
 # The long run: td3-fork-bc on BipedalWalker-v3, 2 seeds, each until the mean return of its
 # last 100 training episodes reaches 300 (at most 400k steps); then its report and GIF.
@@ -130,7 +130,7 @@ hardcore-report: venv
 	$(PY) -m analysis hardcore $(RESULTS)/hardcore --out reports/hardcore
 
 hardcore-falls: venv
-	$(PY) -m algos.falls $(HARDCORE_RUNS)/runs/*/ --episodes $(HARDCORE_EPISODES) \
+	$(PY) -m algos.tools.falls $(HARDCORE_RUNS)/runs/*/ --episodes $(HARDCORE_EPISODES) \
 		--jobs $(HARDCORE_JOBS) --reuse --gif --out reports/hardcore
 
 # The Hardcore BC study (studies/hardcore-bc.toml): td3-fork against td3-fork-bc, against

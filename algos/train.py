@@ -71,7 +71,7 @@ from algos.run_folder import (
     resume_base,
     run_files,
 )
-from algos.tensorboard import TENSORBOARD_DIR
+from algos.tools.tensorboard import TENSORBOARD_DIR
 
 
 def build_parser() -> OneLineParser:
@@ -210,7 +210,7 @@ def _run(cfg: TD3Config, out: Path, args: argparse.Namespace, request: StopReque
 
     tensorboard = None
     if args.tensorboard:
-        from algos.tensorboard import TensorBoardLog
+        from algos.tools.tensorboard import TensorBoardLog
 
         tensorboard = TensorBoardLog(out)
     try:

@@ -136,7 +136,7 @@ def _walker(args: argparse.Namespace) -> int:
 
 def _add_hardcore_options(parser: argparse.ArgumentParser) -> None:
     _add_results(parser, "report folder, e.g. reports/hardcore (its falls.csv, courses.csv "
-                 "and falls.json, from python -m algos.falls, are read from there)", episodes=True)
+                 "and falls.json, from python -m algos.tools.falls, are read from there)", episodes=True)
     parser.add_argument(
         "--threshold", type=float, default=300.0, help="return that counts as solved (default 300)"
     )

@@ -1,4 +1,4 @@
-"""python -m algos.falls: how an episode ends and where, on scripted walkers with known
+"""python -m algos.tools.falls: how an episode ends and where, on scripted walkers with known
 outcomes; the files it writes; and bad input refused before torch loads."""
 
 import csv
@@ -14,9 +14,9 @@ import pytest
 from gymnasium.envs.box2d.bipedal_walker import BipedalWalkerHeuristics
 
 from algos.config import make_config
-from algos.falls import COLUMNS, course_seeds, outcome_of, run_course
 from algos.rollout import EVAL_STREAM, episode_seed
-from algos.terrain import FINISH_X, HULL_REAR, REACH_AHEAD, replay_course
+from algos.tools.falls import COLUMNS, course_seeds, outcome_of, run_course
+from algos.tools.terrain import FINISH_X, HULL_REAR, REACH_AHEAD, replay_course
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -94,7 +94,7 @@ def _run_folder(root: Path, variant: str, seed: int, final: bool) -> Path:
 
 
 def _falls(*args) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "algos.falls", *map(str, args)], cwd=ROOT,
+    return subprocess.run([sys.executable, "-m", "algos.tools.falls", *map(str, args)], cwd=ROOT,
                           capture_output=True, text=True, timeout=600,
                           env={**os.environ, "SDL_VIDEODRIVER": "dummy"})
 
@@ -171,9 +171,9 @@ def test_bad_run_folders_are_refused_in_one_line_before_torch_loads(tmp_path):
 
 def _refused(tmp_path, args, message, out=None):
     wrapper = ("import runpy, sys\n"
-               "sys.argv = ['algos.falls', *sys.argv[1:]]\n"
+               "sys.argv = ['algos.tools.falls', *sys.argv[1:]]\n"
                "try:\n"
-               "    runpy.run_module('algos.falls', run_name='__main__', alter_sys=True)\n"
+               "    runpy.run_module('algos.tools.falls', run_name='__main__', alter_sys=True)\n"
                "finally:\n"
                "    print(sorted(m for m in ('torch', 'ray') if m in sys.modules))\n")
     out = out or tmp_path / "out"

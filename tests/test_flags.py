@@ -5,8 +5,8 @@ import re
 
 import pytest
 
-from algos import flags
 from algos.config import TD3Config
+from algos.tools import flags
 
 
 def _table_flags(text: str) -> list[str]:
@@ -42,7 +42,7 @@ def test_a_missing_or_stale_row_fails_the_check(tmp_path, monkeypatch, capsys):
     for text in (without_warmup, stale_default):
         readme.write_text(text, encoding="utf-8")
         assert flags.main(["--check"]) == 1
-        assert "out of date; run python -m algos.flags" in capsys.readouterr().err
+        assert "out of date; run python -m algos.tools.flags" in capsys.readouterr().err
     readme.write_text(without_warmup, encoding="utf-8")
     assert "--warmup" not in _table_flags(readme.read_text())
     assert flags.main([]) == 0  # rewriting restores the row

@@ -1,4 +1,4 @@
-"""The obstacle kinds of algos.terrain against Gymnasium's own terrain: its points and the
+"""The obstacle kinds of algos.tools.terrain against Gymnasium's own terrain: its points and the
 polygons it builds at reset, classified by their shape alone."""
 
 import gymnasium as gym
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from gymnasium.envs.box2d.bipedal_walker import TERRAIN_STEP
 
-from algos import terrain
-from algos.terrain import (
+from algos.tools import terrain
+from algos.tools.terrain import (
     FINISH_X,
     HULL_REAR,
     REACH_AHEAD,

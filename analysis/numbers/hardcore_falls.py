@@ -1,4 +1,4 @@
-"""Where each arm fails on Hardcore: the episodes of ``python -m algos.falls`` (``falls.csv``,
+"""Where each arm fails on Hardcore: the episodes of ``python -m algos.tools.falls`` (``falls.csv``,
 ``courses.csv`` and ``falls.json`` in the report folder) summed up per arm and actor.
 
 - ``outcomes``: per variant and actor, how the episodes ended (fell, time-limited,
@@ -117,7 +117,7 @@ def _read(folder: Path, name: str) -> pd.DataFrame:
                                                                       "size")) if c not in table]
     if missing:
         raise AnalysisError(f"{folder / name} lacks column(s) {', '.join(missing)}; write it "
-                            "with python -m algos.falls")
+                            "with python -m algos.tools.falls")
     return table
 
 
@@ -130,7 +130,7 @@ def load_falls(folder: str | Path, variants: list[str]) -> Falls | None:
     episodes = _read(folder, FALLS_FILE)
     if not (folder / COURSES_FILE).is_file():
         raise AnalysisError(f"{folder / FALLS_FILE} has no {COURSES_FILE} beside it; write "
-                            "both with python -m algos.falls")
+                            "both with python -m algos.tools.falls")
     courses = _read(folder, COURSES_FILE)
     bad = sorted(set(episodes["outcome"]) - set(OUTCOMES))
     if bad:

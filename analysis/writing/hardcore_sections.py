@@ -1,6 +1,6 @@
 """The Hardcore report's own sections, written from
 :class:`analysis.numbers.hardcore_analysis.Hardcore`: progress, the references, where each
-arm fails on the fall evaluation (``python -m algos.falls``: how the episodes ended per arm,
+arm fails on the fall evaluation (``python -m algos.tools.falls``: how the episodes ended per arm,
 the falls per obstacle reached, per run, the run time), the walkers, what two runs per arm
 can tell, and the figures."""
 
@@ -235,7 +235,7 @@ def _run_time(meta: dict) -> str:
 
 def _last_command(meta: dict) -> str:
     """The wall time of the command that wrote falls.csv, and the actors it took from an
-    earlier command's episodes of the same actor files (``python -m algos.falls --reuse``)."""
+    earlier command's episodes of the same actor files (``python -m algos.tools.falls --reuse``)."""
     wall = f"{meta.get('wall_time_s', 'n/a')} s"
     reused, evaluated = meta.get("reused") or [], meta.get("evaluated") or []
     if not reused:
@@ -263,7 +263,7 @@ def falls_section(h: Hardcore) -> str:
         f"**time-limited** ({MAX_STEPS:,} steps) or **finished**; *course reached* is the "
         "hull's final x as a fraction of the way from the start to the finish line. The "
         "obstacle an episode ended at is the first one not yet behind the hull's rear, if it "
-        "begins within the walker's reach ahead (`algos/terrain.py`, which rebuilds each "
+        "begins within the walker's reach ahead (`algos/tools/terrain.py`, which rebuilds each "
         "course's obstacles from the env's own terrain draws and checks them against the env's "
         "polygons at every reset); a fall with none there is on open ground. Made with "
         f"`{meta.get('command', 'unknown')}`."

@@ -8,7 +8,7 @@ a few long runs, their milestones per run and what they compare with.
 - ``python -m analysis hardcore``: does BC help TD3-FORK on BipedalWalkerHardcore-v3? Two
   arms at the study's budget, made from an exported study folder (in progress while the
   runs still train) and, when present in the report folder, the fall evaluation of
-  ``python -m algos.falls`` (run once and committed, never rerun by a check).
+  ``python -m algos.tools.falls`` (run once and committed, never rerun by a check).
 
 Every number comes from the data; the only typed-in numbers are the studies' claims and
 the published references (:mod:`analysis.numbers.walker_claims`,

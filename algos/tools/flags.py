@@ -1,4 +1,4 @@
-"""The generated tables of ``algos/README.md``: ``python -m algos.flags`` (``make flags``).
+"""The generated tables of ``algos/README.md``: ``python -m algos.tools.flags`` (``make flags``).
 
 The flags table: one row per flag of ``python -m algos.train``, every ``TD3Config`` field
 (its help text and default from the field's metadata, as ``--help`` shows them), then the
@@ -19,10 +19,10 @@ from algos import components
 from algos.cli import OneLineParser, write_generated
 from algos.config import SETTING_KINDS, TD3Config
 
-README = Path(__file__).resolve().parent / "README.md"
-BEGIN = "<!-- begin generated: python -m algos.flags -->"
+README = Path(__file__).resolve().parents[1] / "README.md"
+BEGIN = "<!-- begin generated: python -m algos.tools.flags -->"
 END = "<!-- end generated -->"
-COMPONENTS_BEGIN = "<!-- begin generated components: python -m algos.flags -->"
+COMPONENTS_BEGIN = "<!-- begin generated components: python -m algos.tools.flags -->"
 COMPONENTS_END = "<!-- end generated components -->"
 
 
@@ -109,13 +109,13 @@ def with_table(text: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = OneLineParser(prog="python -m algos.flags", description=__doc__,
+    parser = OneLineParser(prog="python -m algos.tools.flags", description=__doc__,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--check", action="store_true",
                         help="exit 1 if algos/README.md's flags table is out of date")
     args = parser.parse_args(argv)
     return write_generated(README, with_table, "algos/README.md's flags table",
-                           "python -m algos.flags", args.check)
+                           "python -m algos.tools.flags", args.check)
 
 
 if __name__ == "__main__":

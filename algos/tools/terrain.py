@@ -241,5 +241,5 @@ def course_of(env, seed: int) -> Course:
     if problems:
         raise CourseMismatch(f"the terrain replay disagrees with the env after reset(seed={seed}): "
                              f"{'; '.join(problems)}; this Gymnasium builds its terrain "
-                             "differently from the one algos/terrain.py follows")
+                             "differently from the one algos/tools/terrain.py follows")
     return course

@@ -1,4 +1,4 @@
-"""Where trained walkers fail: ``python -m algos.falls RUN_FOLDER ... --out DIR``.
+"""Where trained walkers fail: ``python -m algos.tools.falls RUN_FOLDER ... --out DIR``.
 
 Each run's best and final actors (``best_actor.pt``, ``actor.pt``) walk the same fixed
 courses: course k is reset with ``episode_seed(--course-seed, COURSE_STREAM, k)``, a stream
@@ -6,7 +6,7 @@ that neither training nor the evaluations during training use, so no actor was t
 picked on these courses. Every episode is deterministic (no exploration noise), as in the
 evaluations during training. For each one ``falls.csv`` records how it ended (fell,
 time-limited or finished), where (the hull's x, and the fraction of the way from the start
-to the finish line), the obstacle it ended at (``algos.terrain``: the first obstacle not yet
+to the finish line), the obstacle it ended at (``algos.tools.terrain``: the first obstacle not yet
 behind the hull, if within the walker's reach; "none" otherwise) and how many obstacles it
 had left behind; ``courses.csv`` lists every course's obstacles in order
 (kind, size, where). ``falls.json`` records the command, the courses, the machine
@@ -53,7 +53,7 @@ def outcome_of(terminated: bool, truncated: bool, hull_x: float) -> str:
     """How an episode ended: the env ends it at a fall (the hull touched the ground, or the
     walker left the course backwards: both score -100) or past the finish line; the time
     limit truncates it."""
-    from algos.terrain import FINISH_X
+    from algos.tools.terrain import FINISH_X
 
     if terminated:
         return "finished" if hull_x > FINISH_X else "fell"
@@ -63,7 +63,7 @@ def outcome_of(terminated: bool, truncated: bool, hull_x: float) -> str:
 def run_course(policy, env, seed: int, recorder=None) -> dict:
     """One deterministic episode on the course of ``seed``: its return, length, outcome,
     where it ended and the obstacle there (see the module docstring)."""
-    from algos.terrain import course_of
+    from algos.tools.terrain import course_of
 
     obs, _ = env.reset(seed=seed)
     course = course_of(env, seed)  # refuses a terrain the replay does not match
@@ -110,7 +110,7 @@ def actor_step(run_dir: Path, actor: str) -> int | None:
 
 
 def _parser() -> OneLineParser:
-    parser = OneLineParser(prog="python -m algos.falls", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="python -m algos.tools.falls", description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", type=Path, help="run folders of algos.train (a "
                         "study's <experiment>/runs/*)")
     parser.add_argument("--out", type=Path, required=True,
@@ -291,8 +291,8 @@ def evaluate_runs(runs, actors, seeds, jobs: int = 1,
 def render_gifs(runs, rows, seeds, args) -> list[dict]:
     """Per variant: its best actor with the highest mean course return, on course 0."""
     from algos.evaluate import make_policy_env
-    from algos.gif import GifRecorder
     from algos.policy import Policy
+    from algos.tools.gif import GifRecorder
 
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     folders = {(c["variant"], c["seed"]): run for run, c in runs}
@@ -322,7 +322,7 @@ def render_gifs(runs, rows, seeds, args) -> list[dict]:
 
 def course_rows(seeds: list[int], hardcore: bool) -> list[dict]:
     """Every obstacle of every course, in order: what ``obstacles_passed`` counts."""
-    from algos.terrain import replay_course
+    from algos.tools.terrain import replay_course
 
     return [{"course": k, "course_seed": seed, "number": ob.number, "kind": ob.kind,
              "size": ob.size, "first": ob.first, "last": ob.last, "x_start": ob.x_start,
@@ -371,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
     steps, cpu = totals["steps"], totals["cpu_seconds"]
     reused = [f"{e['variant']} seed {e['seed']} {e['actor']}" for e in evaluated if e["reused"]]
     meta = {
-        "command": "python -m algos.falls " + shlex.join(argv),
+        "command": "python -m algos.tools.falls " + shlex.join(argv),
         "episodes": args.episodes, "course_seed": args.course_seed,
         "course_stream": COURSE_STREAM, "actors": args.actors, "skipped": skipped,
         "setting": setting, "evaluated": evaluated, "reused": reused,
