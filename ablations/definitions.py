@@ -33,16 +33,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from algos.cli import unknown_name
-from algos.config import (
-    SETTING_KINDS,
-    VARIANTS,
-    ConfigError,
-    SettingTextError,
-    TD3Config,
-    field_names,
-    make_config,
-    parse_setting,
-)
+from algos.config import VARIANTS, ConfigError, TD3Config, field_names, make_config
+from algos.settings_text import SETTING_KINDS, SettingTextError, parse_setting
 
 BASE_PRESET = "td3-fork-bc"  # the study's final agent: every one-factor study varies it
 # Settings of where a trial runs, not of what it computes: they may change between a run

@@ -33,18 +33,9 @@ from ablations.definitions import (
 )
 from algos import components
 from algos.cli import unknown_name
-from algos.config import (
-    SETTING_KINDS,
-    SIZE_SETTINGS,
-    ConfigError,
-    SettingTextError,
-    TD3Config,
-    check_env,
-    field_names,
-    make_config,
-    parse_setting,
-)
+from algos.config import SIZE_SETTINGS, ConfigError, TD3Config, check_env, field_names, make_config
 from algos.schema import run_name
+from algos.settings_text import SETTING_KINDS, SettingTextError, parse_setting
 
 PAPER_ENVS = ("BipedalWalker-v3", "BipedalWalkerHardcore-v3")
 # Settings added after experiments had been stored: while at these defaults they are left out
@@ -244,7 +235,7 @@ def parse_envs(values: Sequence[str] | None) -> tuple[str, ...]:
 
 def parse_set(items: Sequence[str] | None) -> dict[str, Any]:
     """``--set key=value`` pairs into TD3Config overrides, each value read by
-    :func:`algos.config.parse_setting` (``hidden=64,64``, ``fork=off``, ``steps=none``)."""
+    :func:`algos.settings_text.parse_setting` (``hidden=64,64``, ``fork=off``, ``steps=none``)."""
     out: dict[str, Any] = {}
     for item in items or []:
         if "=" not in item:

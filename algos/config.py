@@ -184,8 +184,8 @@ TD3Config = dataclasses.make_dataclass(
 TD3Config.__module__ = __name__  # so that pickle (Ray, checkpoints) finds it here
 TD3Config.__doc__ = """Every setting of one training run. Field names are the CLI flags
 (``_`` -> ``-``); each field's type is how its value is written as text (see
-:func:`parse_setting`). The actor-loss components' fields (``bc``, ``bc_alpha``, ...) come
-from their declarations in ``algos/components``."""
+:func:`algos.settings_text.parse_setting`). The actor-loss components' fields (``bc``,
+``bc_alpha``, ...) come from their declarations in ``algos/components``."""
 
 
 def default_checkpoint_every(eval_every: int) -> int:
@@ -198,87 +198,12 @@ def field_names() -> list[str]:
     return [f.name for f in fields(TD3Config)]
 
 
-# ---- settings as text: --set KEY=VALUE, the training flags, stored overrides ---------------
-
-
-@dataclass(frozen=True)
-class SettingKind:
-    """How a setting's value is written as text, read from its annotation."""
-
-    scalar: type  # bool, int, float or str; for sizes, each size's type
-    sizes: bool = False  # a tuple of sizes
-    nullable: bool = False  # may be None
-
-
-def _kind(annotation: Any) -> SettingKind:
-    args = typing.get_args(annotation)
-    if typing.get_origin(annotation) is tuple:  # tuple[int, ...]
-        return SettingKind(args[0], sizes=True)
-    if type(None) in args:  # X | None
-        (scalar,) = (a for a in args if a is not type(None))
-        return SettingKind(scalar, nullable=True)
-    return SettingKind(annotation)
-
-
-SETTING_KINDS = {name: _kind(t) for name, t in typing.get_type_hints(TD3Config).items()}
-SIZE_SETTINGS = tuple(name for name, kind in SETTING_KINDS.items() if kind.sizes)
-NONE_WORDS = ("none", "null")
-ON_WORDS = ("1", "true", "on", "yes")
-OFF_WORDS = ("0", "false", "off", "no")
-
-
-class SettingTextError(ConfigError):
-    """Text that writes no value of its setting; ``expected`` says in words what does."""
-
-    def __init__(self, name: str, text: str, expected: str):
-        super().__init__(f"bad value {text!r} for {name}: expected {expected}")
-        self.name, self.text, self.expected = name, text, expected
-
-
-def parse_setting(name: str, text: str | Sequence[str]) -> Any:
-    """The value of setting ``name`` that ``text`` writes, by the field's type: on/off
-    (true/false, yes/no, 1/0) for a switch; none (or null) where None is allowed; sizes
-    joined by commas or dashes (``400,300``, ``400-300``), or given as separate words
-    (``--hidden 400 300``); else the int, float or str itself. Raises SettingTextError."""
-    kind = SETTING_KINDS[name]
-    if isinstance(text, str) and kind.nullable and text.lower() in NONE_WORDS:
-        return None
-    if isinstance(text, str) and kind.sizes:
-        words = [w for w in text.replace("-", ",").split(",") if w.strip()]
-    else:
-        words = [text] if isinstance(text, str) else list(text)
-    values = []
-    for word in words:
-        try:
-            values.append(_parse_word(kind.scalar, word))
-        except ValueError:
-            bad = text if isinstance(text, str) else word
-            raise SettingTextError(name, bad, expected_text(name)) from None
-    return tuple(values) if kind.sizes else values[0]
-
-
-def _parse_word(scalar: type, word: str) -> Any:
-    if scalar is bool:
-        if word.lower() in ON_WORDS:
-            return True
-        if word.lower() in OFF_WORDS:
-            return False
-        raise ValueError(word)
-    return scalar(word)  # int, float or str
-
-
-def expected_text(name: str) -> str:
-    """What setting ``name`` takes as text, in words, with an example."""
-    kind = SETTING_KINDS[name]
-    f = TD3Config.__dataclass_fields__[name]
-    example = f.metadata.get("example", f.default)
-    if kind.scalar is bool:
-        return f"on or off (also true/false, yes/no, 1/0), e.g. {name}=off"
-    if kind.sizes:
-        return f"integers joined by commas or dashes, e.g. {name}={','.join(map(str, example))}"
-    what = {int: "an integer", float: "a float", str: "text"}[kind.scalar]
-    shown = f"{example:g}" if kind.scalar is float else example
-    return f"{what}{' or none' if kind.nullable else ''}, e.g. {name}={shown}"
+# The fields written as sizes (tuple[int, ...]) and the switches (bool, or bool | None):
+# what __post_init__, to_dict and validation treat apart. How every field is written as
+# text: algos.settings_text.
+_HINTS = typing.get_type_hints(TD3Config)
+SIZE_SETTINGS = tuple(name for name, t in _HINTS.items() if typing.get_origin(t) is tuple)
+SWITCHES = tuple(name for name, t in _HINTS.items() if bool in (t, *typing.get_args(t)))
 
 
 def make_config(variant: str = "td3-fork-bc", **overrides: Any) -> TD3Config:
@@ -365,10 +290,9 @@ def _validate_choices(cfg: TD3Config) -> None:
         if s.choices is not None:
             _one_of(s.name.replace("_", " "), getattr(cfg, s.name), s.choices)
     _one_of("device", cfg.device, DEVICES)
-    for name, kind in SETTING_KINDS.items():
-        if kind.scalar is bool:
-            value = getattr(cfg, name)
-            _check(isinstance(value, bool), f"{name} must be on or off (a bool), got {value!r}")
+    for name in SWITCHES:
+        value = getattr(cfg, name)
+        _check(isinstance(value, bool), f"{name} must be on or off (a bool), got {value!r}")
     mismatch = _preset_mismatch(cfg)
     _check(mismatch is None, mismatch or "")
     _check(isinstance(cfg.env, str) and cfg.env.strip() != "",

@@ -39,17 +39,7 @@ from algos.cli import (
     remove_created,
     unknown_name,
 )
-from algos.config import (
-    SETTING_KINDS,
-    VARIANTS,
-    ConfigError,
-    SettingTextError,
-    TD3Config,
-    check_device,
-    check_env,
-    make_config,
-    parse_setting,
-)
+from algos.config import VARIANTS, ConfigError, TD3Config, check_device, check_env, make_config
 from algos.env_settings import run_line
 from algos.preemption import (
     EXIT_STATUS,
@@ -71,6 +61,7 @@ from algos.run_folder import (
     resume_base,
     run_files,
 )
+from algos.settings_text import SETTING_KINDS, SettingTextError, parse_setting
 from algos.tools.tensorboard import TENSORBOARD_DIR
 
 
@@ -115,7 +106,7 @@ def _shown(default) -> str:
 
 
 class SettingFlag(argparse.Action):
-    """A setting's flag, its words read by :func:`algos.config.parse_setting`; a bad one is
+    """A setting's flag, its words read by :func:`algos.settings_text.parse_setting`; a bad one is
     refused as argparse refuses a value of the wrong type."""
 
     def __call__(self, parser, namespace, values, option_string=None):

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from algos.config import ConfigError, SettingTextError, TD3Config, make_config, parse_setting
+from algos.config import ConfigError, TD3Config, make_config
+from algos.settings_text import SettingTextError, parse_setting
 
 ROOT = Path(__file__).resolve().parents[1]
 

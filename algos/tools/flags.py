@@ -17,7 +17,8 @@ from pathlib import Path
 
 from algos import components
 from algos.cli import OneLineParser, write_generated
-from algos.config import SETTING_KINDS, TD3Config
+from algos.config import TD3Config
+from algos.settings_text import SETTING_KINDS
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 BEGIN = "<!-- begin generated: python -m algos.tools.flags -->"
