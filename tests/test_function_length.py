@@ -1,7 +1,8 @@
-"""No function over 80 lines in the project's packages.
+"""No function over 80 lines, and no module over 500, in the project's packages.
 
 A function is measured from its ``def`` (decorators aside) to its last line, docstring and
-comments included, as ``ast`` reports them; nested functions count on their own too.
+comments included, as ``ast`` reports them; nested functions count on their own too. A
+module is measured in lines of its file, all of them.
 """
 
 import ast
@@ -10,6 +11,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("algos", "ablations", "analysis", "bench")
 MAX_LINES = 80
+MAX_MODULE_LINES = 500
 
 
 def long_functions() -> dict[str, int]:
@@ -23,6 +25,12 @@ def long_functions() -> dict[str, int]:
                 if length > MAX_LINES:
                     found[f"{path.relative_to(ROOT).as_posix()}: {qualname}"] = length
     return found
+
+
+def module_lengths() -> dict[str, int]:
+    """``"package/module.py"`` -> its length in lines, for every module of the packages."""
+    return {path.relative_to(ROOT).as_posix(): len(path.read_text(encoding="utf-8").splitlines())
+            for package in PACKAGES for path in sorted((ROOT / package).rglob("*.py"))}
 
 
 def _functions(tree: ast.AST, prefix: str = ""):
@@ -40,6 +48,19 @@ def test_no_function_over_80_lines():
     found = long_functions()
     assert not found, "functions over 80 lines; split them: " + ", ".join(
         f"{name} ({n} lines)" for name, n in sorted(found.items()))
+
+
+def test_no_module_over_500_lines():
+    found = sorted(((n, name) for name, n in module_lengths().items() if n > MAX_MODULE_LINES),
+                   reverse=True)
+    assert not found, (f"modules over {MAX_MODULE_LINES} lines, the largest first; split them: "
+                       + ", ".join(f"{name} ({n} lines)" for n, name in found))
+
+
+def test_the_module_measure_reads_every_package():
+    lengths = module_lengths()
+    assert {name.split("/")[0] for name in lengths} == set(PACKAGES)
+    assert lengths["algos/config.py"] == len((ROOT / "algos/config.py").read_text().splitlines())
 
 
 def test_the_measure_counts_methods_and_nested_functions():
