@@ -90,3 +90,14 @@ def expected_text(name: str) -> str:
     what = {int: "an integer", float: "a float", str: "text"}[kind.scalar]
     shown = f"{example:g}" if kind.scalar is float else example
     return f"{what}{' or none' if kind.nullable else ''}, e.g. {name}={shown}"
+
+
+def shown_default(value: Any) -> str:
+    """A default as its flag writes it: on/off, 400 300, 0.0003."""
+    if isinstance(value, bool):
+        return "on" if value else "off"
+    if isinstance(value, tuple):
+        return " ".join(map(str, value))
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)

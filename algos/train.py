@@ -61,7 +61,7 @@ from algos.run_folder import (
     resume_base,
     run_files,
 )
-from algos.settings_text import SETTING_KINDS, SettingTextError, parse_setting
+from algos.settings_text import SETTING_KINDS, SettingTextError, parse_setting, shown_default
 from algos.tools.tensorboard import TENSORBOARD_DIR
 
 
@@ -91,18 +91,7 @@ def flag_help(f: dataclasses.Field) -> str:
     """A setting's help, from its field: what it means, then its default."""
     if "default_text" in f.metadata:
         return f"{f.metadata['help']} (default: {f.metadata['default_text']})"
-    return f"{f.metadata['help']} (default {_shown(f.default)})"
-
-
-def _shown(default) -> str:
-    """A default as its flag writes it: on/off, 400 300, 0.0003."""
-    if isinstance(default, bool):
-        return "on" if default else "off"
-    if isinstance(default, tuple):
-        return " ".join(map(str, default))
-    if isinstance(default, float):
-        return f"{default:g}"
-    return str(default)
+    return f"{f.metadata['help']} (default {shown_default(f.default)})"
 
 
 class SettingFlag(argparse.Action):

@@ -18,24 +18,13 @@ from pathlib import Path
 from algos import components
 from algos.cli import OneLineParser, write_generated
 from algos.config import TD3Config
-from algos.settings_text import SETTING_KINDS
+from algos.settings_text import SETTING_KINDS, shown_default
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 BEGIN = "<!-- begin generated: python -m algos.tools.flags -->"
 END = "<!-- end generated -->"
 COMPONENTS_BEGIN = "<!-- begin generated components: python -m algos.tools.flags -->"
 COMPONENTS_END = "<!-- end generated components -->"
-
-
-def shown_default(value) -> str:
-    """A default as its flag writes it: on/off, 400 300, 0.0003."""
-    if isinstance(value, bool):
-        return "on" if value else "off"
-    if isinstance(value, tuple):
-        return " ".join(map(str, value))
-    if isinstance(value, float):
-        return f"{value:g}"
-    return str(value)
 
 
 def config_rows() -> list[tuple[str, str, str]]:
