@@ -29,7 +29,8 @@ export SDL_VIDEODRIVER ?= dummy
 ABLATION_ARGS = --budget $(BUDGET) $(if $(SEEDS),--seeds $(SEEDS)) $(if $(ENVS),--envs $(ENVS)) --out $(RESULTS)
 
 .PHONY: venv constraints test test-fast lint bench report check-reports readme flags walker \
-	walker-report hardcore-report hardcore-falls hardcore-bc ablation-smoke design-card \
+	walker-report hardcore-report hardcore-falls hardcore-bc hardcore-bc-falls \
+	hardcore-bc-report ablation-smoke design-card \
 	design-card-reports design-card-baseline design-card-keep
 
 $(VENV)/.installed: pyproject.toml $(CONSTRAINTS)
@@ -146,6 +147,20 @@ hardcore-bc: venv
 	$(PY) -m ablations run hardcore-bc --budget paper --envs BipedalWalkerHardcore-v3 \
 		--seeds 2 --until-decided --max-seeds 6 --cpus-per-trial 1 \
 		--reuse reports $(HARDCORE_BC_REUSE) --out $(HARDCORE_BC_RUNS) $(ABLATION_EXTRA)
+
+# hardcore-bc-falls: the fall evaluation of every finished run below HARDCORE_BC_RUNS (the
+# study's own and the look-1 runs it reused from the bc-alpha and bc-filter studies); the
+# committed reports/hardcore runs kept their tables but not their actor files, so their
+# episodes there are carried over as they are (--carry). hardcore-bc-report exports the
+# study as it stands and writes reports/hardcore-bc from it and that evaluation.
+HARDCORE_BC_FINISHED = $(patsubst %/actor.pt,%/,$(wildcard $(HARDCORE_BC_RUNS)/*/runs/*/actor.pt))
+hardcore-bc-falls: venv
+	$(PY) -m algos.tools.falls $(HARDCORE_BC_FINISHED) --episodes $(HARDCORE_EPISODES) \
+		--jobs $(HARDCORE_JOBS) --reuse --gif --carry reports/hardcore --out reports/hardcore-bc
+
+hardcore-bc-report: venv
+	$(PY) -m ablations export $(HARDCORE_BC_RUNS)/hardcore-bc --out $(RESULTS)/hardcore-bc
+	$(PY) -m analysis report $(RESULTS)/hardcore-bc --out reports/hardcore-bc
 
 # The design card's studies, group-sequential (ablations/README.md, "Until decided"): each on
 # BipedalWalker-v3 at 150k steps, from its committed 3 seeds (look 1, reused from reports/)

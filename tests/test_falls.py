@@ -225,3 +225,50 @@ def test_reuse_runs_only_the_actors_not_evaluated_before(tmp_path):
     proc = _falls(fork, bc, "--episodes", 2, "--out", out, "--reuse")
     assert proc.returncode == 0 and json.loads((out / "falls.json").read_text())["reused"] == []
     assert f"reusing nothing: the earlier evaluation in {out} differs: episodes 3 -> 2" in proc.stderr
+
+
+def test_carry_takes_an_earlier_evaluation_of_runs_not_given_here(tmp_path):
+    fork = _run_folder(tmp_path / "runs", "td3-fork", 0, final=True)
+    bc = _run_folder(tmp_path / "runs", "td3-fork-bc", 0, final=True)
+    earlier = tmp_path / "earlier"
+    assert _falls(fork, bc, "--episodes", 3, "--out", earlier, "--gif").returncode == 0
+    new = _run_folder(tmp_path / "new", "td3-fork", 1, final=True)
+    out = tmp_path / "out"
+    # td3-fork seed 0 is given again, so it runs here; td3-fork-bc seed 0 is carried.
+    proc = _falls(new, fork, "--episodes", 3, "--out", out, "--carry", earlier, "--gif")
+    assert proc.returncode == 0, proc.stderr
+    rows = list(csv.DictReader((out / "falls.csv").open()))
+    before = list(csv.DictReader((earlier / "falls.csv").open()))
+    assert [(r["variant"], r["seed"], r["actor"]) for r in rows[::3]] == [
+        ("td3-fork", "1", "best"), ("td3-fork", "1", "final"), ("td3-fork", "0", "best"),
+        ("td3-fork", "0", "final"), ("td3-fork-bc", "0", "best"), ("td3-fork-bc", "0", "final")]
+    assert rows[12:] == before[6:] and rows[6:12] == before[:6]  # the same actor, the same rows
+    meta = json.loads((out / "falls.json").read_text())
+    assert meta["carried"] == ["td3-fork-bc seed 0 best", "td3-fork-bc seed 0 final"]
+    assert meta["reused"] == []
+    carried = [e for e in meta["evaluated"] if "carried_from" in e]
+    assert [e["carried_from"] for e in carried] == [str(earlier)] * 2
+    assert carried[0]["sha256"] == json.loads((earlier / "falls.json").read_text())[
+        "evaluated"][2]["sha256"]
+    assert meta["env_steps"] == sum(int(r["length"]) for r in rows)
+    # The carried arm's GIF and policy come from the earlier folder, byte for byte.
+    gif = next(g for g in meta["gifs"] if g["variant"] == "td3-fork-bc")
+    assert gif["carried_from"] == str(earlier)
+    assert (out / gif["gif"]).read_bytes() == (earlier / gif["gif"]).read_bytes()
+    # Again with --reuse: what ran here is reused, the carried episodes are carried again.
+    proc = _falls(new, fork, "--episodes", 3, "--out", out, "--carry", earlier, "--reuse")
+    assert proc.returncode == 0, proc.stderr
+    again = json.loads((out / "falls.json").read_text())
+    assert len(again["reused"]) == 4 and again["carried"] == meta["carried"]
+    assert list(csv.DictReader((out / "falls.csv").open())) == rows
+
+
+def test_carry_refuses_another_courses_evaluation_in_one_line(tmp_path):
+    fork = _run_folder(tmp_path / "runs", "td3-fork", 0, final=True)
+    earlier = tmp_path / "earlier"
+    assert _falls(fork, "--episodes", 2, "--out", earlier).returncode == 0
+    run = _run_folder(tmp_path / "new", "td3-fork", 1, final=True)
+    _refused(tmp_path, [str(run), "--episodes", "3", "--carry", str(earlier)],
+             f"--carry {earlier}: it ran other courses: episodes 2, here 3")
+    _refused(tmp_path, [str(run), "--carry", str(tmp_path / "runs")],
+             "no falls.csv and falls.json there")

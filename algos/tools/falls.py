@@ -126,6 +126,10 @@ def _parser() -> OneLineParser:
                         help="take the episodes of actors --out already evaluated (the same "
                              "actor file, courses, torch and gymnasium) instead of running "
                              "them again")
+    parser.add_argument("--carry", nargs="+", type=Path, default=[], metavar="DIR",
+                        help="take as they are the episodes that an earlier evaluation in DIR "
+                             "(its falls.csv and falls.json) ran for runs not given here, e.g. "
+                             "runs whose actor files were not kept; the same courses")
     parser.add_argument("--gif", action="store_true",
                         help="render each variant's highest-scoring best actor on course 0")
     parser.add_argument("--gif-every", type=int, default=3, help="keep every Nth frame (3)")
@@ -162,7 +166,24 @@ def check_args(parser: OneLineParser, args) -> list[tuple[Path, dict]]:
     envs = sorted({c["env"] for _, c in runs})
     if len(envs) > 1:
         parser.error(f"the runs are on several envs ({', '.join(envs)}); give runs of one")
+    for folder in args.carry:
+        problem = carry_problem(folder, {"episodes": args.episodes, "course_seed":
+                                         args.course_seed, "course_stream": COURSE_STREAM,
+                                         "env": envs[0]})
+        if problem:
+            parser.error(f"--carry {folder}: {problem}")
     return runs
+
+
+def carry_problem(folder: Path, courses: dict) -> str:
+    """Why the evaluation in ``folder`` cannot be carried into one on ``courses`` (episodes,
+    course seed and stream, env); empty when it can."""
+    if not (folder / FALLS_FILE).is_file() or not (folder / FALLS_META).is_file():
+        return f"no {FALLS_FILE} and {FALLS_META} there (write them with python -m algos.tools.falls)"
+    setting = json.loads((folder / FALLS_META).read_text()).get("setting") or {}
+    differ = [f"{k} {setting.get(k)!r}, here {v!r}" for k, v in courses.items()
+              if setting.get(k) != v]
+    return "it ran other courses: " + "; ".join(differ) if differ else ""
 
 
 def evaluate_actor(run: Path, config: dict, actor: str, seeds: list[int]) -> dict:
@@ -234,17 +255,49 @@ def earlier_episodes(out: Path, setting: dict) -> tuple[dict, str]:
     if earlier != setting:
         changed = [f"{k} {earlier[k]!r} -> {setting[k]!r}" for k in setting if earlier[k] != setting[k]]
         return {}, f"the earlier evaluation in {out} differs: {'; '.join(changed)}"
-    with rows_path.open() as f:
-        by_actor: dict[tuple, list[dict]] = {}
-        for row in csv.DictReader(f):
-            typed = {k: (v if k in ("variant", "env", "actor") else _typed(v)) for k, v in row.items()}
-            by_actor.setdefault(_actor_key(row["variant"], row["seed"], row["actor"]), []).append(typed)
+    by_actor = _rows_by_actor(rows_path)
     found = {}
     for e in meta["evaluated"]:
         key = _actor_key(e["variant"], e["seed"], e["actor"])
-        if len(by_actor.get(key, [])) == setting["episodes"]:
+        # Carried episodes ran under their source's setting: never taken as this one's.
+        if len(by_actor.get(key, [])) == setting["episodes"] and "carried_from" not in e:
             found[(*key, e["sha256"])] = (by_actor[key], e)
     return found, "" if found else f"no actor of {rows_path} is complete"
+
+
+def _rows_by_actor(path: Path) -> dict[tuple, list[dict]]:
+    by_actor: dict[tuple, list[dict]] = {}
+    with path.open() as f:
+        for row in csv.DictReader(f):
+            typed = {k: (v if k in ("variant", "env", "actor") else _typed(v)) for k, v in row.items()}
+            by_actor.setdefault(_actor_key(row["variant"], row["seed"], row["actor"]), []).append(typed)
+    return by_actor
+
+
+def carried_episodes(folders: list[Path], runs) -> tuple[list[dict], list[dict]]:
+    """The rows of every actor the evaluations in ``folders`` ran for a run not in ``runs``
+    (the first folder that has it), and per actor its entry of their falls.json, marked
+    with the folder and the setting it ran under."""
+    given = {(str(c["variant"]), str(c["seed"])) for _, c in runs}
+    rows, entries, taken = [], [], set()
+    for folder in folders:
+        meta = json.loads((folder / FALLS_META).read_text())
+        by_actor = _rows_by_actor(folder / FALLS_FILE)
+        recorded = {_actor_key(e["variant"], e["seed"], e["actor"]): e
+                    for e in meta.get("evaluated") or []}
+        for key, got in by_actor.items():
+            if key[:2] in given or key in taken:
+                continue
+            taken.add(key)
+            entry = recorded.get(key) or {"variant": got[0]["variant"], "seed": got[0]["seed"],
+                                          "actor": key[2], "sha256": None}
+            rows += got
+            entries.append({**entry, "reused": True,
+                            "steps": sum(int(r["length"]) for r in got),
+                            **{k: entry.get(k, 0.0) for k in ("seconds", "cpu_seconds")},
+                            "carried_from": entry.get("carried_from", str(folder)),
+                            "carried_setting": entry.get("carried_setting", meta.get("setting"))})
+    return rows, entries
 
 
 COST = ("steps", "seconds", "cpu_seconds")  # of an actor's episodes, loading excluded
@@ -297,7 +350,7 @@ def render_gifs(runs, rows, seeds, args) -> list[dict]:
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     folders = {(c["variant"], c["seed"]): run for run, c in runs}
     gifs = []
-    for variant in dict.fromkeys(c["variant"] for _, c in runs):
+    for variant in dict.fromkeys([*(c["variant"] for _, c in runs), *(r["variant"] for r in rows)]):
         scored = {}
         for r in rows:
             if r["variant"] == variant and r["actor"] == "best":
@@ -305,6 +358,9 @@ def render_gifs(runs, rows, seeds, args) -> list[dict]:
         if not scored:
             continue
         seed = max(sorted(scored), key=lambda s: sum(scored[s]) / len(scored[s]))
+        if (variant, seed) not in folders:  # a carried actor: its GIF, if its folder has it
+            gifs += carried_gif(args, variant, seed)
+            continue
         policy = Policy.load(folders[(variant, seed)], which="best")
         recorder = GifRecorder(every=args.gif_every, width=args.gif_width)
         env = make_policy_env(policy, render_mode="rgb_array")
@@ -318,6 +374,24 @@ def render_gifs(runs, rows, seeds, args) -> list[dict]:
                      **{k: episode[k] for k in ("course_seed", "return", "length", "outcome",
                                                 "course_fraction", "obstacle", "obstacle_size")}})
     return gifs
+
+
+def carried_gif(args, variant: str, seed) -> list[dict]:
+    """The GIF and policy file of ``variant``'s carried best actor of ``seed``, copied from
+    the first --carry folder that rendered it (none: a line on stderr says so)."""
+    import shutil
+
+    for folder in args.carry:
+        meta = json.loads((folder / FALLS_META).read_text())
+        for g in meta.get("gifs") or []:
+            if g["variant"] == variant and str(g["seed"]) == str(seed) and all(
+                    (folder / g[k]).is_file() for k in ("gif", "policy")):
+                for k in ("gif", "policy"):
+                    shutil.copyfile(folder / g[k], args.out / g[k])
+                return [{**g, "carried_from": g.get("carried_from", str(folder))}]
+    print(f"no GIF of {variant}: its best actor, seed {seed}'s, is carried and no --carry "
+          "folder has its GIF", file=sys.stderr)
+    return []
 
 
 def course_rows(seeds: list[int], hardcore: bool) -> list[dict]:
@@ -362,6 +436,9 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     rows, skipped, totals, evaluated = evaluate_runs(runs, args.actors, seeds, args.jobs, earlier)
     wall = time.perf_counter() - started
+    carried_rows, carried = carried_episodes(args.carry, runs)
+    rows, evaluated = rows + carried_rows, evaluated + carried
+    totals = {k: totals[k] + sum(e[k] for e in carried) for k in COST}
     if not rows:
         parser.error("no actor to evaluate: " + "; ".join(skipped))
     args.out.mkdir(parents=True, exist_ok=True)
@@ -369,12 +446,14 @@ def main(argv: list[str] | None = None) -> int:
     hardcore = "Hardcore" in runs[0][1]["env"]
     write_rows(course_rows(seeds, hardcore), args.out / COURSES_FILE, COURSE_COLUMNS)
     steps, cpu = totals["steps"], totals["cpu_seconds"]
-    reused = [f"{e['variant']} seed {e['seed']} {e['actor']}" for e in evaluated if e["reused"]]
+    reused = [f"{e['variant']} seed {e['seed']} {e['actor']}" for e in evaluated
+              if e["reused"] and "carried_from" not in e]
     meta = {
         "command": "python -m algos.tools.falls " + shlex.join(argv),
         "episodes": args.episodes, "course_seed": args.course_seed,
         "course_stream": COURSE_STREAM, "actors": args.actors, "skipped": skipped,
         "setting": setting, "evaluated": evaluated, "reused": reused,
+        "carried": [f"{e['variant']} seed {e['seed']} {e['actor']}" for e in carried],
         "jobs": args.jobs, "env_steps": steps, "wall_time_s": round(wall, 1),
         # Per process: the wall seconds of its episodes (slower when the cores are shared)
         # and the CPU seconds it used; steps per CPU second is the speed of one free core.
@@ -388,7 +467,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     (args.out / FALLS_META).write_text(json.dumps(meta, indent=2) + "\n")
     print(f"wrote {args.out / FALLS_FILE} ({len(rows)} episodes, {steps:,} env steps at "
-          f"{meta['steps_per_sec']} steps/s; {len(reused)} of {len(evaluated)} actors reused), "
+          f"{meta['steps_per_sec']} steps/s; {len(reused)} of {len(evaluated)} actors reused"
+          + (f", {len(carried)} carried" if carried else "") + "), "
           f"{COURSES_FILE} and {FALLS_META}"
           + "".join(f"; {g['gif']}" for g in meta["gifs"]))
     for line in skipped:

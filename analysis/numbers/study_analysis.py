@@ -7,15 +7,16 @@ from __future__ import annotations
 import dataclasses
 import shlex
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
 
-from . import claims, factorial, family, storage, tables, verdict_records
+from . import claims, equal_steps, factorial, family, storage, tables, verdict_records
 from .errors import AnalysisError
 from .fork_authors import DEFAULT_REFERENCE
 from .formats import REPO_ROOT, display_path
+from .hardcore_falls import Falls, load_falls
 from .load import Study, load_study
 from .scores import score_runs
 
@@ -126,12 +127,19 @@ class Analysis:
     claims_baseline: str  # the baseline the claims are tested against
     family: family.Family  # the one family of tests every verdict is corrected over
     verdicts: pd.DataFrame  # every test's verdict as a record (verdict_records)
+    falls: Falls | None = None  # the fall evaluation in the report folder (None: none there)
+    # Each arm against the baseline at its env's shortest run's last step (empty: every run
+    # of an env ended at the same step, as a step budget makes them)
+    equal_steps: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
 def analyse(results: str | Path, options: ReportOptions,
-            progress: Callable[[str], None] | None = None) -> Analysis:
+            progress: Callable[[str], None] | None = None,
+            falls_from: str | Path | None = None) -> Analysis:
     """Load, score and compare a study as the report does; ``progress(stage)`` hears of
-    each stage as it starts (the slow ones: the bootstrap intervals and the figures)."""
+    each stage as it starts (the slow ones: the bootstrap intervals and the figures).
+    ``falls_from``: the folder whose fall evaluation (``python -m algos.tools.falls``) the
+    report shows, if it has one."""
     say = progress or (lambda _stage: None)
     if options.note is not None and (not options.note.strip() or "\n" in options.note):
         raise AnalysisError(f"--note must be one non-empty line, got {options.note!r}")
@@ -181,7 +189,21 @@ def analyse(results: str | Path, options: ReportOptions,
         family=tests,
         verdicts=verdict_records.study(study, scores, own_runs(study, scores), comparisons,
                                        effects, claim_table, options.threshold),
+        falls=None if falls_from is None else load_falls(
+            falls_from, [baseline, *(v for v in pd.unique(scores["variant"]) if v != baseline)]),
+        equal_steps=_equal_steps(study.tidy, baseline),
     )
+
+
+def _equal_steps(tidy: pd.DataFrame, baseline: str) -> pd.DataFrame:
+    """The arms at equal env steps, where an episode budget ended an env's runs at different
+    steps (more than one evaluation apart)."""
+    last = tidy.groupby(["variant", "env", "seed"])["step"].max()
+    spread = last.groupby(level="env").agg(lambda s: s.max() - s.min())
+    every = tidy.groupby(["variant", "env", "seed"])["step"].diff().median()
+    if not (spread > every).any() or baseline not in set(tidy["variant"]):
+        return pd.DataFrame()
+    return equal_steps.equal_step_comparison(tidy, baseline)
 
 
 def _effects(study: Study, scores: pd.DataFrame, metrics: list[str]) -> pd.DataFrame:

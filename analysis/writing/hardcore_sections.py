@@ -16,7 +16,6 @@ from ..numbers.hardcore_falls import OUTCOMES, Falls
 from ..numbers.hardcore_references import (
     REFERENCES,
     SOURCES,
-    STUDY_CLAIM,
     STUDY_EPISODES,
     STUDY_NAME,
     STUDY_RUNS_PER_ARM,
@@ -221,16 +220,19 @@ def _run_time(meta: dict) -> str:
     if not rate or not cpu_rate:
         return "Run time: not recorded."
     machine = meta.get("machine") or {}
-    worst = 8 * 100 * MAX_STEPS  # 4 runs x 2 actors x 100 courses, every one time-limited
+    evaluated = meta.get("evaluated") or []
+    runs = len({(e["variant"], e["seed"]) for e in evaluated}) or 4
+    actors, courses = len(meta.get("actors") or [1, 2]), int(meta.get("episodes") or 100)
+    worst = runs * actors * courses * MAX_STEPS  # every course time-limited
     return (f"Run time: {meta['env_steps']:,} env steps in {meta['episode_seconds']:,.0f} s of "
             f"episodes ({rate:,.0f} steps/s per process, {meta.get('jobs', 1)} at once; "
             f"{cpu_rate:,.0f} steps per CPU second; {_last_command(meta)}) on "
             f"{machine.get('cpu', 'unknown')} "
             f"({machine.get('cores', '?')} cores; torch {machine.get('torch', '?')}, one thread; "
             f"gymnasium {machine.get('gymnasium', '?')}; commit {machine.get('commit', '?')}). "
-            f"The full evaluation, 4 runs x 2 actors x 100 courses of at most {MAX_STEPS:,} "
-            f"steps, is at most {worst:,} steps: about {worst / cpu_rate / 60:,.0f} minutes "
-            "of one free core at that speed.")
+            f"The full evaluation, {runs} runs x {actors} actors x {courses} courses of at "
+            f"most {MAX_STEPS:,} steps, is at most {worst:,} steps: about "
+            f"{worst / cpu_rate / 60:,.0f} minutes of one free core at that speed.")
 
 
 def _last_command(meta: dict) -> str:
@@ -245,17 +247,34 @@ def _last_command(meta: dict) -> str:
             "one on the same actor files, counted here with the time they took then")
 
 
-def falls_section(h: Hardcore) -> str:
+def _carried(meta: dict) -> str:
+    """Which actors' episodes an earlier evaluation ran (``--carry``), and under what."""
+    carried = [e for e in meta.get("evaluated") or [] if "carried_from" in e]
+    if not carried:
+        return ""
+    here, sources = meta.get("setting") or {}, dict.fromkeys(e["carried_from"] for e in carried)
+    differ = {k for e in carried for k in here if (e.get("carried_setting") or {}).get(k) != here[k]}
+    world = ("; it ran each actor's courses in one Box2D world, one after another, where the "
+             "others ran each course in a new world" if "box2d_world" in differ else "")
+    return (f" The episodes of {len(carried)} actors ("
+            + ", ".join(f"{e['variant']} seed {e['seed']} {e['actor']}" for e in carried)
+            + ") come from the earlier evaluation in " + ", ".join(f"`{s}`" for s in sources)
+            + ", whose actor files were not kept: the same courses" + (
+                f", another setting ({', '.join(sorted(differ))}){world}" if differ else "") + ".")
+
+
+def falls_section(falls: Falls | None, lead: str, command: str = FALLS_COMMAND) -> str:
+    """Where each arm's walkers fall on the fixed courses; ``lead`` opens it."""
     head = "## Where each arm fails\n\n"
-    if h.falls is None:
+    if falls is None:
         return (head + "Not evaluated yet. The fall table comes from 100 episodes of each run's "
-                f"final and best actors on fixed courses: `{FALLS_COMMAND}` writes "
+                f"final and best actors on fixed courses: `{command}` writes "
                 "`falls.csv`, `courses.csv`, `falls.json` and the GIFs into this folder, and "
                 "this report is then made again.")
-    f, meta = h.falls, h.falls.meta
+    f, meta = falls, falls.meta
     skipped = meta.get("skipped") or []
     intro = (
-        f"The direct test of the study's claim that {STUDY_CLAIM}. Each actor walked "
+        f"{lead} Each actor walked "
         f"{meta.get('episodes', '?')} courses, the same for every actor: course k is reset with "
         f"seed `episode_seed({meta.get('course_seed', '?')}, {meta.get('course_stream', '?')}, "
         "k)`, a stream neither training nor its evaluations used (`courses.csv` lists every "
@@ -266,7 +285,7 @@ def falls_section(h: Hardcore) -> str:
         "begins within the walker's reach ahead (`algos/tools/terrain.py`, which rebuilds each "
         "course's obstacles from the env's own terrain draws and checks them against the env's "
         "polygons at every reset); a fall with none there is on open ground. Made with "
-        f"`{meta.get('command', 'unknown')}`."
+        f"`{meta.get('command', 'unknown')}`." + _carried(meta)
     )
     if skipped:
         intro += " Not evaluated: " + "; ".join(skipped) + "."
@@ -287,14 +306,14 @@ def falls_section(h: Hardcore) -> str:
     ])
 
 
-def gif_section(h: Hardcore, folder: Path) -> str:
-    gifs = (h.falls.meta.get("gifs") if h.falls is not None else None) or []
+def gif_section(falls: Falls | None, variants: list[str], folder: Path) -> str:
+    gifs = (falls.meta.get("gifs") if falls is not None else None) or []
     if not gifs:
         return ""
     lines = ["## The walkers", "",
              "Per arm, the best actor with the highest mean return over the fall courses, on "
-             "course 0 (the same course for both)."]
-    order = {v: i for i, v in enumerate(h.variants)}
+             f"course 0 (the same course for {'both' if len(gifs) == 2 else 'every arm'})."]
+    order = {v: i for i, v in enumerate(variants)}
     for g in sorted(gifs, key=lambda g: order.get(g["variant"], len(order))):
         shown = (f"![{g['variant']}]({g['gif']})" if (folder / g["gif"]).is_file()
                  else f"(`{g['gif']}` is not in this folder)")

@@ -222,7 +222,8 @@ HARDCORE = kind.ReportKind(
     sections=lambda h, out: [
         _question(h), hardcore.progress_section(h), setup_section(h.study, h.variants[0]),
         kind.WARNINGS, milestones_section(h), hardcore.references_section(h),
-        hardcore.falls_section(h), hardcore.gif_section(h, out), hardcore.evidence_section(h),
+        hardcore.falls_section(h.falls, f"The direct test of the study's claim that {STUDY_CLAIM}."),
+        hardcore.gif_section(h.falls, h.variants, out), hardcore.evidence_section(h),
         kind.FIGURES],
     tables=_hardcore_tables,
     figures=lambda h, _out: hardcore.figures(h),

@@ -22,6 +22,7 @@ from .report_sections import (
     storage_section,
 )
 from .setup_section import setup_section
+from .walker_study_sections import equal_steps_section, falls_sections
 
 PIPELINE = ("> **A pipeline check, not a result.** It shows that the code runs end to end "
             "(training, export, statistics, figures); its budget is too small for any "
@@ -38,7 +39,8 @@ def _sections(a: Analysis, _out: Path) -> list[str]:
     return [setup_section(a.study, a.baseline), kind.WARNINGS, scoring_section(a),
             sequential_report.section(a),
             claims_section(a) if tested else no_test_section(untested),
-            comparisons_section(a) if tested else "", aggregates_section(a),
+            comparisons_section(a) if tested else "", equal_steps_section(a),
+            *falls_sections(a, _out), aggregates_section(a),
             effects_section(a) if tested else "",
             efficiency_section(a), storage_section(a.study), kind.FIGURES, runs_section(a)]
 
@@ -48,7 +50,14 @@ def _tables(a: Analysis, out: Path) -> dict:
             "comparisons.csv": a.comparisons, "effects.csv": None if a.effects.empty else a.effects,
             "learning_curves.csv": a.curves, "claims.csv": None if a.claims.empty else a.claims,
             "arms.csv": None if a.arms.empty else a.arms,
-            "verdicts.csv": a.verdicts, "headline.csv": headline.study_rows(a, out)}
+            "verdicts.csv": a.verdicts, "headline.csv": headline.study_rows(a, out),
+            "equal_steps.csv": None if a.equal_steps.empty else a.equal_steps,
+            **{name: None if a.falls is None else getattr(a.falls, part)
+               for name, part in FALL_TABLES.items()}}
+
+
+FALL_TABLES = {"fall_outcomes.csv": "outcomes", "fall_obstacles.csv": "obstacles",
+               "falls_by_run.csv": "by_run"}
 
 
 STUDY = kind.ReportKind(
@@ -62,7 +71,9 @@ STUDY = kind.ReportKind(
     tables=_tables,
     figures=lambda a, _out: figure_plan(a),
     files=("scores.csv", "aggregates.csv", "comparisons.csv", "effects.csv",
-           "learning_curves.csv", "claims.csv", "arms.csv", "verdicts.csv", "headline.csv"),
+           "learning_curves.csv", "claims.csv", "arms.csv", "verdicts.csv", "headline.csv",
+           "equal_steps.csv", *FALL_TABLES),
+    inputs=lambda a: [] if a.falls is None else ["falls.csv", "courses.csv", "falls.json"],
 )
 
 
@@ -79,7 +90,7 @@ def write_report(results: str | Path, out: str | Path, options: ReportOptions | 
     the seconds since the start, and of each warning the README lists (the files are the
     same with or without it). Returns the folder written."""
     say = kind.timed(progress)
-    a = analyse(results, options or ReportOptions(), progress=say)
+    a = analyse(results, options or ReportOptions(), progress=say, falls_from=out)
     for warning in a.warnings if progress is not None else []:
         progress(f"warning: {warning}")
     return kind.write(STUDY, a, out, source=None if self_contained else results,

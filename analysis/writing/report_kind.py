@@ -44,6 +44,7 @@ NOTES = {
     "fall_outcomes.csv": "how the fall courses ended, per arm and actor",
     "fall_obstacles.csv": "falls per obstacle reached", "falls_by_run.csv": "the falls per run",
     "verdicts.csv": "every test's verdict, one record each",
+    "equal_steps.csv": "each arm against the baseline at equal env steps",
     "headline.csv": "what README.md's headline and the reports' index quote",
 }
 

@@ -68,18 +68,33 @@ def coverage(state: State) -> str:
     return f"{100 * (1 - state.design.alpha / len(state.comparisons)):.4g}%"
 
 
-def _table(state: State, looks, baseline: str) -> str:
+def _table(state: State, looks, baseline: str, falls=None) -> str:
     rows = []
     for c in state.comparisons:
         for x in state.history[c.name]:
-            seeds = f"{len(looks[x.look - 1][c.arm])} / {len(looks[x.look - 1][baseline])}"
-            rows.append([c.name, str(x.look), seeds, f"{x.n} / {x.n_baseline}",
+            seeds = looks[x.look - 1]
+            rows.append([c.name, str(x.look), f"{len(seeds[c.arm])} / {len(seeds[baseline])}",
+                         f"{x.n} / {x.n_baseline}",
                          f"{x.fraction:.2f}", f"{md.diff_value(x.estimate, c.score)} {interval(x, c.score)}",
                          statistic(x, c.test), p_text(x.p), f"{x.alpha:.4g}",
-                         boundary(x), _decision(x, c.test)])
+                         boundary(x), _decision(x, c.test)] + ([] if falls is None else [
+                             f"{finished(falls, c.arm, seeds[c.arm])} / "
+                             f"{finished(falls, baseline, seeds[baseline])}"]))
     return md.table(["comparison", "look", "seeds (arm / baseline)", "runs scored",
                      "information", "estimate [repeated CI]", "statistic", "p", "Holm alpha",
-                     "boundary", "decision"], rows)
+                     "boundary", "decision"] + ([] if falls is None else [
+                         "finished courses, final actors (arm / baseline)"]), rows)
+
+
+def finished(falls, arm: str, seeds) -> str:
+    """The fraction of the fall courses the final actors of ``arm``'s ``seeds`` finished,
+    pooled over the runs evaluated (their count when some are not)."""
+    runs = falls.by_run
+    mine = runs[(runs["variant"] == arm) & (runs["actor"] == "final") & runs["seed"].isin(seeds)]
+    if mine.empty:
+        return "-"
+    share = mine["finished"].sum() / mine["episodes"].sum()
+    return f"{share:.2f}" + ("" if len(mine) == len(seeds) else f" ({len(mine)} of {len(seeds)} runs)")
 
 
 def _decision(look: Look, test: str) -> str:
@@ -122,7 +137,7 @@ def section(a) -> str:
                   f"recorded when the study ran: {'; '.join(wrong)}.", ""]
     lines += [f"- {sentence(r)}" for r in records(a.verdicts, "sequential")]
     lines += ["", _runs_line(looks, d.max_seeds) + _next_look(state, looks, baseline, tidy), "",
-              _table(state, looks, baseline)]
+              _table(state, looks, baseline, a.falls)]
     return "\n".join(lines)
 
 

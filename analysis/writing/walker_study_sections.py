@@ -1,0 +1,42 @@
+"""What a study report adds where its runs are walkers at an episode budget: the arms at
+equal env steps, and, when the report folder holds a fall evaluation
+(``python -m algos.tools.falls``), where each arm falls and its walker."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from . import hardcore_sections
+from . import markdown as md
+
+
+def equal_steps_section(a) -> str:
+    """Each arm against the baseline at its env's shortest run's last step (empty where
+    every run of an env ended at the same step)."""
+    t = a.equal_steps
+    if t.empty:
+        return ""
+    rows = [[r.variant, r.env, f"{r.at_step:,}", f"{r.n_variant} / {r.n_baseline}",
+             f"{md.num(r.mean_variant)} / {md.num(r.mean_baseline)}",
+             md.signed_ci(r.mean_diff, r.ci_low, r.ci_high), md.p_value(r.welch_p),
+             md.num(r.hedges_g, 2)] for r in t.itertuples()]
+    return ("## At equal env steps\n\nAn episode budget gives a walker that falls early far "
+            "fewer env steps than one that walks. So beside the budget's own scores, each run is "
+            "scored at the step its env's shortest run reached: the mean of its last 3 "
+            "evaluations at or before that step. The tests are Welch's t with its 95% interval "
+            f"and Hedges' g, uncorrected: they describe the data beside the study's verdicts "
+            f"(against `{a.baseline}`; `equal_steps.csv`).\n\n"
+            + md.table(["arm", "env", "at step", "runs (arm / baseline)",
+                        "final return at that step (arm / baseline)", "difference [95% CI]",
+                        "Welch p", "Hedges' g"], rows))
+
+
+def falls_sections(a, out: Path) -> list[str]:
+    """Where each arm fails and its walker, when ``out`` holds a fall evaluation."""
+    if a.falls is None:
+        return []
+    variants = list(dict.fromkeys(a.falls.outcomes["variant"]))
+    lead = ("Each arm's walkers on fixed courses: how far they get, and at which obstacles "
+            "they fall.")
+    return [hardcore_sections.falls_section(a.falls, lead, command="python -m algos.tools.falls"),
+            hardcore_sections.gif_section(a.falls, variants, out)]
