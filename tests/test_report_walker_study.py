@@ -141,3 +141,18 @@ def test_runs_ended_at_different_steps_are_compared_at_the_shortest(study, tmp_p
     assert f"| {int(r['at_step']):,} |" in row and f"{r['n_variant']} / {r['n_baseline']}" in row
     assert pd.read_csv(out / "equal_steps.csv")["at_step"].tolist() == [r["at_step"]]
     assert _regenerates(out)
+
+
+def test_a_discussion_written_beside_the_report_is_its_own_section(study, tmp_path):
+    out = tmp_path / "report"
+    out.mkdir()
+    (out / "discussion.md").write_text("The weaker clone term reads as the clone term's weight.\n")
+    write_report(study, out, OPTIONS, render_figures=False)
+    text = (out / "README.md").read_text()
+    section = text.split("## What the arms say", 1)[1].split("\n## ", 1)[0]
+    assert "The weaker clone term reads as the clone term's weight." in section
+    assert "`discussion.md`" in text.split("## Files", 1)[1]  # an input of the report
+    assert _regenerates(out)
+    (out / "discussion.md").unlink()
+    write_report(study, out, OPTIONS, render_figures=False)
+    assert "## What the arms say" not in (out / "README.md").read_text()

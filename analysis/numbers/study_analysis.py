@@ -131,15 +131,16 @@ class Analysis:
     # Each arm against the baseline at its env's shortest run's last step (empty: every run
     # of an env ended at the same step, as a step budget makes them)
     equal_steps: pd.DataFrame = field(default_factory=pd.DataFrame)
+    discussion: str = ""  # the folder's discussion.md: a reading written by hand ("": none)
 
 
 def analyse(results: str | Path, options: ReportOptions,
             progress: Callable[[str], None] | None = None,
-            falls_from: str | Path | None = None) -> Analysis:
+            folder: str | Path | None = None) -> Analysis:
     """Load, score and compare a study as the report does; ``progress(stage)`` hears of
     each stage as it starts (the slow ones: the bootstrap intervals and the figures).
-    ``falls_from``: the folder whose fall evaluation (``python -m algos.tools.falls``) the
-    report shows, if it has one."""
+    ``folder``: the report's folder, whose fall evaluation (``python -m algos.tools.falls``)
+    and ``discussion.md`` the report shows where it has them."""
     say = progress or (lambda _stage: None)
     if options.note is not None and (not options.note.strip() or "\n" in options.note):
         raise AnalysisError(f"--note must be one non-empty line, got {options.note!r}")
@@ -189,10 +190,19 @@ def analyse(results: str | Path, options: ReportOptions,
         family=tests,
         verdicts=verdict_records.study(study, scores, own_runs(study, scores), comparisons,
                                        effects, claim_table, options.threshold),
-        falls=None if falls_from is None else load_falls(
-            falls_from, [baseline, *(v for v in pd.unique(scores["variant"]) if v != baseline)]),
+        falls=None if folder is None else load_falls(
+            folder, [baseline, *(v for v in pd.unique(scores["variant"]) if v != baseline)]),
+        discussion=_discussion(folder),
         equal_steps=_equal_steps(study.tidy, baseline),
     )
+
+
+DISCUSSION = "discussion.md"
+
+
+def _discussion(folder: str | Path | None) -> str:
+    path = None if folder is None else Path(folder) / DISCUSSION
+    return path.read_text(encoding="utf-8").strip() if path is not None and path.is_file() else ""
 
 
 def _equal_steps(tidy: pd.DataFrame, baseline: str) -> pd.DataFrame:

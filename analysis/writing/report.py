@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from ..numbers.study_analysis import Analysis, ReportOptions, analyse
+from ..numbers.study_analysis import DISCUSSION, Analysis, ReportOptions, analyse
 from . import headline, sequential_report
 from . import report_kind as kind
 from .figure_plan import figure_plan
@@ -22,7 +22,7 @@ from .report_sections import (
     storage_section,
 )
 from .setup_section import setup_section
-from .walker_study_sections import equal_steps_section, falls_sections
+from .walker_study_sections import discussion_section, equal_steps_section, falls_sections
 
 PIPELINE = ("> **A pipeline check, not a result.** It shows that the code runs end to end "
             "(training, export, statistics, figures); its budget is too small for any "
@@ -40,7 +40,7 @@ def _sections(a: Analysis, _out: Path) -> list[str]:
             sequential_report.section(a),
             claims_section(a) if tested else no_test_section(untested),
             comparisons_section(a) if tested else "", equal_steps_section(a),
-            *falls_sections(a, _out), aggregates_section(a),
+            *falls_sections(a, _out), discussion_section(a), aggregates_section(a),
             effects_section(a) if tested else "",
             efficiency_section(a), storage_section(a.study), kind.FIGURES, runs_section(a)]
 
@@ -73,7 +73,8 @@ STUDY = kind.ReportKind(
     files=("scores.csv", "aggregates.csv", "comparisons.csv", "effects.csv",
            "learning_curves.csv", "claims.csv", "arms.csv", "verdicts.csv", "headline.csv",
            "equal_steps.csv", *FALL_TABLES),
-    inputs=lambda a: [] if a.falls is None else ["falls.csv", "courses.csv", "falls.json"],
+    inputs=lambda a: ([] if a.falls is None else ["falls.csv", "courses.csv", "falls.json"])
+    + ([DISCUSSION] if a.discussion else []),
 )
 
 
@@ -90,7 +91,7 @@ def write_report(results: str | Path, out: str | Path, options: ReportOptions | 
     the seconds since the start, and of each warning the README lists (the files are the
     same with or without it). Returns the folder written."""
     say = kind.timed(progress)
-    a = analyse(results, options or ReportOptions(), progress=say, falls_from=out)
+    a = analyse(results, options or ReportOptions(), progress=say, folder=out)
     for warning in a.warnings if progress is not None else []:
         progress(f"warning: {warning}")
     return kind.write(STUDY, a, out, source=None if self_contained else results,

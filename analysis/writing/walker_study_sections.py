@@ -1,6 +1,7 @@
 """What a study report adds where its runs are walkers at an episode budget: the arms at
 equal env steps, and, when the report folder holds a fall evaluation
-(``python -m algos.tools.falls``), where each arm falls and its walker."""
+(``python -m algos.tools.falls``), where each arm falls and its walker; and, in any study
+report, the reading its authors wrote beside the numbers (``discussion.md``)."""
 
 from __future__ import annotations
 
@@ -40,3 +41,12 @@ def falls_sections(a, out: Path) -> list[str]:
             "they fall.")
     return [hardcore_sections.falls_section(a.falls, lead, command="python -m algos.tools.falls"),
             hardcore_sections.gif_section(a.falls, variants, out)]
+
+
+def discussion_section(a) -> str:
+    """The folder's ``discussion.md`` under its own heading: a reading of the tables written
+    by hand, which quotes no number (the tables hold them)."""
+    if not a.discussion:
+        return ""
+    return ("## What the arms say\n\nWritten by hand after the runs (`discussion.md`), from the "
+            "tables above; the numbers are theirs.\n\n" + a.discussion)
