@@ -272,3 +272,17 @@ def test_carry_refuses_another_courses_evaluation_in_one_line(tmp_path):
              f"--carry {earlier}: it ran other courses: episodes 2, here 3")
     _refused(tmp_path, [str(run), "--carry", str(tmp_path / "runs")],
              "no falls.csv and falls.json there")
+
+
+def test_a_study_s_run_is_named_by_its_arm_not_its_preset(tmp_path):
+    """A one-factor study's arms share a preset: bc_alpha=10 is a td3-fork-bc config."""
+    experiment = tmp_path / "bc-alpha"
+    run = _run_folder(experiment / "runs", "td3-fork-bc", 0, final=True)
+    run = run.rename(experiment / "runs" / "bc_alpha_10_BipedalWalkerHardcore-v3_s0_b124a_00000")
+    (experiment / "ablation.json").write_text(json.dumps(
+        {"configs": {"bc_alpha=10/BipedalWalkerHardcore-v3/s0": {}}}))
+    plain = _run_folder(tmp_path / "plain", "td3-fork-bc", 0, final=True)
+    proc = _falls(run, plain, "--episodes", 2, "--out", tmp_path / "out")
+    assert proc.returncode == 0, proc.stderr
+    rows = list(csv.DictReader((tmp_path / "out" / "falls.csv").open()))
+    assert [r["variant"] for r in rows[::2]] == ["bc_alpha=10"] * 2 + ["td3-fork-bc"] * 2

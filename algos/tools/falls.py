@@ -30,6 +30,7 @@ from pathlib import Path
 
 from algos.cli import OneLineParser
 from algos.rollout import episode_seed
+from algos.schema import run_dirname, split_trial_dirname
 
 COURSE_STREAM = 2  # besides algos.rollout's TRAIN_STREAM (0) and EVAL_STREAM (1)
 ACTORS = ("best", "final")
@@ -155,6 +156,7 @@ def check_args(parser: OneLineParser, args) -> list[tuple[Path, dict]]:
             parser.error(f"{run} is not a run folder (no config.json); give run folders of "
                          "algos.train, e.g. <experiment>/runs/*")
         config = json.loads((run / "config.json").read_text())
+        config["variant"] = arm_name(run, config)
         if not str(config.get("env", "")).startswith("BipedalWalker"):
             parser.error(f"{run} ran on {config.get('env')!r}; the courses are BipedalWalker's "
                          "(BipedalWalker-v3, BipedalWalkerHardcore-v3)")
@@ -173,6 +175,20 @@ def check_args(parser: OneLineParser, args) -> list[tuple[Path, dict]]:
         if problem:
             parser.error(f"--carry {folder}: {problem}")
     return runs
+
+
+def arm_name(run: Path, config: dict) -> str:
+    """The run's arm as its study names it (``bc_alpha=10``), from the experiment's
+    ``ablation.json`` two folders up; the config's preset (``td3-fork-bc``) for a run
+    outside a study, or one the study does not list."""
+    listing = run.parent.parent / "ablation.json"
+    if listing.is_file():
+        folder = split_trial_dirname(run.resolve().name)[0]
+        for name in json.loads(listing.read_text()).get("configs") or {}:
+            variant, env, seed = name.rsplit("/", 2)
+            if run_dirname(variant, env, int(seed.lstrip("s"))) == folder:
+                return variant
+    return str(config.get("variant"))
 
 
 def carry_problem(folder: Path, courses: dict) -> str:
