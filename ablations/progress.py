@@ -35,12 +35,13 @@ def run_rows(experiment: Path) -> list[tuple[str, ...]]:
     p = experiment_plan(experiment)
     records, pending = experiment_records(experiment, p)
     by_name = {r.name: r for r in records}
+    reused = _reused(experiment)
     rows = []
     for t in p.trials:
         name = run_name(t.variant, t.env, t.seed)
         r = by_name.get(name)
         if r is None:
-            rows.append((name, "pending", "", "", "", "", ""))
+            rows.append((name, reused.get(name, "pending"), "", "", "", "", ""))
             continue
         evals = r.progress["eval_return_mean"] if r.progress is not None else None
         returns = r.episodes["return"] if r.episodes is not None else None
@@ -51,6 +52,14 @@ def run_rows(experiment: Path) -> list[tuple[str, ...]]:
                      _number(None if returns is None or returns.empty
                              else float(returns.tail(100).mean()))))
     return rows
+
+
+def _reused(experiment: Path) -> dict[str, str]:
+    """The planned runs the experiment takes from earlier results (``--reuse``), by name,
+    with where from: they have no run folder of their own, and are not pending."""
+    meta = experiment / "meta.json"
+    entries = (json.loads(meta.read_text()).get("reused") or []) if meta.is_file() else []
+    return {e["trial"]: f"reused from {e['source']} (trial {e['trial_id']})" for e in entries}
 
 
 def plan_block(run_args: str) -> list[str]:

@@ -1,5 +1,6 @@
 """python -m ablations.progress: one row per planned run of an experiment still running."""
 
+import json
 import subprocess
 import sys
 
@@ -44,3 +45,15 @@ def test_the_page_can_show_a_study_s_plan(tmp_path):
                 "components --budget smoke --envs Pendulum-v1 --variants td3")
     assert "`python -m ablations run components --budget smoke --envs Pendulum-v1 " in text
     assert "td3/Pendulum-v1/s1: steps=3000" in text
+
+
+def test_a_run_taken_from_earlier_results_is_reused_not_pending(tmp_path):
+    exp = _experiment(tmp_path)
+    meta = exp / "meta.json"
+    record = json.loads(meta.read_text()) if meta.is_file() else {}
+    record["reused"] = [{"trial": "td3-bc/Pendulum-v1/s1", "source": "reports/smoke",
+                         "trial_id": "ab123_00003"}]
+    meta.write_text(json.dumps(record))
+    rows = {row[0]: row for row in run_rows(exp)}
+    assert rows["td3-bc/Pendulum-v1/s1"][1] == "reused from reports/smoke (trial ab123_00003)"
+    assert rows["td3/Pendulum-v1/s1"][1] == "unfinished"
