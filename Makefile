@@ -151,16 +151,16 @@ hardcore-bc: venv
 # hardcore-bc-falls: the fall evaluation of every finished run below HARDCORE_BC_RUNS (the
 # study's own and the look-1 runs it reused from the bc-alpha and bc-filter studies); the
 # committed reports/hardcore runs kept their tables but not their actor files, so their
-# episodes there are carried over as they are (--carry). hardcore-bc-report exports the
-# study as it stands and writes reports/hardcore-bc from it and that evaluation.
+# episodes there are carried over as they are (--carry). hardcore-bc-report writes
+# reports/hardcore-bc from the study's finished looks and that evaluation (after each look:
+# its report so far).
 HARDCORE_BC_FINISHED = $(patsubst %/actor.pt,%/,$(wildcard $(HARDCORE_BC_RUNS)/*/runs/*/actor.pt))
 hardcore-bc-falls: venv
 	$(PY) -m algos.tools.falls $(HARDCORE_BC_FINISHED) --episodes $(HARDCORE_EPISODES) \
 		--jobs $(HARDCORE_JOBS) --reuse --gif --carry reports/hardcore --out reports/hardcore-bc
 
 hardcore-bc-report: venv
-	$(PY) -m ablations export $(HARDCORE_BC_RUNS)/hardcore-bc --out $(RESULTS)/hardcore-bc
-	$(PY) -m analysis report $(RESULTS)/hardcore-bc --out reports/hardcore-bc
+	$(PY) -m analysis report $(HARDCORE_BC_RUNS)/hardcore-bc --out reports/hardcore-bc
 
 # The design card's studies, group-sequential (ablations/README.md, "Until decided"): each on
 # BipedalWalker-v3 at 150k steps, from its committed 3 seeds (look 1, reused from reports/)
