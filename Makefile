@@ -154,7 +154,8 @@ hardcore-bc: venv
 # episodes there are carried over as they are (--carry). hardcore-bc-report writes
 # reports/hardcore-bc from the study's finished looks and that evaluation (after each look:
 # its report so far).
-HARDCORE_BC_FINISHED = $(patsubst %/actor.pt,%/,$(wildcard $(HARDCORE_BC_RUNS)/*/runs/*/actor.pt))
+HARDCORE_BC_FINISHED = $(patsubst %/actor.pt,%/,$(wildcard $(HARDCORE_BC_RUNS)/*/runs/*/actor.pt \
+	$(HARDCORE_BC_RUNS)/hardcore-bc/looks/*/hardcore-bc/runs/*/actor.pt))
 hardcore-bc-falls: venv
 	$(PY) -m algos.tools.falls $(HARDCORE_BC_FINISHED) --episodes $(HARDCORE_EPISODES) \
 		--jobs $(HARDCORE_JOBS) --reuse --gif --carry reports/hardcore --out reports/hardcore-bc
