@@ -106,7 +106,7 @@ def _evaluate(args, parser, argv: list[str] | None) -> int:
 
 def _write_gif(policy, args, seed: int, source: Path, which: str, argv) -> None:
     """The first evaluation episode as a GIF, and gif.json beside it."""
-    from algos.tools.gif import GifRecorder
+    from algos.gif import GifRecorder
 
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     recorder = GifRecorder(every=args.gif_every, width=args.gif_width)

@@ -61,7 +61,7 @@ def evaluate_policy(policy: Callable[[np.ndarray], np.ndarray], env, episodes: i
     """Mean and std of the raw return of ``episodes`` deterministic episodes. Every evaluation
     of a run uses the same reset seeds, so successive evaluations are comparable. A policy
     with a ``reset()`` method (one that keeps an episode history) is reset before each.
-    ``recorder`` (an ``algos.tools.gif.GifRecorder``) sees the env after every step."""
+    ``recorder`` (an ``algos.gif.GifRecorder``) sees the env after every step."""
     returns = []
     reset = getattr(policy, "reset", None)
     for k in range(episodes):

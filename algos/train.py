@@ -62,7 +62,7 @@ from algos.run_folder import (
     run_files,
 )
 from algos.settings_text import SETTING_KINDS, SettingTextError, parse_setting, shown_default
-from algos.tools.tensorboard import TENSORBOARD_DIR
+from algos.tensorboard import TENSORBOARD_DIR
 
 
 def build_parser() -> OneLineParser:
@@ -190,7 +190,7 @@ def _run(cfg: TD3Config, out: Path, args: argparse.Namespace, request: StopReque
 
     tensorboard = None
     if args.tensorboard:
-        from algos.tools.tensorboard import TensorBoardLog
+        from algos.tensorboard import TensorBoardLog
 
         tensorboard = TensorBoardLog(out)
     try:

@@ -13,9 +13,9 @@ import torch
 from PIL import Image
 
 from algos.config import make_config
+from algos.gif import GifRecorder
 from algos.loop import train
 from algos.rollout import evaluate_policy
-from algos.tools.gif import GifRecorder
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,11 +1,10 @@
 """The tree's layers, read from its imports with ``ast``: algos (the agent's core) <
 algos.tools (the tools around it) < analysis.numbers < ablations < analysis.writing <
-analysis (the package's face and command line) < bench. The core's two command lines wire
-a tool each to an option (``--tensorboard``, ``--gif``), the only imports of a higher layer
-allowed (:data:`WIRED`). The runner reads the numbers (a group-sequential study scores its
-looks to decide whether to go on); the writing may read the runner's studies; the numbers
-read neither. A module may import its own layer and those below, never one above; and no
-modules import each other in a circle. Imports inside functions count as well as those at the top."""
+analysis (the package's face and command line) < bench. The runner reads the numbers (a
+group-sequential study scores its looks to decide whether to go on); the writing may read
+the runner's studies; the numbers read neither. A module may import its own layer and those
+below, never one above; and no modules import each other in a circle. Imports inside
+functions count as well as those at the top."""
 
 from __future__ import annotations
 
@@ -17,9 +16,6 @@ ROOT = Path(__file__).resolve().parents[1]
 # Lowest first; a module's layer is the longest of these its name starts with.
 LAYERS = ("algos", "algos.tools", "analysis.numbers", "ablations", "analysis.writing", "analysis",
           "bench")
-# The imports of a higher layer that are allowed: a command line of the core and the tool
-# behind one of its options.
-WIRED = {("algos.train", "algos.tools.tensorboard"), ("algos.evaluate", "algos.tools.gif")}
 
 
 def module_name(path: Path, root: Path) -> str:
@@ -66,10 +62,9 @@ def layer(name: str) -> int:
 
 
 def upward(edges: dict[str, set[str]]) -> list[str]:
-    """``a -> b`` for every import of a higher layer but those of :data:`WIRED`."""
+    """``a -> b`` for every import of a higher layer."""
     return sorted(f"{a} ({LAYERS[layer(a)]}) -> {b} ({LAYERS[layer(b)]})"
-                  for a, targets in edges.items() for b in targets
-                  if layer(b) > layer(a) and (a, b) not in WIRED)
+                  for a, targets in edges.items() for b in targets if layer(b) > layer(a))
 
 
 def circles(edges: dict[str, set[str]]) -> list[list[str]]:
@@ -121,7 +116,7 @@ def test_the_graph_reads_the_tree_s_real_imports():
     assert "analysis.writing.long_run_figures" in edges["analysis.writing.walker_sections"]  # in a function
     assert "algos.cli" in edges["analysis.writing.report_kind"]
     assert "algos.evaluate" in edges["algos.tools.falls"]  # in a function
-    assert WIRED <= {(a, b) for a, targets in edges.items() for b in targets}
+    assert "algos.tensorboard" in edges["algos.train"]  # in a function
     assert {layer(m) for m in edges} == set(range(len(LAYERS)))
 
 
@@ -174,13 +169,14 @@ def test_imports_in_order_pass(tmp_path):
     assert edges["bench.run"] == {"analysis.writing.report", "ablations"}
 
 
-def test_the_core_importing_a_tool_is_caught_but_a_command_line_s_option(tmp_path):
+def test_the_core_importing_a_tool_is_caught_even_from_a_command_line(tmp_path):
     edges = _tree(tmp_path, {
-        "algos/loop.py": "from algos.tools import tensorboard\n",
-        "algos/train.py": "def f():\n    from algos.tools.tensorboard import TensorBoardLog\n",
-        "algos/tools/tensorboard.py": "from algos import components\n",
+        "algos/loop.py": "from algos.tools import falls\n",
+        "algos/train.py": "def f():\n    from algos.tools.falls import main\n",
+        "algos/tools/falls.py": "from algos import components\n",
         "algos/components.py": "",
         "algos/tools/flags.py": "from algos.train import f\n",
     })
-    assert upward(edges) == ["algos.loop (algos) -> algos.tools.tensorboard (algos.tools)"]
+    assert upward(edges) == ["algos.loop (algos) -> algos.tools.falls (algos.tools)",
+                             "algos.train (algos) -> algos.tools.falls (algos.tools)"]
     assert circles(edges) == []

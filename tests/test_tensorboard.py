@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from algos.schema import TIMING_COLUMNS
-from algos.tools.tensorboard import TensorBoardLog
+from algos.tensorboard import TensorBoardLog
 from algos.train import main as train_main
 
 from .tensorboard_events import read_events, scalars

@@ -291,8 +291,8 @@ def evaluate_runs(runs, actors, seeds, jobs: int = 1,
 def render_gifs(runs, rows, seeds, args) -> list[dict]:
     """Per variant: its best actor with the highest mean course return, on course 0."""
     from algos.evaluate import make_policy_env
+    from algos.gif import GifRecorder
     from algos.policy import Policy
-    from algos.tools.gif import GifRecorder
 
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     folders = {(c["variant"], c["seed"]): run for run, c in runs}
