@@ -38,14 +38,10 @@ def figure_style():
         yield
 
 
-def _is_gray(color) -> bool:
-    return max(color[:3]) - min(color[:3]) < 0.05
-
-
 def variant_colors(variants: list[str]) -> dict[str, tuple]:
     """One colour per variant, the same in every figure: the colour-blind safe palette
     without its gray (kept for reference curves), or evenly spaced hues for more variants."""
-    palette = [c for c in sns.color_palette("colorblind") if not _is_gray(c)]
+    palette = [c for c in sns.color_palette("colorblind") if max(c) - min(c) >= 0.05]
     if len(variants) > len(palette):
         palette = sns.color_palette("husl", n_colors=len(variants))
     return {v: palette[i] for i, v in enumerate(variants)}
@@ -54,7 +50,8 @@ def variant_colors(variants: list[str]) -> dict[str, tuple]:
 def reference_style(index: int) -> tuple:
     """(color, line style) of the index-th reference curve: black or dark gray, dashed or
     dash-dotted, none of which a study variant uses (they are coloured and solid)."""
-    return REFERENCE_GRAYS[index % len(REFERENCE_GRAYS)], REFERENCE_STYLES[index % len(REFERENCE_STYLES)]
+    return (REFERENCE_GRAYS[index % len(REFERENCE_GRAYS)],
+            REFERENCE_STYLES[index % len(REFERENCE_STYLES)])
 
 
 def seed_colors(seeds) -> dict:
@@ -95,21 +92,16 @@ def save_figure(fig, path: str | Path) -> Path:
     return path
 
 
-def threshold_line(ax, threshold: float | None, low: float, high: float) -> None:
+def threshold_line(ax, threshold: float | None, low: float, high: float,
+                   labelled: bool = True) -> None:
+    """The threshold dotted (its value written at the right edge where ``labelled``)."""
     # Only where the threshold is inside the plotted range (300 means nothing on Pendulum).
     if threshold is not None and low <= threshold <= high + 0.1 * (high - low):
         ax.axhline(threshold, color="0.35", lw=0.9, ls=":", zorder=1)
-        ax.annotate(
-            f"{threshold:g}",
-            (1.0, threshold),
-            xycoords=("axes fraction", "data"),
-            xytext=(2, 0),
-            textcoords="offset points",
-            va="center",
-            fontsize=8,
-            color="0.35",
-            annotation_clip=False,
-        )
+        if labelled:
+            ax.annotate(f"{threshold:g}", (1.0, threshold), xycoords=("axes fraction", "data"),
+                        xytext=(2, 0), textcoords="offset points", va="center", fontsize=8,
+                        color="0.35", annotation_clip=False)
 
 
 def legend_below(fig, axes, *, max_columns: int = 4, title: str | None = None) -> None:
@@ -124,27 +116,22 @@ def legend_below(fig, axes, *, max_columns: int = 4, title: str | None = None) -
                 handles[lab] = h
                 labels.append(lab)
     if labels:
-        fig.legend(
-            [handles[lab] for lab in labels],
-            labels,
-            loc="upper center",
-            # At most two columns per panel: a one-panel figure stays as wide as its panel.
-            ncol=min(len(labels), max_columns, 2 * np.size(axes)),
-            frameon=False,
-            title=title,
-            bbox_to_anchor=(0.5, 0.0),
-        )
+        # At most two columns per panel: a one-panel figure stays as wide as its panel.
+        fig.legend([handles[lab] for lab in labels], labels, loc="upper center",
+                   ncol=min(len(labels), max_columns, 2 * np.size(axes)), frameon=False,
+                   title=title, bbox_to_anchor=(0.5, 0.0))
 
 
 RANGE_MARGIN = 0.05  # of the data's span, either side of a learning-curve panel
 
 
-def run_points(tidy: pd.DataFrame, x: str) -> pd.DataFrame:
+def run_points(tidy: pd.DataFrame | None, x: str) -> pd.DataFrame:
     """Each run's evaluations against ``x`` (``"step"`` or ``"episode"``, rows without an
     episode count left out): env, variant, seed, ``x``, eval_return_mean, in run order."""
-    rows = tidy.dropna(subset=[x]) if x in tidy else tidy.iloc[0:0]
     columns = ["env", "variant", "seed", x, "eval_return_mean"]
-    return rows[columns].sort_values(["env", "variant", "seed", x], kind="mergesort")
+    if tidy is None or x not in tidy:
+        return pd.DataFrame(columns=columns)
+    return tidy.dropna(subset=[x])[columns].sort_values(columns[:4], kind="mergesort")
 
 
 def reference_centres(reference: pd.DataFrame | None, env: str, last_step: float) -> list:
@@ -190,16 +177,10 @@ def runs_drop_out(curves: pd.DataFrame) -> bool:
     return bool((curves.groupby(["env", "variant"])["n"].nunique() > 1).any())
 
 
-def plot_learning_curves(
-    curves: pd.DataFrame,
-    path: str | Path,
-    *,
-    x: str = "step",
-    tidy: pd.DataFrame | None = None,
-    reference: pd.DataFrame | None = None,
-    threshold: float | None = None,
-    mark_step: int | None = None,
-) -> Path:
+def plot_learning_curves(curves: pd.DataFrame, path: str | Path, *, x: str = "step",
+                         tidy: pd.DataFrame | None = None,
+                         reference: pd.DataFrame | None = None, threshold: float | None = None,
+                         mark_step: int | None = None) -> Path:
     """IQM evaluation return (the mean below 4 seeds) with its 95% CI band against ``x``
     (``"step"`` or ``"episode"``), one panel per env, over each run of ``tidy`` drawn thin in
     its variant's colour. The y-axis follows the data, not the band (cut at the panel's
@@ -210,8 +191,7 @@ def plot_learning_curves(
     vertical line (the step the final return is taken at)."""
     envs = list(pd.unique(curves["env"]))
     colors = variant_colors(list(pd.unique(curves["variant"])))
-    runs = run_points(tidy, x) if tidy is not None else pd.DataFrame(
-        columns=["env", "variant", "seed", x, "eval_return_mean"])
+    runs = run_points(tidy, x)
     strip = runs_drop_out(curves)
     with figure_style():
         fig, axes = plt.subplots(
@@ -244,10 +224,7 @@ def plot_learning_curves(
             if strip:
                 _count_strip(bottom, in_env, x, colors)
             bottom.set_xlabel("environment steps" if x == "step" else "training episodes")
-            if x == "step":
-                steps_axis(bottom)
-            else:
-                episode_axis(bottom)
+            (steps_axis if x == "step" else episode_axis)(bottom)
         if len(runs):
             axes[0][0].plot([], [], color="0.4", lw=0.7, alpha=0.6, label="each run (thin)")
         legend_below(fig, axes[0])
@@ -280,24 +257,12 @@ def _count_strip(ax, in_env: pd.DataFrame, x: str, colors: dict) -> None:
 
 def _mark_step(ax, step: int) -> None:
     ax.axvline(step, color="0.35", lw=0.9, ls="--", zorder=1)
-    ax.annotate(
-        f"scored at {steps_label(step)}",
-        (step, 0.02),
-        xycoords=("data", "axes fraction"),
-        xytext=(3, 0),
-        textcoords="offset points",
-        fontsize=8,
-        color="0.35",
-    )
+    ax.annotate(f"scored at {steps_label(step)}", (step, 0.02), xycoords=("data", "axes fraction"),
+                xytext=(3, 0), textcoords="offset points", fontsize=8, color="0.35")
 
 
-def plot_training_episodes(
-    episodes: pd.DataFrame,
-    path: str | Path,
-    *,
-    window: int = 100,
-    threshold: float | None = None,
-) -> Path:
+def plot_training_episodes(episodes: pd.DataFrame, path: str | Path, *, window: int = 100,
+                           threshold: float | None = None) -> Path:
     """Training-episode returns (faint) and their ``window``-episode moving average (full
     windows only: none for a run shorter than ``window``) against episode number, one panel
     per env x variant and one colour per seed."""
@@ -305,13 +270,8 @@ def plot_training_episodes(
     variants = list(pd.unique(episodes["variant"]))
     palette = seed_colors(episodes["seed"].unique())
     with figure_style():
-        fig, axes = plt.subplots(
-            len(envs),
-            len(variants),
-            sharey="row",
-            squeeze=False,
-            figsize=(4.2 * len(variants), 3.0 * len(envs) + 0.7),
-        )
+        fig, axes = plt.subplots(len(envs), len(variants), sharey="row", squeeze=False,
+                                 figsize=(4.2 * len(variants), 3.0 * len(envs) + 0.7))
         for r, env in enumerate(envs):
             in_env = episodes[episodes["env"] == env]
             low, high = in_env["return"].min(), in_env["return"].max()
@@ -320,14 +280,10 @@ def plot_training_episodes(
                 cell = in_env[in_env["variant"] == variant]
                 for seed, run in cell.groupby("seed", sort=True):
                     run = run.sort_values("episode")
-                    moving = run["return"].rolling(window, min_periods=window).mean()
-                    ax.plot(run["episode"], run["return"], color=palette[seed], lw=0.5, alpha=0.25)
-                    ax.plot(
-                        run["episode"], moving, color=palette[seed], lw=1.4, label=f"seed {seed}"
-                    )
-                threshold_line(ax, threshold if c == len(variants) - 1 else None, low, high)
-                if threshold is not None and c < len(variants) - 1 and low <= threshold <= high:
-                    ax.axhline(threshold, color="0.35", lw=0.9, ls=":", zorder=1)
+                    faint_and_mean(ax, run["episode"], run["return"], palette[seed], window,
+                                   f"seed {seed}")
+                # the value written once, beside the row's last panel
+                threshold_line(ax, threshold, low, high, labelled=c == len(variants) - 1)
                 ax.set_title(f"{variant} | {env}", fontsize=9)
                 ax.set_xlabel("training episode" if r == len(envs) - 1 else "")
                 episode_axis(ax)
@@ -335,6 +291,29 @@ def plot_training_episodes(
         legend_below(fig, axes, max_columns=8,
                      title=f"faint: each episode; solid: {window}-episode moving average")
         return save_figure(fig, path)
+
+
+def faint_and_mean(ax, x, values: pd.Series, color, window: int, label: str, *,
+                   alpha: float = 0.25, lw: float = 1.4) -> None:
+    """Each value faint, and their ``window``-point moving mean (full windows only) solid."""
+    ax.plot(x, values, color=color, lw=0.5, alpha=alpha)
+    ax.plot(x, values.rolling(window, min_periods=window).mean(), color=color, lw=lw,
+            label=label)
+
+
+def _estimate(ax, y: int, value: float, low: float, high: float, color, alpha: float) -> None:
+    """One row of an interval plot: the 95% CI a thick bar (where it has one), the estimate
+    a black tick."""
+    if np.isfinite(low) and np.isfinite(high):
+        ax.plot([low, high], [y, y], color=color, lw=7, alpha=alpha, solid_capstyle="butt")
+    ax.plot([value], [y], "|", color="black", ms=14, mew=2)
+
+
+def _variant_rows(ax, variants: list[str], labelled: bool = True) -> None:
+    """A row per variant, the first at the top."""
+    ax.set_yticks(range(len(variants)))
+    ax.set_yticklabels(variants if labelled else [])
+    ax.set_ylim(len(variants) - 0.5, -0.5)
 
 
 def plot_interval_estimates(aggregates: pd.DataFrame, path: str | Path, *, label: str) -> Path:
@@ -348,34 +327,18 @@ def plot_interval_estimates(aggregates: pd.DataFrame, path: str | Path, *, label
     if all(intervals.iqm_is_mean(n) for n in aggregates["n"]):
         names = [("median", "Median"), ("mean", "Mean (= IQM below 4 runs)")]
     with figure_style():
-        fig, axes = plt.subplots(
-            len(envs),
-            len(names),
-            squeeze=False,
-            figsize=(11 * len(names) / 3, 0.45 * len(variants) * len(envs) + 1.3 * len(envs)),
-        )
+        fig, axes = plt.subplots(len(envs), len(names), squeeze=False, figsize=(
+            11 * len(names) / 3, 0.45 * len(variants) * len(envs) + 1.3 * len(envs)))
         for r, env in enumerate(envs):
             in_env = aggregates[aggregates["env"] == env].set_index("variant")
             for c, (column, title) in enumerate(names):
                 ax = axes[r][c]
                 for y, variant in enumerate(variants):
-                    if variant not in in_env.index:
-                        continue
-                    row = in_env.loc[variant]
-                    low, high = row[f"{column}_ci_low"], row[f"{column}_ci_high"]
-                    if np.isfinite(low) and np.isfinite(high):
-                        ax.plot(
-                            [low, high],
-                            [y, y],
-                            color=colors[variant],
-                            lw=7,
-                            alpha=0.45,
-                            solid_capstyle="butt",
-                        )
-                    ax.plot([row[column]], [y], "|", color="black", ms=14, mew=2)
-                ax.set_yticks(range(len(variants)))
-                ax.set_yticklabels(variants if c == 0 else [])
-                ax.set_ylim(len(variants) - 0.5, -0.5)
+                    if variant in in_env.index:
+                        row = in_env.loc[variant]
+                        _estimate(ax, y, row[column], row[f"{column}_ci_low"],
+                                  row[f"{column}_ci_high"], colors[variant], 0.45)
+                _variant_rows(ax, variants, labelled=c == 0)
                 ax.set_title(f"{title}  ({env})" if len(envs) > 1 else title, fontsize=10)
                 if r == len(envs) - 1:
                     ax.set_xlabel(label)
@@ -384,9 +347,8 @@ def plot_interval_estimates(aggregates: pd.DataFrame, path: str | Path, *, label
         return save_figure(fig, path)
 
 
-def plot_performance_profiles(
-    profiles: pd.DataFrame, path: str | Path, *, label: str, threshold: float | None = None
-) -> Path:
+def plot_performance_profiles(profiles: pd.DataFrame, path: str | Path, *, label: str,
+                              threshold: float | None = None) -> Path:
     """Fraction of runs with score > tau against tau, one panel per env (Agarwal et al.'s
     performance profiles), with a light 95% band for variants with at least
     ``PROFILE_BAND_MIN_RUNS`` runs (with fewer, a band would cover most of the panel and hide
@@ -394,30 +356,17 @@ def plot_performance_profiles(
     envs = list(pd.unique(profiles["env"]))
     colors = variant_colors(list(pd.unique(profiles["variant"])))
     with figure_style():
-        fig, axes = plt.subplots(
-            1, len(envs), figsize=(PANEL[0] * len(envs), PANEL[1] + 0.6), squeeze=False
-        )
+        fig, axes = plt.subplots(1, len(envs), figsize=(PANEL[0] * len(envs), PANEL[1] + 0.6),
+                                 squeeze=False)
         for ax, env in zip(axes[0], envs, strict=True):
             for variant, cell in profiles[profiles["env"] == env].groupby("variant", sort=False):
-                banded = int(cell["n"].iloc[0]) >= PROFILE_BAND_MIN_RUNS
-                ax.step(
-                    cell["tau"],
-                    cell["fraction"],
-                    where="post",
-                    color=colors[variant],
-                    lw=1.6,
-                    label=f"{variant} (n = {int(cell['n'].iloc[0])}" + (", 95% band)" if banded else ")"),
-                )
+                n = int(cell["n"].iloc[0])
+                banded = n >= PROFILE_BAND_MIN_RUNS
+                ax.step(cell["tau"], cell["fraction"], where="post", color=colors[variant], lw=1.6,
+                        label=f"{variant} (n = {n}" + (", 95% band)" if banded else ")"))
                 if banded:
-                    ax.fill_between(
-                        cell["tau"],
-                        cell["ci_low"],
-                        cell["ci_high"],
-                        step="post",
-                        color=colors[variant],
-                        alpha=0.07,
-                        lw=0,
-                    )
+                    ax.fill_between(cell["tau"], cell["ci_low"], cell["ci_high"], step="post",
+                                    color=colors[variant], alpha=0.07, lw=0)
             tau = profiles.loc[profiles["env"] == env, "tau"]
             if threshold is not None and tau.min() <= threshold <= tau.max():
                 ax.axvline(threshold, color="0.35", lw=0.9, ls=":")
@@ -429,9 +378,8 @@ def plot_performance_profiles(
         return save_figure(fig, path)
 
 
-def plot_probability_of_improvement(
-    comparisons: pd.DataFrame, path: str | Path, *, label: str
-) -> Path:
+def plot_probability_of_improvement(comparisons: pd.DataFrame, path: str | Path, *,
+                                    label: str) -> Path:
     """P(variant run > baseline run) with its 95% CI for each variant and env, against 0.5
     (no improvement) (Agarwal et al.). The value is written beside each point, and the axis
     runs a little past 0 and 1 so that a point there stays in sight."""
@@ -443,33 +391,23 @@ def plot_probability_of_improvement(
     # Room for the longest variant name beside the first panel (about 0.075 in per letter).
     labels_width = 0.075 * max(len(v) for v in variants) + 0.3
     with figure_style():
-        fig, axes = plt.subplots(
-            1,
-            len(envs),
-            squeeze=False,
-            sharey=True,
-            figsize=(3.8 * len(envs) + labels_width, 0.5 * len(variants) + 1.7),
-        )
+        fig, axes = plt.subplots(1, len(envs), squeeze=False, sharey=True, figsize=(
+            3.8 * len(envs) + labels_width, 0.5 * len(variants) + 1.7))
         for ax, env in zip(axes[0], envs, strict=True):
             for y, variant in enumerate(variants):
                 cell = rows[(rows["env"] == env) & (rows["variant"] == variant)]
                 if cell.empty:
                     continue
                 row = cell.iloc[0]
-                if np.isfinite(row["poi_ci_low"]):
-                    ax.plot([row["poi_ci_low"], row["poi_ci_high"]], [y, y], color=colors[variant],
-                            lw=7, alpha=0.5, solid_capstyle="butt")
                 value = row["prob_improvement"]
-                ax.plot([value], [y], "|", color="black", ms=14, mew=2)
+                _estimate(ax, y, value, row["poi_ci_low"], row["poi_ci_high"], colors[variant], 0.5)
                 ax.annotate(f"{value:.2f}", (value, y), xytext=(6 if value < 0.85 else -6, 7),
                             textcoords="offset points", ha="left" if value < 0.85 else "right",
                             fontsize=8)
             ax.axvline(0.5, color="0.35", lw=0.9, ls="--")
             ax.set_xlim(-0.08, 1.08)
             ax.set_xticks([0, 0.25, 0.5, 0.75, 1])
-            ax.set_yticks(range(len(variants)))
-            ax.set_yticklabels(variants)
-            ax.set_ylim(len(variants) - 0.5, -0.5)
+            _variant_rows(ax, variants)
             ax.set_title(env, fontsize=10)
             ax.set_xlabel(f"P(a run of the variant beats a {baseline} run)\non {label}", fontsize=9)
         fig.tight_layout()

@@ -21,6 +21,7 @@ from .figures import (
     PANEL,
     REFERENCE_LABEL,
     episode_axis,
+    faint_and_mean,
     figure_style,
     legend_below,
     save_figure,
@@ -64,11 +65,12 @@ def plot_runs(table: pd.DataFrame, path: Path, *, value: str, axes: tuple[str, .
             for (variant, seed), run in table.groupby(["variant", "seed"], sort=False):
                 run = run.sort_values(axis)
                 label = f"{variant} seed {seed}" if len(variants) > 1 else f"seed {seed}"
-                line = run[value]
+                color = colors[(variant, seed)]
                 if window:
-                    ax.plot(run[axis], line, color=colors[(variant, seed)], lw=0.5, alpha=0.22)
-                    line = line.rolling(window, min_periods=window).mean()
-                ax.plot(run[axis], line, color=colors[(variant, seed)], lw=1.5, label=label)
+                    faint_and_mean(ax, run[axis], run[value], color, window, label, alpha=0.22,
+                                   lw=1.5)
+                else:
+                    ax.plot(run[axis], run[value], color=color, lw=1.5, label=label)
             limit = x_limit(table[axis].max(), axis)
             drawn = marks(ax, axis, limit)
             values = [table[value].min(), table[value].max(), threshold, *drawn]
@@ -175,52 +177,53 @@ def plot_evaluations(tidy: pd.DataFrame, path: Path, threshold: float) -> Path:
                      ylabel="evaluation return", episode_label="training episodes run")
 
 
-def plot_distance(falls: Falls, path: Path, variants: list[str]) -> Path:
-    """The fraction of the course reached, as the share of episodes that got at least so
-    far, per arm (its runs pooled), one panel per actor."""
+def _per_actor(table: pd.DataFrame, path: Path, variants: list[str], ylabel: str,
+               draw: Callable[[object, pd.DataFrame, dict], None]) -> Path:
+    """One panel per actor of ``table`` (``draw(ax, its rows, the arms' colours)``)."""
     colors = variant_colors(variants)
-    actors = [a for a in ACTORS if (falls.episodes["actor"] == a).any()]
+    actors = [a for a in ACTORS if (table["actor"] == a).any()]
     with figure_style():
         fig, axes = plt.subplots(1, len(actors), figsize=(PANEL[0] * len(actors), PANEL[1]),
                                  squeeze=False, sharey=True)
         for ax, actor in zip(axes[0], actors, strict=True):
-            mine = falls.episodes[falls.episodes["actor"] == actor]
-            for variant, group in mine.groupby("variant", sort=False):
-                x = np.sort(group["course_fraction"].clip(lower=0).to_numpy())
-                # A survival curve: the share reaching at least x drops past each episode's end.
-                share = 1 - np.arange(1, len(x) + 1) / len(x)
-                runs = group["seed"].nunique()
-                ax.step(np.r_[0, x], np.r_[1, share], where="post", color=colors[variant],
-                        lw=1.6, label=f"{variant} ({runs} run{'s' if runs != 1 else ''}, "
-                        f"{len(x)} episodes)")
-            ax.set(xlim=(0, 1.05), ylim=(0, 1.02), title=f"{actor} actors",
-                   xlabel="fraction of the course reached")
-        axes[0][0].set_ylabel("share of episodes reaching it")
+            draw(ax, table[table["actor"] == actor], colors)
+            ax.set_title(f"{actor} actors")
+        axes[0][0].set_ylabel(ylabel)
         legend_below(fig, axes)
         return save_figure(fig, path)
+
+
+def plot_distance(falls: Falls, path: Path, variants: list[str]) -> Path:
+    """The fraction of the course reached, as the share of episodes that got at least so
+    far, per arm (its runs pooled), one panel per actor."""
+    def draw(ax, mine, colors):
+        for variant, group in mine.groupby("variant", sort=False):
+            x = np.sort(group["course_fraction"].clip(lower=0).to_numpy())
+            # A survival curve: the share reaching at least x drops past each episode's end.
+            share = 1 - np.arange(1, len(x) + 1) / len(x)
+            runs = group["seed"].nunique()
+            ax.step(np.r_[0, x], np.r_[1, share], where="post", color=colors[variant], lw=1.6,
+                    label=f"{variant} ({runs} run{'s' if runs != 1 else ''}, {len(x)} episodes)")
+        ax.set(xlim=(0, 1.05), ylim=(0, 1.02), xlabel="fraction of the course reached")
+
+    return _per_actor(falls.episodes, path, variants, "share of episodes reaching it", draw)
 
 
 def plot_obstacles(falls: Falls, path: Path, variants: list[str]) -> Path:
     """Falls per obstacle reached, by kind, per arm with its 95% Clopper-Pearson interval,
     one panel per actor."""
-    colors = variant_colors(variants)
-    table = falls.obstacles[(falls.obstacles["size"] == "") & falls.obstacles["kind"].isin(KINDS)]
-    actors = [a for a in ACTORS if (table["actor"] == a).any()]
     width = 0.8 / max(len(variants), 1)
-    with figure_style():
-        fig, axes = plt.subplots(1, len(actors), figsize=(PANEL[0] * len(actors), PANEL[1]),
-                                 squeeze=False, sharey=True)
-        for ax, actor in zip(axes[0], actors, strict=True):
-            for i, variant in enumerate(variants):
-                rows = table[(table["actor"] == actor) & (table["variant"] == variant)]
-                rows = rows.set_index("kind").reindex(list(KINDS))
-                x = np.arange(len(KINDS)) + (i - (len(variants) - 1) / 2) * width
-                rate = rows["falls_per_reached"].to_numpy(float)
-                err = np.vstack([rate - rows["ci_low"], rows["ci_high"] - rate])
-                ax.bar(x, rate, width * 0.9, color=colors[variant], label=variant)
-                ax.errorbar(x, rate, yerr=err, fmt="none", ecolor="0.2", capsize=3, lw=1)
-            ax.set_xticks(np.arange(len(KINDS)), KINDS)
-            ax.set(ylim=(0, 1.02), title=f"{actor} actors")
-        axes[0][0].set_ylabel("falls per obstacle reached")
-        legend_below(fig, axes)
-        return save_figure(fig, path)
+
+    def draw(ax, mine, colors):
+        for i, variant in enumerate(variants):
+            rows = mine[mine["variant"] == variant].set_index("kind").reindex(list(KINDS))
+            x = np.arange(len(KINDS)) + (i - (len(variants) - 1) / 2) * width
+            rate = rows["falls_per_reached"].to_numpy(float)
+            err = np.vstack([rate - rows["ci_low"], rows["ci_high"] - rate])
+            ax.bar(x, rate, width * 0.9, color=colors[variant], label=variant)
+            ax.errorbar(x, rate, yerr=err, fmt="none", ecolor="0.2", capsize=3, lw=1)
+        ax.set_xticks(np.arange(len(KINDS)), KINDS)
+        ax.set(ylim=(0, 1.02))
+
+    table = falls.obstacles[(falls.obstacles["size"] == "") & falls.obstacles["kind"].isin(KINDS)]
+    return _per_actor(table, path, variants, "falls per obstacle reached", draw)

@@ -6,6 +6,9 @@ section writes ``md.num`` and ``md.table`` alike).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
+
+import pandas as pd
 
 from ..numbers import stats
 from ..numbers.formats import (  # noqa: F401  (handed on: md.num, md.missing, ...)
@@ -69,6 +72,20 @@ def table(header: list[str], rows: list[list[str]]) -> str:
     lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in row) + " |" for row in rows]
     return "\n".join(lines)
 
+
+def table_of(columns: list[tuple[str, Callable | str]], rows: Iterable | pd.DataFrame) -> str:
+    """A table with a column per (header, cell) of ``columns`` and a row per item of ``rows``
+    (of a DataFrame: per row): ``cell(row)``, or ``row[cell]`` where ``cell`` is a name."""
+    if isinstance(rows, pd.DataFrame):
+        rows = (r for _, r in rows.iterrows())
+    return table([header for header, _ in columns],
+                 [[cell(r) if callable(cell) else r[cell] for _, cell in columns] for r in rows])
+
+
+def with_ci(r, name: str, digits: int = 1, sign: bool = False) -> str:
+    """``r[name]`` with its interval ``r[name_ci_low]``, ``r[name_ci_high]``: ``12.3 [4.5, 6.7]``."""
+    return (f"{num(r[name], digits, sign)} "
+            f"{ci(r[f'{name}_ci_low'], r[f'{name}_ci_high'], digits, sign)}")
 
 
 # The one name of each per-run score, in every report, table cell and sentence.

@@ -78,32 +78,16 @@ def scoring_section(a: Analysis) -> str:
     )
 
 
-def _center_cell(value, low, high, n: int, bold: bool = False) -> str:
-    estimate = f"**{md.num(value)}**" if bold else md.num(value)
-    if bold and intervals.iqm_is_mean(n):
-        return "= mean"
-    return f"{estimate} {md.ci(low, high)}"
-
-
 def aggregates_section(a: Analysis) -> str:
-    rows = []
-    for _, r in a.aggregates.iterrows():
-        median_ci = (
-            md.ci(r["median_ci_low"], r["median_ci_high"])
-            if not md.missing(r["median_ci_low"])
-            else "[n/a: < 6 runs]"
-        )
-        rows.append(
-            [
-                r["env"],
-                r["variant"],
-                short_label(r["metric"], a.scores),
-                r["n"],
-                f"{md.num(r['mean'])} {md.ci(r['mean_ci_low'], r['mean_ci_high'])}",
-                f"{md.num(r['median'])} {median_ci}",
-                _center_cell(r["iqm"], r["iqm_ci_low"], r["iqm_ci_high"], int(r["n"]), bold=True),
-            ]
-        )
+    def median(r) -> str:
+        if md.missing(r["median_ci_low"]):
+            return f"{md.num(r['median'])} [n/a: < 6 runs]"
+        return md.with_ci(r, "median")
+
+    def iqm(r) -> str:
+        return "= mean" if intervals.iqm_is_mean(int(r["n"])) else (
+            f"**{md.num(r['iqm'])}** {md.ci(r['iqm_ci_low'], r['iqm_ci_high'])}")
+
     pooled = ""
     if (a.aggregates["env"] == tables.ALL_ENVS).any():
         pooled = (
@@ -113,7 +97,10 @@ def aggregates_section(a: Analysis) -> str:
     return (
         "## Scores per variant\n\nPoint estimate [95% CI] over seeds; \"= mean\": with fewer "
         "than 4 runs the IQM trims nothing and equals the mean." + pooled + "\n\n"
-        + md.table(["env", "variant", "score", "n", "mean", "median", "IQM"], rows)
+        + md.table_of([("env", "env"), ("variant", "variant"),
+                       ("score", lambda r: short_label(r["metric"], a.scores)), ("n", "n"),
+                       ("mean", lambda r: md.with_ci(r, "mean")), ("median", median),
+                       ("IQM", iqm)], a.aggregates)
     )
 
 
@@ -124,67 +111,41 @@ def comparisons_section(a: Analysis) -> str:
             f"## Comparisons against `{a.baseline}`\n\n"
             "No other variant shares an env with the baseline."
         )
-    rows = []
-    for _, r in c.iterrows():
-        rows.append(
-            [
-                r["env"],
-                short_label(r["metric"], a.scores),
-                r["variant"],
-                f"{r['n']} / {r['n_baseline']}",
-                f"{center(r['n'], r['n_baseline'])} "
-                + md.signed_ci(r["diff"], r["diff_ci_low"], r["diff_ci_high"]),
-                md.p_value(r["p_welch"]),
-                md.p_value(r["p_mwu"])
-                if md.missing(r["p_mwu_min"]) or r["p_mwu_min"] < stats.ALPHA
-                else f"n/a (min {md.p_value(r['p_mwu_min'])})",
-                md.p_value(r["p_holm"]),
-                md.num(r["hedges_g"], 2),
-                md.num(r["prob_improvement"], 2)
-                + (" " + md.ci(r["poi_ci_low"], r["poi_ci_high"], 2)
-                   if not md.missing(r["poi_ci_low"]) else ""),
-                md.seeds_needed(r["seeds_needed"]),
-            ]
-        )
-    header = [
-        "env",
-        "score",
-        "variant",
-        "n / n baseline",
-        "IQM (or mean) diff [95% CI]",
-        "Welch p",
-        "MWU p",
-        "Holm p (Welch)",
-        "Hedges' g",
-        "P(improvement) [95% CI]",
-        f"seeds needed (80% power at {c['seeds_needed_alpha'].iloc[0]:.3g})",
+
+    def mwu(r) -> str:
+        if md.missing(r["p_mwu_min"]) or r["p_mwu_min"] < stats.ALPHA:
+            return md.p_value(r["p_mwu"])
+        return f"n/a (min {md.p_value(r['p_mwu_min'])})"
+
+    def poi(r) -> str:
+        return md.num(r["prob_improvement"], 2) + (
+            "" if md.missing(r["poi_ci_low"]) else " " + md.ci(r["poi_ci_low"], r["poi_ci_high"], 2))
+
+    columns = [
+        ("env", "env"), ("score", lambda r: short_label(r["metric"], a.scores)),
+        ("variant", "variant"), ("n / n baseline", lambda r: f"{r['n']} / {r['n_baseline']}"),
+        ("IQM (or mean) diff [95% CI]", lambda r: f"{center(r['n'], r['n_baseline'])} "
+         + md.signed_ci(r["diff"], r["diff_ci_low"], r["diff_ci_high"])),
+        ("Welch p", lambda r: md.p_value(r["p_welch"])), ("MWU p", mwu),
+        ("Holm p (Welch)", lambda r: md.p_value(r["p_holm"])),
+        ("Hedges' g", lambda r: md.num(r["hedges_g"], 2)), ("P(improvement) [95% CI]", poi),
+        (f"seeds needed (80% power at {c['seeds_needed_alpha'].iloc[0]:.3g})",
+         lambda r: md.seeds_needed(r["seeds_needed"])),
     ]
     lines = [*comparability_lines(a.study.meta),
              *(sentence(r) for r in records(a.verdicts, "comparison"))]
     verdicts = "\n".join(f"- {line}" for line in lines)
     return (
         f"## Verdicts against `{a.baseline}`\n\n{verdicts}\n\n"
-        f"## Comparisons against `{a.baseline}`\n\n" + md.table(header, rows)
+        f"## Comparisons against `{a.baseline}`\n\n" + md.table_of(columns, c)
     )
 
 
 def effects_section(a: Analysis) -> str:
     if a.effects.empty:
         return ""
-    alpha = stats.ALPHA
-    rows = [
-        [
-            r["env"],
-            short_label(r["metric"], a.scores),
-            r["effect"],
-            f"{md.num(r['estimate'], sign=True)} {md.ci(r['ci_low'], r['ci_high'], sign=True)}",
-            md.p_value(r["p"]),
-            md.p_value(r["p_holm"]),
-            cells(v)["verdict"],
-            r["cells"],
-        ]
-        for (_, r), v in zip(a.effects.iterrows(), records(a.verdicts, "effect"), strict=True)
-    ]
+    effects = a.effects.assign(verdict=[cells(v)["verdict"]
+                                        for v in records(a.verdicts, "effect")])
     sizes = [int(x) for cells in a.effects["cells"] for x in re.findall(r"n=(\d+)", cells)]
     centre = center(*sizes)
     factors = a.effects.attrs.get("factors") or ["fork", "bc"]
@@ -207,99 +168,75 @@ def effects_section(a: Analysis) -> str:
         "and t tests from each cell's own spread (Welch-Satterthwaite degrees of freedom); "
         "the flag is Holm-Bonferroni corrected over the report's one family of tests (above)."
         "\n\n"
-        + md.table(
-            ["env", "score", "effect", "estimate [95% CI]", "p", "Holm p",
-             f"verdict at {alpha:g} (Holm)", "cells"],
-            rows,
-        )
+        + md.table_of([
+            ("env", "env"), ("score", lambda r: short_label(r["metric"], a.scores)),
+            ("effect", "effect"),
+            ("estimate [95% CI]", lambda r: f"{md.num(r['estimate'], sign=True)} "
+             f"{md.ci(r['ci_low'], r['ci_high'], sign=True)}"),
+            ("p", lambda r: md.p_value(r["p"])), ("Holm p", lambda r: md.p_value(r["p_holm"])),
+            (f"verdict at {stats.ALPHA:g} (Holm)", "verdict"), ("cells", "cells")], effects)
     )
 
 
+def _steps_to(r) -> str:
+    """A run's steps to the threshold, or its censoring."""
+    if r["reached_threshold"]:
+        return md.steps(r["steps_to_threshold"])
+    return f"not reached (> {r['last_step']:,})"
+
+
+def _episodes_to(r) -> str:
+    """A run's episodes to a 100-episode training mean at the threshold, or its censoring."""
+    if r["train_mean_reached"] is True:
+        return md.steps(r["episodes_to_train_mean"])
+    return "n/a" if md.missing(r["train_episodes"]) else (
+        f"not reached (> {int(r['train_episodes']):,})")
+
+
+def _arms(runs) -> list[dict]:
+    """Each arm's env, variant and rows of ``runs``, in the order they first appear."""
+    return [{"env": env, "variant": variant, "runs": rows}
+            for (env, variant), rows in runs.groupby(["env", "variant"], sort=False)]
+
+
 def efficiency_section(a: Analysis) -> str:
-    s = a.scores
     thr = f"{a.options.threshold:g}"
-    rows = []
-    for (env, variant), cell in s.groupby(["env", "variant"], sort=False):
-        reached = cell["reached_threshold"]
-        per_run = ", ".join(
-            md.steps(r["steps_to_threshold"])
-            if r["reached_threshold"]
-            else f"not reached (> {r['last_step']:,})"
-            for _, r in cell.iterrows()
-        )
-        train = cell["train_mean_reached"]
-        if train.isna().all():
-            train_text = "n/a (no training episodes)"
-        else:
-            train_text = ", ".join(
-                md.steps(r["episodes_to_train_mean"])
-                if r["train_mean_reached"] is True
-                else (
-                    "n/a"
-                    if md.missing(r["train_episodes"])
-                    else f"not reached (> {int(r['train_episodes']):,})"
-                )
-                for _, r in cell.iterrows()
-            )
-        rows.append(
-            [
-                env,
-                variant,
-                f"{int(reached.sum())}/{len(cell)}",
-                per_run,
-                md.num(cell["frac_above_after"].median(), 2),
-                md.num(cell["max_drop_after"].median()),
-                train_text,
-            ]
-        )
-    header = [
-        "env",
-        "variant",
-        f"runs reaching {thr}",
-        f"steps to {thr} per seed",
-        f"median fraction of later evals >= {thr}",
-        "median largest drop after",
-        f"episodes to a 100-episode training mean of {thr}",
+
+    def train(runs) -> str:
+        if runs["train_mean_reached"].isna().all():
+            return "n/a (no training episodes)"
+        return ", ".join(_episodes_to(r) for _, r in runs.iterrows())
+
+    columns = [
+        ("env", "env"), ("variant", "variant"),
+        (f"runs reaching {thr}", lambda x: f"{int(x['runs']['reached_threshold'].sum())}/"
+         f"{len(x['runs'])}"),
+        (f"steps to {thr} per seed",
+         lambda x: ", ".join(_steps_to(r) for _, r in x["runs"].iterrows())),
+        (f"median fraction of later evals >= {thr}",
+         lambda x: md.num(x["runs"]["frac_above_after"].median(), 2)),
+        ("median largest drop after", lambda x: md.num(x["runs"]["max_drop_after"].median())),
+        (f"episodes to a 100-episode training mean of {thr}", lambda x: train(x["runs"])),
     ]
     return (
         '## Sample efficiency and stability\n\nPer seed, in seed order; "not reached (> N)" '
-        "is censored at the run's last evaluation.\n\n" + md.table(header, rows)
+        "is censored at the run's last evaluation.\n\n" + md.table_of(columns, _arms(a.scores))
     )
 
 
 def runs_section(a: Analysis) -> str:
     where = machines.recorded(a.scores)
-    rows = []
-    for _, r in a.scores.iterrows():
-        rows.append(
-            [
-                r["env"],
-                r["variant"],
-                r["seed"],
-                md.num(r["final_return"]),
-                md.num(r["auc"]),
-                md.num(r["best_return"]),
-                md.steps(r["steps_to_threshold"])
-                if r["reached_threshold"]
-                else f"not reached (> {r['last_step']:,})",
-                md.num(r["frac_above_after"], 2),
-                md.num(r["max_drop_after"]),
-                *([", ".join(str(r[k]) for k in where)] if where else []),
-            ]
-        )
-    header = [
-        "env",
-        "variant",
-        "seed",
-        short_label("final_return", a.scores),
-        "AUC",
-        "best",
-        f"steps to {a.options.threshold:g}",
-        "later evals above",
-        "largest drop after",
-        *([f"where it ran ({', '.join(where)})"] if where else []),
+    columns = [
+        ("env", "env"), ("variant", "variant"), ("seed", "seed"),
+        (short_label("final_return", a.scores), lambda r: md.num(r["final_return"])),
+        ("AUC", lambda r: md.num(r["auc"])), ("best", lambda r: md.num(r["best_return"])),
+        (f"steps to {a.options.threshold:g}", _steps_to),
+        ("later evals above", lambda r: md.num(r["frac_above_after"], 2)),
+        ("largest drop after", lambda r: md.num(r["max_drop_after"])),
+        *([(f"where it ran ({', '.join(where)})",
+            lambda r: ", ".join(str(r[k]) for k in where))] if where else []),
     ]
-    return "## Per-run scores\n\nAlso in `scores.csv`.\n\n" + md.table(header, rows)
+    return "## Per-run scores\n\nAlso in `scores.csv`.\n\n" + md.table_of(columns, a.scores)
 
 
 def claims_section(a: Analysis) -> str:
@@ -322,12 +259,12 @@ def claims_section(a: Analysis) -> str:
              "corrected and carry no verdict (a claim's own test has its verdict above). "
              "Steps to the threshold: a run that never reached it ranks last (censored); the "
              "fraction after is undefined (n/a) for it.", ""]
-    rows = [[r["env"], r["variant"], md.score_label(r["score"]), r["baseline_values"],
-             r["values"], md.diff_value(r["median_diff"], r["score"]), md.p_value(r["p_mwu"]),
-             md.p_value(r["min_attainable_p"])] for r in a.arms.to_dict("records")]
-    lines.append(md.table(["env", "variant", "score", a.claims_baseline, "arm",
-                           "median difference", "Mann-Whitney p (uncorrected)",
-                           "smallest attainable p"], rows))
+    lines.append(md.table_of([
+        ("env", "env"), ("variant", "variant"), ("score", lambda r: md.score_label(r["score"])),
+        (a.claims_baseline, "baseline_values"), ("arm", "values"),
+        ("median difference", lambda r: md.diff_value(r["median_diff"], r["score"])),
+        ("Mann-Whitney p (uncorrected)", lambda r: md.p_value(r["p_mwu"])),
+        ("smallest attainable p", lambda r: md.p_value(r["min_attainable_p"]))], a.arms))
     return "\n".join(lines)
 
 
@@ -336,20 +273,15 @@ def storage_section(study: Study) -> str:
     table = storage.discards(study)
     if table is None:
         return ""
-    rows = []
-    for (env, variant), cell in table.groupby(["env", "variant"], sort=False):
-        rows.append(
-            [
-                env,
-                variant,
-                f"{int(cell['episodes'].sum()):,}",
-                f"{int(cell['discarded'].sum()):,}",
-                ", ".join(f"{int(d):,}" for d in cell["discarded"]),
-            ]
-        )
-    header = ["env", "variant", "training episodes", "discarded", "discarded per seed"]
+    columns = [
+        ("env", "env"), ("variant", "variant"),
+        ("training episodes", lambda x: f"{int(x['runs']['episodes'].sum()):,}"),
+        ("discarded", lambda x: f"{int(x['runs']['discarded'].sum()):,}"),
+        ("discarded per seed",
+         lambda x: ", ".join(f"{int(d):,}" for d in x["runs"]["discarded"])),
+    ]
     return (
         "## Episodes kept in replay\n\nTraining episodes that failure replay discarded (did not "
         "store; `stored` = 0 in `episodes.csv`), per arm and, in seed order, per seed. With "
-        "failure replay off every episode is stored.\n\n" + md.table(header, rows)
+        "failure replay off every episode is stored.\n\n" + md.table_of(columns, _arms(table))
     )
