@@ -321,7 +321,7 @@ def _command(args: argparse.Namespace, argv: list[str]) -> int:
         print(f"wrote {npz} and {js}")
         return 0
     if args.command == "regenerate":
-        from .writing.regenerate import report_args, report_root
+        from .writing.report_kind import report_args, report_root
 
         folder = _report_folder(args.report)
         rerun = report_args(folder, check=args.check)

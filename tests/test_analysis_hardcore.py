@@ -16,7 +16,7 @@ from analysis.numbers.hardcore_analysis import analyse_hardcore
 from analysis.numbers.hardcore_falls import load_falls
 from analysis.writing.long_run import check_hardcore_report, write_hardcore_report
 from analysis.writing.readme_block import render_reports_index
-from analysis.writing.regenerate import regenerate_args
+from analysis.writing.report_kind import regenerate_args
 
 ENV = "BipedalWalkerHardcore-v3"
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from analysis.writing.regenerate import regenerate_args
+from analysis.writing.report_kind import regenerate_args
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -185,12 +185,7 @@ def write_walker_report(results: str | Path, out: str | Path, threshold: float =
     return kind.write(WALKER, w, out, render_figures=render_figures, write_to=write_to)
 
 
-def check_walker_report(results: str | Path, out: str | Path, threshold: float = 300.0,
-                        reference: str | None = "auto", *,
-                        same_config: str | None = None) -> list[str]:
-    return kind.check(WALKER, out, lambda scratch: write_walker_report(
-        results, out, threshold, reference, same_config=same_config, render_figures=False,
-        write_to=scratch))
+check_walker_report = kind.checker(WALKER, write_walker_report)
 
 
 # ---- the Hardcore report ---------------------------------------------------------------------
@@ -240,7 +235,4 @@ def write_hardcore_report(results: str | Path, out: str | Path, threshold: float
     return kind.write(HARDCORE, h, out, render_figures=render_figures, write_to=write_to)
 
 
-def check_hardcore_report(results: str | Path, out: str | Path,
-                          threshold: float = 300.0) -> list[str]:
-    return kind.check(HARDCORE, out, lambda scratch: write_hardcore_report(
-        results, out, threshold, render_figures=False, write_to=scratch))
+check_hardcore_report = kind.checker(HARDCORE, write_hardcore_report)

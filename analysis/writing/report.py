@@ -1,16 +1,19 @@
 """The study report: one study's runs scored, compared with the baseline and tested, with
-its figures and CSVs, as a kind of :mod:`analysis.writing.report_kind`."""
+its figures and CSVs, as a kind of :mod:`analysis.writing.report_kind`. A study with nothing
+to test (one variant, one seed per variant, a baseline that shares no env with the others)
+has an empty family of tests: its report says why, in place of the sections of tests."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
 
+import pandas as pd
+
 from ..numbers.study_analysis import Analysis, ReportOptions, analyse
 from . import headline, sequential_report
 from . import report_kind as kind
 from .figure_plan import figure_plan
-from .no_test import no_test_reason, no_test_section
 from .report_sections import (
     aggregates_section,
     claims_section,
@@ -26,6 +29,29 @@ from .setup_section import setup_section
 PIPELINE = ("> **A pipeline check, not a result.** It shows that the code runs end to end "
             "(training, export, statistics, figures); its budget is too small for any "
             "comparison below to say which variant is better.")
+
+
+def no_test_reason(a: Analysis) -> str | None:
+    """Why the report has no test, or None when it has one."""
+    if a.family.size:
+        return None
+    variants = list(pd.unique(a.scores["variant"]))
+    if len(variants) < 2:
+        return f"the study has one variant (`{variants[0]}`), so there is nothing to compare it with"
+    if a.comparisons.empty:
+        return f"no other variant shares an env with the baseline `{a.baseline}`"
+    if (a.scores.groupby(["variant", "env"]).size() < 2).all():
+        return ("every variant has a single seed on each env, and a test needs at least two "
+                "runs in each of its groups")
+    return "no comparison with the baseline has at least two runs in each group"
+
+
+def no_test_section(why: str) -> str:
+    return ("## No test\n\n"
+            f"This report tests nothing: {why}. It shows the runs, their scores with intervals "
+            "where a group has the runs for one, and the figures; the comparisons with the "
+            "baseline, their verdicts, the 2x2 effects and the claims' tests are left out. "
+            "More seeds, or another variant on the same env, give them.")
 
 
 def _name(a: Analysis) -> str:
@@ -86,11 +112,7 @@ def write_report(results: str | Path, out: str | Path, options: ReportOptions | 
                       render_figures=render_figures, write_to=write_to, say=say)
 
 
-def check_report(results: str | Path, out: str | Path, options: ReportOptions | None = None,
-                 *, self_contained: bool = True) -> list[str]:
-    """Regenerate the report of ``results`` in a temporary folder and compare README.md and
-    the CSVs with those in ``out`` byte for byte (figures: only that they exist). Returns
-    one entry per file that differs or is missing (empty: up to date)."""
-    return kind.check(STUDY, out, lambda scratch: write_report(
-        results, out, options, render_figures=False, self_contained=self_contained,
-        write_to=scratch))
+# check_report(results, out, options, self_contained=...): the report that write_report
+# would write compared with ``out``'s, README.md and the CSVs byte for byte (figures: only
+# that they exist); one entry per file that differs or is missing (empty: up to date).
+check_report = kind.checker(STUDY, write_report)

@@ -6,16 +6,19 @@ folder against a fresh regeneration byte for byte.
 
 Each report is deterministic: the same tables and options give byte-identical README.md
 and CSVs (fixed bootstrap seeds, data-driven orders, floats rounded to 6 significant
-digits, nothing about when or where the report itself was made).
+digits, nothing about when or where the report itself was made). Its README's regenerate
+line is the one record of how it is made: ``python -m analysis regenerate`` reads it back.
 """
 
 from __future__ import annotations
 
 import os
+import re
+import shlex
 import shutil
 import tempfile
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,11 +28,13 @@ import pandas as pd
 from algos.cli import prepare_folder, remove_created
 
 from ..numbers import formats
+from ..numbers.errors import AnalysisError
 from ..numbers.load import Study
 from . import markdown as md
 
 # The check twin of each writing command (python -m analysis COMMAND ...).
 CHECK = {"report": "check", "walker": "walker-check", "hardcore": "hardcore-check"}
+COMMAND = re.compile(rf"^python -m analysis ({'|'.join(CHECK)}) (.+)$", re.MULTILINE)
 # Where a kind's sections place the two parts the skeleton writes.
 WARNINGS, FIGURES = "<warnings>", "<figures>"
 # What each table holds, for README.md's Files.
@@ -157,7 +162,79 @@ def check(kind: ReportKind, out: str | Path, regenerate: Callable[[str], Path]) 
     without figures, its README.md describing ``out``) and compare README.md and the
     kind's tables with ``out``'s byte for byte, and that every figure README.md shows is in
     ``out``. One entry per problem; empty when up to date."""
-    return check_folder(out, ("README.md", *kind.files), regenerate)
+    out = Path(out)
+    problems = []
+    with tempfile.TemporaryDirectory(prefix="analysis-check-") as tmp:
+        fresh = regenerate(tmp)
+        for name in ("README.md", *kind.files):
+            new_path, old_path = fresh / name, out / name
+            if not new_path.is_file() and not old_path.is_file():
+                continue
+            if not old_path.is_file():
+                problems.append(f"{name} missing")
+            elif not new_path.is_file():
+                problems.append(f"{name} should not exist")
+            elif (old := old_path.read_bytes()) != (new := new_path.read_bytes()):
+                problems.append(f"{name} differs (first at line {first_difference(old, new)})")
+        text = (fresh / "README.md").read_text(encoding="utf-8")
+    for figure in re.findall(r"^!\[.*?\]\((figures/.*)\)$", text, re.MULTILINE):
+        if not (out / figure).is_file():
+            problems.append(f"{figure} missing")
+    return problems
+
+
+def checker(kind: ReportKind, write: Callable[..., Path]) -> Callable[..., list[str]]:
+    """The check of a kind's ``write(results, out, ...)``: :func:`check` of the report that
+    the same arguments write into a scratch folder, without figures."""
+    def check_report(results, out, *args, **kwargs) -> list[str]:
+        return check(kind, out, lambda scratch: write(results, out, *args, **kwargs,
+                                                      render_figures=False, write_to=scratch))
+
+    return check_report
+
+
+def first_difference(old: bytes, new: bytes) -> int:
+    old_lines, new_lines = old.splitlines(), new.splitlines()
+    return next((i for i, (x, y) in enumerate(zip(old_lines, new_lines), 1) if x != y),
+                min(len(old_lines), len(new_lines)) + 1)
+
+
+def regenerate_args(readme_text: str, check: bool = False) -> list[str] | None:
+    """The arguments of ``python -m analysis`` that regenerate (``check``: check) a report,
+    from its README's regenerate line; None when it has none."""
+    match = COMMAND.search(readme_text)
+    if match is None:
+        return None
+    return [CHECK[match.group(1)] if check else match.group(1), *shlex.split(match.group(2))]
+
+
+def report_args(folder: str | Path, check: bool = False) -> list[str]:
+    """:func:`regenerate_args` of the report in ``folder``, or an AnalysisError saying why
+    there is none (no such folder, no README, no regenerate line)."""
+    readme = Path(folder) / "README.md"
+    if not readme.is_file():
+        reports = sorted(p.parent.name for p in Path(folder).parent.glob("*/README.md")
+                         if regenerate_args(p.read_text()) is not None)
+        raise AnalysisError(f"no report README in {folder}; reports with a regenerate "
+                            f"command: {', '.join(reports) or 'none'}")
+    args = regenerate_args(readme.read_text(), check)
+    if args is None:
+        raise AnalysisError(f"{readme} has no 'python -m analysis report|walker|hardcore ...' "
+                            "line to regenerate it from")
+    return args
+
+
+def report_root(folder: str | Path, args: list[str]) -> Path | None:
+    """The folder the README's command is relative to (its paths are written relative to the
+    repository root): ``folder`` (the report, as the user named it, from anywhere) with the
+    command's ``--out`` path taken off its end. None when ``--out`` is absolute or does not
+    end the folder's path (then the command runs from where it was called)."""
+    if "--out" not in args[:-1]:
+        return None
+    out, here = Path(args[args.index("--out") + 1]), Path(folder).resolve()
+    if out.is_absolute() or here.parts[-len(out.parts):] != out.parts:
+        return None
+    return Path(*here.parts[:-len(out.parts)])
 
 
 # ---- the folder's files ----------------------------------------------------------------------
@@ -221,31 +298,6 @@ def _move_into(staged: Path, out: Path, tables: Mapping[str, pd.DataFrame | None
         os.replace(path, dest)
 
 
-def check_folder(out: str | Path, names: Iterable[str],
-                 regenerate: Callable[[str], Path]) -> list[str]:
-    out = Path(out)
-    problems = []
-    with tempfile.TemporaryDirectory(prefix="analysis-check-") as tmp:
-        fresh = regenerate(tmp)
-        for name in names:
-            new_path, old_path = fresh / name, out / name
-            if not new_path.is_file() and not old_path.is_file():
-                continue
-            if not old_path.is_file():
-                problems.append(f"{name} missing")
-            elif not new_path.is_file():
-                problems.append(f"{name} should not exist")
-            elif (old := old_path.read_bytes()) != (new := new_path.read_bytes()):
-                problems.append(f"{name} differs (first at line {first_difference(old, new)})")
-        text = (fresh / "README.md").read_text(encoding="utf-8")
-    for line in text.splitlines():
-        if line.startswith("![") and "](figures/" in line:
-            figure = line.split("](", 1)[1].rstrip(")")
-            if not (out / figure).is_file():
-                problems.append(f"{figure} missing")
-    return problems
-
-
 def copy_inputs(study: Study, out: Path) -> None:
     """Put the tidy table (and meta.json, episodes.csv) in the report folder, so the report
     regenerates from committed files."""
@@ -265,11 +317,3 @@ def copy_inputs(study: Study, out: Path) -> None:
             (out / name).unlink()  # stale, from another study: it would be read on regeneration
     if study.episodes is not None and not (folder / "episodes.csv").is_file():
         formats.write_csv_exact(study.episodes, out / "episodes.csv")
-
-
-def first_difference(old: bytes, new: bytes) -> int:
-    old_lines, new_lines = old.splitlines(), new.splitlines()
-    for i, (x, y) in enumerate(zip(old_lines, new_lines, strict=False), start=1):
-        if x != y:
-            return i
-    return min(len(old_lines), len(new_lines)) + 1

@@ -58,7 +58,7 @@ def scoring_section(a: Analysis) -> str:
             "distribution-free interval between two order statistics, which needs at least 6 "
             "runs (n/a below). Differences from the baseline: Welch's interval for means, Yuen's "
             "for IQMs. All-envs rows pool the runs (the mean's CI stratified over envs).",
-            *([  # with no test (analysis.writing.no_test) there is nothing to compare
+            *([  # with no test (report.no_test_reason) there is nothing to compare
                 f"- **Comparisons** against the baseline `{a.baseline}`: two-sided Welch's t-test "
                 "(Colas et al. 2019); Mann-Whitney U, exact (every split of the runs, ties at their "
                 "midranks), where its group sizes let it reach 0.05 (else its smallest possible p "
