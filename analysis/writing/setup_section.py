@@ -1,6 +1,8 @@
 """The Setup section of every report: what made the data (meta.json's command, budget,
-machine and timings) and what the data hold. A study merged from parts adds a table of
-its parts and, when it reused earlier runs, where each run ran."""
+machine and timings) and what the data hold, with what a meta.json leaves implicit (the
+episode budget of a study run on steps alone; the replay settings, made for the walkers,
+that apply on every env: :mod:`algos.env_settings`). A study merged from parts adds a table
+of its parts and, when it reused earlier runs, where each run ran."""
 
 from __future__ import annotations
 
@@ -9,13 +11,15 @@ from collections.abc import Callable
 
 import pandas as pd
 
+from algos.env_settings import REPLAY_SETTINGS, replay_defaults, replay_text, walker_note
 from algos.schema import RUN_KEYS, run_name
 
 from ..numbers import machines
 from ..numbers.load import Study
 from ..numbers.scores import TRAIN_WINDOW, run_times
 from . import markdown as md
-from .replay_setup import episodes_cell, replay_row
+
+IMPORTED = "external:"  # how an importer's meta.json begins its budget
 
 
 def _meta_field(meta: dict, key: str, render: Callable = str) -> str:
@@ -28,16 +32,28 @@ def _seed_list(seeds: list) -> str:
     return ", ".join(map(str, seeds)) + f" ({len(seeds)})"
 
 
-def _command(command: str) -> str:
-    return f"`{command}`"
+def _episodes_cell(meta: dict) -> str:
+    """The Episodes row: the budget, or "none" when the study ran on a step budget alone
+    (meta.json records episodes null), "unknown" only when meta.json does not say."""
+    if "episodes" not in meta or meta.get("episodes") == "":
+        return "unknown"
+    if meta["episodes"] is None:
+        return "none: the runs had a step budget alone"
+    return md.per_env(md.steps)(meta["episodes"])
 
 
-def _timing_rows(meta: dict, wall_time: str = "Wall time") -> list[list[str]]:
-    return [
-        ["Started", _meta_field(meta, "started")],
-        ["Finished", _meta_field(meta, "finished")],
-        [wall_time, _meta_field(meta, "wall_time_s", lambda s: f"{float(s):,.0f} s")],
-    ]
+def _replay_rows(meta: dict, envs: list[str]) -> list[list[str]]:
+    """The replay settings the study's runs had: the defaults, with its --set overrides, and
+    the factors among them named as set by arm; on an env that is no walker, whose settings
+    they are. None for imported runs (not this harness's replay)."""
+    if not meta or str(meta.get("budget", "")).startswith(IMPORTED):
+        return []
+    settings = {**replay_defaults(), **{k: v for k, v in (meta.get("overrides") or {}).items()
+                                       if k in REPLAY_SETTINGS}}
+    varying = [k for k in REPLAY_SETTINGS if k in (meta.get("factors") or [])]
+    notes = [note for env in envs
+             if (note := walker_note(env, {**settings, **dict.fromkeys(varying, True)}))]
+    return [["Replay", replay_text(settings, varying) + "".join(f". {n}" for n in notes)]]
 
 
 def setup_section(study: Study, baseline: str) -> str:
@@ -59,9 +75,9 @@ def setup_section(study: Study, baseline: str) -> str:
         ["Seeds (meta.json)", _meta_field(meta, "seeds", _seed_list)],
         ["Seeds (in the data)", _seed_list(sorted(int(s) for s in tidy["seed"].unique()))],
         ["Steps", _meta_field(meta, "steps", md.per_env(md.steps))],
-        ["Episodes", episodes_cell(meta)],
+        ["Episodes", _episodes_cell(meta)],
         *_time_limit_rows(meta, list(pd.unique(tidy["env"]))),
-        *replay_row(meta, list(pd.unique(tidy["env"]))),
+        *_replay_rows(meta, list(pd.unique(tidy["env"]))),
         ["Envs", ", ".join(pd.unique(tidy["env"]))],
         ["Variants", ", ".join(variants)],
         ["Factors", _meta_field(meta, "factors", lambda f: ", ".join(f) if f else "none")],
@@ -74,8 +90,11 @@ def setup_section(study: Study, baseline: str) -> str:
             f", {int(evaluation['episodes'])} episodes each" if evaluation.get("episodes")
             else "")]] if evaluation.get("every") else []),
         ["Machine", machine_text(meta, tidy)],
-        ["Command (that made the data)", _meta_field(meta, "command", _command)],
-        *_timing_rows(meta, "Wall time" + (" (sum over the parts)" if meta.get("parts") else "")),
+        ["Command (that made the data)", _meta_field(meta, "command", lambda c: f"`{c}`")],
+        ["Started", _meta_field(meta, "started")],
+        ["Finished", _meta_field(meta, "finished")],
+        ["Wall time" + (" (sum over the parts)" if meta.get("parts") else ""),
+         _meta_field(meta, "wall_time_s", lambda s: f"{float(s):,.0f} s")],
         *_run_time_rows(study),
         ["Data", f"{tidy.groupby(['variant', 'env', 'seed']).ngroups} runs, {len(tidy):,} "
          f"evaluations, steps {tidy['step'].min():,} to {tidy['step'].max():,}; training "
