@@ -20,6 +20,7 @@ import seaborn as sns  # noqa: E402
 from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 
 from ..numbers import intervals, stats  # noqa: E402
+from ..numbers.verdict_records import center  # noqa: E402
 
 DPI = 110
 PANEL = (5.2, 3.6)  # inches per panel
@@ -54,22 +55,6 @@ def reference_style(index: int) -> tuple:
             REFERENCE_STYLES[index % len(REFERENCE_STYLES)])
 
 
-def seed_colors(seeds) -> dict:
-    """One colour per seed, in seed order: the same in every figure of one study."""
-    seeds = sorted(seeds)
-    return dict(zip(seeds, sns.color_palette("husl", n_colors=len(seeds)), strict=True))
-
-
-def episode_axis(ax) -> None:
-    """Whole episodes only on an episode axis."""
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-
-
-def center_label(n: int) -> str:
-    """What a curve's centre is with ``n`` seeds: the IQM, or the mean it equals below 4."""
-    return "mean" if intervals.iqm_is_mean(n) else "IQM"
-
-
 def steps_label(value: float, _pos=None) -> str:
     if abs(value) >= 1e6:
         return f"{value / 1e6:g}M"
@@ -78,9 +63,12 @@ def steps_label(value: float, _pos=None) -> str:
     return f"{value:g}"
 
 
-def steps_axis(ax) -> None:
-    """Label the x axis in steps as 50k, 1M."""
-    ax.xaxis.set_major_formatter(FuncFormatter(steps_label))
+def x_axis(ax, x: str) -> None:
+    """Label an x axis of steps as 50k, 1M; one of episodes in whole episodes only."""
+    if x == "step":
+        ax.xaxis.set_major_formatter(FuncFormatter(steps_label))
+    else:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
 
 
 def save_figure(fig, path: str | Path) -> Path:
@@ -224,7 +212,7 @@ def plot_learning_curves(curves: pd.DataFrame, path: str | Path, *, x: str = "st
             if strip:
                 _count_strip(bottom, in_env, x, colors)
             bottom.set_xlabel("environment steps" if x == "step" else "training episodes")
-            (steps_axis if x == "step" else episode_axis)(bottom)
+            x_axis(bottom, x)
         if len(runs):
             axes[0][0].plot([], [], color="0.4", lw=0.7, alpha=0.6, label="each run (thin)")
         legend_below(fig, axes[0])
@@ -238,7 +226,7 @@ def _centre_line(ax, cell: pd.DataFrame, x: str, color, variant: str) -> None:
     full = cell["iqm"].where(cell["n"] == n_max)
     ax.plot(cell[x], cell["iqm"], color=color, lw=2.0, alpha=0.4)
     ax.plot(cell[x], full, color=color, lw=2.0,
-            label=f"{variant} ({center_label(n_max)} of {n_max} runs, 95% CI)")
+            label=f"{variant} ({center(n_max)} of {n_max} runs, 95% CI)")
     ax.fill_between(cell[x], cell["ci_low"], cell["ci_high"], color=color, alpha=0.12, lw=0)
 
 
@@ -268,7 +256,8 @@ def plot_training_episodes(episodes: pd.DataFrame, path: str | Path, *, window: 
     per env x variant and one colour per seed."""
     envs = list(pd.unique(episodes["env"]))
     variants = list(pd.unique(episodes["variant"]))
-    palette = seed_colors(episodes["seed"].unique())
+    seeds = sorted(episodes["seed"].unique())  # one colour per seed, in seed order
+    palette = dict(zip(seeds, sns.color_palette("husl", n_colors=len(seeds)), strict=True))
     with figure_style():
         fig, axes = plt.subplots(len(envs), len(variants), sharey="row", squeeze=False,
                                  figsize=(4.2 * len(variants), 3.0 * len(envs) + 0.7))
@@ -286,7 +275,7 @@ def plot_training_episodes(episodes: pd.DataFrame, path: str | Path, *, window: 
                 threshold_line(ax, threshold, low, high, labelled=c == len(variants) - 1)
                 ax.set_title(f"{variant} | {env}", fontsize=9)
                 ax.set_xlabel("training episode" if r == len(envs) - 1 else "")
-                episode_axis(ax)
+                x_axis(ax, "episode")
                 ax.set_ylabel("episode return" if c == 0 else "")
         legend_below(fig, axes, max_columns=8,
                      title=f"faint: each episode; solid: {window}-episode moving average")

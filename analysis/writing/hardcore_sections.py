@@ -22,6 +22,7 @@ from ..numbers.hardcore_references import (
     STUDY_RUNS_PER_ARM,
 )
 from ..numbers.scores import TRAIN_WINDOW
+from . import long_run_figures as plot
 from . import markdown as md
 from .long_run_figures import shown_references, x_limit
 from .report_kind import Figure
@@ -29,7 +30,6 @@ from .verdicts import records, sentence
 
 FALLS_COMMAND = "make hardcore-falls"
 MAX_STEPS = 2000  # BipedalWalkerHardcore-v3's time limit
-PLURAL = {"stump": "stumps", "stairs": "stairs", "pit": "pits"}
 STANDING = 0.05  # an actor time-limited on every course short of this fraction stands still
 
 
@@ -120,8 +120,6 @@ def _not_shown(measure: str, data_max: dict) -> str:
 
 
 def figures(h: Hardcore) -> list[Figure]:
-    from . import long_run_figures as plot  # matplotlib only when a report is made
-
     episodes, tidy = h.study.episodes, h.study.tidy
     train_max = {"episode": episodes["episode"].max(), "step": episodes["step"].max()}
     eval_max = {"episode": tidy["episode"].max(), "step": tidy["step"].max()}

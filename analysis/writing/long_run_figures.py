@@ -20,14 +20,13 @@ from ..numbers.walker_claims import STUDY_FIRST_EPISODES, STUDY_SCORE, STUDY_STR
 from .figures import (
     PANEL,
     REFERENCE_LABEL,
-    episode_axis,
     faint_and_mean,
     figure_style,
     legend_below,
     save_figure,
-    steps_axis,
     threshold_line,
     variant_colors,
+    x_axis,
 )
 
 REFERENCE_COLOR = "0.15"
@@ -77,7 +76,7 @@ def plot_runs(table: pd.DataFrame, path: Path, *, value: str, axes: tuple[str, .
             threshold_line(ax, threshold, min(values), max(values))
             ax.set_xlim(0, limit)
             ax.set_xlabel(episode_label if axis == "episode" else AXIS_LABELS[axis])
-            (episode_axis if axis == "episode" else steps_axis)(ax)
+            x_axis(ax, axis)
         panels[0][0].set_ylabel(ylabel)
         legend_below(fig, panels, max_columns=4, title=legend_title)
         return save_figure(fig, path)

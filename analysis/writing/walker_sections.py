@@ -19,6 +19,7 @@ from ..numbers.walker_claims import (
     STUDY_STREAK,
     STUDY_STREAK_FROM,
 )
+from . import long_run_figures as plot
 from . import markdown as md
 from .report_kind import Figure
 from .verdicts import records, sentence
@@ -87,8 +88,6 @@ def gif_section(folder: Path, gif: dict | None) -> str:
 def figures(w: Walker) -> list[Figure]:
     """The training episodes against the study's milestones, the evaluations against the
     FORK authors' TD3-FORK."""
-    from . import long_run_figures as plot  # matplotlib only when drawn
-
     low, high = STUDY_FIRST_EPISODES
     fork = "" if w.fork_curves is None else (
         f" Dashed, with a band: the FORK authors' TD3-FORK ({w.fork_curves['seed'].nunique()} "
