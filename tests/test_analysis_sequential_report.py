@@ -19,7 +19,7 @@ from analysis.numbers import verdict_records
 from analysis.numbers.sequential import Design, Look, boundaries, information_fraction, nominal_level
 from analysis.numbers.stats import mann_whitney_min_p
 from analysis.numbers.study_analysis import ReportOptions
-from analysis.writing import headline, readme_block, sequential_report, verdicts
+from analysis.writing import readme_block, sequential_report, verdicts
 from analysis.writing.report import check_report, write_report
 from tests.sequential_fakes import FakeRunner
 
@@ -176,7 +176,7 @@ def test_the_readme_cells_count_the_runs_with_a_score_where_fewer():
 
 def _record(**fields):
     """One verdict record, as ``headline.csv`` holds it."""
-    return verdicts.records(headline.table([{**fields, "kind": "verdict"}]))[0]
+    return verdicts.records(verdict_records.table([{**fields, "kind": "verdict"}]))[0]
 
 
 def _rows(block: str) -> list[list[str]]:

@@ -1,20 +1,7 @@
 """``headline.csv``: what a report says in one place, written with the report, from which
-README.md's headline and reports/README.md are made alone (:mod:`analysis.writing.readme_block`).
-
-One row per record, by ``kind``:
-
-- ``fact``: a line of the reports' index (``question``: command, budget, steps, seeds,
-  wall time, machine; ``text``: its value);
-- ``verdict``: one test's verdict as data: the question (``whose``: the study's claim, this
-  harness's hypothesis, a comparison or a question), arm and baseline, the score and its
-  threshold, the claim's ``direction``, the estimate with its interval, the Holm-corrected
-  ``p`` or the sequential design's ``boundary`` and look, the verdict and its status, the
-  seeds (and runs with a score) per side and the CPU models each side ran on; a question
-  without a test says what was measured in ``text``;
-- ``caption``: a line of README.md's headline (the walker's GIF);
-- ``line`` and ``figure``: the index's detail of the report (its table in Markdown, a
-  figure's path).
-"""
+README.md's headline and reports/README.md are made alone (:mod:`analysis.writing.readme_block`):
+one record per row by ``kind``, ``fact``, ``verdict``, ``caption``, ``line`` or ``figure``
+(its columns: ``analysis/README.md``)."""
 
 from __future__ import annotations
 
@@ -28,12 +15,10 @@ from ..numbers.load import read_meta
 from . import markdown as md
 
 
-def table(rows: list[dict]) -> pd.DataFrame:
-    return verdict_records.table(rows)
-
-
-def facts(meta: dict, tidy: pd.DataFrame | None) -> list[dict]:
-    """The reports' index's line: command, budget, steps, seeds, wall time and machine."""
+def _records(study, *rows: dict) -> pd.DataFrame:
+    """The records of a report of ``study``: its facts (the reports' index's line: command,
+    budget, steps, seeds, wall time and machine), then ``rows``."""
+    meta, tidy = study.meta or {}, study.tidy
     machine = meta.get("machine") or {}
     if "source" in machine:
         where = machine["source"]
@@ -49,13 +34,17 @@ def facts(meta: dict, tidy: pd.DataFrame | None) -> list[dict]:
         "seeds": f"{len(seeds)} ({', '.join(map(str, seeds))})" if seeds else "-",
         "wall time": f"{wall:,.0f} s" if isinstance(wall, (int, float)) else "-",
         "machine": where or "-"}
-    return [{"kind": "fact", "question": k, "text": v} for k, v in values.items()]
+    return verdict_records.table([*({"kind": "fact", "question": k, "text": v}
+                                    for k, v in values.items()), *rows])
+
+
+def _texts(kind: str, texts: list[str]) -> list[dict]:
+    return [{"kind": kind, "text": x} for x in texts]
 
 
 def study_rows(a, out: str | Path) -> pd.DataFrame:
     """A study report's records: its facts, verdicts and the index's table of its variants."""
-    return table([*facts(a.study.meta or {}, a.study.tidy),
-                  *verdict_records.headline(a, Path(out).name), *_study_lines(a, out)])
+    return _records(a.study, *verdict_records.headline(a, Path(out).name), *_study_lines(a, out))
 
 
 def _study_lines(a, out: str | Path) -> list[dict]:
@@ -71,10 +60,8 @@ def _study_lines(a, out: str | Path) -> list[dict]:
     thr = f"{a.options.threshold:g}"
     lines = [f"{seeds} x {int(a.scores['last_step'].max()):,} steps per run ([{folder}/]"
              f"({folder}/README.md)); final return = {a.scores.attrs['final_definition']}, "
-             f"{over} [95% CI]:", "",
-             f"| env | variant | {center} final return | runs reaching {thr} | median fraction "
-             f"of later evals >= {thr} | vs baseline: {center} difference | Holm-corrected p "
-             "(Welch) |", "|---|---|---|---|---|---|---|"]
+             f"{over} [95% CI]:", ""]
+    rows = []
     versus = a.comparisons[a.comparisons["metric"] == "final_return"].set_index(["env", "variant"])
     for r in final.itertuples():
         runs = a.scores[(a.scores["env"] == r.env) & (a.scores["variant"] == r.variant)]
@@ -82,10 +69,14 @@ def _study_lines(a, out: str | Path) -> list[dict]:
         diff, p = "baseline", "-"
         if (r.env, r.variant) in versus.index:
             c = versus.loc[(r.env, r.variant)]
-            diff, p = md.signed_ci(c["diff"], c["diff_ci_low"], c["diff_ci_high"]), md.p2(c["p_holm"])
-        lines.append(f"| {r.env} | {r.variant} | {md.num(r.iqm)} {md.ci(r.iqm_ci_low, r.iqm_ci_high)}"
-                     f" | {int(runs['reached_threshold'].sum())}/{len(runs)} | "
-                     f"{'-' if pd.isna(stayed) else f'{stayed:.2f}'} | {diff} | {p} |")
+            diff, p = md.with_ci(c, "diff", sign=True), md.p2(c["p_holm"])
+        rows.append([r.env, r.variant, md.with_ci(r._asdict(), "iqm"),
+                     f"{int(runs['reached_threshold'].sum())}/{len(runs)}",
+                     "-" if pd.isna(stayed) else f"{stayed:.2f}", diff, p])
+    lines += md.table([
+        "env", "variant", f"{center} final return", f"runs reaching {thr}",
+        f"median fraction of later evals >= {thr}", f"vs baseline: {center} difference",
+        "Holm-corrected p (Welch)"], rows).splitlines()
     crossing = machines.crossing(a.scores, a.baseline)
     if crossing:
         envs = {env for env, _ in crossing}
@@ -95,9 +86,8 @@ def _study_lines(a, out: str | Path) -> list[dict]:
                   "exactly only on one): " + "; ".join(
                       f"{v} on {', '.join(machines.cpu_models(a.scores, v, e))}"
                       for v, e in sides) + "."]
-    rows = [{"kind": "line", "text": x} for x in lines]
-    return rows + [{"kind": "figure", "question": f"{folder} learning curves",
-                    "text": f"{folder}/figures/learning_curves_steps.png"}]
+    return _texts("line", lines) + [{"kind": "figure", "question": f"{folder} learning curves",
+                                     "text": f"{folder}/figures/learning_curves_steps.png"}]
 
 
 def walker_rows(w, out: str | Path) -> pd.DataFrame:
@@ -133,11 +123,9 @@ def walker_rows(w, out: str | Path) -> pd.DataFrame:
                      f"{r.best_eval:.1f}.")
     lines += ["", "The study reports 300 first reached between training episodes 300 and 400; "
               "the report compares each seed with it and with the FORK authors' TD3-FORK."]
-    return table([*facts(w.study.meta or {}, w.study.tidy),
-                  *({"kind": "caption", "text": x} for x in caption),
-                  *({"kind": "line", "text": x} for x in lines),
-                  {"kind": "figure", "question": "evaluation curves",
-                   "text": f"{folder}/figures/evaluations.png"}])
+    return _records(w.study, *_texts("caption", caption), *_texts("line", lines),
+                    {"kind": "figure", "question": "evaluation curves",
+                     "text": f"{folder}/figures/evaluations.png"})
 
 
 def hardcore_rows(h, out: str | Path) -> pd.DataFrame:
@@ -162,8 +150,7 @@ def hardcore_rows(h, out: str | Path) -> pd.DataFrame:
                "arm": arm, "baseline": baseline, "env": h.study.tidy["env"].iloc[0],
                "text": tested, "design": "no test", "status": status, "verdict": status,
                "seeds_arm": seeds[arm], "seeds_baseline": seeds[baseline]}
-    return table([*facts(h.study.meta or {}, h.study.tidy), verdict,
-                  *({"kind": "line", "text": x} for x in _hardcore_lines(h, folder))])
+    return _records(h.study, verdict, *_texts("line", _hardcore_lines(h, folder)))
 
 
 def _in_progress(progress: pd.DataFrame) -> str:

@@ -1,19 +1,11 @@
-"""The long-run reports, one kind of :mod:`analysis.writing.report_kind` for two reports:
-a few long runs, their milestones per run and what they compare with.
-
-- ``python -m analysis walker``: one variant on BipedalWalker, a few seeds, each trained
-  until its 100-episode training mean reaches a target (or a step limit): when each seed
-  learned to walk, against the study ("Learning to walk with TD3-FORK+BC") and the FORK
-  authors' TD3-FORK.
-- ``python -m analysis hardcore``: does BC help TD3-FORK on BipedalWalkerHardcore-v3? Two
-  arms at the study's budget, made from an exported study folder (in progress while the
-  runs still train) and, when present in the report folder, the fall evaluation of
-  ``python -m algos.tools.falls`` (run once and committed, never rerun by a check).
-
-Every number comes from the data; the only typed-in numbers are the studies' claims and
-the published references (:mod:`analysis.numbers.walker_claims`,
-:mod:`analysis.numbers.hardcore_references`).
-"""
+"""The long-run reports, one kind of :mod:`analysis.writing.report_kind` for two reports of
+a few long runs, their milestones per run and what they compare with: ``python -m analysis
+walker`` (one variant on BipedalWalker, each seed trained until its 100-episode training
+mean reaches a target: when it learned to walk, against the study and the FORK authors)
+and ``python -m analysis hardcore`` (does BC help TD3-FORK on BipedalWalkerHardcore-v3?
+Two arms at the study's budget, in progress while the runs train, with the fall evaluation
+of ``python -m algos.tools.falls`` found in the report folder). The only typed-in numbers
+are the studies' claims and the published references."""
 
 from __future__ import annotations
 
@@ -166,7 +158,7 @@ WALKER = kind.ReportKind(
     sections=lambda w, out: [
         setup_section(w.study, w.variant), kind.WARNINGS, milestones_section(w),
         walker.comparison_section(w), walker.same_config_section(w),
-        walker.gif_section(out, walker.read_gif_meta(out)), kind.FIGURES],
+        walker.gif_section(out), kind.FIGURES],
     tables=lambda w, out: {"milestones.csv": w.milestones,
                            "verdicts.csv": verdict_records.walker(w),
                            "headline.csv": headline.walker_rows(w, out)},

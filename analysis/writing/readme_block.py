@@ -1,14 +1,8 @@
 """README.md's headline and reports/README.md, made from the committed reports'
-``headline.csv`` files alone (:mod:`analysis.writing.headline`; the benchmark's
-``bench.json``) and the index's text, ``reports_index.md`` beside this module.
-
-``python -m analysis readme`` rewrites the block between the two markers below in README.md
-(the walker GIF and its caption, one table with a row per verdict record, the CPU models of
-the verdicts whose sides differ, the throughput line) and writes reports/README.md (the
-index of every report, then each one's detail). ``--check`` exits 1 when either differs (a
-test runs it), so no number in them is typed by hand. Each verdict is rendered by one
-function for its table cells and one for its sentence.
-"""
+``headline.csv`` files alone (the benchmark's ``bench.json``) and the index's text,
+``reports_index.md`` beside this module. ``python -m analysis readme`` rewrites the block
+between the two markers below in README.md and writes reports/README.md; ``--check``
+exits 1 when either differs (a test runs it), so no number in them is typed by hand."""
 
 from __future__ import annotations
 
@@ -61,10 +55,6 @@ def _of(h: pd.DataFrame, kind: str) -> pd.DataFrame:
     return h[h["kind"] == kind]
 
 
-def _verdicts(h: pd.DataFrame) -> list[dict]:
-    return verdicts.records(h, "verdict")
-
-
 def verdict_cells(r: dict, name: str) -> list[str]:
     """The headline table's row of one verdict record."""
     c = verdicts.cells(r)
@@ -98,11 +88,12 @@ def _bench_lines(bench: dict | None) -> list[str]:
         return ["No benchmark yet (`make bench`)."]
     m = bench["machine"]
     lines = [f"`{bench['command'].strip()}` on {m['cores']} cores ({m['cpu']}, torch {m['torch']}, "
-             f"commit {m['commit']}; [bench/](bench/README.md)):", "",
-             "| variant | env steps/s | ms per update | floor ms per step | % of floor |",
-             "|---|---|---|---|---|"]
-    lines += [f"| {v['variant']} | {v['steps_per_sec']:.1f} | {v['ms_per_update']:.2f} | "
-              f"{v['floor_ms']:.2f} | {v['pct_of_floor']:.0f}% |" for v in bench["variants"]]
+             f"commit {m['commit']}; [bench/](bench/README.md)):", "", *md.table_of([
+                 ("variant", "variant"), ("env steps/s", lambda v: f"{v['steps_per_sec']:.1f}"),
+                 ("ms per update", lambda v: f"{v['ms_per_update']:.2f}"),
+                 ("floor ms per step", lambda v: f"{v['floor_ms']:.2f}"),
+                 ("% of floor", lambda v: f"{v['pct_of_floor']:.0f}%")],
+                 bench["variants"]).splitlines()]
     if c := bench.get("concurrency"):
         lines += ["", f"{c['n_trials']} concurrent Ray Tune trials of {c['variant']}: "
                   f"{c['concurrent_steps_per_sec']:.1f} env steps/s against "
@@ -124,7 +115,7 @@ def _cpu_lines(records: list[tuple[str, object]]) -> list[str]:
 
 def render_block(root: Path = ROOT) -> str:
     found = headlines(root)
-    records = sorted(((name, r) for name, h in found.items() for r in _verdicts(h)),
+    records = sorted(((name, r) for name, h in found.items() for r in verdicts.records(h, "verdict")),
                      key=lambda x: WHOSE.get(x[1]["whose"], 3))
     rows = [verdict_cells(r, name) for name, r in records]
     table = (md.table(HEADER, rows).splitlines() if rows
@@ -164,7 +155,7 @@ def render_reports_index(root: Path = ROOT) -> str:
             continue
         lines += [f"### {title}", "", *_of(h, "line")["text"].fillna(""),
                   *([""] + [f"- {r['whose'][0].upper()}{r['whose'][1:]}: {verdicts.sentence(r)}"
-                            for r in _verdicts(h)
+                            for r in verdicts.records(h, "verdict")
                             if r["whose"] in ("the study's claim", "this harness's hypothesis")]),
                   *(x for r in _of(h, "figure").itertuples()
                     for x in ("", f"![{r.question}]({r.text})")), ""]

@@ -1,11 +1,7 @@
-"""The looks of a group-sequential study in its report, and its claims' lines in the README.
-
-Only for a study whose ``meta.json`` has ``sequential`` (``python -m ablations run STUDY
---until-decided``); every other report is unchanged. The looks are recomputed from the
-report's scores and the design and seeds meta.json records
-(:func:`analysis.numbers.sequential_study.state_from_record`); a decision that differs from the one
-recorded when the study ran is named in a warning.
-"""
+"""The looks of a group-sequential study in its report (a study whose ``meta.json`` has
+``sequential``: ``python -m ablations run STUDY --until-decided``), recomputed from the
+report's scores and the design and seeds meta.json records; a decision that differs from
+the one recorded when the study ran is named in a warning."""
 
 from __future__ import annotations
 
