@@ -163,7 +163,6 @@ WALKER = kind.ReportKind(
                            "verdicts.csv": verdict_records.walker(w),
                            "headline.csv": headline.walker_rows(w, out)},
     figures=lambda w, _out: walker.figures(w),
-    files=("milestones.csv", "verdicts.csv", "headline.csv"),
 )
 
 
@@ -177,7 +176,7 @@ def write_walker_report(results: str | Path, out: str | Path, threshold: float =
     return kind.write(WALKER, w, out, render_figures=render_figures, write_to=write_to)
 
 
-check_walker_report = kind.checker(WALKER, write_walker_report)
+check_walker_report = kind.checker(write_walker_report)
 
 
 # ---- the Hardcore report ---------------------------------------------------------------------
@@ -213,8 +212,6 @@ HARDCORE = kind.ReportKind(
         kind.FIGURES],
     tables=_hardcore_tables,
     figures=lambda h, _out: hardcore.figures(h),
-    files=("milestones.csv", "progress.csv", "evidence.csv", "verdicts.csv", "headline.csv",
-           "fall_outcomes.csv", "fall_obstacles.csv", "falls_by_run.csv"),
     inputs=lambda h: [] if h.falls is None else ["falls.csv", "courses.csv", "falls.json"],
 )
 
@@ -227,4 +224,4 @@ def write_hardcore_report(results: str | Path, out: str | Path, threshold: float
     return kind.write(HARDCORE, h, out, render_figures=render_figures, write_to=write_to)
 
 
-check_hardcore_report = kind.checker(HARDCORE, write_hardcore_report)
+check_hardcore_report = kind.checker(write_hardcore_report)

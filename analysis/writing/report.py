@@ -87,8 +87,6 @@ STUDY = kind.ReportKind(
     sections=_sections,
     tables=_tables,
     figures=lambda a, _out: figure_plan(a),
-    files=("scores.csv", "aggregates.csv", "comparisons.csv", "effects.csv",
-           "learning_curves.csv", "claims.csv", "arms.csv", "verdicts.csv", "headline.csv"),
 )
 
 
@@ -115,4 +113,4 @@ def write_report(results: str | Path, out: str | Path, options: ReportOptions | 
 # check_report(results, out, options, self_contained=...): the report that write_report
 # would write compared with ``out``'s, README.md and the CSVs byte for byte (figures: only
 # that they exist); one entry per file that differs or is missing (empty: up to date).
-check_report = kind.checker(STUDY, write_report)
+check_report = kind.checker(write_report)

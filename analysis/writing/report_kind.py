@@ -37,7 +37,8 @@ CHECK = {"report": "check", "walker": "walker-check", "hardcore": "hardcore-chec
 COMMAND = re.compile(rf"^python -m analysis ({'|'.join(CHECK)}) (.+)$", re.MULTILINE)
 # Where a kind's sections place the two parts the skeleton writes.
 WARNINGS, FIGURES = "<warnings>", "<figures>"
-# What each table holds, for README.md's Files.
+# Every table a report may write and what it holds, for README.md's Files; the check
+# compares each (a table a report does not write must be absent from its folder).
 NOTES = {
     "scores.csv": "per run", "aggregates.csv": "per variant and env",
     "comparisons.csv": "against the baseline", "effects.csv": "2x2 effects",
@@ -66,8 +67,8 @@ class ReportKind:
     """What makes one kind of report: ``command`` (``python -m analysis COMMAND``), the
     flags that remake it from an analysis, its title, its sections (with :data:`WARNINGS`
     and :data:`FIGURES` where those go), its tables (None: a table it has no data for, so
-    its file is removed) and its figures. ``files`` names every table it may write, which
-    the check compares; ``inputs`` the files beside the tidy table it is made from."""
+    its file is removed) and its figures; ``inputs`` the files beside the tidy table it is
+    made from."""
 
     command: str
     flags: Callable[[Any], str]
@@ -75,7 +76,6 @@ class ReportKind:
     sections: Callable[[Any, Path], list[str]]
     tables: Callable[[Any, Path], Mapping[str, pd.DataFrame | None]]
     figures: Callable[[Any, Path], list[Figure]]
-    files: tuple[str, ...]
     inputs: Callable[[Any], list[str]] = field(default=lambda _a: [])
     preface: Callable[[Any], list[str]] = field(default=lambda _a: [])  # under the title
 
@@ -157,16 +157,16 @@ def timed(progress: Callable[[str], None] | None) -> Callable[[str], None]:
     return lambda stage: progress(f"report: [{time.perf_counter() - start:5.1f} s] {stage}")
 
 
-def check(kind: ReportKind, out: str | Path, regenerate: Callable[[str], Path]) -> list[str]:
+def check(out: str | Path, regenerate: Callable[[str], Path]) -> list[str]:
     """Regenerate a report into a scratch folder (``regenerate(folder)`` writes it there
     without figures, its README.md describing ``out``) and compare README.md and the
-    kind's tables with ``out``'s byte for byte, and that every figure README.md shows is in
-    ``out``. One entry per problem; empty when up to date."""
+    tables (:data:`NOTES`) with ``out``'s byte for byte, and that every figure README.md
+    shows is in ``out``. One entry per problem; empty when up to date."""
     out = Path(out)
     problems = []
     with tempfile.TemporaryDirectory(prefix="analysis-check-") as tmp:
         fresh = regenerate(tmp)
-        for name in ("README.md", *kind.files):
+        for name in ("README.md", *NOTES):
             new_path, old_path = fresh / name, out / name
             if not new_path.is_file() and not old_path.is_file():
                 continue
@@ -183,12 +183,12 @@ def check(kind: ReportKind, out: str | Path, regenerate: Callable[[str], Path]) 
     return problems
 
 
-def checker(kind: ReportKind, write: Callable[..., Path]) -> Callable[..., list[str]]:
-    """The check of a kind's ``write(results, out, ...)``: :func:`check` of the report that
-    the same arguments write into a scratch folder, without figures."""
+def checker(write: Callable[..., Path]) -> Callable[..., list[str]]:
+    """The check of a report's ``write(results, out, ...)``: :func:`check` of the report
+    that the same arguments write into a scratch folder, without figures."""
     def check_report(results, out, *args, **kwargs) -> list[str]:
-        return check(kind, out, lambda scratch: write(results, out, *args, **kwargs,
-                                                      render_figures=False, write_to=scratch))
+        return check(out, lambda scratch: write(results, out, *args, **kwargs,
+                                                render_figures=False, write_to=scratch))
 
     return check_report
 

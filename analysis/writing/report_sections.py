@@ -15,67 +15,52 @@ from .verdicts import cells, comparability_lines, records, sentence, short_label
 
 
 def scoring_section(a: Analysis) -> str:
-    o = a.options
-    thr = f"{o.threshold:g}"
-    n_tests = a.family.size
-    where = ", ".join(
-        part for part, shown in (
-            ("the claims", not a.claims.empty),
-            ("the verdicts and the Holm p of the comparisons", not a.comparisons.empty),
-            ("the 2x2 effects' flags", not a.effects.empty),
-        ) if shown
-    )
-    smallest = int(a.aggregates["n"].min()) if not a.aggregates.empty else 0
-    iqm_line = (
+    o, thr, n_tests = a.options, f"{a.options.threshold:g}", a.family.size
+    where = ", ".join(part for part, shown in (
+        ("the claims", not a.claims.empty),
+        ("the verdicts and the Holm p of the comparisons", not a.comparisons.empty),
+        ("the 2x2 effects' flags", not a.effects.empty)) if shown)
+    all_means = not a.aggregates.empty and int(a.aggregates["n"].min()) and intervals.iqm_is_mean(
+        int(a.aggregates["n"].max()))
+    lines = [
+        "## How the runs are scored and compared", "",
+        f"- **final return**: {a.scores.attrs['final_definition']} of each run" + (
+            " (`--at-step`). **AUC**: the mean evaluation return over the run's evaluations "
+            f"up to step {o.at_step:,}, the same stretch; the other scores use the whole run."
+            if o.at_step is not None
+            else ". **AUC**: the mean evaluation return over all of a run's evaluations."),
+        f"- **Threshold {thr}**: the first evaluation at or above it (steps and episodes); a run "
+        "that never gets there is censored at its last step and shown as not reached. After "
+        f"that first evaluation: the fraction of later evaluations still >= {thr}, and the "
+        "largest drop below the running best. **Episodes to a 100-episode training mean of "
+        f"{thr}**: from the training episodes, censored likewise.",
         "- **IQM**: the interquartile mean (`scipy.stats.trim_mean(x, 0.25)`), which cuts "
         "floor(n/4) runs from each end: robust to an outlier seed from 4 runs on. **Below 4 runs "
         "it cuts nothing and is the plain mean, no more robust than it**; this report then "
         "calls it the mean"
-        + (" (every group here has fewer than 4 seeds)." if smallest and intervals.iqm_is_mean(
-            int(a.aggregates["n"].max())) else ".")
-    )
-    return "\n".join(
-        [
-            "## How the runs are scored and compared",
-            "",
-            f"- **final return**: {a.scores.attrs['final_definition']} of each run"
-            + (
-                " (`--at-step`). **AUC**: the mean evaluation return over the run's evaluations "
-                f"up to step {o.at_step:,}, the same stretch; the other scores use the whole run."
-                if o.at_step is not None
-                else ". **AUC**: the mean evaluation return over all of a run's evaluations."
-            ),
-            f"- **Threshold {thr}**: the first evaluation at or above it (steps and episodes); "
-            "a run "
-            "that never gets there is censored at its last step and shown as not reached. After "
-            f"that first evaluation: the fraction of later evaluations still >= {thr}, and the "
-            "largest drop below the running best. **Episodes to a 100-episode training mean of "
-            f"{thr}**: from the training episodes, censored likewise.",
-            iqm_line,
-            "- **95% CIs** that keep their coverage at 3 to 10 seeds (simulated in "
-            "`analysis/README.md`): Student's t for a mean; for an IQM of 4 or more runs, "
-            "Tukey-McLaughlin's t interval from the winsorized variance; for a median, the "
-            "distribution-free interval between two order statistics, which needs at least 6 "
-            "runs (n/a below). Differences from the baseline: Welch's interval for means, Yuen's "
-            "for IQMs. All-envs rows pool the runs (the mean's CI stratified over envs).",
-            *([  # with no test (report.no_test_reason) there is nothing to compare
-                f"- **Comparisons** against the baseline `{a.baseline}`: two-sided Welch's t-test "
-                "(Colas et al. 2019); Mann-Whitney U, exact (every split of the runs, ties at their "
-                "midranks), where its group sizes let it reach 0.05 (else its smallest possible p "
-                "is given); Hedges' g; "
-                "probability of improvement P(variant run > baseline run), ties 1/2, with a "
-                f"percentile bootstrap CI from {tables.POI_MIN_RUNS} seeds per group (n/a below, "
-                "where it undercovers); seeds needed: the smallest number of seeds per group for a "
-                "two-sample t-test to have 80% power against an effect of size |g| (noncentral t) "
-                f"at {stats.ALPHA:g} / {max(n_tests, 1)}, the level Holm's correction asks of the "
-                "smallest p.",
-                f"- **One family of tests**: every verdict in this report ({where}) comes from one "
-                f"Holm-Bonferroni correction over {a.family.describe()}. A test that appears in "
-                "two places is one test, with one corrected p and one verdict. The Mann-Whitney "
-                "p-values describe: they are not corrected and carry no verdict.",
-            ] if n_tests else []),
-        ]
-    )
+        + (" (every group here has fewer than 4 seeds)." if all_means else "."),
+        "- **95% CIs** that keep their coverage at 3 to 10 seeds (simulated in "
+        "`analysis/README.md`): Student's t for a mean; for an IQM of 4 or more runs, "
+        "Tukey-McLaughlin's t interval from the winsorized variance; for a median, the "
+        "distribution-free interval between two order statistics, which needs at least 6 "
+        "runs (n/a below). Differences from the baseline: Welch's interval for means, Yuen's "
+        "for IQMs. All-envs rows pool the runs (the mean's CI stratified over envs)."]
+    if n_tests:  # with no test (report.no_test_reason) there is nothing to compare
+        lines += [
+            f"- **Comparisons** against the baseline `{a.baseline}`: two-sided Welch's t-test "
+            "(Colas et al. 2019); Mann-Whitney U, exact (every split of the runs, ties at their "
+            "midranks), where its group sizes let it reach 0.05 (else its smallest possible p "
+            "is given); Hedges' g; probability of improvement P(variant run > baseline run), "
+            f"ties 1/2, with a percentile bootstrap CI from {tables.POI_MIN_RUNS} seeds per group "
+            "(n/a below, where it undercovers); seeds needed: the smallest number of seeds per "
+            "group for a two-sample t-test to have 80% power against an effect of size |g| "
+            f"(noncentral t) at {stats.ALPHA:g} / {n_tests}, the level Holm's correction asks "
+            "of the smallest p.",
+            f"- **One family of tests**: every verdict in this report ({where}) comes from one "
+            f"Holm-Bonferroni correction over {a.family.describe()}. A test that appears in "
+            "two places is one test, with one corrected p and one verdict. The Mann-Whitney "
+            "p-values describe: they are not corrected and carry no verdict."]
+    return "\n".join(lines)
 
 
 def aggregates_section(a: Analysis) -> str:
