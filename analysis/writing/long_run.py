@@ -103,9 +103,9 @@ def run_label(x, variant: str, seed) -> str:
 def milestones_section(x: Walker | Hardcore) -> str:
     """The milestones of every run, a column each (``milestones.csv``)."""
     m = x.milestones
-    rows = [(label, cell) for label, column, cell in _rows(x, f"{x.threshold:g}")
+    rows = [[label] + [cell(r) for _, r in m.iterrows()]
+            for label, column, cell in _rows(x, f"{x.threshold:g}")
             if column in m and (column != "steps_per_sec" or m[column].notna().any())]
-    columns = [[cell(r) for _, cell in rows] for _, r in m.iterrows()]
     header = ["milestone"] + [run_label(x, v, s) for v, s in zip(m["variant"], m["seed"],
                                                                   strict=True)]
     evaluation = (x.study.meta or {}).get("eval") or {}
@@ -118,7 +118,7 @@ def milestones_section(x: Walker | Hardcore) -> str:
             "only; a run that never gets there is censored at its last episode (or step). An "
             "evaluation is the mean return of its deterministic episodes" + cadence
             + ". Also in `milestones.csv`." + _stop_text(x)
-            + "\n\n" + md.transposed([label for label, _ in rows], columns, header))
+            + "\n\n" + md.table(header, rows))
 
 
 def _stop_text(x) -> str:

@@ -1,7 +1,6 @@
-"""Markdown tables and the number formats of the reports' text (``report``, ``walker``,
-``hardcore``), on top of :mod:`analysis.numbers.formats` (whose names it hands on, so a
-section writes ``md.num`` and ``md.table`` alike).
-"""
+"""Markdown tables and the number formats of the reports' text, on top of
+:mod:`analysis.numbers.formats` (whose names it hands on: a section writes ``md.num`` and
+``md.table`` alike)."""
 
 from __future__ import annotations
 
@@ -23,10 +22,6 @@ def ci(low, high, digits: int = 1, sign: bool = False) -> str:
     if missing(low) or missing(high):
         return "[n/a]"
     return f"[{num(low, digits, sign)}, {num(high, digits, sign)}]"
-
-
-def signed_ci(estimate, low, high) -> str:
-    return f"{num(estimate, sign=True)} {ci(low, high, sign=True)}"
 
 
 def p_value(p) -> str:
@@ -59,12 +54,6 @@ def seeds_needed(x) -> str:
 def at_step(step) -> str:
     """`` (step 12,345)`` after a milestone, nothing for a missing step."""
     return "" if missing(step) else f" (step {steps(step)})"
-
-
-def transposed(labels: list[str], columns: list[list[str]], header: list[str]) -> str:
-    """A table with a row per label and a column per run (each of ``columns``: one run's
-    cells in the labels' order), as the long-run reports give their milestones."""
-    return table(header, [[label] + [c[i] for c in columns] for i, label in enumerate(labels)])
 
 
 def table(header: list[str], rows: list[list[str]]) -> str:

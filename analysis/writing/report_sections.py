@@ -73,29 +73,22 @@ def aggregates_section(a: Analysis) -> str:
         return "= mean" if intervals.iqm_is_mean(int(r["n"])) else (
             f"**{md.num(r['iqm'])}** {md.ci(r['iqm_ci_low'], r['iqm_ci_high'])}")
 
-    pooled = ""
-    if (a.aggregates["env"] == tables.ALL_ENVS).any():
-        pooled = (
-            f" `{tables.ALL_ENVS}`: every env's runs pooled, the mean's CI stratified over envs; "
-            "these are raw returns, so read that row only when the envs' returns share a scale."
-        )
-    return (
-        "## Scores per variant\n\nPoint estimate [95% CI] over seeds; \"= mean\": with fewer "
-        "than 4 runs the IQM trims nothing and equals the mean." + pooled + "\n\n"
-        + md.table_of([("env", "env"), ("variant", "variant"),
-                       ("score", lambda r: short_label(r["metric"], a.scores)), ("n", "n"),
-                       ("mean", lambda r: md.with_ci(r, "mean")), ("median", median),
-                       ("IQM", iqm)], a.aggregates)
-    )
+    pooled = "" if not (a.aggregates["env"] == tables.ALL_ENVS).any() else (
+        f" `{tables.ALL_ENVS}`: every env's runs pooled, the mean's CI stratified over envs; "
+        "these are raw returns, so read that row only when the envs' returns share a scale.")
+    return ("## Scores per variant\n\nPoint estimate [95% CI] over seeds; \"= mean\": with "
+            "fewer than 4 runs the IQM trims nothing and equals the mean." + pooled + "\n\n"
+            + md.table_of([("env", "env"), ("variant", "variant"),
+                           ("score", lambda r: short_label(r["metric"], a.scores)), ("n", "n"),
+                           ("mean", lambda r: md.with_ci(r, "mean")), ("median", median),
+                           ("IQM", iqm)], a.aggregates))
 
 
 def comparisons_section(a: Analysis) -> str:
     c = a.comparisons
     if c.empty:
-        return (
-            f"## Comparisons against `{a.baseline}`\n\n"
-            "No other variant shares an env with the baseline."
-        )
+        return (f"## Comparisons against `{a.baseline}`\n\n"
+                "No other variant shares an env with the baseline.")
 
     def mwu(r) -> str:
         if md.missing(r["p_mwu_min"]) or r["p_mwu_min"] < stats.ALPHA:
@@ -109,21 +102,17 @@ def comparisons_section(a: Analysis) -> str:
     columns = [
         ("env", "env"), ("score", lambda r: short_label(r["metric"], a.scores)),
         ("variant", "variant"), ("n / n baseline", lambda r: f"{r['n']} / {r['n_baseline']}"),
-        ("IQM (or mean) diff [95% CI]", lambda r: f"{center(r['n'], r['n_baseline'])} "
-         + md.signed_ci(r["diff"], r["diff_ci_low"], r["diff_ci_high"])),
+        ("IQM (or mean) diff [95% CI]",
+         lambda r: f"{center(r['n'], r['n_baseline'])} {md.with_ci(r, 'diff', sign=True)}"),
         ("Welch p", lambda r: md.p_value(r["p_welch"])), ("MWU p", mwu),
         ("Holm p (Welch)", lambda r: md.p_value(r["p_holm"])),
         ("Hedges' g", lambda r: md.num(r["hedges_g"], 2)), ("P(improvement) [95% CI]", poi),
         (f"seeds needed (80% power at {c['seeds_needed_alpha'].iloc[0]:.3g})",
-         lambda r: md.seeds_needed(r["seeds_needed"])),
-    ]
+         lambda r: md.seeds_needed(r["seeds_needed"]))]
     lines = [*comparability_lines(a.study.meta),
              *(sentence(r) for r in records(a.verdicts, "comparison"))]
-    verdicts = "\n".join(f"- {line}" for line in lines)
-    return (
-        f"## Verdicts against `{a.baseline}`\n\n{verdicts}\n\n"
-        f"## Comparisons against `{a.baseline}`\n\n" + md.table_of(columns, c)
-    )
+    return (f"## Verdicts against `{a.baseline}`\n\n" + "\n".join(f"- {x}" for x in lines)
+            + f"\n\n## Comparisons against `{a.baseline}`\n\n" + md.table_of(columns, c))
 
 
 def effects_section(a: Analysis) -> str:
@@ -131,8 +120,8 @@ def effects_section(a: Analysis) -> str:
         return ""
     effects = a.effects.assign(verdict=[cells(v)["verdict"]
                                         for v in records(a.verdicts, "effect")])
-    sizes = [int(x) for cells in a.effects["cells"] for x in re.findall(r"n=(\d+)", cells)]
-    centre = center(*sizes)
+    centre = center(*(int(x) for cells in a.effects["cells"]
+                      for x in re.findall(r"n=(\d+)", cells)))
     factors = a.effects.attrs.get("factors") or ["fork", "bc"]
     if factors == ["fork", "bc"]:
         title, words = "FORK x BC (2x2)", (
@@ -146,21 +135,17 @@ def effects_section(a: Analysis) -> str:
             "difference between one factor's gain at the other's level and at its first level, "
             "so on a 2x2 the first factor's gain is the main effect plus the interaction at the "
             "other's level and minus it at its first.")
-    return (
-        f"## {title} effects\n\nOn the {centre} of each cell"
-        + (" (the IQM of fewer than 4 runs is the mean)" if centre == "mean" else "")
-        + f". {words} 95% CIs "
-        "and t tests from each cell's own spread (Welch-Satterthwaite degrees of freedom); "
-        "the flag is Holm-Bonferroni corrected over the report's one family of tests (above)."
-        "\n\n"
-        + md.table_of([
-            ("env", "env"), ("score", lambda r: short_label(r["metric"], a.scores)),
-            ("effect", "effect"),
-            ("estimate [95% CI]", lambda r: f"{md.num(r['estimate'], sign=True)} "
-             f"{md.ci(r['ci_low'], r['ci_high'], sign=True)}"),
-            ("p", lambda r: md.p_value(r["p"])), ("Holm p", lambda r: md.p_value(r["p_holm"])),
-            (f"verdict at {stats.ALPHA:g} (Holm)", "verdict"), ("cells", "cells")], effects)
-    )
+    return (f"## {title} effects\n\nOn the {centre} of each cell"
+            + (" (the IQM of fewer than 4 runs is the mean)" if centre == "mean" else "")
+            + f". {words} 95% CIs and t tests from each cell's own spread (Welch-Satterthwaite "
+            "degrees of freedom); the flag is Holm-Bonferroni corrected over the report's one "
+            "family of tests (above).\n\n" + md.table_of([
+                ("env", "env"), ("score", lambda r: short_label(r["metric"], a.scores)),
+                ("effect", "effect"), ("estimate [95% CI]", lambda r: (
+                    f"{md.num(r['estimate'], sign=True)} "
+                    f"{md.ci(r['ci_low'], r['ci_high'], sign=True)}")),
+                ("p", lambda r: md.p_value(r["p"])), ("Holm p", lambda r: md.p_value(r["p_holm"])),
+                (f"verdict at {stats.ALPHA:g} (Holm)", "verdict"), ("cells", "cells")], effects))
 
 
 def _steps_to(r) -> str:
@@ -179,7 +164,7 @@ def _episodes_to(r) -> str:
 
 
 def _arms(runs) -> list[dict]:
-    """Each arm's env, variant and rows of ``runs``, in the order they first appear."""
+    """Each arm (env, variant) with its rows of ``runs``, in the order they appear."""
     return [{"env": env, "variant": variant, "runs": rows}
             for (env, variant), rows in runs.groupby(["env", "variant"], sort=False)]
 
@@ -194,19 +179,17 @@ def efficiency_section(a: Analysis) -> str:
 
     columns = [
         ("env", "env"), ("variant", "variant"),
-        (f"runs reaching {thr}", lambda x: f"{int(x['runs']['reached_threshold'].sum())}/"
-         f"{len(x['runs'])}"),
+        (f"runs reaching {thr}",
+         lambda x: f"{int(x['runs']['reached_threshold'].sum())}/{len(x['runs'])}"),
         (f"steps to {thr} per seed",
          lambda x: ", ".join(_steps_to(r) for _, r in x["runs"].iterrows())),
         (f"median fraction of later evals >= {thr}",
          lambda x: md.num(x["runs"]["frac_above_after"].median(), 2)),
         ("median largest drop after", lambda x: md.num(x["runs"]["max_drop_after"].median())),
-        (f"episodes to a 100-episode training mean of {thr}", lambda x: train(x["runs"])),
-    ]
-    return (
-        '## Sample efficiency and stability\n\nPer seed, in seed order; "not reached (> N)" '
-        "is censored at the run's last evaluation.\n\n" + md.table_of(columns, _arms(a.scores))
-    )
+        (f"episodes to a 100-episode training mean of {thr}", lambda x: train(x["runs"]))]
+    return ('## Sample efficiency and stability\n\nPer seed, in seed order; "not reached '
+            "(> N)\" is censored at the run's last evaluation.\n\n"
+            + md.table_of(columns, _arms(a.scores)))
 
 
 def runs_section(a: Analysis) -> str:
@@ -219,8 +202,7 @@ def runs_section(a: Analysis) -> str:
         ("later evals above", lambda r: md.num(r["frac_above_after"], 2)),
         ("largest drop after", lambda r: md.num(r["max_drop_after"])),
         *([(f"where it ran ({', '.join(where)})",
-            lambda r: ", ".join(str(r[k]) for k in where))] if where else []),
-    ]
+            lambda r: ", ".join(str(r[k]) for k in where))] if where else [])]
     return "## Per-run scores\n\nAlso in `scores.csv`.\n\n" + md.table_of(columns, a.scores)
 
 
@@ -231,26 +213,25 @@ def claims_section(a: Analysis) -> str:
     claims = records(a.verdicts, "claim")
     if not claims:
         return ""
-    lines = ["## The study's claim" + ("s" if len(claims) > 1 else ""), "",
-             f"Each claim quoted, then tested against the baseline `{a.claims_baseline}` on the "
-             f"score that measures it (threshold {a.options.threshold:g}). Supported or "
-             "contradicted only when the test is significant at 0.05 after Holm's correction "
-             "over this report's family of tests (see How the runs are scored and compared); "
-             "otherwise not decidable with these runs.", "",
-             *(f"- {sentence(r)}" for r in claims),
-             "", "## Each arm against the baseline", "",
-             "Median over runs (per run in seed order); Mann-Whitney U two-sided (exact), with "
-             "the smallest p these runs allow. These p-values describe; they are not "
-             "corrected and carry no verdict (a claim's own test has its verdict above). "
-             "Steps to the threshold: a run that never reached it ranks last (censored); the "
-             "fraction after is undefined (n/a) for it.", ""]
-    lines.append(md.table_of([
-        ("env", "env"), ("variant", "variant"), ("score", lambda r: md.score_label(r["score"])),
-        (a.claims_baseline, "baseline_values"), ("arm", "values"),
-        ("median difference", lambda r: md.diff_value(r["median_diff"], r["score"])),
-        ("Mann-Whitney p (uncorrected)", lambda r: md.p_value(r["p_mwu"])),
-        ("smallest attainable p", lambda r: md.p_value(r["min_attainable_p"]))], a.arms))
-    return "\n".join(lines)
+    return "\n".join([
+        "## The study's claim" + ("s" if len(claims) > 1 else ""), "",
+        f"Each claim quoted, then tested against the baseline `{a.claims_baseline}` on the "
+        f"score that measures it (threshold {a.options.threshold:g}). Supported or "
+        "contradicted only when the test is significant at 0.05 after Holm's correction "
+        "over this report's family of tests (see How the runs are scored and compared); "
+        "otherwise not decidable with these runs.", "",
+        *(f"- {sentence(r)}" for r in claims), "", "## Each arm against the baseline", "",
+        "Median over runs (per run in seed order); Mann-Whitney U two-sided (exact), with "
+        "the smallest p these runs allow. These p-values describe; they are not "
+        "corrected and carry no verdict (a claim's own test has its verdict above). "
+        "Steps to the threshold: a run that never reached it ranks last (censored); the "
+        "fraction after is undefined (n/a) for it.", "", md.table_of([
+            ("env", "env"), ("variant", "variant"),
+            ("score", lambda r: md.score_label(r["score"])),
+            (a.claims_baseline, "baseline_values"), ("arm", "values"),
+            ("median difference", lambda r: md.diff_value(r["median_diff"], r["score"])),
+            ("Mann-Whitney p (uncorrected)", lambda r: md.p_value(r["p_mwu"])),
+            ("smallest attainable p", lambda r: md.p_value(r["min_attainable_p"]))], a.arms)])
 
 
 def storage_section(study: Study) -> str:
@@ -263,10 +244,8 @@ def storage_section(study: Study) -> str:
         ("training episodes", lambda x: f"{int(x['runs']['episodes'].sum()):,}"),
         ("discarded", lambda x: f"{int(x['runs']['discarded'].sum()):,}"),
         ("discarded per seed",
-         lambda x: ", ".join(f"{int(d):,}" for d in x["runs"]["discarded"])),
-    ]
-    return (
-        "## Episodes kept in replay\n\nTraining episodes that failure replay discarded (did not "
-        "store; `stored` = 0 in `episodes.csv`), per arm and, in seed order, per seed. With "
-        "failure replay off every episode is stored.\n\n" + md.table_of(columns, _arms(table))
-    )
+         lambda x: ", ".join(f"{int(d):,}" for d in x["runs"]["discarded"]))]
+    return ("## Episodes kept in replay\n\nTraining episodes that failure replay discarded "
+            "(did not store; `stored` = 0 in `episodes.csv`), per arm and, in seed order, per "
+            "seed. With failure replay off every episode is stored.\n\n"
+            + md.table_of(columns, _arms(table)))

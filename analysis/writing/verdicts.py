@@ -37,9 +37,12 @@ def crosses(r: Mapping) -> bool:
                 and (arm != base or ", " in arm))
 
 
-def _at_look(r: Mapping) -> str:
-    """``, look k`` after a group-sequential verdict; an open one names its look already."""
-    return "" if str(r["verdict"]).startswith("open after look") else f", look {int(r['look'])}"
+def _look(r: Mapping) -> int | None:
+    """The look of a group-sequential verdict, None for any other (and for an open one,
+    whose verdict names its look already)."""
+    if r.get("design") != "group-sequential" or str(r["verdict"]).startswith("open after look"):
+        return None
+    return int(r["look"])
 
 
 def _seeds(r: Mapping) -> str:
@@ -66,10 +69,10 @@ def _estimate(r: Mapping) -> str:
 def cells(r: Mapping) -> dict[str, str]:
     """A verdict's table cells: what it was tested on (with the estimate), its verdict
     (the design's look; whether the two sides' CPUs differ), the seeds and the p."""
-    verdict = str(r["verdict"]) + (f" (group-sequential{_at_look(r)})"
+    look = "" if _look(r) is None else f", look {_look(r)}"
+    verdict = str(r["verdict"]) + (f" (group-sequential{look})"
                                    if r.get("design") == "group-sequential" else "")
-    return {"tested": (f"{_label(r)}, " if r.get(
-                "estimate") is not None else "") + _estimate(r),
+    return {"tested": (f"{_label(r)}, " if r.get("estimate") is not None else "") + _estimate(r),
             "verdict": verdict + (CPU_MARK if crosses(r) else ""), "seeds": _seeds(r),
             "p": md.p2(r.get("p")) if r.get("design") == "fixed" else "-"}
 
@@ -82,8 +85,7 @@ def sentence(r: Mapping) -> str:
     head = f"**{r['arm']} vs {r['baseline']}{where}** ({label})" + (
         f", {r['question']}" if r.get("question") else "")
     verdict = str(r["verdict"])
-    at = f" at look {int(r['look'])}" if r.get("design") == "group-sequential" and not \
-        verdict.startswith("open after look") else ""
+    at = "" if _look(r) is None else f" at look {_look(r)}"
     # at the cap the verdict ("not decided at 10 seeds") names the seeds already
     seeds = f" with {_seeds(r)} seeds" if _seeds(r) and r.get("status") != "at the cap" else ""
     parts = [_estimate(r)]
