@@ -45,45 +45,41 @@ def run_label(variant: str, seed) -> str:
 
 def progress_section(h: Hardcore) -> str:
     """Where every planned run stands: steps and episodes against the budget's limits."""
-    rows = [[run_label(r.variant, r.seed), r.status, _of(r.steps, r.step_limit),
-             _of(r.episodes, r.episode_limit),
-             "-" if md.missing(r.last_eval) else f"{md.num(r.last_eval)} at step "
-             f"{md.steps(r.last_eval_step)}"] for r in h.progress.itertuples()]
     if h.in_progress:
-        exported = h.exported_at or "unknown"
         intro = (f"**In progress.** These are the runs as they stood when their tables were "
-                 f"exported ({exported}); the runs continue, and this report is made again, by "
-                 "the same command, from the finished tables. A run stops at the budget's "
-                 "first limit: episodes or steps. `pending`: not started yet.")
+                 f"exported ({h.exported_at or 'unknown'}); the runs continue, and this report "
+                 "is made again, by the same command, from the finished tables. A run stops at "
+                 "the budget's first limit: episodes or steps. `pending`: not started yet.")
     else:
         intro = "Every planned run has finished."
-    return "## Progress\n\n" + intro + "\n\n" + md.table(
-        ["run", "status", "env steps", "training episodes", "last evaluation"], rows)
+    return "## Progress\n\n" + intro + "\n\n" + md.table_of([
+        ("run", lambda r: run_label(r["variant"], r["seed"])), ("status", "status"),
+        ("env steps", lambda r: _of(r["steps"], r["step_limit"])),
+        ("training episodes", lambda r: _of(r["episodes"], r["episode_limit"])),
+        ("last evaluation", lambda r: "-" if md.missing(r["last_eval"]) else
+         f"{md.num(r['last_eval'])} at step {md.steps(r['last_eval_step'])}")], h.progress)
 
 
 def references_section(h: Hardcore) -> str:
     rows = [[r.source, r.algorithm, "training, 100-episode mean" if r.measure == "training"
-             else "evaluation", md.num(r.value) + ("" if r.spread is None else f" ± {md.num(r.spread)}"),
+             else "evaluation", md.num(r.value) + ("" if r.spread is None else
+                                                  f" ± {md.num(r.spread)}"),
              "-" if r.episode is None else f"{r.episode:,}", f"{r.steps:,}", r.note]
             for r in REFERENCES]
-    sources = "\n".join(f"- `{k}`: {v}." for k, v in SOURCES.items())
-    lines = []
-    for _, r in h.milestones.iterrows():
-        name = f"**{run_label(r['variant'], r['seed'])}**"
-        if md.missing(r["train_mean_at_study_episodes"]):
-            lines.append(f"- {name} has not reached episode {STUDY_EPISODES:,} "
-                         f"({r['episodes']:,} episodes, {r['steps']:,} steps).")
-        else:
-            lines.append(f"- {name}: {TRAIN_WINDOW}-episode training mean "
-                         f"{md.num(r['train_mean_at_study_episodes'])} at episode "
-                         f"{STUDY_EPISODES:,}, after {r['step_at_study_episodes']:,} steps "
-                         "(the notebook's run: 226.1 after 749,683 steps).")
+    lines = [f"- **{run_label(r['variant'], r['seed'])}** has not reached episode "
+             f"{STUDY_EPISODES:,} ({r['episodes']:,} episodes, {r['steps']:,} steps)."
+             if md.missing(r["train_mean_at_study_episodes"]) else
+             f"- **{run_label(r['variant'], r['seed'])}**: {TRAIN_WINDOW}-episode training mean "
+             f"{md.num(r['train_mean_at_study_episodes'])} at episode {STUDY_EPISODES:,}, after "
+             f"{r['step_at_study_episodes']:,} steps (the notebook's run: 226.1 after 749,683 "
+             "steps)." for _, r in h.milestones.iterrows()]
     return ("## Against the references\n\nOne run each, not a distribution: what a run of "
             "this length reached elsewhere. The notebook's run is the FORK authors' own "
             "TD3-FORK variant (their reward shaping, replay rule and update schedule), not "
             "this harness's `td3-fork`.\n\n"
-            + md.table(["source", "algorithm", "measure", "value", "episode", "steps", "note"], rows)
-            + "\n\n" + sources + "\n\n" + "\n".join(lines))
+            + md.table(["source", "algorithm", "measure", "value", "episode", "steps", "note"],
+                       rows) + "\n\n" + "\n".join(f"- `{k}`: {v}." for k, v in SOURCES.items())
+            + "\n\n" + "\n".join(lines))
 
 
 def evidence_section(h: Hardcore) -> str:

@@ -84,9 +84,9 @@ def readme(kind: ReportKind, a, out: str | Path, plan: list[Figure],
            tables: Mapping[str, pd.DataFrame | None], source: str | Path | None = None) -> str:
     """README.md of the report ``a`` in folder ``out``; ``source`` names the tidy table it
     was made from when the folder does not hold a copy (None: it does)."""
-    out_text = md.display_path(out)
-    inputs = _inputs(kind, a)
-    flags = kind.flags(a)
+    out_text, flags = md.display_path(out), kind.flags(a)
+    inputs = ["tidy.csv", *(["episodes.csv"] if a.study.episodes is not None else []),
+              *(["meta.json"] if a.study.meta is not None else []), *kind.inputs(a)]
     args = (f"{out_text}/tidy.csv" if source is None else md.display_path(source)) + \
         f" --out {out_text}" + (f" {flags}" if flags else "")
     made = (f"the tables in this folder ({', '.join(f'`{x}`' for x in inputs)})"
@@ -101,7 +101,9 @@ def readme(kind: ReportKind, a, out: str | Path, plan: list[Figure],
         if section == WARNINGS:
             section = "## Warnings\n\n" + ("\n".join(f"- {w}" for w in a.warnings) or "None.")
         elif section == FIGURES:
-            section = figures_section(plan)
+            section = "\n\n".join(["## Figures", *(line for f in plan for line in [
+                f"### {f.title}", f.caption,
+                *([f"![{f.title}](figures/{f.file})"] if f.draw is not None else [])])])
         parts.append(section)
     written = [f"`{name}` ({NOTES[name]})" for name, t in tables.items() if t is not None]
     parts.append("## Files\n\n" + ", ".join(written) + "; floats to 6 significant digits "
@@ -111,42 +113,43 @@ def readme(kind: ReportKind, a, out: str | Path, plan: list[Figure],
     return "\n\n".join(p for p in parts if p) + "\n"
 
 
-def _inputs(kind: ReportKind, a) -> list[str]:
-    study = a.study
-    return ["tidy.csv", *(["episodes.csv"] if study.episodes is not None else []),
-            *(["meta.json"] if study.meta is not None else []), *kind.inputs(a)]
-
-
-def figures_section(plan: list[Figure]) -> str:
-    lines = ["## Figures"]
-    for f in plan:
-        lines += [f"### {f.title}", f.caption] + (
-            [f"![{f.title}](figures/{f.file})"] if f.draw is not None else [])
-    return "\n\n".join(lines)
-
-
 def write(kind: ReportKind, a, out: str | Path, *, source: str | Path | None = None,
           render_figures: bool = True, write_to: str | Path | None = None,
           say: Callable[[str], None] = lambda _line: None) -> Path:
-    """Write the report ``a`` of ``kind`` to ``out``: README.md, its tables, its figures
-    and (``source`` None) a copy of its inputs. ``write_to`` writes the files elsewhere
-    while README.md still describes ``out`` (the check's scratch folder). ``say(line)``
-    hears of each figure drawn. Returns the folder written."""
+    """Write the report ``a`` of ``kind`` to ``out``: README.md, one CSV per table (a table
+    of None removes its file, stale from an earlier report of another shape), its figures
+    (the PNGs not drawn are removed) and, ``source`` None, a copy of its inputs. ``say(line)``
+    hears of each figure drawn. Returns the folder written.
+
+    The new files are written to a hidden scratch folder inside ``out`` first and moved in
+    once all are written, so a failure on the way (a full disk) leaves ``out`` as it was.
+    ``write_to`` writes the files there instead, without the inputs, while README.md still
+    describes ``out`` (the check's scratch folder)."""
     plan, tables = kind.figures(a, Path(out)), kind.tables(a, Path(out))
     text = readme(kind, a, out, plan, tables, source)  # bad input fails before writing
     drawn = [f for f in plan if f.draw is not None] if render_figures else []
     say(f"writing {md.display_path(out)}" + (f", {len(drawn)} figures" if drawn else ""))
-    figures = {f.file: _announced(f, i, len(drawn), say) for i, f in enumerate(drawn, 1)}
-    return write_folder(out, text, tables, inputs=a.study if source is None else None,
-                        figures=figures if render_figures else None, write_to=write_to)
 
+    def announced(i: int, f: Figure) -> Callable[[Path], Path]:
+        def draw(path: Path) -> Path:
+            say(f"drawing figure {i} of {len(drawn)}: {f.file}")
+            return f.draw(path)
+        return draw
 
-def _announced(f: Figure, i: int, n: int, say: Callable[[str], None]) -> Callable:
-    def draw(path: Path) -> Path:
-        say(f"drawing figure {i} of {n}: {f.file}")
-        return f.draw(path)
-
-    return draw
+    figures = {f.file: announced(i, f) for i, f in enumerate(drawn, 1)} if render_figures else None
+    if write_to is not None:
+        return _write_files(Path(write_to), text, tables, figures)
+    out = Path(out)
+    created = prepare_folder(out, "--out")
+    try:
+        with tempfile.TemporaryDirectory(prefix=".writing-", dir=out) as scratch:
+            _move_into(_write_files(Path(scratch), text, tables, figures), out, tables, figures)
+    except BaseException:
+        remove_created(created)  # a new folder goes again; an old one is as it was
+        raise
+    if source is None:
+        copy_inputs(a.study, out)
+    return out
 
 
 def timed(progress: Callable[[str], None] | None) -> Callable[[str], None]:
@@ -238,34 +241,6 @@ def report_root(folder: str | Path, args: list[str]) -> Path | None:
 
 
 # ---- the folder's files ----------------------------------------------------------------------
-
-
-def write_folder(out: str | Path, readme: str, tables: Mapping[str, pd.DataFrame | None], *,
-                 inputs: Study | None = None,
-                 figures: Mapping[str, Callable[[Path], Path]] | None = None,
-                 write_to: str | Path | None = None) -> Path:
-    """Write a report folder: README.md, one CSV per table (a table of None removes its
-    file, stale from an earlier report of another shape), ``figures/<name>`` drawn by each
-    of ``figures`` (None: none drawn; the PNGs not drawn are removed) and, when ``inputs``
-    is given, a copy of that study's tables.
-
-    The new files are written to a hidden scratch folder inside ``out`` first and moved
-    in once all are written, so a failure on the way (a full disk) leaves ``out`` as it
-    was. ``write_to`` writes elsewhere, without the inputs."""
-    if write_to is not None:
-        return _write_files(Path(write_to), readme, tables, figures)
-    out = Path(out)
-    created = prepare_folder(out, "--out")
-    try:
-        with tempfile.TemporaryDirectory(prefix=".writing-", dir=out) as scratch:
-            staged = _write_files(Path(scratch), readme, tables, figures)
-            _move_into(staged, out, tables, figures)
-    except BaseException:
-        remove_created(created)  # a new folder goes again; an old one is as it was
-        raise
-    if inputs is not None:
-        copy_inputs(inputs, out)
-    return out
 
 
 def _write_files(target: Path, readme: str, tables: Mapping[str, pd.DataFrame | None],
