@@ -181,9 +181,9 @@ def test_the_readme_block_names_the_runs_and_what_they_cannot_tell(tmp_path):
     part = index.split("### Does BC help TD3-FORK on Hardcore?\n", 1)[1].split("\n### ", 1)[0]
     lines = [x for x in part.splitlines() if x]
     assert "**in progress**" in lines[0]
-    assert "- td3-fork seed 2: not started yet." in lines
-    assert any(x.startswith("- td3-fork seed 0 (unfinished): 2,500 steps, 250 of 1,800 episodes; "
-                            "best 100-episode training mean 300.0") for x in lines)
+    assert "| td3-fork s2 | pending | - | - | - |" in lines  # the report's progress table
+    assert any(x.startswith("| td3-fork s0 | unfinished | 2,500 of ") and "| 250 of 1,800 |" in x
+               for x in lines)
     assert any("anecdote" in x for x in lines)
 
 

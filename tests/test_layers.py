@@ -113,7 +113,7 @@ def test_the_graph_reads_the_tree_s_real_imports():
     assert "analysis.numbers.scores" in edges["analysis"]
     assert "analysis.numbers.stats" in edges["analysis.numbers.family"]  # from . import stats
     assert "analysis.numbers.claims" in edges["analysis.numbers.verdict_records"]  # from .claims
-    assert "analysis.writing.long_run_figures" in edges["analysis.writing.walker_sections"]  # in a function
+    assert "algos.config" in edges["analysis.writing.setup_section"]  # in a function
     assert "algos.cli" in edges["analysis.writing.report_kind"]
     assert "algos.evaluate" in edges["algos.tools.falls"]  # in a function
     assert "algos.tensorboard" in edges["algos.train"]  # in a function

@@ -43,8 +43,17 @@ def run_label(variant: str, seed) -> str:
     return f"{variant} s{seed}"
 
 
-def progress_section(h: Hardcore) -> str:
+def progress_table(h: Hardcore) -> str:
     """Where every planned run stands: steps and episodes against the budget's limits."""
+    return md.table_of([
+        ("run", lambda r: run_label(r["variant"], r["seed"])), ("status", "status"),
+        ("env steps", lambda r: _of(r["steps"], r["step_limit"])),
+        ("training episodes", lambda r: _of(r["episodes"], r["episode_limit"])),
+        ("last evaluation", lambda r: "-" if md.missing(r["last_eval"]) else
+         f"{md.num(r['last_eval'])} at step {md.steps(r['last_eval_step'])}")], h.progress)
+
+
+def progress_section(h: Hardcore) -> str:
     if h.in_progress:
         intro = (f"**In progress.** These are the runs as they stood when their tables were "
                  f"exported ({h.exported_at or 'unknown'}); the runs continue, and this report "
@@ -52,12 +61,7 @@ def progress_section(h: Hardcore) -> str:
                  "the budget's first limit: episodes or steps. `pending`: not started yet.")
     else:
         intro = "Every planned run has finished."
-    return "## Progress\n\n" + intro + "\n\n" + md.table_of([
-        ("run", lambda r: run_label(r["variant"], r["seed"])), ("status", "status"),
-        ("env steps", lambda r: _of(r["steps"], r["step_limit"])),
-        ("training episodes", lambda r: _of(r["episodes"], r["episode_limit"])),
-        ("last evaluation", lambda r: "-" if md.missing(r["last_eval"]) else
-         f"{md.num(r['last_eval'])} at step {md.steps(r['last_eval_step'])}")], h.progress)
+    return "## Progress\n\n" + intro + "\n\n" + progress_table(h)
 
 
 def references_section(h: Hardcore) -> str:

@@ -12,6 +12,7 @@ import pandas as pd
 from ..numbers import machines, verdict_records
 from ..numbers.intervals import IQM_MIN_RUNS
 from ..numbers.load import read_meta
+from . import hardcore_sections
 from . import markdown as md
 
 
@@ -90,8 +91,9 @@ def _study_lines(a, out: str | Path) -> list[dict]:
                                      "text": f"{folder}/figures/learning_curves_steps.png"}]
 
 
-def walker_rows(w, out: str | Path) -> pd.DataFrame:
-    """The walker report's records: its facts, README's GIF caption, the index's seeds."""
+def walker_rows(w, out: str | Path, milestones: str) -> pd.DataFrame:
+    """The walker report's records: its facts, README's GIF caption, the index's seeds (the
+    ``milestones`` table the report gives)."""
     folder, thr = Path(out).name, f"{w.threshold:g}"
     m = w.milestones
     gif = read_meta(out, "gif.json")
@@ -108,19 +110,8 @@ def walker_rows(w, out: str | Path) -> pd.DataFrame:
         f"return {gif['return']:.1f} in {gif['length']:,} steps; {learned} "
         f"([reports/{folder}/](reports/{folder}/README.md)).*"]
     lines = [f"`{w.variant}` on {w.env}, {len(m)} seeds, each run until the mean return of its "
-             f"last 100 training episodes reached {thr} ([{folder}/]({folder}/README.md)):", ""]
-    for r in m.itertuples():
-        mean = (f"100-episode training mean >= {thr} after {int(r.episodes_to_train_mean):,} "
-                f"episodes ({int(r.steps_to_train_mean):,} steps)" if bool(r.train_mean_reached)
-                else f"100-episode training mean never reached {thr} ({int(r.episodes):,} "
-                f"episodes, {int(r.steps):,} steps)")
-        episode = ("no training episode reached it" if pd.isna(r.first_episode_at_threshold)
-                   else f"first training episode >= {thr}: episode "
-                   f"{int(r.first_episode_at_threshold):,}")
-        first = ("no evaluation reached it" if pd.isna(r.first_eval_at_threshold_step) else
-                 f"first evaluation >= {thr} at step {int(r.first_eval_at_threshold_step):,}")
-        lines.append(f"- seed {r.seed}: {mean}; {episode}; {first}; best evaluation "
-                     f"{r.best_eval:.1f}.")
+             f"last 100 training episodes reached {thr} ([{folder}/]({folder}/README.md)):", "",
+             *milestones.splitlines()]
     lines += ["", "The study reports 300 first reached between training episodes 300 and 400; "
               "the report compares each seed with it and with the FORK authors' TD3-FORK."]
     return _records(w.study, *_texts("caption", caption), *_texts("line", lines),
@@ -169,22 +160,12 @@ def _in_progress(progress: pd.DataFrame) -> str:
 
 
 def _hardcore_lines(h, folder: str) -> list[str]:
-    progress, m = h.progress, h.milestones.set_index(["variant", "seed"])
     arms = " and ".join(f"`{v}`" for v in h.variants)
     lines = [f"{arms} on {h.study.tidy['env'].iloc[0]}, "
-             f"{progress['seed'].nunique()} seeds each, at the study's 1,800 episodes "
+             f"{h.progress['seed'].nunique()} seeds each, at the study's 1,800 episodes "
              f"([{folder}/]({folder}/README.md)"
-             + ("; **in progress**, as exported" if h.in_progress else "") + "):", ""]
-    for r in progress.itertuples():
-        if r.status == "pending":
-            lines.append(f"- {r.variant} seed {r.seed}: not started yet.")
-            continue
-        x = m.loc[(r.variant, r.seed)]
-        mean = ("no 100-episode training mean yet" if pd.isna(x["best_train_mean"])
-                else f"best 100-episode training mean {x['best_train_mean']:.1f}")
-        lines.append(f"- {r.variant} seed {r.seed} ({r.status}): {int(r.steps):,} steps, "
-                     f"{int(r.episodes):,} of {int(r.episode_limit):,} episodes; {mean}; last "
-                     f"evaluation {x['last_eval']:.1f}.")
+             + ("; **in progress**, as exported" if h.in_progress else "") + "):", "",
+             *hardcore_sections.progress_table(h).splitlines(), ""]
     for o in (h.falls.outcomes.itertuples() if h.falls is not None else []):
         lines.append(f"- {o.variant}, {o.actor} actors on {o.episodes} fixed courses: finished "
                      f"{o.finished_rate:.2f}, fell {o.fell_rate:.2f}, median "
