@@ -349,7 +349,7 @@ def _command(args: argparse.Namespace, argv: list[str]) -> int:
                                 f"{args.studies}")
         return sequential_sim_main(["--studies", str(args.studies), "--spending", args.spending])
     if args.command == "readme":
-        from .writing.readme_block import update_all
+        from .writing.headline import update_all
 
         stale = update_all(check=args.check)
         if not args.check:

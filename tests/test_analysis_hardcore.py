@@ -14,8 +14,8 @@ from analysis.numbers.errors import AnalysisError
 from analysis.numbers.formats import display_path
 from analysis.numbers.hardcore_analysis import analyse_hardcore
 from analysis.numbers.hardcore_falls import load_falls
+from analysis.writing.headline import render_reports_index
 from analysis.writing.long_run import check_hardcore_report, write_hardcore_report
-from analysis.writing.readme_block import render_reports_index
 from analysis.writing.report_kind import regenerate_args
 
 ENV = "BipedalWalkerHardcore-v3"

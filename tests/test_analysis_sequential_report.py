@@ -19,7 +19,7 @@ from analysis.numbers import verdict_records
 from analysis.numbers.sequential import Design, Look, boundaries, information_fraction, nominal_level
 from analysis.numbers.stats import mann_whitney_min_p
 from analysis.numbers.study_analysis import ReportOptions
-from analysis.writing import readme_block, sequential_report, verdicts
+from analysis.writing import headline, sequential_report, verdicts
 from analysis.writing.report import check_report, write_report
 from tests.sequential_fakes import FakeRunner
 
@@ -108,13 +108,13 @@ def test_the_readme_and_the_reports_index_give_each_claims_verdict_and_seeds(stu
     assert len(claim) == 1
     assert f"**Supported** at look {look} with {n} vs {n} seeds; mean difference " in claim[0]
     # README.md's table: the design's verdict and seeds, no fixed-sample p, and a note.
-    (row,) = _rows(readme_block.render_block(study))
+    (row,) = _rows(headline.render_block(study))
     assert row[3:6] == [f"supported (group-sequential, look {look})", f"{n} vs {n}", "-"]
     last = comparison["looks"][-1]  # the estimate and repeated interval of that look
     low, high = last["interval"]
     assert row[2] == (f"final return, mean difference {last['estimate']:+.1f}, repeated CI [{low:+.1f}, "
                       f"{high:+.1f}]")
-    assert "a group-sequential study's verdict is its design's" in readme_block.render_block(study)
+    assert "a group-sequential study's verdict is its design's" in headline.render_block(study)
     assert verdict_records.recorded_sequential({}, "hidden=256-256", "final_return", ENV) is None
 
 
@@ -134,7 +134,7 @@ def test_a_study_stopped_between_looks_reports_its_open_comparison_once(tmp_path
     assert " at look " not in line
     assert ("Look 2 adds 4 runs (hidden=256-256 to 5 seeds, hidden=400-300 to 5 seeds; fewer to "
             "train where another study on the same `--out` has them)") in text
-    (row,) = _rows(readme_block.render_block(tmp_path))
+    (row,) = _rows(headline.render_block(tmp_path))
     assert row[3:5] == ["open after look 1 (group-sequential)", "3 vs 3"]
     claim = [ln for ln in _section(tmp_path, "Hidden-sizes study")
              if ln.startswith("- The study's claim: **hidden=256-256 vs")]
@@ -166,7 +166,7 @@ def test_the_readme_cells_count_the_runs_with_a_score_where_fewer():
                          "looks": [{"look": 1, "n": 1, "n_baseline": 3, "estimate": -0.24,
                                     "interval": [None, None]}]}]}}
     found = verdict_records.recorded_sequential(meta, "warmup=5000", "frac_above_after", ENV)
-    cells = readme_block.verdict_cells(_record(
+    cells = headline.verdict_cells(_record(
         question="q", arm="warmup=5000", baseline="warmup=10000", score="frac_above_after",
         threshold=300.0, **found), "warmup")
     assert cells[2:5] == [
@@ -181,14 +181,14 @@ def _record(**fields):
 
 def _rows(block: str) -> list[list[str]]:
     lines = block.splitlines()
-    start = lines.index("| " + " | ".join(readme_block.HEADER) + " |") + 2
+    start = lines.index("| " + " | ".join(headline.HEADER) + " |") + 2
     return [[c.strip() for c in x.strip("|").split(" | ")] for x in lines[start:]
             if x.startswith("| ")]
 
 
 def _section(root: Path, title: str) -> list[str]:
     """The lines of a report's detail in reports/README.md."""
-    index = readme_block.render_reports_index(root)
+    index = headline.render_reports_index(root)
     return [x for x in index.split(f"### {title}\n", 1)[1].split("\n### ", 1)[0].splitlines() if x]
 
 

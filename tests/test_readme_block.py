@@ -10,7 +10,7 @@ import pandas as pd
 
 from analysis.numbers import verdict_records
 from analysis.writing import headline, verdicts
-from analysis.writing.readme_block import (
+from analysis.writing.headline import (
     BEGIN,
     HEADER,
     headlines,

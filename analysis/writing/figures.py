@@ -1,8 +1,6 @@
-"""Figures (PNG, headless): learning curves, training-episode returns, interval estimates,
-performance profiles and probability of improvement, and the style every figure shares
-(the long-run reports' own figures are in :mod:`analysis.writing.long_run_figures`). Each
-function takes a table from :mod:`analysis.numbers.tables` (or the episode or tidy table)
-and writes one PNG, returning its path."""
+"""The study report's figures (PNG, headless) and the style every figure shares: each
+function takes a table of :mod:`analysis.numbers.tables` (or the episode or tidy table) and
+writes one PNG, returning its path."""
 
 from __future__ import annotations
 
@@ -40,8 +38,8 @@ def figure_style():
 
 
 def variant_colors(variants: list[str]) -> dict[str, tuple]:
-    """One colour per variant, the same in every figure: the colour-blind safe palette
-    without its gray (kept for reference curves), or evenly spaced hues for more variants."""
+    """One colour per variant: the colour-blind palette without its gray (kept for the
+    reference curves), or evenly spaced hues for more variants."""
     palette = [c for c in sns.color_palette("colorblind") if max(c) - min(c) >= 0.05]
     if len(variants) > len(palette):
         palette = sns.color_palette("husl", n_colors=len(variants))
@@ -49,8 +47,7 @@ def variant_colors(variants: list[str]) -> dict[str, tuple]:
 
 
 def reference_style(index: int) -> tuple:
-    """(color, line style) of the index-th reference curve: black or dark gray, dashed or
-    dash-dotted, none of which a study variant uses (they are coloured and solid)."""
+    """(color, line style) of the index-th reference curve, none a variant's."""
     return (REFERENCE_GRAYS[index % len(REFERENCE_GRAYS)],
             REFERENCE_STYLES[index % len(REFERENCE_STYLES)])
 
@@ -94,8 +91,7 @@ def threshold_line(ax, threshold: float | None, low: float, high: float,
 
 def legend_below(fig, axes, *, max_columns: int = 4, title: str | None = None) -> None:
     """Lay the figure out, then put one legend (each label once) under it: anchored at the
-    figure's bottom edge, it grows downwards however many rows it has, and the tight bounding
-    box of the saved file takes it in."""
+    bottom edge, it grows downwards, and the saved file's tight bounding box takes it in."""
     fig.tight_layout()
     handles, labels = {}, []
     for ax in np.ravel(axes):
@@ -128,12 +124,9 @@ def reference_centres(reference: pd.DataFrame | None, env: str, last_step: float
     if reference is None:
         return []
     ref = reference[(reference["env"] == env) & (reference["step"] <= last_step)]
-    out = []
-    for variant, cell in ref.groupby("variant", sort=False):
-        matrix = cell.pivot(index="step", columns="seed", values="eval_return_mean")
-        out.append((variant, matrix.index, stats.iqm(matrix.to_numpy(float), axis=1),
-                    matrix.shape[1]))
-    return out
+    matrices = [(variant, cell.pivot(index="step", columns="seed", values="eval_return_mean"))
+                for variant, cell in ref.groupby("variant", sort=False)]
+    return [(v, m.index, stats.iqm(m.to_numpy(float), axis=1), m.shape[1]) for v, m in matrices]
 
 
 def curve_range(curves: pd.DataFrame, runs: pd.DataFrame, env: str,
@@ -145,8 +138,7 @@ def curve_range(curves: pd.DataFrame, runs: pd.DataFrame, env: str,
               runs.loc[runs["env"] == env, "eval_return_mean"].to_numpy(float)]
     values += [np.asarray(centre, dtype=float) for _, _, centre, _ in reference or []]
     both = np.concatenate(values)
-    both = both[np.isfinite(both)]
-    low, high = float(both.min()), float(both.max())
+    low, high = float(np.nanmin(both)), float(np.nanmax(both))
     pad = RANGE_MARGIN * (high - low) or 1.0
     return low - pad, high + pad
 
@@ -154,10 +146,8 @@ def curve_range(curves: pd.DataFrame, runs: pd.DataFrame, env: str,
 def band_beyond(curves: pd.DataFrame, env: str, low: float, high: float) -> tuple | None:
     """The band's extent when it leaves the plotted range ``[low, high]`` (None if not)."""
     cell = curves[curves["env"] == env]
-    band_low, band_high = cell["ci_low"].min(), cell["ci_high"].max()
-    if band_low < low or band_high > high:
-        return float(band_low), float(band_high)
-    return None
+    band = float(cell["ci_low"].min()), float(cell["ci_high"].max())
+    return band if band[0] < low or band[1] > high else None
 
 
 def runs_drop_out(curves: pd.DataFrame) -> bool:

@@ -15,6 +15,8 @@ from .verdicts import cells, comparability_lines, records, sentence, short_label
 
 
 def scoring_section(a: Analysis) -> str:
+    """How the runs are scored and compared: the report's own settings, with the methods in
+    brief (``analysis/README.md`` gives them in full)."""
     o, thr, n_tests = a.options, f"{a.options.threshold:g}", a.family.size
     where = ", ".join(part for part, shown in (
         ("the claims", not a.claims.empty),
@@ -22,44 +24,37 @@ def scoring_section(a: Analysis) -> str:
         ("the 2x2 effects' flags", not a.effects.empty)) if shown)
     all_means = not a.aggregates.empty and int(a.aggregates["n"].min()) and intervals.iqm_is_mean(
         int(a.aggregates["n"].max()))
+    auc = ("the mean evaluation return up to step "
+           f"{o.at_step:,} (`--at-step`), the same stretch; the other scores use the whole run"
+           if o.at_step is not None else "the mean evaluation return over all its evaluations")
     lines = [
         "## How the runs are scored and compared", "",
-        f"- **final return**: {a.scores.attrs['final_definition']} of each run" + (
-            " (`--at-step`). **AUC**: the mean evaluation return over the run's evaluations "
-            f"up to step {o.at_step:,}, the same stretch; the other scores use the whole run."
-            if o.at_step is not None
-            else ". **AUC**: the mean evaluation return over all of a run's evaluations."),
+        f"- **final return**: {a.scores.attrs['final_definition']} of each run. **AUC**: {auc}.",
         f"- **Threshold {thr}**: the first evaluation at or above it (steps and episodes); a run "
-        "that never gets there is censored at its last step and shown as not reached. After "
-        f"that first evaluation: the fraction of later evaluations still >= {thr}, and the "
-        "largest drop below the running best. **Episodes to a 100-episode training mean of "
-        f"{thr}**: from the training episodes, censored likewise.",
-        "- **IQM**: the interquartile mean (`scipy.stats.trim_mean(x, 0.25)`), which cuts "
-        "floor(n/4) runs from each end: robust to an outlier seed from 4 runs on. **Below 4 runs "
-        "it cuts nothing and is the plain mean, no more robust than it**; this report then "
-        "calls it the mean"
+        "that never gets there is censored at its last step (not reached). After it: the "
+        f"fraction of later evaluations still >= {thr}, and the largest drop below the running "
+        f"best. **Episodes to a 100-episode training mean of {thr}**: likewise, from the "
+        "training episodes.",
+        "- **IQM**: the interquartile mean, robust to an outlier seed from 4 runs on. **Below 4 "
+        "runs it cuts nothing and is the plain mean**; this report then calls it the mean"
         + (" (every group here has fewer than 4 seeds)." if all_means else "."),
-        "- **95% CIs** that keep their coverage at 3 to 10 seeds (simulated in "
-        "`analysis/README.md`): Student's t for a mean; for an IQM of 4 or more runs, "
-        "Tukey-McLaughlin's t interval from the winsorized variance; for a median, the "
-        "distribution-free interval between two order statistics, which needs at least 6 "
-        "runs (n/a below). Differences from the baseline: Welch's interval for means, Yuen's "
-        "for IQMs. All-envs rows pool the runs (the mean's CI stratified over envs)."]
+        "- **95% CIs**: Student's t for a mean, Tukey-McLaughlin's for an IQM of 4 or more runs, "
+        "for a median the distribution-free interval between two order statistics (from 6 "
+        "runs; n/a below); for differences from the baseline Welch's (means) and Yuen's "
+        "(IQMs). They keep their coverage at 3 to 10 seeds (`analysis/README.md`). All-envs "
+        "rows pool the runs (the mean's CI stratified over envs)."]
     if n_tests:  # with no test (report.no_test_reason) there is nothing to compare
         lines += [
-            f"- **Comparisons** against the baseline `{a.baseline}`: two-sided Welch's t-test "
-            "(Colas et al. 2019); Mann-Whitney U, exact (every split of the runs, ties at their "
-            "midranks), where its group sizes let it reach 0.05 (else its smallest possible p "
-            "is given); Hedges' g; probability of improvement P(variant run > baseline run), "
-            f"ties 1/2, with a percentile bootstrap CI from {tables.POI_MIN_RUNS} seeds per group "
-            "(n/a below, where it undercovers); seeds needed: the smallest number of seeds per "
-            "group for a two-sample t-test to have 80% power against an effect of size |g| "
-            f"(noncentral t) at {stats.ALPHA:g} / {n_tests}, the level Holm's correction asks "
-            "of the smallest p.",
+            f"- **Comparisons** against the baseline `{a.baseline}`: two-sided Welch's t-test; "
+            "exact Mann-Whitney U where its group sizes let it reach 0.05 (else its smallest "
+            "possible p); Hedges' g; P(variant run > baseline run), ties 1/2, with a percentile "
+            f"bootstrap CI from {tables.POI_MIN_RUNS} seeds per group (n/a below); seeds needed: "
+            "the fewest per group for a t-test to have 80% power against |g| at "
+            f"{stats.ALPHA:g} / {n_tests}, Holm's level for the smallest p.",
             f"- **One family of tests**: every verdict in this report ({where}) comes from one "
-            f"Holm-Bonferroni correction over {a.family.describe()}. A test that appears in "
-            "two places is one test, with one corrected p and one verdict. The Mann-Whitney "
-            "p-values describe: they are not corrected and carry no verdict."]
+            f"Holm-Bonferroni correction over {a.family.describe()}; a test in two places is "
+            "one test, with one corrected p and one verdict. The Mann-Whitney p-values "
+            "describe: they are not corrected and carry no verdict."]
     return "\n".join(lines)
 
 
