@@ -182,7 +182,8 @@ def plot_learning_curves(curves: pd.DataFrame, path: str | Path, *, x: str = "st
             in_env = curves[curves["env"] == env]
             last = in_env[x].max()
             refs = reference_centres(reference, env, last) if x == "step" else []
-            for (variant, _), run in runs[runs["env"] == env].groupby(["variant", "seed"], sort=False):
+            for (variant, _), run in runs[runs["env"] == env].groupby(["variant", "seed"],
+                                                                      sort=False):
                 ax.plot(run[x], run["eval_return_mean"], color=colors[variant], lw=0.7, alpha=0.45)
             for variant, cell in in_env.groupby("variant", sort=False):
                 _centre_line(ax, cell, x, colors[variant], variant)
@@ -379,7 +380,8 @@ def plot_probability_of_improvement(comparisons: pd.DataFrame, path: str | Path,
                     continue
                 row = cell.iloc[0]
                 value = row["prob_improvement"]
-                _estimate(ax, y, value, row["poi_ci_low"], row["poi_ci_high"], colors[variant], 0.5)
+                _estimate(ax, y, value, row["poi_ci_low"], row["poi_ci_high"], colors[variant],
+                          0.5)
                 ax.annotate(f"{value:.2f}", (value, y), xytext=(6 if value < 0.85 else -6, 7),
                             textcoords="offset points", ha="left" if value < 0.85 else "right",
                             fontsize=8)
@@ -388,6 +390,7 @@ def plot_probability_of_improvement(comparisons: pd.DataFrame, path: str | Path,
             ax.set_xticks([0, 0.25, 0.5, 0.75, 1])
             _variant_rows(ax, variants)
             ax.set_title(env, fontsize=10)
-            ax.set_xlabel(f"P(a run of the variant beats a {baseline} run)\non {label}", fontsize=9)
+            ax.set_xlabel(f"P(a run of the variant beats a {baseline} run)\non {label}",
+                          fontsize=9)
         fig.tight_layout()
         return save_figure(fig, path)

@@ -70,20 +70,14 @@ def references_section(h: Hardcore) -> str:
                                                   f" ± {md.num(r.spread)}"),
              "-" if r.episode is None else f"{r.episode:,}", f"{r.steps:,}", r.note]
             for r in REFERENCES]
-    lines = [f"- **{run_label(r['variant'], r['seed'])}** has not reached episode "
-             f"{STUDY_EPISODES:,} ({r['episodes']:,} episodes, {r['steps']:,} steps)."
-             if md.missing(r["train_mean_at_study_episodes"]) else
-             f"- **{run_label(r['variant'], r['seed'])}**: {TRAIN_WINDOW}-episode training mean "
-             f"{md.num(r['train_mean_at_study_episodes'])} at episode {STUDY_EPISODES:,}, after "
-             f"{r['step_at_study_episodes']:,} steps (the notebook's run: 226.1 after 749,683 "
-             "steps)." for _, r in h.milestones.iterrows()]
     return ("## Against the references\n\nOne run each, not a distribution: what a run of "
             "this length reached elsewhere. The notebook's run is the FORK authors' own "
             "TD3-FORK variant (their reward shaping, replay rule and update schedule), not "
-            "this harness's `td3-fork`.\n\n"
+            "this harness's `td3-fork`. Each run's own training mean at episode "
+            f"{STUDY_EPISODES:,}, and the step it came at, is the milestones' row of that name "
+            "(the notebook's run: 226.1 after 749,683 steps).\n\n"
             + md.table(["source", "algorithm", "measure", "value", "episode", "steps", "note"],
-                       rows) + "\n\n" + "\n".join(f"- `{k}`: {v}." for k, v in SOURCES.items())
-            + "\n\n" + "\n".join(lines))
+                       rows) + "\n\n" + "\n".join(f"- `{k}`: {v}." for k, v in SOURCES.items()))
 
 
 def evidence_section(h: Hardcore) -> str:
@@ -107,7 +101,7 @@ def evidence_section(h: Hardcore) -> str:
     )
     if h.in_progress:
         caveat += " While the runs are in progress the scores are those of the runs so far."
-    return "## What two runs per arm can tell\n\n" + text + "\n\n" + "\n".join(lines) + "\n\n" + caveat
+    return "\n\n".join(["## What two runs per arm can tell", text, "\n".join(lines), caveat])
 
 
 def _not_shown(measure: str, data_max: dict) -> str:

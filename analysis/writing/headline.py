@@ -85,7 +85,8 @@ def _bench_line(bench: dict | None) -> str:
             + ", ".join(f"{v['variant']} {v['steps_per_sec']:.1f}" for v in variants)
             + f" ({floor[0]}-{floor[-1]}% of the compute floor")
     if c := bench.get("concurrency"):
-        line += f"; {c['n_trials']} concurrent Ray Tune trials: {c['speedup']:.2f}x the steps/s of one"
+        line += (f"; {c['n_trials']} concurrent Ray Tune trials: {c['speedup']:.2f}x the steps/s "
+                 "of one")
     return line + "; [reports/bench/](reports/bench/README.md))."
 
 
@@ -93,8 +94,8 @@ def _bench_lines(bench: dict | None) -> list[str]:
     if bench is None:
         return ["No benchmark yet (`make bench`)."]
     m = bench["machine"]
-    lines = [f"`{bench['command'].strip()}` on {m['cores']} cores ({m['cpu']}, torch {m['torch']}, "
-             f"commit {m['commit']}; [bench/](bench/README.md)):", "", *md.table_of([
+    lines = [f"`{bench['command'].strip()}` on {m['cores']} cores ({m['cpu']}, torch "
+             f"{m['torch']}, commit {m['commit']}; [bench/](bench/README.md)):", "", *md.table_of([
                  ("variant", "variant"), ("env steps/s", lambda v: f"{v['steps_per_sec']:.1f}"),
                  ("ms per update", lambda v: f"{v['ms_per_update']:.2f}"),
                  ("floor ms per step", lambda v: f"{v['floor_ms']:.2f}"),
@@ -121,7 +122,8 @@ def _cpu_lines(records: list[tuple[str, object]]) -> list[str]:
 
 def render_block(root: Path = ROOT) -> str:
     found = headlines(root)
-    records = sorted(((name, r) for name, h in found.items() for r in verdicts.records(h, "verdict")),
+    records = sorted(((name, r) for name, h in found.items()
+                      for r in verdicts.records(h, "verdict")),
                      key=lambda x: WHOSE.get(x[1]["whose"], 3))
     rows = [verdict_cells(r, name) for name, r in records]
     table = (md.table(HEADER, rows).splitlines() if rows
@@ -173,7 +175,8 @@ def render_reports_index(root: Path = ROOT) -> str:
 
 def _split(text: str) -> tuple[str, str]:
     if BEGIN not in text or END not in text:
-        raise AnalysisError(f"README.md has no generated block; add the lines {BEGIN!r} and {END!r}")
+        raise AnalysisError(f"README.md has no generated block; add the lines {BEGIN!r} and "
+                            f"{END!r}")
     head, rest = text.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
     return head, tail

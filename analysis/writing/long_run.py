@@ -150,12 +150,11 @@ def _stop_text(x) -> str:
     target = float(overrides.get("target_return"))
     several = len(stopped) > 1
     return (f"\n\n**Seed{'s' if several else ''} {seeds} {'were' if several else 'was'} "
-            f"stopped by the target rule**: a run ends at the first training episode at which "
-            f"its {window}-episode training mean reaches {target:g}. Nothing after the stop "
-            "was observed, so every milestone that needs later episodes is censored at the "
-            f"stop: a streak still running then, {STUDY_STREAK} consecutive episodes of "
-            f"{x.threshold:g}+ (the study reports them from episode {STUDY_STREAK_FROM}), and "
-            "any collapse after solving.")
+            "stopped by the target rule**: a run ends at the first training episode at which its "
+            f"{window}-episode training mean reaches {target:g}, so every milestone that needs "
+            "later episodes is censored at the stop: a streak still running then, "
+            f"{STUDY_STREAK} consecutive episodes of {x.threshold:g}+ (the study reports them "
+            f"from episode {STUDY_STREAK_FROM}), and any collapse after solving.")
 
 
 # ---- the walker report: each seed against the study and the FORK authors, the same config
@@ -281,7 +280,8 @@ def _walker_flags(w: Walker) -> str:
     flags = ReportOptions(threshold=w.threshold, env_threshold=default_threshold([w.env]),
                           reference=w.reference_option).flags()
     if w.same_config_option is not None:
-        flags = (flags + " " if flags else "") + f"--same-config {md.display_path(w.same_config_option)}"
+        flags = ((flags + " " if flags else "")
+                 + f"--same-config {md.display_path(w.same_config_option)}")
     return flags
 
 
@@ -318,12 +318,11 @@ check_walker_report = kind.checker(write_walker_report)
 # ---- the Hardcore report ---------------------------------------------------------------------
 
 
-def _question(_h: Hardcore) -> str:
-    return (f'## The question\n\nThe study ("{STUDY_NAME}") reports on {ENV} that {STUDY_CLAIM}, '
-            f"from one run per variant of {STUDY_EPISODES:,} training episodes. This report runs "
-            "this harness's two arms at the study's budget (paper: "
-            f"{STUDY_EPISODES:,} episodes or 3M steps, whichever comes first) and asks where each "
-            "one's walkers fall.")
+QUESTION = (f'## The question\n\nThe study ("{STUDY_NAME}") reports on {ENV} that '
+            f"{STUDY_CLAIM}, from one run per variant of {STUDY_EPISODES:,} training episodes. "
+            "This report runs this harness's two arms at the study's budget (paper: "
+            f"{STUDY_EPISODES:,} episodes or 3M steps, whichever comes first) and asks where "
+            "each one's walkers fall.")
 
 
 def _hardcore_tables(h: Hardcore, out: Path) -> dict[str, pd.DataFrame | None]:
@@ -342,7 +341,7 @@ HARDCORE = kind.ReportKind(
     title=lambda h: "Hardcore: does BC help TD3-FORK? " + " vs ".join(
         f"`{v}`" for v in h.variants) + f" on {ENV}" + (" (in progress)" if h.in_progress else ""),
     sections=lambda h, out: [
-        _question(h), hardcore.progress_section(h), setup_section(h.study, h.variants[0]),
+        QUESTION, hardcore.progress_section(h), setup_section(h.study, h.variants[0]),
         kind.WARNINGS, milestones_section(h), hardcore.references_section(h),
         hardcore.falls_section(h), hardcore.gif_section(h, out), hardcore.evidence_section(h),
         kind.FIGURES],

@@ -90,7 +90,8 @@ def plot_walker_training(episodes: pd.DataFrame, path: Path, threshold: float) -
     the episodes where it first scored 300 and where its 100-episode streak began."""
     def marks(ax, _axis, limit):
         low, high = STUDY_FIRST_EPISODES
-        ax.axvspan(low, high, color="0.6", alpha=0.18, lw=0, label=f"study: {STUDY_SCORE:g} reached")
+        ax.axvspan(low, high, color="0.6", alpha=0.18, lw=0,
+                   label=f"study: {STUDY_SCORE:g} reached")
         if STUDY_STREAK_FROM <= limit / 1.02:  # a mark past our data would compare with nothing
             ax.axvline(STUDY_STREAK_FROM, color="0.3", lw=1.0, ls="--",
                        label=f"study: {STUDY_STREAK} × {STUDY_SCORE:g}+ from here")

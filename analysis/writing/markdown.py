@@ -72,7 +72,7 @@ def table_of(columns: list[tuple[str, Callable | str]], rows: Iterable | pd.Data
 
 
 def with_ci(r, name: str, digits: int = 1, sign: bool = False) -> str:
-    """``r[name]`` with its interval ``r[name_ci_low]``, ``r[name_ci_high]``: ``12.3 [4.5, 6.7]``."""
+    """``r[name]`` with its interval ``r[name_ci_low]``-``r[name_ci_high]``: ``1.2 [0.5, 3.4]``."""
     return (f"{num(r[name], digits, sign)} "
             f"{ci(r[f'{name}_ci_low'], r[f'{name}_ci_high'], digits, sign)}")
 

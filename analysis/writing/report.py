@@ -42,7 +42,8 @@ def no_test_reason(a: Analysis) -> str | None:
         return None
     variants = list(pd.unique(a.scores["variant"]))
     if len(variants) < 2:
-        return f"the study has one variant (`{variants[0]}`), so there is nothing to compare it with"
+        return (f"the study has one variant (`{variants[0]}`), so there is nothing to compare it "
+                "with")
     if a.comparisons.empty:
         return f"no other variant shares an env with the baseline `{a.baseline}`"
     if (a.scores.groupby(["variant", "env"]).size() < 2).all():

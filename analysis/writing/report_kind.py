@@ -107,9 +107,8 @@ def readme(kind: ReportKind, a, out: str | Path, plan: list[Figure],
         parts.append(section)
     written = [f"`{name}` ({NOTES[name]})" for name, t in tables.items() if t is not None]
     parts.append("## Files\n\n" + ", ".join(written) + "; floats to 6 significant digits "
-                 "(columns in `analysis/README.md`)" + (
-                     f". The inputs: {', '.join(f'`{x}`' for x in inputs)}" if source is None
-                     else "") + "; and `figures/`.")
+                 "(columns in `analysis/README.md`)"
+                 + ("; the inputs named above" if source is None else "") + "; and `figures/`.")
     return "\n\n".join(p for p in parts if p) + "\n"
 
 

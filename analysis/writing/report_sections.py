@@ -91,8 +91,9 @@ def comparisons_section(a: Analysis) -> str:
         return f"n/a (min {md.p_value(r['p_mwu_min'])})"
 
     def poi(r) -> str:
-        return md.num(r["prob_improvement"], 2) + (
-            "" if md.missing(r["poi_ci_low"]) else " " + md.ci(r["poi_ci_low"], r["poi_ci_high"], 2))
+        if md.missing(r["poi_ci_low"]):
+            return md.num(r["prob_improvement"], 2)
+        return f"{md.num(r['prob_improvement'], 2)} {md.ci(r['poi_ci_low'], r['poi_ci_high'], 2)}"
 
     columns = [
         ("env", "env"), ("score", lambda r: short_label(r["metric"], a.scores)),

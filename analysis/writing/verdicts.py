@@ -112,7 +112,7 @@ def _lean(r: Mapping) -> str:
             or not r.get("estimate") or str(r.get("verdict")).startswith("equivalent"):
         return ""
     same = (r["estimate"] > 0) == (r["direction"] > 0)
-    return " The estimate points the claimed way." if same else " The estimate points the other way."
+    return f" The estimate points {'the claimed' if same else 'the other'} way."
 
 
 def _cpus(r: Mapping) -> str:
