@@ -1,8 +1,6 @@
-"""The Hardcore report's own sections, written from
-:class:`analysis.numbers.hardcore_analysis.Hardcore`: progress, the references, where each
-arm fails on the fall evaluation (``python -m algos.tools.falls``: how the episodes ended per arm,
-the falls per obstacle reached, per run, the run time), the walkers, what two runs per arm
-can tell, and the figures."""
+"""The Hardcore report's own sections, from :class:`analysis.numbers.hardcore_analysis.Hardcore`:
+progress, the references, where each arm fails on the fall evaluation (``python -m
+algos.tools.falls``), the walkers, what two runs per arm can tell, and the figures."""
 
 from __future__ import annotations
 

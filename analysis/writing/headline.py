@@ -1,11 +1,8 @@
-"""The headline: ``headline.csv``, what a report says in one place, written with it (one
-record per row by ``kind``: ``fact``, ``verdict``, ``caption``, ``line`` or ``figure``; its
-columns: ``analysis/README.md``), and README.md's headline and reports/README.md, made from
-the committed reports' ``headline.csv`` files alone (the benchmark's ``bench.json``) and
-the index's text, ``reports_index.md`` beside this module. ``python -m analysis readme``
-rewrites the block between the two markers below in README.md and writes reports/README.md;
-``--check`` exits 1 when either differs (a test runs it), so no number in them is typed by
-hand."""
+"""The headline: ``headline.csv``, what a report says in one place (a record per row by
+``kind``: ``fact``, ``verdict``, ``caption``, ``line``, ``figure``; columns in
+``analysis/README.md``), and what ``python -m analysis readme`` makes of the committed ones
+alone (with ``bench.json`` and ``reports_index.md``): README.md's block between the markers
+below and reports/README.md, so no number in them is typed by hand."""
 
 from __future__ import annotations
 

@@ -1,11 +1,8 @@
-"""The long-run reports, one kind of :mod:`analysis.writing.report_kind` for two reports of
-a few long runs, their milestones per run and what they compare with: ``python -m analysis
-walker`` (one variant on BipedalWalker, each seed trained until its 100-episode training
-mean reaches a target: when it learned to walk, against the study and the FORK authors)
-and ``python -m analysis hardcore`` (does BC help TD3-FORK on BipedalWalkerHardcore-v3?
-Two arms at the study's budget, in progress while the runs train, with the fall evaluation
-of ``python -m algos.tools.falls`` found in the report folder). The only typed-in numbers
-are the studies' claims and the published references."""
+"""The long-run reports, one kind of :mod:`analysis.writing.report_kind` for a few long runs,
+their milestones and what they compare with: ``python -m analysis walker`` (when each seed
+learned to walk, against the study and the FORK authors) and ``python -m analysis hardcore``
+(does BC help TD3-FORK on Hardcore? with the fall evaluation found in the report folder).
+The only typed-in numbers are the studies' claims and the published references."""
 
 from __future__ import annotations
 

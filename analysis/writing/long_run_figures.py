@@ -1,8 +1,6 @@
-"""The long-run reports' figures (walker and Hardcore): each run's training episodes and
-evaluations, against episodes (and for Hardcore against steps too), with the marks of what
-they compare with; and where the Hardcore walkers end on the fall courses. Runs are drawn
-one by one (a few per arm are too few for a band): one colour per arm, lighter for later
-seeds; every reference is black or gray."""
+"""The long-run reports' figures: each run's training episodes and evaluations (a few runs
+per arm are too few for a band: one colour per arm, lighter for later seeds) with the marks
+of what they compare with, every reference black or gray; where the Hardcore walkers end."""
 
 from __future__ import annotations
 

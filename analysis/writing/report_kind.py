@@ -1,14 +1,9 @@
 """The skeleton every report shares. A report kind is (analyse, sections, tables, figures):
 from those this module writes the folder (README.md with its title, the lines that
-regenerate and check it, Warnings, Figures and Files; one CSV per table; the figures; a
-copy of the inputs, so that the folder regenerates from itself) and checks a committed
-folder against a fresh regeneration byte for byte.
-
-Each report is deterministic: the same tables and options give byte-identical README.md
-and CSVs (fixed bootstrap seeds, data-driven orders, floats rounded to 6 significant
-digits, nothing about when or where the report itself was made). Its README's regenerate
-line is the one record of how it is made: ``python -m analysis regenerate`` reads it back.
-"""
+regenerate and check it, Warnings, Figures and Files; one CSV per table; the figures; a copy
+of the inputs) and checks a committed folder against a fresh regeneration byte for byte: the
+same tables and options give the same README.md and CSVs. The README's regenerate line is
+the one record of how a report is made: ``python -m analysis regenerate`` reads it back."""
 
 from __future__ import annotations
 
