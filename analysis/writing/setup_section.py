@@ -135,10 +135,11 @@ def _run_time_rows(study: Study) -> list[list[str]]:
     imported = {run for run in known for entry in meta.get("external") or []
                 if run.split("/")[0] in entry.get("variants", [])
                 and run.split("/")[1] in entry.get("envs", [])}
-    groups = {"trained by this study": [t for r, t in known.items()
-                                        if r not in reused | imported],
-              "reused from earlier results": [t for r, t in known.items() if r in reused],
-              "imported": [t for r, t in known.items() if r in imported and r not in reused]}
+    groups = {name: [] for name in ("trained by this study", "reused from earlier results",
+                                    "imported")}
+    for run, t in known.items():
+        groups["reused from earlier results" if run in reused else "imported" if run in imported
+               else "trained by this study"].append(t)
     total = sum(known.values())
     text = (f"{_duration(total)} over {_runs(len(known))} ({_duration(total / len(known))} per "
             "run; each run's own training and evaluation time, `wall_time_s`)")
