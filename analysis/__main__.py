@@ -321,7 +321,7 @@ def _command(args: argparse.Namespace, argv: list[str]) -> int:
         print(f"wrote {npz} and {js}")
         return 0
     if args.command == "regenerate":
-        from .writing.regenerate import report_args, report_root
+        from .writing.report_kind import report_args, report_root
 
         folder = _report_folder(args.report)
         rerun = report_args(folder, check=args.check)
@@ -349,7 +349,7 @@ def _command(args: argparse.Namespace, argv: list[str]) -> int:
                                 f"{args.studies}")
         return sequential_sim_main(["--studies", str(args.studies), "--spending", args.spending])
     if args.command == "readme":
-        from .writing.readme_block import update_all
+        from .writing.headline import update_all
 
         stale = update_all(check=args.check)
         if not args.check:

@@ -151,7 +151,7 @@ def test_a_discussion_written_beside_the_report_is_its_own_section(study, tmp_pa
     text = (out / "README.md").read_text()
     section = text.split("## What the arms say", 1)[1].split("\n## ", 1)[0]
     assert "The weaker clone term reads as the clone term's weight." in section
-    assert "`discussion.md`" in text.split("## Files", 1)[1]  # an input of the report
+    assert "`discussion.md`" in text.split("\n## ", 1)[0]  # an input the report names
     assert _regenerates(out)
     (out / "discussion.md").unlink()
     write_report(study, out, OPTIONS, render_figures=False)

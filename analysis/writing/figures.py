@@ -1,8 +1,6 @@
-"""Figures (PNG, headless): learning curves, training-episode returns, interval estimates,
-performance profiles and probability of improvement, and the style every figure shares
-(the long-run reports' own figures are in :mod:`analysis.writing.long_run_figures`). Each
-function takes a table from :mod:`analysis.numbers.tables` (or the episode or tidy table)
-and writes one PNG, returning its path."""
+"""The study report's figures (PNG, headless) and the style every figure shares: each
+function takes a table of :mod:`analysis.numbers.tables` (or the episode or tidy table) and
+writes one PNG, returning its path."""
 
 from __future__ import annotations
 
@@ -20,6 +18,7 @@ import seaborn as sns  # noqa: E402
 from matplotlib.ticker import FuncFormatter, MaxNLocator  # noqa: E402
 
 from ..numbers import intervals, stats  # noqa: E402
+from ..numbers.verdict_records import center  # noqa: E402
 
 DPI = 110
 PANEL = (5.2, 3.6)  # inches per panel
@@ -38,39 +37,19 @@ def figure_style():
         yield
 
 
-def _is_gray(color) -> bool:
-    return max(color[:3]) - min(color[:3]) < 0.05
-
-
 def variant_colors(variants: list[str]) -> dict[str, tuple]:
-    """One colour per variant, the same in every figure: the colour-blind safe palette
-    without its gray (kept for reference curves), or evenly spaced hues for more variants."""
-    palette = [c for c in sns.color_palette("colorblind") if not _is_gray(c)]
+    """One colour per variant: the colour-blind palette without its gray (kept for the
+    reference curves), or evenly spaced hues for more variants."""
+    palette = [c for c in sns.color_palette("colorblind") if max(c) - min(c) >= 0.05]
     if len(variants) > len(palette):
         palette = sns.color_palette("husl", n_colors=len(variants))
     return {v: palette[i] for i, v in enumerate(variants)}
 
 
 def reference_style(index: int) -> tuple:
-    """(color, line style) of the index-th reference curve: black or dark gray, dashed or
-    dash-dotted, none of which a study variant uses (they are coloured and solid)."""
-    return REFERENCE_GRAYS[index % len(REFERENCE_GRAYS)], REFERENCE_STYLES[index % len(REFERENCE_STYLES)]
-
-
-def seed_colors(seeds) -> dict:
-    """One colour per seed, in seed order: the same in every figure of one study."""
-    seeds = sorted(seeds)
-    return dict(zip(seeds, sns.color_palette("husl", n_colors=len(seeds)), strict=True))
-
-
-def episode_axis(ax) -> None:
-    """Whole episodes only on an episode axis."""
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-
-
-def center_label(n: int) -> str:
-    """What a curve's centre is with ``n`` seeds: the IQM, or the mean it equals below 4."""
-    return "mean" if intervals.iqm_is_mean(n) else "IQM"
+    """(color, line style) of the index-th reference curve, none a variant's."""
+    return (REFERENCE_GRAYS[index % len(REFERENCE_GRAYS)],
+            REFERENCE_STYLES[index % len(REFERENCE_STYLES)])
 
 
 def steps_label(value: float, _pos=None) -> str:
@@ -81,9 +60,12 @@ def steps_label(value: float, _pos=None) -> str:
     return f"{value:g}"
 
 
-def steps_axis(ax) -> None:
-    """Label the x axis in steps as 50k, 1M."""
-    ax.xaxis.set_major_formatter(FuncFormatter(steps_label))
+def x_axis(ax, x: str) -> None:
+    """Label an x axis of steps as 50k, 1M; one of episodes in whole episodes only."""
+    if x == "step":
+        ax.xaxis.set_major_formatter(FuncFormatter(steps_label))
+    else:
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
 
 
 def save_figure(fig, path: str | Path) -> Path:
@@ -95,27 +77,21 @@ def save_figure(fig, path: str | Path) -> Path:
     return path
 
 
-def threshold_line(ax, threshold: float | None, low: float, high: float) -> None:
+def threshold_line(ax, threshold: float | None, low: float, high: float,
+                   labelled: bool = True) -> None:
+    """The threshold dotted (its value written at the right edge where ``labelled``)."""
     # Only where the threshold is inside the plotted range (300 means nothing on Pendulum).
     if threshold is not None and low <= threshold <= high + 0.1 * (high - low):
         ax.axhline(threshold, color="0.35", lw=0.9, ls=":", zorder=1)
-        ax.annotate(
-            f"{threshold:g}",
-            (1.0, threshold),
-            xycoords=("axes fraction", "data"),
-            xytext=(2, 0),
-            textcoords="offset points",
-            va="center",
-            fontsize=8,
-            color="0.35",
-            annotation_clip=False,
-        )
+        if labelled:
+            ax.annotate(f"{threshold:g}", (1.0, threshold), xycoords=("axes fraction", "data"),
+                        xytext=(2, 0), textcoords="offset points", va="center", fontsize=8,
+                        color="0.35", annotation_clip=False)
 
 
 def legend_below(fig, axes, *, max_columns: int = 4, title: str | None = None) -> None:
     """Lay the figure out, then put one legend (each label once) under it: anchored at the
-    figure's bottom edge, it grows downwards however many rows it has, and the tight bounding
-    box of the saved file takes it in."""
+    bottom edge, it grows downwards, and the saved file's tight bounding box takes it in."""
     fig.tight_layout()
     handles, labels = {}, []
     for ax in np.ravel(axes):
@@ -124,27 +100,22 @@ def legend_below(fig, axes, *, max_columns: int = 4, title: str | None = None) -
                 handles[lab] = h
                 labels.append(lab)
     if labels:
-        fig.legend(
-            [handles[lab] for lab in labels],
-            labels,
-            loc="upper center",
-            # At most two columns per panel: a one-panel figure stays as wide as its panel.
-            ncol=min(len(labels), max_columns, 2 * np.size(axes)),
-            frameon=False,
-            title=title,
-            bbox_to_anchor=(0.5, 0.0),
-        )
+        # At most two columns per panel: a one-panel figure stays as wide as its panel.
+        fig.legend([handles[lab] for lab in labels], labels, loc="upper center",
+                   ncol=min(len(labels), max_columns, 2 * np.size(axes)), frameon=False,
+                   title=title, bbox_to_anchor=(0.5, 0.0))
 
 
 RANGE_MARGIN = 0.05  # of the data's span, either side of a learning-curve panel
 
 
-def run_points(tidy: pd.DataFrame, x: str) -> pd.DataFrame:
+def run_points(tidy: pd.DataFrame | None, x: str) -> pd.DataFrame:
     """Each run's evaluations against ``x`` (``"step"`` or ``"episode"``, rows without an
     episode count left out): env, variant, seed, ``x``, eval_return_mean, in run order."""
-    rows = tidy.dropna(subset=[x]) if x in tidy else tidy.iloc[0:0]
     columns = ["env", "variant", "seed", x, "eval_return_mean"]
-    return rows[columns].sort_values(["env", "variant", "seed", x], kind="mergesort")
+    if tidy is None or x not in tidy:
+        return pd.DataFrame(columns=columns)
+    return tidy.dropna(subset=[x])[columns].sort_values(columns[:4], kind="mergesort")
 
 
 def reference_centres(reference: pd.DataFrame | None, env: str, last_step: float) -> list:
@@ -153,12 +124,9 @@ def reference_centres(reference: pd.DataFrame | None, env: str, last_step: float
     if reference is None:
         return []
     ref = reference[(reference["env"] == env) & (reference["step"] <= last_step)]
-    out = []
-    for variant, cell in ref.groupby("variant", sort=False):
-        matrix = cell.pivot(index="step", columns="seed", values="eval_return_mean")
-        out.append((variant, matrix.index, stats.iqm(matrix.to_numpy(float), axis=1),
-                    matrix.shape[1]))
-    return out
+    matrices = [(variant, cell.pivot(index="step", columns="seed", values="eval_return_mean"))
+                for variant, cell in ref.groupby("variant", sort=False)]
+    return [(v, m.index, stats.iqm(m.to_numpy(float), axis=1), m.shape[1]) for v, m in matrices]
 
 
 def curve_range(curves: pd.DataFrame, runs: pd.DataFrame, env: str,
@@ -170,8 +138,7 @@ def curve_range(curves: pd.DataFrame, runs: pd.DataFrame, env: str,
               runs.loc[runs["env"] == env, "eval_return_mean"].to_numpy(float)]
     values += [np.asarray(centre, dtype=float) for _, _, centre, _ in reference or []]
     both = np.concatenate(values)
-    both = both[np.isfinite(both)]
-    low, high = float(both.min()), float(both.max())
+    low, high = float(np.nanmin(both)), float(np.nanmax(both))
     pad = RANGE_MARGIN * (high - low) or 1.0
     return low - pad, high + pad
 
@@ -179,10 +146,8 @@ def curve_range(curves: pd.DataFrame, runs: pd.DataFrame, env: str,
 def band_beyond(curves: pd.DataFrame, env: str, low: float, high: float) -> tuple | None:
     """The band's extent when it leaves the plotted range ``[low, high]`` (None if not)."""
     cell = curves[curves["env"] == env]
-    band_low, band_high = cell["ci_low"].min(), cell["ci_high"].max()
-    if band_low < low or band_high > high:
-        return float(band_low), float(band_high)
-    return None
+    band = float(cell["ci_low"].min()), float(cell["ci_high"].max())
+    return band if band[0] < low or band[1] > high else None
 
 
 def runs_drop_out(curves: pd.DataFrame) -> bool:
@@ -190,16 +155,10 @@ def runs_drop_out(curves: pd.DataFrame) -> bool:
     return bool((curves.groupby(["env", "variant"])["n"].nunique() > 1).any())
 
 
-def plot_learning_curves(
-    curves: pd.DataFrame,
-    path: str | Path,
-    *,
-    x: str = "step",
-    tidy: pd.DataFrame | None = None,
-    reference: pd.DataFrame | None = None,
-    threshold: float | None = None,
-    mark_step: int | None = None,
-) -> Path:
+def plot_learning_curves(curves: pd.DataFrame, path: str | Path, *, x: str = "step",
+                         tidy: pd.DataFrame | None = None,
+                         reference: pd.DataFrame | None = None, threshold: float | None = None,
+                         mark_step: int | None = None) -> Path:
     """IQM evaluation return (the mean below 4 seeds) with its 95% CI band against ``x``
     (``"step"`` or ``"episode"``), one panel per env, over each run of ``tidy`` drawn thin in
     its variant's colour. The y-axis follows the data, not the band (cut at the panel's
@@ -210,8 +169,7 @@ def plot_learning_curves(
     vertical line (the step the final return is taken at)."""
     envs = list(pd.unique(curves["env"]))
     colors = variant_colors(list(pd.unique(curves["variant"])))
-    runs = run_points(tidy, x) if tidy is not None else pd.DataFrame(
-        columns=["env", "variant", "seed", x, "eval_return_mean"])
+    runs = run_points(tidy, x)
     strip = runs_drop_out(curves)
     with figure_style():
         fig, axes = plt.subplots(
@@ -224,7 +182,8 @@ def plot_learning_curves(
             in_env = curves[curves["env"] == env]
             last = in_env[x].max()
             refs = reference_centres(reference, env, last) if x == "step" else []
-            for (variant, _), run in runs[runs["env"] == env].groupby(["variant", "seed"], sort=False):
+            for (variant, _), run in runs[runs["env"] == env].groupby(["variant", "seed"],
+                                                                      sort=False):
                 ax.plot(run[x], run["eval_return_mean"], color=colors[variant], lw=0.7, alpha=0.45)
             for variant, cell in in_env.groupby("variant", sort=False):
                 _centre_line(ax, cell, x, colors[variant], variant)
@@ -244,10 +203,7 @@ def plot_learning_curves(
             if strip:
                 _count_strip(bottom, in_env, x, colors)
             bottom.set_xlabel("environment steps" if x == "step" else "training episodes")
-            if x == "step":
-                steps_axis(bottom)
-            else:
-                episode_axis(bottom)
+            x_axis(bottom, x)
         if len(runs):
             axes[0][0].plot([], [], color="0.4", lw=0.7, alpha=0.6, label="each run (thin)")
         legend_below(fig, axes[0])
@@ -261,7 +217,7 @@ def _centre_line(ax, cell: pd.DataFrame, x: str, color, variant: str) -> None:
     full = cell["iqm"].where(cell["n"] == n_max)
     ax.plot(cell[x], cell["iqm"], color=color, lw=2.0, alpha=0.4)
     ax.plot(cell[x], full, color=color, lw=2.0,
-            label=f"{variant} ({center_label(n_max)} of {n_max} runs, 95% CI)")
+            label=f"{variant} ({center(n_max)} of {n_max} runs, 95% CI)")
     ax.fill_between(cell[x], cell["ci_low"], cell["ci_high"], color=color, alpha=0.12, lw=0)
 
 
@@ -280,38 +236,22 @@ def _count_strip(ax, in_env: pd.DataFrame, x: str, colors: dict) -> None:
 
 def _mark_step(ax, step: int) -> None:
     ax.axvline(step, color="0.35", lw=0.9, ls="--", zorder=1)
-    ax.annotate(
-        f"scored at {steps_label(step)}",
-        (step, 0.02),
-        xycoords=("data", "axes fraction"),
-        xytext=(3, 0),
-        textcoords="offset points",
-        fontsize=8,
-        color="0.35",
-    )
+    ax.annotate(f"scored at {steps_label(step)}", (step, 0.02), xycoords=("data", "axes fraction"),
+                xytext=(3, 0), textcoords="offset points", fontsize=8, color="0.35")
 
 
-def plot_training_episodes(
-    episodes: pd.DataFrame,
-    path: str | Path,
-    *,
-    window: int = 100,
-    threshold: float | None = None,
-) -> Path:
+def plot_training_episodes(episodes: pd.DataFrame, path: str | Path, *, window: int = 100,
+                           threshold: float | None = None) -> Path:
     """Training-episode returns (faint) and their ``window``-episode moving average (full
     windows only: none for a run shorter than ``window``) against episode number, one panel
     per env x variant and one colour per seed."""
     envs = list(pd.unique(episodes["env"]))
     variants = list(pd.unique(episodes["variant"]))
-    palette = seed_colors(episodes["seed"].unique())
+    seeds = sorted(episodes["seed"].unique())  # one colour per seed, in seed order
+    palette = dict(zip(seeds, sns.color_palette("husl", n_colors=len(seeds)), strict=True))
     with figure_style():
-        fig, axes = plt.subplots(
-            len(envs),
-            len(variants),
-            sharey="row",
-            squeeze=False,
-            figsize=(4.2 * len(variants), 3.0 * len(envs) + 0.7),
-        )
+        fig, axes = plt.subplots(len(envs), len(variants), sharey="row", squeeze=False,
+                                 figsize=(4.2 * len(variants), 3.0 * len(envs) + 0.7))
         for r, env in enumerate(envs):
             in_env = episodes[episodes["env"] == env]
             low, high = in_env["return"].min(), in_env["return"].max()
@@ -320,21 +260,40 @@ def plot_training_episodes(
                 cell = in_env[in_env["variant"] == variant]
                 for seed, run in cell.groupby("seed", sort=True):
                     run = run.sort_values("episode")
-                    moving = run["return"].rolling(window, min_periods=window).mean()
-                    ax.plot(run["episode"], run["return"], color=palette[seed], lw=0.5, alpha=0.25)
-                    ax.plot(
-                        run["episode"], moving, color=palette[seed], lw=1.4, label=f"seed {seed}"
-                    )
-                threshold_line(ax, threshold if c == len(variants) - 1 else None, low, high)
-                if threshold is not None and c < len(variants) - 1 and low <= threshold <= high:
-                    ax.axhline(threshold, color="0.35", lw=0.9, ls=":", zorder=1)
+                    faint_and_mean(ax, run["episode"], run["return"], palette[seed], window,
+                                   f"seed {seed}")
+                # the value written once, beside the row's last panel
+                threshold_line(ax, threshold, low, high, labelled=c == len(variants) - 1)
                 ax.set_title(f"{variant} | {env}", fontsize=9)
                 ax.set_xlabel("training episode" if r == len(envs) - 1 else "")
-                episode_axis(ax)
+                x_axis(ax, "episode")
                 ax.set_ylabel("episode return" if c == 0 else "")
         legend_below(fig, axes, max_columns=8,
                      title=f"faint: each episode; solid: {window}-episode moving average")
         return save_figure(fig, path)
+
+
+def faint_and_mean(ax, x, values: pd.Series, color, window: int, label: str, *,
+                   alpha: float = 0.25, lw: float = 1.4) -> None:
+    """Each value faint, and their ``window``-point moving mean (full windows only) solid."""
+    ax.plot(x, values, color=color, lw=0.5, alpha=alpha)
+    ax.plot(x, values.rolling(window, min_periods=window).mean(), color=color, lw=lw,
+            label=label)
+
+
+def _estimate(ax, y: int, value: float, low: float, high: float, color, alpha: float) -> None:
+    """One row of an interval plot: the 95% CI a thick bar (where it has one), the estimate
+    a black tick."""
+    if np.isfinite(low) and np.isfinite(high):
+        ax.plot([low, high], [y, y], color=color, lw=7, alpha=alpha, solid_capstyle="butt")
+    ax.plot([value], [y], "|", color="black", ms=14, mew=2)
+
+
+def _variant_rows(ax, variants: list[str], labelled: bool = True) -> None:
+    """A row per variant, the first at the top."""
+    ax.set_yticks(range(len(variants)))
+    ax.set_yticklabels(variants if labelled else [])
+    ax.set_ylim(len(variants) - 0.5, -0.5)
 
 
 def plot_interval_estimates(aggregates: pd.DataFrame, path: str | Path, *, label: str) -> Path:
@@ -348,34 +307,18 @@ def plot_interval_estimates(aggregates: pd.DataFrame, path: str | Path, *, label
     if all(intervals.iqm_is_mean(n) for n in aggregates["n"]):
         names = [("median", "Median"), ("mean", "Mean (= IQM below 4 runs)")]
     with figure_style():
-        fig, axes = plt.subplots(
-            len(envs),
-            len(names),
-            squeeze=False,
-            figsize=(11 * len(names) / 3, 0.45 * len(variants) * len(envs) + 1.3 * len(envs)),
-        )
+        fig, axes = plt.subplots(len(envs), len(names), squeeze=False, figsize=(
+            11 * len(names) / 3, 0.45 * len(variants) * len(envs) + 1.3 * len(envs)))
         for r, env in enumerate(envs):
             in_env = aggregates[aggregates["env"] == env].set_index("variant")
             for c, (column, title) in enumerate(names):
                 ax = axes[r][c]
                 for y, variant in enumerate(variants):
-                    if variant not in in_env.index:
-                        continue
-                    row = in_env.loc[variant]
-                    low, high = row[f"{column}_ci_low"], row[f"{column}_ci_high"]
-                    if np.isfinite(low) and np.isfinite(high):
-                        ax.plot(
-                            [low, high],
-                            [y, y],
-                            color=colors[variant],
-                            lw=7,
-                            alpha=0.45,
-                            solid_capstyle="butt",
-                        )
-                    ax.plot([row[column]], [y], "|", color="black", ms=14, mew=2)
-                ax.set_yticks(range(len(variants)))
-                ax.set_yticklabels(variants if c == 0 else [])
-                ax.set_ylim(len(variants) - 0.5, -0.5)
+                    if variant in in_env.index:
+                        row = in_env.loc[variant]
+                        _estimate(ax, y, row[column], row[f"{column}_ci_low"],
+                                  row[f"{column}_ci_high"], colors[variant], 0.45)
+                _variant_rows(ax, variants, labelled=c == 0)
                 ax.set_title(f"{title}  ({env})" if len(envs) > 1 else title, fontsize=10)
                 if r == len(envs) - 1:
                     ax.set_xlabel(label)
@@ -384,9 +327,8 @@ def plot_interval_estimates(aggregates: pd.DataFrame, path: str | Path, *, label
         return save_figure(fig, path)
 
 
-def plot_performance_profiles(
-    profiles: pd.DataFrame, path: str | Path, *, label: str, threshold: float | None = None
-) -> Path:
+def plot_performance_profiles(profiles: pd.DataFrame, path: str | Path, *, label: str,
+                              threshold: float | None = None) -> Path:
     """Fraction of runs with score > tau against tau, one panel per env (Agarwal et al.'s
     performance profiles), with a light 95% band for variants with at least
     ``PROFILE_BAND_MIN_RUNS`` runs (with fewer, a band would cover most of the panel and hide
@@ -394,30 +336,17 @@ def plot_performance_profiles(
     envs = list(pd.unique(profiles["env"]))
     colors = variant_colors(list(pd.unique(profiles["variant"])))
     with figure_style():
-        fig, axes = plt.subplots(
-            1, len(envs), figsize=(PANEL[0] * len(envs), PANEL[1] + 0.6), squeeze=False
-        )
+        fig, axes = plt.subplots(1, len(envs), figsize=(PANEL[0] * len(envs), PANEL[1] + 0.6),
+                                 squeeze=False)
         for ax, env in zip(axes[0], envs, strict=True):
             for variant, cell in profiles[profiles["env"] == env].groupby("variant", sort=False):
-                banded = int(cell["n"].iloc[0]) >= PROFILE_BAND_MIN_RUNS
-                ax.step(
-                    cell["tau"],
-                    cell["fraction"],
-                    where="post",
-                    color=colors[variant],
-                    lw=1.6,
-                    label=f"{variant} (n = {int(cell['n'].iloc[0])}" + (", 95% band)" if banded else ")"),
-                )
+                n = int(cell["n"].iloc[0])
+                banded = n >= PROFILE_BAND_MIN_RUNS
+                ax.step(cell["tau"], cell["fraction"], where="post", color=colors[variant], lw=1.6,
+                        label=f"{variant} (n = {n}" + (", 95% band)" if banded else ")"))
                 if banded:
-                    ax.fill_between(
-                        cell["tau"],
-                        cell["ci_low"],
-                        cell["ci_high"],
-                        step="post",
-                        color=colors[variant],
-                        alpha=0.07,
-                        lw=0,
-                    )
+                    ax.fill_between(cell["tau"], cell["ci_low"], cell["ci_high"], step="post",
+                                    color=colors[variant], alpha=0.07, lw=0)
             tau = profiles.loc[profiles["env"] == env, "tau"]
             if threshold is not None and tau.min() <= threshold <= tau.max():
                 ax.axvline(threshold, color="0.35", lw=0.9, ls=":")
@@ -429,9 +358,8 @@ def plot_performance_profiles(
         return save_figure(fig, path)
 
 
-def plot_probability_of_improvement(
-    comparisons: pd.DataFrame, path: str | Path, *, label: str
-) -> Path:
+def plot_probability_of_improvement(comparisons: pd.DataFrame, path: str | Path, *,
+                                    label: str) -> Path:
     """P(variant run > baseline run) with its 95% CI for each variant and env, against 0.5
     (no improvement) (Agarwal et al.). The value is written beside each point, and the axis
     runs a little past 0 and 1 so that a point there stays in sight."""
@@ -443,34 +371,26 @@ def plot_probability_of_improvement(
     # Room for the longest variant name beside the first panel (about 0.075 in per letter).
     labels_width = 0.075 * max(len(v) for v in variants) + 0.3
     with figure_style():
-        fig, axes = plt.subplots(
-            1,
-            len(envs),
-            squeeze=False,
-            sharey=True,
-            figsize=(3.8 * len(envs) + labels_width, 0.5 * len(variants) + 1.7),
-        )
+        fig, axes = plt.subplots(1, len(envs), squeeze=False, sharey=True, figsize=(
+            3.8 * len(envs) + labels_width, 0.5 * len(variants) + 1.7))
         for ax, env in zip(axes[0], envs, strict=True):
             for y, variant in enumerate(variants):
                 cell = rows[(rows["env"] == env) & (rows["variant"] == variant)]
                 if cell.empty:
                     continue
                 row = cell.iloc[0]
-                if np.isfinite(row["poi_ci_low"]):
-                    ax.plot([row["poi_ci_low"], row["poi_ci_high"]], [y, y], color=colors[variant],
-                            lw=7, alpha=0.5, solid_capstyle="butt")
                 value = row["prob_improvement"]
-                ax.plot([value], [y], "|", color="black", ms=14, mew=2)
+                _estimate(ax, y, value, row["poi_ci_low"], row["poi_ci_high"], colors[variant],
+                          0.5)
                 ax.annotate(f"{value:.2f}", (value, y), xytext=(6 if value < 0.85 else -6, 7),
                             textcoords="offset points", ha="left" if value < 0.85 else "right",
                             fontsize=8)
             ax.axvline(0.5, color="0.35", lw=0.9, ls="--")
             ax.set_xlim(-0.08, 1.08)
             ax.set_xticks([0, 0.25, 0.5, 0.75, 1])
-            ax.set_yticks(range(len(variants)))
-            ax.set_yticklabels(variants)
-            ax.set_ylim(len(variants) - 0.5, -0.5)
+            _variant_rows(ax, variants)
             ax.set_title(env, fontsize=10)
-            ax.set_xlabel(f"P(a run of the variant beats a {baseline} run)\non {label}", fontsize=9)
+            ax.set_xlabel(f"P(a run of the variant beats a {baseline} run)\non {label}",
+                          fontsize=9)
         fig.tight_layout()
         return save_figure(fig, path)

@@ -1,8 +1,6 @@
-"""The Hardcore report's own sections, written from
-:class:`analysis.numbers.hardcore_analysis.Hardcore`: progress, the references, where each
-arm fails on the fall evaluation (``python -m algos.tools.falls``: how the episodes ended per arm,
-the falls per obstacle reached, per run, the run time), the walkers, what two runs per arm
-can tell, and the figures."""
+"""The Hardcore report's own sections, from :class:`analysis.numbers.hardcore_analysis.Hardcore`:
+progress, the references, where each arm fails on the fall evaluation (``python -m
+algos.tools.falls``), the walkers, what two runs per arm can tell, and the figures."""
 
 from __future__ import annotations
 
@@ -21,6 +19,7 @@ from ..numbers.hardcore_references import (
     STUDY_RUNS_PER_ARM,
 )
 from ..numbers.scores import TRAIN_WINDOW
+from . import long_run_figures as plot
 from . import markdown as md
 from .long_run_figures import shown_references, x_limit
 from .report_kind import Figure
@@ -28,7 +27,6 @@ from .verdicts import records, sentence
 
 FALLS_COMMAND = "make hardcore-falls"
 MAX_STEPS = 2000  # BipedalWalkerHardcore-v3's time limit
-PLURAL = {"stump": "stumps", "stairs": "stairs", "pit": "pits"}
 STANDING = 0.05  # an actor time-limited on every course short of this fraction stands still
 
 
@@ -42,47 +40,41 @@ def run_label(variant: str, seed) -> str:
     return f"{variant} s{seed}"
 
 
-def progress_section(h: Hardcore) -> str:
+def progress_table(h: Hardcore) -> str:
     """Where every planned run stands: steps and episodes against the budget's limits."""
-    rows = [[run_label(r.variant, r.seed), r.status, _of(r.steps, r.step_limit),
-             _of(r.episodes, r.episode_limit),
-             "-" if md.missing(r.last_eval) else f"{md.num(r.last_eval)} at step "
-             f"{md.steps(r.last_eval_step)}"] for r in h.progress.itertuples()]
+    return md.table_of([
+        ("run", lambda r: run_label(r["variant"], r["seed"])), ("status", "status"),
+        ("env steps", lambda r: _of(r["steps"], r["step_limit"])),
+        ("training episodes", lambda r: _of(r["episodes"], r["episode_limit"])),
+        ("last evaluation", lambda r: "-" if md.missing(r["last_eval"]) else
+         f"{md.num(r['last_eval'])} at step {md.steps(r['last_eval_step'])}")], h.progress)
+
+
+def progress_section(h: Hardcore) -> str:
     if h.in_progress:
-        exported = h.exported_at or "unknown"
         intro = (f"**In progress.** These are the runs as they stood when their tables were "
-                 f"exported ({exported}); the runs continue, and this report is made again, by "
-                 "the same command, from the finished tables. A run stops at the budget's "
-                 "first limit: episodes or steps. `pending`: not started yet.")
+                 f"exported ({h.exported_at or 'unknown'}); the runs continue, and this report "
+                 "is made again, by the same command, from the finished tables. A run stops at "
+                 "the budget's first limit: episodes or steps. `pending`: not started yet.")
     else:
         intro = "Every planned run has finished."
-    return "## Progress\n\n" + intro + "\n\n" + md.table(
-        ["run", "status", "env steps", "training episodes", "last evaluation"], rows)
+    return "## Progress\n\n" + intro + "\n\n" + progress_table(h)
 
 
 def references_section(h: Hardcore) -> str:
     rows = [[r.source, r.algorithm, "training, 100-episode mean" if r.measure == "training"
-             else "evaluation", md.num(r.value) + ("" if r.spread is None else f" ± {md.num(r.spread)}"),
+             else "evaluation", md.num(r.value) + ("" if r.spread is None else
+                                                  f" ± {md.num(r.spread)}"),
              "-" if r.episode is None else f"{r.episode:,}", f"{r.steps:,}", r.note]
             for r in REFERENCES]
-    sources = "\n".join(f"- `{k}`: {v}." for k, v in SOURCES.items())
-    lines = []
-    for _, r in h.milestones.iterrows():
-        name = f"**{run_label(r['variant'], r['seed'])}**"
-        if md.missing(r["train_mean_at_study_episodes"]):
-            lines.append(f"- {name} has not reached episode {STUDY_EPISODES:,} "
-                         f"({r['episodes']:,} episodes, {r['steps']:,} steps).")
-        else:
-            lines.append(f"- {name}: {TRAIN_WINDOW}-episode training mean "
-                         f"{md.num(r['train_mean_at_study_episodes'])} at episode "
-                         f"{STUDY_EPISODES:,}, after {r['step_at_study_episodes']:,} steps "
-                         "(the notebook's run: 226.1 after 749,683 steps).")
     return ("## Against the references\n\nOne run each, not a distribution: what a run of "
             "this length reached elsewhere. The notebook's run is the FORK authors' own "
             "TD3-FORK variant (their reward shaping, replay rule and update schedule), not "
-            "this harness's `td3-fork`.\n\n"
-            + md.table(["source", "algorithm", "measure", "value", "episode", "steps", "note"], rows)
-            + "\n\n" + sources + "\n\n" + "\n".join(lines))
+            "this harness's `td3-fork`. Each run's own training mean at episode "
+            f"{STUDY_EPISODES:,}, and the step it came at, is the milestones' row of that name "
+            "(the notebook's run: 226.1 after 749,683 steps).\n\n"
+            + md.table(["source", "algorithm", "measure", "value", "episode", "steps", "note"],
+                       rows) + "\n\n" + "\n".join(f"- `{k}`: {v}." for k, v in SOURCES.items()))
 
 
 def evidence_section(h: Hardcore) -> str:
@@ -106,7 +98,7 @@ def evidence_section(h: Hardcore) -> str:
     )
     if h.in_progress:
         caveat += " While the runs are in progress the scores are those of the runs so far."
-    return "## What two runs per arm can tell\n\n" + text + "\n\n" + "\n".join(lines) + "\n\n" + caveat
+    return "\n\n".join(["## What two runs per arm can tell", text, "\n".join(lines), caveat])
 
 
 def _not_shown(measure: str, data_max: dict) -> str:
@@ -119,8 +111,6 @@ def _not_shown(measure: str, data_max: dict) -> str:
 
 
 def figures(h: Hardcore) -> list[Figure]:
-    from . import long_run_figures as plot  # matplotlib only when a report is made
-
     episodes, tidy = h.study.episodes, h.study.tidy
     train_max = {"episode": episodes["episode"].max(), "step": episodes["step"].max()}
     eval_max = {"episode": tidy["episode"].max(), "step": tidy["step"].max()}

@@ -1,39 +1,207 @@
-"""``headline.csv``: what a report says in one place, written with the report, from which
-README.md's headline and reports/README.md are made alone (:mod:`analysis.writing.readme_block`).
-
-One row per record, by ``kind``:
-
-- ``fact``: a line of the reports' index (``question``: command, budget, steps, seeds,
-  wall time, machine; ``text``: its value);
-- ``verdict``: one test's verdict as data: the question (``whose``: the study's claim, this
-  harness's hypothesis, a comparison or a question), arm and baseline, the score and its
-  threshold, the claim's ``direction``, the estimate with its interval, the Holm-corrected
-  ``p`` or the sequential design's ``boundary`` and look, the verdict and its status, the
-  seeds (and runs with a score) per side and the CPU models each side ran on; a question
-  without a test says what was measured in ``text``;
-- ``caption``: a line of README.md's headline (the walker's GIF);
-- ``line`` and ``figure``: the index's detail of the report (its table in Markdown, a
-  figure's path).
-"""
+"""The headline: ``headline.csv``, what a report says in one place (a record per row by
+``kind``: ``fact``, ``verdict``, ``caption``, ``line``, ``figure``; columns in
+``analysis/README.md``), and what ``python -m analysis readme`` makes of the committed ones
+alone (with ``bench.json`` and ``reports_index.md``): README.md's block between the markers
+below and reports/README.md, so no number in them is typed by hand."""
 
 from __future__ import annotations
 
+import json
+import re
 from pathlib import Path
 
 import pandas as pd
 
 from ..numbers import machines, verdict_records
+from ..numbers.errors import AnalysisError
 from ..numbers.intervals import IQM_MIN_RUNS
 from ..numbers.load import read_meta
+from . import hardcore_sections, verdicts
 from . import markdown as md
 
+BEGIN = "<!-- begin generated: python -m analysis readme -->"
+END = "<!-- end generated -->"
+ROOT = Path(__file__).resolve().parents[2]
+TEMPLATE = Path(__file__).with_name("reports_index.md")
+HEADER = ["claim or question", "arm vs baseline", "tested on (arm - baseline)", "verdict",
+          "seeds per arm", "Holm-corrected p", "report"]
+INDEX_HEADER = ["report", "command (that made the data)", "budget", "steps per run", "seeds",
+                "wall time", "machine", "what it can and cannot tell"]
+FACTS = ("command", "budget", "steps", "seeds", "wall time", "machine")
+WHOSE = {"the study's claim": 0, "this harness's hypothesis": 0, "question": 1, "comparison": 2}
 
-def table(rows: list[dict]) -> pd.DataFrame:
-    return verdict_records.table(rows)
+
+def template() -> tuple[str, dict[str, tuple[str, str]], str]:
+    """The index's opening, each report's (title, what it can tell) and its closing."""
+    text = TEMPLATE.read_text(encoding="utf-8")
+    head, rest = text.split("<!-- reports:", 1)
+    body, tail = rest.split("<!-- after the results -->", 1)
+    reports = {}
+    for section in re.split(r"^## ", body.split("-->", 1)[1], flags=re.MULTILINE)[1:]:
+        heading, _, words = section.partition("\n")
+        name, _, title = heading.partition(": ")
+        reports[name.strip()] = (title.strip(), " ".join(words.split()))
+    return head.strip(), reports, tail.strip()
 
 
-def facts(meta: dict, tidy: pd.DataFrame | None) -> list[dict]:
-    """The reports' index's line: command, budget, steps, seeds, wall time and machine."""
+def headlines(root: Path) -> dict[str, pd.DataFrame]:
+    """Every committed report's ``headline.csv``, in the index's order, then by name."""
+    found = {p.parent.name: pd.read_csv(p, keep_default_na=False, na_values=[""])
+             for p in sorted((root / "reports").glob("*/headline.csv"))}
+    order = list(template()[1])
+    return dict(sorted(found.items(), key=lambda kv: (kv[0] not in order,
+                                                     order.index(kv[0]) if kv[0] in order else 0,
+                                                     kv[0])))
+
+
+def _of(h: pd.DataFrame, kind: str) -> pd.DataFrame:
+    return h[h["kind"] == kind]
+
+
+def verdict_cells(r: dict, name: str) -> list[str]:
+    """The headline table's row of one verdict record."""
+    c = verdicts.cells(r)
+    words = r["question"] + (" (this harness's hypothesis)"
+                             if r.get("whose") == "this harness's hypothesis" else "")
+    return [words, f"`{r['arm']}` vs `{r['baseline']}`", c["tested"], c["verdict"], c["seeds"],
+            c["p"], f"[{name}](reports/{name}/README.md)"]
+
+
+def _bench(root: Path) -> dict | None:
+    path = root / "reports" / "bench" / "bench.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _bench_line(bench: dict | None) -> str:
+    if bench is None:
+        return "No benchmark yet (`make bench`)."
+    m, variants = bench["machine"], bench["variants"]
+    floor = sorted(round(v["pct_of_floor"]) for v in variants)
+    line = (f"Throughput, `{bench['command'].strip()}` on {m['cores']} cores ({m['cpu']}, torch "
+            f"{m['torch']}), env steps/s: "
+            + ", ".join(f"{v['variant']} {v['steps_per_sec']:.1f}" for v in variants)
+            + f" ({floor[0]}-{floor[-1]}% of the compute floor")
+    if c := bench.get("concurrency"):
+        line += (f"; {c['n_trials']} concurrent Ray Tune trials: {c['speedup']:.2f}x the steps/s "
+                 "of one")
+    return line + "; [reports/bench/](reports/bench/README.md))."
+
+
+def _bench_lines(bench: dict | None) -> list[str]:
+    if bench is None:
+        return ["No benchmark yet (`make bench`)."]
+    m = bench["machine"]
+    lines = [f"`{bench['command'].strip()}` on {m['cores']} cores ({m['cpu']}, torch "
+             f"{m['torch']}, commit {m['commit']}; [bench/](bench/README.md)):", "", *md.table_of([
+                 ("variant", "variant"), ("env steps/s", lambda v: f"{v['steps_per_sec']:.1f}"),
+                 ("ms per update", lambda v: f"{v['ms_per_update']:.2f}"),
+                 ("floor ms per step", lambda v: f"{v['floor_ms']:.2f}"),
+                 ("% of floor", lambda v: f"{v['pct_of_floor']:.0f}%")],
+                 bench["variants"]).splitlines()]
+    if c := bench.get("concurrency"):
+        lines += ["", f"{c['n_trials']} concurrent Ray Tune trials of {c['variant']}: "
+                  f"{c['concurrent_steps_per_sec']:.1f} env steps/s against "
+                  f"{c['alone_steps_per_sec']:.1f} alone ({c['speedup']:.2f}x)."]
+    return lines
+
+
+def _cpu_lines(records: list[tuple[str, object]]) -> list[str]:
+    """One line per pair of CPU-model lists, naming its studies."""
+    pairs: dict[tuple, list[str]] = {}
+    for name, r in records:
+        if verdicts.crosses(r) and name not in pairs.setdefault(
+                (r["cpu_arm"], r["cpu_baseline"]), []):
+            pairs[(r["cpu_arm"], r["cpu_baseline"])].append(name)
+    return [f"CPUs differ: in {', '.join(names)}, the arm ran on {arm} and the baseline on "
+            f"{base}; a run repeats exactly only on its own CPU model, so the machine changes "
+            "along with the arm." for (arm, base), names in pairs.items()]
+
+
+def render_block(root: Path = ROOT) -> str:
+    found = headlines(root)
+    records = sorted(((name, r) for name, h in found.items()
+                      for r in verdicts.records(h, "verdict")),
+                     key=lambda x: WHOSE.get(x[1]["whose"], 3))
+    rows = [verdict_cells(r, name) for name, r in records]
+    table = (md.table(HEADER, rows).splitlines() if rows
+             else ["No study report yet (`reports/`)."])
+    caption = list(_of(found["walker"], "caption")["text"].fillna("")) if "walker" in found \
+        else ["No walker report yet (`reports/walker/`)."]
+    sequential = any(r["design"] == "group-sequential" for _, r in records)
+    body = [*caption, "", *table, "", *(x for line in _cpu_lines(records) for x in (line, "")),
+            "Supported or contradicted only where the Holm-corrected p (over each report's "
+            "one family of tests) is below 0.05; otherwise not decidable, or not significant, "
+            "at these seeds" + ("; a group-sequential study's verdict is its design's, at the "
+                                "look that closed the comparison (its report gives every look)"
+                                if sequential else "")
+            + ". Every study's table, curves and the walker's milestones: "
+            "[reports/README.md](reports/README.md).", "", _bench_line(_bench(root))]
+    return "\n".join([BEGIN, *body, END])
+
+
+def render_reports_index(root: Path = ROOT) -> str:
+    head, reports, tail = template()
+    found, bench = headlines(root), _bench(root)
+    rows = []
+    for name, h in found.items():
+        facts = dict(zip(_of(h, "fact")["question"], _of(h, "fact")["text"], strict=True))
+        rows.append([f"[{name}]({name}/README.md)", *(str(facts.get(k, "-")) for k in FACTS),
+                     reports.get(name, ("", "See the report's verdicts."))[1]])
+    if bench is not None:
+        m = bench["machine"]
+        rows.append(["[bench](bench/README.md)", f"`{bench['command'].strip()}`", "-", "-", "-",
+                     "-", "; ".join(f"{k} {m[k]}" for k in ("cpu", "cores", "torch", "commit")
+                                    if k in m), reports.get("bench", ("", ""))[1]])
+    rows.sort(key=lambda r: r[0])
+    lines = [head, "", *md.table(INDEX_HEADER, rows).splitlines(), "", "## Results", ""]
+    for name, h in found.items():
+        title = reports.get(name, ("", ""))[0]
+        if not title or not len(_of(h, "line")):
+            continue
+        lines += [f"### {title}", "", *_of(h, "line")["text"].fillna(""),
+                  *([""] + [f"- {r['whose'][0].upper()}{r['whose'][1:]}: {verdicts.sentence(r)}"
+                            for r in verdicts.records(h, "verdict")
+                            if r["whose"] in ("the study's claim", "this harness's hypothesis")]),
+                  *(x for r in _of(h, "figure").itertuples()
+                    for x in ("", f"![{r.question}]({r.text})")), ""]
+    if "components" not in found:
+        lines += ["No components report yet (`components/`).", ""]
+    lines += ["### Throughput", "", *_bench_lines(bench), "", tail]
+    return "\n".join(re.sub(r"\n{3,}", "\n\n", "\n".join(lines)).splitlines()) + "\n"
+
+
+def _split(text: str) -> tuple[str, str]:
+    if BEGIN not in text or END not in text:
+        raise AnalysisError(f"README.md has no generated block; add the lines {BEGIN!r} and "
+                            f"{END!r}")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    return head, tail
+
+
+def update_all(root: Path = ROOT, check: bool = False) -> list[str]:
+    """README.md's block and reports/README.md; the names of those out of date (check) or
+    written."""
+    stale = []
+    for path, new in ((root / "README.md", lambda old: "".join(
+            [_split(old)[0], render_block(root), _split(old)[1]])),
+                      (root / "reports" / "README.md", lambda _old: render_reports_index(root))):
+        old = path.read_text(encoding="utf-8") if path.is_file() else ""
+        text = new(old)
+        if check and text != old:
+            stale.append(path.relative_to(root).as_posix())
+        elif not check:
+            path.write_text(text, encoding="utf-8")
+    return stale
+
+
+# ---- the records each report writes ----------------------------------------------------
+
+
+def _records(study, *rows: dict) -> pd.DataFrame:
+    """The records of a report of ``study``: its facts (the reports' index's line: command,
+    budget, steps, seeds, wall time and machine), then ``rows``."""
+    meta, tidy = study.meta or {}, study.tidy
     machine = meta.get("machine") or {}
     if "source" in machine:
         where = machine["source"]
@@ -49,13 +217,17 @@ def facts(meta: dict, tidy: pd.DataFrame | None) -> list[dict]:
         "seeds": f"{len(seeds)} ({', '.join(map(str, seeds))})" if seeds else "-",
         "wall time": f"{wall:,.0f} s" if isinstance(wall, (int, float)) else "-",
         "machine": where or "-"}
-    return [{"kind": "fact", "question": k, "text": v} for k, v in values.items()]
+    return verdict_records.table([*({"kind": "fact", "question": k, "text": v}
+                                    for k, v in values.items()), *rows])
+
+
+def _texts(kind: str, texts: list[str]) -> list[dict]:
+    return [{"kind": kind, "text": x} for x in texts]
 
 
 def study_rows(a, out: str | Path) -> pd.DataFrame:
     """A study report's records: its facts, verdicts and the index's table of its variants."""
-    return table([*facts(a.study.meta or {}, a.study.tidy),
-                  *verdict_records.headline(a, Path(out).name), *_study_lines(a, out)])
+    return _records(a.study, *verdict_records.headline(a, Path(out).name), *_study_lines(a, out))
 
 
 def _study_lines(a, out: str | Path) -> list[dict]:
@@ -71,10 +243,8 @@ def _study_lines(a, out: str | Path) -> list[dict]:
     thr = f"{a.options.threshold:g}"
     lines = [f"{seeds} x {int(a.scores['last_step'].max()):,} steps per run ([{folder}/]"
              f"({folder}/README.md)); final return = {a.scores.attrs['final_definition']}, "
-             f"{over} [95% CI]:", "",
-             f"| env | variant | {center} final return | runs reaching {thr} | median fraction "
-             f"of later evals >= {thr} | vs baseline: {center} difference | Holm-corrected p "
-             "(Welch) |", "|---|---|---|---|---|---|---|"]
+             f"{over} [95% CI]:", ""]
+    rows = []
     versus = a.comparisons[a.comparisons["metric"] == "final_return"].set_index(["env", "variant"])
     for r in final.itertuples():
         runs = a.scores[(a.scores["env"] == r.env) & (a.scores["variant"] == r.variant)]
@@ -82,10 +252,14 @@ def _study_lines(a, out: str | Path) -> list[dict]:
         diff, p = "baseline", "-"
         if (r.env, r.variant) in versus.index:
             c = versus.loc[(r.env, r.variant)]
-            diff, p = md.signed_ci(c["diff"], c["diff_ci_low"], c["diff_ci_high"]), md.p2(c["p_holm"])
-        lines.append(f"| {r.env} | {r.variant} | {md.num(r.iqm)} {md.ci(r.iqm_ci_low, r.iqm_ci_high)}"
-                     f" | {int(runs['reached_threshold'].sum())}/{len(runs)} | "
-                     f"{'-' if pd.isna(stayed) else f'{stayed:.2f}'} | {diff} | {p} |")
+            diff, p = md.with_ci(c, "diff", sign=True), md.p2(c["p_holm"])
+        rows.append([r.env, r.variant, md.with_ci(r._asdict(), "iqm"),
+                     f"{int(runs['reached_threshold'].sum())}/{len(runs)}",
+                     "-" if pd.isna(stayed) else f"{stayed:.2f}", diff, p])
+    lines += md.table([
+        "env", "variant", f"{center} final return", f"runs reaching {thr}",
+        f"median fraction of later evals >= {thr}", f"vs baseline: {center} difference",
+        "Holm-corrected p (Welch)"], rows).splitlines()
     crossing = machines.crossing(a.scores, a.baseline)
     if crossing:
         envs = {env for env, _ in crossing}
@@ -95,13 +269,13 @@ def _study_lines(a, out: str | Path) -> list[dict]:
                   "exactly only on one): " + "; ".join(
                       f"{v} on {', '.join(machines.cpu_models(a.scores, v, e))}"
                       for v, e in sides) + "."]
-    rows = [{"kind": "line", "text": x} for x in lines]
-    return rows + [{"kind": "figure", "question": f"{folder} learning curves",
-                    "text": f"{folder}/figures/learning_curves_steps.png"}]
+    return _texts("line", lines) + [{"kind": "figure", "question": f"{folder} learning curves",
+                                     "text": f"{folder}/figures/learning_curves_steps.png"}]
 
 
-def walker_rows(w, out: str | Path) -> pd.DataFrame:
-    """The walker report's records: its facts, README's GIF caption, the index's seeds."""
+def walker_rows(w, out: str | Path, milestones: str) -> pd.DataFrame:
+    """The walker report's records: its facts, README's GIF caption, the index's seeds (the
+    ``milestones`` table the report gives)."""
     folder, thr = Path(out).name, f"{w.threshold:g}"
     m = w.milestones
     gif = read_meta(out, "gif.json")
@@ -118,26 +292,13 @@ def walker_rows(w, out: str | Path) -> pd.DataFrame:
         f"return {gif['return']:.1f} in {gif['length']:,} steps; {learned} "
         f"([reports/{folder}/](reports/{folder}/README.md)).*"]
     lines = [f"`{w.variant}` on {w.env}, {len(m)} seeds, each run until the mean return of its "
-             f"last 100 training episodes reached {thr} ([{folder}/]({folder}/README.md)):", ""]
-    for r in m.itertuples():
-        mean = (f"100-episode training mean >= {thr} after {int(r.episodes_to_train_mean):,} "
-                f"episodes ({int(r.steps_to_train_mean):,} steps)" if bool(r.train_mean_reached)
-                else f"100-episode training mean never reached {thr} ({int(r.episodes):,} "
-                f"episodes, {int(r.steps):,} steps)")
-        episode = ("no training episode reached it" if pd.isna(r.first_episode_at_threshold)
-                   else f"first training episode >= {thr}: episode "
-                   f"{int(r.first_episode_at_threshold):,}")
-        first = ("no evaluation reached it" if pd.isna(r.first_eval_at_threshold_step) else
-                 f"first evaluation >= {thr} at step {int(r.first_eval_at_threshold_step):,}")
-        lines.append(f"- seed {r.seed}: {mean}; {episode}; {first}; best evaluation "
-                     f"{r.best_eval:.1f}.")
+             f"last 100 training episodes reached {thr} ([{folder}/]({folder}/README.md)):", "",
+             *milestones.splitlines()]
     lines += ["", "The study reports 300 first reached between training episodes 300 and 400; "
               "the report compares each seed with it and with the FORK authors' TD3-FORK."]
-    return table([*facts(w.study.meta or {}, w.study.tidy),
-                  *({"kind": "caption", "text": x} for x in caption),
-                  *({"kind": "line", "text": x} for x in lines),
-                  {"kind": "figure", "question": "evaluation curves",
-                   "text": f"{folder}/figures/evaluations.png"}])
+    return _records(w.study, *_texts("caption", caption), *_texts("line", lines),
+                    {"kind": "figure", "question": "evaluation curves",
+                     "text": f"{folder}/figures/evaluations.png"})
 
 
 def hardcore_rows(h, out: str | Path) -> pd.DataFrame:
@@ -162,8 +323,7 @@ def hardcore_rows(h, out: str | Path) -> pd.DataFrame:
                "arm": arm, "baseline": baseline, "env": h.study.tidy["env"].iloc[0],
                "text": tested, "design": "no test", "status": status, "verdict": status,
                "seeds_arm": seeds[arm], "seeds_baseline": seeds[baseline]}
-    return table([*facts(h.study.meta or {}, h.study.tidy), verdict,
-                  *({"kind": "line", "text": x} for x in _hardcore_lines(h, folder))])
+    return _records(h.study, verdict, *_texts("line", _hardcore_lines(h, folder)))
 
 
 def _in_progress(progress: pd.DataFrame) -> str:
@@ -182,22 +342,12 @@ def _in_progress(progress: pd.DataFrame) -> str:
 
 
 def _hardcore_lines(h, folder: str) -> list[str]:
-    progress, m = h.progress, h.milestones.set_index(["variant", "seed"])
     arms = " and ".join(f"`{v}`" for v in h.variants)
     lines = [f"{arms} on {h.study.tidy['env'].iloc[0]}, "
-             f"{progress['seed'].nunique()} seeds each, at the study's 1,800 episodes "
+             f"{h.progress['seed'].nunique()} seeds each, at the study's 1,800 episodes "
              f"([{folder}/]({folder}/README.md)"
-             + ("; **in progress**, as exported" if h.in_progress else "") + "):", ""]
-    for r in progress.itertuples():
-        if r.status == "pending":
-            lines.append(f"- {r.variant} seed {r.seed}: not started yet.")
-            continue
-        x = m.loc[(r.variant, r.seed)]
-        mean = ("no 100-episode training mean yet" if pd.isna(x["best_train_mean"])
-                else f"best 100-episode training mean {x['best_train_mean']:.1f}")
-        lines.append(f"- {r.variant} seed {r.seed} ({r.status}): {int(r.steps):,} steps, "
-                     f"{int(r.episodes):,} of {int(r.episode_limit):,} episodes; {mean}; last "
-                     f"evaluation {x['last_eval']:.1f}.")
+             + ("; **in progress**, as exported" if h.in_progress else "") + "):", "",
+             *hardcore_sections.progress_table(h).splitlines(), ""]
     for o in (h.falls.outcomes.itertuples() if h.falls is not None else []):
         lines.append(f"- {o.variant}, {o.actor} actors on {o.episodes} fixed courses: finished "
                      f"{o.finished_rate:.2f}, fell {o.fell_rate:.2f}, median "

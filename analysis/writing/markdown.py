@@ -1,11 +1,13 @@
-"""Markdown tables and the number formats of the reports' text (``report``, ``walker``,
-``hardcore``), on top of :mod:`analysis.numbers.formats` (whose names it hands on, so a
-section writes ``md.num`` and ``md.table`` alike).
-"""
+"""Markdown tables and the number formats of the reports' text, on top of
+:mod:`analysis.numbers.formats` (whose names it hands on: a section writes ``md.num`` and
+``md.table`` alike)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
+
+import pandas as pd
 
 from ..numbers import stats
 from ..numbers.formats import (  # noqa: F401  (handed on: md.num, md.missing, ...)
@@ -20,10 +22,6 @@ def ci(low, high, digits: int = 1, sign: bool = False) -> str:
     if missing(low) or missing(high):
         return "[n/a]"
     return f"[{num(low, digits, sign)}, {num(high, digits, sign)}]"
-
-
-def signed_ci(estimate, low, high) -> str:
-    return f"{num(estimate, sign=True)} {ci(low, high, sign=True)}"
 
 
 def p_value(p) -> str:
@@ -58,17 +56,25 @@ def at_step(step) -> str:
     return "" if missing(step) else f" (step {steps(step)})"
 
 
-def transposed(labels: list[str], columns: list[list[str]], header: list[str]) -> str:
-    """A table with a row per label and a column per run (each of ``columns``: one run's
-    cells in the labels' order), as the long-run reports give their milestones."""
-    return table(header, [[label] + [c[i] for c in columns] for i, label in enumerate(labels)])
-
-
 def table(header: list[str], rows: list[list[str]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c).replace("|", "\\|") for c in row) + " |" for row in rows]
     return "\n".join(lines)
 
+
+def table_of(columns: list[tuple[str, Callable | str]], rows: Iterable | pd.DataFrame) -> str:
+    """A table with a column per (header, cell) of ``columns`` and a row per item of ``rows``
+    (of a DataFrame: per row): ``cell(row)``, or ``row[cell]`` where ``cell`` is a name."""
+    if isinstance(rows, pd.DataFrame):
+        rows = (r for _, r in rows.iterrows())
+    return table([header for header, _ in columns],
+                 [[cell(r) if callable(cell) else r[cell] for _, cell in columns] for r in rows])
+
+
+def with_ci(r, name: str, digits: int = 1, sign: bool = False) -> str:
+    """``r[name]`` with its interval ``r[name_ci_low]``-``r[name_ci_high]``: ``1.2 [0.5, 3.4]``."""
+    return (f"{num(r[name], digits, sign)} "
+            f"{ci(r[f'{name}_ci_low'], r[f'{name}_ci_high'], digits, sign)}")
 
 
 # The one name of each per-run score, in every report, table cell and sentence.

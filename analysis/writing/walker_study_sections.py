@@ -17,19 +17,20 @@ def equal_steps_section(a) -> str:
     t = a.equal_steps
     if t.empty:
         return ""
-    rows = [[r.variant, r.env, f"{r.at_step:,}", f"{r.n_variant} / {r.n_baseline}",
-             f"{md.num(r.mean_variant)} / {md.num(r.mean_baseline)}",
-             md.signed_ci(r.mean_diff, r.ci_low, r.ci_high), md.p_value(r.welch_p),
-             md.num(r.hedges_g, 2)] for r in t.itertuples()]
+    columns = [("arm", "variant"), ("env", "env"), ("at step", lambda r: f"{r.at_step:,}"),
+               ("runs (arm / baseline)", lambda r: f"{r.n_variant} / {r.n_baseline}"),
+               ("final return at that step (arm / baseline)",
+                lambda r: f"{md.num(r.mean_variant)} / {md.num(r.mean_baseline)}"),
+               ("difference [95% CI]", lambda r: f"{md.num(r.mean_diff, sign=True)} "
+                f"{md.ci(r.ci_low, r.ci_high, sign=True)}"),
+               ("Welch p", lambda r: md.p_value(r.welch_p)),
+               ("Hedges' g", lambda r: md.num(r.hedges_g, 2))]
     return ("## At equal env steps\n\nAn episode budget gives a walker that falls early far "
             "fewer env steps than one that walks. So beside the budget's own scores, each run is "
             "scored at the step its env's shortest run reached: the mean of its last 3 "
             "evaluations at or before that step. The tests are Welch's t with its 95% interval "
             f"and Hedges' g, uncorrected: they describe the data beside the study's verdicts "
-            f"(against `{a.baseline}`; `equal_steps.csv`).\n\n"
-            + md.table(["arm", "env", "at step", "runs (arm / baseline)",
-                        "final return at that step (arm / baseline)", "difference [95% CI]",
-                        "Welch p", "Hedges' g"], rows))
+            f"(against `{a.baseline}`; `equal_steps.csv`).\n\n" + md.table_of(columns, t))
 
 
 def falls_sections(a, out: Path) -> list[str]:
