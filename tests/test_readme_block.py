@@ -256,3 +256,26 @@ def test_the_headline_cells_quote_the_claims_tests(tmp_path):
                        "supported", "3 vs 3", "0.03", "[shaping](reports/shaping/README.md)"]
     assert rows[1][2:6] == ["steps to 300, median difference +5,000", "not decidable",
                             "3 vs 3 (2 vs 3 with a score)", "n/a"]
+
+
+def test_a_superseded_report_leaves_the_headline_once_its_successor_reports(tmp_path):
+    """The index's template says hardcore-bc supersedes hardcore: while hardcore-bc has no
+    headline.csv, hardcore's row stays; once it has one, only hardcore-bc's rows are shown,
+    and the index still lists hardcore, saying which report answers it now."""
+    old = tmp_path / "reports" / "hardcore"
+    old.mkdir(parents=True)
+    (old / "headline.csv").write_bytes((ROOT / "reports" / "hardcore" / "headline.csv").read_bytes())
+    before = _rows(render_block(tmp_path))
+    assert before and all(row[-1] == "[hardcore](reports/hardcore/README.md)" for row in before)
+    components = _components(tmp_path)
+    (components.parent / "hardcore-bc").mkdir()
+    (components.parent / "hardcore-bc" / "headline.csv").write_bytes(
+        (components / "headline.csv").read_bytes())
+    (components / "headline.csv").unlink()
+    after = _rows(render_block(tmp_path))
+    assert after and all(row[-1] == "[hardcore-bc](reports/hardcore-bc/README.md)"
+                         for row in after)
+    assert headline.superseded(headlines(tmp_path)) == {"hardcore": "hardcore-bc"}
+    index = render_reports_index(tmp_path)
+    (line,) = [ln for ln in index.splitlines() if ln.startswith("| [hardcore](")]
+    assert "Superseded by [hardcore-bc](hardcore-bc/README.md)." in line

@@ -39,9 +39,19 @@ def template() -> tuple[str, dict[str, tuple[str, str]], str]:
     reports = {}
     for section in re.split(r"^## ", body.split("-->", 1)[1], flags=re.MULTILINE)[1:]:
         heading, _, words = section.partition("\n")
+        words = re.sub(r"^superseded by: \S+\n", "", words)  # read by superseded()
         name, _, title = heading.partition(": ")
         reports[name.strip()] = (title.strip(), " ".join(words.split()))
     return head.strip(), reports, tail.strip()
+
+
+def superseded(found: dict) -> dict[str, str]:
+    """The reports of ``found`` that a later one, also in ``found``, supersedes (the index's
+    ``superseded by: NAME`` line under a report's heading): their rows leave the README's
+    headline, and the index says which report answers them now."""
+    text = TEMPLATE.read_text(encoding="utf-8")
+    pairs = re.findall(r"^## ([^:\n]+):.*\nsuperseded by: (\S+)$", text, flags=re.MULTILINE)
+    return {old.strip(): new for old, new in pairs if old.strip() in found and new in found}
 
 
 def headlines(root: Path) -> dict[str, pd.DataFrame]:
@@ -119,7 +129,8 @@ def _cpu_lines(records: list[tuple[str, object]]) -> list[str]:
 
 def render_block(root: Path = ROOT) -> str:
     found = headlines(root)
-    records = sorted(((name, r) for name, h in found.items()
+    later = superseded(found)
+    records = sorted(((name, r) for name, h in found.items() if name not in later
                       for r in verdicts.records(h, "verdict")),
                      key=lambda x: WHOSE.get(x[1]["whose"], 3))
     rows = [verdict_cells(r, name) for name, r in records]
@@ -142,11 +153,14 @@ def render_block(root: Path = ROOT) -> str:
 def render_reports_index(root: Path = ROOT) -> str:
     head, reports, tail = template()
     found, bench = headlines(root), _bench(root)
+    later = superseded(found)
     rows = []
     for name, h in found.items():
         facts = dict(zip(_of(h, "fact")["question"], _of(h, "fact")["text"], strict=True))
         rows.append([f"[{name}]({name}/README.md)", *(str(facts.get(k, "-")) for k in FACTS),
-                     reports.get(name, ("", "See the report's verdicts."))[1]])
+                     (f"Superseded by [{later[name]}]({later[name]}/README.md). "
+                      if name in later else "")
+                     + reports.get(name, ("", "See the report's verdicts."))[1]])
     if bench is not None:
         m = bench["machine"]
         rows.append(["[bench](bench/README.md)", f"`{bench['command'].strip()}`", "-", "-", "-",
