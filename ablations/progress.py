@@ -21,6 +21,7 @@ from ablations.snapshot import _read_json, experiment_plan, experiment_records
 from ablations.studies import PlanError
 from algos.cli import OneLineParser, fail
 from algos.schema import run_name
+from analysis.numbers.errors import AnalysisError
 
 COLUMNS = ("run", "status", "env steps", "episodes", "last eval return", "best eval return",
            "mean of the last 100 episodes")
@@ -73,8 +74,30 @@ def plan_block(run_args: str) -> list[str]:
             "```", *done.stdout.rstrip().splitlines(), "```", ""]
 
 
+def falls_block(folder: Path) -> list[str]:
+    """How the finished runs' actors did on the fall courses so far (``python -m
+    algos.tools.falls`` in ``folder``): per arm and actor, the share of courses finished."""
+    import pandas as pd
+
+    from analysis.numbers.hardcore_falls import FALLS_FILE, load_falls
+
+    if not (folder / FALLS_FILE).is_file():
+        raise PlanError(f"--falls {folder}: no falls.csv there (write it with python -m "
+                        "algos.tools.falls)")
+    arms = list(dict.fromkeys(pd.read_csv(folder / FALLS_FILE, usecols=["variant"])["variant"]))
+    falls = load_falls(folder, arms)  # the arms in the order they were evaluated
+    rows = [f"| {r.variant} | {r.actor} | {r.runs} | {r.episodes} | {r.finished} "
+            f"({r.finished_rate:.2f}) | {r.fell} ({r.fell_rate:.2f}) |"
+            for r in falls.outcomes.itertuples()]
+    return ["## The fall evaluation so far", "",
+            f"The finished runs' actors on {falls.meta.get('episodes', '?')} fixed courses each, "
+            f"from `{folder}` (`{falls.meta.get('command', 'unknown')}`; its files there).", "",
+            "| arm | actor | runs | episodes | finished | fell |", "|---|---|---|---|---|---|",
+            *rows, ""]
+
+
 def page(experiments: list[Path], title: str, run_args: str | None = None,
-         command: str = "python -m ablations.progress") -> str:
+         command: str = "python -m ablations.progress", falls: Path | None = None) -> str:
     lines = [f"# {title}", "", f"In progress: the runs as they stood at {now()}, read from "
              f"their run folders by `{command}`. Nothing here is a result yet.", ""]
     if run_args:
@@ -92,6 +115,8 @@ def page(experiments: list[Path], title: str, run_args: str | None = None,
                   "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
         lines += ["| " + " | ".join(row) + " |" for row in run_rows(experiment)]
         lines.append("")
+    if falls is not None:
+        lines += falls_block(falls)
     return "\n".join(lines)
 
 
@@ -105,15 +130,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--plan", metavar="RUN_ARGS",
                         help="also show the dry run of `python -m ablations run RUN_ARGS`, "
                              "e.g. the study these runs belong to, as one quoted string")
+    parser.add_argument("--falls", metavar="DIR", type=Path,
+                        help="also show the fall evaluation in DIR (python -m algos.tools.falls)")
     args = parser.parse_args(argv)
     try:
         given = sys.argv[1:] if argv is None else argv
         command = "python -m ablations.progress " + shlex.join(given)
-        text = page([Path(e).resolve() for e in args.experiments], args.title, args.plan, command)
+        text = page([Path(e).resolve() for e in args.experiments], args.title, args.plan, command,
+                    args.falls)
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(text + "\n", encoding="utf-8")
-    except (PlanError, json.JSONDecodeError) as exc:
+    except (PlanError, AnalysisError, json.JSONDecodeError) as exc:
         return fail(str(exc), 2)
     except OSError as exc:
         return fail(f"cannot write or read a file: {exc}", 1)

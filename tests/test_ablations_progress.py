@@ -57,3 +57,24 @@ def test_a_run_taken_from_earlier_results_is_reused_not_pending(tmp_path):
     rows = {row[0]: row for row in run_rows(exp)}
     assert rows["td3-bc/Pendulum-v1/s1"][1] == "reused from reports/smoke (trial ab123_00003)"
     assert rows["td3/Pendulum-v1/s1"][1] == "unfinished"
+
+
+def test_the_page_can_show_the_fall_evaluation_so_far(tmp_path):
+    from tests.test_report_walker_study import ARMS, FINISHED, _write_falls
+
+    exp = _experiment(tmp_path)
+    falls = tmp_path / "falls"
+    _write_falls(falls, {arm: [0, 1] for arm in ARMS})
+    out = tmp_path / "page.md"
+    done = subprocess.run([sys.executable, "-m", "ablations.progress", str(exp), "--out", str(out),
+                           "--falls", str(falls)], cwd=ROOT, capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0, done.stderr
+    text = out.read_text().split("## The fall evaluation so far", 1)[1]
+    for arm in ARMS:  # 2 runs x 4 courses: the final actors finish FINISHED[arm] of each 4
+        k = 2 * FINISHED[arm]
+        assert f"| {arm} | final | 2 | 8 | {k} ({k / 8:.2f}) | {8 - k} ({(8 - k) / 8:.2f}) |" in text
+    bad = subprocess.run([sys.executable, "-m", "ablations.progress", str(exp), "--out", str(out),
+                          "--falls", str(tmp_path)], cwd=ROOT, capture_output=True, text=True,
+                         timeout=60)
+    assert bad.returncode == 2 and "--falls" in bad.stderr and len(bad.stderr.splitlines()) == 1
