@@ -1,11 +1,15 @@
-"""Markdown tables and the number formats of the reports' text, on top of
+"""Markdown tables, the number formats of the reports' text, on top of
 :mod:`analysis.numbers.formats` (whose names it hands on: a section writes ``md.num`` and
-``md.table`` alike)."""
+``md.table`` alike), and the reports' fixed prose, read from ``report_text.md``."""
 
 from __future__ import annotations
 
 import math
+import re
+import string
 from collections.abc import Callable, Iterable
+from functools import cache
+from pathlib import Path
 
 import pandas as pd
 
@@ -16,6 +20,39 @@ from ..numbers.formats import (  # noqa: F401  (handed on: md.num, md.missing, .
     num,
     steps,
 )
+
+TEXT = Path(__file__).with_name("report_text.md")
+BLOCK = re.compile(r"^<!-- block: ([\w-]+) -->$", re.MULTILINE)
+
+
+@cache
+def blocks() -> dict[str, str]:
+    """The blocks of ``report_text.md`` by name, read once. A block's lines are joined into
+    one line per paragraph, with a space, except that a line beginning ``- `` (a list item)
+    starts a new one and a fenced code block keeps its lines; a blank line parts paragraphs."""
+    parts = BLOCK.split(TEXT.read_text(encoding="utf-8"))
+    return {name: "\n\n".join(_unwrap(p) for p in re.split(r"\n\s*\n", body.strip()))
+            for name, body in zip(parts[1::2], parts[2::2], strict=True)}
+
+
+def _unwrap(paragraph: str) -> str:
+    if paragraph.startswith("```"):
+        return paragraph
+    lines = [line.strip() for line in paragraph.splitlines()]
+    return "".join(("\n" if line.startswith("- ") else " ") + line for line in lines)[1:]
+
+
+def text(name: str, **fields) -> str:
+    """The block ``name`` of ``report_text.md`` with each ``{field}`` filled by ``fields``,
+    as ``str.format`` fills it (numbers come formatted: a field has no format spec)."""
+    if name not in blocks():
+        raise LookupError(f"{TEXT.name} has no block {name!r}")
+    block = blocks()[name]
+    wanted = {f for _, f, _, _ in string.Formatter().parse(block) if f is not None}
+    if wanted != set(fields):
+        raise ValueError(f"{TEXT.name}'s block {name!r} takes the fields {sorted(wanted)}, "
+                         f"not {sorted(fields)}")
+    return block.format(**fields)
 
 
 def ci(low, high, digits: int = 1, sign: bool = False) -> str:

@@ -32,10 +32,6 @@ from .setup_section import setup_section
 from .verdicts import short_label
 from .walker_study_sections import discussion_section, equal_steps_section, falls_sections
 
-PIPELINE = ("> **A pipeline check, not a result.** It shows that the code runs end to end "
-            "(training, export, statistics, figures); its budget is too small for any "
-            "comparison below to say which variant is better.")
-
 
 def no_test_reason(a: Analysis) -> str | None:
     """Why the report has no test, or None when it has one."""
@@ -54,11 +50,7 @@ def no_test_reason(a: Analysis) -> str | None:
 
 
 def no_test_section(why: str) -> str:
-    return ("## No test\n\n"
-            f"This report tests nothing: {why}. It shows the runs, their scores with intervals "
-            "where a group has the runs for one, and the figures; the comparisons with the "
-            "baseline, their verdicts, the 2x2 effects and the claims' tests are left out. "
-            "More seeds, or another variant on the same env, give them.")
+    return md.text("no-test", why=why)
 
 
 def _name(a: Analysis) -> str:
@@ -97,7 +89,7 @@ STUDY = kind.ReportKind(
     flags=lambda a: a.options.flags(),
     title=lambda a: ("Pipeline check: study" if a.options.pipeline_check else "Study")
     + f" `{_name(a)}`",
-    preface=lambda a: [PIPELINE if a.options.pipeline_check else "",
+    preface=lambda a: ["> " + md.text("pipeline") if a.options.pipeline_check else "",
                        f"> **Note.** {a.options.note}" if a.options.note else ""],
     sections=_sections,
     tables=_tables,
@@ -150,11 +142,8 @@ def _reference(a: Analysis) -> tuple[pd.DataFrame | None, str]:
     if not frames:
         return None, " No FORK-authors reference curve matches these envs."
     rows = pd.concat(frames, ignore_index=True)
-    return rows, (
-        " Black and gray, dashed and dash-dotted (styles no variant of this study uses): "
-        f"the FORK authors' published curves ({', '.join(pd.unique(rows['env']))},"
-        f" IQM over their seeds), from `{md.display_path(a.reference)}`, up to this "
-        "study's last step.")
+    return rows, " " + md.text("reference-curves", envs=", ".join(pd.unique(rows["env"])),
+                               path=md.display_path(a.reference))
 
 
 def _curve_figures(a: Analysis) -> list[Figure]:
@@ -162,17 +151,11 @@ def _curve_figures(a: Analysis) -> list[Figure]:
     reference_rows, ref_note = _reference(a)
     thr, tidy = a.options.threshold, a.study.tidy
     curve_n = int(a.curves["n"].max()) if not a.curves.empty else 0
-    center_text = (
-        "Mean evaluation return across seeds (thick; the IQM of fewer than 4 runs is the mean) "
-        if intervals.iqm_is_mean(curve_n)
-        else "IQM evaluation return across seeds (thick; the mean where fewer than 4 runs remain) "
-    )
+    centre = md.text("curves-mean" if intervals.iqm_is_mean(curve_n) else "curves-iqm")
     steps = Figure(
         "learning_curves_steps.png", "Learning curves against environment steps",
-        center_text + "over each run (thin, in its variant's colour), with the 95% CI band "
-        "of the centre (t interval), one panel per env."
-        + _range_note(a.curves, "step", tidy, reference_rows) + _dropout_note(a.curves)
-        + ref_note,
+        md.text("curves-steps", centre=centre)
+        + _range_note(a.curves, "step", tidy, reference_rows) + _dropout_note(a.curves) + ref_note,
         lambda p: figures.plot_learning_curves(a.curves, p, x="step", tidy=tidy,
                                                reference=reference_rows, threshold=thr,
                                                mark_step=a.options.at_step))
@@ -181,10 +164,7 @@ def _curve_figures(a: Analysis) -> list[Figure]:
     if not a.curves_by_episode.empty:
         episodes = Figure(
             episodes.file, episodes.title,
-            "As above against the number of training episodes finished: each run is drawn "
-            "up to its last evaluation, and the centre is taken over the runs interpolated "
-            "between their evaluations, up to the longest run's last episode."
-            + _range_note(a.curves_by_episode, "episode", tidy, None)
+            md.text("curves-episodes") + _range_note(a.curves_by_episode, "episode", tidy, None)
             + _dropout_note(a.curves_by_episode),
             lambda p: figures.plot_learning_curves(a.curves_by_episode, p, x="episode",
                                                    tidy=tidy, threshold=thr))
@@ -197,21 +177,17 @@ def _episodes_figure(a: Analysis) -> Figure:
                       "Not drawn: no training episodes (episodes.csv) for this study.", None)
     return Figure(
         "training_episodes.png", "Training-episode returns",
-        "Each training episode's return (faint) and the 100-episode moving average "
-        "(solid; full windows only, so it starts at episode 100 and a run of fewer "
-        "episodes has none), per seed, against episode number; one panel per variant "
-        "and env.",
+        md.text("training-episodes"),
         lambda p: figures.plot_training_episodes(a.study.episodes, p,
                                                  threshold=a.options.threshold))
 
 
 def _interval_figure(a: Analysis, label: str) -> Figure:
     final_aggregates = a.aggregates[a.aggregates["metric"] == PRIMARY_METRIC]
+    no_iqm = all(intervals.iqm_is_mean(n) for n in final_aggregates["n"])
     return Figure(
         "final_return_intervals.png", f"Interval estimates of the {label}",
-        ("Median and mean over seeds with 95% CIs; no IQM panel, since with fewer than "
-         "4 runs per variant the IQM is the mean."
-         if all(intervals.iqm_is_mean(n) for n in final_aggregates["n"])
+        (md.text("intervals-no-iqm") if no_iqm
          else "Median, IQM and mean over seeds with 95% CIs.")
         + (" The median has no CI below 6 runs (no distribution-free 95% interval exists)."
            if (final_aggregates["n"] < 6).any() else ""),
@@ -224,9 +200,7 @@ def _profile_figure(a: Analysis, label: str) -> Figure:
         "performance_profiles.png", f"Performance profiles of the {label}",
         "Fraction of runs scoring above each threshold τ (Agarwal et al. 2021), from "
         + _run_counts(a.profiles)
-        + (f"; no bands: with so few runs a 95% band of a fraction spans most of [0, 1] and "
-           f"would hide the curves (bands are drawn from {figures.PROFILE_BAND_MIN_RUNS} "
-           "runs per variant on)."
+        + ("; " + md.text("profiles-no-bands", min_runs=figures.PROFILE_BAND_MIN_RUNS)
            if fewest < figures.PROFILE_BAND_MIN_RUNS
            else "; light exact (Clopper-Pearson) 95% bands."),
         lambda p: figures.plot_performance_profiles(a.profiles, p, label=label,
@@ -240,11 +214,9 @@ def _improvement_figure(a: Analysis, label: str) -> Figure:
                       "Not drawn: nothing to compare with the baseline.", None)
     return Figure(
         "probability_of_improvement.png", "Probability of improvement",
-        f"P(a run of the variant scores a higher {label} than a run of "
-        f"`{a.baseline}`); 0.5 means no improvement. "
+        md.text("improvement", label=label, baseline=a.baseline) + " "
         + ("95% percentile bootstrap CIs." if primary["poi_ci_low"].notna().all()
-           else f"No CI below {tables.POI_MIN_RUNS} seeds per group, where the "
-           "bootstrap's undercovers (analysis/README.md)."),
+           else md.text("improvement-no-ci", min_runs=tables.POI_MIN_RUNS)),
         lambda p: figures.plot_probability_of_improvement(primary, p, label=label))
 
 
@@ -262,15 +234,13 @@ def _range_note(curves: pd.DataFrame, x: str, tidy: pd.DataFrame,
     text = " The y-axis follows the runs, not the band"
     if not cut:
         return text + "."
-    return (text + ": the band is cut at the panel's edge where it leaves it (it spans "
-            + "; ".join(cut) + ").")
+    return text + ": " + md.text("band-cut", spans="; ".join(cut))
 
 
 def _dropout_note(curves: pd.DataFrame) -> str:
     if not figures.runs_drop_out(curves):
         return ""
-    return (" Where runs end before others, fewer are behind the centre: its line fades, and "
-            "the strip under each panel counts the runs behind each point.")
+    return " " + md.text("dropout")
 
 
 def _run_counts(profiles: pd.DataFrame) -> str:

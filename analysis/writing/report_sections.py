@@ -27,35 +27,13 @@ def scoring_section(a: Analysis) -> str:
     auc = ("the mean evaluation return up to step "
            f"{o.at_step:,} (`--at-step`), the same stretch; the other scores use the whole run"
            if o.at_step is not None else "the mean evaluation return over all its evaluations")
-    lines = [
-        "## How the runs are scored and compared", "",
-        f"- **final return**: {a.scores.attrs['final_definition']} of each run. **AUC**: {auc}.",
-        f"- **Threshold {thr}**: the first evaluation at or above it (steps and episodes); a run "
-        "that never gets there is censored at its last step (not reached). After it: the "
-        f"fraction of later evaluations still >= {thr}, and the largest drop below the running "
-        f"best. **Episodes to a 100-episode training mean of {thr}**: likewise, from the "
-        "training episodes.",
-        "- **IQM**: the interquartile mean, robust to an outlier seed from 4 runs on. **Below 4 "
-        "runs it cuts nothing and is the plain mean**; this report then calls it the mean"
-        + (" (every group here has fewer than 4 seeds)." if all_means else "."),
-        "- **95% CIs**: Student's t for a mean, Tukey-McLaughlin's for an IQM of 4 or more runs, "
-        "for a median the distribution-free interval between two order statistics (from 6 "
-        "runs; n/a below); for differences from the baseline Welch's (means) and Yuen's "
-        "(IQMs). They keep their coverage at 3 to 10 seeds (`analysis/README.md`). All-envs "
-        "rows pool the runs (the mean's CI stratified over envs)."]
+    text = md.text("scoring", final=a.scores.attrs["final_definition"], auc=auc, thr=thr,
+                   all_means=" (every group here has fewer than 4 seeds)." if all_means else ".")
     if n_tests:  # with no test (report.no_test_reason) there is nothing to compare
-        lines += [
-            f"- **Comparisons** against the baseline `{a.baseline}`: two-sided Welch's t-test; "
-            "exact Mann-Whitney U where its group sizes let it reach 0.05 (else its smallest "
-            "possible p); Hedges' g; P(variant run > baseline run), ties 1/2, with a percentile "
-            f"bootstrap CI from {tables.POI_MIN_RUNS} seeds per group (n/a below); seeds needed: "
-            "the fewest per group for a t-test to have 80% power against |g| at "
-            f"{stats.ALPHA:g} / {n_tests}, Holm's level for the smallest p.",
-            f"- **One family of tests**: every verdict in this report ({where}) comes from one "
-            f"Holm-Bonferroni correction over {a.family.describe()}; a test in two places is "
-            "one test, with one corrected p and one verdict. The Mann-Whitney p-values "
-            "describe: they are not corrected and carry no verdict."]
-    return "\n".join(lines)
+        text += "\n" + md.text("scoring-tests", baseline=a.baseline, poi_runs=tables.POI_MIN_RUNS,
+                                alpha=f"{stats.ALPHA:g}", n_tests=n_tests, where=where,
+                                family=a.family.describe())
+    return text
 
 
 def aggregates_section(a: Analysis) -> str:
@@ -69,10 +47,8 @@ def aggregates_section(a: Analysis) -> str:
             f"**{md.num(r['iqm'])}** {md.ci(r['iqm_ci_low'], r['iqm_ci_high'])}")
 
     pooled = "" if not (a.aggregates["env"] == tables.ALL_ENVS).any() else (
-        f" `{tables.ALL_ENVS}`: every env's runs pooled, the mean's CI stratified over envs; "
-        "these are raw returns, so read that row only when the envs' returns share a scale.")
-    return ("## Scores per variant\n\nPoint estimate [95% CI] over seeds; \"= mean\": with "
-            "fewer than 4 runs the IQM trims nothing and equals the mean." + pooled + "\n\n"
+        " " + md.text("aggregates-pooled", all_envs=tables.ALL_ENVS))
+    return (md.text("aggregates", pooled=pooled) + "\n\n"
             + md.table_of([("env", "env"), ("variant", "variant"),
                            ("score", lambda r: short_label(r["metric"], a.scores)), ("n", "n"),
                            ("mean", lambda r: md.with_ci(r, "mean")), ("median", median),
@@ -120,22 +96,13 @@ def effects_section(a: Analysis) -> str:
                       for x in re.findall(r"n=(\d+)", cells)))
     factors = a.effects.attrs.get("factors") or ["fork", "bc"]
     if factors == ["fork", "bc"]:
-        title, words = "FORK x BC (2x2)", (
-            "Main effect: the factor's gain averaged over the other factor off and on. "
-            "Interaction, on the same scale: half of (fork-bc - bc) - (fork - td3), so FORK's "
-            "gain is the main effect plus the interaction with BC on and minus it with BC off.")
+        title, words = "FORK x BC (2x2)", md.text("effects-2x2")
     else:  # any other factorial (analysis.numbers.factorial)
-        title, words = f"{' x '.join(factors)} ({a.effects.attrs.get('design', '')})", (
-            "Main effect: a level's gain over its factor's first level (a switch's: off), "
-            "averaged over the other factors' levels. Interaction, on the same scale: half the "
-            "difference between one factor's gain at the other's level and at its first level, "
-            "so on a 2x2 the first factor's gain is the main effect plus the interaction at the "
-            "other's level and minus it at its first.")
-    return (f"## {title} effects\n\nOn the {centre} of each cell"
-            + (" (the IQM of fewer than 4 runs is the mean)" if centre == "mean" else "")
-            + f". {words} 95% CIs and t tests from each cell's own spread (Welch-Satterthwaite "
-            "degrees of freedom); the flag is Holm-Bonferroni corrected over the report's one "
-            "family of tests (above).\n\n" + md.table_of([
+        title = f"{' x '.join(factors)} ({a.effects.attrs.get('design', '')})"
+        words = md.text("effects-factorial")
+    mean_note = " (the IQM of fewer than 4 runs is the mean)" if centre == "mean" else ""
+    return (md.text("effects", title=title, centre=centre, mean_note=mean_note, words=words)
+            + "\n\n" + md.table_of([
                 ("env", "env"), ("score", lambda r: short_label(r["metric"], a.scores)),
                 ("effect", "effect"), ("estimate [95% CI]", lambda r: (
                     f"{md.num(r['estimate'], sign=True)} "
@@ -183,9 +150,7 @@ def efficiency_section(a: Analysis) -> str:
          lambda x: md.num(x["runs"]["frac_above_after"].median(), 2)),
         ("median largest drop after", lambda x: md.num(x["runs"]["max_drop_after"].median())),
         (f"episodes to a 100-episode training mean of {thr}", lambda x: train(x["runs"]))]
-    return ('## Sample efficiency and stability\n\nPer seed, in seed order; "not reached '
-            "(> N)\" is censored at the run's last evaluation.\n\n"
-            + md.table_of(columns, _arms(a.scores)))
+    return md.text("efficiency") + "\n\n" + md.table_of(columns, _arms(a.scores))
 
 
 def runs_section(a: Analysis) -> str:
@@ -210,18 +175,9 @@ def claims_section(a: Analysis) -> str:
     if not claims:
         return ""
     return "\n".join([
-        "## The study's claim" + ("s" if len(claims) > 1 else ""), "",
-        f"Each claim quoted, then tested against the baseline `{a.claims_baseline}` on the "
-        f"score that measures it (threshold {a.options.threshold:g}). Supported or "
-        "contradicted only when the test is significant at 0.05 after Holm's correction "
-        "over this report's family of tests (see How the runs are scored and compared); "
-        "otherwise not decidable with these runs.", "",
-        *(f"- {sentence(r)}" for r in claims), "", "## Each arm against the baseline", "",
-        "Median over runs (per run in seed order); Mann-Whitney U two-sided (exact), with "
-        "the smallest p these runs allow. These p-values describe; they are not "
-        "corrected and carry no verdict (a claim's own test has its verdict above). "
-        "Steps to the threshold: a run that never reached it ranks last (censored); the "
-        "fraction after is undefined (n/a) for it.", "", md.table_of([
+        md.text("claims", plural="s" if len(claims) > 1 else "", baseline=a.claims_baseline,
+                thr=f"{a.options.threshold:g}"), "",
+        *(f"- {sentence(r)}" for r in claims), "", md.text("arms"), "", md.table_of([
             ("env", "env"), ("variant", "variant"),
             ("score", lambda r: md.score_label(r["score"])),
             (a.claims_baseline, "baseline_values"), ("arm", "values"),
@@ -241,7 +197,4 @@ def storage_section(study: Study) -> str:
         ("discarded", lambda x: f"{int(x['runs']['discarded'].sum()):,}"),
         ("discarded per seed",
          lambda x: ", ".join(f"{int(d):,}" for d in x["runs"]["discarded"]))]
-    return ("## Episodes kept in replay\n\nTraining episodes that failure replay discarded "
-            "(did not store; `stored` = 0 in `episodes.csv`), per arm and, in seed order, per "
-            "seed. With failure replay off every episode is stored.\n\n"
-            + md.table_of(columns, _arms(table)))
+    return md.text("storage") + "\n\n" + md.table_of(columns, _arms(table))

@@ -113,24 +113,14 @@ def section(a) -> str:
     d = state.design
     margins = ", ".join(f"{md.score_label(s, threshold)} +-{margin_text(d.margin(s), s)}"
                         for s in dict.fromkeys(c.score for c in comps))
-    lines = ["## Group-sequential design: the looks", "",
-             f"This study ran in looks (`python -m ablations run {study} ... --until-decided`): "
-             f"{design_words(d, len(comps), seq['design']['first_seeds'])}. A comparison stops "
-             "when its test's p reaches the nominal level of its efficacy boundary at its Holm "
-             "level (**decided**: supported or contradicted, by the sign of the effect), when its "
-             f"repeated confidence interval ({coverage(state)} over every look"
-             + (f"; {100 * (1 - d.alpha):.4g}% over every look and comparison together"
-                if len(comps) > 1 else "") + ") lies inside "
-             f"the margin (**equivalent**; margins: {margins}), or at "
-             f"{d.max_seeds} seeds (**not decided**, with its interval). Boundaries and intervals "
-             "are computed for the looks each comparison had (`analysis/README.md`, "
-             "Group-sequential designs). The p-values of the sections below treat all runs as "
-             "one fixed sample and ignore the looks: they describe the data; the verdicts here "
-             "are the study's.", ""]
+    overall = (f"; {100 * (1 - d.alpha):.4g}% over every look and comparison together"
+               if len(comps) > 1 else "")
+    lines = [md.text("sequential", study=study, coverage=coverage(state), overall=overall,
+                     design=design_words(d, len(comps), seq["design"]["first_seeds"]),
+                     margins=margins, max_seeds=d.max_seeds), ""]
     wrong = _mismatches(seq, state)
     if wrong:
-        lines += [f"**Warning**: recomputed from the data, these decisions differ from those "
-                  f"recorded when the study ran: {'; '.join(wrong)}.", ""]
+        lines += [md.text("sequential-mismatch", wrong="; ".join(wrong)), ""]
     lines += [f"- {sentence(r)}" for r in records(a.verdicts, "sequential")]
     lines += ["", _runs_line(looks, d.max_seeds) + _next_look(state, looks, baseline, tidy), "",
               _table(state, looks, baseline, a.falls)]
@@ -150,9 +140,8 @@ def _next_look(state: State, looks, baseline: str, tidy: pd.DataFrame) -> str:
             + "; fewer to train where another study on the same `--out` has them)")
     per_run = run_times(tidy).dropna()
     if len(per_run):
-        text += (f": about {runs * per_run.mean() / 3600:.1f} hours of training at the "
-                 f"{per_run.mean() / 60:.0f} minutes a run has taken so far (runs at once "
-                 "divide the wall time)")
+        text += ": " + md.text("sequential-next", hours=f"{runs * per_run.mean() / 3600:.1f}",
+                               minutes=f"{per_run.mean() / 60:.0f}")
     return text + "."
 
 
@@ -165,5 +154,5 @@ def _runs_line(looks, max_seeds: int) -> str:
     per_arm = ", ".join(f"{arm} {len(s)}" for arm, s in last.items())
     earlier = (f", {sum(map(len, first.values()))} of them from look 1" if len(looks) > 1
                else "")
-    return (f"Runs after look {len(looks)}: {runs} (seeds per arm: {per_arm}{earlier}), "
-            f"against {fixed} for a fixed design at {max_seeds} seeds per arm.")
+    return md.text("sequential-runs", look=len(looks), runs=runs, per_arm=per_arm,
+                   earlier=earlier, fixed=fixed, max_seeds=max_seeds)

@@ -236,8 +236,7 @@ def _where_runs_ran(meta: dict, tidy: pd.DataFrame) -> str:
         rows.append([_run_list([r["trial"] for r in items]),
                      f"reused from `{source}` (study {study}, variant {variant}, trials "
                      f"{ids}{prefix})", *_ran_on(tidy, [r["trial"] for r in items])])
-    return ("\n\nWhere each run ran (a run repeats exactly on one machine, not across CPU "
-            "models; `meta.json` `reused` has each reused run's source in full):\n\n"
+    return ("\n\n" + md.text("where-runs-ran") + "\n\n"
             + md.table(["runs", "how", "commit", "CPU"], rows))
 
 

@@ -118,8 +118,8 @@ def _lean(r: Mapping) -> str:
 def _cpus(r: Mapping) -> str:
     if not crosses(r):
         return ""
-    return (f" The two sides ran on different CPU models ({r['arm']}: {r['cpu_arm']}; "
-            f"{r['baseline']}: {r['cpu_baseline']}), so the machine changes along with the arm.")
+    return " " + md.text("verdict-cpus", arm=r["arm"], cpu_arm=r["cpu_arm"],
+                         baseline=r["baseline"], cpu_baseline=r["cpu_baseline"])
 
 
 def comparability_lines(meta: dict | None) -> list[str]:
@@ -130,10 +130,8 @@ def comparability_lines(meta: dict | None) -> list[str]:
     lines = []
     if entry.get("mismatches"):
         who = ", ".join(entry.get("variants") or []) or "some runs"
-        lines.append(
-            f"**Measured differently** (joined with --allow-mismatch): "
-            f"{'; '.join(entry['mismatches'])}. Every verdict that involves {who} compares "
-            "returns that are not on the same scale: read it as a pipeline check, not a result.")
+        lines.append(md.text("measured-differently", mismatches="; ".join(entry["mismatches"]),
+                             who=who))
     if entry.get("unknown"):
         lines.append(f"Not checked, as not recorded: {'; '.join(entry['unknown'])}.")
     return lines

@@ -25,12 +25,7 @@ def equal_steps_section(a) -> str:
                 f"{md.ci(r.ci_low, r.ci_high, sign=True)}"),
                ("Welch p", lambda r: md.p_value(r.welch_p)),
                ("Hedges' g", lambda r: md.num(r.hedges_g, 2))]
-    return ("## At equal env steps\n\nAn episode budget gives a walker that falls early far "
-            "fewer env steps than one that walks. So beside the budget's own scores, each run is "
-            "scored at the step its env's shortest run reached: the mean of its last 3 "
-            "evaluations at or before that step. The tests are Welch's t with its 95% interval "
-            f"and Hedges' g, uncorrected: they describe the data beside the study's verdicts "
-            f"(against `{a.baseline}`; `equal_steps.csv`).\n\n" + md.table_of(columns, t))
+    return md.text("equal-steps", baseline=a.baseline) + "\n\n" + md.table_of(columns, t)
 
 
 def falls_sections(a, out: Path) -> list[str]:
@@ -38,9 +33,8 @@ def falls_sections(a, out: Path) -> list[str]:
     if a.falls is None:
         return []
     variants = list(dict.fromkeys(a.falls.outcomes["variant"]))
-    lead = ("Each arm's walkers on fixed courses: how far they get, and at which obstacles "
-            "they fall.")
-    return [hardcore_sections.falls_section(a.falls, lead, command="python -m algos.tools.falls"),
+    return [hardcore_sections.falls_section(a.falls, md.text("falls-lead"),
+                                            command="python -m algos.tools.falls"),
             hardcore_sections.gif_section(a.falls, variants, out)]
 
 
@@ -49,5 +43,4 @@ def discussion_section(a) -> str:
     by hand, which quotes no number (the tables hold them)."""
     if not a.discussion:
         return ""
-    return ("## What the arms say\n\nWritten by hand after the runs (`discussion.md`), from the "
-            "tables above; the numbers are theirs.\n\n" + a.discussion)
+    return md.text("discussion") + "\n\n" + a.discussion
