@@ -128,12 +128,8 @@ def milestones_section(x: Walker | Hardcore) -> str:
                f"; evaluations run every {int(evaluation['every']):,} steps"
                + (f", {int(evaluation['episodes'])} episodes each" if evaluation.get("episodes")
                   else ""))
-    return (f"## Milestones per run\n\nTraining episodes: raw env returns, numbered from 1; an "
-            f"episode's step is the env step at its end. {W}-episode means count full windows "
-            "only; a run that never gets there is censored at its last episode (or step). An "
-            "evaluation is the mean return of its deterministic episodes" + cadence
-            + ". Also in `milestones.csv`." + _stop_text(x)
-            + "\n\n" + milestones_table(x))
+    return (md.text("milestones", window=W, cadence=cadence, stop=_stop_text(x)) + "\n\n"
+            + milestones_table(x))
 
 
 def _stop_text(x) -> str:
@@ -145,13 +141,10 @@ def _stop_text(x) -> str:
     overrides = (x.study.meta or {}).get("overrides") or {}
     window = int(overrides.get("target_window") or W)
     target = float(overrides.get("target_return"))
-    several = len(stopped) > 1
-    return (f"\n\n**Seed{'s' if several else ''} {seeds} {'were' if several else 'was'} "
-            "stopped by the target rule**: a run ends at the first training episode at which its "
-            f"{window}-episode training mean reaches {target:g}, so every milestone that needs "
-            "later episodes is censored at the stop: a streak still running then, "
-            f"{STUDY_STREAK} consecutive episodes of {x.threshold:g}+ (the study reports them "
-            f"from episode {STUDY_STREAK_FROM}), and any collapse after solving.")
+    seeds = f"Seeds {seeds} were" if len(stopped) > 1 else f"Seed {seeds} was"
+    return "\n\n" + md.text("target-stop", seeds=seeds, window=window, target=f"{target:g}",
+                             streak=STUDY_STREAK, thr=f"{x.threshold:g}",
+                             streak_from=STUDY_STREAK_FROM)
 
 
 # ---- the walker report: each seed against the study and the FORK authors, the same config
@@ -160,12 +153,10 @@ def _stop_text(x) -> str:
 
 def comparison_section(w: Walker) -> str:
     low, high = STUDY_FIRST_EPISODES
-    intro = (f'The study ("{STUDY_NAME}") reports for {STUDY_ENV} a score of {STUDY_SCORE:g} '
-             f"first reached between training episodes {low} and {high}, and {STUDY_SCORE:g}+ "
-             f"for {STUDY_STREAK} consecutive episodes from episode {STUDY_STREAK_FROM}.")
+    intro = md.text("walker-study", study=STUDY_NAME, env=STUDY_ENV, score=f"{STUDY_SCORE:g}",
+                    low=low, high=high, streak=STUDY_STREAK, streak_from=STUDY_STREAK_FROM)
     if w.threshold != STUDY_SCORE:
-        intro += (f" This report's threshold is {w.threshold:g}, so the comparison is only "
-                  "indicative.")
+        intro += " " + md.text("walker-threshold", thr=f"{w.threshold:g}")
     if w.env != STUDY_ENV:
         intro += f" These runs are on {w.env}, not {STUDY_ENV}: not directly comparable."
     if w.fork_scores is not None:
@@ -174,13 +165,12 @@ def comparison_section(w: Walker) -> str:
             f"{int(t):,} (seed {s})" if ok else f"not reached by {last:,} (seed {s})"
             for s, ok, t, last in fork.itertuples(index=False))
         median = censored_median(fork["steps_to_threshold"])
-        intro += (f" The FORK authors' TD3-FORK ({len(fork)} seeds, "
-                  f"`{md.display_path(w.reference)}`) first evaluated at {w.threshold:g} or more "
-                  f"at step {per_seed}; median "
-                  + ("not reached" if math.isinf(median) else f"{median:,.0f}") + ".")
+        intro += " " + md.text(
+            "walker-fork", n=len(fork), path=md.display_path(w.reference),
+            thr=f"{w.threshold:g}", per_seed=per_seed,
+            median="not reached" if math.isinf(median) else f"{median:,.0f}")
     elif w.reference is not None:
-        intro += (f" The reference `{md.display_path(w.reference)}` has no TD3-FORK runs on "
-                  f"{w.env}.")
+        intro += " " + md.text("walker-no-fork", path=md.display_path(w.reference), env=w.env)
     else:
         intro += " No FORK-authors reference (none given, or the default file is absent)."
     lines = [f"- {sentence(r)}" for r in records(verdict_records.walker(w))]
@@ -205,34 +195,29 @@ def gif_section(folder: Path) -> str:
     ]
     command = f"`{gif['command']}`" if gif.get("command") else "unknown"
     actors = ", ".join(f"`{p.name}`" for p in sorted(folder.glob("actor_seed*.pt"))) or "none"
-    return (f"## The walker\n\n{shown}\n\nOne episode: {', '.join(facts)}. Made with "
-            f"{command}.\n\nActors in this folder: {actors}.")
+    return md.text("walker-gif", shown=shown, facts=", ".join(facts), command=command,
+                   actors=actors)
 
 
 def walker_figures(w: Walker) -> list[Figure]:
     """The training episodes against the study's milestones, the evaluations against the
     FORK authors' TD3-FORK."""
     low, high = STUDY_FIRST_EPISODES
-    fork = "" if w.fork_curves is None else (
-        f" Dashed, with a band: the FORK authors' TD3-FORK ({w.fork_curves['seed'].nunique()} "
-        "seeds), median and min-max, up to step "
-        f"{w.milestones['last_eval_step'].max():,}, the last step of these runs.")
+    fork = "" if w.fork_curves is None else " " + md.text(
+        "walker-fork-curves", n=w.fork_curves["seed"].nunique(),
+        last=f"{w.milestones['last_eval_step'].max():,}")
     last_episode = int(w.milestones["episodes"].max())
-    streak_mark = (f"; dashed: episode {STUDY_STREAK_FROM}, from which the study has "
-                   f"{STUDY_STREAK} consecutive 300+ episodes" if STUDY_STREAK_FROM <= last_episode
-                   else f". The study's {STUDY_STREAK} consecutive 300+ episodes from episode "
-                   f"{STUDY_STREAK_FROM} lie past these runs' last episode ({last_episode:,}), "
-                   "so that mark is not drawn")
+    streak = {"streak": STUDY_STREAK, "streak_from": STUDY_STREAK_FROM}
+    streak_mark = ("; " + md.text("walker-streak-mark", **streak)
+                   if STUDY_STREAK_FROM <= last_episode
+                   else ". " + md.text("walker-streak-past", last=f"{last_episode:,}", **streak))
     return [
         Figure("training_episodes.png", "Training episodes",
-               f"Each training episode's return (faint) and the {TRAIN_WINDOW}-episode moving "
-               f"mean (solid, full windows only), one colour per seed; dotted: "
-               f"{w.threshold:g}. Shaded: the study's episodes {low}-{high} (300 first "
-               f"reached){streak_mark}.",
+               md.text("walker-training", window=TRAIN_WINDOW, thr=f"{w.threshold:g}", low=low,
+                       high=high, streak_mark=streak_mark),
                lambda p: plot.plot_walker_training(w.study.episodes, p, w.threshold)),
         Figure("evaluations.png", "Evaluations",
-               "Evaluation return (mean over the evaluation episodes) against env steps, one "
-               f"colour per seed; dotted: {w.threshold:g}." + fork,
+               md.text("walker-evaluations", thr=f"{w.threshold:g}") + fork,
                lambda p: plot.plot_walker_evaluations(w.study.tidy, p, w.threshold,
                                                       w.fork_curves)),
     ]
@@ -246,8 +231,8 @@ def same_config_section(w: Walker) -> str:
     s = same.scores
     seeds = ", ".join(str(int(x)) for x in s["seed"])
     steps = ", ".join(sorted({f"{int(x):,}" for x in s["last_step"]}))
-    text = [f"`{same.source}` (study `{same.study}`) ran {w.variant} on {w.env} with the same "
-            f"configuration for {steps} steps, seeds {seeds}."]
+    text = [md.text("same-config", source=same.source, study=same.study, variant=w.variant,
+                    env=w.env, steps=steps, seeds=seeds)]
     for seed, (agrees, step) in same.agreement.items():
         text.append(f"Seed {seed} is in both: its evaluations agree exactly up to step {step:,}."
                     if agrees else f"Seed {seed} is in both, but its evaluations differ from "
@@ -260,13 +245,12 @@ def same_config_section(w: Walker) -> str:
         here = (" (also a seed of this report)" if seed in same.agreement
                 else " (not run in this report)")
         (low_step, low), (last_step, last) = same.lowest_after[seed], same.last_evals[seed]
-        falls.append(f"seed {seed}{here} reached {thr} at step {int(r['steps_to_threshold']):,} "
-                     f"(best evaluation {md.num(r['best_return'])}) and then collapsed to "
-                     f"{md.num(low)} at step {low_step:,} (a drop of "
-                     f"{md.num(r['max_drop_after'])} from its best); its last evaluation was "
-                     f"{md.num(last)} at step {last_step:,}")
-    text.append("There, " + "; ".join(falls) + ". This report's runs stopped at their target, "
-                "so they cannot show whether they would have collapsed too." if falls else
+        falls.append(md.text(
+            "same-config-collapsed", seed=seed, here=here, thr=thr,
+            step=f"{int(r['steps_to_threshold']):,}", best=md.num(r["best_return"]),
+            low=md.num(low), low_step=f"{low_step:,}", drop=md.num(r["max_drop_after"]),
+            last=md.num(last), last_step=f"{last_step:,}"))
+    text.append("There, " + "; ".join(falls) + ". " + md.text("same-config-stopped") if falls else
                 f"None of its seeds collapsed (lost more than {thr} from its best) after "
                 f"reaching {thr}.")
     return ("## The same config in another study\n\n" + " ".join(text) + " (Collapsed: after "
@@ -315,13 +299,6 @@ check_walker_report = kind.checker(write_walker_report)
 # ---- the Hardcore report ---------------------------------------------------------------------
 
 
-QUESTION = (f'## The question\n\nThe study ("{STUDY_NAME}") reports on {ENV} that '
-            f"{STUDY_CLAIM}, from one run per variant of {STUDY_EPISODES:,} training episodes. "
-            "This report runs this harness's two arms at the study's budget (paper: "
-            f"{STUDY_EPISODES:,} episodes or 3M steps, whichever comes first) and asks where "
-            "each one's walkers fall.")
-
-
 def _hardcore_tables(h: Hardcore, out: Path) -> dict[str, pd.DataFrame | None]:
     falls = h.falls
     return {"milestones.csv": h.milestones, "progress.csv": h.progress, "evidence.csv": h.evidence,
@@ -338,7 +315,9 @@ HARDCORE = kind.ReportKind(
     title=lambda h: "Hardcore: does BC help TD3-FORK? " + " vs ".join(
         f"`{v}`" for v in h.variants) + f" on {ENV}" + (" (in progress)" if h.in_progress else ""),
     sections=lambda h, out: [
-        QUESTION, hardcore.progress_section(h), setup_section(h.study, h.variants[0]),
+        md.text("hardcore-question", study=STUDY_NAME, env=ENV, claim=STUDY_CLAIM,
+                episodes=f"{STUDY_EPISODES:,}"),
+        hardcore.progress_section(h), setup_section(h.study, h.variants[0]),
         kind.WARNINGS, milestones_section(h), hardcore.references_section(h),
         hardcore.falls_section(h.falls, f"The direct test of the study's claim that {STUDY_CLAIM}."),
         hardcore.gif_section(h.falls, h.variants, out), hardcore.evidence_section(h),
