@@ -77,14 +77,12 @@ def _bench_line(bench: dict | None) -> str:
         return "No benchmark yet (`make bench`)."
     m, variants = bench["machine"], bench["variants"]
     floor = sorted(round(v["pct_of_floor"]) for v in variants)
-    line = (f"Throughput, `{bench['command'].strip()}` on {m['cores']} cores ({m['cpu']}, torch "
-            f"{m['torch']}), env steps/s: "
-            + ", ".join(f"{v['variant']} {v['steps_per_sec']:.1f}" for v in variants)
-            + f" ({floor[0]}-{floor[-1]}% of the compute floor")
-    if c := bench.get("concurrency"):
-        line += (f"; {c['n_trials']} concurrent Ray Tune trials: {c['speedup']:.2f}x the steps/s "
-                 "of one")
-    return line + "; [reports/bench/](reports/bench/README.md))."
+    c = bench.get("concurrency")
+    return md.text("headline-bench", command=bench["command"].strip(), cores=m["cores"],
+                   cpu=m["cpu"], torch=m["torch"], low=floor[0], high=floor[-1],
+                   rates=", ".join(f"{v['variant']} {v['steps_per_sec']:.1f}" for v in variants),
+                   concurrency=f"; {c['n_trials']} concurrent Ray Tune trials: "
+                   f"{c['speedup']:.2f}x the steps/s of one" if c else "")
 
 
 def _bench_lines(bench: dict | None) -> list[str]:
@@ -99,9 +97,10 @@ def _bench_lines(bench: dict | None) -> list[str]:
                  ("% of floor", lambda v: f"{v['pct_of_floor']:.0f}%")],
                  bench["variants"]).splitlines()]
     if c := bench.get("concurrency"):
-        lines += ["", f"{c['n_trials']} concurrent Ray Tune trials of {c['variant']}: "
-                  f"{c['concurrent_steps_per_sec']:.1f} env steps/s against "
-                  f"{c['alone_steps_per_sec']:.1f} alone ({c['speedup']:.2f}x)."]
+        lines += ["", md.text("index-bench-concurrency", trials=c["n_trials"],
+                              variant=c["variant"], speedup=f"{c['speedup']:.2f}",
+                              together=f"{c['concurrent_steps_per_sec']:.1f}",
+                              alone=f"{c['alone_steps_per_sec']:.1f}")]
     return lines
 
 
@@ -112,9 +111,8 @@ def _cpu_lines(records: list[tuple[str, object]]) -> list[str]:
         if verdicts.crosses(r) and name not in pairs.setdefault(
                 (r["cpu_arm"], r["cpu_baseline"]), []):
             pairs[(r["cpu_arm"], r["cpu_baseline"])].append(name)
-    return [f"CPUs differ: in {', '.join(names)}, the arm ran on {arm} and the baseline on "
-            f"{base}; a run repeats exactly only on its own CPU model, so the machine changes "
-            "along with the arm." for (arm, base), names in pairs.items()]
+    return [md.text("headline-cpus", studies=", ".join(names), arm=arm, baseline=base)
+            for (arm, base), names in pairs.items()]
 
 
 def render_block(root: Path = ROOT) -> str:
@@ -129,13 +127,9 @@ def render_block(root: Path = ROOT) -> str:
         else ["No walker report yet (`reports/walker/`)."]
     sequential = any(r["design"] == "group-sequential" for _, r in records)
     body = [*caption, "", *table, "", *(x for line in _cpu_lines(records) for x in (line, "")),
-            "Supported or contradicted only where the Holm-corrected p (over each report's "
-            "one family of tests) is below 0.05; otherwise not decidable, or not significant, "
-            "at these seeds" + ("; a group-sequential study's verdict is its design's, at the "
-                                "look that closed the comparison (its report gives every look)"
-                                if sequential else "")
-            + ". Every study's table, curves and the walker's milestones: "
-            "[reports/README.md](reports/README.md).", "", _bench_line(_bench(root))]
+            md.text("headline-verdicts",
+                    sequential="; " + md.text("headline-sequential") if sequential else ""),
+            "", _bench_line(_bench(root))]
     return "\n".join([BEGIN, *body, END])
 
 
@@ -241,9 +235,8 @@ def _study_lines(a, out: str | Path) -> list[dict]:
     over = ("mean over seeds (the IQM of fewer than 4 runs is the mean)" if center == "mean"
             else "IQM over seeds")
     thr = f"{a.options.threshold:g}"
-    lines = [f"{seeds} x {int(a.scores['last_step'].max()):,} steps per run ([{folder}/]"
-             f"({folder}/README.md)); final return = {a.scores.attrs['final_definition']}, "
-             f"{over} [95% CI]:", ""]
+    lines = [md.text("index-study", seeds=seeds, steps=f"{int(a.scores['last_step'].max()):,}",
+                     folder=folder, final=a.scores.attrs["final_definition"], over=over), ""]
     rows = []
     versus = a.comparisons[a.comparisons["metric"] == "final_return"].set_index(["env", "variant"])
     for r in final.itertuples():
@@ -265,10 +258,8 @@ def _study_lines(a, out: str | Path) -> list[dict]:
         envs = {env for env, _ in crossing}
         sides = [(v, e) for e, v in a.scores[["env", "variant"]].drop_duplicates()
                  .itertuples(index=False) if e in envs]
-        lines += ["", "The baseline and the arms ran on different CPU models (a run repeats "
-                  "exactly only on one): " + "; ".join(
-                      f"{v} on {', '.join(machines.cpu_models(a.scores, v, e))}"
-                      for v, e in sides) + "."]
+        lines += ["", md.text("index-cpus", sides="; ".join(
+            f"{v} on {', '.join(machines.cpu_models(a.scores, v, e))}" for v, e in sides))]
     return _texts("line", lines) + [{"kind": "figure", "question": f"{folder} learning curves",
                                      "text": f"{folder}/figures/learning_curves_steps.png"}]
 
@@ -288,14 +279,12 @@ def walker_rows(w, out: str | Path, milestones: str) -> pd.DataFrame:
                f"no seed's 100-episode training mean reached {thr}")
     caption = [] if gif is None else [
         f"![the trained walker](reports/{folder}/{gif['gif']})", "",
-        f"*`{w.variant}` on {w.env}, seed {gif['seed']}'s final actor, one evaluation episode: "
-        f"return {gif['return']:.1f} in {gif['length']:,} steps; {learned} "
-        f"([reports/{folder}/](reports/{folder}/README.md)).*"]
-    lines = [f"`{w.variant}` on {w.env}, {len(m)} seeds, each run until the mean return of its "
-             f"last 100 training episodes reached {thr} ([{folder}/]({folder}/README.md)):", "",
-             *milestones.splitlines()]
-    lines += ["", "The study reports 300 first reached between training episodes 300 and 400; "
-              "the report compares each seed with it and with the FORK authors' TD3-FORK."]
+        md.text("headline-walker-caption", variant=w.variant, env=w.env, seed=gif["seed"],
+                ret=f"{gif['return']:.1f}", length=f"{gif['length']:,}", learned=learned,
+                folder=folder)]
+    lines = [md.text("index-walker", variant=w.variant, env=w.env, n=len(m), thr=thr,
+                     folder=folder), "", *milestones.splitlines(), "",
+             md.text("index-walker-study")]
     return _records(w.study, *_texts("caption", caption), *_texts("line", lines),
                     {"kind": "figure", "question": "evaluation curves",
                      "text": f"{folder}/figures/evaluations.png"})
@@ -343,15 +332,12 @@ def _in_progress(progress: pd.DataFrame) -> str:
 
 def _hardcore_lines(h, folder: str) -> list[str]:
     arms = " and ".join(f"`{v}`" for v in h.variants)
-    lines = [f"{arms} on {h.study.tidy['env'].iloc[0]}, "
-             f"{h.progress['seed'].nunique()} seeds each, at the study's 1,800 episodes "
-             f"([{folder}/]({folder}/README.md)"
-             + ("; **in progress**, as exported" if h.in_progress else "") + "):", "",
+    lines = [md.text("index-hardcore-runs", arms=arms, env=h.study.tidy["env"].iloc[0],
+                     seeds=h.progress["seed"].nunique(), folder=folder,
+                     progress="; **in progress**, as exported" if h.in_progress else ""), "",
              *hardcore_sections.progress_table(h).splitlines(), ""]
     for o in (h.falls.outcomes.itertuples() if h.falls is not None else []):
         lines.append(f"- {o.variant}, {o.actor} actors on {o.episodes} fixed courses: finished "
                      f"{o.finished_rate:.2f}, fell {o.fell_rate:.2f}, median "
                      f"{o.distance_median:.2f} of the course reached.")
-    return lines + ["", "Two runs per arm is an anecdote, as the study's one run per variant; "
-                    "the report says where each arm's walkers fall (stumps, stairs, pits) and "
-                    "how many seeds a test would need."]
+    return lines + ["", md.text("index-hardcore")]
