@@ -136,8 +136,8 @@ def load_falls(folder: str | Path, variants: list[str]) -> Falls | None:
     if bad:
         raise AnalysisError(f"{folder / FALLS_FILE}: unknown outcome {bad[0]!r}; valid: "
                             f"{', '.join(OUTCOMES)}")
-    episodes["obstacle_size"] = episodes["obstacle_size"].fillna("").astype(str)
-    courses["size"] = courses["size"].fillna("").astype(str)
+    episodes["obstacle_size"] = episodes["obstacle_size"].astype(object).fillna("").astype(str)
+    courses["size"] = courses["size"].astype(object).fillna("").astype(str)
     order = {v: i for i, v in enumerate(variants)}
     episodes = episodes.assign(_v=episodes["variant"].map(order).fillna(len(order)),
                                _a=episodes["actor"].map({a: i for i, a in enumerate(ACTORS)}))
