@@ -77,15 +77,12 @@ def plan_block(run_args: str) -> list[str]:
 def falls_block(folder: Path) -> list[str]:
     """How the finished runs' actors did on the fall courses so far (``python -m
     algos.tools.falls`` in ``folder``): per arm and actor, the share of courses finished."""
-    import pandas as pd
+    from analysis.numbers.hardcore_falls import load_falls
 
-    from analysis.numbers.hardcore_falls import FALLS_FILE, load_falls
-
-    if not (folder / FALLS_FILE).is_file():
+    falls = load_falls(folder)  # the arms in the order they were evaluated
+    if falls is None:
         raise PlanError(f"--falls {folder}: no falls.csv there (write it with python -m "
                         "algos.tools.falls)")
-    arms = list(dict.fromkeys(pd.read_csv(folder / FALLS_FILE, usecols=["variant"])["variant"]))
-    falls = load_falls(folder, arms)  # the arms in the order they were evaluated
     rows = [f"| {r.variant} | {r.actor} | {r.runs} | {r.episodes} | {r.finished} "
             f"({r.finished_rate:.2f}) | {r.fell} ({r.fell_rate:.2f}) |"
             for r in falls.outcomes.itertuples()]

@@ -121,9 +121,9 @@ def _read(folder: Path, name: str) -> pd.DataFrame:
     return table
 
 
-def load_falls(folder: str | Path, variants: list[str]) -> Falls | None:
+def load_falls(folder: str | Path, variants: list[str] | None = None) -> Falls | None:
     """The fall evaluation in ``folder`` (None when it has no ``falls.csv``), its arms in
-    the order of ``variants``."""
+    the order of ``variants`` (None: the order falls.csv has them in)."""
     folder = Path(folder)
     if not (folder / FALLS_FILE).is_file():
         return None
@@ -138,7 +138,7 @@ def load_falls(folder: str | Path, variants: list[str]) -> Falls | None:
                             f"{', '.join(OUTCOMES)}")
     episodes["obstacle_size"] = episodes["obstacle_size"].astype(object).fillna("").astype(str)
     courses["size"] = courses["size"].astype(object).fillna("").astype(str)
-    order = {v: i for i, v in enumerate(variants)}
+    order = {v: i for i, v in enumerate(variants or dict.fromkeys(episodes["variant"]))}
     episodes = episodes.assign(_v=episodes["variant"].map(order).fillna(len(order)),
                                _a=episodes["actor"].map({a: i for i, a in enumerate(ACTORS)}))
     episodes = episodes.sort_values(["_v", "_a", "seed", "course"], kind="mergesort")

@@ -10,7 +10,7 @@ import pandas as pd
 
 from ..numbers import verdict_records
 from ..numbers.hardcore_analysis import Hardcore
-from ..numbers.hardcore_falls import OUTCOMES, Falls
+from ..numbers.hardcore_falls import ACTORS, OUTCOMES, Falls
 from ..numbers.hardcore_references import (
     REFERENCES,
     SOURCES,
@@ -184,7 +184,7 @@ def _run_time(meta: dict) -> str:
     machine = meta.get("machine") or {}
     evaluated = meta.get("evaluated") or []
     runs = len({(e["variant"], e["seed"]) for e in evaluated}) or 4
-    actors, courses = len(meta.get("actors") or [1, 2]), int(meta.get("episodes") or 100)
+    actors, courses = len(meta.get("actors") or ACTORS), int(meta.get("episodes") or 100)
     worst = runs * actors * courses * MAX_STEPS  # every course time-limited
     return md.text(
         "falls-run-time", env_steps=f"{meta['env_steps']:,}",
