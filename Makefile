@@ -117,9 +117,9 @@ walker-report: venv
 # the command resumes it):
 #   python -m ablations run components --budget paper --envs BipedalWalkerHardcore-v3 \
 #       --seeds 2 --variants td3-fork td3-fork-bc --out ../runs/hardcore
-# hardcore-report exports its tables as they stand (finished or still running: the report
-# then says it is in progress) and writes reports/hardcore from them and the fall
-# evaluation committed there. hardcore-falls runs that evaluation: every run's best and
+# hardcore-report exports the finished runs' tables (it refuses runs still training: their
+# progress page is python -m ablations.progress) and writes reports/hardcore from them and
+# the fall evaluation committed there. hardcore-falls runs that evaluation: every run's best and
 # final actors on HARDCORE_EPISODES fixed courses, and a GIF per arm (about 16 minutes of one
 # free core at 100 courses; HARDCORE_JOBS actors at once). An actor whose file it already
 # evaluated there on the same courses is not run again (--reuse): run it as runs finish.

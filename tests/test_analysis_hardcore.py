@@ -37,7 +37,10 @@ RUNS = {  # (variant, seed): (training returns, episode length, evaluation means
 }
 
 
-def _study(folder, finished=None, env=ENV, episodes=True):
+FINISHED = "2026-01-02T00:00:00+00:00"
+
+
+def _study(folder, finished=FINISHED, env=ENV, episodes=True, seeds=(0, 1)):
     tidy, eps = [], []
     for (variant, seed), (returns, length, evals) in RUNS.items():
         steps = np.linspace(0, length * len(returns), len(evals)).astype(int)
@@ -54,7 +57,7 @@ def _study(folder, finished=None, env=ENV, episodes=True):
     if episodes:
         pd.concat(eps).to_csv(folder / "episodes.csv", index=False)
     (folder / "meta.json").write_text(json.dumps({
-        "study": "components", "budget": "paper", "seeds": [0, 1, 2],
+        "study": "components", "budget": "paper", "seeds": list(seeds),
         "variants": ["td3-fork", "td3-fork-bc"], "envs": [env], "steps": 3000000,
         "episodes": 1800, "steps_by_env": {env: 3000000}, "episodes_by_env": {env: 1800},
         "eval": {"every": 5000, "episodes": 10}, "finished": finished,
@@ -85,20 +88,24 @@ def test_milestones_on_runs_with_known_answers(tmp_path):
     d = m.loc[("td3-fork-bc", 1)]  # exactly 100: one window; 300 counts, 299.99 does not
     assert d["frac_last_100_at_threshold"] == 0.01 and d["first_episode_at_threshold"] == 100
     assert d["best_train_mean"] == pytest.approx(299.9901) and d["best_train_mean_episode"] == 100
-    assert set(m["stop_reason"]) == {"running"}
-    assert h.in_progress
+    assert m.loc[("td3-fork", 1), "stop_reason"] == "episode_limit"
+    assert m.loc[("td3-fork", 0), "stop_reason"] == "early"
     progress = h.progress.set_index(["variant", "seed"])
-    assert progress.loc[("td3-fork", 2), "status"] == "pending"  # planned, no data yet
+    assert (progress["status"] == "finished").all()
     assert progress.loc[("td3-fork", 0), "episode_limit"] == 1800
 
 
-def test_a_finished_study_says_why_each_run_stopped(tmp_path):
-    h = analyse_hardcore(_study(tmp_path / "study", finished="2026-01-02T00:00:00+00:00"),
-                         tmp_path / "out")
-    m = h.milestones.set_index(["variant", "seed"])
-    assert m.loc[("td3-fork", 1), "stop_reason"] == "episode_limit"
-    assert m.loc[("td3-fork", 0), "stop_reason"] == "early"
-    assert h.in_progress  # seed 2 is planned and pending
+@pytest.mark.parametrize("seeds, finished, named", [
+    ((0, 1, 2), FINISHED, "2 of 6 planned runs"),  # seed 2 planned, no data yet
+    ((0, 1), None, "4 of 4 planned runs"),  # every run still training
+])
+def test_runs_not_finished_are_refused_for_the_progress_page(tmp_path, seeds, finished, named):
+    with pytest.raises(AnalysisError) as error:
+        analyse_hardcore(_study(tmp_path / "study", finished, seeds=seeds), tmp_path / "out")
+    message = str(error.value)
+    assert named in message and "python -m ablations.progress" in message
+    assert ("td3-fork seed 2: pending" in message) == (2 in seeds)
+    assert ("td3-fork seed 0: unfinished" in message) == (finished is None)
 
 
 def test_two_runs_per_arm_give_a_g_and_the_seeds_a_test_needs(tmp_path):
@@ -157,9 +164,9 @@ def test_the_report_regenerates_and_its_check_sees_a_change(tmp_path):
     study, out = _study(tmp_path / "study"), _falls_folder(tmp_path / "report")
     write_hardcore_report(study, out)
     readme = (out / "README.md").read_text()
-    assert "(in progress)" in readme and "**In progress.**" in readme
+    assert "in progress" not in readme.lower() and "Every planned run has finished." in readme
     assert "**Two runs per arm is an anecdote**" in readme
-    assert "this report has 2 runs of td3-fork and 2 runs of td3-fork-bc so far." in readme
+    assert "this report has 2 runs of td3-fork and 2 runs of td3-fork-bc." in readme
     assert "| pit | " in readme and "1/2 = 0.50 [" in readme
     for name in ("training", "evaluations", "distance", "obstacles"):
         assert (out / "figures" / f"{name}.png").is_file()
@@ -180,10 +187,9 @@ def test_the_readme_block_names_the_runs_and_what_they_cannot_tell(tmp_path):
     index = render_reports_index(tmp_path)
     part = index.split("### Does BC help TD3-FORK on Hardcore?\n", 1)[1].split("\n### ", 1)[0]
     lines = [x for x in part.splitlines() if x]
-    assert "**in progress**" in lines[0]
-    assert "| td3-fork s2 | pending | - | - | - |" in lines  # the report's progress table
-    assert any(x.startswith("| td3-fork s0 | unfinished | 2,500 of ") and "| 250 of 1,800 |" in x
-               for x in lines)
+    assert lines[0].startswith("`td3-fork` and `td3-fork-bc` on BipedalWalkerHardcore-v3, 2 seeds")
+    assert any(x.startswith("| td3-fork s0 | finished | 2,500 of ") and "| 250 of 1,800 |" in x
+               for x in lines)  # the report's progress table
     assert any("anecdote" in x for x in lines)
 
 
@@ -197,6 +203,7 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys):
     normal = _study(tmp_path / "normal", env="BipedalWalker-v3")
     refused([normal, "--out", out], "covers BipedalWalkerHardcore-v3")
     refused([_study(tmp_path / "noeps", episodes=False), "--out", out], "needs the training episodes")
+    refused([_study(tmp_path / "open", None), "--out", out], "4 of 4 planned runs in ")
     study = _study(tmp_path / "study")
     refused([study, "--out", out, "--threshold", "nan"], "threshold must be")
     refused([tmp_path / "nowhere", "--out", out], "does not exist")

@@ -87,17 +87,7 @@ def test_the_cpu_models_of_a_crossing_verdict_are_named_under_the_table():
         assert sum(study in studies for studies in named) == 1
 
 
-def test_the_hardcore_row_says_where_its_runs_stand():
-    progress = pd.read_csv(ROOT / "reports" / "hardcore" / "progress.csv")
-    progress["status"] = ["unfinished", "unfinished", "finished", "pending"]
-    progress["episodes"] = [1632, 29, 1800, float("nan")]
-    assert headline._in_progress(progress) == (
-        "in progress: 1 of 4 runs finished; 2 running, at 1,632 and 29 of 1,800 episodes; "
-        "1 pending")
-    progress["status"] = ["finished", "unfinished", "finished", "unfinished"]
-    progress["episodes"] = [1800, 900, 1800, 10]
-    assert headline._in_progress(progress) == (
-        "in progress: 2 of 4 runs finished; 2 running, at 900 and 10 of 1,800 episodes")
+def test_the_hardcore_row_says_its_runs_finished_and_what_they_cannot_tell():
     [row] = [r for r in _rows(render_block(ROOT)) if r[0] == "BC helps TD3-FORK on Hardcore"]
     assert row[1] == "`td3-fork-bc` vs `td3-fork`"
     assert row[3] == "finished; two runs per arm: no test"

@@ -41,15 +41,9 @@ class Hardcore:
     variants: list[str]  # the study's order: the baseline first
     milestones: pd.DataFrame
     progress: pd.DataFrame
-    in_progress: bool
     falls: Falls | None
     evidence: pd.DataFrame
     warnings: list[str]
-
-    @property
-    def exported_at(self) -> str | None:
-        exported = (self.study.meta or {}).get("exported") or {}
-        return exported.get("at")
 
 
 def run_extras(episodes: pd.DataFrame, evaluations: pd.DataFrame, threshold: float) -> dict:
@@ -81,8 +75,7 @@ def run_extras(episodes: pd.DataFrame, evaluations: pd.DataFrame, threshold: flo
 
 
 def hardcore_milestones(study: Study, threshold: float) -> pd.DataFrame:
-    """One row per run: the walker report's milestones and :func:`run_extras`; a run still
-    training at the export stops for reason ``running``."""
+    """One row per run: the walker report's milestones and :func:`run_extras`."""
     table = milestones(study, threshold)
     warnings = list(table.attrs.get("warnings", []))
     evaluations = dict(list(study.tidy.groupby(RUN_KEYS, sort=False)))
@@ -90,10 +83,6 @@ def hardcore_milestones(study: Study, threshold: float) -> pd.DataFrame:
     extras = pd.DataFrame([run_extras(episodes[key], evaluations[key], threshold)
                            for key in table[RUN_KEYS].itertuples(index=False, name=None)])
     table = pd.concat([table.reset_index(drop=True), extras], axis=1)
-    running = (table["status"] == "unfinished") & still_running(study.meta)
-    exported = ((study.meta or {}).get("exported") or {}).get("at", "unknown")
-    table.loc[running, "stop_reason"] = "running"
-    table.loc[running, "stop_detail"] = f"still running when exported ({exported})"
     for column in ("best_train_mean_episode", "best_train_mean_step", "step_at_study_episodes"):
         table[column] = table[column].astype("Int64")
     for column in ("wall_time_s", "steps_per_sec"):
@@ -102,12 +91,6 @@ def hardcore_milestones(study: Study, threshold: float) -> pd.DataFrame:
     table = table[MILESTONE_COLUMNS].copy()
     table.attrs["warnings"] = warnings
     return table
-
-
-def still_running(meta: dict | None) -> bool:
-    """Whether the command that made the data was still running when it was exported
-    (meta.json's ``finished`` is null until it ends)."""
-    return meta is not None and "finished" in meta and meta["finished"] is None
 
 
 def planned_runs(study: Study) -> list[tuple]:
@@ -190,7 +173,8 @@ def _check_study(study: Study) -> list[str]:
                study.tidy[RUN_KEYS].drop_duplicates().itertuples(index=False) if (v, e, s) not in have]
     if lacking:
         raise AnalysisError(f"episodes.csv has no training episodes for {', '.join(lacking)}")
-    # Runs still training end early by design; the progress table says where each is.
+    # Runs end at the episode budget, before the step budget, by design: the progress table
+    # says where each did.
     return [w for w in study.warnings if "stop before step" not in w]
 
 
@@ -202,6 +186,13 @@ def analyse_hardcore(results: str | Path, out: str | Path, threshold: float = 30
     warnings = _check_study(study)
     variants = list(pd.unique(study.tidy["variant"]))
     table = hardcore_milestones(study, threshold)
+    progress = progress_table(study, table)
+    if (open_runs := progress[progress["status"] != "finished"]).size:
+        raise AnalysisError(
+            f"{len(open_runs)} of {len(progress)} planned runs in {study.source} have not "
+            "finished (" + ", ".join(f"{r.variant} seed {r.seed}: {r.status}"
+                                     for r in open_runs.itertuples()) + "); the Hardcore report "
+            "is of finished runs, and python -m ablations.progress EXPERIMENT shows them meanwhile")
     falls = load_falls(out, variants)
     if falls is not None:
         ours = set(table[["variant", "seed"]].itertuples(index=False, name=None))
@@ -210,9 +201,7 @@ def analyse_hardcore(results: str | Path, out: str | Path, threshold: float = 30
         if theirs - ours:
             raise AnalysisError(f"falls.csv in {out} has runs the study does not: "
                                 + ", ".join(f"{v} seed {s}" for v, s in sorted(theirs - ours)))
-    progress = progress_table(study, table)
-    in_progress = still_running(study.meta) or bool((progress["status"] != "finished").any())
     return Hardcore(study=study, threshold=threshold, variants=variants, milestones=table,
-                    progress=progress, in_progress=in_progress, falls=falls,
+                    progress=progress, falls=falls,
                     evidence=evidence_table(table, falls, variants),
                     warnings=warnings + list(table.attrs.get("warnings", [])))

@@ -51,11 +51,7 @@ def progress_table(h: Hardcore) -> str:
 
 
 def progress_section(h: Hardcore) -> str:
-    if h.in_progress:
-        intro = md.text("progress-in-progress", exported=h.exported_at or "unknown")
-    else:
-        intro = "Every planned run has finished."
-    return "## Progress\n\n" + intro + "\n\n" + progress_table(h)
+    return "## Progress\n\nEvery planned run has finished.\n\n" + progress_table(h)
 
 
 def references_section(h: Hardcore) -> str:
@@ -74,13 +70,9 @@ def evidence_section(h: Hardcore) -> str:
     runs = h.milestones.groupby("variant", sort=False)["seed"].nunique()
     per_arm = " and ".join(f"{n} run{'' if n == 1 else 's'} of {v}" for v, n in runs.items())
     text = md.text("evidence", study=STUDY_NAME, runs_per_arm=STUDY_RUNS_PER_ARM,
-                   episodes=f"{STUDY_EPISODES:,}", per_arm=per_arm,
-                   so_far=" so far" if h.in_progress else "")
+                   episodes=f"{STUDY_EPISODES:,}", per_arm=per_arm)
     lines = [f"- {sentence(r)}" for r in records(verdict_records.hardcore(h))]
-    caveat = md.text("evidence-caveat")
-    if h.in_progress:
-        caveat += " While the runs are in progress the scores are those of the runs so far."
-    return "\n\n".join([text, "\n".join(lines), caveat])
+    return "\n\n".join([text, "\n".join(lines), md.text("evidence-caveat")])
 
 
 def _not_shown(measure: str, data_max: dict) -> str:

@@ -307,7 +307,7 @@ def walker_rows(w, out: str | Path, milestones: str) -> pd.DataFrame:
 def hardcore_rows(h, out: str | Path) -> pd.DataFrame:
     """The Hardcore report's records: its facts, its question (two runs per arm: no test)
     and the index's runs."""
-    folder, progress = Path(out).name, h.progress
+    folder = Path(out).name
     baseline, arm = h.variants[0], next(v for v in h.variants if v != h.variants[0])
     tested = "fixed courses finished"
     if h.falls is not None:
@@ -319,9 +319,8 @@ def hardcore_rows(h, out: str | Path) -> pd.DataFrame:
             tested += (f" by the best actors, {b['finished_rate']:.2f} vs "
                        f"{best.loc[baseline, 'finished_rate']:.2f} (of {int(b['episodes'])} "
                        f"episodes each{': ' + each if each else ''})")
-    status = ("finished; two runs per arm: no test" if (progress["status"] == "finished").all()
-              else _in_progress(progress))
-    seeds = progress.groupby("variant")["seed"].nunique()
+    status = "finished; two runs per arm: no test"
+    seeds = h.progress.groupby("variant")["seed"].nunique()
     verdict = {"kind": "verdict", "whose": "question", "question": "BC helps TD3-FORK on Hardcore",
                "arm": arm, "baseline": baseline, "env": h.study.tidy["env"].iloc[0],
                "text": tested, "design": "no test", "status": status, "verdict": status,
@@ -329,26 +328,10 @@ def hardcore_rows(h, out: str | Path) -> pd.DataFrame:
     return _records(h.study, verdict, *_texts("line", _hardcore_lines(h, folder)))
 
 
-def _in_progress(progress: pd.DataFrame) -> str:
-    """E.g. ``in progress: 1 of 4 runs finished; 2 running, at 1,632 and 29 of 1,800
-    episodes; 1 pending``, each part where it applies."""
-    status = progress["status"]
-    running = progress[~status.isin(["finished", "pending"])]
-    parts = [f"{int((status == 'finished').sum())} of {len(progress)} runs finished"]
-    if len(running):
-        parts.append(f"{len(running)} running, at "
-                     + " and ".join(f"{int(e):,}" for e in running["episodes"])
-                     + f" of {int(progress['episode_limit'].max()):,} episodes")
-    if (status == "pending").any():
-        parts.append(f"{int((status == 'pending').sum())} pending")
-    return "in progress: " + "; ".join(parts)
-
-
 def _hardcore_lines(h, folder: str) -> list[str]:
     arms = " and ".join(f"`{v}`" for v in h.variants)
     lines = [md.text("index-hardcore-runs", arms=arms, env=h.study.tidy["env"].iloc[0],
-                     seeds=h.progress["seed"].nunique(), folder=folder,
-                     progress="; **in progress**, as exported" if h.in_progress else ""), "",
+                     seeds=h.progress["seed"].nunique(), folder=folder), "",
              *hardcore_sections.progress_table(h).splitlines(), ""]
     for o in (h.falls.outcomes.itertuples() if h.falls is not None else []):
         lines.append(f"- {o.variant}, {o.actor} actors on {o.episodes} fixed courses: finished "

@@ -43,8 +43,7 @@ W = TRAIN_WINDOW
 def _first_episode(r) -> str:
     if not md.missing(r["first_episode_at_threshold"]):
         return f"episode {r['first_episode_at_threshold']:,}{md.at_step(r['first_episode_step'])}"
-    return (f"{'not yet' if r['stop_reason'] == 'running' else 'never'} (best episode "
-            f"{md.num(r['best_episode_return'])})")
+    return f"never (best episode {md.num(r['best_episode_return'])})"
 
 
 def _reached(r) -> bool:
@@ -313,7 +312,7 @@ HARDCORE = kind.ReportKind(
     command="hardcore",
     flags=lambda h: "" if h.threshold == 300.0 else f"--threshold {h.threshold:g}",
     title=lambda h: "Hardcore: does BC help TD3-FORK? " + " vs ".join(
-        f"`{v}`" for v in h.variants) + f" on {ENV}" + (" (in progress)" if h.in_progress else ""),
+        f"`{v}`" for v in h.variants) + f" on {ENV}",
     sections=lambda h, out: [
         md.text("hardcore-question", study=STUDY_NAME, env=ENV, claim=STUDY_CLAIM,
                 episodes=f"{STUDY_EPISODES:,}"),
