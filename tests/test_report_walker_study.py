@@ -1,5 +1,5 @@
 """A study report's sections for walkers at an episode budget
-(analysis/writing/walker_study_sections.py): the arms at equal env steps where runs ended at
+(analysis/writing/report_sections.py): the arms at equal env steps where runs ended at
 different steps, and, with a fall evaluation in the report folder, where each arm fails, its
 walker and the finished courses beside every look of a group-sequential study."""
 

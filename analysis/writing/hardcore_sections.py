@@ -4,13 +4,14 @@ algos.tools.falls``), the walkers, what two runs per arm can tell, and the figur
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import pandas as pd
 
 from ..numbers import verdict_records
 from ..numbers.hardcore_analysis import Hardcore
-from ..numbers.hardcore_falls import ACTORS, OUTCOMES, Falls
+from ..numbers.hardcore_falls import ACTORS, COURSES_FILE, FALLS_FILE, FALLS_META, OUTCOMES, Falls
 from ..numbers.hardcore_references import (
     REFERENCES,
     SOURCES,
@@ -28,6 +29,15 @@ from .verdicts import records, sentence
 FALLS_COMMAND = "make hardcore-falls"
 MAX_STEPS = 2000  # BipedalWalkerHardcore-v3's time limit
 STANDING = 0.05  # an actor time-limited on every course short of this fraction stands still
+FALL_INPUTS = [FALLS_FILE, COURSES_FILE, FALLS_META]  # what a report reads from its folder
+FALL_TABLES = {"fall_outcomes.csv": "outcomes", "fall_obstacles.csv": "obstacles",
+               "falls_by_run.csv": "by_run"}
+
+
+def fall_tables(falls: Falls | None) -> dict[str, pd.DataFrame | None]:
+    """The fall evaluation's tables a report writes (None each without one: removed)."""
+    return {name: None if falls is None else getattr(falls, part)
+            for name, part in FALL_TABLES.items()}
 
 
 def _of(value, limit) -> str:
@@ -36,14 +46,10 @@ def _of(value, limit) -> str:
     return md.steps(value) + ("" if md.missing(limit) else f" of {md.steps(limit)}")
 
 
-def run_label(variant: str, seed) -> str:
-    return f"{variant} s{seed}"
-
-
 def progress_table(h: Hardcore) -> str:
     """Where every planned run stands: steps and episodes against the budget's limits."""
     return md.table_of([
-        ("run", lambda r: run_label(r["variant"], r["seed"])), ("status", "status"),
+        ("run", lambda r: f"{r['variant']} s{r['seed']}"), ("status", "status"),
         ("env steps", lambda r: _of(r["steps"], r["step_limit"])),
         ("training episodes", lambda r: _of(r["episodes"], r["episode_limit"])),
         ("last evaluation", lambda r: "-" if md.missing(r["last_eval"]) else
@@ -118,19 +124,17 @@ def _rate(k, n, low, high) -> str:
 
 
 def _outcome_table(rows: pd.DataFrame) -> str:
-    body = []
-    for r in rows.itertuples():
-        cells = [r.variant, r.actor, f"{r.episodes} ({r.runs} run{'s' if r.runs != 1 else ''})"]
-        for outcome in OUTCOMES:
-            key = outcome.replace("-", "_")
-            cells.append(_rate(getattr(r, key), r.episodes, getattr(r, f"{key}_ci_low"),
-                               getattr(r, f"{key}_ci_high")))
-        cells += [f"{r.distance_median:.2f} [{r.distance_q25:.2f}, {r.distance_q75:.2f}]",
-                  md.num(r.return_mean)]
-        body.append(cells)
-    return md.table(["arm", "actor", "episodes", "fell [95% CI]", "time-limited [95% CI]",
-                     "finished [95% CI]", "course reached: median [quartiles]", "mean return"],
-                    body)
+    def rate(outcome: str) -> Callable:
+        key = outcome.replace("-", "_")
+        return lambda r: _rate(r[key], r["episodes"], r[f"{key}_ci_low"], r[f"{key}_ci_high"])
+
+    return md.table_of([
+        ("arm", "variant"), ("actor", "actor"),
+        ("episodes", lambda r: f"{r['episodes']} ({r['runs']} run{'s' if r['runs'] != 1 else ''})"),
+        *((f"{outcome} [95% CI]", rate(outcome)) for outcome in OUTCOMES),
+        ("course reached: median [quartiles]", lambda r: f"{r['distance_median']:.2f} "
+         f"[{r['distance_q25']:.2f}, {r['distance_q75']:.2f}]"),
+        ("mean return", lambda r: md.num(r["return_mean"]))], rows.to_dict("records"))
 
 
 def _obstacle_table(falls: Falls) -> str:
@@ -159,13 +163,15 @@ def _by_run_table(falls: Falls) -> str:
     evaluation can pick one."""
     still = {key for key, g in falls.episodes.groupby(["variant", "seed", "actor"], sort=False)
              if (g["outcome"] == "time-limited").all() and g["course_fraction"].max() < STANDING}
-    rows = [[r.variant, str(r.seed), r.actor, md.steps(r.actor_step), str(r.episodes),
-             f"{r.fell_rate:.2f}", f"{r.time_limited_rate:.2f}", f"{r.finished_rate:.2f}",
-             f"{r.distance_median:.2f}", md.num(r.return_mean),
-             "yes" if (r.variant, r.seed, r.actor) in still else "no"]
-            for r in falls.by_run.itertuples()]
-    return md.table(["arm", "seed", "actor", "actor from step", "episodes", "fell", "time-limited",
-                     "finished", "median course reached", "mean return", "stood still"], rows) + (
+    return md.table_of([
+        ("arm", "variant"), ("seed", "seed"), ("actor", "actor"),
+        ("actor from step", lambda r: md.steps(r["actor_step"])), ("episodes", "episodes"),
+        *((name, lambda r, rate=f"{key}_rate": f"{r[rate]:.2f}") for name, key in (
+            ("fell", "fell"), ("time-limited", "time_limited"), ("finished", "finished"))),
+        ("median course reached", lambda r: f"{r['distance_median']:.2f}"),
+        ("mean return", lambda r: md.num(r["return_mean"])),
+        ("stood still", lambda r: "yes" if (r["variant"], r["seed"], r["actor"]) in still
+         else "no")], falls.by_run.to_dict("records")) + (
         "\n\n" + md.text("stood-still", standing=f"{STANDING:.0%}"))
 
 

@@ -82,7 +82,9 @@ def _bench(root: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
-def _bench_line(bench: dict | None) -> str:
+def _bench_line(bench: dict | None, reports: str = "reports/") -> str:
+    """The benchmark in a sentence, its folder linked from ``reports`` (the folder of the
+    page it is on, relative to it)."""
     if bench is None:
         return "No benchmark yet (`make bench`)."
     m, variants = bench["machine"], bench["variants"]
@@ -92,26 +94,8 @@ def _bench_line(bench: dict | None) -> str:
                    cpu=m["cpu"], torch=m["torch"], low=floor[0], high=floor[-1],
                    rates=", ".join(f"{v['variant']} {v['steps_per_sec']:.1f}" for v in variants),
                    concurrency=f"; {c['n_trials']} concurrent Ray Tune trials: "
-                   f"{c['speedup']:.2f}x the steps/s of one" if c else "")
-
-
-def _bench_lines(bench: dict | None) -> list[str]:
-    if bench is None:
-        return ["No benchmark yet (`make bench`)."]
-    m = bench["machine"]
-    lines = [f"`{bench['command'].strip()}` on {m['cores']} cores ({m['cpu']}, torch "
-             f"{m['torch']}, commit {m['commit']}; [bench/](bench/README.md)):", "", *md.table_of([
-                 ("variant", "variant"), ("env steps/s", lambda v: f"{v['steps_per_sec']:.1f}"),
-                 ("ms per update", lambda v: f"{v['ms_per_update']:.2f}"),
-                 ("floor ms per step", lambda v: f"{v['floor_ms']:.2f}"),
-                 ("% of floor", lambda v: f"{v['pct_of_floor']:.0f}%")],
-                 bench["variants"]).splitlines()]
-    if c := bench.get("concurrency"):
-        lines += ["", md.text("index-bench-concurrency", trials=c["n_trials"],
-                              variant=c["variant"], speedup=f"{c['speedup']:.2f}",
-                              together=f"{c['concurrent_steps_per_sec']:.1f}",
-                              alone=f"{c['alone_steps_per_sec']:.1f}")]
-    return lines
+                   f"{c['speedup']:.2f}x the steps/s of one" if c else "",
+                   link=f"[{reports}bench/]({reports}bench/README.md)")
 
 
 def _cpu_lines(records: list[tuple[str, object]]) -> list[str]:
@@ -174,7 +158,7 @@ def render_reports_index(root: Path = ROOT) -> str:
                     for x in ("", f"![{r.question}]({r.text})")), ""]
     if "components" not in found:
         lines += ["No components report yet (`components/`).", ""]
-    lines += ["### Throughput", "", *_bench_lines(bench), "", tail]
+    lines += ["### Throughput", "", _bench_line(bench, reports=""), "", tail]
     return "\n".join(re.sub(r"\n{3,}", "\n\n", "\n".join(lines)).splitlines()) + "\n"
 
 

@@ -299,13 +299,9 @@ check_walker_report = kind.checker(write_walker_report)
 
 
 def _hardcore_tables(h: Hardcore, out: Path) -> dict[str, pd.DataFrame | None]:
-    falls = h.falls
     return {"milestones.csv": h.milestones, "progress.csv": h.progress, "evidence.csv": h.evidence,
             "verdicts.csv": verdict_records.hardcore(h),
-            "headline.csv": headline.hardcore_rows(h, out),
-            "fall_outcomes.csv": None if falls is None else falls.outcomes,
-            "fall_obstacles.csv": None if falls is None else falls.obstacles,
-            "falls_by_run.csv": None if falls is None else falls.by_run}
+            "headline.csv": headline.hardcore_rows(h, out), **hardcore.fall_tables(h.falls)}
 
 
 HARDCORE = kind.ReportKind(
@@ -323,7 +319,7 @@ HARDCORE = kind.ReportKind(
         kind.FIGURES],
     tables=_hardcore_tables,
     figures=lambda h, _out: hardcore.figures(h),
-    inputs=lambda h: [] if h.falls is None else ["falls.csv", "courses.csv", "falls.json"],
+    inputs=lambda h: [] if h.falls is None else hardcore.FALL_INPUTS,
 )
 
 

@@ -17,20 +17,23 @@ from ..numbers.study_analysis import DISCUSSION, PRIMARY_METRIC, Analysis, Repor
 from . import figures, headline, sequential_report
 from . import markdown as md
 from . import report_kind as kind
+from .hardcore_sections import FALL_INPUTS, fall_tables
 from .report_kind import Figure
 from .report_sections import (
     aggregates_section,
     claims_section,
     comparisons_section,
+    discussion_section,
     effects_section,
     efficiency_section,
+    equal_steps_section,
+    falls_sections,
     runs_section,
     scoring_section,
     storage_section,
 )
 from .setup_section import setup_section
 from .verdicts import short_label
-from .walker_study_sections import discussion_section, equal_steps_section, falls_sections
 
 
 def no_test_reason(a: Analysis) -> str | None:
@@ -76,12 +79,7 @@ def _tables(a: Analysis, out: Path) -> dict:
             "arms.csv": None if a.arms.empty else a.arms,
             "verdicts.csv": a.verdicts, "headline.csv": headline.study_rows(a, out),
             "equal_steps.csv": None if a.equal_steps.empty else a.equal_steps,
-            **{name: None if a.falls is None else getattr(a.falls, part)
-               for name, part in FALL_TABLES.items()}}
-
-
-FALL_TABLES = {"fall_outcomes.csv": "outcomes", "fall_obstacles.csv": "obstacles",
-               "falls_by_run.csv": "by_run"}
+            **fall_tables(a.falls)}
 
 
 STUDY = kind.ReportKind(
@@ -94,8 +92,7 @@ STUDY = kind.ReportKind(
     sections=_sections,
     tables=_tables,
     figures=lambda a, _out: figure_plan(a),
-    inputs=lambda a: ([] if a.falls is None else ["falls.csv", "courses.csv", "falls.json"])
-    + ([DISCUSSION] if a.discussion else []),
+    inputs=lambda a: ([] if a.falls is None else FALL_INPUTS) + ([DISCUSSION] if a.discussion else []),
 )
 
 

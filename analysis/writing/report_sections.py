@@ -1,15 +1,20 @@
 """The study report's sections of results: how the runs are scored, the claims, the verdicts
 and comparisons against the baseline, the scores per variant, the 2x2 effects, sample
-efficiency and the per-run scores."""
+efficiency and the per-run scores; where its runs are walkers at an episode budget, the arms
+at equal env steps and, with a fall evaluation in the report folder (``python -m
+algos.tools.falls``), where each arm falls and its walker; and the reading its authors wrote
+beside the numbers (``discussion.md``)."""
 
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 from ..numbers import intervals, machines, stats, storage, tables
 from ..numbers.load import Study
 from ..numbers.study_analysis import Analysis
 from ..numbers.verdict_records import center
+from . import hardcore_sections
 from . import markdown as md
 from .verdicts import cells, comparability_lines, records, sentence, short_label
 
@@ -198,3 +203,38 @@ def storage_section(study: Study) -> str:
         ("discarded per seed",
          lambda x: ", ".join(f"{int(d):,}" for d in x["runs"]["discarded"]))]
     return md.text("storage") + "\n\n" + md.table_of(columns, _arms(table))
+
+
+def equal_steps_section(a) -> str:
+    """Each arm against the baseline at its env's shortest run's last step (empty where
+    every run of an env ended at the same step)."""
+    t = a.equal_steps
+    if t.empty:
+        return ""
+    columns = [("arm", "variant"), ("env", "env"), ("at step", lambda r: f"{r.at_step:,}"),
+               ("runs (arm / baseline)", lambda r: f"{r.n_variant} / {r.n_baseline}"),
+               ("final return at that step (arm / baseline)",
+                lambda r: f"{md.num(r.mean_variant)} / {md.num(r.mean_baseline)}"),
+               ("difference [95% CI]", lambda r: f"{md.num(r.mean_diff, sign=True)} "
+                f"{md.ci(r.ci_low, r.ci_high, sign=True)}"),
+               ("Welch p", lambda r: md.p_value(r.welch_p)),
+               ("Hedges' g", lambda r: md.num(r.hedges_g, 2))]
+    return md.text("equal-steps", baseline=a.baseline) + "\n\n" + md.table_of(columns, t)
+
+
+def falls_sections(a, out: Path) -> list[str]:
+    """Where each arm fails and its walker, when ``out`` holds a fall evaluation."""
+    if a.falls is None:
+        return []
+    variants = list(dict.fromkeys(a.falls.outcomes["variant"]))
+    return [hardcore_sections.falls_section(a.falls, md.text("falls-lead"),
+                                            command="python -m algos.tools.falls"),
+            hardcore_sections.gif_section(a.falls, variants, out)]
+
+
+def discussion_section(a) -> str:
+    """The folder's ``discussion.md`` under its own heading: a reading of the tables written
+    by hand, which quotes no number (the tables hold them)."""
+    if not a.discussion:
+        return ""
+    return md.text("discussion") + "\n\n" + a.discussion
