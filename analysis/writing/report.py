@@ -52,20 +52,12 @@ def no_test_reason(a: Analysis) -> str | None:
     return "no comparison with the baseline has at least two runs in each group"
 
 
-def no_test_section(why: str) -> str:
-    return md.text("no-test", why=why)
-
-
-def _name(a: Analysis) -> str:
-    return str(a.study.tidy["study"].iloc[0])
-
-
 def _sections(a: Analysis, _out: Path) -> list[str]:
     untested = no_test_reason(a)  # None: the report has tests, and their sections
     tested = untested is None
     return [setup_section(a.study, a.baseline), kind.WARNINGS, scoring_section(a),
             sequential_report.section(a),
-            claims_section(a) if tested else no_test_section(untested),
+            claims_section(a) if tested else md.text("no-test", why=untested),
             comparisons_section(a) if tested else "", equal_steps_section(a),
             *falls_sections(a, _out), discussion_section(a), aggregates_section(a),
             effects_section(a) if tested else "",
@@ -86,7 +78,7 @@ STUDY = kind.ReportKind(
     command="report",
     flags=lambda a: a.options.flags(),
     title=lambda a: ("Pipeline check: study" if a.options.pipeline_check else "Study")
-    + f" `{_name(a)}`",
+    + f" `{a.study.tidy['study'].iloc[0]}`",
     preface=lambda a: ["> " + md.text("pipeline") if a.options.pipeline_check else "",
                        f"> **Note.** {a.options.note}" if a.options.note else ""],
     sections=_sections,

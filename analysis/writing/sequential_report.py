@@ -43,10 +43,6 @@ def p_text(p: float) -> str:
     return "n/a" if md.missing(p) else f"{p:.3g}"
 
 
-def _looks(seq: Mapping) -> list[Mapping[str, list[int]]]:
-    return [x["seeds"] for x in seq["looks"]]
-
-
 def _mismatches(seq: Mapping, state: State) -> list[str]:
     """Decisions recomputed from the data that differ from those recorded at run time."""
     out = []
@@ -109,7 +105,7 @@ def section(a) -> str:
     threshold = float(seq["design"]["threshold"])
     scores = score_runs(tidy, k_final=int(seq["design"]["k_final"]), threshold=threshold)
     state, comps = state_from_record(seq, scores)
-    looks, baseline = _looks(seq), seq["baseline"]
+    looks, baseline = [x["seeds"] for x in seq["looks"]], seq["baseline"]
     d = state.design
     margins = ", ".join(f"{md.score_label(s, threshold)} +-{margin_text(d.margin(s), s)}"
                         for s in dict.fromkeys(c.score for c in comps))
