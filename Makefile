@@ -139,8 +139,9 @@ hardcore-falls: venv
 # term, group-sequential from 2 to at most 6 seeds per arm at the paper budget, outside the
 # repository (about 2.5 hours of a core per run; re-running the command resumes). Look 1
 # reuses the committed reports/hardcore runs of the first two arms, and the finished runs of
-# the same configs in the exported study folders below HARDCORE_BC_RUNS (the new arms' look
-# 1 run there as bc-alpha and bc-filter studies: let those commands end first).
+# the same configs in the exported study folders below HARDCORE_BC_RUNS (the alpha-10 arm's
+# look 1 ran there as a bc-alpha study: let that command end first); the Q-filter arm's
+# look 1 trains in the study itself.
 HARDCORE_BC_RUNS ?= ../runs/hardcore-bc
 HARDCORE_BC_REUSE ?= $(patsubst %/meta.json,%,$(wildcard $(HARDCORE_BC_RUNS)/*/meta.json))
 hardcore-bc: venv
@@ -149,7 +150,7 @@ hardcore-bc: venv
 		--reuse reports $(HARDCORE_BC_REUSE) --out $(HARDCORE_BC_RUNS) $(ABLATION_EXTRA)
 
 # hardcore-bc-falls: the fall evaluation of every finished run below HARDCORE_BC_RUNS (the
-# study's own and the look-1 runs it reused from the bc-alpha and bc-filter studies); the
+# study's own and the look-1 runs it reused from the bc-alpha study); the
 # committed reports/hardcore runs kept their tables but not their actor files, so their
 # episodes there are carried over as they are (--carry). hardcore-bc-report writes
 # reports/hardcore-bc from the study's finished looks and that evaluation (after each look:
