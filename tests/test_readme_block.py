@@ -69,7 +69,7 @@ def test_every_committed_verdict_record_has_its_row():
         claims = ROOT / "reports" / name / "claims.csv"
         if claims.is_file():  # a row per claim the report tests
             assert len(records) == len(pd.read_csv(claims))
-    assert found >= 10  # init (2), warmup (2), hidden, shaping, hardcore, three comparisons
+    assert found >= 9  # init (2), warmup (2), hidden, shaping, three comparisons
     [shaping] = [r for r in rows if r[1] == "`reward_shaping=off` vs `reward_shaping=on`"]
     assert shaping[0].endswith("(this harness's hypothesis)")
 
@@ -87,17 +87,10 @@ def test_the_cpu_models_of_a_crossing_verdict_are_named_under_the_table():
         assert sum(study in studies for studies in named) == 1
 
 
-def test_the_hardcore_row_says_its_runs_finished_and_what_they_cannot_tell():
-    [row] = [r for r in _rows(render_block(ROOT)) if r[0] == "BC helps TD3-FORK on Hardcore"]
-    assert row[1] == "`td3-fork-bc` vs `td3-fork`"
-    assert row[3] == "finished; two runs per arm: no test"
-    best = pd.read_csv(ROOT / "reports" / "hardcore" / "fall_outcomes.csv").query(
-        "actor == 'best'").set_index("variant")
-    assert row[2].endswith(f"{best.loc['td3-fork-bc', 'finished_rate']:.2f} vs "
-                           f"{best.loc['td3-fork', 'finished_rate']:.2f} (of "
-                           f"{best.loc['td3-fork-bc', 'episodes']} episodes each: "
-                           f"{best.loc['td3-fork-bc', 'runs']} runs x 100 courses)")
-    assert row[4:] == ["2 vs 2", "-", "[hardcore](reports/hardcore/README.md)"]
+def test_the_hardcore_report_leaves_its_question_to_the_study_that_tests_it():
+    rows = pd.read_csv(ROOT / "reports" / "hardcore" / "headline.csv")
+    assert set(rows["kind"]) == {"fact", "line"}  # two runs per arm: no verdict of its own
+    assert not [r for r in _rows(render_block(ROOT)) if "reports/hardcore/" in r[-1]]
 
 
 def test_the_walker_caption_and_the_throughput_line_quote_their_files():
@@ -254,7 +247,11 @@ def test_a_superseded_report_leaves_the_headline_once_its_successor_reports(tmp_
     and the index still lists hardcore, saying which report answers it now."""
     old = tmp_path / "reports" / "hardcore"
     old.mkdir(parents=True)
-    (old / "headline.csv").write_bytes((ROOT / "reports" / "hardcore" / "headline.csv").read_bytes())
+    facts = pd.read_csv(ROOT / "reports" / "hardcore" / "headline.csv")
+    question = {"kind": "verdict", "whose": "question", "question": "BC helps TD3-FORK on Hardcore",
+                "arm": "td3-fork-bc", "baseline": "td3-fork", "text": "fixed courses finished",
+                "design": "no test", "status": "no test", "verdict": "no test"}
+    pd.concat([facts, pd.DataFrame([question])]).to_csv(old / "headline.csv", index=False)
     before = _rows(render_block(tmp_path))
     assert before and all(row[-1] == "[hardcore](reports/hardcore/README.md)" for row in before)
     components = _components(tmp_path)

@@ -289,27 +289,10 @@ def walker_rows(w, out: str | Path, milestones: str) -> pd.DataFrame:
 
 
 def hardcore_rows(h, out: str | Path) -> pd.DataFrame:
-    """The Hardcore report's records: its facts, its question (two runs per arm: no test)
-    and the index's runs."""
-    folder = Path(out).name
-    baseline, arm = h.variants[0], next(v for v in h.variants if v != h.variants[0])
-    tested = "fixed courses finished"
-    if h.falls is not None:
-        best = h.falls.outcomes.query("actor == 'best'").set_index("variant")
-        if {arm, baseline} <= set(best.index):
-            b = best.loc[arm]
-            each = (f"{int(b['runs'])} runs x {int(b['episodes']) // int(b['runs'])} courses"
-                    if b["runs"] and b["episodes"] % b["runs"] == 0 else "")
-            tested += (f" by the best actors, {b['finished_rate']:.2f} vs "
-                       f"{best.loc[baseline, 'finished_rate']:.2f} (of {int(b['episodes'])} "
-                       f"episodes each{': ' + each if each else ''})")
-    status = "finished; two runs per arm: no test"
-    seeds = h.progress.groupby("variant")["seed"].nunique()
-    verdict = {"kind": "verdict", "whose": "question", "question": "BC helps TD3-FORK on Hardcore",
-               "arm": arm, "baseline": baseline, "env": h.study.tidy["env"].iloc[0],
-               "text": tested, "design": "no test", "status": status, "verdict": status,
-               "seeds_arm": seeds[arm], "seeds_baseline": seeds[baseline]}
-    return _records(h.study, verdict, *_texts("line", _hardcore_lines(h, folder)))
+    """The Hardcore report's records: its facts and the index's runs. Its question has no
+    verdict row: two runs per arm make no test, and the Hardcore BC study that supersedes it
+    (``reports_index.md``) tests it."""
+    return _records(h.study, *_texts("line", _hardcore_lines(h, Path(out).name)))
 
 
 def _hardcore_lines(h, folder: str) -> list[str]:
