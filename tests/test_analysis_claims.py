@@ -136,7 +136,24 @@ def test_each_arm_is_compared_on_four_scores_with_censored_steps():
 
 def test_studies_without_claims_get_no_section():
     assert verdict_records.claims("components", _scores({"td3": []}), pd.DataFrame(), 300) == []
-    assert {c.study for c in claims.CLAIMS} == {"init", "warmup", "hidden", "shaping"}
+    assert {c.study for c in claims.CLAIMS} == {"init", "warmup", "hidden", "shaping",
+                                                 "hardcore-bc"}
+
+
+def test_a_defined_claim_is_the_harness_s_unless_it_is_the_study_s_own():
+    """studies/hardcore-bc.toml claims the study's Hardcore claim and two of its own: the
+    first is quoted from the study once, the others are this harness's hypotheses."""
+    definition = {"claims": [
+        {"arm": "td3-fork-bc", "score": "final_return", "direction": 1, "says": "BC helps"},
+        {"arm": "bc_alpha=10", "score": "final_return", "direction": 1}]}
+    study, mine = claims.claims_for("hardcore-bc", definition)
+    assert (study.variant, study.source) == ("td3-fork-bc", "the study")
+    assert study.quote.startswith("BC provided significant performance improvement")
+    assert (mine.variant, mine.source) == ("bc_alpha=10", claims.DEFINED)
+    assert verdict_records.whose(study) == "the study's claim"
+    assert verdict_records.whose(mine) == "this harness's hypothesis"
+    [other] = claims.claims_for("mine", {"claims": definition["claims"][:1]})
+    assert other.source == claims.DEFINED and other.quote == "BC helps"  # not the study's elsewhere
 
 
 def test_a_report_of_a_study_with_claims_has_the_sections_and_tables(tmp_path):

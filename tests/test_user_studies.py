@@ -347,7 +347,8 @@ def test_a_users_study_runs_until_decided_and_resumes_by_its_name(tmp_path):
     report = write_report(tmp_path / "out" / st.name, tmp_path / "r",
                           ReportOptions(reference=None, threshold=300.0), render_figures=False)
     readme = (report / "README.md").read_text()
-    said = "the study: tau=0.02 scores lower than the baseline on final_return"
+    said = ("this harness's hypothesis (a claim of the study's definition): tau=0.02 scores "
+            "lower than the baseline on final_return")
     assert readme.count(said) == 2  # the sequential verdict and the claims section quote it
 
 

@@ -76,7 +76,13 @@ CLAIMS: tuple[Claim, ...] = (
           "without shaping the area under the learning curve is smaller",
           "without reward shaping, slower learning",
           source="this harness's hypothesis (shaping is not on the design card)"),
+    # The Hardcore BC study (studies/hardcore-bc.toml) tests the study's Hardcore claim; its
+    # other claims (a weaker or a Q-filtered clone term) are this harness's.
+    Claim("hardcore-bc", "td3-fork-bc",
+          "BC provided significant performance improvement in the hardcore environment",
+          "final_return", +1, "td3-fork-bc ends higher", "BC helps TD3-FORK on Hardcore"),
 )
+DEFINED = "this harness's hypothesis (a claim of the study's definition)"
 
 # The studies without claims, by the one comparison their report exists for: report folder
 # -> (arm, score, the question in a few words); the arm is compared with the baseline.
@@ -91,11 +97,14 @@ ARM_SCORES = ("final_return", "auc", "steps_to_threshold", "frac_above_after")
 
 
 def claims_for(study: str, definition: Mapping | None = None) -> list[Claim]:
-    """The claims a report of ``study`` tests: the design card's (:data:`CLAIMS`), then
-    those a user's study definition holds (``meta.json``'s ``definition``: each claim's
-    arm, score, direction +1/-1 and optionally its words, ``says``)."""
+    """The claims a report of ``study`` tests: the study's own (:data:`CLAIMS`), then those
+    a user's study definition holds (``meta.json``'s ``definition``: each claim's arm, score,
+    direction +1/-1 and optionally its words, ``says``). A defined claim is the definition's
+    hypothesis, unless it is on the arm and score of one of the study's (which it quotes)."""
+    quoted = [c for c in CLAIMS if c.study == study]
+    known = {(c.variant, c.score) for c in quoted}
     defined = [defined_claim(study, c) for c in (definition or {}).get("claims") or []]
-    return [c for c in CLAIMS if c.study == study] + defined
+    return quoted + [c for c in defined if (c.variant, c.score) not in known]
 
 
 def defined_claim(study: str, record: Mapping) -> Claim:
@@ -104,7 +113,7 @@ def defined_claim(study: str, record: Mapping) -> Claim:
     word = "higher" if direction > 0 else "lower"
     says = record.get("says") or f"{arm} scores {word} than the baseline on {score}"
     return Claim(study, arm, says, score, direction, f"{arm} scores {word} on {score}", says,
-                 source="the study")
+                 source=DEFINED)
 
 
 # ---- per-score comparisons ---------------------------------------------------------------

@@ -83,6 +83,12 @@ def effects(table_: pd.DataFrame, threshold: float) -> list[dict]:
              "verdict": e["verdict"], "text": e["cells"]} for e in table_.to_dict("records")]
 
 
+def whose(claim) -> str:
+    """Whose claim a verdict tests: the study's, or a hypothesis of this harness's."""
+    return ("the study's claim" if claim is None or claim.source == "the study"
+            else "this harness's hypothesis")
+
+
 def claims(name: str, scores: pd.DataFrame, table_: pd.DataFrame, threshold: float,
            definition: Mapping | None = None) -> list[dict]:
     """The study's claims (``claims.csv``), each with its quote, in the report's family;
@@ -95,8 +101,7 @@ def claims(name: str, scores: pd.DataFrame, table_: pd.DataFrame, threshold: flo
         floor = r["min_attainable_p"]
         rows.append({
             "kind": "claim", "question": f'{claim.source}: {claim.quote}; the claim holds if '
-            f"{claim.reading}" if claim else "", "whose": "the study's claim"
-            if claim is None or claim.source == "the study" else "this harness's hypothesis",
+            f"{claim.reading}" if claim else "", "whose": whose(claim),
             **sides(scores, r["env"], r["variant"], r["baseline"]), "score": r["score"],
             "threshold": threshold, "direction": r["direction"], "test": r["test"],
             "estimate_name": f"{center(r['n'], r['n_baseline'])} difference" if welch
@@ -129,7 +134,7 @@ def sequential(name: str, meta: Mapping | None, tidy: pd.DataFrame) -> list[dict
         last, claim = state.history[c.name][-1], known.get((c.arm, c.score))
         seeds = looks[last.look - 1]
         rows.append({
-            "kind": "sequential", "whose": "the study's claim" if claim else "comparison",
+            "kind": "sequential", "whose": whose(claim) if claim else "comparison",
             "question": f"{claim.source}: {claim.quote}; the claim holds if {claim.reading}"
             if claim else "", "arm": c.arm, "baseline": baseline, "env": c.env,
             "score": c.score, "threshold": threshold, "direction": c.direction,
