@@ -248,3 +248,12 @@ def test_the_run_time_says_which_actors_an_earlier_command_ran():
     assert _last_command(meta) == (
         "the last command 240.0 s: it ran 2 of the 8 actors and reused the episodes of 6 from "
         "an earlier one on the same actor files, counted here with the time they took then")
+    carried = [{"carried_from": "reports/hardcore"}] * 8
+    meta = {"wall_time_s": 47.3, "reused": ["a seed 0 best"] * 4, "evaluated": [{}] * 8 + carried}
+    assert _last_command(meta) == (
+        "the last command 47.3 s: it ran 4 of the 16 actors and reused the episodes of 4 from "
+        "an earlier one on the same actor files and carried those of 8 (above), counted here "
+        "with the time they took then")
+    meta = {"wall_time_s": 9.0, "reused": [], "evaluated": [{}] * 2 + carried[:2]}
+    assert _last_command(meta).startswith("the last command 9.0 s: it ran 2 of the 4 actors "
+                                          "and carried those of 2 (above), counted")

@@ -69,7 +69,7 @@ def test_every_committed_verdict_record_has_its_row():
         claims = ROOT / "reports" / name / "claims.csv"
         if claims.is_file():  # a row per claim the report tests
             assert len(records) == len(pd.read_csv(claims))
-    assert found >= 9  # init (2), warmup (2), hidden, shaping, three comparisons
+    assert found >= 12  # init (2), warmup (2), hidden, shaping, hardcore-bc (3), three comparisons
     [shaping] = [r for r in rows if r[1] == "`reward_shaping=off` vs `reward_shaping=on`"]
     assert shaping[0].endswith("(this harness's hypothesis)")
 

@@ -195,14 +195,18 @@ def _run_time(meta: dict) -> str:
 
 
 def _last_command(meta: dict) -> str:
-    """The wall time of the command that wrote falls.csv, and the actors it took from an
-    earlier command's episodes of the same actor files (``python -m algos.tools.falls --reuse``)."""
+    """The wall time of the command that wrote falls.csv, and the actors whose episodes it
+    took from an earlier command on the same actor files (``--reuse``) or carried from an
+    earlier evaluation (``--carry``)."""
     wall = f"{meta.get('wall_time_s', 'n/a')} s"
-    reused, evaluated = meta.get("reused") or [], meta.get("evaluated") or []
-    if not reused:
+    evaluated, reused = meta.get("evaluated") or [], len(meta.get("reused") or [])
+    carried = sum("carried_from" in e for e in evaluated)
+    if not reused and not carried:
         return f"the whole evaluation {wall}"
-    return md.text("falls-reused", wall=wall, ran=len(evaluated) - len(reused),
-                   actors=len(evaluated), reused=len(reused))
+    took = [f"reused the episodes of {reused} from an earlier one on the same actor files"] * (
+        reused > 0) + [f"carried those of {carried} (above)"] * (carried > 0)
+    return md.text("falls-reused", wall=wall, ran=len(evaluated) - reused - carried,
+                   actors=len(evaluated), took=" and ".join(took))
 
 
 def _carried(meta: dict) -> str:
