@@ -154,15 +154,17 @@ hardcore-bc: venv
 # committed reports/hardcore runs kept their tables but not their actor files, so their
 # episodes there are carried over as they are (--carry). hardcore-bc-report writes
 # reports/hardcore-bc from the study's finished looks and that evaluation (after each look:
-# its report so far).
+# its report so far; HARDCORE_BC_NOTE, a line under its title, says what is still training).
 HARDCORE_BC_FINISHED = $(patsubst %/actor.pt,%/,$(wildcard $(HARDCORE_BC_RUNS)/*/runs/*/actor.pt \
 	$(HARDCORE_BC_RUNS)/hardcore-bc/looks/*/hardcore-bc/runs/*/actor.pt))
 hardcore-bc-falls: venv
 	$(PY) -m algos.tools.falls $(HARDCORE_BC_FINISHED) --episodes $(HARDCORE_EPISODES) \
 		--jobs $(HARDCORE_JOBS) --reuse --gif --carry reports/hardcore --out reports/hardcore-bc
 
+HARDCORE_BC_NOTE ?=
 hardcore-bc-report: venv
-	$(PY) -m analysis report $(HARDCORE_BC_RUNS)/hardcore-bc --out reports/hardcore-bc
+	$(PY) -m analysis report $(HARDCORE_BC_RUNS)/hardcore-bc --out reports/hardcore-bc \
+		$(if $(HARDCORE_BC_NOTE),--note "$(HARDCORE_BC_NOTE)")
 
 # The design card's studies, group-sequential (ablations/README.md, "Until decided"): each on
 # BipedalWalker-v3 at 150k steps, from its committed 3 seeds (look 1, reused from reports/)
