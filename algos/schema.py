@@ -112,6 +112,7 @@ class StudyMeta(TypedDict, total=False):
     external: list[dict[str, Any]]  # imported runs joined to a study, with their source
     exported: dict[str, Any]  # a snapshot of a running study: when, from where, the command
     sequential: dict[str, Any]  # a group-sequential study: its design, looks and decisions
+    definition: dict[str, Any]  # a user's study: its definition (ablations.definitions)
     protocol: dict[str, dict[str, Any]]  # an import: per env, how its returns were measured
     comparability: dict[str, Any]  # runs joined although measured differently (algos.protocol)
 
