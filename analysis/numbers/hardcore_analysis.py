@@ -187,7 +187,7 @@ def analyse_hardcore(results: str | Path, out: str | Path, threshold: float = 30
     variants = list(pd.unique(study.tidy["variant"]))
     table = hardcore_milestones(study, threshold)
     progress = progress_table(study, table)
-    if (open_runs := progress[progress["status"] != "finished"]).size:
+    if not (open_runs := progress[progress["status"] != "finished"]).empty:
         raise AnalysisError(
             f"{len(open_runs)} of {len(progress)} planned runs in {study.source} have not "
             "finished (" + ", ".join(f"{r.variant} seed {r.seed}: {r.status}"

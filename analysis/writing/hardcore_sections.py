@@ -203,8 +203,8 @@ def _last_command(meta: dict) -> str:
     carried = sum("carried_from" in e for e in evaluated)
     if not reused and not carried:
         return f"the whole evaluation {wall}"
-    took = [f"reused the episodes of {reused} from an earlier one on the same actor files"] * (
-        reused > 0) + [f"carried those of {carried} (above)"] * (carried > 0)
+    took = ([f"reused the episodes of {reused} from an earlier one on the same actor files"]
+            if reused else []) + ([f"carried those of {carried} (above)"] if carried else [])
     return md.text("falls-reused", wall=wall, ran=len(evaluated) - reused - carried,
                    actors=len(evaluated), took=" and ".join(took))
 
