@@ -22,7 +22,7 @@ import pandas as pd
 from ablations import export
 from ablations.studies import PAPER_ENVS, PlanError, Study, study_of
 from algos.protocol import compare, refusal, study_protocols
-from algos.schema import RUN_KEYS, StudyMeta, newer_schema, run_name
+from algos.schema import RUN_KEYS, TIDY_DTYPES, StudyMeta, newer_schema, run_name
 
 FILES = ("meta.json", "tidy.csv", "episodes.csv", "trials.csv")
 META_KEYS = ("study", "budget", "envs", "variants", "seeds", "steps_by_env", "episodes_by_env")
@@ -69,7 +69,7 @@ def read_part(path: str | Path) -> Part:
     text = {"dtype": str, "keep_default_na": False}
     configs_path = path / export.CONFIGS_FILE
     configs = json.loads(configs_path.read_text()) if configs_path.is_file() else {}
-    return Part(path, label, meta, pd.read_csv(path / "tidy.csv"),
+    return Part(path, label, meta, pd.read_csv(path / "tidy.csv", dtype=TIDY_DTYPES),
                 pd.read_csv(path / "episodes.csv", **text), pd.read_csv(path / "trials.csv", **text),
                 configs)
 

@@ -36,7 +36,7 @@ from ablations import export
 from ablations.studies import RUNTIME_FIELDS, Plan, PlanError, Trial, plan, study_of
 from algos.config import ConfigError, TD3Config
 from algos.protocol import compare, refusal, run_protocol, study_protocols
-from algos.schema import ID_COLUMNS, newer_schema, run_name, split_trial_dirname
+from algos.schema import ID_COLUMNS, TIDY_DTYPES, newer_schema, run_name, split_trial_dirname
 
 CONFIGS_FILE = export.CONFIGS_FILE
 BUDGET_FIELDS = ("steps", "episodes")
@@ -170,7 +170,8 @@ def read_source(path: Path) -> Source:
                          "meta.json of python -m ablations run or merge)")
     configs_path = path / CONFIGS_FILE
     configs = json.loads(configs_path.read_text()) if configs_path.is_file() else {}
-    return Source(path, meta, pd.read_csv(path / "tidy.csv"), pd.read_csv(path / "episodes.csv"),
+    return Source(path, meta, pd.read_csv(path / "tidy.csv", dtype=TIDY_DTYPES),
+                  pd.read_csv(path / "episodes.csv"),
                   configs)
 
 

@@ -37,7 +37,7 @@ from ablations.merge import merge
 from ablations.reuse import Reused, reuse
 from ablations.storage import read_identity, storage_root
 from ablations.studies import Plan, PlanError, Study, plan
-from algos.schema import run_name
+from algos.schema import TIDY_DTYPES, run_name
 from analysis.numbers import sequential_study as study_looks
 from analysis.numbers.load import validate_tidy
 from analysis.numbers.scores import score_runs
@@ -215,7 +215,7 @@ def run_look(req: Request, k: int, p: Plan, runner: Callable | None, echo: Calla
     part = req.part(k)
     if _finished(part):
         echo(f"look {k}: finished ({part})")
-        return pd.read_csv(part / "tidy.csv")
+        return pd.read_csv(part / "tidy.csv", dtype=TIDY_DTYPES)
     reused = _reused(req, k, p)
     to_run = _describe(k, p, reused, echo)
     if dry_run:
@@ -233,7 +233,7 @@ def run_look(req: Request, k: int, p: Plan, runner: Callable | None, echo: Calla
         print(message, file=sys.stderr)
     if outcome.exit_code != 0:
         raise LookStopped(outcome.exit_code)
-    return pd.read_csv(part / "tidy.csv")
+    return pd.read_csv(part / "tidy.csv", dtype=TIDY_DTYPES)
 
 
 # ---- the study --------------------------------------------------------------------------------

@@ -41,6 +41,10 @@ EPISODES_REQUIRED = (*RUN_KEYS, "episode", "return")
 # Where each run ran, one value per run in the tidy table: a run repeats exactly only on
 # its own CPU model and code, so a comparison names them per run, not per study.
 MACHINE_COLUMNS = ("cpu", "torch", "commit")
+# The dtypes to read a tidy CSV back with (pandas.read_csv(dtype=...)): the machine columns
+# are text even where a short commit hash is all digits (1481522) or reads as a float
+# (12e4567), which a table holding both kinds of hash could not be written from.
+TIDY_DTYPES = {column: str for column in MACHINE_COLUMNS}
 
 
 def run_name(variant: str, env: str, seed: int) -> str:

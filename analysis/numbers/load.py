@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from algos.schema import EPISODES_REQUIRED, RUN_KEYS, TIDY_REQUIRED, newer_schema, run_name
+from algos.schema import (EPISODES_REQUIRED, RUN_KEYS, TIDY_DTYPES, TIDY_REQUIRED, newer_schema,
+                          run_name)
 
 from .errors import AnalysisError
 
@@ -62,7 +63,7 @@ def read_table(path: Path) -> pd.DataFrame:
             return pd.read_parquet(path)
         # pandas' default float parser round-trips to_csv output exactly, so a CSV copy gives
         # the same floats (and the same report bytes) as the parquet file.
-        return pd.read_csv(path)
+        return pd.read_csv(path, dtype=TIDY_DTYPES)
     except (OSError, ValueError) as exc:  # pandas parser errors are ValueErrors
         first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise AnalysisError(f"cannot read {path}: {first_line}") from None
