@@ -171,8 +171,7 @@ def read_source(path: Path) -> Source:
     configs_path = path / CONFIGS_FILE
     configs = json.loads(configs_path.read_text()) if configs_path.is_file() else {}
     return Source(path, meta, pd.read_csv(path / "tidy.csv", dtype=TIDY_DTYPES),
-                  pd.read_csv(path / "episodes.csv"),
-                  configs)
+                  pd.read_csv(path / "episodes.csv"), configs)
 
 
 def rebuilt_config(meta: dict, variant: str, env: str, seed: int) -> dict | None:
