@@ -14,6 +14,7 @@ from ablations import export
 from ablations import meta as meta_module
 from ablations.__main__ import main
 from ablations.studies import STUDIES, plan
+from algos.schema import TIDY_DTYPES
 from analysis.numbers.load import load_study
 from analysis.writing.report import ReportOptions, write_report
 
@@ -66,7 +67,7 @@ def test_rows_come_in_the_study_order_with_their_trial_ids(tmp_path, capsys):
     assert (code, err) == (0, "")
     assert "merged 3 part(s) of study components: 14 trials" in out
 
-    tidy = pd.read_csv(tmp_path / "m" / "tidy.csv")
+    tidy = pd.read_csv(tmp_path / "m" / "tidy.csv", dtype=TIDY_DTYPES)  # as the readers read it
     runs = list(dict.fromkeys(zip(tidy["variant"], tidy["env"], tidy["seed"])))
     assert runs == [
         ("td3", "BipedalWalker-v3", 0), ("td3", "BipedalWalker-v3", 1),
@@ -77,7 +78,7 @@ def test_rows_come_in_the_study_order_with_their_trial_ids(tmp_path, capsys):
         ("td3-fork-bc", "BipedalWalker-v3", 0), ("td3-fork-bc", "BipedalWalker-v3", 1),
         ("td3-fork-bc", "Pendulum-v1", 0), ("td3-fork-bc", "Pendulum-v1", 1)]
     assert tidy.groupby(["variant", "env", "seed"])["step"].apply(list).map(STEPS.__eq__).all()
-    parts = [pd.read_csv(p / "tidy.csv") for p in (a, b, c)]
+    parts = [pd.read_csv(p / "tidy.csv", dtype=TIDY_DTYPES) for p in (a, b, c)]
     assert sorted(tidy["trial_id"].unique()) == sorted(pd.concat(parts)["trial_id"].unique())
     assert list(tidy.columns) == list(parts[0].columns)  # the export's columns, in its order
     # each run's rows are its part's rows, unchanged
