@@ -286,3 +286,19 @@ def test_a_study_s_run_is_named_by_its_arm_not_its_preset(tmp_path):
     assert proc.returncode == 0, proc.stderr
     rows = list(csv.DictReader((tmp_path / "out" / "falls.csv").open()))
     assert [r["variant"] for r in rows[::2]] == ["bc_alpha=10"] * 2 + ["td3-fork-bc"] * 2
+
+
+def test_the_machine_is_described_before_any_output_is_written(tmp_path, monkeypatch):
+    # An --out inside the repository (reports/...) would otherwise record the commit as dirty
+    # with the evaluation's own files.
+    import algos.machine
+    from algos.tools import falls
+
+    out = tmp_path / "out"
+    seen = []
+    monkeypatch.setattr(algos.machine, "describe_machine",
+                        lambda: seen.append(sorted(p.name for p in out.glob("*"))) or {"commit": "c"})
+    run = _run_folder(tmp_path / "runs", "td3-fork", 0, final=True)
+    assert falls.main([str(run), "--episodes", "1", "--out", str(out)]) == 0
+    assert seen == [[]]
+    assert json.loads((out / "falls.json").read_text())["machine"]["commit"] == "c"

@@ -446,6 +446,9 @@ def main(argv: list[str] | None = None) -> int:
                "course_stream": COURSE_STREAM, "env": runs[0][1]["env"],
                "torch": torch.__version__, "gymnasium": gymnasium.__version__,
                "box2d_world": "new each episode"}
+    # Before any file is written: an --out inside this repository would otherwise mark the
+    # commit it records as dirty with this evaluation's own output.
+    machine = {**describe_machine(), "gymnasium": gymnasium.__version__}
     earlier, why_not = earlier_episodes(args.out, setting) if args.reuse else ({}, "")
     if why_not:
         print(f"reusing nothing: {why_not}", file=sys.stderr)
@@ -478,7 +481,7 @@ def main(argv: list[str] | None = None) -> int:
         "steps_per_sec": round(steps / totals["seconds"], 1) if totals["seconds"] > 0 else None,
         "steps_per_cpu_sec": round(steps / cpu, 1) if cpu > 0 else None,
         "torch_threads": 1,
-        "machine": {**describe_machine(), "gymnasium": gymnasium.__version__},
+        "machine": machine,
         "gifs": render_gifs(runs, rows, seeds, args) if args.gif else [],
     }
     (args.out / FALLS_META).write_text(json.dumps(meta, indent=2) + "\n")
