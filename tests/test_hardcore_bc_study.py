@@ -1,6 +1,6 @@
-"""The Hardcore BC study file: run again from the repository, its look 1 takes every run
-from the committed reports (td3-fork and td3-fork-bc from reports/hardcore, the same configs;
-the new arms from the study's own report), so that only the looks after it train."""
+"""The Hardcore BC study file: run again from the repository, its finished looks take every
+run from the committed reports (look 1's td3-fork and td3-fork-bc from reports/hardcore, the
+same configs; every other run from the study's own report), so that only later looks train."""
 
 import subprocess
 import sys
@@ -9,7 +9,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 
 
-def test_look_1_reuses_the_committed_runs_and_only_later_looks_train(tmp_path):
+def test_the_finished_looks_reuse_the_committed_runs_and_only_later_looks_train(tmp_path):
     out = subprocess.run(
         [sys.executable, "-m", "ablations", "run", "hardcore-bc", "--budget", "paper",
          "--envs", "BipedalWalkerHardcore-v3", "--seeds", "2", "--until-decided",
@@ -21,6 +21,11 @@ def test_look_1_reuses_the_committed_runs_and_only_later_looks_train(tmp_path):
                         ("bc_alpha=10", "hardcore-bc"), ("bc_filter=q", "hardcore-bc")):
         for seed in (0, 1):
             assert f"reuse {arm}/BipedalWalkerHardcore-v3/s{seed} <- reports/{source} (" in out.stdout
+    # Look 2's runs are all in the study's own report: a later look reuses them too.
+    assert "look 2: 8 runs; 8 reused, 0 to run" in out.stdout
+    for arm in ("td3-fork", "td3-fork-bc", "bc_alpha=10", "bc_filter=q"):
+        for seed in (2, 3):
+            assert f"reuse {arm}/BipedalWalkerHardcore-v3/s{seed} <- reports/hardcore-bc (" in out.stdout
     assert "over 3 comparisons" in out.stdout
     assert "(dry run: look " in out.stdout  # the next look the committed ones leave open
     assert not (tmp_path / "out").exists()
