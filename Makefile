@@ -150,16 +150,17 @@ hardcore-bc: venv
 		--reuse reports $(HARDCORE_BC_REUSE) --out $(HARDCORE_BC_RUNS) $(ABLATION_EXTRA)
 
 # hardcore-bc-falls: the fall evaluation of every finished run below HARDCORE_BC_RUNS (the
-# study's own and the look-1 runs it reused from the bc-alpha study); the
-# committed reports/hardcore runs kept their tables but not their actor files, so their
-# episodes there are carried over as they are (--carry). hardcore-bc-report writes
+# study's own and the look-1 runs it reused from the bc-alpha study). The committed reports
+# keep their fall tables but not every run's actor files, so the episodes of every run not
+# found there are carried over as they are (--carry): first from reports/hardcore-bc's own
+# earlier evaluation, then from reports/hardcore. hardcore-bc-report writes
 # reports/hardcore-bc from the study's finished looks and that evaluation (after each look:
 # its report so far; HARDCORE_BC_NOTE, a line under its title, says what is still training).
 HARDCORE_BC_FINISHED = $(patsubst %/actor.pt,%/,$(wildcard $(HARDCORE_BC_RUNS)/*/runs/*/actor.pt \
 	$(HARDCORE_BC_RUNS)/hardcore-bc/looks/*/hardcore-bc/runs/*/actor.pt))
 hardcore-bc-falls: venv
 	$(PY) -m algos.tools.falls $(HARDCORE_BC_FINISHED) --episodes $(HARDCORE_EPISODES) \
-		--jobs $(HARDCORE_JOBS) --reuse --gif --carry reports/hardcore --out reports/hardcore-bc
+		--jobs $(HARDCORE_JOBS) --reuse --gif --carry reports/hardcore-bc reports/hardcore --out reports/hardcore-bc
 
 HARDCORE_BC_NOTE ?=
 hardcore-bc-report: venv

@@ -257,3 +257,26 @@ def test_the_run_time_says_which_actors_an_earlier_command_ran():
     meta = {"wall_time_s": 9.0, "reused": [], "evaluated": [{}] * 2 + carried[:2]}
     assert _last_command(meta).startswith("the last command 9.0 s: it ran 2 of the 4 actors "
                                           "and carried those of 2 (above), counted")
+
+
+def test_carried_episodes_are_told_per_folder_with_that_folder_s_setting():
+    from analysis.writing.hardcore_sections import _carried
+
+    assert _carried({"evaluated": [{"variant": "a", "seed": 0, "actor": "best"}]}) == ""
+    here = {"episodes": 100, "box2d_world": "new each episode"}
+    old = {"episodes": 100}  # before the setting was recorded: one world per actor
+    meta = {"setting": here, "evaluated": [
+        {"variant": "a", "seed": 2, "actor": "best"},
+        {"variant": "a", "seed": 0, "actor": "best", "carried_from": "reports/one",
+         "carried_setting": old},
+        {"variant": "b", "seed": 1, "actor": "final", "carried_from": "reports/two",
+         "carried_setting": here},
+        {"variant": "b", "seed": 0, "actor": "final", "carried_from": "reports/one",
+         "carried_setting": old}]}
+    one, two = _carried(meta).strip().split(". The ")
+    assert one.startswith("The episodes of 2 actors (a seed 0 best, b seed 0 final) come from "
+                          "the earlier evaluation in `reports/one`")
+    assert "another setting (box2d_world); it ran each actor's courses in one Box2D world" in one
+    assert two.startswith("episodes of 1 actor (b seed 1 final) come from the earlier "
+                          "evaluation in `reports/two`")
+    assert "another setting" not in two and two.endswith("the same courses.")

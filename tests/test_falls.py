@@ -302,3 +302,33 @@ def test_the_machine_is_described_before_any_output_is_written(tmp_path, monkeyp
     assert falls.main([str(run), "--episodes", "1", "--out", str(out)]) == 0
     assert seen == [[]]
     assert json.loads((out / "falls.json").read_text())["machine"]["commit"] == "c"
+
+
+def test_an_evaluation_carries_itself_when_its_runs_actor_files_are_gone(tmp_path):
+    # The committed reports keep falls.csv but not every run's actor files: an evaluation of
+    # the later runs alone, carrying its own --out, keeps every earlier episode and GIF.
+    fork = _run_folder(tmp_path / "runs", "td3-fork", 0, final=True)
+    bc = _run_folder(tmp_path / "runs", "td3-fork-bc", 0, final=True)
+    out = tmp_path / "out"
+    assert _falls(fork, bc, "--episodes", 3, "--out", out, "--gif").returncode == 0
+    before = list(csv.DictReader((out / "falls.csv").open()))
+    gifs = {g["variant"]: (out / g["gif"]).read_bytes()
+            for g in json.loads((out / "falls.json").read_text())["gifs"]}
+    new = _run_folder(tmp_path / "new", "td3-fork", 1, final=True)
+    proc = _falls(new, "--episodes", 3, "--out", out, "--carry", out, "--reuse", "--gif")
+    assert proc.returncode == 0, proc.stderr
+    rows = list(csv.DictReader((out / "falls.csv").open()))
+    assert rows[:6] != before[:6] and rows[6:] == before  # seed 1 runs, the rest is carried
+    meta = json.loads((out / "falls.json").read_text())
+    assert meta["carried"] == ["td3-fork seed 0 best", "td3-fork seed 0 final",
+                               "td3-fork-bc seed 0 best", "td3-fork-bc seed 0 final"]
+    assert {e.get("carried_from") for e in meta["evaluated"][2:]} == {str(out)}
+    assert (out / "td3-fork-bc.gif").read_bytes() == gifs["td3-fork-bc"]
+    # Carried a second time, the episodes keep the folder they first ran in.
+    proc = _falls(new, "--episodes", 3, "--out", out, "--carry", out, "--reuse", "--gif")
+    assert proc.returncode == 0, proc.stderr
+    assert list(csv.DictReader((out / "falls.csv").open())) == rows
+    again = json.loads((out / "falls.json").read_text())
+    assert again["carried"] == meta["carried"]
+    assert again["reused"] == ["td3-fork seed 1 best", "td3-fork seed 1 final"]
+    assert [e.get("carried_from") for e in again["evaluated"]] == [None] * 2 + [str(out)] * 4

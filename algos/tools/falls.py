@@ -403,7 +403,8 @@ def carried_gif(args, variant: str, seed) -> list[dict]:
             if g["variant"] == variant and str(g["seed"]) == str(seed) and all(
                     (folder / g[k]).is_file() for k in ("gif", "policy")):
                 for k in ("gif", "policy"):
-                    shutil.copyfile(folder / g[k], args.out / g[k])
+                    if (folder / g[k]).resolve() != (args.out / g[k]).resolve():  # --carry OUT
+                        shutil.copyfile(folder / g[k], args.out / g[k])
                 return [{**g, "carried_from": g.get("carried_from", str(folder))}]
     print(f"no GIF of {variant}: its best actor, seed {seed}'s, is carried and no --carry "
           "folder has its GIF", file=sys.stderr)

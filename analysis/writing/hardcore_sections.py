@@ -214,14 +214,20 @@ def _carried(meta: dict) -> str:
     carried = [e for e in meta.get("evaluated") or [] if "carried_from" in e]
     if not carried:
         return ""
-    here, sources = meta.get("setting") or {}, dict.fromkeys(e["carried_from"] for e in carried)
-    differ = {k for e in carried for k in here if (e.get("carried_setting") or {}).get(k) != here[k]}
-    world = ("; it ran each actor's courses in one Box2D world, one after another, where the "
-             "others ran each course in a new world" if "box2d_world" in differ else "")
-    return " " + md.text(
-        "falls-carried", n=len(carried), sources=", ".join(f"`{s}`" for s in sources),
-        actors=", ".join(f"{e['variant']} seed {e['seed']} {e['actor']}" for e in carried),
-        setting=f", another setting ({', '.join(sorted(differ))}){world}" if differ else "")
+    here, sentences = meta.get("setting") or {}, []
+    # One sentence per folder: each ran under its own setting.
+    for source in dict.fromkeys(e["carried_from"] for e in carried):
+        group = [e for e in carried if e["carried_from"] == source]
+        differ = {k for e in group for k in here
+                  if (e.get("carried_setting") or {}).get(k) != here[k]}
+        world = ("; it ran each actor's courses in one Box2D world, one after another, where "
+                 "the others ran each course in a new world" if "box2d_world" in differ else "")
+        sentences.append(md.text(
+            "falls-carried", n=f"{len(group)} actor" + ("s" if len(group) > 1 else ""),
+            source=f"`{source}`",
+            actors=", ".join(f"{e['variant']} seed {e['seed']} {e['actor']}" for e in group),
+            setting=f", another setting ({', '.join(sorted(differ))}){world}" if differ else ""))
+    return " " + " ".join(sentences)
 
 
 def falls_section(falls: Falls | None, lead: str, command: str = FALLS_COMMAND) -> str:
