@@ -137,11 +137,9 @@ hardcore-falls: venv
 # The Hardcore BC study (studies/hardcore-bc.toml): td3-fork against td3-fork-bc, against
 # td3-fork-bc with a clone term four times weaker (alpha 10) and with the Q-filtered clone
 # term, group-sequential from 2 to at most 6 seeds per arm at the paper budget, outside the
-# repository (about 2.5 hours of a core per run; re-running the command resumes). Look 1
-# reuses the committed reports/hardcore runs of the first two arms, and the finished runs of
-# the same configs in the exported study folders below HARDCORE_BC_RUNS (the alpha-10 arm's
-# look 1 ran there as a bc-alpha study: let that command end first); the Q-filter arm's
-# look 1 trains in the study itself.
+# repository (about 2.5 hours of a core per run; re-running the command resumes). The
+# finished looks reuse the committed runs (reports/hardcore, reports/hardcore-bc), and any
+# finished runs of the same configs in exported study folders below HARDCORE_BC_RUNS.
 HARDCORE_BC_RUNS ?= ../runs/hardcore-bc
 HARDCORE_BC_REUSE ?= $(patsubst %/meta.json,%,$(wildcard $(HARDCORE_BC_RUNS)/*/meta.json))
 hardcore-bc: venv
