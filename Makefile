@@ -148,7 +148,7 @@ hardcore-bc: venv
 		--reuse reports $(HARDCORE_BC_REUSE) --out $(HARDCORE_BC_RUNS) $(ABLATION_EXTRA)
 
 # hardcore-bc-falls: the fall evaluation of every finished run below HARDCORE_BC_RUNS (the
-# study's own and the look-1 runs it reused from the bc-alpha study). The committed reports
+# study's own and those of any exported study folder there). The committed reports
 # keep their fall tables but not every run's actor files, so the episodes of every run not
 # found there are carried over as they are (--carry): first from reports/hardcore-bc's own
 # earlier evaluation, then from reports/hardcore. hardcore-bc-report writes
