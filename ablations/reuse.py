@@ -92,6 +92,10 @@ class Reused:
         c = self.candidate
         machine = run_machine(c.source.meta, c.trial_id, run_name(c.variant, c.env, c.seed))
         extra = {"measured_differently": self.mismatches} if self.mismatches else {}
+        first = origin(c.source.path, c.source.meta, c.trial_id,
+                       run_name(c.variant, c.env, c.seed))
+        if first is not None:
+            extra["origin"] = first
         return {**extra,
             "trial": self.key,
             "source": str(c.source.path),
@@ -118,6 +122,52 @@ def run_machine(meta: dict, trial_id: str, run: str) -> dict:
         if trained and run in (p.get("runs") or []) and p.get("machine"):
             return p["machine"]
     return meta.get("machine") or {}
+
+
+def origin(path: str | Path, meta: dict, trial_id: str, run: str,
+           seen: frozenset[Path] = frozenset()) -> dict | None:
+    """Where the study folder at ``path`` had one of its runs from, when its own command did
+    not train it: the ``origin`` its reuse entry records; else that entry's source, followed
+    on while the folder is still there (a chain of reuse names the folder that trained the
+    run, and the part of it that did); else the part of the folder that trained it. None for
+    a run the folder's own command trained: the folder itself is where it came from.
+    ``seen``: the folders already followed (a report rewritten from its own runs names
+    itself as their source)."""
+    entry = next((r for r in meta.get("reused") or [] if str(r.get("trial_id")) == trial_id),
+                 None)
+    if entry is not None:
+        if entry.get("origin"):
+            return entry["origin"]
+        source = {"source": entry.get("source"), "study": entry.get("source_study"),
+                  "variant": entry.get("source_variant")}
+        deeper = _origin_below(entry.get("source"), trial_id, run, entry.get("source_variant"),
+                               seen | {Path(path).resolve()})
+        return deeper or source
+    for p in meta.get("parts") or []:
+        trained = (p.get("trials") or 0) > (p.get("trials_reused") or 0)
+        if trained and run in (p.get("runs") or []):
+            return {"source": str(path), "study": meta.get("study"), "variant": run.split("/")[0],
+                    "part": p.get("path"), "command": p.get("command"),
+                    "started": p.get("started")}
+    return None
+
+
+def _origin_below(path: str | None, trial_id: str, run: str, variant: str | None,
+                  seen: frozenset[Path]) -> dict | None:
+    """:func:`origin` in the folder a reuse entry names, when it can still be read."""
+    folder = Path(path) if path else None
+    if folder is not None and folder.resolve() in seen:
+        return None
+    try:
+        meta = json.loads((folder / "meta.json").read_text()) if folder else None
+    except (OSError, ValueError):
+        return None
+    if not isinstance(meta, dict):
+        return None
+    there = "/".join([variant or run.split("/")[0], *run.split("/")[1:]])
+    return origin(folder, meta, trial_id, there, seen) or {
+        "source": str(folder), "study": meta.get("study"), "variant": variant,
+        "command": meta.get("command"), "started": meta.get("started")}
 
 
 def normalise(config: dict) -> dict:

@@ -248,3 +248,95 @@ def test_a_trial_is_taken_from_the_folder_that_trained_it_not_one_that_reused_it
     for order in ([second_hand, trained], [trained, second_hand]):
         found = reuse.reuse(p, order)
         assert {str(r.candidate.source.path) for r in found} == {str(trained)}, order
+
+
+def _origins(folder: Path) -> dict[str, dict | None]:
+    meta = json.loads((folder / "meta.json").read_text())
+    return {r["trial"]: r.get("origin") for r in meta["reused"]}
+
+
+def test_a_run_reused_second_hand_names_the_folder_that_trained_it(tmp_path):
+    trained = make_part(tmp_path / "a", ["td3"], steps=10000, started="2026-12-01T10:00:00+00:00")
+    p = _plan(variants=["td3"], steps=10000)
+    second = _write(tmp_path / "b", p, reuse.reuse(p, [trained]))
+    # the folder that trained them is its own origin: nothing to add
+    assert set(_origins(second).values()) == {None}
+    third = _write(tmp_path / "c", p, reuse.reuse(p, [second]))
+    command = json.loads((trained / "meta.json").read_text())["command"]
+    assert _origins(third) == {f"td3/BipedalWalker-v3/s{s}": {
+        "source": str(trained), "study": "components", "variant": "td3", "command": command,
+        "started": "2026-12-01T10:00:00+00:00"} for s in (0, 1)}
+    # once written, the origin travels on, even when the folder that trained it is gone
+    for name in ("meta.json", "tidy.csv", "episodes.csv"):
+        (trained / name).unlink()
+    fourth = _write(tmp_path / "d", p, reuse.reuse(p, [third]))
+    assert _origins(fourth) == _origins(third)
+    # and without a written origin, the reuse entry's source is what is known
+    fifth = _write(tmp_path / "e", p, reuse.reuse(p, [second]))
+    assert set(map(json.dumps, _origins(fifth).values())) == {json.dumps(
+        {"source": str(trained), "study": "components", "variant": "td3"})}
+
+
+def test_a_run_trained_by_a_part_of_a_joined_folder_names_that_part(tmp_path):
+    part = make_part(tmp_path / "a", ["td3"], steps=10000, started="2026-12-02T08:00:00+00:00")
+    other = make_part(tmp_path / "b", ["td3-bc"], steps=10000)
+    assert main(["merge", str(part), str(other), "--out", str(tmp_path / "m")]) == 0
+    p = _plan(variants=["td3"], steps=10000)
+    reused_again = _write(tmp_path / "c", p, reuse.reuse(p, [tmp_path / "m"]))
+    first = _origins(reused_again)["td3/BipedalWalker-v3/s1"]
+    assert first == {"source": str(tmp_path / "m"), "study": "components", "variant": "td3",
+                     "part": str(part),
+                     "command": json.loads((part / "meta.json").read_text())["command"],
+                     "started": "2026-12-02T08:00:00+00:00"}
+
+
+def test_a_folder_that_names_itself_as_a_runs_source_is_followed_once(tmp_path):
+    meta = {"study": "components", "reused": [
+        {"trial": "td3/E/s0", "trial_id": "x_00000", "source": str(tmp_path),
+         "source_study": "components", "source_variant": "td3"}]}
+    (tmp_path / "meta.json").write_text(json.dumps(meta))
+    assert reuse.origin(tmp_path, meta, "x_00000", "td3/E/s0") == {
+        "source": str(tmp_path), "study": "components", "variant": "td3"}
+    assert reuse.origin(tmp_path, meta, "y_00000", "td3/E/s1") is None  # its own run
+
+
+def test_the_report_tells_runs_of_an_earlier_run_of_the_study_from_runs_of_others(tmp_path):
+    """A study run again from its committed report (its runs folder lost, say) reuses its
+    own earlier runs: the report names the part that trained them and counts them as
+    trained by the study; a run the report had from another study names that study."""
+    from analysis.writing.report import ReportOptions, write_report
+
+    looks = make_part(tmp_path / "a", ["td3", "td3-bc"], steps=10000, commit="1111111",
+                      started="2026-12-03T09:00:00+00:00")
+    assert main(["merge", str(looks), "--out", str(tmp_path / "report")]) == 0
+    p = _plan(variants=["td3", "td3-bc"], steps=10000)
+    again = _write(tmp_path / "c", p, reuse.reuse(p, [tmp_path / "report"]))
+    later = make_part(tmp_path / "d", ["td3-fork"], steps=10000, commit="2222222")
+    assert main(["merge", str(again), str(later), "--out", str(tmp_path / "m")]) == 0
+    tidy = pd.read_csv(tmp_path / "m" / "tidy.csv")
+    tidy.assign(wall_time_s=tidy["step"] / 100).to_csv(tmp_path / "m" / "tidy.csv", index=False)
+    readme = write_report(tmp_path / "m" / "tidy.csv", tmp_path / "r",
+                          ReportOptions(reference=None),
+                          render_figures=False).joinpath("README.md").read_text()
+    rows = readme.split("Where each run ran")[1].split("\n\n")[1].splitlines()[2:]
+    command = json.loads((looks / "meta.json").read_text())["command"]
+    assert rows == [
+        f"| td3-fork s0, s1 | run by part `{later}` | 2222222 | AMD EPYC |",
+        f"| td3 s0, s1; td3-bc s0, s1 | trained by this study's part `{looks}` (started "
+        f"2026-12-03T09:00:00+00:00, command `{command}`), reused from `{tmp_path / 'report'}` "
+        "(trials a_00000, a_00001, a_00002, a_00003) | 1111111 | AMD EPYC |"]
+    run_time = next(line for line in readme.splitlines() if line.startswith("| Run time"))
+    assert "6 runs" in run_time and "reused from earlier results" not in run_time
+    # another study's part: named with its study, and the runs count as reused
+    meta = json.loads((tmp_path / "m" / "meta.json").read_text())
+    for r in meta["reused"]:
+        r["origin"]["study"] = "init"
+    (tmp_path / "m" / "meta.json").write_text(json.dumps(meta))
+    readme = write_report(tmp_path / "m" / "tidy.csv", tmp_path / "r2",
+                          ReportOptions(reference=None),
+                          render_figures=False).joinpath("README.md").read_text()
+    assert (f"| td3 s0, s1 | reused from `{tmp_path / 'report'}` (study components, variant "
+            f"td3, trials a_00000, a_00001); trained by study init's part `{looks}` (started "
+            "2026-12-03T09:00:00+00:00, command `") in readme
+    run_time = next(line for line in readme.splitlines() if line.startswith("| Run time"))
+    assert "reused from earlier results: 4 runs" in run_time

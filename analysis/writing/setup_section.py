@@ -6,6 +6,7 @@ of its parts and, when it reused earlier runs, where each run ran."""
 
 from __future__ import annotations
 
+import json
 import re
 from collections.abc import Callable
 
@@ -124,14 +125,15 @@ def _runs(n: int) -> str:
 def _run_time_rows(study: Study) -> list[list[str]]:
     """Each run's own training and evaluation time (its last ``wall_time_s``), summed: the
     compute behind the data, which the wall time of the parts misses for reused runs (a
-    look or part that only reused runs took 0 s). Split into the runs this study's parts
-    trained, those reused from earlier results and those imported, where it has either."""
+    look or part that only reused runs took 0 s). Split into the runs this study trained
+    (its parts, or an earlier run of it whose runs it reused), those reused from earlier
+    results and those imported, where it has either."""
     meta = study.meta or {}
     per_run = run_times(study.tidy)
     known = {run_name(v, e, int(s)): t for (v, e, s), t in per_run.items() if not md.missing(t)}
     if not known:
         return []
-    reused = {r["trial"] for r in meta.get("reused") or []}
+    reused = {r["trial"] for r in meta.get("reused") or [] if not _trained_here(r, meta)}
     imported = {run for run in known for entry in meta.get("external") or []
                 if run.split("/")[0] in entry.get("variants", [])
                 and run.split("/")[1] in entry.get("envs", [])}
@@ -224,8 +226,12 @@ def _where_runs_ran(meta: dict, tidy: pd.DataFrame) -> str:
                          *_ran_on(tidy, ran)])
     groups: dict[tuple, list[dict]] = {}
     for r in reused:
-        key = (r.get("source"), r.get("source_study"), r.get("source_variant"),
-               *_ran_on(tidy, [r["trial"]]))
+        # runs an earlier run of this study trained: one row per part that trained them,
+        # like the parts' own rows; others one per source variant
+        variant = None if _trained_here(r, meta) else r.get("source_variant")
+        where = {k: v for k, v in (r.get("origin") or {}).items() if k != "variant"}
+        key = (r.get("source"), r.get("source_study"), variant,
+               json.dumps(where, sort_keys=True), *_ran_on(tidy, [r["trial"]]))
         groups.setdefault(key, []).append(r)
     for (source, study, variant, *_), items in groups.items():
         ids = ", ".join(r["trial_id"] for r in items)
@@ -233,11 +239,43 @@ def _where_runs_ran(meta: dict, tidy: pd.DataFrame) -> str:
         used = {r.get("steps_used") for r in items} - {None}
         prefix = (f"; its first {md.steps(min(used))} steps" if used and steps
                   and min(used) < min(steps) else "")
-        rows.append([_run_list([r["trial"] for r in items]),
-                     f"reused from `{source}` (study {study}, variant {variant}, trials "
-                     f"{ids}{prefix})", *_ran_on(tidy, [r["trial"] for r in items])])
+        first = items[0].get("origin")
+        how = (f"trained by this study's part `{first['part']}`{_made(first)}, reused from "
+               f"`{source}` (trials {ids}{prefix})" if variant is None else
+               f"reused from `{source}` (study {study}, variant {variant}, trials "
+               f"{ids}{prefix})" + _origin_words(first, source))
+        rows.append([_run_list([r["trial"] for r in items]), how,
+                     *_ran_on(tidy, [r["trial"] for r in items])])
     return ("\n\n" + md.text("where-runs-ran") + "\n\n"
             + md.table(["runs", "how", "commit", "CPU"], rows))
+
+
+def _trained_here(entry: dict, meta: dict) -> bool:
+    """A reused run that a part of this same study trained (an earlier run of its command,
+    whose runs it took back from the report that holds them)."""
+    first = entry.get("origin") or {}
+    return bool(first.get("part")) and first.get("study") == meta.get("study")
+
+
+def _made(first: dict) -> str:
+    """`` (started ..., command `...`)`` of an origin, as far as it records them."""
+    made = [f"started {first['started']}" if first.get("started") else "",
+            f"command `{first['command']}`" if first.get("command") else ""]
+    return f" ({', '.join(x for x in made if x)})" if any(made) else ""
+
+
+def _origin_words(first: dict | None, source: str) -> str:
+    """Where a reused run's source had it from (meta.json ``reused[].origin``): another
+    study's part that trained it, or the folder it was reused from before; empty when the
+    source trained it itself."""
+    if not first:
+        return ""
+    if first.get("part"):
+        where = "" if first.get("source") == source else f" of `{first.get('source')}`"
+        return f"; trained by study {first.get('study')}'s part `{first['part']}`{where}{_made(first)}"
+    made = _made(first)
+    return (f"; it had them from `{first.get('source')}` (study {first.get('study')}, variant "
+            f"{first.get('variant')})" + (f", trained there{made}" if made else ""))
 
 
 def _ran_on(tidy: pd.DataFrame, runs: list[str]) -> tuple[str, str]:
