@@ -240,8 +240,9 @@ def _where_runs_ran(meta: dict, tidy: pd.DataFrame) -> str:
         prefix = (f"; its first {md.steps(min(used))} steps" if used and steps
                   and min(used) < min(steps) else "")
         first = items[0].get("origin")
-        how = (f"trained by this study's part `{first['part']}`{_made(first)}, reused from "
-               f"`{source}` (trials {ids}{prefix})" if variant is None else
+        how = (f"trained by this study's part `{first['part']}`{_of(first, source)}"
+               f"{_made(first)}, reused from `{source}` (trials {ids}{prefix})"
+               if variant is None else
                f"reused from `{source}` (study {study}, variant {variant}, trials "
                f"{ids}{prefix})" + _origin_words(first, source))
         rows.append([_run_list([r["trial"] for r in items]), how,
@@ -255,6 +256,11 @@ def _trained_here(entry: dict, meta: dict) -> bool:
     whose runs it took back from the report that holds them)."""
     first = entry.get("origin") or {}
     return bool(first.get("part")) and first.get("study") == meta.get("study")
+
+
+def _of(first: dict, source: str) -> str:
+    """`` of `FOLDER` `` where an origin's part is recorded in another folder than the source."""
+    return "" if first.get("source") == source else f" of `{first.get('source')}`"
 
 
 def _made(first: dict) -> str:
@@ -271,8 +277,8 @@ def _origin_words(first: dict | None, source: str) -> str:
     if not first:
         return ""
     if first.get("part"):
-        where = "" if first.get("source") == source else f" of `{first.get('source')}`"
-        return f"; trained by study {first.get('study')}'s part `{first['part']}`{where}{_made(first)}"
+        return (f"; trained by study {first.get('study')}'s part `{first['part']}`"
+                f"{_of(first, source)}{_made(first)}")
     made = _made(first)
     return (f"; it had them from `{first.get('source')}` (study {first.get('study')}, variant "
             f"{first.get('variant')})" + (f", trained there{made}" if made else ""))
