@@ -114,14 +114,26 @@ def run_machine(meta: dict, trial_id: str, run: str) -> dict:
     entry where the folder reused it, else the part that trained it, else the folder's own.
     A folder joined from parts, or one that only reused, records its ``machine`` as one text
     per key over every source (``MODEL (sources); ...``), which names no single run's."""
-    for r in meta.get("reused") or []:
-        if r.get("trial_id") == trial_id:
-            return {**(r.get("machine") or {}), "commit": r.get("commit")}
-    for p in meta.get("parts") or []:
-        trained = (p.get("trials") or 0) > (p.get("trials_reused") or 0)
-        if trained and run in (p.get("runs") or []) and p.get("machine"):
-            return p["machine"]
+    entry = _reuse_entry(meta, trial_id)
+    if entry is not None:
+        return {**(entry.get("machine") or {}), "commit": entry.get("commit")}
+    part = _training_part(meta, run)
+    if part is not None and part.get("machine"):
+        return part["machine"]
     return meta.get("machine") or {}
+
+
+def _reuse_entry(meta: dict, trial_id: str) -> dict | None:
+    """The folder's ``reused`` entry of one trial: where it reused that run, if it did."""
+    return next((r for r in meta.get("reused") or [] if str(r.get("trial_id")) == trial_id),
+                None)
+
+
+def _training_part(meta: dict, run: str) -> dict | None:
+    """The part of a joined folder that trained ``run`` (a part that only reused trains none)."""
+    return next((p for p in meta.get("parts") or []
+                 if (p.get("trials") or 0) > (p.get("trials_reused") or 0)
+                 and run in (p.get("runs") or [])), None)
 
 
 def origin(path: str | Path, meta: dict, trial_id: str, run: str,
@@ -133,8 +145,7 @@ def origin(path: str | Path, meta: dict, trial_id: str, run: str,
     a run the folder's own command trained: the folder itself is where it came from.
     ``seen``: the folders already followed (a report rewritten from its own runs names
     itself as their source)."""
-    entry = next((r for r in meta.get("reused") or [] if str(r.get("trial_id")) == trial_id),
-                 None)
+    entry = _reuse_entry(meta, trial_id)
     if entry is not None:
         if entry.get("origin"):
             return entry["origin"]
@@ -143,13 +154,11 @@ def origin(path: str | Path, meta: dict, trial_id: str, run: str,
         deeper = _origin_below(entry.get("source"), trial_id, run, entry.get("source_variant"),
                                seen | {Path(path).resolve()})
         return deeper or source
-    for p in meta.get("parts") or []:
-        trained = (p.get("trials") or 0) > (p.get("trials_reused") or 0)
-        if trained and run in (p.get("runs") or []):
-            return {"source": str(path), "study": meta.get("study"), "variant": run.split("/")[0],
-                    "part": p.get("path"), "command": p.get("command"),
-                    "started": p.get("started")}
-    return None
+    part = _training_part(meta, run)
+    if part is None:
+        return None
+    return {"source": str(path), "study": meta.get("study"), "variant": run.split("/")[0],
+            "part": part.get("path"), "command": part.get("command"), "started": part.get("started")}
 
 
 def _origin_below(path: str | None, trial_id: str, run: str, variant: str | None,
