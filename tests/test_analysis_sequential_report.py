@@ -98,6 +98,37 @@ def test_a_recorded_decision_the_data_do_not_give_is_named(study, tmp_path):
     assert "hidden=256-256: final_return (recorded decided, open" in text
 
 
+def test_the_fixed_sample_verdicts_say_so_and_each_claim_gives_the_looks_verdict(study, tmp_path):
+    """The same runs tested as one sample can land on the other side of 0.05 from the
+    design (the looks spend alpha, Holm runs over another family): one claim, two verdicts,
+    unless the report says which is the study's."""
+    meta = json.loads((study / "reports" / "hidden" / "meta.json").read_text())
+    look = meta["sequential"]["comparisons"][0]["looks"][-1]["look"]
+    text = _readme(study)
+    claims = text.split("## The study's claim as one fixed sample\n", 1)[1].split("\n## ", 1)[0]
+    assert "the study's verdict on each claim is its group-sequential one (above)" in claims
+    (claim,) = [ln for ln in claims.splitlines() if ln.startswith("- **hidden=256-256 vs")]
+    assert "** as one fixed sample with " in claim
+    assert claim.endswith(f" The study's verdict, from its looks: supported at look {look}.")
+    verdicts_part = text.split("## Verdicts against `hidden=400-300` as one fixed sample\n", 1)[1]
+    first = [ln for ln in verdicts_part.splitlines() if ln.startswith("- ")][0]
+    assert "** as one fixed sample with " in first
+    assert "every fixed-sample verdict in this report" in text
+    assert "its own verdicts are the group-sequential ones" in text
+    # The same runs without their looks: a fixed design, whose verdicts are its own.
+    folder = tmp_path / "hidden"
+    folder.mkdir()
+    for name in ("tidy.csv", "episodes.csv"):
+        (folder / name).write_bytes((study / "reports" / "hidden" / name).read_bytes())
+    del meta["sequential"]
+    (folder / "meta.json").write_text(json.dumps(meta))
+    write_report(folder, tmp_path / "report", OPTIONS, render_figures=False)
+    fixed = (tmp_path / "report" / "README.md").read_text()
+    assert "## The study's claim\n" in fixed and "## Verdicts against `hidden=400-300`\n" in fixed
+    assert "one fixed sample" not in fixed and "from its looks" not in fixed
+    assert "every verdict in this report" in fixed
+
+
 def test_the_readme_and_the_reports_index_give_each_claims_verdict_and_seeds(study):
     meta = json.loads((study / "reports" / "hidden" / "meta.json").read_text())
     (comparison,) = meta["sequential"]["comparisons"]

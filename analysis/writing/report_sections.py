@@ -16,7 +16,14 @@ from ..numbers.study_analysis import Analysis
 from ..numbers.verdict_records import center
 from . import hardcore_sections
 from . import markdown as md
-from .verdicts import cells, comparability_lines, records, sentence, short_label
+from .verdicts import cells, comparability_lines, design_verdict, records, sentence, short_label
+
+
+def fixed_reading(a: Analysis) -> str:
+    """What follows a fixed-sample verdict in a study that ran in looks, whose own verdicts
+    are the group-sequential ones (:mod:`analysis.writing.sequential_report`): the same runs
+    tested as one sample can come out the other side of 0.05. "" for a fixed design."""
+    return " as one fixed sample" if (a.study.meta or {}).get("sequential") else ""
 
 
 def scoring_section(a: Analysis) -> str:
@@ -37,7 +44,9 @@ def scoring_section(a: Analysis) -> str:
     if n_tests:  # with no test (report.no_test_reason) there is nothing to compare
         text += "\n" + md.text("scoring-tests", baseline=a.baseline, poi_runs=tables.POI_MIN_RUNS,
                                 alpha=f"{stats.ALPHA:g}", n_tests=n_tests, where=where,
-                                family=a.family.describe())
+                                family=a.family.describe(), fixed="fixed-sample " if
+                                fixed_reading(a) else "", looks=" " + md.text("scoring-looks")
+                                if fixed_reading(a) else "")
     return text
 
 
@@ -86,9 +95,10 @@ def comparisons_section(a: Analysis) -> str:
         ("Hedges' g", lambda r: md.num(r["hedges_g"], 2)), ("P(improvement) [95% CI]", poi),
         (f"seeds needed (80% power at {c['seeds_needed_alpha'].iloc[0]:.3g})",
          lambda r: md.seeds_needed(r["seeds_needed"]))]
+    reading = fixed_reading(a)
     lines = [*comparability_lines(a.study.meta),
-             *(sentence(r) for r in records(a.verdicts, "comparison"))]
-    return (f"## Verdicts against `{a.baseline}`\n\n" + "\n".join(f"- {x}" for x in lines)
+             *(sentence(r, reading) for r in records(a.verdicts, "comparison"))]
+    return (f"## Verdicts against `{a.baseline}`{reading}\n\n" + "\n".join(f"- {x}" for x in lines)
             + f"\n\n## Comparisons against `{a.baseline}`\n\n" + md.table_of(columns, c))
 
 
@@ -173,22 +183,31 @@ def runs_section(a: Analysis) -> str:
 
 
 def claims_section(a: Analysis) -> str:
-    """The study's claims (:mod:`analysis.numbers.claims`), each quoted with its verdict, and
-    each arm against the claims' baseline on four scores (``arms.csv``); empty for a study
-    without claims."""
+    """The study's claims (:mod:`analysis.numbers.claims`), each quoted with its verdict (in a
+    study that ran in looks: as one fixed sample, then the looks' own), and each arm against
+    the claims' baseline on four scores (``arms.csv``); empty for a study without claims."""
     claims = records(a.verdicts, "claim")
     if not claims:
         return ""
+    reading = fixed_reading(a)
+    looks = {(r["arm"], r["score"], r["env"]): r for r in records(a.verdicts, "sequential")}
     return "\n".join([
-        md.text("claims", plural="s" if len(claims) > 1 else "", baseline=a.claims_baseline,
-                thr=f"{a.options.threshold:g}"), "",
-        *(f"- {sentence(r)}" for r in claims), "", md.text("arms"), "", md.table_of([
+        md.text("claims-sequential" if reading else "claims", plural="s" if len(claims) > 1
+                else "", baseline=a.claims_baseline, thr=f"{a.options.threshold:g}"), "",
+        *(f"- {sentence(r, reading)}{_design_verdict(r, looks)}" for r in claims), "",
+        md.text("arms"), "", md.table_of([
             ("env", "env"), ("variant", "variant"),
             ("score", lambda r: md.score_label(r["score"])),
             (a.claims_baseline, "baseline_values"), ("arm", "values"),
             ("median difference", lambda r: md.diff_value(r["median_diff"], r["score"])),
             ("Mann-Whitney p (uncorrected)", lambda r: md.p_value(r["p_mwu"])),
             ("smallest attainable p", lambda r: md.p_value(r["min_attainable_p"]))], a.arms)])
+
+
+def _design_verdict(claim: dict, looks: dict) -> str:
+    """The study's own verdict on ``claim``, where it ran in looks ("" otherwise)."""
+    r = looks.get((claim["arm"], claim["score"], claim["env"]))
+    return "" if r is None else f" The study's verdict, from its looks: {design_verdict(r)}."
 
 
 def storage_section(study: Study) -> str:

@@ -77,9 +77,11 @@ def cells(r: Mapping) -> dict[str, str]:
             "p": md.p2(r.get("p")) if r.get("design") == "fixed" else "-"}
 
 
-def sentence(r: Mapping) -> str:
+def sentence(r: Mapping, reading: str = "") -> str:
     """A verdict in a sentence: the question, the verdict with its seeds, the estimate,
-    the test's p against what it had to reach, the values, what seeds a test would need."""
+    the test's p against what it had to reach, the values, what seeds a test would need.
+    ``reading`` follows the verdict where it is not the study's own (" as one fixed sample"
+    in a group-sequential study)."""
     label = _label(r)
     where = f" on {r['env']}" if r.get("env") and r.get("kind") != "milestone" else ""
     head = f"**{r['arm']} vs {r['baseline']}{where}** ({label})" + (
@@ -102,8 +104,14 @@ def sentence(r: Mapping) -> str:
         parts.append(f"Hedges' g {md.num(r['g'], 2, sign=True)}" + (
             f": {md.seeds_needed(r['seeds_needed'])} seeds per side would give 80% power at "
             f"{r['level']:.3g}" if r.get("seeds_needed") is not None else ""))
-    text = f"{head}: **{verdict[0].upper()}{verdict[1:]}**{at}{seeds}; " + "; ".join(parts) + "."
+    text = f"{head}: **{verdict[0].upper()}{verdict[1:]}**{reading}{at}{seeds}; " + "; ".join(parts) + "."
     return text + _lean(r) + _cpus(r)
+
+
+def design_verdict(r: Mapping) -> str:
+    """A group-sequential verdict in a few words: "supported at look 3", "not decided at 6
+    seeds", "open after look 2"."""
+    return str(r["verdict"]) + ("" if _look(r) is None else f" at look {_look(r)}")
 
 
 def _lean(r: Mapping) -> str:
