@@ -16,8 +16,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from algos.schema import (EPISODES_REQUIRED, RUN_KEYS, TIDY_DTYPES, TIDY_REQUIRED, newer_schema,
-                          run_name)
+from algos.schema import EPISODES_REQUIRED, RUN_KEYS, TIDY_DTYPES, TIDY_REQUIRED, newer_schema, run_name
 
 from .errors import AnalysisError
 
