@@ -15,7 +15,7 @@ import pytest
 
 from ablations.sequential import Request, run_until_decided
 from analysis.numbers import equal_steps
-from analysis.numbers.hardcore_falls import FALL_COLUMNS
+from analysis.numbers.hardcore_falls import FALL_COLUMNS, Falls, coverage_warnings
 from analysis.numbers.sequential import Design
 from analysis.numbers.study_analysis import ReportOptions, _equal_steps
 from analysis.writing.report import check_report, write_report
@@ -81,6 +81,7 @@ def test_the_looks_table_gives_the_finished_courses_of_each_look_s_runs(study, t
     for row in rows:  # every run is evaluated: the shares are the arms' own
         assert row.rstrip().endswith("| 0.25 / 0.75 |"), row
     assert "## Where each arm fails" in text and "## The walkers" not in text  # no GIF recorded
+    assert "the fall evaluation (falls.csv)" not in text  # it has every run, and no other
     outcomes = pd.read_csv(out / "fall_outcomes.csv")
     final = outcomes[outcomes["actor"] == "final"].set_index("variant")
     assert final.loc[ARMS[0], "finished_rate"] == 0.75 and final.loc[ARMS[1], "finished_rate"] == 0.25
@@ -98,6 +99,37 @@ def test_a_look_whose_runs_are_not_all_evaluated_says_how_many_are(study, tmp_pa
     n0, n1 = len(looks[0]["seeds"][ARMS[1]]), len(looks[1]["seeds"][ARMS[1]])
     assert rows[0].rstrip().endswith("| 0.25 / 0.75 |")
     assert f"0.25 ({n0} of {n1} runs)" in rows[1]
+    # The fall tables pool look 1's runs alone: the warnings name the others.
+    warnings = (out / "README.md").read_text().split("## Warnings", 1)[1].split("\n## ", 1)[0]
+    last = looks[-1]["seeds"]
+    unevaluated = [f"{arm}/s{seed}" for arm in last for seed in last[arm]
+                   if seed not in looks[0]["seeds"][arm]]
+    total = sum(len(s) for s in last.values())
+    assert f"has no episodes of {len(unevaluated)} of {total} runs: " in warnings
+    line = [ln for ln in warnings.splitlines() if "has no episodes of" in ln][0]
+    assert all(name in line for name in unevaluated[:8])
+
+
+def test_the_fall_warnings_name_a_run_missing_one_actor_and_a_run_the_study_lacks():
+    def rows(variant, seed, actor):
+        return {"variant": variant, "env": "E", "seed": seed, "actor": actor}
+    episodes = pd.DataFrame([rows("a", 0, "best"), rows("a", 0, "final"), rows("a", 1, "best"),
+                             rows("b", 0, "best"), rows("b", 0, "final"),
+                             rows("b", 7, "final"), rows("a", 0, "best")])
+    empty = pd.DataFrame()
+    falls = Falls(episodes=episodes, courses=empty, meta={}, outcomes=empty, obstacles=empty,
+                  by_run=empty)
+    study = pd.DataFrame({"variant": ["a", "a", "b", "b", "c"], "env": ["E", "E", "E", "E", "F"],
+                          "seed": [0, 1, 0, 2, 0]})
+    assert coverage_warnings(falls, study) == [
+        "the fall evaluation (falls.csv) has no episodes of 2 of 4 runs: a/E/s1 (its final actor), "
+        "b/E/s2; its tables pool the runs it has (python -m algos.tools.falls with --reuse adds "
+        "the others)",
+        "the fall evaluation (falls.csv) has 1 run(s) this study does not: b/E/s7; its tables "
+        "count them in the arm of the same name"]
+    assert coverage_warnings(falls, study.iloc[[0, 2]]) == [
+        "the fall evaluation (falls.csv) has 2 run(s) this study does not: a/E/s1, b/E/s7; its "
+        "tables count them in the arm of the same name"]
 
 
 def test_a_report_without_falls_or_uneven_steps_has_neither_section(study, tmp_path):

@@ -22,9 +22,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from algos.schema import run_name
+
 from .errors import AnalysisError
 from .intervals import fraction_ci
-from .load import read_meta, read_table
+from .load import listed, read_meta, read_table
 
 FALLS_FILE, COURSES_FILE, FALLS_META = "falls.csv", "courses.csv", "falls.json"
 OUTCOMES = ("fell", "time-limited", "finished")
@@ -45,6 +47,39 @@ class Falls:
     outcomes: pd.DataFrame
     obstacles: pd.DataFrame
     by_run: pd.DataFrame
+
+
+def coverage_warnings(falls: Falls, runs: pd.DataFrame) -> list[str]:
+    """What the fall tables leave out or take in beside the study's ``runs`` (its variant,
+    env and seed columns): its runs on the envs the evaluation covers that have no episodes
+    of an actor (the tables pool the runs they have), and evaluated runs it does not have."""
+    ep = falls.episodes
+    keys = ["variant", "env", "seed"] if "env" in ep else ["variant", "seed"]
+    study = runs[keys].drop_duplicates()
+    if "env" in ep:
+        study = study[study["env"].isin(set(ep["env"]))]
+    done = set(ep[keys + ["actor"]].drop_duplicates().itertuples(index=False, name=None))
+
+    def name(key: tuple) -> str:
+        return run_name(key[0], key[1], key[2]) if len(key) == 3 else f"{key[0]}/s{key[1]}"
+
+    lacking = []
+    for key in study.itertuples(index=False, name=None):
+        gone = [a for a in ACTORS if (*key, a) not in done]
+        if gone:
+            lacking.append(name(key) + ("" if len(gone) == len(ACTORS) else f" (its {gone[0]} actor)"))
+    evaluated = {k[:-1] for k in done}
+    extra = sorted(evaluated - set(study.itertuples(index=False, name=None)), key=str)
+    out = []
+    if lacking:
+        out.append(f"the fall evaluation ({FALLS_FILE}) has no episodes of {len(lacking)} of "
+                   f"{len(study)} runs: {listed(lacking)}; its tables pool the runs it has "
+                   "(python -m algos.tools.falls with --reuse adds the others)")
+    if extra:
+        out.append(f"the fall evaluation ({FALLS_FILE}) has {len(extra)} run(s) this study does "
+                   f"not: {listed([name(k) for k in extra])}; its tables count them in the "
+                   "arm of the same name")
+    return out
 
 
 def _fraction(k: int, n: int) -> dict:

@@ -16,7 +16,7 @@ from . import claims, equal_steps, factorial, family, storage, tables, verdict_r
 from .errors import AnalysisError
 from .fork_authors import DEFAULT_REFERENCE
 from .formats import REPO_ROOT, display_path
-from .hardcore_falls import Falls, load_falls
+from .hardcore_falls import Falls, coverage_warnings, load_falls
 from .load import Study, load_study
 from .scores import score_runs
 
@@ -167,6 +167,8 @@ def analyse(results: str | Path, options: ReportOptions,
     comparisons, effects, claim_table, tests = family.correct(
         comparisons, _effects(study, scores, metrics), claim_tests,
         power=comparisons.attrs["power"])
+    falls = None if folder is None else load_falls(
+        folder, [baseline, *(v for v in pd.unique(scores["variant"]) if v != baseline)])
     say("aggregates, 2x2 effects, learning curves and performance profiles")
     return Analysis(
         study=study,
@@ -183,15 +185,15 @@ def analyse(results: str | Path, options: ReportOptions,
         warnings=list(study.warnings)
         + list(scores.attrs.get("warnings", []))
         + list(comparisons.attrs.get("warnings", []))
-        + storage.warnings(study),
+        + storage.warnings(study)
+        + ([] if falls is None else coverage_warnings(falls, scores)),
         claims=claim_table,
         arms=arms,
         claims_baseline=claims_baseline,
         family=tests,
         verdicts=verdict_records.study(study, scores, own_runs(study, scores), comparisons,
                                        effects, claim_table, options.threshold),
-        falls=None if folder is None else load_falls(
-            folder, [baseline, *(v for v in pd.unique(scores["variant"]) if v != baseline)]),
+        falls=falls,
         discussion=_discussion(folder),
         equal_steps=_equal_steps(study.tidy, baseline),
     )
