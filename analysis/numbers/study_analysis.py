@@ -18,6 +18,7 @@ from .fork_authors import DEFAULT_REFERENCE
 from .formats import REPO_ROOT, display_path
 from .hardcore_falls import Falls, coverage_warnings, load_falls
 from .load import Study, load_study
+from .logged_terms import logged_terms
 from .scores import score_runs
 
 PRIMARY_METRIC = "final_return"
@@ -132,6 +133,9 @@ class Analysis:
     # of an env ended at the same step, as a step budget makes them)
     equal_steps: pd.DataFrame = field(default_factory=pd.DataFrame)
     discussion: str = ""  # the folder's discussion.md: a reading written by hand ("": none)
+    # What the components the study varies logged in training, per arm and third of the
+    # runs (empty: it varies none, or its runs logged none of their columns)
+    logged_terms: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
 def analyse(results: str | Path, options: ReportOptions,
@@ -196,6 +200,7 @@ def analyse(results: str | Path, options: ReportOptions,
         falls=falls,
         discussion=_discussion(folder),
         equal_steps=_equal_steps(study.tidy, baseline),
+        logged_terms=logged_terms(study.tidy, study.meta, list(pd.unique(scores["variant"]))),
     )
 
 

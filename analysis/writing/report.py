@@ -28,6 +28,7 @@ from .report_sections import (
     efficiency_section,
     equal_steps_section,
     falls_sections,
+    logged_terms_section,
     runs_section,
     scoring_section,
     storage_section,
@@ -59,7 +60,8 @@ def _sections(a: Analysis, _out: Path) -> list[str]:
             sequential_report.section(a),
             claims_section(a) if tested else md.text("no-test", why=untested),
             comparisons_section(a) if tested else "", equal_steps_section(a),
-            *falls_sections(a, _out), discussion_section(a), aggregates_section(a),
+            *falls_sections(a, _out), logged_terms_section(a), discussion_section(a),
+            aggregates_section(a),
             effects_section(a) if tested else "",
             efficiency_section(a), storage_section(a.study), kind.FIGURES, runs_section(a)]
 
@@ -71,6 +73,7 @@ def _tables(a: Analysis, out: Path) -> dict:
             "arms.csv": None if a.arms.empty else a.arms,
             "verdicts.csv": a.verdicts, "headline.csv": headline.study_rows(a, out),
             "equal_steps.csv": None if a.equal_steps.empty else a.equal_steps,
+            "logged_terms.csv": None if a.logged_terms.empty else a.logged_terms,
             **fall_tables(a.falls)}
 
 

@@ -46,6 +46,7 @@ NOTES = {
     "fall_obstacles.csv": "falls per obstacle reached", "falls_by_run.csv": "the falls per run",
     "verdicts.csv": "every test's verdict, one record each",
     "equal_steps.csv": "each arm against the baseline at equal env steps",
+    "logged_terms.csv": "what the varied components logged, per arm and third of the runs",
     "headline.csv": "what README.md's headline and the reports' index quote",
 }
 

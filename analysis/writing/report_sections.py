@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ..numbers import intervals, machines, stats, storage, tables
 from ..numbers.load import Study
+from ..numbers.logged_terms import THIRDS
 from ..numbers.study_analysis import Analysis
 from ..numbers.verdict_records import center
 from . import hardcore_sections
@@ -222,6 +223,21 @@ def storage_section(study: Study) -> str:
         ("discarded per seed",
          lambda x: ", ".join(f"{int(d):,}" for d in x["runs"]["discarded"]))]
     return md.text("storage") + "\n\n" + md.table_of(columns, _arms(table))
+
+
+def logged_terms_section(a) -> str:
+    """What the components the study varies logged in training, per arm and third of its
+    runs (empty where it varies none)."""
+    t = a.logged_terms
+    if t.empty:
+        return ""
+    helps = dict(zip(t["term"], t["help"]))
+    legend = [f"- `{term}`: {help}" for term, help in helps.items()]
+    columns = [("env", "env"), ("arm", "variant"), ("term", lambda r: f"`{r['term']}`"),
+               *((third.replace("_", " "), lambda r, c=third: "-" if md.missing(r[c])
+                  else f"{r[c]:.3g}") for third in THIRDS),
+               ("runs", "runs")]
+    return "\n".join([md.text("logged-terms"), "", *legend, "", md.table_of(columns, t)])
 
 
 def equal_steps_section(a) -> str:
