@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
@@ -127,6 +128,10 @@ def test_the_fall_warnings_name_a_run_missing_one_actor_and_a_run_the_study_lack
         "the others)",
         "the fall evaluation (falls.csv) has 1 run(s) this study does not: b/E/s7; its tables "
         "count them in the arm of the same name"]
+    # An evaluation of the best actors alone lacks no final one.
+    best_only = replace(falls, meta={"actors": ["best"]})
+    assert coverage_warnings(best_only, study.iloc[:4])[0].startswith(
+        "the fall evaluation (falls.csv) has no episodes of 1 of 4 runs: b/E/s2; ")
     assert coverage_warnings(falls, study.iloc[[0, 2]]) == [
         "the fall evaluation (falls.csv) has 2 run(s) this study does not: a/E/s1, b/E/s7; its "
         "tables count them in the arm of the same name"]

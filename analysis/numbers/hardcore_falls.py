@@ -52,8 +52,9 @@ class Falls:
 def coverage_warnings(falls: Falls, runs: pd.DataFrame) -> list[str]:
     """What the fall tables leave out or take in beside the study's ``runs`` (its variant,
     env and seed columns): its runs on the envs the evaluation covers that have no episodes
-    of an actor (the tables pool the runs they have), and evaluated runs it does not have."""
-    ep = falls.episodes
+    of an actor the evaluation walked (``falls.json``'s ``actors``; the tables pool the runs
+    they have), and evaluated runs it does not have."""
+    ep, actors = falls.episodes, tuple(falls.meta.get("actors") or ACTORS)
     keys = ["variant", "env", "seed"] if "env" in ep else ["variant", "seed"]
     study = runs[keys].drop_duplicates()
     if "env" in ep:
@@ -65,9 +66,9 @@ def coverage_warnings(falls: Falls, runs: pd.DataFrame) -> list[str]:
 
     lacking = []
     for key in study.itertuples(index=False, name=None):
-        gone = [a for a in ACTORS if (*key, a) not in done]
+        gone = [a for a in actors if (*key, a) not in done]
         if gone:
-            lacking.append(name(key) + ("" if len(gone) == len(ACTORS) else f" (its {gone[0]} actor)"))
+            lacking.append(name(key) + ("" if len(gone) == len(actors) else f" (its {gone[0]} actor)"))
     evaluated = {k[:-1] for k in done}
     extra = sorted(evaluated - set(study.itertuples(index=False, name=None)), key=str)
     out = []
