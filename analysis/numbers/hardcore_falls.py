@@ -68,7 +68,8 @@ def coverage_warnings(falls: Falls, runs: pd.DataFrame) -> list[str]:
     for key in study.itertuples(index=False, name=None):
         gone = [a for a in actors if (*key, a) not in done]
         if gone:
-            lacking.append(name(key) + ("" if len(gone) == len(actors) else f" (its {gone[0]} actor)"))
+            one = "" if len(gone) == len(actors) else f" (its {gone[0]} actor)"
+            lacking.append(name(key) + one)
     evaluated = {k[:-1] for k in done}
     extra = sorted(evaluated - set(study.itertuples(index=False, name=None)), key=str)
     out = []

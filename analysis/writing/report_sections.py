@@ -42,12 +42,13 @@ def scoring_section(a: Analysis) -> str:
            if o.at_step is not None else "the mean evaluation return over all its evaluations")
     text = md.text("scoring", final=a.scores.attrs["final_definition"], auc=auc, thr=thr,
                    all_means=" (every group here has fewer than 4 seeds)." if all_means else ".")
+    in_looks = bool(fixed_reading(a))
     if n_tests:  # with no test (report.no_test_reason) there is nothing to compare
         text += "\n" + md.text("scoring-tests", baseline=a.baseline, poi_runs=tables.POI_MIN_RUNS,
                                 alpha=f"{stats.ALPHA:g}", n_tests=n_tests, where=where,
-                                family=a.family.describe(), fixed="fixed-sample " if
-                                fixed_reading(a) else "", looks=" " + md.text("scoring-looks")
-                                if fixed_reading(a) else "")
+                                family=a.family.describe(),
+                                fixed="fixed-sample " if in_looks else "",
+                                looks=" " + md.text("scoring-looks") if in_looks else "")
     return text
 
 
