@@ -52,9 +52,10 @@ constraints: venv
 	    | sed "s/\$$/ ; python_version == \"$$pyver\"/"; } > constraints.txt.new
 	mv constraints.txt.new constraints.txt
 
-# Every test, the slow ones too (learning, Ray Tune end to end); pytest's exit status is make's.
+# Every test, the slow ones too (learning, Ray Tune end to end), spread over every core one
+# module at a time, the slow modules first (tests/conftest.py); pytest's exit status is make's.
 test: venv
-	$(PY) -m pytest
+	$(PY) -m pytest -n auto --dist loadfile --no-loadscope-reorder
 
 # The tests not marked slow, for the edit-test loop, spread over every core by pytest-xdist
 # (about 100 s on 2 idle cores; one at a time they take about 3 minutes).

@@ -32,6 +32,7 @@ VARIANTS = ("td3-fork", "td3-fork-bc", "lstm-td3", "td3")  # slowest first
 TEST_SETTINGS = {"lstm-td3": {"memory_hidden": 32}}
 STEPS = 10_000
 K_FINAL = 3
+START_FIRST = True  # the longest module: tests/conftest.py hands it out first
 
 
 def _run(args):
