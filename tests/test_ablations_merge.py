@@ -168,6 +168,17 @@ def test_the_report_of_a_merged_study_lists_each_part(tmp_path, capsys):
         row = next(line for line in readme.splitlines() if line.startswith(f"| `{part}` |"))
         cells = [c.strip() for c in row.strip("|").split(" | ")]
         assert cells[1:3] == [f"`{command}`", commit] and cells[4:] == [wall, "4"]
+    # a part run by the study's own command (a look of a sequential study) points to it
+    meta_path = tmp_path / "m" / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    meta["command"] = json.loads((a / "meta.json").read_text())["command"]
+    meta_path.write_text(json.dumps(meta))
+    readme = write_report(tmp_path / "m", tmp_path / "r2", ReportOptions(reference=None),
+                          render_figures=False).joinpath("README.md").read_text()
+    commands = {part: next(line for line in readme.splitlines()
+                           if line.startswith(f"| `{part}` |")).split(" | ")[1] for part in (a, b)}
+    assert commands == {a: "the command above",
+                        b: f"`{json.loads((b / 'meta.json').read_text())['command']}`"}
     # an unmerged study has no parts table
     single = write_report(a, tmp_path / "r1", ReportOptions(reference=None),
                           render_figures=False).joinpath("README.md").read_text()

@@ -200,7 +200,10 @@ def _parts_table(meta: dict, tidy: pd.DataFrame) -> str:
         n = p.get("trials", "unknown")
         return f"{n} ({p['trials_reused']} reused)" if p.get("trials_reused") else str(n)
 
-    rows = [[f"`{p.get('path')}`", f"`{p.get('command')}`",
+    def command(p: dict) -> str:  # a look of a sequential study repeats the study's command
+        return "the command above" if p.get("command") == meta.get("command") else f"`{p.get('command')}`"
+
+    rows = [[f"`{p.get('path')}`", command(p),
              p.get("command_commit") or (p.get("machine") or {}).get("commit", "unknown"),
              p.get("started") or "unknown",
              "unknown" if p.get("wall_time_s") is None else f"{float(p['wall_time_s']):,.0f} s",
