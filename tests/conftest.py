@@ -6,7 +6,15 @@ are handed out in the order set here). Modules with slow tests go first, and a m
 sets ``START_FIRST = True`` (the learning test, the longest) before all, so that no
 multi-minute module starts last while the other worker has nothing left to do. Each module
 stays in one piece, so its module-scoped fixtures are made once.
+
+Ray starts its trial workers at nice 15, below every other process of the suite: beside the
+learning test's pool they got a few percent of a core, and a Tune test could run past its
+timeout. The suite runs them at the priority of its other processes.
 """
+
+import os
+
+os.environ.setdefault("RAY_worker_niceness", "0")  # read by each Ray instance a test starts
 
 
 def _module(item) -> str:

@@ -59,18 +59,23 @@ def test_sigterm_preempts_the_trials_at_an_episode_end_and_the_resume_is_exact(t
            "--envs", ENV, "--seeds", "1", "--variants", "td3", "--steps", str(STEPS),
            *[f"--set={k}={v}" for k, v in SETTINGS.items()], "--out", str(out)]
     exp = out / "components"
-    first = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True, start_new_session=True)
+    # Its output goes to files: a pipe left unread while the test waits could fill and stall it.
+    logs = {name: tmp_path / f"first.{name}" for name in ("stdout", "stderr")}
+    with logs["stdout"].open("w") as out_file, logs["stderr"].open("w") as err_file:
+        first = subprocess.Popen(cmd, cwd=REPO, stdout=out_file, stderr=err_file, text=True,
+                                 start_new_session=True)
     try:
         deadline = time.monotonic() + 240
         while not _checkpoint_after_step_0(exp):
-            assert first.poll() is None and time.monotonic() < deadline, first.communicate()
+            assert first.poll() is None and time.monotonic() < deadline, (
+                logs["stdout"].read_text()[-2000:] + logs["stderr"].read_text()[-2000:])
             time.sleep(0.2)
         first.send_signal(signal.SIGTERM)  # the driver alone, as a scheduler would
-        stdout, stderr = first.communicate(timeout=300)
+        first.wait(timeout=300)
     finally:
         if first.poll() is None:
             os.killpg(first.pid, signal.SIGKILL)
+    stdout, stderr = logs["stdout"].read_text(), logs["stderr"].read_text()
     assert first.returncode == 130, stdout[-2000:] + stderr[-2000:]
     assert "SIGTERM: each running trial stops at the end of its episode" in stdout + stderr
     assert "preempted by SIGTERM: 1 running trial(s) stopped at the end of an episode" in stderr
