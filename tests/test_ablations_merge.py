@@ -156,6 +156,16 @@ def test_parts_split_by_seed_join_into_one_study(tmp_path, capsys):
     assert code == 2 and "td3/BipedalWalker-v3/s1" in err
 
 
+def _command(part) -> str:
+    return json.loads((part / "meta.json").read_text())["command"]
+
+
+def _parts_row(readme: str, part) -> list[str]:
+    """The cells of the parts table's row for ``part``."""
+    row = next(line for line in readme.splitlines() if line.startswith(f"| `{part}` |"))
+    return [c.strip() for c in row.strip("|").split(" | ")]
+
+
 def test_the_report_of_a_merged_study_lists_each_part(tmp_path, capsys):
     a = make_part(tmp_path / "a", ["td3", "td3-bc"], commit="aaaaaaa", wall=100.0)
     b = make_part(tmp_path / "b", ["td3-fork", "td3-fork-bc"], commit="bbbbbbb", wall=250.5)
@@ -164,21 +174,17 @@ def test_the_report_of_a_merged_study_lists_each_part(tmp_path, capsys):
                           render_figures=False).joinpath("README.md").read_text()
     assert "| Wall time (sum over the parts) | 350 s |" in readme
     for part, commit, wall in ((a, "aaaaaaa", "100 s"), (b, "bbbbbbb", "250 s")):
-        command = json.loads((part / "meta.json").read_text())["command"]
-        row = next(line for line in readme.splitlines() if line.startswith(f"| `{part}` |"))
-        cells = [c.strip() for c in row.strip("|").split(" | ")]
-        assert cells[1:3] == [f"`{command}`", commit] and cells[4:] == [wall, "4"]
+        cells = _parts_row(readme, part)
+        assert cells[1:3] == [f"`{_command(part)}`", commit] and cells[4:] == [wall, "4"]
     # a part run by the study's own command (a look of a sequential study) points to it
     meta_path = tmp_path / "m" / "meta.json"
     meta = json.loads(meta_path.read_text())
-    meta["command"] = json.loads((a / "meta.json").read_text())["command"]
+    meta["command"] = _command(a)
     meta_path.write_text(json.dumps(meta))
     readme = write_report(tmp_path / "m", tmp_path / "r2", ReportOptions(reference=None),
                           render_figures=False).joinpath("README.md").read_text()
-    commands = {part: next(line for line in readme.splitlines()
-                           if line.startswith(f"| `{part}` |")).split(" | ")[1] for part in (a, b)}
-    assert commands == {a: "the command above",
-                        b: f"`{json.loads((b / 'meta.json').read_text())['command']}`"}
+    commands = {part: _parts_row(readme, part)[1] for part in (a, b)}
+    assert commands == {a: "the command above", b: f"`{_command(b)}`"}
     # an unmerged study has no parts table
     single = write_report(a, tmp_path / "r1", ReportOptions(reference=None),
                           render_figures=False).joinpath("README.md").read_text()

@@ -64,18 +64,21 @@ def test_sigterm_preempts_the_trials_at_an_episode_end_and_the_resume_is_exact(t
     with logs["stdout"].open("w") as out_file, logs["stderr"].open("w") as err_file:
         first = subprocess.Popen(cmd, cwd=REPO, stdout=out_file, stderr=err_file, text=True,
                                  start_new_session=True)
+
+    def output() -> tuple[str, str]:
+        return logs["stdout"].read_text(), logs["stderr"].read_text()
+
     try:
         deadline = time.monotonic() + 240
         while not _checkpoint_after_step_0(exp):
-            assert first.poll() is None and time.monotonic() < deadline, (
-                logs["stdout"].read_text()[-2000:] + logs["stderr"].read_text()[-2000:])
+            assert first.poll() is None and time.monotonic() < deadline, output()
             time.sleep(0.2)
         first.send_signal(signal.SIGTERM)  # the driver alone, as a scheduler would
         first.wait(timeout=300)
     finally:
         if first.poll() is None:
             os.killpg(first.pid, signal.SIGKILL)
-    stdout, stderr = logs["stdout"].read_text(), logs["stderr"].read_text()
+    stdout, stderr = output()
     assert first.returncode == 130, stdout[-2000:] + stderr[-2000:]
     assert "SIGTERM: each running trial stops at the end of its episode" in stdout + stderr
     assert "preempted by SIGTERM: 1 running trial(s) stopped at the end of an episode" in stderr
