@@ -257,6 +257,12 @@ def test_the_run_time_says_which_actors_an_earlier_command_ran():
     meta = {"wall_time_s": 9.0, "reused": [], "evaluated": [{}] * 2 + carried[:2]}
     assert _last_command(meta).startswith("the last command 9.0 s: it ran 2 of the 4 actors "
                                           "and carried those of 2 (above), counted")
+    meta = {"wall_time_s": 30.0, "reused": ["a seed 0 best"], "resumed": ["a seed 1 best"] * 2,
+            "evaluated": [{}] * 5}
+    assert _last_command(meta) == (
+        "the last command 30.0 s: it ran 2 of the 5 actors and reused the episodes of 1 from "
+        "an earlier one on the same actor files and resumed those of 2 that an interrupted run "
+        "of it had finished, counted here with the time they took then")
 
 
 def test_carried_episodes_are_told_per_folder_with_that_folder_s_setting():

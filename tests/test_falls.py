@@ -15,7 +15,7 @@ from gymnasium.envs.box2d.bipedal_walker import BipedalWalkerHeuristics
 
 from algos.config import make_config
 from algos.rollout import EVAL_STREAM, episode_seed
-from algos.tools.falls import COLUMNS, course_seeds, outcome_of, run_course
+from algos.tools.falls import COLUMNS, PARTIAL_DIR, course_seeds, outcome_of, run_course
 from algos.tools.terrain import FINISH_X, HULL_REAR, REACH_AHEAD, replay_course
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -130,6 +130,7 @@ def test_the_files_it_writes(tmp_path):
     proc = _falls(*runs, "--episodes", 3, "--out", tmp_path / "jobs", "--jobs", 2)
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "jobs" / "falls.csv").read_text() == (tmp_path / "out" / "falls.csv").read_text()
+    assert not any((tmp_path / d / PARTIAL_DIR).exists() for d in ("out", "jobs"))  # cleared
 
 
 @pytest.mark.parametrize("flags, message", [
@@ -332,3 +333,60 @@ def test_an_evaluation_carries_itself_when_its_runs_actor_files_are_gone(tmp_pat
     assert again["carried"] == meta["carried"]
     assert again["reused"] == ["td3-fork seed 1 best", "td3-fork seed 1 final"]
     assert [e.get("carried_from") for e in again["evaluated"]] == [None] * 2 + [str(out)] * 4
+
+
+def test_an_interrupted_evaluation_resumes_from_the_actors_it_finished(tmp_path, monkeypatch):
+    from algos.tools import falls
+
+    fork = _run_folder(tmp_path / "runs", "td3-fork", 0, final=True)
+    bc = _run_folder(tmp_path / "runs", "td3-fork-bc", 0, final=False)
+    args = [str(fork), str(bc), "--episodes", "3", "--out", str(tmp_path / "out")]
+    assert falls.main([*args[:-1], str(tmp_path / "whole")]) == 0
+    real, ran = falls.evaluate_actor, []
+
+    def interrupted_at_the_second_actor(run, config, actor, seeds):
+        if ran:
+            raise KeyboardInterrupt
+        ran.append((config["variant"], actor))
+        return real(run, config, actor, seeds)
+
+    monkeypatch.setattr(falls, "evaluate_actor", interrupted_at_the_second_actor)
+    with pytest.raises(KeyboardInterrupt):
+        falls.main(args)
+    assert not (tmp_path / "out" / "falls.csv").exists()
+    assert len(list((tmp_path / "out" / PARTIAL_DIR).glob("*.json"))) == 1
+
+    def counted(run, config, actor, seeds):
+        ran.append((config["variant"], actor))
+        return real(run, config, actor, seeds)
+
+    monkeypatch.setattr(falls, "evaluate_actor", counted)
+    assert falls.main(args) == 0  # the same command again: only the two actors left run
+    assert ran == [("td3-fork", "best"), ("td3-fork", "final"), ("td3-fork-bc", "best")]
+    assert (tmp_path / "out" / "falls.csv").read_bytes() == (tmp_path / "whole" / "falls.csv").read_bytes()
+    meta = json.loads((tmp_path / "out" / "falls.json").read_text())
+    assert meta["resumed"] == ["td3-fork seed 0 best"] and meta["reused"] == []
+    whole = json.loads((tmp_path / "whole" / "falls.json").read_text())
+    assert meta["env_steps"] == whole["env_steps"]  # the resumed actor's episodes count
+    assert not (tmp_path / "out" / PARTIAL_DIR).exists()
+
+
+def test_actors_kept_on_other_courses_are_not_resumed(tmp_path, monkeypatch):
+    from algos.tools import falls
+
+    fork = _run_folder(tmp_path / "runs", "td3-fork", 0, final=True)
+    out = tmp_path / "out"
+    real = falls.evaluate_actor
+
+    def interrupted_after_one(run, config, actor, seeds):
+        if actor == "final":
+            raise KeyboardInterrupt
+        return real(run, config, actor, seeds)
+
+    monkeypatch.setattr(falls, "evaluate_actor", interrupted_after_one)
+    with pytest.raises(KeyboardInterrupt):
+        falls.main([str(fork), "--episodes", "3", "--out", str(out)])
+    monkeypatch.setattr(falls, "evaluate_actor", real)
+    assert falls.main([str(fork), "--episodes", "2", "--out", str(out)]) == 0
+    meta = json.loads((out / "falls.json").read_text())
+    assert meta["resumed"] == [] and len(list(csv.DictReader((out / "falls.csv").open()))) == 4

@@ -12,6 +12,11 @@ had left behind; ``courses.csv`` lists every course's obstacles in order
 (kind, size, where). ``falls.json`` records the command, the courses, the machine
 and the evaluation's env steps per second (episodes only: no loading, no GIF).
 
+Each actor's episodes are kept in ``falls-partial/`` under ``--out`` as soon as its courses
+are done, so an interrupted evaluation loses at most the actors it was running: the same
+command again resumes from there (the same actor file, courses, torch and gymnasium), and the
+folder is removed once ``falls.json`` is written.
+
 ``--gif`` also renders, per variant, the actor with the highest mean return over these
 courses among that variant's best actors, on course 0 (the same course for every variant),
 as ``<variant>.gif``, and writes that actor as a policy file ``actor_<variant>.pt``.
@@ -24,6 +29,7 @@ import hashlib
 import json
 import os
 import shlex
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -37,6 +43,7 @@ ACTORS = ("best", "final")
 ACTOR_FILES = {"best": "best_actor.pt", "final": "actor.pt"}
 OUTCOMES = ("fell", "time-limited", "finished")
 FALLS_FILE, FALLS_META = "falls.csv", "falls.json"
+PARTIAL_DIR = "falls-partial"  # one file per finished actor while an evaluation runs
 COURSES_FILE = "courses.csv"
 COLUMNS = ("variant", "env", "seed", "actor", "actor_step", "course", "course_seed", "return",
            "length", "outcome", "hull_x", "max_hull_x", "course_fraction", "under_hull",
@@ -319,39 +326,80 @@ def carried_episodes(folders: list[Path], runs) -> tuple[list[dict], list[dict]]
 COST = ("steps", "seconds", "cpu_seconds")  # of an actor's episodes, loading excluded
 
 
-def evaluate_runs(runs, actors, seeds, jobs: int = 1,
-                  earlier: dict | None = None) -> tuple[list[dict], list[str], dict, list[dict]]:
+def _partial_file(partial: Path, key: tuple) -> Path:
+    # Named by a hash of (variant, seed, actor, file hash): any variant name makes a file name.
+    return partial / (hashlib.sha256(json.dumps(list(key)).encode()).hexdigest()[:24] + ".json")
+
+
+def keep_actor(partial: Path, key: tuple, setting: dict, result: dict) -> None:
+    """Write one finished actor's episodes and cost under ``partial``, whole or not at all."""
+    partial.mkdir(parents=True, exist_ok=True)
+    path = _partial_file(partial, key)
+    scratch = path.with_suffix(f".{os.getpid()}.tmp")
+    scratch.write_text(json.dumps({"key": list(key), "setting": setting, **result}))
+    os.replace(scratch, path)  # atomic: an interruption leaves no half-written actor
+
+
+def evaluate_and_keep(run: Path, config: dict, actor: str, seeds: list[int],
+                      key: tuple, setting: dict | None, partial: Path | None) -> dict:
+    """:func:`evaluate_actor`, kept under ``partial`` (if given) as soon as its courses are done."""
+    result = evaluate_actor(run, config, actor, seeds)
+    if partial is not None:
+        keep_actor(partial, key, setting, result)
+    return result
+
+
+def interrupted_episodes(partial: Path, setting: dict) -> dict:
+    """The actors an interrupted evaluation finished under the same ``setting``: their rows
+    and cost by (variant, seed, actor, file hash)."""
+    found = {}
+    for path in sorted(partial.glob("*.json")) if partial.is_dir() else []:
+        kept = json.loads(path.read_text())
+        if kept.get("setting") == setting:
+            found[tuple(kept["key"])] = kept
+    return found
+
+
+def evaluate_runs(runs, actors, seeds, jobs: int = 1, earlier: dict | None = None,
+                  keep: tuple[Path, dict] | None = None) -> tuple[list[dict], list[str], dict, list[dict]]:
     """Every present actor of every run on every course, ``jobs`` actors at a time: (rows in
     the runs' and actors' order, the actors skipped, the totals of steps and seconds of
     their episodes, and per actor its file hash, its steps and seconds, and whether its rows
-    were reused from ``earlier`` (:func:`earlier_episodes`) instead of run here)."""
+    were reused from ``earlier`` (:func:`earlier_episodes`) instead of run here). With
+    ``keep`` (a folder and the evaluation's setting), each actor run here is kept there as
+    it finishes, and the actors an interrupted run of it kept there are resumed, not run."""
+    earlier = earlier or {}
     tasks, skipped = actor_tasks(runs, actors, seeds)
     hashes = [file_hash(run / ACTOR_FILES[actor]) for run, _, actor, _ in tasks]
     keys = [(*_actor_key(c["variant"], c["seed"], a), h)
             for (_, c, a, _), h in zip(tasks, hashes, strict=True)]
-    todo = [t for t, k in zip(tasks, keys, strict=True) if k not in (earlier or {})]
+    partial, setting = keep or (None, None)
+    resumed = interrupted_episodes(partial, setting) if keep else {}
+    todo = [(*task, key, setting, partial) for task, key in zip(tasks, keys, strict=True)
+            if key not in earlier and key not in resumed]
     if jobs > 1 and len(todo) > 1:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
         context = multiprocessing.get_context("spawn")  # no torch state forked into workers
         with ProcessPoolExecutor(min(jobs, len(todo)), mp_context=context) as pool:
-            results = list(pool.map(evaluate_actor, *zip(*todo, strict=True)))
+            results = list(pool.map(evaluate_and_keep, *zip(*todo, strict=True)))
     else:
-        results = [evaluate_actor(*task) for task in todo]
+        results = [evaluate_and_keep(*task) for task in todo]
     fresh = iter(results)
     rows, evaluated = [], []
     for (_, config, actor, _), key in zip(tasks, keys, strict=True):
-        reused = key in (earlier or {})
+        reused = key in earlier
         if reused:
             got, entry = earlier[key]
             cost = {k: entry.get(k, 0.0) for k in COST}
         else:
-            result = next(fresh)
+            result = resumed[key] if key in resumed else next(fresh)
             got, cost = result["rows"], {k: result[k] for k in COST}
         rows += got
         evaluated.append({"variant": config["variant"], "seed": config["seed"], "actor": actor,
-                          "sha256": key[3], "reused": reused, **cost})
+                          "sha256": key[3], "reused": reused, **cost,
+                          **({"resumed": True} if key in resumed else {})})
     # Over every actor in the rows, reused ones with the time they took when they ran.
     totals = {k: sum(e[k] for e in evaluated) for k in COST}
     return rows, skipped, totals, evaluated
@@ -395,8 +443,6 @@ def render_gifs(runs, rows, seeds, args) -> list[dict]:
 def carried_gif(args, variant: str, seed) -> list[dict]:
     """The GIF and policy file of ``variant``'s carried best actor of ``seed``, copied from
     the first --carry folder that rendered it (none: a line on stderr says so)."""
-    import shutil
-
     for folder in args.carry:
         meta = json.loads((folder / FALLS_META).read_text())
         for g in meta.get("gifs") or []:
@@ -453,8 +499,10 @@ def main(argv: list[str] | None = None) -> int:
     earlier, why_not = earlier_episodes(args.out, setting) if args.reuse else ({}, "")
     if why_not:
         print(f"reusing nothing: {why_not}", file=sys.stderr)
+    partial = args.out / PARTIAL_DIR
     started = time.perf_counter()
-    rows, skipped, totals, evaluated = evaluate_runs(runs, args.actors, seeds, args.jobs, earlier)
+    rows, skipped, totals, evaluated = evaluate_runs(runs, args.actors, seeds, args.jobs, earlier,
+                                                     keep=(partial, setting))
     wall = time.perf_counter() - started
     carried_rows, carried = carried_episodes(args.carry, runs)
     rows, evaluated = rows + carried_rows, evaluated + carried
@@ -468,11 +516,14 @@ def main(argv: list[str] | None = None) -> int:
     steps, cpu = totals["steps"], totals["cpu_seconds"]
     reused = [f"{e['variant']} seed {e['seed']} {e['actor']}" for e in evaluated
               if e["reused"] and "carried_from" not in e]
+    resumed = [f"{e['variant']} seed {e['seed']} {e['actor']}" for e in evaluated if e.get("resumed")]
     meta = {
         "command": "python -m algos.tools.falls " + shlex.join(argv),
         "episodes": args.episodes, "course_seed": args.course_seed,
         "course_stream": COURSE_STREAM, "actors": args.actors, "skipped": skipped,
         "setting": setting, "evaluated": evaluated, "reused": reused,
+        # kept by an interrupted run of this evaluation (falls-partial/), not run again
+        "resumed": resumed,
         "carried": [f"{e['variant']} seed {e['seed']} {e['actor']}" for e in carried],
         "jobs": args.jobs, "env_steps": steps, "wall_time_s": round(wall, 1),
         # Per process: the wall seconds of its episodes (slower when the cores are shared)
@@ -486,8 +537,10 @@ def main(argv: list[str] | None = None) -> int:
         "gifs": render_gifs(runs, rows, seeds, args) if args.gif else [],
     }
     (args.out / FALLS_META).write_text(json.dumps(meta, indent=2) + "\n")
+    shutil.rmtree(partial, ignore_errors=True)  # everything it kept is in falls.csv now
     print(f"wrote {args.out / FALLS_FILE} ({len(rows)} episodes, {steps:,} env steps at "
           f"{meta['steps_per_sec']} steps/s; {len(reused)} of {len(evaluated)} actors reused"
+          + (f", {len(resumed)} resumed" if resumed else "")
           + (f", {len(carried)} carried" if carried else "") + "), "
           f"{COURSES_FILE} and {FALLS_META}"
           + "".join(f"; {g['gif']}" for g in meta["gifs"]))

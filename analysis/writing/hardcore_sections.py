@@ -196,16 +196,19 @@ def _run_time(meta: dict) -> str:
 
 def _last_command(meta: dict) -> str:
     """The wall time of the command that wrote falls.csv, and the actors whose episodes it
-    took from an earlier command on the same actor files (``--reuse``) or carried from an
-    earlier evaluation (``--carry``)."""
+    took from an earlier command on the same actor files (``--reuse``), from an interrupted
+    run of itself (``falls-partial/``) or carried from an earlier evaluation (``--carry``)."""
     wall = f"{meta.get('wall_time_s', 'n/a')} s"
     evaluated, reused = meta.get("evaluated") or [], len(meta.get("reused") or [])
+    resumed = len(meta.get("resumed") or [])
     carried = sum("carried_from" in e for e in evaluated)
-    if not reused and not carried:
+    if not reused and not resumed and not carried:
         return f"the whole evaluation {wall}"
     took = ([f"reused the episodes of {reused} from an earlier one on the same actor files"]
-            if reused else []) + ([f"carried those of {carried} (above)"] if carried else [])
-    return md.text("falls-reused", wall=wall, ran=len(evaluated) - reused - carried,
+            if reused else []) + ([f"resumed those of {resumed} that an interrupted run of "
+                                   "it had finished"] if resumed else []) + (
+        [f"carried those of {carried} (above)"] if carried else [])
+    return md.text("falls-reused", wall=wall, ran=len(evaluated) - reused - resumed - carried,
                    actors=len(evaluated), took=" and ".join(took))
 
 
