@@ -8,8 +8,9 @@ from __future__ import annotations
 import csv
 import hashlib
 import json
-import os
 from pathlib import Path
+
+from algos.cli import write_atomically
 
 FALLS_FILE, FALLS_META = "falls.csv", "falls.json"
 PARTIAL_DIR = "falls-partial"  # one file per finished actor while an evaluation runs
@@ -109,17 +110,16 @@ def _partial_file(partial: Path, key: tuple) -> Path:
 def keep_actor(partial: Path, key: tuple, setting: dict, result: dict) -> None:
     """Write one finished actor's episodes and cost under ``partial``, whole or not at all."""
     partial.mkdir(parents=True, exist_ok=True)
-    path = _partial_file(partial, key)
-    scratch = path.with_suffix(f".{os.getpid()}.tmp")
-    scratch.write_text(json.dumps({"key": list(key), "setting": setting, **result}))
-    os.replace(scratch, path)  # atomic: an interruption leaves no half-written actor
+    text = json.dumps({"key": list(key), "setting": setting, **result})
+    write_atomically(_partial_file(partial, key), lambda tmp: tmp.write_text(text))
 
 
 def interrupted_episodes(partial: Path, setting: dict) -> dict:
     """The actors an interrupted evaluation finished under the same ``setting``: their rows
     and cost by (variant, seed, actor, file hash)."""
     found = {}
-    for path in sorted(partial.glob("*.json")) if partial.is_dir() else []:
+    # write_atomically's scratch files start with a dot: never a finished actor
+    for path in sorted(partial.glob("[!.]*.json")) if partial.is_dir() else []:
         kept = json.loads(path.read_text())
         if kept.get("setting") == setting:
             found[tuple(kept["key"])] = kept

@@ -250,29 +250,27 @@ COST = ("steps", "seconds", "cpu_seconds")  # of an actor's episodes, loading ex
 
 
 def evaluate_and_keep(run: Path, config: dict, actor: str, seeds: list[int],
-                      key: tuple, setting: dict | None, partial: Path | None) -> dict:
-    """:func:`evaluate_actor`, kept under ``partial`` (if given) as soon as its courses are done."""
+                      key: tuple, setting: dict, partial: Path) -> dict:
+    """:func:`evaluate_actor`, kept under ``partial`` as soon as its courses are done."""
     result = evaluate_actor(run, config, actor, seeds)
-    if partial is not None:
-        keep_actor(partial, key, setting, result)
+    keep_actor(partial, key, setting, result)
     return result
 
 
-def evaluate_runs(runs, actors, seeds, jobs: int = 1, earlier: dict | None = None,
-                  keep: tuple[Path, dict] | None = None) -> tuple[list[dict], list[str], dict, list[dict]]:
+def evaluate_runs(runs, actors, seeds, jobs: int, earlier: dict,
+                  keep: tuple[Path, dict]) -> tuple[list[dict], list[str], dict, list[dict]]:
     """Every present actor of every run on every course, ``jobs`` actors at a time: (rows in
     the runs' and actors' order, the actors skipped, the totals of steps and seconds of
     their episodes, and per actor its file hash, its steps and seconds, and whether its rows
-    were reused from ``earlier`` (:func:`earlier_episodes`) instead of run here). With
-    ``keep`` (a folder and the evaluation's setting), each actor run here is kept there as
-    it finishes, and the actors an interrupted run of it kept there are resumed, not run."""
-    earlier = earlier or {}
+    were reused from ``earlier`` (:func:`earlier_episodes`) instead of run here). Each actor
+    run here is kept in ``keep`` (a folder and the evaluation's setting) as it finishes, and
+    the actors an interrupted run of it kept there are resumed, not run."""
     tasks, skipped = actor_tasks(runs, actors, seeds)
     hashes = [file_hash(run / ACTOR_FILES[actor]) for run, _, actor, _ in tasks]
     keys = [(*actor_key(c["variant"], c["seed"], a), h)
             for (_, c, a, _), h in zip(tasks, hashes, strict=True)]
-    partial, setting = keep or (None, None)
-    resumed = interrupted_episodes(partial, setting) if keep else {}
+    partial, setting = keep
+    resumed = interrupted_episodes(partial, setting)
     todo = [(*task, key, setting, partial) for task, key in zip(tasks, keys, strict=True)
             if key not in earlier and key not in resumed]
     if jobs > 1 and len(todo) > 1:
